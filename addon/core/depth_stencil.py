@@ -1,0 +1,209 @@
+"""The Direct3D 12 depth/stencil state model and its per-fragment arithmetic.
+
+Enum values are D3D12's (``D3D12_COMPARISON_FUNC``, ``D3D12_STENCIL_OP``,
+``D3D12_DEPTH_WRITE_MASK``); the dataclass defaults equal
+``CD3DX12_DEPTH_STENCIL_DESC(D3D12_DEFAULT)``. Stencil values are integers 0..255.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import IntEnum
+from typing import TypeVar
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = [
+    "ComparisonFunc",
+    "StencilOp",
+    "DepthWriteMask",
+    "DepthStencilOpDesc",
+    "DepthStencilDesc",
+    "compare",
+    "stencil_test",
+    "apply_stencil_op",
+    "check_byte",
+]
+
+UInt8Array = npt.NDArray[np.uint8]
+BoolArray = npt.NDArray[np.bool_]
+
+
+class ComparisonFunc(IntEnum):
+    NEVER = 1
+    LESS = 2
+    EQUAL = 3
+    LESS_EQUAL = 4
+    GREATER = 5
+    NOT_EQUAL = 6
+    GREATER_EQUAL = 7
+    ALWAYS = 8
+
+
+class StencilOp(IntEnum):
+    KEEP = 1
+    ZERO = 2
+    REPLACE = 3
+    INCR_SAT = 4
+    DECR_SAT = 5
+    INVERT = 6
+    INCR = 7
+    DECR = 8
+
+
+class DepthWriteMask(IntEnum):
+    ZERO = 0
+    ALL = 1
+
+
+E = TypeVar("E", bound=IntEnum)
+
+
+def as_enum(enum: type[E], value: object, what: str) -> E:
+    """``value`` as a member of ``enum``; ValueError naming ``what`` otherwise."""
+    try:
+        return enum(value)
+    except (ValueError, TypeError):
+        allowed = ", ".join(f"{m.name}={m.value}" for m in enum)
+        raise ValueError(f"{what}: {value!r} is not a {enum.__name__} ({allowed})") from None
+
+
+def check_byte(value: object, what: str) -> int:
+    """``value`` as an int in 0..255 (stencil values, refs and masks); ValueError otherwise."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{what} must be an integer 0..255, got {value!r}")
+    if not 0 <= int(value) <= 255:
+        raise ValueError(f"{what} must be in 0..255, got {int(value)}")
+    return int(value)
+
+
+@dataclass(frozen=True)
+class DepthStencilOpDesc:
+    """``D3D12_DEPTH_STENCILOP_DESC``: what one face does with the stencil."""
+
+    stencil_fail_op: StencilOp = StencilOp.KEEP
+    stencil_depth_fail_op: StencilOp = StencilOp.KEEP
+    stencil_pass_op: StencilOp = StencilOp.KEEP
+    stencil_func: ComparisonFunc = ComparisonFunc.ALWAYS
+
+    def __post_init__(self) -> None:
+        for name in ("stencil_fail_op", "stencil_depth_fail_op", "stencil_pass_op"):
+            object.__setattr__(self, name, as_enum(StencilOp, getattr(self, name), name))
+        object.__setattr__(
+            self, "stencil_func", as_enum(ComparisonFunc, self.stencil_func, "stencil_func")
+        )
+
+    @property
+    def writes(self) -> bool:
+        """True when some outcome can change the stencil value."""
+        return any(
+            op != StencilOp.KEEP
+            for op in (self.stencil_fail_op, self.stencil_depth_fail_op, self.stencil_pass_op)
+        )
+
+
+@dataclass(frozen=True)
+class DepthStencilDesc:
+    """``D3D12_DEPTH_STENCIL_DESC``; defaults are D3D12's."""
+
+    depth_enable: bool = True
+    depth_write_mask: DepthWriteMask = DepthWriteMask.ALL
+    depth_func: ComparisonFunc = ComparisonFunc.LESS
+    stencil_enable: bool = False
+    stencil_read_mask: int = 0xFF
+    stencil_write_mask: int = 0xFF
+    front_face: DepthStencilOpDesc = field(default_factory=DepthStencilOpDesc)
+    back_face: DepthStencilOpDesc = field(default_factory=DepthStencilOpDesc)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "depth_enable", bool(self.depth_enable))
+        object.__setattr__(self, "stencil_enable", bool(self.stencil_enable))
+        object.__setattr__(
+            self,
+            "depth_write_mask",
+            as_enum(DepthWriteMask, self.depth_write_mask, "depth_write_mask"),
+        )
+        object.__setattr__(
+            self, "depth_func", as_enum(ComparisonFunc, self.depth_func, "depth_func")
+        )
+        check_byte(self.stencil_read_mask, "stencil_read_mask")
+        check_byte(self.stencil_write_mask, "stencil_write_mask")
+        for name in ("front_face", "back_face"):
+            if not isinstance(getattr(self, name), DepthStencilOpDesc):
+                raise ValueError(f"{name} must be a DepthStencilOpDesc")
+
+    @property
+    def writes_depth(self) -> bool:
+        return self.depth_enable and self.depth_write_mask == DepthWriteMask.ALL
+
+    @property
+    def writes_stencil(self) -> bool:
+        return (
+            self.stencil_enable
+            and self.stencil_write_mask != 0
+            and (self.front_face.writes or self.back_face.writes)
+        )
+
+
+def compare(func: ComparisonFunc | int, lhs: npt.ArrayLike, rhs: npt.ArrayLike) -> BoolArray:
+    """``lhs FUNC rhs`` elementwise (the left operand is the incoming/reference value)."""
+    f = as_enum(ComparisonFunc, func, "comparison func")
+    a = np.asarray(lhs)
+    b = np.asarray(rhs)
+    shape = np.broadcast_shapes(a.shape, b.shape)
+    if f == ComparisonFunc.NEVER:
+        return np.zeros(shape, dtype=bool)
+    if f == ComparisonFunc.ALWAYS:
+        return np.ones(shape, dtype=bool)
+    result = {
+        ComparisonFunc.LESS: np.less,
+        ComparisonFunc.EQUAL: np.equal,
+        ComparisonFunc.LESS_EQUAL: np.less_equal,
+        ComparisonFunc.GREATER: np.greater,
+        ComparisonFunc.NOT_EQUAL: np.not_equal,
+        ComparisonFunc.GREATER_EQUAL: np.greater_equal,
+    }[f](a, b)
+    return np.asarray(result, dtype=bool)
+
+
+def stencil_test(
+    ref: int, value: npt.ArrayLike, read_mask: int, func: ComparisonFunc | int
+) -> BoolArray:
+    """``(ref & read_mask) FUNC (value & read_mask)`` for every stored ``value`` (0..255)."""
+    r = check_byte(ref, "stencil ref")
+    m = check_byte(read_mask, "stencil read mask")
+    v = np.asarray(value)
+    if v.size and (v.min() < 0 or v.max() > 255):
+        raise ValueError("stencil values must be in 0..255")
+    return compare(func, np.int32(r & m), v.astype(np.int32) & m)
+
+
+def apply_stencil_op(
+    op: StencilOp | int, value: npt.ArrayLike, ref: int, write_mask: int
+) -> UInt8Array:
+    """The stencil value written back: ``(old & ~write_mask) | (result & write_mask)``."""
+    o = as_enum(StencilOp, op, "stencil op")
+    r = check_byte(ref, "stencil ref")
+    m = check_byte(write_mask, "stencil write mask")
+    old = np.asarray(value)
+    if old.size and (old.min() < 0 or old.max() > 255):
+        raise ValueError("stencil values must be in 0..255")
+    v = old.astype(np.int32)
+    if o == StencilOp.KEEP:
+        result = v
+    elif o == StencilOp.ZERO:
+        result = np.zeros_like(v)
+    elif o == StencilOp.REPLACE:
+        result = np.full_like(v, r)
+    elif o == StencilOp.INCR_SAT:
+        result = np.minimum(v + 1, 255)
+    elif o == StencilOp.DECR_SAT:
+        result = np.maximum(v - 1, 0)
+    elif o == StencilOp.INVERT:
+        result = ~v & 0xFF
+    elif o == StencilOp.INCR:
+        result = (v + 1) & 0xFF
+    else:  # DECR
+        result = (v - 1) & 0xFF
+    return np.asarray((v & ~m & 0xFF) | (result & m), dtype=np.uint8)

@@ -1,0 +1,549 @@
+"""Mirror and planar-shadow pass sequences as data, and one executor loop for any device.
+
+A sequence is a list of ``ClearPass`` and ``DrawPass``. A draw names the meshes it
+draws, a ``PipelineState``, a stencil ref, a world-matrix modifier (identity, R, T·S,
+R·T·S, R1·R2, …) applied to world-space positions (column vectors), the lights' modifier
+for shading, and source-space clip planes. ``run_passes`` executes a sequence on any
+device with the ``ReferenceDevice`` interface (the GPU executor has the same one).
+
+Stencil bit layout of the built-in sequences:
+- bits 0..3 (``LEVEL_MASK``): mirror recursion level (0 = the real world);
+- bit 6 (``RECEIVER_BIT``): the pixel shows the shadow receiver being shaded;
+- bit 7 (``SHADOWED_BIT``): the current light's shadow was already blended here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Protocol, Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+from .depth_stencil import (
+    ComparisonFunc,
+    DepthStencilDesc,
+    DepthStencilOpDesc,
+    DepthWriteMask,
+    StencilOp,
+)
+from .matrices import normalize_plane, reflection_matrix, shadow_matrix
+from .raster import BlendDesc, CullMode, PipelineState, RasterizerDesc
+from .shading import Light, SceneData, shade, transform_light
+
+__all__ = [
+    "ClearPass",
+    "DrawPass",
+    "Pass",
+    "FULLSCREEN",
+    "LEVEL_MASK",
+    "RECEIVER_BIT",
+    "SHADOWED_BIT",
+    "MirrorSpec",
+    "ReceiverSpec",
+    "SequenceOptions",
+    "opaque_pass",
+    "stencil_mark_pass",
+    "mirror_sequence",
+    "shadow_sequence",
+    "stencil_passes",
+    "run_passes",
+    "d3d_from_gl_projection",
+    "perspective_projection",
+    "look_at",
+]
+
+FloatArray = npt.NDArray[np.float64]
+FULLSCREEN = "@fullscreen"
+LEVEL_MASK = 0x0F
+RECEIVER_BIT = 0x40
+SHADOWED_BIT = 0x80
+MAX_MIRROR_DEPTH = 3
+
+
+@dataclass(frozen=True)
+class ClearPass:
+    """``ClearRenderTargetView`` (when ``color`` is given) and ``ClearDepthStencilView``."""
+
+    label: str
+    color: tuple[float, float, float, float] | None = None
+    depth: bool = True
+    stencil: bool = True
+    depth_value: float = 1.0
+    stencil_value: int = 0
+    rects: tuple[tuple[int, int, int, int], ...] | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class DrawPass:
+    """Draw ``geometry`` (mesh names, or ``FULLSCREEN``) with ``pso``.
+
+    ``matrix`` modifies world positions (``M @ p``; None = identity), ``light_matrix``
+    carries the lights for shading (None = identity). ``color`` overrides shading with
+    one RGBA (shadows). ``clip_planes`` are planes evaluated on the *source* world
+    position: a point is kept where ``plane . (p, 1) >= 0``. ``fullscreen_depth`` is the
+    depth of the ``FULLSCREEN`` quad.
+    """
+
+    label: str
+    geometry: tuple[str, ...]
+    pso: PipelineState
+    stencil_ref: int = 0
+    matrix: FloatArray | None = None
+    light_matrix: FloatArray | None = None
+    color: tuple[float, float, float, float] | None = None
+    clip_planes: tuple[FloatArray, ...] = ()
+    fullscreen_depth: float = 1.0
+
+
+Pass = ClearPass | DrawPass
+
+
+class Device(Protocol):
+    width: int
+    height: int
+
+    def clear_render_target(self, rgba: Sequence[float], rects: Sequence[tuple[int, int, int, int]] | None = None) -> None: ...
+    def clear_depth_stencil(self, depth: bool = True, stencil: bool = True, depth_value: float = 1.0, stencil_value: int = 0, rects: Sequence[tuple[int, int, int, int]] | None = None) -> None: ...
+    def draw(self, triangles: npt.ArrayLike, pso: PipelineState, stencil_ref: int = 0, color: npt.ArrayLike = (1.0, 1.0, 1.0, 1.0), clip_distance: npt.ArrayLike | None = None) -> None: ...
+
+
+# -- states -----------------------------------------------------------------------------
+
+
+def _ops(func: ComparisonFunc, pass_op: StencilOp = StencilOp.KEEP) -> DepthStencilOpDesc:
+    return DepthStencilOpDesc(StencilOp.KEEP, StencilOp.KEEP, pass_op, func)
+
+
+def _pso(
+    *,
+    depth_enable: bool = True,
+    depth_write: bool = True,
+    depth_func: ComparisonFunc = ComparisonFunc.LESS,
+    stencil: DepthStencilOpDesc | None = None,
+    read_mask: int = 0xFF,
+    write_mask: int = 0xFF,
+    blend: BlendDesc | None = None,
+    reflected: bool = False,
+    cull: CullMode = CullMode.BACK,
+) -> PipelineState:
+    face = stencil or DepthStencilOpDesc()
+    return PipelineState(
+        DepthStencilDesc(
+            depth_enable,
+            DepthWriteMask.ALL if depth_write else DepthWriteMask.ZERO,
+            depth_func,
+            stencil is not None,
+            read_mask,
+            write_mask,
+            face,
+            face,
+        ),
+        blend or BlendDesc(),
+        # Blender meshes are counter-clockwise front-facing; a reflection flips that.
+        RasterizerDesc(cull, front_counter_clockwise=not reflected),
+    )
+
+
+def opaque_pass(label: str, geometry: tuple[str, ...], cull: CullMode = CullMode.BACK) -> DrawPass:
+    """Step 1 of the mirror demo: draw normally, stencil untouched."""
+    return DrawPass(label, geometry, _pso(cull=cull))
+
+
+def stencil_mark_pass(label: str, geometry: tuple[str, ...], ref: int) -> DrawPass:
+    """Step 3: the visible pixels of ``geometry`` get stencil ``ref``; no colour, no depth."""
+    return DrawPass(
+        label,
+        geometry,
+        _pso(
+            depth_write=False,
+            stencil=_ops(ComparisonFunc.ALWAYS, StencilOp.REPLACE),
+            blend=BlendDesc.no_color(),
+        ),
+        stencil_ref=ref,
+    )
+
+
+# -- specs ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class MirrorSpec:
+    """A planar mirror: its mesh, its world plane, the alpha its surface is blended with."""
+
+    mesh: str
+    plane: FloatArray
+    alpha: float = 0.3
+
+
+@dataclass(frozen=True, eq=False)
+class ReceiverSpec:
+    """A shadow receiver: its mesh and its world plane (normal toward the lit side)."""
+
+    mesh: str
+    plane: FloatArray
+
+
+@dataclass(frozen=True)
+class SequenceOptions:
+    """The §2 improvements; ``SequenceOptions.classic()`` is the textbook demo."""
+
+    clip_at_mirror: bool = True
+    reset_mirror_depth: bool = True
+    confine_to_receiver: bool = True
+    no_anti_shadows: bool = True
+    shadows_in_mirrors: bool = True
+    mirror_depth: int = 1
+    shadow_color: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.5)
+    shadow_offset: float = 0.002
+    cull: CullMode = CullMode.BACK
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.mirror_depth <= MAX_MIRROR_DEPTH:
+            raise ValueError(f"mirror_depth must be 0..{MAX_MIRROR_DEPTH}, got {self.mirror_depth}")
+        if self.shadow_offset < 0:
+            raise ValueError("shadow_offset must be >= 0")
+
+    @classmethod
+    def classic(cls) -> "SequenceOptions":
+        return cls(False, False, False, False, False, 1)
+
+
+# -- sequences --------------------------------------------------------------------------
+
+
+def _oriented(plane: FloatArray, eye: FloatArray) -> FloatArray | None:
+    """``plane`` with its positive side toward ``eye``; None when the eye is on it."""
+    p = normalize_plane(plane)
+    side = float(p[:3] @ eye + p[3])
+    if abs(side) < 1e-9:
+        return None
+    return p if side > 0 else -p
+
+
+def shadow_sequence(
+    scene: SceneData,
+    casters: tuple[str, ...],
+    receivers: Sequence[ReceiverSpec],
+    options: SequenceOptions = SequenceOptions(),
+    level: int = 0,
+    matrix: FloatArray | None = None,
+    clip_planes: tuple[FloatArray, ...] = (),
+) -> list[Pass]:
+    """Planar shadows of ``casters`` on each receiver, one per shadow-casting light.
+
+    Each (light, receiver) pair: mark the receiver's visible pixels (RECEIVER_BIT, clear
+    SHADOWED_BIT), draw the casters flattened by T·S with stencil EQUAL / INVERT on
+    SHADOWED_BIT so every pixel is blended once, then clear both bits. ``level`` and
+    ``matrix`` place the whole sequence inside a mirror (stencil level ``level``).
+    """
+    passes: list[Pass] = []
+    base = np.eye(4) if matrix is None else np.asarray(matrix, dtype=np.float64)
+    reflected = bool(np.linalg.det(base[:3, :3]) < 0)
+    level_test = _ops(ComparisonFunc.EQUAL, StencilOp.REPLACE)
+    for light in scene.lights:
+        if not light.casts_shadow:
+            continue
+        for recv in receivers:
+            plane = normalize_plane(recv.plane)
+            lv = np.asarray(light.vector, dtype=np.float64)
+            if light.kind != "SUN":
+                lv = lv / lv[3]
+            else:
+                lv = lv / np.linalg.norm(lv[:3])
+            light_side = float(plane @ lv)
+            if options.no_anti_shadows and light_side <= 1e-9:
+                continue  # the light is below (or in) the receiver plane: no shadow at all
+            try:
+                s = shadow_matrix(plane, lv)
+            except ValueError:
+                continue
+            lift = np.eye(4)
+            lift[:3, 3] = plane[:3] * options.shadow_offset
+            flatten = base @ lift @ s
+            # The level's clip planes hold for the shadow point (lift·S·p), not for p.
+            shadow_clips = [(lift @ s).T @ c for c in clip_planes]
+            if options.no_anti_shadows:
+                shadow_clips.append(plane)  # caster parts below the receiver cast nothing
+                if light.kind != "SUN":  # nor parts beyond the light
+                    shadow_clips.append(np.array([*(-plane[:3]), light_side - plane[3]]))
+            tag = f"{light.name}/{recv.mesh}" + (f"@L{level}" if level else "")
+            casters_here = tuple(c for c in casters if c != recv.mesh)
+            if not casters_here:
+                continue
+            if options.confine_to_receiver:
+                passes.append(DrawPass(
+                    f"shadow mark receiver {tag}", (recv.mesh,),
+                    _pso(depth_write=False, depth_func=ComparisonFunc.LESS_EQUAL,
+                         stencil=level_test, read_mask=LEVEL_MASK,
+                         write_mask=RECEIVER_BIT | SHADOWED_BIT,
+                         blend=BlendDesc.no_color(), reflected=reflected, cull=options.cull),
+                    stencil_ref=RECEIVER_BIT | level, matrix=matrix, clip_planes=clip_planes,
+                ))
+                ref, read = RECEIVER_BIT | level, RECEIVER_BIT | SHADOWED_BIT | LEVEL_MASK
+            else:
+                ref, read = level, SHADOWED_BIT | LEVEL_MASK
+            passes.append(DrawPass(
+                f"shadow {tag}", casters_here,
+                _pso(depth_write=False, stencil=_ops(ComparisonFunc.EQUAL, StencilOp.INVERT),
+                     read_mask=read, write_mask=SHADOWED_BIT,
+                     blend=BlendDesc.alpha_blend(), cull=CullMode.NONE),
+                stencil_ref=ref, matrix=flatten, color=options.shadow_color,
+                clip_planes=tuple(shadow_clips),
+            ))
+            passes.append(DrawPass(
+                f"shadow unmark {tag}", (FULLSCREEN,),
+                _pso(depth_enable=False, depth_write=False,
+                     stencil=_ops(ComparisonFunc.ALWAYS, StencilOp.ZERO),
+                     write_mask=RECEIVER_BIT | SHADOWED_BIT, blend=BlendDesc.no_color(),
+                     cull=CullMode.NONE),
+            ))
+    return passes
+
+
+def _mirror_surface(
+    mirror: MirrorSpec, tag: str, level: int, pass_op: StencilOp, matrix: FloatArray | None,
+    clips: tuple[FloatArray, ...],
+) -> DrawPass:
+    """The mirror surface blended with its alpha where the stencil level is ``level``;
+    writes its depth back (depth ALWAYS) and applies ``pass_op`` to the level."""
+    return DrawPass(
+        f"mirror surface {tag}", (mirror.mesh,),
+        _pso(depth_func=ComparisonFunc.ALWAYS, stencil=_ops(ComparisonFunc.EQUAL, pass_op),
+             read_mask=LEVEL_MASK, write_mask=LEVEL_MASK, blend=BlendDesc.alpha_blend(),
+             cull=CullMode.NONE),
+        stencil_ref=level, matrix=matrix, light_matrix=matrix, clip_planes=clips,
+    )
+
+
+def _mirror_level(
+    scene: SceneData,
+    geometry: tuple[str, ...],
+    mirrors: Sequence[MirrorSpec],
+    casters: tuple[str, ...],
+    receivers: Sequence[ReceiverSpec],
+    options: SequenceOptions,
+    chain: tuple[int, ...],
+    matrix: FloatArray,
+    clips: tuple[FloatArray, ...],
+) -> list[Pass]:
+    """Passes for every mirror visible at level ``len(chain)``, recursing deeper.
+
+    ``matrix`` maps source world positions to this level's virtual world (R1·R2·…) and
+    ``clips`` are this level's source-space clip planes. Each mirror is seen at
+    ``matrix`` applied to it; the real camera must be on its front side.
+    """
+    level = len(chain)
+    eye = scene.camera.position
+    at_level = matrix if level else None
+    passes: list[Pass] = []
+    for index, mirror in enumerate(mirrors):
+        if chain and chain[-1] == index:
+            continue  # a mirror does not see itself
+        tag = "/".join(mirrors[i].mesh for i in (*chain, index))
+        if level >= options.mirror_depth:
+            # Depth limit: the mirror shows as its bare surface (no further reflection).
+            passes.append(_mirror_surface(mirror, tag, level, StencilOp.KEEP, at_level, clips))
+            continue
+        plane_here = _oriented(np.linalg.inv(matrix).T @ normalize_plane(mirror.plane), eye)
+        if plane_here is None:
+            continue  # seen edge-on: nothing to reflect
+        inner = reflection_matrix(plane_here) @ matrix
+        new_level = level + 1
+        # Mark: visible pixels of this mirror at this level go level -> level + 1.
+        passes.append(DrawPass(
+            f"mirror mark {tag}", (mirror.mesh,),
+            _pso(depth_write=False, stencil=_ops(ComparisonFunc.EQUAL, StencilOp.INCR),
+                 read_mask=LEVEL_MASK, write_mask=LEVEL_MASK, blend=BlendDesc.no_color(),
+                 cull=CullMode.NONE),
+            stencil_ref=level, matrix=at_level, clip_planes=clips,
+        ))
+        if options.reset_mirror_depth:
+            # Depth behind the mirror (a wall) would hide the reflection: set it to far.
+            passes.append(DrawPass(
+                f"mirror reset depth {tag}", (FULLSCREEN,),
+                _pso(depth_func=ComparisonFunc.ALWAYS, stencil=_ops(ComparisonFunc.EQUAL),
+                     read_mask=LEVEL_MASK, blend=BlendDesc.no_color(), cull=CullMode.NONE),
+                stencil_ref=new_level,
+            ))
+        # Source-space clip planes of the reflected world: the earlier constraints carried
+        # through this mirror's reflection, plus "in front of this mirror".
+        step = np.linalg.inv(matrix) @ inner  # this mirror's reflection in source space
+        inner_clips = tuple(step.T @ c for c in clips)
+        if options.clip_at_mirror:
+            inner_clips += (matrix.T @ plane_here,)
+        passes.append(DrawPass(
+            f"reflect {tag}", geometry,
+            _pso(stencil=_ops(ComparisonFunc.EQUAL), read_mask=LEVEL_MASK,
+                 reflected=new_level % 2 == 1, cull=options.cull),
+            stencil_ref=new_level, matrix=inner, light_matrix=inner, clip_planes=inner_clips,
+        ))
+        if options.shadows_in_mirrors and receivers:
+            passes += shadow_sequence(scene, casters, receivers, options, new_level, inner, inner_clips)
+        passes += _mirror_level(scene, geometry, mirrors, casters, receivers, options,
+                                (*chain, index), inner, inner_clips)
+        # The surface over its reflection; restores its depth and the level (DECR).
+        passes.append(_mirror_surface(mirror, tag, new_level, StencilOp.DECR, at_level, clips))
+    return passes
+
+
+def mirror_sequence(
+    scene: SceneData,
+    geometry: tuple[str, ...],
+    mirrors: Sequence[MirrorSpec],
+    options: SequenceOptions = SequenceOptions(),
+    casters: tuple[str, ...] = (),
+    receivers: Sequence[ReceiverSpec] = (),
+) -> list[Pass]:
+    """Steps 3–5 of the mirror demo for every mirror (steps 1–2 are the caller's).
+
+    For each mirror visible to the camera: mark its visible pixels (stencil level
+    0 → 1, INCR), optionally reset depth there, draw ``geometry`` reflected (``R``, winding
+    flipped, lights reflected, clipped at the mirror plane) where the level matches,
+    recurse into the other mirrors up to ``options.mirror_depth``, then blend the mirror
+    surface with its alpha and DECR the level back, so the next mirror starts from 0.
+    """
+    return _mirror_level(scene, geometry, mirrors, casters, receivers, options, (), np.eye(4), ())
+
+
+def stencil_passes(
+    scene: SceneData,
+    geometry: tuple[str, ...],
+    mirrors: Sequence[MirrorSpec] = (),
+    casters: tuple[str, ...] = (),
+    receivers: Sequence[ReceiverSpec] = (),
+    options: SequenceOptions = SequenceOptions(),
+) -> list[Pass]:
+    """The full composite: clear, opaque scene, shadows, then mirrors (with their content)."""
+    passes: list[Pass] = [
+        ClearPass("clear", color=scene.background),
+        opaque_pass("opaque", geometry, cull=options.cull),
+    ]
+    if receivers and casters:
+        passes += shadow_sequence(scene, casters, receivers, options)
+    if mirrors:
+        passes += mirror_sequence(scene, geometry, mirrors, options, casters, receivers)
+    return passes
+
+
+# -- execution --------------------------------------------------------------------------
+
+
+def _fullscreen(depth: float) -> FloatArray:
+    z = float(depth)
+    quad = np.array(
+        [[[-1, -1, z, 1], [1, -1, z, 1], [1, 1, z, 1]], [[-1, -1, z, 1], [1, 1, z, 1], [-1, 1, z, 1]]],
+        dtype=np.float64,
+    )
+    return quad
+
+
+def _normal_matrix(m: FloatArray) -> FloatArray:
+    a = m[:3, :3]
+    det = float(np.linalg.det(a))
+    if abs(det) < 1e-12:
+        return np.eye(3)  # singular (flattening): shading is overridden anyway
+    return np.asarray(np.linalg.inv(a).T)
+
+
+def draw_inputs(scene: SceneData, draw: DrawPass) -> tuple[FloatArray, FloatArray, FloatArray | None]:
+    """Clip-space triangles (N, 3, 4), per-vertex colours (N, 3, 4), clip distances (N, 3, K)."""
+    if draw.geometry == (FULLSCREEN,):
+        quad = _fullscreen(draw.fullscreen_depth)
+        return quad, np.ones((2, 3, 4)), None
+    tris, cols, src = [], [], []
+    m = np.eye(4) if draw.matrix is None else np.asarray(draw.matrix, dtype=np.float64)
+    lights: list[Light] = scene.lights
+    if draw.light_matrix is not None:
+        lights = [transform_light(light, draw.light_matrix) for light in scene.lights]
+    eye = scene.camera.position
+    for name in draw.geometry:
+        mesh = scene.meshes.get(name)
+        if mesh is None:
+            raise KeyError(f"pass {draw.label!r} draws unknown mesh {name!r}")
+        t = mesh.triangles
+        if t.shape[0] == 0:
+            continue
+        homog = np.concatenate([t, np.ones(t.shape[:2] + (1,))], axis=2)
+        world = np.einsum("tvj,ij->tvi", homog, m)
+        src.append(homog)
+        tris.append(world)
+        if draw.color is not None:
+            cols.append(np.broadcast_to(np.asarray(draw.color, dtype=np.float64), t.shape[:2] + (4,)))
+        else:
+            pos = world[..., :3] / world[..., 3:4]
+            nrm = mesh.corner_normals() @ _normal_matrix(m).T
+            nrm /= np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-12)
+            cols.append(shade(pos, nrm, mesh.material, lights, eye, scene.ambient))
+    if not tris:
+        return np.zeros((0, 3, 4)), np.zeros((0, 3, 4)), None
+    world_all = np.concatenate(tris)
+    clip = np.einsum("tvj,ij->tvi", world_all, scene.camera.view_projection)
+    clip_distance = None
+    if draw.clip_planes:
+        source = np.concatenate(src)
+        planes = np.stack([np.asarray(p, dtype=np.float64) for p in draw.clip_planes], axis=1)
+        clip_distance = np.einsum("tvj,jk->tvk", source, planes)
+    return clip, np.concatenate(cols), clip_distance
+
+
+def run_passes(
+    device: Device,
+    scene: SceneData,
+    passes: Sequence[Pass],
+    after_pass: Callable[[int, Pass, Device], None] | None = None,
+) -> Device:
+    """Execute ``passes`` in order on ``device``; ``after_pass(i, pass, device)`` may
+    copy buffers after any pass (debugging, EXR layers, the inspector)."""
+    for index, p in enumerate(passes):
+        if isinstance(p, ClearPass):
+            if p.color is not None:
+                device.clear_render_target(p.color, p.rects)
+            if p.depth or p.stencil:
+                device.clear_depth_stencil(p.depth, p.stencil, p.depth_value, p.stencil_value, p.rects)
+        else:
+            clip, colors, clip_distance = draw_inputs(scene, p)
+            if clip.shape[0]:
+                device.draw(clip, p.pso, p.stencil_ref, colors, clip_distance)
+        if after_pass is not None:
+            after_pass(index, p, device)
+    return device
+
+
+# -- cameras ----------------------------------------------------------------------------
+
+
+def d3d_from_gl_projection(projection: npt.ArrayLike) -> FloatArray:
+    """A GL projection (clip z in [-w, w], e.g. Blender's) remapped to D3D's z in [0, w]."""
+    remap = np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0.5, 0.5], [0, 0, 0, 1]], dtype=np.float64)
+    return np.asarray(remap @ np.asarray(projection, dtype=np.float64))
+
+
+def perspective_projection(fov_y: float, aspect: float, near: float, far: float) -> FloatArray:
+    """Right-handed perspective (camera looks down −Z) into D3D clip space; radians."""
+    f = 1.0 / np.tan(fov_y / 2)
+    return np.array(
+        [
+            [f / aspect, 0, 0, 0],
+            [0, f, 0, 0],
+            [0, 0, far / (near - far), near * far / (near - far)],
+            [0, 0, -1, 0],
+        ],
+        dtype=np.float64,
+    )
+
+
+def look_at(eye: npt.ArrayLike, target: npt.ArrayLike, up: npt.ArrayLike = (0, 0, 1)) -> FloatArray:
+    """World → camera matrix of a camera at ``eye`` looking at ``target`` (Blender: −Z forward, +Y up)."""
+    e = np.asarray(eye, dtype=np.float64)
+    forward = np.asarray(target, dtype=np.float64) - e
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, np.asarray(up, dtype=np.float64))
+    right /= np.linalg.norm(right)
+    true_up = np.cross(right, forward)
+    rot = np.stack([right, true_up, -forward])
+    view = np.eye(4)
+    view[:3, :3] = rot
+    view[:3, 3] = -rot @ e
+    return view
+

@@ -1,0 +1,599 @@
+"""The reference device: a CPU rasterizer and output merger with exact D3D12 semantics.
+
+This is the oracle the GPU executor is held to. Conventions:
+- Input triangles are D3D clip-space positions ``(N, 3, 4)``; visible when
+  ``-w <= x, y <= w`` and ``0 <= z <= w``. Triangles are clipped (never wrapped) at
+  z = 0, z = w and an optional per-vertex user clip distance (``SV_ClipDistance``).
+- Viewport: the whole target, depth range [0, 1]. Screen x grows right, y grows down,
+  row 0 is the top row. Vertex positions are snapped to 1/256 pixel (D3D's 8 bits of
+  sub-pixel precision), so edge functions are evaluated exactly in float64.
+- A pixel is covered when its centre is inside the triangle, or on an edge that is a
+  top or left edge (D3D's top-left rule). Depth is z/w interpolated linearly in screen
+  space; colours are interpolated perspective-correctly.
+- Fragments reach the output merger strictly in submission order, also within one draw:
+  a later triangle sees the stencil, depth and colour written by an earlier one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import IntEnum
+from typing import Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+from .depth_stencil import (
+    ComparisonFunc,
+    DepthStencilDesc,
+    DepthStencilOpDesc,
+    StencilOp,
+    as_enum,
+    check_byte,
+    compare,
+)
+
+__all__ = [
+    "Blend",
+    "BlendOp",
+    "CullMode",
+    "BlendDesc",
+    "RasterizerDesc",
+    "PipelineState",
+    "ReferenceDevice",
+    "DEPTH_FORMATS",
+    "quantize_depth",
+]
+
+FloatArray = npt.NDArray[np.float64]
+Rect = tuple[int, int, int, int]
+
+DEPTH_FORMATS = ("D24_UNORM_S8_UINT", "D32_FLOAT_S8X24_UINT")
+_D24_MAX = float(2**24 - 1)
+_SUBPIXEL = 256.0
+_GUARD_BAND = 4.0
+# Upper bound of bounding-box pixels examined at once (memory per batch ~ 100 B/pixel).
+_FRAGMENT_BATCH = 1 << 20
+
+
+class Blend(IntEnum):
+    ZERO = 1
+    ONE = 2
+    SRC_COLOR = 3
+    INV_SRC_COLOR = 4
+    SRC_ALPHA = 5
+    INV_SRC_ALPHA = 6
+    DEST_ALPHA = 7
+    INV_DEST_ALPHA = 8
+    DEST_COLOR = 9
+    INV_DEST_COLOR = 10
+    SRC_ALPHA_SAT = 11
+
+
+class BlendOp(IntEnum):
+    ADD = 1
+    SUBTRACT = 2
+    REV_SUBTRACT = 3
+    MIN = 4
+    MAX = 5
+
+
+class CullMode(IntEnum):
+    NONE = 1
+    FRONT = 2
+    BACK = 3
+
+
+@dataclass(frozen=True)
+class BlendDesc:
+    """One render target's ``D3D12_RENDER_TARGET_BLEND_DESC``; defaults are D3D12's.
+
+    ``src_blend``/``dest_blend``/``blend_op`` act on RGB, the ``*_alpha`` fields on A
+    (for A a ``*_COLOR`` factor means the matching alpha). The write mask has bits
+    R=1, G=2, B=4, A=8.
+    """
+
+    blend_enable: bool = False
+    src_blend: Blend = Blend.ONE
+    dest_blend: Blend = Blend.ZERO
+    blend_op: BlendOp = BlendOp.ADD
+    render_target_write_mask: int = 0xF
+    src_blend_alpha: Blend = Blend.ONE
+    dest_blend_alpha: Blend = Blend.ZERO
+    blend_op_alpha: BlendOp = BlendOp.ADD
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "blend_enable", bool(self.blend_enable))
+        for name in ("src_blend", "dest_blend", "src_blend_alpha", "dest_blend_alpha"):
+            object.__setattr__(self, name, as_enum(Blend, getattr(self, name), name))
+        for name in ("blend_op", "blend_op_alpha"):
+            object.__setattr__(self, name, as_enum(BlendOp, getattr(self, name), name))
+        mask = self.render_target_write_mask
+        if not isinstance(mask, (int, np.integer)) or not 0 <= int(mask) <= 0xF:
+            raise ValueError(f"render_target_write_mask must be in 0..15, got {mask!r}")
+
+    @classmethod
+    def alpha_blend(cls, write_mask: int = 0xF) -> "BlendDesc":
+        """Transparency ``src*a + dst*(1-a)`` (alpha channel kept as D3D's default)."""
+        return cls(True, Blend.SRC_ALPHA, Blend.INV_SRC_ALPHA, BlendOp.ADD, write_mask)
+
+    @classmethod
+    def no_color(cls) -> "BlendDesc":
+        """Colour writes off (``RenderTargetWriteMask = 0``)."""
+        return cls(render_target_write_mask=0)
+
+
+@dataclass(frozen=True)
+class RasterizerDesc:
+    """The parts of ``D3D12_RASTERIZER_DESC`` that matter here; defaults are D3D12's."""
+
+    cull_mode: CullMode = CullMode.BACK
+    front_counter_clockwise: bool = False
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "cull_mode", as_enum(CullMode, self.cull_mode, "cull_mode"))
+        object.__setattr__(self, "front_counter_clockwise", bool(self.front_counter_clockwise))
+
+
+@dataclass(frozen=True)
+class PipelineState:
+    depth_stencil: DepthStencilDesc = field(default_factory=DepthStencilDesc)
+    blend: BlendDesc = field(default_factory=BlendDesc)
+    rasterizer: RasterizerDesc = field(default_factory=RasterizerDesc)
+
+
+def quantize_depth(depth: npt.ArrayLike, depth_format: str) -> npt.NDArray[np.generic]:
+    """Depth as stored: uint32 24-bit UNORM codes (round to nearest) or float32."""
+    d = np.clip(np.asarray(depth, dtype=np.float64), 0.0, 1.0) + 0.0  # +0.0: no -0.0
+    if depth_format == "D24_UNORM_S8_UINT":
+        return np.rint(d * _D24_MAX).astype(np.uint32)
+    return d.astype(np.float32)
+
+
+def _check_rects(rects: Sequence[Rect] | None, width: int, height: int) -> list[Rect]:
+    if rects is None:
+        return [(0, 0, width, height)]
+    out = []
+    for rect in rects:
+        if len(rect) != 4:
+            raise ValueError(f"a rect is (left, top, right, bottom), got {rect!r}")
+        left, top, right, bottom = (int(v) for v in rect)
+        out.append((max(left, 0), max(top, 0), min(right, width), min(bottom, height)))
+    return out
+
+
+def _clip(attrs: FloatArray, origin: npt.NDArray[np.int64], dist: FloatArray):
+    """Clip triangles ``attrs`` (N, 3, K) against ``dist >= 0`` (N, 3), keeping winding.
+
+    Attributes are interpolated linearly (clip-space linear = perspective-correct).
+    Returns the new attributes and, for each output triangle, its source index.
+    """
+    inside = dist >= 0.0
+    count = inside.sum(axis=1)
+    keep = count == 3
+    out_attrs = [attrs[keep]]
+    out_origin = [origin[keep]]
+    for n_inside in (1, 2):
+        sel = np.nonzero(count == n_inside)[0]
+        if sel.size == 0:
+            continue
+        a = attrs[sel]
+        d = dist[sel]
+        ins = inside[sel]
+        # Rotate so vertex 0 is the odd one out (inside for 1, outside for 2).
+        first = np.argmax(ins, axis=1) if n_inside == 1 else np.argmin(ins, axis=1)
+        idx = (first[:, None] + np.arange(3)[None, :]) % 3
+        a = np.take_along_axis(a, idx[:, :, None], axis=1)
+        d = np.take_along_axis(d, idx, axis=1)
+        v0, v1, v2 = a[:, 0], a[:, 1], a[:, 2]
+        t01 = (d[:, 0] / (d[:, 0] - d[:, 1]))[:, None]
+        t02 = (d[:, 0] / (d[:, 0] - d[:, 2]))[:, None]
+        p01 = v0 + t01 * (v1 - v0)
+        p02 = v0 + t02 * (v2 - v0)
+        if n_inside == 1:
+            out_attrs.append(np.stack([v0, p01, p02], axis=1))
+            out_origin.append(origin[sel])
+        else:
+            first_tri = np.stack([p01, v1, v2], axis=1)
+            second_tri = np.stack([p01, v2, p02], axis=1)
+            pair = np.stack([first_tri, second_tri], axis=1).reshape(-1, 3, a.shape[2])
+            out_attrs.append(pair)
+            out_origin.append(np.repeat(origin[sel], 2))
+    new_attrs = np.concatenate(out_attrs, axis=0)
+    new_origin = np.concatenate(out_origin, axis=0)
+    order = np.argsort(new_origin, kind="stable")
+    return new_attrs[order], new_origin[order]
+
+
+def _vertex_colors(color: npt.ArrayLike, n: int) -> FloatArray:
+    c = np.asarray(color, dtype=np.float64)
+    if c.shape == (4,):
+        return np.broadcast_to(c, (n, 3, 4)).copy()
+    if c.shape == (n, 4):
+        return np.repeat(c[:, None, :], 3, axis=1)
+    if c.shape == (n, 3, 4):
+        return c.copy()
+    raise ValueError(f"color must have shape (4,), ({n}, 4) or ({n}, 3, 4), got {c.shape}")
+
+
+def _blend_factor(
+    factor: Blend, src: npt.NDArray[np.float32], dst: npt.NDArray[np.float32]
+) -> npt.NDArray[np.float32]:
+    one = np.ones_like(src)
+    sa = src[:, 3:4]
+    da = dst[:, 3:4]
+    if factor == Blend.ZERO:
+        return np.zeros_like(src)
+    if factor == Blend.ONE:
+        return one
+    if factor == Blend.SRC_COLOR:
+        return src
+    if factor == Blend.INV_SRC_COLOR:
+        return one - src
+    if factor == Blend.SRC_ALPHA:
+        return np.broadcast_to(sa, src.shape)
+    if factor == Blend.INV_SRC_ALPHA:
+        return np.broadcast_to(1 - sa, src.shape)
+    if factor == Blend.DEST_ALPHA:
+        return np.broadcast_to(da, src.shape)
+    if factor == Blend.INV_DEST_ALPHA:
+        return np.broadcast_to(1 - da, src.shape)
+    if factor == Blend.DEST_COLOR:
+        return dst
+    if factor == Blend.INV_DEST_COLOR:
+        return one - dst
+    sat = np.minimum(sa, 1 - da)  # SRC_ALPHA_SAT
+    return np.concatenate([np.broadcast_to(sat, (src.shape[0], 3)), one[:, 3:4]], axis=1)
+
+
+def _blend_op(
+    op: BlendOp, s: npt.NDArray[np.float32], d: npt.NDArray[np.float32],
+    src: npt.NDArray[np.float32], dst: npt.NDArray[np.float32],
+) -> npt.NDArray[np.float32]:
+    if op == BlendOp.ADD:
+        return s + d
+    if op == BlendOp.SUBTRACT:
+        return s - d
+    if op == BlendOp.REV_SUBTRACT:
+        return d - s
+    if op == BlendOp.MIN:  # factors are ignored by MIN and MAX
+        return np.minimum(src, dst)
+    return np.maximum(src, dst)
+
+
+def blend_colors(
+    desc: BlendDesc, src: npt.NDArray[np.float32], dst: npt.NDArray[np.float32]
+) -> npt.NDArray[np.float32]:
+    """The colour the output merger writes for fragments ``src`` over ``dst`` (M, 4)."""
+    if not desc.blend_enable:
+        result = src
+    else:
+        rgb = _blend_op(
+            desc.blend_op,
+            src * _blend_factor(desc.src_blend, src, dst),
+            dst * _blend_factor(desc.dest_blend, src, dst),
+            src,
+            dst,
+        )
+        alpha = _blend_op(
+            desc.blend_op_alpha,
+            src * _blend_factor(desc.src_blend_alpha, src, dst),
+            dst * _blend_factor(desc.dest_blend_alpha, src, dst),
+            src,
+            dst,
+        )
+        result = np.concatenate([rgb[:, :3], alpha[:, 3:4]], axis=1)
+    mask = desc.render_target_write_mask
+    if mask != 0xF:
+        channels = np.array([(mask >> i) & 1 for i in range(4)], dtype=bool)
+        result = np.where(channels[None, :], result, dst)
+    return np.asarray(result, dtype=np.float32)
+
+
+def _stencil_after(
+    ops: npt.NDArray[np.int64], old: npt.NDArray[np.int32], ref: int, write_mask: int
+) -> npt.NDArray[np.uint8]:
+    """Vectorised ``apply_stencil_op`` with a per-fragment op."""
+    v = old.astype(np.int32)
+    result = v.copy()
+    result[ops == StencilOp.ZERO] = 0
+    result = np.where(ops == StencilOp.REPLACE, ref, result)
+    result = np.where(ops == StencilOp.INCR_SAT, np.minimum(v + 1, 255), result)
+    result = np.where(ops == StencilOp.DECR_SAT, np.maximum(v - 1, 0), result)
+    result = np.where(ops == StencilOp.INVERT, ~v & 0xFF, result)
+    result = np.where(ops == StencilOp.INCR, (v + 1) & 0xFF, result)
+    result = np.where(ops == StencilOp.DECR, (v - 1) & 0xFF, result)
+    return np.asarray((v & ~write_mask & 0xFF) | (result & write_mask), dtype=np.uint8)
+
+
+class ReferenceDevice:
+    """A render target (RGBA float32) and a depth/stencil buffer, driven like D3D12.
+
+    ``color`` (H, W, 4) float32, ``depth`` (H, W) float32 and ``stencil`` (H, W) uint8
+    are the buffers, row 0 = top. ``fragments`` counts fragments that reached the
+    output merger (covered, not clipped, not culled).
+    """
+
+    def __init__(self, width: int, height: int, depth_format: str = "D24_UNORM_S8_UINT"):
+        if int(width) < 1 or int(height) < 1:
+            raise ValueError(f"size must be at least 1x1, got {width}x{height}")
+        if depth_format not in DEPTH_FORMATS:
+            raise ValueError(f"depth_format must be one of {DEPTH_FORMATS}, got {depth_format!r}")
+        self.width = int(width)
+        self.height = int(height)
+        self.depth_format = depth_format
+        self.color = np.zeros((self.height, self.width, 4), dtype=np.float32)
+        self._depth = quantize_depth(np.ones((self.height, self.width)), depth_format)
+        self.stencil = np.zeros((self.height, self.width), dtype=np.uint8)
+        self.fragments = 0
+
+    # -- buffers -------------------------------------------------------------------
+    @property
+    def depth(self) -> npt.NDArray[np.float32]:
+        """Stored depth as float32 in [0, 1] (D24 codes divided by 2^24 - 1)."""
+        if self.depth_format == "D24_UNORM_S8_UINT":
+            return (self._depth.astype(np.float64) / _D24_MAX).astype(np.float32)
+        return self._depth.astype(np.float32, copy=True)
+
+    @property
+    def depth_codes(self) -> npt.NDArray[np.generic]:
+        """Depth exactly as stored (uint32 UNORM codes for D24, float32 for D32)."""
+        return self._depth.copy()
+
+    def clear_render_target(
+        self, rgba: Sequence[float], rects: Sequence[Rect] | None = None
+    ) -> None:
+        value = np.asarray(rgba, dtype=np.float32)
+        if value.shape != (4,) or not np.all(np.isfinite(value)):
+            raise ValueError(f"clear colour must be 4 finite floats, got {rgba!r}")
+        for left, top, right, bottom in _check_rects(rects, self.width, self.height):
+            self.color[top:bottom, left:right] = value
+
+    def clear_depth_stencil(
+        self,
+        depth: bool = True,
+        stencil: bool = True,
+        depth_value: float = 1.0,
+        stencil_value: int = 0,
+        rects: Sequence[Rect] | None = None,
+    ) -> None:
+        """``ClearDepthStencilView``: flags DEPTH and/or STENCIL, optional D3D12_RECTs."""
+        if not (isinstance(depth_value, (int, float, np.floating)) and 0.0 <= depth_value <= 1.0):
+            raise ValueError(f"depth clear value must be in [0, 1], got {depth_value!r}")
+        s = check_byte(stencil_value, "stencil clear value")
+        code = quantize_depth(depth_value, self.depth_format)
+        for left, top, right, bottom in _check_rects(rects, self.width, self.height):
+            if depth:
+                self._depth[top:bottom, left:right] = code
+            if stencil:
+                self.stencil[top:bottom, left:right] = s
+
+    # -- drawing -------------------------------------------------------------------
+    def draw(
+        self,
+        triangles: npt.ArrayLike,
+        pso: PipelineState,
+        stencil_ref: int = 0,
+        color: npt.ArrayLike = (1.0, 1.0, 1.0, 1.0),
+        clip_distance: npt.ArrayLike | None = None,
+    ) -> None:
+        """Draw ``triangles`` (N, 3, 4) clip-space, in order, with ``pso``.
+
+        ``color``: one RGBA, (N, 4) per triangle or (N, 3, 4) per vertex.
+        ``clip_distance``: optional (N, 3) or (N, 3, K) per-vertex ``SV_ClipDistance``
+        values; the part of a triangle where an interpolated distance is negative is
+        clipped away.
+        """
+        ref = check_byte(stencil_ref, "stencil ref")
+        tris = np.asarray(triangles, dtype=np.float64)
+        if tris.ndim != 3 or tris.shape[1:] != (3, 4):
+            raise ValueError(f"triangles must have shape (N, 3, 4), got {tris.shape}")
+        if not np.all(np.isfinite(tris)):
+            raise ValueError("triangles contain a non-finite coordinate")
+        n = tris.shape[0]
+        if n == 0:
+            return
+        parts = [tris, _vertex_colors(color, n)]
+        if clip_distance is not None:
+            cd = np.asarray(clip_distance, dtype=np.float64)
+            if cd.ndim == 2:
+                cd = cd[:, :, None]
+            if cd.ndim != 3 or cd.shape[:2] != (n, 3) or not np.all(np.isfinite(cd)):
+                raise ValueError(
+                    f"clip_distance must be finite, shape ({n}, 3) or ({n}, 3, K), got {cd.shape}"
+                )
+            parts.append(cd)
+        attrs = np.concatenate(parts, axis=2)
+        origin = np.arange(n)
+        # User clip distances, near (z >= 0), far (z <= w): clipping is an intersection
+        # of half-spaces, so the order changes nothing but rounding.
+        for k in range(8, attrs.shape[2]):
+            attrs, origin = _clip(attrs, origin, attrs[:, :, k])
+        attrs, origin = _clip(attrs, origin, attrs[:, :, 2])
+        attrs, origin = _clip(attrs, origin, attrs[:, :, 3] - attrs[:, :, 2])
+        # Guard band: keeps screen coordinates small enough for exact edge functions.
+        for axis in (0, 1):
+            for sign in (1.0, -1.0):
+                dist = _GUARD_BAND * attrs[:, :, 3] - sign * attrs[:, :, axis]
+                if np.any(dist < 0):
+                    attrs, origin = _clip(attrs, origin, dist)
+        if attrs.shape[0] == 0:
+            return
+        self._rasterize(attrs, pso, ref)
+
+    def _rasterize(self, attrs: FloatArray, pso: PipelineState, ref: int) -> None:
+        w_clip = attrs[:, :, 3]
+        keep = np.all(w_clip > 0.0, axis=1)
+        attrs = attrs[keep]
+        w_clip = w_clip[keep]
+        inv_w = 1.0 / w_clip
+        sx = (attrs[:, :, 0] * inv_w + 1.0) * (0.5 * self.width)
+        sy = (1.0 - attrs[:, :, 1] * inv_w) * (0.5 * self.height)
+        sx = np.rint(sx * _SUBPIXEL) / _SUBPIXEL
+        sy = np.rint(sy * _SUBPIXEL) / _SUBPIXEL
+        sz = attrs[:, :, 2] * inv_w
+        area = (sx[:, 1] - sx[:, 0]) * (sy[:, 2] - sy[:, 0]) - (sx[:, 2] - sx[:, 0]) * (
+            sy[:, 1] - sy[:, 0]
+        )
+        clockwise = area > 0.0  # y grows down: positive area is clockwise on screen
+        front = ~clockwise if pso.rasterizer.front_counter_clockwise else clockwise
+        visible = area != 0.0
+        if pso.rasterizer.cull_mode == CullMode.BACK:
+            visible &= front
+        elif pso.rasterizer.cull_mode == CullMode.FRONT:
+            visible &= ~front
+        sel = np.nonzero(visible)[0]
+        if sel.size == 0:
+            return
+        # Make every triangle clockwise so "inside" is where all edge functions are > 0.
+        swap = ~clockwise[sel]
+        order = np.where(swap[:, None], [0, 2, 1], [0, 1, 2])
+        sx = np.take_along_axis(sx[sel], order, axis=1)
+        sy = np.take_along_axis(sy[sel], order, axis=1)
+        sz = np.take_along_axis(sz[sel], order, axis=1)
+        inv_w = np.take_along_axis(inv_w[sel], order, axis=1)
+        col = np.take_along_axis(attrs[sel][:, :, 4:8], order[:, :, None], axis=1)
+        front = front[sel]
+        area = np.abs(area[sel])
+
+        x0 = np.clip(np.ceil(sx.min(axis=1) - 0.5), 0, self.width).astype(np.int64)
+        x1 = np.clip(np.floor(sx.max(axis=1) - 0.5), -1, self.width - 1).astype(np.int64)
+        y0 = np.clip(np.ceil(sy.min(axis=1) - 0.5), 0, self.height).astype(np.int64)
+        y1 = np.clip(np.floor(sy.max(axis=1) - 0.5), -1, self.height - 1).astype(np.int64)
+        bw = np.maximum(x1 - x0 + 1, 0)
+        bh = np.maximum(y1 - y0 + 1, 0)
+        count = bw * bh
+        cumulative = np.cumsum(count)
+        start = 0
+        total_tris = sel.size
+        while start < total_tris:
+            base = cumulative[start - 1] if start else 0
+            stop = int(np.searchsorted(cumulative, base + _FRAGMENT_BATCH, side="right"))
+            stop = max(stop, start + 1)
+            t = np.arange(start, stop)
+            t = t[count[t] > 0]
+            start = stop
+            if t.size == 0:
+                continue
+            frag_tri = np.repeat(t, count[t])
+            offsets = np.cumsum(count[t]) - count[t]
+            k = np.arange(frag_tri.size) - np.repeat(offsets, count[t])
+            px = x0[frag_tri] + k % bw[frag_tri]
+            py = y0[frag_tri] + k // bw[frag_tri]
+            cx = px + 0.5
+            cy = py + 0.5
+            covered = np.ones(frag_tri.size, dtype=bool)
+            bary = []
+            for i in range(3):
+                a, b = i, (i + 1) % 3
+                ax, ay = sx[frag_tri, a], sy[frag_tri, a]
+                dx = sx[frag_tri, b] - ax
+                dy = sy[frag_tri, b] - ay
+                e = dx * (cy - ay) - dy * (cx - ax)
+                top_left = (dy < 0) | ((dy == 0) & (dx > 0))
+                covered &= (e > 0) | ((e == 0) & top_left)
+                bary.append(e)
+            idx = np.nonzero(covered)[0]
+            if idx.size == 0:
+                continue
+            ft = frag_tri[idx]
+            # Edge i (v_i -> v_i+1) is opposite vertex i+2.
+            a_t = area[ft]
+            b0 = bary[1][idx] / a_t
+            b1 = bary[2][idx] / a_t
+            b2 = bary[0][idx] / a_t
+            z = b0 * sz[ft, 0] + b1 * sz[ft, 1] + b2 * sz[ft, 2]
+            p0 = b0 * inv_w[ft, 0]
+            p1 = b1 * inv_w[ft, 1]
+            p2 = b2 * inv_w[ft, 2]
+            norm = p0 + p1 + p2
+            frag_color = (
+                p0[:, None] * col[ft, 0] + p1[:, None] * col[ft, 1] + p2[:, None] * col[ft, 2]
+            ) / norm[:, None]
+            self._merge(px[idx], py[idx], z, frag_color, front[ft], pso, ref)
+
+    def _merge(
+        self,
+        px: npt.NDArray[np.int64],
+        py: npt.NDArray[np.int64],
+        z: FloatArray,
+        frag_color: FloatArray,
+        front: npt.NDArray[np.bool_],
+        pso: PipelineState,
+        ref: int,
+    ) -> None:
+        """Output merger for fragments given in submission order (any pixel repeats)."""
+        self.fragments += int(px.size)
+        pixel = py * self.width + px
+        order = np.argsort(pixel, kind="stable")
+        sorted_pixel = pixel[order]
+        new_group = np.empty(sorted_pixel.size, dtype=bool)
+        new_group[0] = True
+        new_group[1:] = sorted_pixel[1:] != sorted_pixel[:-1]
+        group_start = np.maximum.accumulate(np.where(new_group, np.arange(order.size), 0))
+        rank = np.arange(order.size) - group_start
+        # Layer k holds the k-th fragment of every pixel: distinct pixels, so one
+        # vectorised step per layer applies them in submission order.
+        by_layer = order[np.argsort(rank, kind="stable")]
+        layer_sizes = np.bincount(rank)
+        depth_codes = quantize_depth(z, self.depth_format)
+        color32 = frag_color.astype(np.float32)
+        flat_color = self.color.reshape(-1, 4)
+        flat_depth = self._depth.reshape(-1)
+        flat_stencil = self.stencil.reshape(-1)
+        ds = pso.depth_stencil
+        start = 0
+        for size in layer_sizes:
+            f = by_layer[start : start + size]
+            start += size
+            pix = pixel[f]
+            if ds.stencil_enable:
+                old = flat_stencil[pix].astype(np.int32)
+                s_pass = self._stencil_pass(ds, ref, old, front[f])
+            else:
+                s_pass = np.ones(f.size, dtype=bool)
+            if ds.depth_enable:
+                d_pass = compare(ds.depth_func, depth_codes[f], flat_depth[pix])
+            else:
+                d_pass = np.ones(f.size, dtype=bool)
+            if ds.writes_stencil:
+                ops = self._stencil_ops(ds, front[f], s_pass, d_pass)
+                flat_stencil[pix] = _stencil_after(ops, old, ref, ds.stencil_write_mask)
+            passed = s_pass & d_pass
+            if not np.any(passed):
+                continue
+            wpix = pix[passed]
+            if ds.writes_depth:
+                flat_depth[wpix] = depth_codes[f[passed]]
+            if pso.blend.render_target_write_mask:
+                flat_color[wpix] = blend_colors(pso.blend, color32[f[passed]], flat_color[wpix])
+
+    @staticmethod
+    def _stencil_pass(
+        ds: DepthStencilDesc, ref: int, old: npt.NDArray[np.int32], front: npt.NDArray[np.bool_]
+    ) -> npt.NDArray[np.bool_]:
+        m = ds.stencil_read_mask
+        lhs = np.int32(ref & m)
+        rhs = old & m
+        return np.where(
+            front,
+            compare(ds.front_face.stencil_func, lhs, rhs),
+            compare(ds.back_face.stencil_func, lhs, rhs),
+        )
+
+    @staticmethod
+    def _stencil_ops(
+        ds: DepthStencilDesc,
+        front: npt.NDArray[np.bool_],
+        s_pass: npt.NDArray[np.bool_],
+        d_pass: npt.NDArray[np.bool_],
+    ) -> npt.NDArray[np.int64]:
+        def ops_of(face: DepthStencilOpDesc) -> npt.NDArray[np.int64]:
+            return np.where(
+                ~s_pass,
+                int(face.stencil_fail_op),
+                np.where(~d_pass, int(face.stencil_depth_fail_op), int(face.stencil_pass_op)),
+            ).astype(np.int64)
+
+        return np.where(front, ops_of(ds.front_face), ops_of(ds.back_face))
+
