@@ -24,6 +24,7 @@ __all__ = [
     "stencil_test",
     "apply_stencil_op",
     "check_byte",
+    "stencil_order_independent",
 ]
 
 UInt8Array = npt.NDArray[np.uint8]
@@ -207,3 +208,45 @@ def apply_stencil_op(
     else:  # DECR
         result = (v - 1) & 0xFF
     return np.asarray((v & ~m & 0xFF) | (result & m), dtype=np.uint8)
+
+
+def stencil_order_independent(
+    desc: DepthStencilDesc, ref: int, faces: tuple[bool, ...] = (True, False)
+) -> bool:
+    """True when the fragments of one draw may meet the stencil in any order.
+
+    Each fragment is one of four kinds (front/back face x depth pass/fail); a kind maps
+    the stored stencil value to a new one and passes or fails. If every pair of kinds
+    commutes as maps of all 256 values and their pass counts do not depend on the order,
+    then so does any sequence of fragments (adjacent swaps generate every order). With
+    depth writes off and one colour for the whole draw, such a draw can then be executed
+    with atomics in whatever order the hardware picks and still give D3D's result.
+    ``faces`` lists the facings that can occur (True = front).
+    """
+    values = np.arange(256, dtype=np.int32)
+    kinds = []
+    for front in faces:
+        face = desc.front_face if front else desc.back_face
+        for depth_pass in (True, False):
+            if desc.stencil_enable:
+                s_pass = stencil_test(ref, values, desc.stencil_read_mask, face.stencil_func)
+                ops = np.where(
+                    ~s_pass,
+                    int(face.stencil_fail_op),
+                    int(face.stencil_pass_op if depth_pass else face.stencil_depth_fail_op),
+                )
+                new = values.copy()
+                for op in StencilOp:
+                    sel = ops == op
+                    new[sel] = apply_stencil_op(op, values[sel], ref, desc.stencil_write_mask)
+            else:
+                s_pass = np.ones(256, dtype=bool)
+                new = values.copy()
+            kinds.append((new, (s_pass & depth_pass).astype(np.int32)))
+    for f_a, pass_a in kinds:
+        for f_b, pass_b in kinds:
+            if not np.array_equal(f_b[f_a], f_a[f_b]):
+                return False
+            if not np.array_equal(pass_a + pass_b[f_a], pass_b + pass_a[f_b]):
+                return False
+    return True

@@ -114,8 +114,11 @@ class BlendDesc:
 
     @classmethod
     def alpha_blend(cls, write_mask: int = 0xF) -> "BlendDesc":
-        """Transparency ``src*a + dst*(1-a)`` (alpha channel kept as D3D's default)."""
-        return cls(True, Blend.SRC_ALPHA, Blend.INV_SRC_ALPHA, BlendOp.ADD, write_mask)
+        """Transparency: RGB ``src*a + dst*(1-a)``; A ``a + dst_a*(1-a)`` ("over")."""
+        return cls(
+            True, Blend.SRC_ALPHA, Blend.INV_SRC_ALPHA, BlendOp.ADD, write_mask,
+            Blend.ONE, Blend.INV_SRC_ALPHA, BlendOp.ADD,
+        )
 
     @classmethod
     def no_color(cls) -> "BlendDesc":

@@ -1,0 +1,393 @@
+"""``GPUDevice``: the ``ReferenceDevice`` interface executed with Blender's ``gpu`` module.
+
+Buffers: an RGBA32F colour texture, a DEPTH_COMPONENT32F depth texture (D24 is stored
+as the float nearest to code / (2^24 - 1), which keeps the order of the codes) and an
+R32UI stencil image. Each draw takes one of three paths:
+
+A. *hardware*: the draw writes no stencil. The stencil test runs in the fragment shader
+   (the image is constant during the draw), depth test/write and blending are the GPU's
+   own, which keep submission order. Used when the depth func and blend exist in
+   ``gpu.state``.
+B. *atomic*: the draw writes stencil but no depth, its colour is one constant, and
+   ``stencil_order_independent`` proves any fragment order gives D3D's result: the
+   stencil is updated with compare-and-swap, depth is tested against a texture.
+C. *ordered*: anything else. Per pixel, fragments are merged strictly by primitive
+   index: one pass finds each pixel's next primitive (atomicMin), one merges it
+   (stencil, depth and colour all in images); repeated until no fragment is left.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import gpu
+import numpy as np
+import numpy.typing as npt
+
+from ..core.depth_stencil import ComparisonFunc, check_byte, stencil_order_independent
+from ..core.raster import (
+    DEPTH_FORMATS,
+    Blend,
+    BlendDesc,
+    BlendOp,
+    CullMode,
+    PipelineState,
+    _check_rects,
+    _vertex_colors,
+    quantize_depth,
+)
+from .context import ensure_gpu, gpu_state_guard
+from .shaders import shaders
+
+Rect = tuple[int, int, int, int]
+
+_DEPTH_TESTS = {
+    ComparisonFunc.LESS: "LESS",
+    ComparisonFunc.LESS_EQUAL: "LESS_EQUAL",
+    ComparisonFunc.EQUAL: "EQUAL",
+    ComparisonFunc.GREATER: "GREATER",
+    ComparisonFunc.GREATER_EQUAL: "GREATER_EQUAL",
+    ComparisonFunc.ALWAYS: "ALWAYS",
+}
+MAX_CLIP_DISTANCES = 6  # what Blender enables at most
+
+
+def hardware_blend_mode(desc: BlendDesc) -> str | None:
+    """The ``gpu.state.blend_set`` mode equal to ``desc``, or None if there is none."""
+    if not desc.blend_enable:
+        return "NONE"
+    rgb = (desc.src_blend, desc.dest_blend, desc.blend_op)
+    alpha = (desc.src_blend_alpha, desc.dest_blend_alpha, desc.blend_op_alpha)
+    over = (Blend.ONE, Blend.INV_SRC_ALPHA, BlendOp.ADD)
+    add = (Blend.ONE, Blend.ONE, BlendOp.ADD)
+    if rgb == (Blend.SRC_ALPHA, Blend.INV_SRC_ALPHA, BlendOp.ADD) and alpha == over:
+        return "ALPHA"
+    if rgb == over and alpha == over:
+        return "ALPHA_PREMULT"
+    if rgb == add and alpha == add:
+        return "ADDITIVE_PREMULT"
+    return None
+
+
+def _face_constants(pso: PipelineState, stencil_ref: int) -> dict[str, tuple[int, ...]]:
+    ds = pso.depth_stencil
+    bl = pso.blend
+    faces = {}
+    for name, face in (("st_front", ds.front_face), ("st_back", ds.back_face)):
+        faces[name] = (int(face.stencil_func), int(face.stencil_fail_op),
+                       int(face.stencil_depth_fail_op), int(face.stencil_pass_op))
+    return {
+        **faces,
+        "st_misc": (stencil_ref, ds.stencil_read_mask, ds.stencil_write_mask, int(ds.stencil_enable)),
+        "ds_misc": (int(ds.depth_enable), int(ds.depth_func), int(ds.writes_depth), 0),
+        "rs_misc": (int(pso.rasterizer.cull_mode), int(pso.rasterizer.front_counter_clockwise), 0, 0),
+        "bl_rgb": (int(bl.blend_enable), int(bl.src_blend), int(bl.dest_blend), int(bl.blend_op)),
+        "bl_alpha": (int(bl.src_blend_alpha), int(bl.dest_blend_alpha), int(bl.blend_op_alpha),
+                     int(bl.render_target_write_mask)),
+    }
+
+
+class GPUDevice:
+    """Same interface and semantics as ``ReferenceDevice``; call ``free()`` when done.
+
+    ``path_counts`` counts draws per path ("hardware", "atomic", "ordered") and
+    ``ordered_iterations`` the merge passes the ordered path needed.
+    """
+
+    def __init__(self, width: int, height: int, depth_format: str = "D24_UNORM_S8_UINT"):
+        if int(width) < 1 or int(height) < 1:
+            raise ValueError(f"size must be at least 1x1, got {width}x{height}")
+        if depth_format not in DEPTH_FORMATS:
+            raise ValueError(f"depth_format must be one of {DEPTH_FORMATS}, got {depth_format!r}")
+        ensure_gpu()
+        self.width = int(width)
+        self.height = int(height)
+        self.depth_format = depth_format
+        self._d24 = depth_format == "D24_UNORM_S8_UINT"
+        size = (self.width, self.height)
+        self._color = gpu.types.GPUTexture(size, format="RGBA32F")
+        self._depth = gpu.types.GPUTexture(size, format="DEPTH_COMPONENT32F")
+        self._stencil = gpu.types.GPUTexture(size, format="R32UI")
+        self._fb = gpu.types.GPUFrameBuffer(depth_slot=self._depth, color_slots=(self._color,))
+        self._fb_color = gpu.types.GPUFrameBuffer(color_slots=(self._color,))
+        self._fb_stencil = gpu.types.GPUFrameBuffer(color_slots=(self._stencil,))
+        self._ordered: dict[str, gpu.types.GPUTexture] | None = None
+        self._shaders = shaders()
+        quad = np.array([[-1, -1], [3, -1], [-1, 3]], dtype=np.float32)
+        fmt = gpu.types.GPUVertFormat()
+        fmt.attr_add(id="pos", comp_type="F32", len=2, fetch_mode="FLOAT")
+        vbo = gpu.types.GPUVertBuf(fmt, 3)
+        vbo.attr_fill("pos", quad)
+        self._fullscreen = gpu.types.GPUBatch(type="TRIS", buf=vbo)
+        self.path_counts = {"hardware": 0, "atomic": 0, "ordered": 0}
+        self.ordered_iterations = 0
+        self.clear_render_target((0.0, 0.0, 0.0, 0.0))
+        self.clear_depth_stencil()
+
+    def free(self) -> None:
+        """Drop the GPU resources (textures go with their last reference)."""
+        self._color = self._depth = self._stencil = None  # type: ignore[assignment]
+        self._fb = self._fb_color = self._fb_stencil = None  # type: ignore[assignment]
+        self._ordered = None
+
+    # -- clears ----------------------------------------------------------------------
+    def _clear(self, color: Sequence[float] | None, depth: float | None, stencil: int | None,
+               rects: Sequence[Rect] | None) -> None:
+        sh = self._shaders.clear
+        with gpu_state_guard(), self._fb.bind():
+            gpu.state.viewport_set(0, 0, self.width, self.height)
+            gpu.state.blend_set("NONE")
+            gpu.state.color_mask_set(*([color is not None] * 4))
+            gpu.state.depth_test_set("ALWAYS" if depth is not None else "NONE")
+            gpu.state.depth_mask_set(depth is not None)
+            gpu.state.scissor_test_set(True)
+            sh.bind()
+            sh.uniform_float("clear_color", tuple(color) if color is not None else (0, 0, 0, 0))
+            sh.uniform_float("clear_depth", float(depth) if depth is not None else 1.0)
+            sh.uniform_int("clear_flags", (0, 0, int(stencil is not None), int(stencil or 0)))
+            sh.image("stencil_img", self._stencil)
+            for left, top, right, bottom in _check_rects(rects, self.width, self.height):
+                if right <= left or bottom <= top:
+                    continue
+                # GL window y = D3D row (the vertex shaders flip y), so rects map 1:1.
+                gpu.state.scissor_set(left, top, right - left, bottom - top)
+                self._fullscreen.draw(sh)
+
+    def clear_render_target(self, rgba: Sequence[float], rects: Sequence[Rect] | None = None) -> None:
+        value = np.asarray(rgba, dtype=np.float32)
+        if value.shape != (4,) or not np.all(np.isfinite(value)):
+            raise ValueError(f"clear colour must be 4 finite floats, got {rgba!r}")
+        self._clear(tuple(float(v) for v in value), None, None, rects)
+
+    def clear_depth_stencil(self, depth: bool = True, stencil: bool = True, depth_value: float = 1.0,
+                            stencil_value: int = 0, rects: Sequence[Rect] | None = None) -> None:
+        if not (isinstance(depth_value, (int, float, np.floating)) and 0.0 <= depth_value <= 1.0):
+            raise ValueError(f"depth clear value must be in [0, 1], got {depth_value!r}")
+        s = check_byte(stencil_value, "stencil clear value")
+        stored = float(self._stored_depth(np.asarray([depth_value]))[0])
+        if depth or stencil:
+            self._clear(None, stored if depth else None, s if stencil else None, rects)
+
+    def _stored_depth(self, depth: npt.NDArray[np.float64]) -> npt.NDArray[np.float32]:
+        code = quantize_depth(depth, self.depth_format)
+        if self._d24:
+            return (code.astype(np.float64) / float(2**24 - 1)).astype(np.float32)
+        return np.asarray(code, dtype=np.float32)
+
+    # -- draws -----------------------------------------------------------------------
+    def draw(self, triangles: npt.ArrayLike, pso: PipelineState, stencil_ref: int = 0,
+             color: npt.ArrayLike = (1.0, 1.0, 1.0, 1.0), clip_distance: npt.ArrayLike | None = None) -> None:
+        """Draw like ``ReferenceDevice.draw`` (same arguments, same result)."""
+        ref = check_byte(stencil_ref, "stencil ref")
+        tris = np.asarray(triangles, dtype=np.float64)
+        if tris.ndim != 3 or tris.shape[1:] != (3, 4):
+            raise ValueError(f"triangles must have shape (N, 3, 4), got {tris.shape}")
+        if not np.all(np.isfinite(tris)):
+            raise ValueError("triangles contain a non-finite coordinate")
+        n = tris.shape[0]
+        if n == 0:
+            return
+        colors = _vertex_colors(color, n)
+        clips = np.ones((n, 3, MAX_CLIP_DISTANCES), dtype=np.float32)
+        clip_count = 0
+        if clip_distance is not None:
+            cd = np.asarray(clip_distance, dtype=np.float64)
+            if cd.ndim == 2:
+                cd = cd[:, :, None]
+            if cd.ndim != 3 or cd.shape[:2] != (n, 3) or cd.shape[2] > MAX_CLIP_DISTANCES or not np.all(np.isfinite(cd)):
+                raise ValueError(f"clip_distance must be finite, shape ({n}, 3) or ({n}, 3, K<=6), got {cd.shape}")
+            clip_count = cd.shape[2]
+            clips[:, :, :clip_count] = cd
+        batch = self._batch(tris, colors, clips)
+        constants = _face_constants(pso, ref)
+        constants["ds_misc"] = constants["ds_misc"][:3] + (int(self._d24),)
+        rs = constants["rs_misc"]
+        constants["rs_misc"] = (rs[0], rs[1], 0, clip_count)
+        ds = pso.depth_stencil
+        blend_mode = hardware_blend_mode(pso.blend)
+        depth_func = ds.depth_func if ds.depth_enable else ComparisonFunc.ALWAYS
+        uniform = bool(np.all(colors == colors[0, 0]))
+        faces = {CullMode.NONE: (True, False), CullMode.BACK: (True,), CullMode.FRONT: (False,)}[
+            pso.rasterizer.cull_mode]
+        if not ds.writes_stencil and blend_mode is not None and depth_func in _DEPTH_TESTS:
+            self.path_counts["hardware"] += 1
+            self._draw_hardware(batch, pso, constants, blend_mode)
+        elif (ds.writes_stencil and not ds.writes_depth and blend_mode is not None
+              and (uniform or pso.blend.render_target_write_mask == 0)
+              and stencil_order_independent(ds, ref, faces)):
+            self.path_counts["atomic"] += 1
+            self._draw_atomic(batch, pso, constants, blend_mode)
+        else:
+            self.path_counts["ordered"] += 1
+            self._draw_ordered(batch, constants)
+
+    def _batch(self, tris: npt.NDArray[np.float64], colors: npt.NDArray[np.float64],
+               clips: npt.NDArray[np.float32]) -> gpu.types.GPUBatch:
+        n = tris.shape[0]
+        fmt = gpu.types.GPUVertFormat()
+        fmt.attr_add(id="pos", comp_type="F32", len=4, fetch_mode="FLOAT")
+        fmt.attr_add(id="col", comp_type="F32", len=4, fetch_mode="FLOAT")
+        fmt.attr_add(id="clip_a", comp_type="F32", len=4, fetch_mode="FLOAT")
+        fmt.attr_add(id="clip_b", comp_type="F32", len=4, fetch_mode="FLOAT")
+        fmt.attr_add(id="tid", comp_type="I32", len=1, fetch_mode="INT")
+        fmt.attr_add(id="zc", comp_type="F32", len=2, fetch_mode="FLOAT")
+        vbo = gpu.types.GPUVertBuf(fmt, n * 3)
+        vbo.attr_fill("pos", np.ascontiguousarray(tris.reshape(-1, 4), dtype=np.float32))
+        vbo.attr_fill("col", np.ascontiguousarray(colors.reshape(-1, 4), dtype=np.float32))
+        flat_clips = clips.reshape(-1, MAX_CLIP_DISTANCES)
+        vbo.attr_fill("clip_a", np.ascontiguousarray(flat_clips[:, :4]))
+        clip_b = np.ones((flat_clips.shape[0], 4), dtype=np.float32)
+        clip_b[:, :2] = flat_clips[:, 4:]
+        vbo.attr_fill("clip_b", clip_b)
+        vbo.attr_fill("tid", np.repeat(np.arange(n, dtype=np.int32), 3))
+        flat = tris.reshape(-1, 4)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z = np.nan_to_num(flat[:, 2] / flat[:, 3])  # w <= 0 vertices are clipped anyway
+        vbo.attr_fill("zc", np.ascontiguousarray(np.stack([z, 1.0 - z], axis=1), dtype=np.float32))
+        return gpu.types.GPUBatch(type="TRIS", buf=vbo)
+
+    @staticmethod
+    def _set_constants(sh: gpu.types.GPUShader, constants: dict[str, tuple[int, ...]]) -> None:
+        for name, value in constants.items():
+            try:
+                sh.uniform_int(name, value)
+            except ValueError:
+                pass  # the compiler dropped a constant this shader does not use
+
+    def _color_mask(self, pso: PipelineState) -> None:
+        m = pso.blend.render_target_write_mask
+        gpu.state.color_mask_set(bool(m & 1), bool(m & 2), bool(m & 4), bool(m & 8))
+
+    def _draw_hardware(self, batch: gpu.types.GPUBatch, pso: PipelineState,
+                       constants: dict[str, tuple[int, ...]], blend_mode: str) -> None:
+        ds = pso.depth_stencil
+        sh = self._shaders.hardware
+        with gpu_state_guard(), self._fb.bind():
+            gpu.state.viewport_set(0, 0, self.width, self.height)
+            gpu.state.clip_distances_set(MAX_CLIP_DISTANCES)
+            gpu.state.front_facing_set(False)
+            gpu.state.blend_set(blend_mode)
+            self._color_mask(pso)
+            if ds.depth_enable:
+                gpu.state.depth_test_set(_DEPTH_TESTS[ds.depth_func])
+                gpu.state.depth_mask_set(ds.writes_depth)
+            else:
+                gpu.state.depth_test_set("ALWAYS")
+                gpu.state.depth_mask_set(False)
+            sh.bind()
+            self._set_constants(sh, constants)
+            sh.image("stencil_img", self._stencil)
+            batch.draw(sh)
+
+    def _draw_atomic(self, batch: gpu.types.GPUBatch, pso: PipelineState,
+                     constants: dict[str, tuple[int, ...]], blend_mode: str) -> None:
+        sh = self._shaders.atomic
+        # With every colour channel masked llvmpipe skips the fragment shader, image
+        # writes included: such draws render into a scratch target instead.
+        no_color = pso.blend.render_target_write_mask == 0
+        fb = self._ordered_images()["fb_dummy"] if no_color else self._fb_color
+        with gpu_state_guard(), fb.bind():
+            gpu.state.viewport_set(0, 0, self.width, self.height)
+            gpu.state.clip_distances_set(MAX_CLIP_DISTANCES)
+            gpu.state.front_facing_set(False)
+            gpu.state.blend_set("NONE" if no_color else blend_mode)
+            if not no_color:
+                self._color_mask(pso)
+            gpu.state.depth_test_set("NONE")
+            gpu.state.depth_mask_set(False)
+            sh.bind()
+            self._set_constants(sh, constants)
+            sh.image("stencil_img", self._stencil)
+            sh.uniform_sampler("depth_tex", self._depth)
+            batch.draw(sh)
+
+    def _ordered_images(self) -> dict[str, gpu.types.GPUTexture]:
+        if self._ordered is None:
+            size = (self.width, self.height)
+            images = {
+                "depth_img": gpu.types.GPUTexture(size, format="R32F"),
+                "next_img": gpu.types.GPUTexture(size, format="R32UI"),
+                "done_img": gpu.types.GPUTexture(size, format="R32UI"),
+                "count_img": gpu.types.GPUTexture((1, 1), format="R32UI"),
+                "dummy": gpu.types.GPUTexture(size, format="R8"),
+            }
+            images["fb_dummy"] = gpu.types.GPUFrameBuffer(color_slots=(images["dummy"],))  # type: ignore[assignment]
+            images["fb_count"] = gpu.types.GPUFrameBuffer(color_slots=(images["count_img"],))  # type: ignore[assignment]
+            self._ordered = images
+        return self._ordered
+
+    def _draw_ordered(self, batch: gpu.types.GPUBatch, constants: dict[str, tuple[int, ...]]) -> None:
+        img = self._ordered_images()
+        sh = self._shaders.ordered
+        count = np.zeros(1, dtype=np.uint32)
+        count_buf = gpu.types.Buffer("UINT", 1, count)
+        img["done_img"].clear(format="UINT", value=(0,))
+        with gpu_state_guard():
+            gpu.state.viewport_set(0, 0, self.width, self.height)
+            gpu.state.blend_set("NONE")
+            gpu.state.depth_test_set("NONE")
+            gpu.state.depth_mask_set(False)
+            with img["fb_dummy"].bind():
+                copy = self._shaders.depth_to_image
+                copy.bind()
+                copy.uniform_sampler("depth_tex", self._depth)
+                copy.image("depth_img", img["depth_img"])
+                self._fullscreen.draw(copy)
+            gpu.state.clip_distances_set(MAX_CLIP_DISTANCES)
+            gpu.state.front_facing_set(False)
+            while True:
+                img["next_img"].clear(format="UINT", value=(0x7FFFFFFF,))  # > any key
+                img["count_img"].clear(format="UINT", value=(0,))
+                for mode in (0, 1):
+                    with img["fb_dummy"].bind():
+                        sh.bind()
+                        rs = constants["rs_misc"]
+                        self._set_constants(sh, {**constants, "rs_misc": (rs[0], rs[1], mode, rs[3])})
+                        sh.image("stencil_img", self._stencil)
+                        sh.image("depth_img", img["depth_img"])
+                        sh.image("color_img", self._color)
+                        sh.image("next_img", img["next_img"])
+                        sh.image("done_img", img["done_img"])
+                        sh.image("count_img", img["count_img"])
+                        batch.draw(sh)
+                    if mode == 0:
+                        with img["fb_count"].bind():
+                            img["fb_count"].read_color(0, 0, 1, 1, 1, 0, "UINT", data=count_buf)
+                        if count[0] == 0:
+                            break
+                        self.ordered_iterations += 1
+                if count[0] == 0:
+                    break
+            gpu.state.clip_distances_set(0)
+            with self._fb.bind():
+                gpu.state.color_mask_set(False, False, False, False)
+                gpu.state.depth_test_set("ALWAYS")
+                gpu.state.depth_mask_set(True)
+                back = self._shaders.image_to_depth
+                back.bind()
+                back.image("depth_img", img["depth_img"])
+                self._fullscreen.draw(back)
+
+    # -- read-back -------------------------------------------------------------------
+    @property
+    def color(self) -> npt.NDArray[np.float32]:
+        out = np.zeros(self.width * self.height * 4, dtype=np.float32)
+        with self._fb_color.bind():
+            self._fb_color.read_color(0, 0, self.width, self.height, 4, 0, "FLOAT",
+                                      data=gpu.types.Buffer("FLOAT", out.size, out))
+        return out.reshape(self.height, self.width, 4)
+
+    @property
+    def depth(self) -> npt.NDArray[np.float32]:
+        out = np.zeros(self.width * self.height, dtype=np.float32)
+        with self._fb.bind():
+            self._fb.read_depth(0, 0, self.width, self.height, data=gpu.types.Buffer("FLOAT", out.size, out))
+        return out.reshape(self.height, self.width)
+
+    @property
+    def stencil(self) -> npt.NDArray[np.uint8]:
+        out = np.zeros(self.width * self.height, dtype=np.uint32)
+        with self._fb_stencil.bind():
+            self._fb_stencil.read_color(0, 0, self.width, self.height, 1, 0, "UINT",
+                                        data=gpu.types.Buffer("UINT", out.size, out))
+        return out.reshape(self.height, self.width).astype(np.uint8)

@@ -1,0 +1,327 @@
+"""GLSL of the GPU executor, built with ``GPUShaderCreateInfo`` (Blender 4.2+).
+
+Conventions shared with the reference device: the vertex shader receives D3D clip-space
+positions and flips y (``gl_Position.y = -y``) so GL window coordinates equal D3D screen
+coordinates (row 0 = top) and read-backs need no flip; GL clip z = 2 z - w maps D3D's
+[0, w] onto GL's [-w, w]. Depth is D3D's z/w interpolated linearly in screen space
+(a ``noperspective`` varying). With ``front_facing_set(False)``, ``gl_FrontFacing`` is
+then true for triangles that are clockwise on screen.
+
+Push constants (all ``IVEC4``, ``'UINT'`` constants do not work in the Python API):
+``st_front``/``st_back`` = (func, fail op, depth-fail op, pass op) of each face,
+``st_misc`` = (ref, read mask, write mask, stencil enable),
+``ds_misc`` = (depth enable, depth func, depth write, D24),
+``rs_misc`` = (cull mode, front counter-clockwise, mode, clip distance count),
+``bl_rgb`` = (enable, src, dest, op), ``bl_alpha`` = (src, dest, op, write mask).
+"""
+
+from __future__ import annotations
+
+import gpu
+
+COMMON = """
+bool cmp_u(int f, uint a, uint b) {
+  if (f == 1) return false;
+  if (f == 2) return a < b;
+  if (f == 3) return a == b;
+  if (f == 4) return a <= b;
+  if (f == 5) return a > b;
+  if (f == 6) return a != b;
+  if (f == 7) return a >= b;
+  return true;
+}
+bool cmp_f(int f, float a, float b) {
+  if (f == 1) return false;
+  if (f == 2) return a < b;
+  if (f == 3) return a == b;
+  if (f == 4) return a <= b;
+  if (f == 5) return a > b;
+  if (f == 6) return a != b;
+  if (f == 7) return a >= b;
+  return true;
+}
+uint stencil_apply(int op, uint v, uint ref, uint wm) {
+  uint r = v;
+  if (op == 2) r = 0u;
+  else if (op == 3) r = ref;
+  else if (op == 4) r = min(v + 1u, 255u);
+  else if (op == 5) r = (v == 0u) ? 0u : v - 1u;
+  else if (op == 6) r = (~v) & 255u;
+  else if (op == 7) r = (v + 1u) & 255u;
+  else if (op == 8) r = (v + 255u) & 255u;
+  return (v & ~wm & 255u) | (r & wm);
+}
+/* D3D depth of this fragment from zc = (z/w, 1 - z/w), both computed per vertex in
+ * float64 on the CPU and interpolated linearly in screen space: near 1 the complement
+ * keeps the precision float32 lacks. Clamped to the viewport range, then the format's
+ * code (D24: round-to-nearest-even UNORM, kept as the float32 nearest to
+ * code / (2^24 - 1)). */
+float fragment_depth(vec2 zc, int d24) {
+  bool use_c = zc.x >= 0.5;
+  float z = clamp(zc.x, 0.0, 1.0);
+  float c = clamp(zc.y, 0.0, 1.0);
+  if (d24 != 0) {
+    float x = use_c ? c : z;
+    float a = x * 16777216.0;        /* exact: a power of two */
+    float fa = floor(a);
+    float code = fa + roundEven((a - fa) - x);   /* rint(x * (2^24 - 1)) */
+    if (use_c) { code = 16777215.0 - code; }
+    return code / 16777215.0;
+  }
+  return use_c ? 1.0 - c : z;
+}
+bool is_front() {
+  return (rs_misc.y != 0) ? !gl_FrontFacing : gl_FrontFacing;
+}
+bool culled(bool front) {
+  return (rs_misc.x == 3 && !front) || (rs_misc.x == 2 && front);
+}
+"""
+
+BLEND = """
+vec4 blend_factor(int f, vec4 s, vec4 d) {
+  if (f == 1) return vec4(0.0);
+  if (f == 2) return vec4(1.0);
+  if (f == 3) return s;
+  if (f == 4) return vec4(1.0) - s;
+  if (f == 5) return vec4(s.a);
+  if (f == 6) return vec4(1.0 - s.a);
+  if (f == 7) return vec4(d.a);
+  if (f == 8) return vec4(1.0 - d.a);
+  if (f == 9) return d;
+  if (f == 10) return vec4(1.0) - d;
+  float sat = min(s.a, 1.0 - d.a);
+  return vec4(sat, sat, sat, 1.0);
+}
+vec4 blend_op(int op, vec4 s, vec4 d, vec4 src, vec4 dst) {
+  if (op == 2) return s - d;
+  if (op == 3) return d - s;
+  if (op == 4) return min(src, dst);
+  if (op == 5) return max(src, dst);
+  return s + d;
+}
+vec4 blend_apply(vec4 src, vec4 dst) {
+  vec4 res = src;
+  if (bl_rgb.x != 0) {
+    vec4 c = blend_op(bl_rgb.w, src * blend_factor(bl_rgb.y, src, dst),
+                      dst * blend_factor(bl_rgb.z, src, dst), src, dst);
+    vec4 a = blend_op(bl_alpha.z, src * blend_factor(bl_alpha.x, src, dst),
+                      dst * blend_factor(bl_alpha.y, src, dst), src, dst);
+    res = vec4(c.rgb, a.a);
+  }
+  int m = bl_alpha.w;
+  return vec4(((m & 1) != 0) ? res.r : dst.r, ((m & 2) != 0) ? res.g : dst.g,
+              ((m & 4) != 0) ? res.b : dst.b, ((m & 8) != 0) ? res.a : dst.a);
+}
+"""
+
+VERTEX = """
+void main() {
+  gl_Position = vec4(pos.x, -pos.y, 2.0 * pos.z - pos.w, pos.w);
+  v_col = col;
+  v_tid = tid;
+  v_z = zc;
+  int n = rs_misc.w;
+  gl_ClipDistance[0] = (n > 0) ? clip_a.x : 1.0;
+  gl_ClipDistance[1] = (n > 1) ? clip_a.y : 1.0;
+  gl_ClipDistance[2] = (n > 2) ? clip_a.z : 1.0;
+  gl_ClipDistance[3] = (n > 3) ? clip_a.w : 1.0;
+  gl_ClipDistance[4] = (n > 4) ? clip_b.x : 1.0;
+  gl_ClipDistance[5] = (n > 5) ? clip_b.y : 1.0;
+}
+"""
+
+# Path A: stencil only read (constant during the draw); hardware depth test and blend.
+FRAGMENT_HARDWARE = """
+void main() {
+  bool front = is_front();
+  if (culled(front)) { discard; }
+  ivec2 p = ivec2(gl_FragCoord.xy);
+  gl_FragDepth = fragment_depth(v_z, ds_misc.w);
+  if (st_misc.w != 0) {
+    ivec4 f = front ? st_front : st_back;
+    uint s = imageLoad(stencil_img, p).x;
+    uint rm = uint(st_misc.y);
+    if (!cmp_u(f.x, uint(st_misc.x) & rm, s & rm)) { discard; }
+  }
+  frag_color = v_col;
+}
+"""
+
+# Path B: stencil read-modify-write by compare-and-swap (any serialisation gives D3D's
+# result: checked by stencil_order_independent); depth from a texture (no depth writes).
+FRAGMENT_ATOMIC = """
+void main() {
+  bool front = is_front();
+  if (culled(front)) { discard; }
+  ivec2 p = ivec2(gl_FragCoord.xy);
+  float z = fragment_depth(v_z, ds_misc.w);
+  bool dpass = (ds_misc.x == 0) || cmp_f(ds_misc.y, z, texelFetch(depth_tex, p, 0).r);
+  ivec4 f = front ? st_front : st_back;
+  uint ref = uint(st_misc.x), rm = uint(st_misc.y), wm = uint(st_misc.z);
+  uint old = imageLoad(stencil_img, p).x;
+  bool spass = true;
+  for (int i = 0; i < 4096; i++) {
+    spass = (st_misc.w == 0) || cmp_u(f.x, ref & rm, old & rm);
+    int op = !spass ? f.y : (!dpass ? f.z : f.w);
+    uint nv = (st_misc.w == 0) ? old : stencil_apply(op, old, ref, wm);
+    if (nv == old) { break; }
+    uint prev = imageAtomicCompSwap(stencil_img, p, old, nv);
+    if (prev == old) { break; }
+    old = prev;
+  }
+  if (!(spass && dpass)) { discard; }
+  frag_color = v_col;
+}
+"""
+
+# Path C: exact submission order per pixel. Mode 0 finds, per pixel, the smallest
+# primitive key not yet merged; mode 1 merges exactly that fragment (everything in
+# images). Repeated until no fragment is left.
+FRAGMENT_ORDERED = """
+void main() {
+  frag_color = vec4(0.0);
+  bool front = is_front();
+  if (culled(front)) { return; }
+  ivec2 p = ivec2(gl_FragCoord.xy);
+  uint key = uint(v_tid) + 1u;
+  if (rs_misc.z == 0) {
+    if (key > imageLoad(done_img, p).x) {
+      imageAtomicMin(next_img, p, key);
+      imageAtomicAdd(count_img, ivec2(0, 0), 1u);
+    }
+    return;
+  }
+  if (key != imageLoad(next_img, p).x) { return; }
+  float z = fragment_depth(v_z, ds_misc.w);
+  bool dpass = (ds_misc.x == 0) || cmp_f(ds_misc.y, z, imageLoad(depth_img, p).x);
+  ivec4 f = front ? st_front : st_back;
+  uint ref = uint(st_misc.x), rm = uint(st_misc.y), wm = uint(st_misc.z);
+  uint s = imageLoad(stencil_img, p).x;
+  bool spass = (st_misc.w == 0) || cmp_u(f.x, ref & rm, s & rm);
+  if (st_misc.w != 0) {
+    int op = !spass ? f.y : (!dpass ? f.z : f.w);
+    imageStore(stencil_img, p, uvec4(stencil_apply(op, s, ref, wm)));
+  }
+  if (spass && dpass) {
+    if (ds_misc.x != 0 && ds_misc.z != 0) { imageStore(depth_img, p, vec4(z)); }
+    if (bl_alpha.w != 0) {
+      imageStore(color_img, p, blend_apply(v_col, imageLoad(color_img, p)));
+    }
+  }
+  imageStore(done_img, p, uvec4(key));
+}
+"""
+
+# Utilities: clears (with scissor rects) and depth texture <-> image copies.
+FULLSCREEN_VERTEX = """
+void main() { gl_Position = vec4(pos.xy, 0.0, 1.0); }
+"""
+FRAGMENT_CLEAR = """
+void main() {
+  ivec2 p = ivec2(gl_FragCoord.xy);
+  gl_FragDepth = clear_depth;
+  if (clear_flags.z != 0) { imageStore(stencil_img, p, uvec4(uint(clear_flags.w))); }
+  frag_color = clear_color;
+}
+"""
+FRAGMENT_DEPTH_TO_IMAGE = """
+void main() {
+  ivec2 p = ivec2(gl_FragCoord.xy);
+  imageStore(depth_img, p, vec4(texelFetch(depth_tex, p, 0).r));
+  frag_color = vec4(0.0);
+}
+"""
+FRAGMENT_IMAGE_TO_DEPTH = """
+void main() {
+  ivec2 p = ivec2(gl_FragCoord.xy);
+  gl_FragDepth = imageLoad(depth_img, p).x;
+  frag_color = vec4(0.0);
+}
+"""
+
+_CONSTANTS = ("st_front", "st_back", "st_misc", "ds_misc", "rs_misc", "bl_rgb", "bl_alpha")
+
+
+def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
+                   samplers: tuple[tuple[int, str], ...] = (), blend: bool = False) -> gpu.types.GPUShaderCreateInfo:
+    iface = gpu.types.GPUStageInterfaceInfo("stencil_passes_iface")
+    iface.smooth("VEC4", "v_col")
+    iface.flat("INT", "v_tid")
+    iface.no_perspective("VEC2", "v_z")
+    info = gpu.types.GPUShaderCreateInfo()
+    for name in _CONSTANTS:
+        info.push_constant("IVEC4", name)
+    info.vertex_in(0, "VEC4", "pos")
+    info.vertex_in(1, "VEC4", "col")
+    info.vertex_in(2, "VEC4", "clip_a")
+    info.vertex_in(3, "VEC4", "clip_b")
+    info.vertex_in(4, "INT", "tid")
+    info.vertex_in(5, "VEC2", "zc")
+    info.vertex_out(iface)
+    for slot, fmt, kind, name in images:
+        info.image(slot, fmt, kind, name, qualifiers={"READ", "WRITE"})
+    for slot, name in samplers:
+        info.sampler(slot, "FLOAT_2D", name)
+    info.fragment_out(0, "VEC4", "frag_color")
+    info.vertex_source(VERTEX)
+    info.fragment_source(COMMON + (BLEND if blend else "") + fragment)
+    return info
+
+
+def _fullscreen_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
+                     samplers: tuple[tuple[int, str], ...] = (), clear: bool = False) -> gpu.types.GPUShaderCreateInfo:
+    info = gpu.types.GPUShaderCreateInfo()
+    if clear:
+        info.push_constant("VEC4", "clear_color")
+        info.push_constant("FLOAT", "clear_depth")
+        info.push_constant("IVEC4", "clear_flags")
+    info.vertex_in(0, "VEC2", "pos")
+    for slot, fmt, kind, name in images:
+        info.image(slot, fmt, kind, name, qualifiers={"READ", "WRITE"})
+    for slot, name in samplers:
+        info.sampler(slot, "FLOAT_2D", name)
+    info.fragment_out(0, "VEC4", "frag_color")
+    info.vertex_source(FULLSCREEN_VERTEX)
+    info.fragment_source(fragment)
+    return info
+
+
+class Shaders:
+    """The compiled shaders; create once per process after ``ensure_gpu()``."""
+
+    def __init__(self) -> None:
+        stencil = (0, "R32UI", "UINT_2D", "stencil_img")
+        self.hardware = gpu.shader.create_from_info(_geometry_info(FRAGMENT_HARDWARE, (stencil,)))
+        self.atomic = gpu.shader.create_from_info(
+            _geometry_info(FRAGMENT_ATOMIC, (stencil,), ((0, "depth_tex"),))
+        )
+        self.ordered = gpu.shader.create_from_info(_geometry_info(
+            FRAGMENT_ORDERED,
+            (stencil, (1, "R32F", "FLOAT_2D", "depth_img"), (2, "RGBA32F", "FLOAT_2D", "color_img"),
+             (3, "R32UI", "UINT_2D", "next_img"), (4, "R32UI", "UINT_2D", "done_img"),
+             (5, "R32UI", "UINT_2D", "count_img")),
+            blend=True,
+        ))
+        self.clear = gpu.shader.create_from_info(_fullscreen_info(FRAGMENT_CLEAR, (stencil,), clear=True))
+        self.depth_to_image = gpu.shader.create_from_info(_fullscreen_info(
+            FRAGMENT_DEPTH_TO_IMAGE, ((0, "R32F", "FLOAT_2D", "depth_img"),), ((0, "depth_tex"),)
+        ))
+        self.image_to_depth = gpu.shader.create_from_info(_fullscreen_info(
+            FRAGMENT_IMAGE_TO_DEPTH, ((0, "R32F", "FLOAT_2D", "depth_img"),)
+        ))
+
+
+_SHADERS: Shaders | None = None
+
+
+def shaders() -> Shaders:
+    global _SHADERS
+    if _SHADERS is None:
+        _SHADERS = Shaders()
+    return _SHADERS
+
+
+def free_shaders() -> None:
+    global _SHADERS
+    _SHADERS = None
