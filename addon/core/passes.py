@@ -178,10 +178,15 @@ class MirrorSpec:
 
 @dataclass(frozen=True, eq=False)
 class ReceiverSpec:
-    """A shadow receiver: its mesh and its world plane (normal toward the lit side)."""
+    """A shadow receiver: its mesh and its world plane (normal toward the lit side).
+
+    ``exclude`` names further meshes that never cast onto it (other parts of the same
+    object); the receiver itself never does.
+    """
 
     mesh: str
     plane: FloatArray
+    exclude: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -268,7 +273,7 @@ def shadow_sequence(
                 if light.kind != "SUN":  # nor parts beyond the light
                     shadow_clips.append(np.array([*(-plane[:3]), light_side - plane[3]]))
             tag = f"{light.name}/{recv.mesh}" + (f"@L{level}" if level else "")
-            casters_here = tuple(c for c in casters if c != recv.mesh)
+            casters_here = tuple(c for c in casters if c != recv.mesh and c not in recv.exclude)
             if not casters_here:
                 continue
             if options.confine_to_receiver:

@@ -119,6 +119,10 @@ class GPUDevice:
         vbo = gpu.types.GPUVertBuf(fmt, 3)
         vbo.attr_fill("pos", quad)
         self._fullscreen = gpu.types.GPUBatch(type="TRIS", buf=vbo)
+        self.reset()
+
+    def reset(self) -> None:
+        """Clear every buffer (colour 0, depth 1, stencil 0) and the counters."""
         self.path_counts = {"hardware": 0, "atomic": 0, "ordered": 0}
         self.ordered_iterations = 0
         self.clear_render_target((0.0, 0.0, 0.0, 0.0))

@@ -1,0 +1,258 @@
+"""From Blender data to the core's pure data: lights, planes, meshes, camera, scene.
+
+Every function reads; none changes a Blender ID. Matrices are copied into numpy at
+once, no Python reference to an ID is kept.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import bpy
+import numpy as np
+import numpy.typing as npt
+
+from .core.matrices import NonPlanarError, fit_plane
+from .core.passes import MirrorSpec, ReceiverSpec, d3d_from_gl_projection
+from .core.shading import Camera, Light, Material, MeshData, SceneData
+
+FloatArray = npt.NDArray[np.float64]
+
+__all__ = [
+    "SceneError",
+    "light_vector",
+    "light_data",
+    "world_triangles",
+    "mesh_world_plane",
+    "camera_data",
+    "ExtractedScene",
+    "extract_scene",
+]
+
+
+class SceneError(ValueError):
+    """Bad input, with a message that names the object and the fix."""
+
+
+def _matrix(m: object) -> FloatArray:
+    return np.array(m, dtype=np.float64)
+
+
+def light_vector(obj: bpy.types.Object) -> FloatArray:
+    """The light as the 4-vector of ``shadow_matrix``: SUN → (unit direction toward the
+    light, 0) (a sun shines along its local −Z); POINT, SPOT, AREA → (position, 1)."""
+    if obj.type != "LIGHT":
+        raise SceneError(f"'{obj.name}' is not a light (it is a {obj.type.lower()} object)")
+    m = _matrix(obj.matrix_world)
+    if obj.data.type == "SUN":
+        toward = m[:3, :3] @ np.array([0.0, 0.0, 1.0])
+        length = float(np.linalg.norm(toward))
+        if length < 1e-12:
+            raise SceneError(f"Sun '{obj.name}' has a zero scale: it points nowhere")
+        return np.array([*(toward / length), 0.0])
+    return np.array([*m[:3, 3], 1.0])
+
+
+def light_data(obj: bpy.types.Object) -> Light:
+    """A Blender light as a shading ``Light``: a sun's strength is its irradiance; point,
+    spot and area powers (W) become radiant intensity P / (4 pi)."""
+    light = obj.data
+    vector = light_vector(obj)
+    m = _matrix(obj.matrix_world)
+    shines = m[:3, :3] @ np.array([0.0, 0.0, -1.0])
+    norm = float(np.linalg.norm(shines)) or 1.0
+    kind = {"SUN": "SUN", "SPOT": "SPOT"}.get(light.type, "POINT")
+    intensity = float(light.energy) if kind == "SUN" else float(light.energy) / (4 * math.pi)
+    return Light(
+        name=obj.name,
+        kind=kind,
+        vector=tuple(float(v) for v in vector),  # type: ignore[arg-type]
+        color=tuple(float(c) for c in light.color),  # type: ignore[arg-type]
+        intensity=intensity,
+        direction=tuple(float(v) for v in shines / norm),  # type: ignore[arg-type]
+        spot_size=float(getattr(light, "spot_size", math.pi / 4)),
+        spot_blend=float(getattr(light, "spot_blend", 0.15)),
+        casts_shadow=bool(getattr(light, "use_shadow", True)),
+    )
+
+
+@dataclass
+class WorldMesh:
+    """An evaluated mesh in world space: triangles, corner normals, material per triangle."""
+
+    triangles: FloatArray
+    normals: FloatArray
+    material_index: npt.NDArray[np.int32]
+
+
+def world_triangles(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> WorldMesh:
+    """The evaluated mesh of ``obj`` (all modifiers applied) as world-space triangles."""
+    evaluated = obj.evaluated_get(depsgraph)
+    mesh = evaluated.to_mesh()
+    try:
+        mesh.calc_loop_triangles()
+        n_vert, n_loop, n_tri = len(mesh.vertices), len(mesh.loops), len(mesh.loop_triangles)
+        pos = np.empty(n_vert * 3, dtype=np.float32)
+        mesh.attributes["position"].data.foreach_get("vector", pos)
+        tri_vert = np.empty(n_tri * 3, dtype=np.int32)
+        mesh.loop_triangles.foreach_get("vertices", tri_vert)
+        tri_loop = np.empty(n_tri * 3, dtype=np.int32)
+        mesh.loop_triangles.foreach_get("loops", tri_loop)
+        corner = np.empty(n_loop * 3, dtype=np.float32)
+        mesh.corner_normals.foreach_get("vector", corner)
+        mat = np.empty(n_tri, dtype=np.int32)
+        mesh.loop_triangles.foreach_get("material_index", mat)
+        m = _matrix(evaluated.matrix_world)
+    finally:
+        evaluated.to_mesh_clear()
+    local = pos.reshape(-1, 3).astype(np.float64)[tri_vert.reshape(-1, 3)]
+    world = local @ m[:3, :3].T + m[:3, 3]
+    normal_matrix = np.linalg.inv(m[:3, :3]).T if abs(np.linalg.det(m[:3, :3])) > 1e-12 else np.eye(3)
+    normals = corner.reshape(-1, 3).astype(np.float64)[tri_loop.reshape(-1, 3)] @ normal_matrix.T
+    normals /= np.maximum(np.linalg.norm(normals, axis=-1, keepdims=True), 1e-12)
+    if np.linalg.det(m[:3, :3]) < 0:
+        # A negative scale mirrors the mesh: keep the winding counter-clockwise outside.
+        world = world[:, ::-1]
+        normals = normals[:, ::-1]
+    return WorldMesh(world, normals, mat)
+
+
+def mesh_world_plane(
+    obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph, tolerance: float = 1e-3, role: str = "Mirror"
+) -> FloatArray:
+    """The world-space plane of a flat mesh (evaluated, all modifiers applied), its normal
+    on the side the faces point to. ``SceneError`` names the object and the fix."""
+    if obj.type != "MESH":
+        raise SceneError(f"{role} '{obj.name}' is not a mesh: use a flat mesh (a plane)")
+    data = world_triangles(obj, depsgraph)
+    if data.triangles.shape[0] == 0:
+        raise SceneError(f"{role} '{obj.name}' has no faces: give it at least one face")
+    t = data.triangles
+    area_normals = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    up = area_normals.sum(axis=0)
+    if np.linalg.norm(up) < 1e-12:
+        raise SceneError(f"{role} '{obj.name}' has faces pointing both ways: recalculate its normals")
+    try:
+        return fit_plane(t.reshape(-1, 3), tolerance=tolerance, up=up)
+    except NonPlanarError as exc:
+        raise SceneError(
+            f"{role} '{obj.name}' is not planar: {exc.deviation * 1000:.1f} mm off its best-fit "
+            f"plane (tolerance {tolerance * 1000:.1f} mm): flatten it or raise the tolerance"
+        ) from None
+    except ValueError:
+        raise SceneError(f"{role} '{obj.name}' is degenerate (its vertices lie on a line)") from None
+
+
+def camera_data(scene: bpy.types.Scene, depsgraph: bpy.types.Depsgraph, width: int, height: int) -> Camera:
+    """The scene camera as view and D3D projection matrices for ``width`` x ``height``."""
+    cam = scene.camera
+    if cam is None:
+        raise SceneError(f"Scene '{scene.name}' has no camera: add one and make it active")
+    render = scene.render
+    gl = cam.calc_matrix_camera(
+        depsgraph, x=width, y=height, scale_x=render.pixel_aspect_x, scale_y=render.pixel_aspect_y
+    )
+    view = np.linalg.inv(_matrix(cam.matrix_world))
+    return Camera(view, d3d_from_gl_projection(_matrix(gl)))
+
+
+def _material(mat: bpy.types.Material | None, alpha: float | None = None) -> Material:
+    if mat is None:
+        return Material((0.8, 0.8, 0.8, 1.0 if alpha is None else alpha))
+    color = list(mat.diffuse_color)
+    specular, roughness = 0.5, float(getattr(mat, "roughness", 0.5))
+    tree = mat.node_tree if mat.use_nodes else None
+    bsdf = next((n for n in tree.nodes if n.type == "BSDF_PRINCIPLED"), None) if tree else None
+    if bsdf is not None:
+        base = bsdf.inputs.get("Base Color")
+        if base is not None and not base.is_linked:
+            color[:3] = list(base.default_value)[:3]
+        a = bsdf.inputs.get("Alpha")
+        if a is not None and not a.is_linked:
+            color[3] = float(a.default_value)
+        r = bsdf.inputs.get("Roughness")
+        if r is not None and not r.is_linked:
+            roughness = float(r.default_value)
+        s = bsdf.inputs.get("Specular IOR Level") or bsdf.inputs.get("Specular")
+        if s is not None and not s.is_linked:
+            specular = float(s.default_value)
+    if alpha is not None:
+        color[3] = alpha
+    shininess = float(np.clip(2.0 / max(roughness, 0.05) ** 4 - 2.0, 1.0, 512.0))
+    return Material(tuple(float(c) for c in color), specular * (1.0 - roughness), shininess)  # type: ignore[arg-type]
+
+
+@dataclass
+class ExtractedScene:
+    """A Blender scene as pass-sequence input: the pure scene and its layout."""
+
+    scene: SceneData
+    geometry: tuple[str, ...]
+    mirrors: list[MirrorSpec]
+    casters: tuple[str, ...]
+    receivers: list[ReceiverSpec]
+    objects: dict[str, tuple[str, ...]] = field(default_factory=dict)
+
+
+def extract_scene(
+    scene: bpy.types.Scene,
+    view_layer: bpy.types.ViewLayer,
+    depsgraph: bpy.types.Depsgraph,
+    width: int,
+    height: int,
+) -> ExtractedScene:
+    """Read every visible mesh and light of ``view_layer``.
+
+    An object's role comes from its Stencil Passes settings (``obj.stencil_passes``):
+    MIRROR objects become mirrors (drawn blended over their reflection), RECEIVER objects
+    receive planar shadows; every other visible mesh is drawn normally and casts shadows
+    unless its ``cast_shadow`` is off. Multi-material meshes become one entry per slot.
+    """
+    meshes: dict[str, MeshData] = {}
+    objects: dict[str, tuple[str, ...]] = {}
+    geometry: list[str] = []
+    casters: list[str] = []
+    mirrors: list[MirrorSpec] = []
+    receivers: list[ReceiverSpec] = []
+    lights: list[Light] = []
+    for obj in view_layer.objects:
+        if not obj.visible_get(view_layer=view_layer):
+            continue
+        if obj.type == "LIGHT":
+            lights.append(light_data(obj))
+            continue
+        if obj.type != "MESH":
+            continue
+        settings = getattr(obj, "stencil_passes", None)
+        role = settings.role if settings is not None else "NONE"
+        data = world_triangles(obj, depsgraph)
+        slots = [s.material for s in obj.material_slots] or [None]
+        names = []
+        for index in np.unique(data.material_index) if data.triangles.shape[0] else []:
+            sel = data.material_index == index
+            mat = slots[min(int(index), len(slots) - 1)]
+            alpha = float(settings.mirror_alpha) if role == "MIRROR" and settings is not None else None
+            name = obj.name if index == 0 else f"{obj.name}#{int(index)}"
+            meshes[name] = MeshData(name, data.triangles[sel], data.normals[sel], _material(mat, alpha))
+            names.append(name)
+        objects[obj.name] = tuple(names)
+        if not names:
+            continue
+        if role == "MIRROR":
+            tol = float(settings.planarity_tolerance)
+            plane = mesh_world_plane(obj, depsgraph, tol, "Mirror")
+            mirrors.extend(MirrorSpec(n, plane, float(settings.mirror_alpha)) for n in names)
+            continue
+        geometry.extend(names)
+        if role == "RECEIVER":
+            tol = float(settings.planarity_tolerance)
+            plane = mesh_world_plane(obj, depsgraph, tol, "Shadow receiver")
+            receivers.extend(ReceiverSpec(n, plane, tuple(names)) for n in names)
+        if settings is None or settings.cast_shadow:
+            casters.extend(names)
+    world = scene.world
+    ambient = tuple(float(c) for c in world.color) if world is not None else (0.05, 0.05, 0.05)
+    camera = camera_data(scene, depsgraph, width, height)
+    pure = SceneData(meshes, lights, camera, ambient, (*ambient, 1.0))  # type: ignore[arg-type]
+    return ExtractedScene(pure, tuple(geometry), mirrors, tuple(casters), receivers, objects)

@@ -1,0 +1,109 @@
+"""OpenEXR output and input of rendered frames and stencil masks.
+
+Channel names follow Blender's multilayer convention so Blender loads the file as a
+multilayer image with Combined, Depth and Stencil passes:
+``<layer>.Combined.{R,G,B,A}`` (FLOAT or HALF), ``<layer>.Depth.Z`` (FLOAT) and
+``<layer>.Stencil.X`` (UINT). Arrays are row 0 = top, as EXR stores them.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+
+class ExrError(ValueError):
+    """A file is not a readable frame: names the file and what is wrong."""
+
+
+@dataclass
+class ExrFrame:
+    color: npt.NDArray[np.float32] | None
+    depth: npt.NDArray[np.float32] | None
+    stencil: npt.NDArray[np.uint32] | None
+    layer: str
+
+
+def _openexr():  # type: ignore[no-untyped-def]
+    try:
+        import OpenEXR
+    except ImportError as exc:  # pragma: no cover - the wheel ships with the extension
+        raise ExrError("the OpenEXR module is missing: reinstall the Stencil Passes extension") from exc
+    return OpenEXR
+
+
+def write_frame(
+    path: str,
+    color: npt.ArrayLike | None = None,
+    depth: npt.ArrayLike | None = None,
+    stencil: npt.ArrayLike | None = None,
+    layer: str = "ViewLayer",
+    half: bool = False,
+) -> None:
+    """Write the given buffers as one multilayer EXR (ZIP compression)."""
+    OpenEXR = _openexr()
+    channels: dict[str, np.ndarray] = {}
+    shape = None
+    if color is not None:
+        c = np.asarray(color, dtype=np.float32)
+        if c.ndim != 3 or c.shape[2] != 4:
+            raise ValueError(f"color must have shape (H, W, 4), got {c.shape}")
+        shape = c.shape[:2]
+        dtype = np.float16 if half else np.float32
+        for i, name in enumerate("RGBA"):
+            # Contiguous copies: OpenEXR writes strided views silently wrong.
+            channels[f"{layer}.Combined.{name}"] = np.ascontiguousarray(c[..., i], dtype=dtype)
+    if depth is not None:
+        d = np.ascontiguousarray(depth, dtype=np.float32)
+        shape = shape or d.shape
+        channels[f"{layer}.Depth.Z"] = d
+    if stencil is not None:
+        s = np.ascontiguousarray(stencil, dtype=np.uint32)
+        shape = shape or s.shape
+        channels[f"{layer}.Stencil.X"] = s
+    if not channels:
+        raise ValueError("nothing to write: give color, depth or stencil")
+    for name, array in channels.items():
+        if array.shape != shape:
+            raise ValueError(f"channel {name} has shape {array.shape}, expected {shape}")
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    OpenEXR.File(header, channels).write(path)
+
+
+def read_frame(path: str, layer: str | None = None) -> ExrFrame:
+    """Read a frame written by ``write_frame`` (or Blender); validates what it reads."""
+    OpenEXR = _openexr()
+    if not os.path.isfile(path):
+        raise ExrError(f"'{path}' does not exist")
+    try:
+        with OpenEXR.File(path, separate_channels=True) as f:
+            if not f.parts:
+                raise ExrError(f"'{path}' has no image parts (truncated or not an EXR)")
+            channels = {name: ch.pixels for name, ch in f.channels().items()}
+    except (RuntimeError, ValueError, OSError) as exc:
+        if isinstance(exc, ExrError):
+            raise
+        raise ExrError(f"'{path}' is not a readable OpenEXR file: {exc}") from exc
+    layers = sorted({n.split(".")[0] for n in channels if n.count(".") == 2})
+    if layer is None:
+        if not layers:
+            raise ExrError(f"'{path}' has no multilayer channels (<layer>.<pass>.<channel>)")
+        layer = layers[0]
+
+    def get(name: str) -> np.ndarray | None:
+        return channels.get(f"{layer}.{name}")
+
+    rgba = [get(f"Combined.{c}") for c in "RGBA"]
+    color = np.stack(rgba, axis=-1).astype(np.float32) if all(x is not None for x in rgba) else None
+    depth = get("Depth.Z")
+    stencil = get("Stencil.X")
+    if stencil is not None and stencil.dtype != np.uint32:
+        raise ExrError(f"'{path}': {layer}.Stencil.X must be UINT, found {stencil.dtype}")
+    if color is None and depth is None and stencil is None:
+        raise ExrError(f"'{path}' has no Combined, Depth or Stencil pass in layer '{layer}'")
+    return ExrFrame(color, None if depth is None else depth.astype(np.float32), stencil, layer)

@@ -1,0 +1,81 @@
+"""Per-object and per-scene settings (stored in the .blend as ID properties, so a file
+keeps them even where the extension is disabled)."""
+
+from __future__ import annotations
+
+import bpy
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty
+
+
+class StencilPassesObjectSettings(bpy.types.PropertyGroup):
+    role: EnumProperty(  # type: ignore[valid-type]
+        name="Role",
+        description="What this object is in the stencil passes",
+        items=(
+            ("NONE", "Regular", "Drawn normally; casts shadows when enabled"),
+            ("MIRROR", "Mirror", "A planar mirror: shows the scene reflected, blended with its alpha"),
+            ("RECEIVER", "Shadow Receiver", "A planar surface that receives planar shadows"),
+        ),
+        default="NONE",
+    )
+    mirror_alpha: FloatProperty(  # type: ignore[valid-type]
+        name="Mirror Alpha", description="Opacity of the mirror surface over its reflection",
+        default=0.3, min=0.0, max=1.0, subtype="FACTOR",
+    )
+    cast_shadow: BoolProperty(  # type: ignore[valid-type]
+        name="Cast Planar Shadow", description="Project this object onto shadow receivers", default=True,
+    )
+    planarity_tolerance: FloatProperty(  # type: ignore[valid-type]
+        name="Planarity Tolerance", description="Largest distance of a vertex from the fitted plane",
+        default=0.001, min=0.0, soft_max=0.1, unit="LENGTH", precision=4,
+    )
+
+
+class StencilPassesSceneSettings(bpy.types.PropertyGroup):
+    executor: EnumProperty(  # type: ignore[valid-type]
+        name="Executor",
+        items=(
+            ("GPU", "GPU", "Blender's gpu module, stencil emulated with integer images (fast)"),
+            ("REFERENCE", "Reference", "The exact CPU reference device (slow, the oracle)"),
+        ),
+        default="GPU",
+    )
+    depth_format: EnumProperty(  # type: ignore[valid-type]
+        name="Depth Format",
+        items=(
+            ("D24_UNORM_S8_UINT", "D24 UNORM S8", "24-bit normalised depth, 8-bit stencil"),
+            ("D32_FLOAT_S8X24_UINT", "D32 FLOAT S8", "32-bit float depth, 8-bit stencil"),
+        ),
+        default="D24_UNORM_S8_UINT",
+    )
+    mirror_depth: IntProperty(  # type: ignore[valid-type]
+        name="Mirror Recursion", description="Mirrors seen in mirrors, to this depth", default=1, min=0, max=3,
+    )
+    clip_at_mirror: BoolProperty(name="Clip at Mirror", default=True)  # type: ignore[valid-type]
+    confine_to_receiver: BoolProperty(name="Confine to Receiver", default=True)  # type: ignore[valid-type]
+    no_anti_shadows: BoolProperty(name="No Anti-Shadows", default=True)  # type: ignore[valid-type]
+    shadows_in_mirrors: BoolProperty(name="Shadows in Mirrors", default=True)  # type: ignore[valid-type]
+    shadow_alpha: FloatProperty(  # type: ignore[valid-type]
+        name="Shadow Alpha", default=0.5, min=0.0, max=1.0, subtype="FACTOR",
+    )
+    shadow_offset: FloatProperty(  # type: ignore[valid-type]
+        name="Shadow Offset", description="Lift of the shadow along the receiver normal (against z-fighting)",
+        default=0.002, min=0.0, soft_max=0.05, unit="LENGTH", precision=4,
+    )
+
+
+classes = (StencilPassesObjectSettings, StencilPassesSceneSettings)
+
+
+def register() -> None:
+    for cls in classes:
+        bpy.utils.register_class(cls)
+    bpy.types.Object.stencil_passes = PointerProperty(type=StencilPassesObjectSettings)
+    bpy.types.Scene.stencil_passes = PointerProperty(type=StencilPassesSceneSettings)
+
+
+def unregister() -> None:
+    del bpy.types.Scene.stencil_passes
+    del bpy.types.Object.stencil_passes
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)

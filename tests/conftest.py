@@ -1,0 +1,75 @@
+"""Shared fixtures. Pure tests (test_core_*) import only numpy and ``addon.core``;
+Blender tests install the zip that ``make dist`` built, the way users install it."""
+
+from __future__ import annotations
+
+import glob
+import os
+import sys
+import tempfile
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+# Before bpy is imported anywhere: keep Blender's user files out of ~/.config.
+USER_RESOURCES = tempfile.mkdtemp(prefix="stencil_passes_tests_")
+os.environ["BLENDER_USER_RESOURCES"] = USER_RESOURCES
+EXTENSION_ID = "stencil_passes"
+PACKAGE = f"bl_ext.user_default.{EXTENSION_ID}"
+
+
+def built_zip() -> str:
+    zips = sorted(glob.glob(os.path.join(ROOT, "dist", f"{EXTENSION_ID}-*.zip")))
+    if not zips:
+        pytest.fail("dist/stencil_passes-*.zip is missing: run `make dist` (make test does)")
+    return zips[-1]
+
+
+@pytest.fixture(scope="session")
+def bpy_module():
+    import bpy
+
+    return bpy
+
+
+@pytest.fixture(scope="session")
+def installed(bpy_module):
+    """Install the built zip into the temporary user resources and enable it."""
+    bpy = bpy_module
+    result = bpy.ops.extensions.package_install_files(
+        filepath=built_zip(), repo="user_default", enable_on_install=True
+    )
+    assert result == {"FINISHED"}
+    import importlib
+
+    module = importlib.import_module(PACKAGE)
+    return module
+
+
+@pytest.fixture
+def fresh(bpy_module, installed):
+    """An empty scene with the extension enabled (read_homefile keeps extensions)."""
+    bpy = bpy_module
+    bpy.ops.wm.read_homefile(use_empty=True)
+    import addon_utils
+
+    if not addon_utils.check(PACKAGE)[1]:
+        addon_utils.enable(PACKAGE, default_set=True)
+    return bpy
+
+
+@pytest.fixture(scope="session")
+def gpu_ready(bpy_module, installed):
+    import importlib
+
+    context = importlib.import_module(f"{PACKAGE}.addon.gpu.context")
+    context.ensure_gpu()
+    return context
+
+
+def ext(name: str):
+    """A module of the installed extension, e.g. ext("addon.render")."""
+    import importlib
+
+    return importlib.import_module(f"{PACKAGE}.{name}")
