@@ -80,7 +80,7 @@ class DrawPass:
 
     ``matrix`` modifies world positions (``M @ p``; None = identity), ``light_matrix``
     carries the lights for shading (None = identity). ``color`` overrides shading with
-    one RGBA (shadows). ``clip_planes`` are planes evaluated on the *source* world
+    one RGBA (shadows); ``alpha`` overrides only the alpha of the shaded colour (mirrors). ``clip_planes`` are planes evaluated on the *source* world
     position: a point is kept where ``plane . (p, 1) >= 0``. ``fullscreen_depth`` is the
     depth of the ``FULLSCREEN`` quad.
     """
@@ -92,6 +92,7 @@ class DrawPass:
     matrix: FloatArray | None = None
     light_matrix: FloatArray | None = None
     color: tuple[float, float, float, float] | None = None
+    alpha: float | None = None
     clip_planes: tuple[FloatArray, ...] = ()
     fullscreen_depth: float = 1.0
 
@@ -317,7 +318,7 @@ def _mirror_surface(
         _pso(depth_func=ComparisonFunc.ALWAYS, stencil=_ops(ComparisonFunc.EQUAL, pass_op),
              read_mask=LEVEL_MASK, write_mask=LEVEL_MASK, blend=BlendDesc.alpha_blend(),
              cull=CullMode.NONE),
-        stencil_ref=level, matrix=matrix, light_matrix=matrix, clip_planes=clips,
+        stencil_ref=level, matrix=matrix, light_matrix=matrix, alpha=mirror.alpha, clip_planes=clips,
     )
 
 
@@ -479,7 +480,10 @@ def draw_inputs(scene: SceneData, draw: DrawPass) -> tuple[FloatArray, FloatArra
             pos = world[..., :3] / world[..., 3:4]
             nrm = mesh.corner_normals() @ _normal_matrix(m).T
             nrm /= np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-12)
-            cols.append(shade(pos, nrm, mesh.material, lights, eye, scene.ambient))
+            shaded = shade(pos, nrm, mesh.material, lights, eye, scene.ambient)
+            if draw.alpha is not None:
+                shaded[..., 3] = draw.alpha
+            cols.append(shaded)
     if not tris:
         return np.zeros((0, 3, 4)), np.zeros((0, 3, 4)), None
     world_all = np.concatenate(tris)
