@@ -93,6 +93,9 @@ def world_triangles(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> Wo
     try:
         mesh.calc_loop_triangles()
         n_vert, n_loop, n_tri = len(mesh.vertices), len(mesh.loops), len(mesh.loop_triangles)
+        if n_tri == 0:
+            empty = np.zeros((0, 3, 3))
+            return WorldMesh(empty, empty.copy(), np.zeros(0, dtype=np.int32))
         pos = np.empty(n_vert * 3, dtype=np.float32)
         mesh.attributes["position"].data.foreach_get("vector", pos)
         tri_vert = np.empty(n_tri * 3, dtype=np.int32)

@@ -1,0 +1,134 @@
+"""Blender glue: light vectors, world planes of evaluated meshes, lazy GPU start-up."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from conftest import ext
+
+
+def _plane_object(bpy, name="Glass", size=2.0):
+    mesh = bpy.data.meshes.new(name)
+    s = size / 2
+    mesh.from_pydata([(-s, -s, 0), (s, -s, 0), (s, s, 0), (-s, s, 0)], [], [(0, 1, 2, 3)])
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def test_light_vectors(fresh):
+    bpy = fresh
+    glue = ext("addon.blender_scene")
+    from mathutils import Euler, Matrix
+
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    bpy.context.scene.collection.objects.link(sun)
+    sun.rotation_euler = Euler((math.radians(30), math.radians(-20), math.radians(70)))
+    sun.location = (5, 6, 7)  # irrelevant for a sun
+    bpy.context.view_layer.update()
+    rot = np.array(sun.matrix_world.to_3x3())
+    shines = rot @ np.array([0, 0, -1.0])  # a sun shines along its local -Z
+    v = glue.light_vector(sun)
+    assert v[3] == 0.0
+    assert np.allclose(v[:3], -shines / np.linalg.norm(shines), atol=1e-6)
+    for kind in ("POINT", "SPOT", "AREA"):
+        lamp = bpy.data.objects.new(kind, bpy.data.lights.new(kind, kind))
+        bpy.context.scene.collection.objects.link(lamp)
+        parent = bpy.data.objects.new(kind + "_parent", None)
+        bpy.context.scene.collection.objects.link(parent)
+        parent.matrix_world = Matrix.Translation((1, 2, 3))
+        lamp.parent = parent
+        lamp.location = (0.5, 0, 1)
+        bpy.context.view_layer.update()
+        assert np.allclose(glue.light_vector(lamp), [1.5, 2, 4, 1], atol=1e-6), kind
+    cube = _plane_object(bpy, "NotALight")
+    with pytest.raises(glue.SceneError, match="'NotALight' is not a light"):
+        glue.light_vector(cube)
+
+
+def test_world_plane_of_an_evaluated_mesh(fresh):
+    bpy = fresh
+    glue = ext("addon.blender_scene")
+    obj = _plane_object(bpy)
+    obj.modifiers.new("Subdivide", "SUBSURF").levels = 2
+    obj.rotation_euler = (math.radians(90), 0, math.radians(30))
+    obj.location = (1, 2, 3)
+    obj.scale = (2, 1, 3)  # non-uniform: the normal must come out right anyway
+    bpy.context.view_layer.update()
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    plane = glue.mesh_world_plane(obj, depsgraph)
+    m = np.array(obj.matrix_world)
+    normal = np.linalg.inv(m[:3, :3]).T @ np.array([0, 0, 1.0])
+    normal /= np.linalg.norm(normal)
+    assert np.allclose(plane[:3], normal, atol=1e-6)
+    assert abs(plane[:3] @ np.array([1, 2, 3]) + plane[3]) < 1e-6
+    # Modifiers are applied: a displaced copy is not planar, and the message says by how much.
+    disp = obj.modifiers.new("Bump", "DISPLACE")
+    tex = bpy.data.textures.new("noise", "CLOUDS")
+    disp.texture = tex
+    disp.strength = 0.05
+    bpy.context.view_layer.update()
+    with pytest.raises(glue.SceneError, match=r"Mirror 'Glass' is not planar: \d+\.\d mm off its best-fit plane"):
+        glue.mesh_world_plane(obj, bpy.context.evaluated_depsgraph_get())
+    empty = bpy.data.objects.new("Hollow", bpy.data.meshes.new("Hollow"))
+    bpy.context.scene.collection.objects.link(empty)
+    with pytest.raises(glue.SceneError, match="'Hollow' has no faces"):
+        glue.mesh_world_plane(empty, bpy.context.evaluated_depsgraph_get())
+
+
+def test_first_gpu_start_leaves_no_trace(tmp_path):
+    # A fresh process, so this is the call that really starts the GPU.
+    import subprocess
+    import sys
+
+    from conftest import PACKAGE, built_zip
+
+    script = f"""
+import os
+os.environ["BLENDER_USER_RESOURCES"] = {str(tmp_path)!r}
+import bpy
+bpy.ops.extensions.package_install_files(filepath={built_zip()!r}, repo="user_default", enable_on_install=True)
+from {PACKAGE}.addon.gpu import context
+def data():
+    return {{c: sorted(x.name for x in getattr(bpy.data, c)) for c in ("scenes", "objects", "cameras", "images")}}
+scene = bpy.context.scene.name
+before = data()
+assert not context.gpu_ready()
+context.ensure_gpu()
+assert context.gpu_ready()
+print("SAME", data() == before and bpy.context.scene.name == scene)
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert "SAME True" in out.stdout, out.stdout + out.stderr
+
+
+def test_offscreen_draw_reads_back(gpu_ready, bpy_module):
+    import gpu
+    from gpu_extras.batch import batch_for_shader
+
+    gpu_ready.ensure_gpu()  # idempotent
+    off = gpu.types.GPUOffScreen(16, 16)
+    shader = gpu.shader.from_builtin("UNIFORM_COLOR")
+    batch = batch_for_shader(shader, "TRIS", {"pos": [(-1, -1, 0), (1, -1, 0), (1, 1, 0)]})
+    with off.bind():
+        fb = gpu.state.active_framebuffer_get()
+        fb.clear(color=(0, 0, 0, 0))
+        with gpu.matrix.push_pop():
+            gpu.matrix.load_identity()
+            from mathutils import Matrix
+
+            gpu.matrix.load_projection_matrix(Matrix.Identity(4))
+            shader.uniform_float("color", (1, 0.5, 0.25, 1))
+            batch.draw(shader)
+        out = np.zeros(16 * 16 * 4, dtype=np.float32)
+        fb.read_color(0, 0, 16, 16, 4, 0, "FLOAT", data=gpu.types.Buffer("FLOAT", out.size, out))
+    off.free()
+    red = out.reshape(16, 16, 4)[..., 0]
+    # Lower-right half of the square: 16*15/2 strictly inside plus the diagonal's 16
+    # centres on one side of the rule or the other: 120 or 136.
+    assert int((red > 0.5).sum()) in (120, 136)
+    # The offscreen is RGBA8: one 8-bit step of tolerance.
+    assert np.allclose(out.reshape(16, 16, 4)[red > 0.5][0], (1, 0.5, 0.25, 1), atol=1 / 255)

@@ -1,0 +1,121 @@
+"""The extension as users get it: installed from the zip `make dist` built."""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+
+import pytest
+
+from conftest import PACKAGE, ext
+
+
+def _our_classes(bpy):
+    names = []
+    for base in (bpy.types.Operator, bpy.types.Panel, bpy.types.PropertyGroup):
+        for cls in base.__subclasses__():
+            if cls.__module__.startswith(PACKAGE) and getattr(cls, "is_registered", False):
+                names.append(cls.__name__)
+    return sorted(names)
+
+
+def _state(bpy):
+    return {
+        "classes": _our_classes(bpy),
+        "operators": sorted(n for n in dir(bpy.ops.stencil_passes) if not n.startswith("_")) if hasattr(bpy.ops, "stencil_passes") else [],
+        "handlers": sorted(
+            f"{name}:{h.__module__}.{h.__name__}"
+            for name in dir(bpy.app.handlers) if not name.startswith("_")
+            for h in (getattr(bpy.app.handlers, name) if isinstance(getattr(bpy.app.handlers, name), list) else [])
+            if getattr(h, "__module__", "").startswith(PACKAGE)
+        ),
+        "object_props": hasattr(bpy.types.Object, "stencil_passes"),
+        "scene_props": hasattr(bpy.types.Scene, "stencil_passes"),
+    }
+
+
+def test_installed_from_the_zip_with_the_bundled_wheel(installed):
+    assert installed.__package__ == PACKAGE
+    assert installed.__name__ == "bl_ext.user_default.stencil_passes"
+    import OpenEXR
+
+    # The wheel came from the zip, unpacked into the extension's site-packages.
+    assert os.sep + "extensions" + os.sep in OpenEXR.__file__ or "site-packages" in OpenEXR.__file__
+    assert OpenEXR.__version__.startswith("3.5.3") or hasattr(OpenEXR, "File")
+    exts_lib = [p for p in sys.path if os.path.join("extensions", ".local") in p]
+    assert exts_lib, "the extension's wheel directory is not on sys.path"
+
+
+def test_enable_disable_enable_leaves_nothing_behind(fresh):
+    bpy = fresh
+    import addon_utils
+
+    on = _state(bpy)
+    assert on["classes"] and on["object_props"] and on["scene_props"]
+    assert "render_frame" in on["operators"] and "set_role" in on["operators"]
+    assert any("load_pre" in h for h in on["handlers"])
+    addon_utils.disable(PACKAGE, default_set=True)
+    off = _state(bpy)
+    assert off["classes"] == [] and off["handlers"] == []
+    assert not off["object_props"] and not off["scene_props"]
+    assert off["operators"] == []
+    addon_utils.enable(PACKAGE, default_set=True)
+    again = _state(bpy)
+    assert again == on  # nothing registered twice
+
+
+def test_register_touches_no_gpu(tmp_path):
+    # A fresh process: install, enable, disable, enable. Had register() touched the GPU,
+    # it would have raised in background mode or initialised it; both are visible.
+    import subprocess
+
+    from conftest import built_zip
+
+    script = f"""
+import os, sys
+os.environ["BLENDER_USER_RESOURCES"] = {str(tmp_path)!r}
+import bpy, addon_utils
+bpy.ops.extensions.package_install_files(filepath={built_zip()!r}, repo="user_default", enable_on_install=True)
+addon_utils.disable("{PACKAGE}", default_set=True)
+addon_utils.enable("{PACKAGE}", default_set=True)
+from {PACKAGE}.addon.gpu import context
+print("GPU_READY", context.gpu_ready())
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert "GPU_READY False" in out.stdout, out.stdout + out.stderr
+
+
+def test_data_survives_disabling_and_reopening(fresh, tmp_path):
+    bpy = fresh
+    import addon_utils
+
+    mesh = bpy.data.meshes.new("Glass")
+    mesh.from_pydata([(0, 0, 0), (1, 0, 0), (1, 1, 0)], [], [(0, 1, 2)])
+    obj = bpy.data.objects.new("Glass", mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    obj.stencil_passes.role = "MIRROR"
+    obj.stencil_passes.mirror_alpha = 0.42
+    path = str(tmp_path / "roles.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    addon_utils.disable(PACKAGE, default_set=True)
+    try:
+        bpy.ops.wm.open_mainfile(filepath=path)
+        assert "Glass" in bpy.data.objects  # loads without the extension
+        bpy.ops.wm.save_as_mainfile(filepath=path)
+    finally:
+        addon_utils.enable(PACKAGE, default_set=True)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    glass = bpy.data.objects["Glass"].stencil_passes
+    assert glass.role == "MIRROR" and glass.mirror_alpha == pytest.approx(0.42)
+
+
+def test_core_is_blender_free(installed):
+    core = os.path.join(os.path.dirname(installed.__file__), "addon", "core")
+    for name in os.listdir(core):
+        if name.endswith(".py"):
+            text = open(os.path.join(core, name)).read()
+            for banned in ("import bpy", "import gpu", "import mathutils", "import bmesh", "from bpy", "from gpu"):
+                assert banned not in text, (name, banned)
+    assert importlib.import_module(f"{PACKAGE}.addon.core.matrices").reflection_matrix
+    assert ext("addon.core.raster").ReferenceDevice
