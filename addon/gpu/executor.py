@@ -138,10 +138,13 @@ class GPUDevice:
     def _clear(self, color: Sequence[float] | None, depth: float | None, stencil: int | None,
                rects: Sequence[Rect] | None) -> None:
         sh = self._shaders.clear
-        with gpu_state_guard(), self._fb.bind():
-            gpu.state.viewport_set(0, 0, self.width, self.height)
+        # A stencil-only clear must still run the fragment shader (see _draw_atomic).
+        stencil_only = color is None and depth is None
+        fb = self._ordered_images()["fb_dummy"] if stencil_only else self._fb
+        with gpu_state_guard(), fb.bind():
+            self._begin_target()
             gpu.state.blend_set("NONE")
-            gpu.state.color_mask_set(*([color is not None] * 4))
+            gpu.state.color_mask_set(*([color is not None or stencil_only] * 4))
             gpu.state.depth_test_set("ALWAYS" if depth is not None else "NONE")
             gpu.state.depth_mask_set(depth is not None)
             gpu.state.scissor_test_set(True)
@@ -156,6 +159,15 @@ class GPUDevice:
                 # GL window y = D3D row (the vertex shaders flip y), so rects map 1:1.
                 gpu.state.scissor_set(left, top, right - left, bottom - top)
                 self._fullscreen.draw(sh)
+            # Scissor state belongs to the framebuffer in Blender: reset it while bound.
+            gpu.state.scissor_set(0, 0, self.width, self.height)
+            gpu.state.scissor_test_set(False)
+
+    def _begin_target(self) -> None:
+        """Viewport and scissor of the framebuffer just bound (both are per framebuffer)."""
+        gpu.state.viewport_set(0, 0, self.width, self.height)
+        gpu.state.scissor_set(0, 0, self.width, self.height)
+        gpu.state.scissor_test_set(False)
 
     def clear_render_target(self, rgba: Sequence[float], rects: Sequence[Rect] | None = None) -> None:
         value = np.asarray(rgba, dtype=np.float32)
@@ -245,9 +257,9 @@ class GPUDevice:
         vbo.attr_fill("clip_b", clip_b)
         vbo.attr_fill("tid", np.repeat(np.arange(n, dtype=np.int32), 3))
         flat = tris.reshape(-1, 4)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            z = np.nan_to_num(flat[:, 2] / flat[:, 3])  # w <= 0 vertices are clipped anyway
-        vbo.attr_fill("zc", np.ascontiguousarray(np.stack([z, 1.0 - z], axis=1), dtype=np.float32))
+        # (z, w - z) in float64: w - z of a far vertex keeps its digits this way.
+        zc = np.stack([flat[:, 2], flat[:, 3] - flat[:, 2]], axis=1)
+        vbo.attr_fill("zc", np.ascontiguousarray(zc, dtype=np.float32))
         return gpu.types.GPUBatch(type="TRIS", buf=vbo)
 
     @staticmethod
@@ -267,7 +279,7 @@ class GPUDevice:
         ds = pso.depth_stencil
         sh = self._shaders.hardware
         with gpu_state_guard(), self._fb.bind():
-            gpu.state.viewport_set(0, 0, self.width, self.height)
+            self._begin_target()
             gpu.state.clip_distances_set(MAX_CLIP_DISTANCES)
             gpu.state.front_facing_set(False)
             gpu.state.blend_set(blend_mode)
@@ -291,7 +303,7 @@ class GPUDevice:
         no_color = pso.blend.render_target_write_mask == 0
         fb = self._ordered_images()["fb_dummy"] if no_color else self._fb_color
         with gpu_state_guard(), fb.bind():
-            gpu.state.viewport_set(0, 0, self.width, self.height)
+            self._begin_target()
             gpu.state.clip_distances_set(MAX_CLIP_DISTANCES)
             gpu.state.front_facing_set(False)
             gpu.state.blend_set("NONE" if no_color else blend_mode)
@@ -327,11 +339,12 @@ class GPUDevice:
         count_buf = gpu.types.Buffer("UINT", 1, count)
         img["done_img"].clear(format="UINT", value=(0,))
         with gpu_state_guard():
-            gpu.state.viewport_set(0, 0, self.width, self.height)
+            self._begin_target()
             gpu.state.blend_set("NONE")
             gpu.state.depth_test_set("NONE")
             gpu.state.depth_mask_set(False)
             with img["fb_dummy"].bind():
+                self._begin_target()
                 copy = self._shaders.depth_to_image
                 copy.bind()
                 copy.uniform_sampler("depth_tex", self._depth)
@@ -344,6 +357,7 @@ class GPUDevice:
                 img["count_img"].clear(format="UINT", value=(0,))
                 for mode in (0, 1):
                     with img["fb_dummy"].bind():
+                        self._begin_target()
                         sh.bind()
                         rs = constants["rs_misc"]
                         self._set_constants(sh, {**constants, "rs_misc": (rs[0], rs[1], mode, rs[3])})
@@ -364,6 +378,7 @@ class GPUDevice:
                     break
             gpu.state.clip_distances_set(0)
             with self._fb.bind():
+                self._begin_target()
                 gpu.state.color_mask_set(False, False, False, False)
                 gpu.state.depth_test_set("ALWAYS")
                 gpu.state.depth_mask_set(True)

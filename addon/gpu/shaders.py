@@ -4,7 +4,7 @@ Conventions shared with the reference device: the vertex shader receives D3D cli
 positions and flips y (``gl_Position.y = -y``) so GL window coordinates equal D3D screen
 coordinates (row 0 = top) and read-backs need no flip; GL clip z = 2 z - w maps D3D's
 [0, w] onto GL's [-w, w]. Depth is D3D's z/w interpolated linearly in screen space
-(a ``noperspective`` varying). With ``front_facing_set(False)``, ``gl_FrontFacing`` is
+(from perspective-correct z and w - z times ``gl_FragCoord.w``). With ``front_facing_set(False)``, ``gl_FrontFacing`` is
 then true for triangles that are clockwise on screen.
 
 Push constants (all ``IVEC4``, ``'UINT'`` constants do not work in the Python API):
@@ -51,21 +51,32 @@ uint stencil_apply(int op, uint v, uint ref, uint wm) {
   else if (op == 8) r = (v + 255u) & 255u;
   return (v & ~wm & 255u) | (r & wm);
 }
-/* D3D depth of this fragment from zc = (z/w, 1 - z/w), both computed per vertex in
- * float64 on the CPU and interpolated linearly in screen space: near 1 the complement
- * keeps the precision float32 lacks. Clamped to the viewport range, then the format's
+/* D3D depth z/w of this fragment. zc = (z, w - z) are clip-space values computed per
+ * vertex in float64 on the CPU; being linear in clip space they survive clipping, and
+ * their perspective-correct interpolation times gl_FragCoord.w (= 1/w) gives z/w and
+ * 1 - z/w. Near 1 the complement keeps the precision float32 lacks. Clamped to the viewport range, then the format's
  * code (D24: round-to-nearest-even UNORM, kept as the float32 nearest to
  * code / (2^24 - 1)). */
-float fragment_depth(vec2 zc, int d24) {
+float fragment_depth(vec2 zc_clip, int d24) {
+  vec2 zc = zc_clip * gl_FragCoord.w;
   bool use_c = zc.x >= 0.5;
   float z = clamp(zc.x, 0.0, 1.0);
   float c = clamp(zc.y, 0.0, 1.0);
   if (d24 != 0) {
     float x = use_c ? c : z;
-    float a = x * 16777216.0;        /* exact: a power of two */
+    float a = x * 16777216.0;           /* exact: a power of two */
     float fa = floor(a);
-    float code = fa + roundEven((a - fa) - x);   /* rint(x * (2^24 - 1)) */
-    if (use_c) { code = 16777215.0 - code; }
+    float r = (a - fa) - x;             /* x * (2^24 - 1) = fa + r */
+    float fl = floor(r);
+    float frac = r - fl;
+    float base = fa + fl;               /* x * (2^24 - 1) = base + frac, frac in [0, 1) */
+    float code;
+    if (!use_c) {                       /* rint(base + frac), ties to even */
+      code = base + ((frac > 0.5 || (frac == 0.5 && mod(base, 2.0) == 1.0)) ? 1.0 : 0.0);
+    } else {                            /* z * M = k - frac with k = M - base */
+      float k = 16777215.0 - base;
+      code = k - ((frac > 0.5 || (frac == 0.5 && mod(k, 2.0) == 1.0)) ? 1.0 : 0.0);
+    }
     return code / 16777215.0;
   }
   return use_c ? 1.0 - c : z;
@@ -248,7 +259,7 @@ def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
     iface = gpu.types.GPUStageInterfaceInfo("stencil_passes_iface")
     iface.smooth("VEC4", "v_col")
     iface.flat("INT", "v_tid")
-    iface.no_perspective("VEC2", "v_z")
+    iface.smooth("VEC2", "v_z")
     info = gpu.types.GPUShaderCreateInfo()
     for name in _CONSTANTS:
         info.push_constant("IVEC4", name)

@@ -1,0 +1,201 @@
+"""The GPU executor held to the reference device: fixed cases, the full mirror and shadow
+sequence pass by pass, 60 seeded random scenes, and an exhaustive stencil table.
+
+Tolerances (issue: GPU vs reference): stencil equal on >= 99.9 % of pixels, colour within
+1/255 on >= 99.5 %. The exhaustive table is compared exactly, also against the rules."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+import d3d_rules as rules
+from conftest import ext
+
+STENCIL_OK, COLOR_OK = 0.999, 0.995
+
+
+@pytest.fixture(scope="module")
+def api(gpu_ready):
+    class Api:
+        ds = ext("addon.core.depth_stencil")
+        raster = ext("addon.core.raster")
+        passes = ext("addon.core.passes")
+        primitives = ext("addon.core.primitives")
+        GPUDevice = ext("addon.gpu.executor").GPUDevice
+
+    return Api
+
+
+def agreement(ref, gpu):
+    stencil = float(np.mean(ref.stencil == gpu.stencil))
+    color = float(np.mean(np.abs(ref.color - gpu.color).max(axis=2) <= 1 / 255))
+    return stencil, color
+
+
+def both(api, w, h, fmt="D24_UNORM_S8_UINT"):
+    return api.raster.ReferenceDevice(w, h, fmt), api.GPUDevice(w, h, fmt)
+
+
+def test_fixed_cases(api):
+    R, DS = api.raster, api.ds
+    F, Op = DS.ComparisonFunc, DS.StencilOp
+    w, h = 32, 24
+    quad = lambda x0, y0, x1, y1, z: np.array([  # noqa: E731  clockwise on screen
+        [[x0, y0, z, 1], [x1, y0, z, 1], [x1, y1, z, 1]],
+        [[x0, y0, z, 1], [x1, y1, z, 1], [x0, y1, z, 1]]], dtype=float)
+    no_cull = R.RasterizerDesc(R.CullMode.NONE)
+    shadow_face = DS.DepthStencilOpDesc(Op.KEEP, Op.KEEP, Op.INCR, F.EQUAL)
+    cases = [
+        # Overlapping triangles in one draw, EQUAL 0 / INCR, blended: double-blend case.
+        (np.concatenate([quad(-1, 1, 0.3, -0.4, 0.5), quad(-0.3, 0.4, 1, -1, 0.5)]),
+         R.PipelineState(DS.DepthStencilDesc(False, 0, F.LESS, True, 0xFF, 0xFF, shadow_face, shadow_face),
+                         R.BlendDesc.alpha_blend(), no_cull), 0, (0, 0, 0, 0.5)),
+        # Depth test + write, then a second surface behind: only visible parts.
+        (np.concatenate([quad(-0.5, 0.5, 0.5, -0.5, 0.3), quad(-1, 1, 1, -1, 0.6)]),
+         R.PipelineState(rasterizer=no_cull), 0, (0.2, 0.9, 0.4, 1.0)),
+        # Back faces only (counter-clockwise quad), INVERT with a write mask.
+        (quad(-1, 1, 1, -1, 0.5)[:, ::-1],
+         R.PipelineState(DS.DepthStencilDesc(True, 1, F.LESS, True, 0xFF, 0x0F, DS.DepthStencilOpDesc(),
+                                             DS.DepthStencilOpDesc(Op.KEEP, Op.KEEP, Op.INVERT, F.ALWAYS)),
+                         R.BlendDesc(), R.RasterizerDesc(R.CullMode.FRONT)), 0, (1, 1, 1, 1)),
+        # NOT_EQUAL depth, DEST_COLOR blend: the ordered path.
+        (quad(-1, 1, 1, -1, 0.5),
+         R.PipelineState(DS.DepthStencilDesc(True, 1, F.NOT_EQUAL),
+                         R.BlendDesc(True, R.Blend.DEST_COLOR, R.Blend.ZERO, R.BlendOp.ADD, 0xF), no_cull),
+         0, (0.5, 0.5, 0.5, 1)),
+    ]
+    for tris, pso, ref_value, color in cases:
+        ref, gpu = both(api, w, h)
+        for dev in (ref, gpu):
+            dev.clear_render_target((0.8, 0.7, 0.6, 1.0))
+            dev.clear_depth_stencil(depth_value=0.9, stencil_value=0, rects=None)
+            dev.clear_depth_stencil(depth=False, stencil_value=3, rects=[(0, 0, 8, 8)])
+            dev.draw(tris, pso, ref_value, color)
+        s, c = agreement(ref, gpu)
+        assert s == 1.0 and c == 1.0, (s, c, pso)
+        assert np.allclose(ref.depth, gpu.depth, atol=1e-6)
+    assert sum(gpu.path_counts.values()) == 1  # one draw per device
+
+
+def test_classic_sequence_pass_by_pass(api):
+    w, h = 320, 180
+    scene, geo, mirrors, casters, receivers = api.primitives.classic_scene(w, h, 24, 12)
+    seq = api.passes.stencil_passes(scene, geo, mirrors, casters, receivers)
+    ref, gpu = both(api, w, h)
+    snaps: dict[int, list] = {}
+
+    def keep(i, p, dev):
+        snaps.setdefault(i, []).append((dev.color.copy(), dev.stencil.copy(), dev.depth.copy()))
+
+    api.passes.run_passes(ref, scene, seq, keep)
+    api.passes.run_passes(gpu, scene, seq, keep)
+    for i, p in enumerate(seq):
+        (rc, rs, _), (gc, gs, _) = snaps[i]
+        assert np.mean(rs == gs) >= STENCIL_OK, p.label
+        assert np.mean(np.abs(rc - gc).max(axis=2) <= 1 / 255) >= COLOR_OK, p.label
+    assert gpu.path_counts["hardware"] >= 2 and gpu.path_counts["atomic"] >= 2
+    assert np.any(snaps[len(seq) - 1][0][0] != snaps[1][0][0])  # the sequence did change the image
+
+
+def random_pso(api, rng):
+    R, DS = api.raster, api.ds
+    F, Op = list(DS.ComparisonFunc), list(DS.StencilOp)
+    masks = (0xFF, 0x0F, 0xF0, int(rng.integers(0, 256)))
+
+    def face():
+        return DS.DepthStencilOpDesc(*(Op[int(rng.integers(8))] for _ in range(3)), F[int(rng.integers(8))])
+
+    ds = DS.DepthStencilDesc(bool(rng.random() < 0.8), int(rng.random() < 0.7), F[int(rng.integers(8))],
+                             bool(rng.random() < 0.8), masks[int(rng.integers(4))], masks[int(rng.integers(4))],
+                             face(), face())
+    blends = [R.BlendDesc(), R.BlendDesc.alpha_blend(), R.BlendDesc.no_color(),
+              R.BlendDesc(True, R.Blend.ONE, R.Blend.ONE, R.BlendOp.ADD, 0xF, R.Blend.ONE, R.Blend.ONE, R.BlendOp.ADD)]
+    factors = list(R.Blend)
+    ops = list(R.BlendOp)
+    if rng.random() < 0.4:
+        bd = R.BlendDesc(True, factors[int(rng.integers(len(factors)))], factors[int(rng.integers(len(factors)))],
+                         ops[int(rng.integers(5))], int(rng.integers(0, 16)),
+                         factors[int(rng.integers(len(factors)))], factors[int(rng.integers(len(factors)))],
+                         ops[int(rng.integers(5))])
+    else:
+        bd = blends[int(rng.integers(len(blends)))]
+    rs = R.RasterizerDesc(list(R.CullMode)[int(rng.integers(3))], bool(rng.random() < 0.5))
+    return R.PipelineState(ds, bd, rs)
+
+
+def random_triangles(rng, n):
+    w = rng.uniform(0.5, 2.0, (n, 3))
+    x = rng.uniform(-1.3, 1.3, (n, 3)) * w
+    y = rng.uniform(-1.3, 1.3, (n, 3)) * w
+    z = rng.uniform(-0.15, 1.05, (n, 3)) * w  # some cross the near or far plane
+    return np.stack([x, y, z, w], axis=-1)
+
+
+@pytest.mark.parametrize("seed", range(60))
+def test_random_scenes(api, seed):
+    rng = np.random.default_rng(seed)
+    fmt = api.raster.DEPTH_FORMATS[seed % 2]
+    w, h = 96, 72
+    ref, gpu = both(api, w, h, fmt)
+    clear = (float(rng.uniform(0.2, 1.0)), int(rng.integers(0, 256)))
+    for dev in (ref, gpu):
+        dev.clear_render_target(tuple(rng.uniform(0, 1, 4).round(3)) if False else (0.3, 0.4, 0.5, 0.6))
+        dev.clear_depth_stencil(depth_value=clear[0], stencil_value=clear[1])
+        dev.clear_depth_stencil(depth=False, stencil_value=(clear[1] + 7) % 256, rects=[(10, 5, 50, 40)])
+    for _ in range(int(rng.integers(3, 8))):
+        n = int(rng.integers(1, 16))
+        tris = random_triangles(rng, n)
+        pso = random_pso(api, rng)
+        ref_value = int(rng.integers(0, 256))
+        color = rng.uniform(0, 1, (n, 3, 4))
+        clip = rng.uniform(-1, 2, (n, 3, int(rng.integers(1, 3)))) if rng.random() < 0.3 else None
+        ref.draw(tris, pso, ref_value, color, clip)
+        gpu.draw(tris, pso, ref_value, color, clip)
+    s, c = agreement(ref, gpu)
+    assert s >= STENCIL_OK and c >= COLOR_OK, (seed, s, c, gpu.path_counts)
+
+
+def test_exhaustive_stencil_table(api):
+    """Every func x op x outcome x face x mask class, from every stored value 0..255.
+
+    One row per combination; the row's pixels hold the stored values 0..255 (columns).
+    Depth pass/fail comes from the quad's depth against the cleared 0.5; the face from
+    its winding. Both executors must equal the rules exactly."""
+    R, DS = api.raster, api.ds
+    F, Op = DS.ComparisonFunc, DS.StencilOp
+    mask_classes = {"full": (0xFF, 0xFF), "split": (0x0F, 0xF0), "partial": (0x5A, 0x3C), "zero": (0x00, 0x00)}
+    ref_value = 0x6B
+    combos = list(itertools.product(F, Op, ("fail", "depth_fail", "pass"), (True, False), mask_classes))
+    w, h = 256, len(combos)
+    ref, gpu = both(api, w, h)
+    for dev in (ref, gpu):
+        dev.clear_depth_stencil(depth_value=0.5)
+        for v in range(256):
+            dev.clear_depth_stencil(depth=False, stencil_value=v, rects=[(v, 0, v + 1, h)])
+    expected = np.zeros((h, w), dtype=np.uint8)
+    for row, (func, op, slot, front, masks) in enumerate(combos):
+        read, write = mask_classes[masks]
+        ops = {"fail": Op.KEEP, "depth_fail": Op.KEEP, "pass": Op.KEEP}
+        ops[slot] = op
+        face = DS.DepthStencilOpDesc(ops["fail"], ops["depth_fail"], ops["pass"], func)
+        other = DS.DepthStencilOpDesc(Op.ZERO, Op.ZERO, Op.ZERO, F.ALWAYS)  # must not be used
+        depth_passes = slot != "depth_fail"
+        pso = R.PipelineState(
+            DS.DepthStencilDesc(True, 0, F.LESS, True, read, write, face if front else other, other if front else face),
+            R.BlendDesc.no_color(), R.RasterizerDesc(R.CullMode.NONE, False))
+        z = 0.25 if depth_passes else 0.75
+        y0, y1 = 1 - 2 * row / h, 1 - 2 * (row + 1) / h
+        quad = np.array([[[-1, y0, z, 1], [1, y0, z, 1], [1, y1, z, 1]], [[-1, y0, z, 1], [1, y1, z, 1], [-1, y1, z, 1]]])
+        if not front:
+            quad = quad[:, ::-1]
+        ref.draw(quad, pso, ref_value)
+        gpu.draw(quad, pso, ref_value)
+        for v in range(256):
+            s_ok = rules.stencil_passes(ref_value, v, read, int(func))
+            chosen = ops["fail"] if not s_ok else (ops["pass"] if depth_passes else ops["depth_fail"])
+            expected[row, v] = rules.stencil_result(int(chosen), v, ref_value, write)
+    assert np.array_equal(ref.stencil, expected)
+    assert np.array_equal(gpu.stencil, expected)
