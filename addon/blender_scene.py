@@ -165,7 +165,9 @@ def _material(mat: bpy.types.Material | None, alpha: float | None = None) -> Mat
         return Material((0.8, 0.8, 0.8, 1.0 if alpha is None else alpha))
     color = list(mat.diffuse_color)
     specular, roughness = 0.5, float(getattr(mat, "roughness", 0.5))
-    tree = mat.node_tree if mat.use_nodes else None
+    # Blender 5.0 always uses nodes (and deprecates Material.use_nodes).
+    uses_nodes = bpy.app.version >= (5, 0, 0) or mat.use_nodes
+    tree = mat.node_tree if uses_nodes else None
     bsdf = next((n for n in tree.nodes if n.type == "BSDF_PRINCIPLED"), None) if tree else None
     if bsdf is not None:
         base = bsdf.inputs.get("Base Color")

@@ -14,7 +14,8 @@ def _material(name: str, rgba: tuple[float, float, float, float], roughness: flo
     mat = bpy.data.materials.new(name)
     mat.diffuse_color = rgba
     mat.roughness = roughness
-    mat.use_nodes = True
+    if bpy.app.version < (5, 0, 0):  # always on (and deprecated) in 5.0
+        mat.use_nodes = True
     bsdf = mat.node_tree.nodes.get("Principled BSDF")
     if bsdf is not None:
         bsdf.inputs["Base Color"].default_value = rgba

@@ -1,0 +1,176 @@
+"""The scripted-render API on the classic sample scene: both executors, PNG and EXR
+output (names and types Blender expects), validation of what is read, operators."""
+
+from __future__ import annotations
+
+import os
+import struct
+import sys
+import zlib
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, ext
+
+sys.path.insert(0, os.path.join(ROOT, "samples"))
+W, H = 320, 180
+
+
+@pytest.fixture
+def classic(fresh, gpu_ready):
+    import classic_scene
+
+    scene = classic_scene.build(fresh.context.scene, W, H)
+    fresh.context.view_layer.update()
+    return fresh, scene
+
+
+def test_render_frame_both_executors_agree(classic):
+    bpy, scene = classic
+    render = ext("addon.render")
+    gpu = render.render_frame(scene, executor="GPU")
+    ref = render.render_frame(scene, executor="REFERENCE")
+    assert gpu.color.shape == (H, W, 4) and gpu.stencil.dtype == np.uint8
+    assert np.mean(gpu.stencil == ref.stencil) >= 0.999
+    assert np.mean(np.abs(gpu.color - ref.color).max(axis=2) <= 1 / 255) >= 0.995
+    labels = [p.label for p in ref.passes]
+    assert "reflect Mirror" in labels and "shadow Sun/Floor" in labels
+    # The reflection of the sphere centre (mirror plane y = 1.98) shows the sphere's red.
+    view_proj = ref_view_projection(bpy, scene)
+    image = np.array([0.3, 2 * 1.98 - 0.0, 1.1, 1.0])
+    clip = view_proj @ image
+    x, y = int((clip[0] / clip[3] + 1) / 2 * W), int((1 - clip[1] / clip[3]) / 2 * H)
+    scene.objects["Sphere"].hide_set(True)
+    bare = render.render_frame(scene, executor="REFERENCE")
+    scene.objects["Sphere"].hide_set(False)
+    r, g, b, _ = ref.color[y, x]
+    assert r > g and r > b  # the red sphere seen through the bluish mirror...
+    r, g, b, _ = bare.color[y, x]
+    assert b > r  # ...where, without it, the blue wall is reflected
+    # The camera renders at the scene's resolution by default.
+    scene.render.resolution_percentage = 50
+    half = render.render_frame(scene, executor="REFERENCE")
+    assert half.color.shape == (H // 2, W // 2, 4)
+
+
+def ref_view_projection(bpy, scene):
+    glue = ext("addon.blender_scene")
+    cam = glue.camera_data(scene, bpy.context.evaluated_depsgraph_get(), W, H)
+    return cam.view_projection
+
+
+def _png_size(path):
+    data = open(path, "rb").read()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    w, h = struct.unpack(">II", data[16:24])
+    return w, h, data
+
+
+def test_outputs_png_and_multilayer_exr(classic, tmp_path):
+    bpy, scene = classic
+    render = ext("addon.render")
+    exr = ext("addon.exr")
+    result = render.render_frame(scene, executor="GPU")
+    png_path, exr_path = str(tmp_path / "f.png"), str(tmp_path / "f.exr")
+    render.write_outputs(result, png=png_path, exr=exr_path)
+    assert _png_size(png_path)[:2] == (W, H)
+    import OpenEXR
+
+    with OpenEXR.File(exr_path, separate_channels=True) as f:
+        channels = f.channels()
+        names = sorted(channels)
+        assert names == sorted([f"ViewLayer.Combined.{c}" for c in "RGBA"] + ["ViewLayer.Depth.Z", "ViewLayer.Stencil.X"])
+        assert channels["ViewLayer.Combined.R"].pixels.dtype == np.float32
+        assert channels["ViewLayer.Depth.Z"].pixels.dtype == np.float32
+        assert channels["ViewLayer.Stencil.X"].pixels.dtype == np.uint32
+    back = exr.read_frame(exr_path)
+    assert np.array_equal(back.color, result.color)
+    assert np.array_equal(back.depth, result.depth)
+    assert np.array_equal(back.stencil, result.stencil.astype(np.uint32))
+    # Blender itself opens it as a multilayer image.
+    img = bpy.data.images.load(exr_path)
+    img.size[:]  # noqa: B018  (Blender reads the header lazily)
+    assert img.type == "MULTILAYER"
+
+
+def test_exr_reader_rejects_bad_files(fresh, tmp_path):
+    exr = ext("addon.exr")
+    with pytest.raises(exr.ExrError, match="does not exist"):
+        exr.read_frame(str(tmp_path / "missing.exr"))
+    garbage = tmp_path / "garbage.exr"
+    garbage.write_bytes(b"not an exr at all" * 10)
+    with pytest.raises(exr.ExrError):
+        exr.read_frame(str(garbage))
+    good = tmp_path / "good.exr"
+    exr.write_frame(str(good), stencil=np.arange(12, dtype=np.uint32).reshape(3, 4))
+    truncated = tmp_path / "truncated.exr"
+    truncated.write_bytes(good.read_bytes()[:60])
+    with pytest.raises(exr.ExrError):
+        exr.read_frame(str(truncated))
+    plain = tmp_path / "plain.exr"
+    import OpenEXR
+
+    OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
+                 {"R": np.zeros((2, 2), np.float32)}).write(str(plain))
+    with pytest.raises(exr.ExrError, match="no multilayer channels"):
+        exr.read_frame(str(plain))
+
+
+def test_non_planar_mirror_is_reported_not_raised(classic):
+    bpy, scene = classic
+    mirror = scene.objects["Mirror"]
+    mirror.data.vertices[2].co.y += 0.0032  # 3.2 mm bump
+    bpy.context.view_layer.update()
+    render = ext("addon.render")
+    with pytest.raises(render.SceneError, match="Mirror 'Mirror' is not planar"):
+        render.render_frame(scene, executor="REFERENCE")
+    with pytest.raises(RuntimeError, match="Mirror 'Mirror' is not planar"):
+        bpy.ops.stencil_passes.render_frame(filepath=os.path.join(ROOT, "out", "never"))
+    assert not os.path.exists(os.path.join(ROOT, "out", "never.png"))
+
+
+def test_render_frame_operator_writes_files(classic, tmp_path):
+    bpy, scene = classic
+    base = str(tmp_path / "shot_####")
+    assert bpy.ops.stencil_passes.render_frame(filepath=base) == {"FINISHED"}
+    frame = f"{scene.frame_current:04d}"
+    assert _png_size(str(tmp_path / f"shot_{frame}.png"))[:2] == (W, H)
+    assert os.path.getsize(str(tmp_path / f"shot_{frame}.exr")) > 1000
+
+
+def test_set_role_operator_is_idempotent_and_never_half_applied(classic):
+    bpy, scene = classic
+    wall, sphere = scene.objects["Wall"], scene.objects["Sphere"]
+    before = [tuple(v.co) for v in wall.data.vertices]
+    for obj in bpy.context.selected_objects:
+        obj.select_set(False)
+    wall.select_set(True)
+    bpy.context.view_layer.objects.active = wall
+    for _ in range(2):
+        assert bpy.ops.stencil_passes.set_role(role="MIRROR") == {"FINISHED"}
+        assert wall.stencil_passes.role == "MIRROR"
+    assert [tuple(v.co) for v in wall.data.vertices] == before  # the mesh is untouched
+    # A sphere is no mirror: nothing changes on any selected object.
+    sphere.select_set(True)
+    wall.stencil_passes.role = "NONE"
+    with pytest.raises(RuntimeError, match="Mirror 'Sphere'"):
+        bpy.ops.stencil_passes.set_role(role="MIRROR")
+    assert wall.stencil_passes.role == "NONE" and sphere.stencil_passes.role == "NONE"
+
+
+def test_render_frames_follows_animation_with_progress(classic, tmp_path, capsys):
+    bpy, scene = classic
+    sphere = scene.objects["Sphere"]
+    sphere.location = (0.3, 0.0, 1.1)
+    sphere.keyframe_insert("location", frame=1)
+    sphere.location = (-1.0, 0.0, 1.1)
+    sphere.keyframe_insert("location", frame=2)
+    render = ext("addon.render")
+    written = render.render_frames(scene, range(1, 3), exr_pattern=str(tmp_path / "a_%04d.exr"),
+                                   executor="REFERENCE", width=96, height=54)
+    assert len(written) == 2
+    exr = ext("addon.exr")
+    a, b = (exr.read_frame(p).color for p in written)
+    assert np.abs(a - b).max() > 0.1  # the sphere moved
+    assert "frame 2 (2/2)" in capsys.readouterr().out
