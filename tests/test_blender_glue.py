@@ -116,6 +116,7 @@ def test_offscreen_draw_reads_back(gpu_ready, bpy_module):
     with off.bind():
         fb = gpu.state.active_framebuffer_get()
         fb.clear(color=(0, 0, 0, 0))
+        gpu.state.depth_test_set("NONE")  # 4.2 leaves LESS_EQUAL on here
         with gpu.matrix.push_pop():
             gpu.matrix.load_identity()
             from mathutils import Matrix

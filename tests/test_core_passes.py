@@ -67,7 +67,8 @@ def test_mirror_shows_the_reflection_where_the_mirror_is_visible():
     passes = stencil_passes(scene, ("floor", "cube"), [spec])
     labels = [p.label for p in passes]
     assert labels[:2] == ["clear", "opaque"]
-    assert labels[2:] == ["mirror mark mirror", "mirror reset depth mirror", "reflect mirror", "mirror surface mirror"]
+    assert labels[2:] == ["mirror mark mirror", "mirror reset depth mirror", "reflect mirror",
+                          "mirror surface mirror", "mirror unwind mirror"]
     dev = render(scene, passes)
     # The cube at y=-1 reflects to y=3 (mirror plane y=1): its image centre projects here.
     image = reflection_matrix(spec.plane) @ np.array([0.8, -1.0, 1.0, 1.0])

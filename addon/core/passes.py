@@ -297,29 +297,49 @@ def shadow_sequence(
                 stencil_ref=ref, matrix=flatten, color=options.shadow_color,
                 clip_planes=tuple(shadow_clips),
             ))
-            passes.append(DrawPass(
-                f"shadow unmark {tag}", (FULLSCREEN,),
-                _pso(depth_enable=False, depth_write=False,
-                     stencil=_ops(ComparisonFunc.ALWAYS, StencilOp.ZERO),
-                     write_mask=RECEIVER_BIT | SHADOWED_BIT, blend=BlendDesc.no_color(),
-                     cull=CullMode.NONE),
-            ))
+            # Clear both bits again where they can be set: over the receiver when the
+            # shadow is confined to it, over the flattened casters otherwise.
+            unmark = _pso(depth_enable=False, depth_write=False,
+                          stencil=_ops(ComparisonFunc.ALWAYS, StencilOp.ZERO),
+                          write_mask=RECEIVER_BIT | SHADOWED_BIT, blend=BlendDesc.no_color(),
+                          cull=CullMode.NONE)
+            if options.confine_to_receiver:
+                passes.append(DrawPass(f"shadow unmark {tag}", (recv.mesh,), unmark,
+                                       matrix=matrix, clip_planes=clip_planes))
+            else:
+                passes.append(DrawPass(f"shadow unmark {tag}", casters_here, unmark, matrix=flatten,
+                                       color=options.shadow_color, clip_planes=tuple(shadow_clips)))
     return passes
 
 
 def _mirror_surface(
     mirror: MirrorSpec, tag: str, level: int, pass_op: StencilOp, matrix: FloatArray | None,
     clips: tuple[FloatArray, ...],
-) -> DrawPass:
-    """The mirror surface blended with its alpha where the stencil level is ``level``;
-    writes its depth back (depth ALWAYS) and applies ``pass_op`` to the level."""
-    return DrawPass(
+) -> list[DrawPass]:
+    """The mirror surface blended with its alpha where the stencil level is ``level``,
+    writing its depth back (depth ALWAYS); then, when ``pass_op`` is not KEEP, a
+    stencil-only draw of the same surface applies it to the level (DECR to unwind).
+
+    Two draws rather than one: the colour draw only reads the stencil, so both run on
+    the executors' fast paths. (A mirror mesh whose faces overlap on screen would be
+    blended once per face; planar mirror meshes do not overlap.)
+    """
+    read_level = _ops(ComparisonFunc.EQUAL)
+    passes = [DrawPass(
         f"mirror surface {tag}", (mirror.mesh,),
-        _pso(depth_func=ComparisonFunc.ALWAYS, stencil=_ops(ComparisonFunc.EQUAL, pass_op),
-             read_mask=LEVEL_MASK, write_mask=LEVEL_MASK, blend=BlendDesc.alpha_blend(),
-             cull=CullMode.NONE),
+        _pso(depth_func=ComparisonFunc.ALWAYS, stencil=read_level, read_mask=LEVEL_MASK,
+             blend=BlendDesc.alpha_blend(), cull=CullMode.NONE),
         stencil_ref=level, matrix=matrix, light_matrix=matrix, alpha=mirror.alpha, clip_planes=clips,
-    )
+    )]
+    if pass_op != StencilOp.KEEP:
+        passes.append(DrawPass(
+            f"mirror unwind {tag}", (mirror.mesh,),
+            _pso(depth_enable=False, depth_write=False, stencil=_ops(ComparisonFunc.EQUAL, pass_op),
+                 read_mask=LEVEL_MASK, write_mask=LEVEL_MASK, blend=BlendDesc.no_color(),
+                 cull=CullMode.NONE),
+            stencil_ref=level, matrix=matrix, clip_planes=clips,
+        ))
+    return passes
 
 
 def _mirror_level(
@@ -349,7 +369,7 @@ def _mirror_level(
         tag = "/".join(mirrors[i].mesh for i in (*chain, index))
         if level >= options.mirror_depth:
             # Depth limit: the mirror shows as its bare surface (no further reflection).
-            passes.append(_mirror_surface(mirror, tag, level, StencilOp.KEEP, at_level, clips))
+            passes += _mirror_surface(mirror, tag, level, StencilOp.KEEP, at_level, clips)
             continue
         plane_here = _oriented(np.linalg.inv(matrix).T @ normalize_plane(mirror.plane), eye)
         if plane_here is None:
@@ -389,7 +409,7 @@ def _mirror_level(
         passes += _mirror_level(scene, geometry, mirrors, casters, receivers, options,
                                 (*chain, index), inner, inner_clips)
         # The surface over its reflection; restores its depth and the level (DECR).
-        passes.append(_mirror_surface(mirror, tag, new_level, StencilOp.DECR, at_level, clips))
+        passes += _mirror_surface(mirror, tag, new_level, StencilOp.DECR, at_level, clips)
     return passes
 
 

@@ -235,7 +235,7 @@ class GPUDevice:
             self._draw_atomic(batch, pso, constants, blend_mode)
         else:
             self.path_counts["ordered"] += 1
-            self._draw_ordered(batch, constants)
+            self._draw_ordered(batch, constants, self._screen_rect(tris))
 
     def _batch(self, tris: npt.NDArray[np.float64], colors: npt.NDArray[np.float64],
                clips: npt.NDArray[np.float32]) -> gpu.types.GPUBatch:
@@ -317,6 +317,20 @@ class GPUDevice:
             sh.uniform_sampler("depth_tex", self._depth)
             batch.draw(sh)
 
+    def _screen_rect(self, tris: npt.NDArray[np.float64]) -> tuple[int, int, int, int]:
+        """A pixel rectangle (x, y, w, h) holding every fragment of ``tris``: the box
+        of the projected vertices when all lie in front of the eye, else everything."""
+        w = tris[..., 3]
+        if np.any(w <= 0):
+            return (0, 0, self.width, self.height)
+        x = (tris[..., 0] / w + 1) * 0.5 * self.width
+        y = (1 - tris[..., 1] / w) * 0.5 * self.height
+        x0 = int(np.clip(np.floor(x.min()) - 1, 0, self.width))
+        x1 = int(np.clip(np.ceil(x.max()) + 1, 0, self.width))
+        y0 = int(np.clip(np.floor(y.min()) - 1, 0, self.height))
+        y1 = int(np.clip(np.ceil(y.max()) + 1, 0, self.height))
+        return (x0, y0, max(x1 - x0, 0), max(y1 - y0, 0))
+
     def _ordered_images(self) -> dict[str, gpu.types.GPUTexture]:
         if self._ordered is None:
             size = (self.width, self.height)
@@ -332,8 +346,17 @@ class GPUDevice:
             self._ordered = images
         return self._ordered
 
-    def _draw_ordered(self, batch: gpu.types.GPUBatch, constants: dict[str, tuple[int, ...]]) -> None:
+    def _draw_ordered(self, batch: gpu.types.GPUBatch, constants: dict[str, tuple[int, ...]],
+                      rect: tuple[int, int, int, int]) -> None:
+        if rect[2] == 0 or rect[3] == 0:
+            return
         img = self._ordered_images()
+
+        def begin() -> None:  # the copies in and out touch only the draw's rectangle
+            self._begin_target()
+            gpu.state.scissor_set(*rect)
+            gpu.state.scissor_test_set(True)
+
         sh = self._shaders.ordered
         count = np.zeros(1, dtype=np.uint32)
         count_buf = gpu.types.Buffer("UINT", 1, count)
@@ -344,7 +367,7 @@ class GPUDevice:
             gpu.state.depth_test_set("NONE")
             gpu.state.depth_mask_set(False)
             with img["fb_dummy"].bind():
-                self._begin_target()
+                begin()
                 copy = self._shaders.depth_to_image
                 copy.bind()
                 copy.uniform_sampler("depth_tex", self._depth)
@@ -357,7 +380,7 @@ class GPUDevice:
                 img["count_img"].clear(format="UINT", value=(0,))
                 for mode in (0, 1):
                     with img["fb_dummy"].bind():
-                        self._begin_target()
+                        begin()
                         sh.bind()
                         rs = constants["rs_misc"]
                         self._set_constants(sh, {**constants, "rs_misc": (rs[0], rs[1], mode, rs[3])})
@@ -378,7 +401,7 @@ class GPUDevice:
                     break
             gpu.state.clip_distances_set(0)
             with self._fb.bind():
-                self._begin_target()
+                begin()
                 gpu.state.color_mask_set(False, False, False, False)
                 gpu.state.depth_test_set("ALWAYS")
                 gpu.state.depth_mask_set(True)
@@ -386,6 +409,7 @@ class GPUDevice:
                 back.bind()
                 back.image("depth_img", img["depth_img"])
                 self._fullscreen.draw(back)
+                self._begin_target()
 
     # -- read-back -------------------------------------------------------------------
     @property
