@@ -20,14 +20,14 @@ from .core.shading import Camera, Light, Material, MeshData, SceneData
 FloatArray = npt.NDArray[np.float64]
 
 __all__ = [
-    "SceneError",
-    "light_vector",
-    "light_data",
-    "world_triangles",
-    "mesh_world_plane",
-    "camera_data",
     "ExtractedScene",
+    "SceneError",
+    "camera_data",
     "extract_scene",
+    "light_data",
+    "light_vector",
+    "mesh_world_plane",
+    "world_triangles",
 ]
 
 

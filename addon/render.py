@@ -11,8 +11,8 @@ from __future__ import annotations
 import os
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import bpy
 import numpy as np
@@ -23,7 +23,7 @@ from .core.image_io import write_png
 from .core.passes import Pass, SequenceOptions, run_passes, stencil_passes
 from .core.raster import ReferenceDevice
 
-__all__ = ["RenderResult", "render_frame", "render_frames", "write_outputs", "sequence_options", "SceneError"]
+__all__ = ["RenderResult", "SceneError", "render_frame", "render_frames", "sequence_options", "write_outputs"]
 
 
 @dataclass

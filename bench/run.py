@@ -58,8 +58,8 @@ def bench_reference() -> None:
 
 def bench_gpu() -> None:
     import bpy
-
     import classic_scene
+
     from addon import properties, render
 
     w, h = 1920, 1080

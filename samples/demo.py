@@ -7,7 +7,6 @@ from __future__ import annotations
 import os
 import sys
 import tempfile
-import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="stencil_passes_demo_"))
@@ -15,9 +14,9 @@ sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "samples"))
 
 import bpy  # noqa: E402
+import classic_scene  # noqa: E402
 import numpy as np  # noqa: E402
 
-import classic_scene  # noqa: E402
 from addon import properties, render  # noqa: E402
 
 
@@ -37,9 +36,8 @@ def main() -> int:
         print(f"Reference device: {ref.seconds:.2f} s")
         stencil_match = float(np.mean(gpu_result.stencil == ref.stencil))
         color_match = float(np.mean(np.abs(gpu_result.color - ref.color).max(axis=2) <= 1 / 255))
-        mirror_pixels = int(np.count_nonzero(np.abs(ref.color - gpu_result.color).max(axis=2) >= 0))
         print(f"GPU vs reference: stencil equal on {stencil_match:.4%}, colour within 1/255 on {color_match:.4%}"
-              f" of {mirror_pixels} pixels")
+              f" of {width * height} pixels")
         print(f"wrote {png}\nwrote {exr}")
         return 0 if stencil_match >= 0.999 and color_match >= 0.995 else 1
     finally:

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import itertools
 
+import d3d_rules as rules
 import numpy as np
 import pytest
 
-import d3d_rules as rules
 from addon.core.depth_stencil import (
     ComparisonFunc,
     DepthStencilDesc,

@@ -7,13 +7,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from addon.core.depth_stencil import ComparisonFunc as F
 from addon.core.depth_stencil import (
-    ComparisonFunc as F,
     DepthStencilDesc,
     DepthStencilOpDesc,
     DepthWriteMask,
-    StencilOp as Op,
 )
+from addon.core.depth_stencil import StencilOp as Op
 from addon.core.raster import (
     Blend,
     BlendDesc,

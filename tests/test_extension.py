@@ -7,7 +7,6 @@ import os
 import sys
 
 import pytest
-
 from conftest import PACKAGE, ext
 
 
@@ -114,7 +113,8 @@ def test_core_is_blender_free(installed):
     core = os.path.join(os.path.dirname(installed.__file__), "addon", "core")
     for name in os.listdir(core):
         if name.endswith(".py"):
-            text = open(os.path.join(core, name)).read()
+            with open(os.path.join(core, name)) as f:
+                text = f.read()
             for banned in ("import bpy", "import gpu", "import mathutils", "import bmesh", "from bpy", "from gpu"):
                 assert banned not in text, (name, banned)
     assert importlib.import_module(f"{PACKAGE}.addon.core.matrices").reflection_matrix

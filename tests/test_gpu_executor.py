@@ -8,10 +8,9 @@ from __future__ import annotations
 
 import itertools
 
+import d3d_rules as rules
 import numpy as np
 import pytest
-
-import d3d_rules as rules
 from conftest import ext
 
 STENCIL_OK, COLOR_OK = 0.999, 0.995
@@ -43,7 +42,7 @@ def test_fixed_cases(api):
     R, DS = api.raster, api.ds
     F, Op = DS.ComparisonFunc, DS.StencilOp
     w, h = 32, 24
-    quad = lambda x0, y0, x1, y1, z: np.array([  # noqa: E731  clockwise on screen
+    quad = lambda x0, y0, x1, y1, z: np.array([
         [[x0, y0, z, 1], [x1, y0, z, 1], [x1, y1, z, 1]],
         [[x0, y0, z, 1], [x1, y1, z, 1], [x0, y1, z, 1]]], dtype=float)
     no_cull = R.RasterizerDesc(R.CullMode.NONE)

@@ -6,11 +6,9 @@ from __future__ import annotations
 import os
 import struct
 import sys
-import zlib
 
 import numpy as np
 import pytest
-
 from conftest import ROOT, ext
 
 sys.path.insert(0, os.path.join(ROOT, "samples"))
@@ -61,7 +59,8 @@ def ref_view_projection(bpy, scene):
 
 
 def _png_size(path):
-    data = open(path, "rb").read()
+    with open(path, "rb") as f:
+        data = f.read()
     assert data[:8] == b"\x89PNG\r\n\x1a\n"
     w, h = struct.unpack(">II", data[16:24])
     return w, h, data
@@ -90,7 +89,7 @@ def test_outputs_png_and_multilayer_exr(classic, tmp_path):
     assert np.array_equal(back.stencil, result.stencil.astype(np.uint32))
     # Blender itself opens it as a multilayer image.
     img = bpy.data.images.load(exr_path)
-    img.size[:]  # noqa: B018  (Blender reads the header lazily)
+    img.size[:]
     assert img.type == "MULTILAYER"
 
 
@@ -160,7 +159,7 @@ def test_set_role_operator_is_idempotent_and_never_half_applied(classic):
 
 
 def test_render_frames_follows_animation_with_progress(classic, tmp_path, capsys):
-    bpy, scene = classic
+    _, scene = classic
     sphere = scene.objects["Sphere"]
     sphere.location = (0.3, 0.0, 1.1)
     sphere.keyframe_insert("location", frame=1)

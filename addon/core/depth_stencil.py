@@ -16,15 +16,15 @@ import numpy.typing as npt
 
 __all__ = [
     "ComparisonFunc",
-    "StencilOp",
-    "DepthWriteMask",
-    "DepthStencilOpDesc",
     "DepthStencilDesc",
-    "compare",
-    "stencil_test",
+    "DepthStencilOpDesc",
+    "DepthWriteMask",
+    "StencilOp",
     "apply_stencil_op",
     "check_byte",
+    "compare",
     "stencil_order_independent",
+    "stencil_test",
 ]
 
 UInt8Array = npt.NDArray[np.uint8]
@@ -64,7 +64,7 @@ E = TypeVar("E", bound=IntEnum)
 def as_enum(enum: type[E], value: object, what: str) -> E:
     """``value`` as a member of ``enum``; ValueError naming ``what`` otherwise."""
     try:
-        return enum(value)
+        return enum(value)  # type: ignore[arg-type]  # value is checked right here
     except (ValueError, TypeError):
         allowed = ", ".join(f"{m.name}={m.value}" for m in enum)
         raise ValueError(f"{what}: {value!r} is not a {enum.__name__} ({allowed})") from None
@@ -157,14 +157,15 @@ def compare(func: ComparisonFunc | int, lhs: npt.ArrayLike, rhs: npt.ArrayLike) 
         return np.zeros(shape, dtype=bool)
     if f == ComparisonFunc.ALWAYS:
         return np.ones(shape, dtype=bool)
-    result = {
+    ufuncs: dict[ComparisonFunc, np.ufunc] = {
         ComparisonFunc.LESS: np.less,
         ComparisonFunc.EQUAL: np.equal,
         ComparisonFunc.LESS_EQUAL: np.less_equal,
         ComparisonFunc.GREATER: np.greater,
         ComparisonFunc.NOT_EQUAL: np.not_equal,
         ComparisonFunc.GREATER_EQUAL: np.greater_equal,
-    }[f](a, b)
+    }
+    result = ufuncs[f](a, b)
     return np.asarray(result, dtype=bool)
 
 

@@ -8,7 +8,7 @@ import zlib
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["linear_to_srgb", "encode_png", "write_png"]
+__all__ = ["encode_png", "linear_to_srgb", "write_png"]
 
 
 def linear_to_srgb(linear: npt.ArrayLike) -> npt.NDArray[np.float64]:

@@ -17,12 +17,12 @@ Float64Array = npt.NDArray[np.float64]
 
 __all__ = [
     "NonPlanarError",
-    "plane_from_point_normal",
     "fit_plane",
     "normalize_plane",
+    "plane_from_point_normal",
+    "reflect_plane",
     "reflection_matrix",
     "shadow_matrix",
-    "reflect_plane",
     "signed_distance",
 ]
 

@@ -14,8 +14,9 @@ Stencil bit layout of the built-in sequences:
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Protocol, Sequence
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -32,25 +33,25 @@ from .raster import BlendDesc, CullMode, PipelineState, RasterizerDesc
 from .shading import Light, SceneData, shade, transform_light
 
 __all__ = [
-    "ClearPass",
-    "DrawPass",
-    "Pass",
     "FULLSCREEN",
     "LEVEL_MASK",
     "RECEIVER_BIT",
     "SHADOWED_BIT",
+    "ClearPass",
+    "DrawPass",
     "MirrorSpec",
+    "Pass",
     "ReceiverSpec",
     "SequenceOptions",
-    "opaque_pass",
-    "stencil_mark_pass",
-    "mirror_sequence",
-    "shadow_sequence",
-    "stencil_passes",
-    "run_passes",
     "d3d_from_gl_projection",
-    "perspective_projection",
     "look_at",
+    "mirror_sequence",
+    "opaque_pass",
+    "perspective_projection",
+    "run_passes",
+    "shadow_sequence",
+    "stencil_mark_pass",
+    "stencil_passes",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -211,7 +212,7 @@ class SequenceOptions:
             raise ValueError("shadow_offset must be >= 0")
 
     @classmethod
-    def classic(cls) -> "SequenceOptions":
+    def classic(cls) -> SequenceOptions:
         return cls(False, False, False, False, False, 1)
 
 

@@ -16,7 +16,7 @@ from .shading import Camera, Light, Material, MeshData, SceneData
 
 FloatArray = npt.NDArray[np.float64]
 
-__all__ = ["quad", "box", "uv_sphere", "classic_scene", "ClassicLayout"]
+__all__ = ["ClassicLayout", "box", "classic_scene", "quad", "uv_sphere"]
 
 
 def quad(corner: npt.ArrayLike, u: npt.ArrayLike, v: npt.ArrayLike) -> FloatArray:
@@ -39,7 +39,9 @@ def box(center: npt.ArrayLike, size: npt.ArrayLike) -> FloatArray:
     ])
 
 
-def uv_sphere(center: npt.ArrayLike, radius: float, segments: int = 32, rings: int = 16):
+def uv_sphere(
+    center: npt.ArrayLike, radius: float, segments: int = 32, rings: int = 16
+) -> tuple[FloatArray, FloatArray]:
     """A UV sphere: triangles (T, 3, 3) and smooth corner normals (T, 3, 3)."""
     c = np.asarray(center, dtype=np.float64)
     theta = np.linspace(0, np.pi, rings + 1)

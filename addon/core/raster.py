@@ -16,15 +16,14 @@ This is the oracle the GPU executor is held to. Conventions:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
-from typing import Sequence
 
 import numpy as np
 import numpy.typing as npt
 
 from .depth_stencil import (
-    ComparisonFunc,
     DepthStencilDesc,
     DepthStencilOpDesc,
     StencilOp,
@@ -34,14 +33,14 @@ from .depth_stencil import (
 )
 
 __all__ = [
+    "DEPTH_FORMATS",
     "Blend",
+    "BlendDesc",
     "BlendOp",
     "CullMode",
-    "BlendDesc",
-    "RasterizerDesc",
     "PipelineState",
+    "RasterizerDesc",
     "ReferenceDevice",
-    "DEPTH_FORMATS",
     "quantize_depth",
 ]
 
@@ -113,7 +112,7 @@ class BlendDesc:
             raise ValueError(f"render_target_write_mask must be in 0..15, got {mask!r}")
 
     @classmethod
-    def alpha_blend(cls, write_mask: int = 0xF) -> "BlendDesc":
+    def alpha_blend(cls, write_mask: int = 0xF) -> BlendDesc:
         """Transparency: RGB ``src*a + dst*(1-a)``; A ``a + dst_a*(1-a)`` ("over")."""
         return cls(
             True, Blend.SRC_ALPHA, Blend.INV_SRC_ALPHA, BlendOp.ADD, write_mask,
@@ -121,7 +120,7 @@ class BlendDesc:
         )
 
     @classmethod
-    def no_color(cls) -> "BlendDesc":
+    def no_color(cls) -> BlendDesc:
         """Colour writes off (``RenderTargetWriteMask = 0``)."""
         return cls(render_target_write_mask=0)
 
@@ -149,8 +148,8 @@ def quantize_depth(depth: npt.ArrayLike, depth_format: str) -> npt.NDArray[np.ge
     """Depth as stored: uint32 24-bit UNORM codes (round to nearest) or float32."""
     d = np.clip(np.asarray(depth, dtype=np.float64), 0.0, 1.0) + 0.0  # +0.0: no -0.0
     if depth_format == "D24_UNORM_S8_UINT":
-        return np.rint(d * _D24_MAX).astype(np.uint32)
-    return d.astype(np.float32)
+        return np.asarray(np.rint(d * _D24_MAX), dtype=np.uint32)
+    return np.asarray(d, dtype=np.float32)
 
 
 def _check_rects(rects: Sequence[Rect] | None, width: int, height: int) -> list[Rect]:
@@ -165,7 +164,9 @@ def _check_rects(rects: Sequence[Rect] | None, width: int, height: int) -> list[
     return out
 
 
-def _clip(attrs: FloatArray, origin: npt.NDArray[np.int64], dist: FloatArray):
+def _clip(
+    attrs: FloatArray, origin: npt.NDArray[np.int64], dist: FloatArray
+) -> tuple[FloatArray, npt.NDArray[np.int64]]:
     """Clip triangles ``attrs`` (N, 3, K) against ``dist >= 0`` (N, 3), keeping winding.
 
     Attributes are interpolated linearly (clip-space linear = perspective-correct).

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["Material", "MeshData", "Light", "Camera", "SceneData", "shade", "transform_light"]
+__all__ = ["Camera", "Light", "Material", "MeshData", "SceneData", "shade", "transform_light"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -97,10 +97,12 @@ def transform_light(light: Light, matrix: FloatArray) -> Light:
     if light.kind != "SUN":
         v = v / v[3]
     d = m[:3, :3] @ np.asarray(light.direction, dtype=np.float64)
+    vector = (float(v[0]), float(v[1]), float(v[2]), float(v[3]))
+    direction = (float(d[0]), float(d[1]), float(d[2]))
     return Light(
-        light.name, light.kind, tuple(float(x) for x in v), light.color, light.intensity,
-        tuple(float(x) for x in d), light.spot_size, light.spot_blend, light.casts_shadow,
-    )  # type: ignore[arg-type]
+        light.name, light.kind, vector, light.color, light.intensity,
+        direction, light.spot_size, light.spot_blend, light.casts_shadow,
+    )
 
 
 @dataclass(frozen=True)
@@ -143,37 +145,46 @@ def shade(
     ambient*base + sum over lights of (base*max(n.l, 0) + specular*max(n.h, 0)^shininess)
     * light colour * intensity * falloff; alpha is the material's.
     """
-    p = np.asarray(positions, dtype=np.float64)
-    n = np.asarray(normals, dtype=np.float64)
+    shape = np.shape(positions)
+    p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    n = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
     base = np.asarray(material.base_color[:3], dtype=np.float64)
-    rgb = np.broadcast_to(np.asarray(ambient) * base, p.shape).copy()
+    rgb = np.empty((p.shape[0], 4))
+    rgb[:, :3] = np.asarray(ambient) * base
+    rgb[:, 3] = material.base_color[3]
     to_eye = np.asarray(eye, dtype=np.float64) - p
-    to_eye /= np.maximum(np.linalg.norm(to_eye, axis=-1, keepdims=True), 1e-12)
+    to_eye /= np.maximum(np.sqrt(np.einsum("ij,ij->i", to_eye, to_eye)), 1e-12)[:, None]
     for light in lights:
         v = np.asarray(light.vector, dtype=np.float64)
         if light.kind == "SUN":
-            to_light = np.broadcast_to(v[:3] / np.linalg.norm(v[:3]), p.shape)
-            falloff = np.ones(p.shape[:-1])
+            direction = v[:3] / np.linalg.norm(v[:3])
+            ndotl = n @ direction
+            half = to_eye + direction
+            falloff: FloatArray | float = 1.0
         else:
-            delta = v[:3] - p
-            dist2 = np.maximum(np.sum(delta * delta, axis=-1), 1e-12)
-            to_light = delta / np.sqrt(dist2)[..., None]
+            to_light = v[:3] - p
+            dist2 = np.maximum(np.einsum("ij,ij->i", to_light, to_light), 1e-12)
+            to_light /= np.sqrt(dist2)[:, None]
             falloff = 1.0 / dist2
             if light.kind == "SPOT":
                 axis = np.asarray(light.direction, dtype=np.float64)
-                axis = axis / np.linalg.norm(axis)
-                cos_angle = -np.sum(to_light * axis, axis=-1)
+                cos_angle = -(to_light @ (axis / np.linalg.norm(axis)))
                 outer = np.cos(light.spot_size / 2)
                 inner = np.cos(light.spot_size / 2 * (1 - light.spot_blend))
                 t = np.clip((cos_angle - outer) / max(inner - outer, 1e-9), 0.0, 1.0)
                 falloff = falloff * t * t * (3 - 2 * t)
-        ndotl = np.sum(n * to_light, axis=-1)
-        diffuse = np.maximum(ndotl, 0.0)
-        half = to_light + to_eye
-        half /= np.maximum(np.linalg.norm(half, axis=-1, keepdims=True), 1e-12)
-        ndoth = np.maximum(np.sum(n * half, axis=-1), 0.0)
-        spec = np.where(ndotl > 0, ndoth**material.shininess, 0.0) * material.specular
-        strength = (light.intensity * falloff)[..., None] * np.asarray(light.color)
-        rgb += strength * (diffuse[..., None] * base + spec[..., None])
-    alpha = np.full(p.shape[:-1] + (1,), material.base_color[3])
-    return np.concatenate([rgb, alpha], axis=-1)
+            ndotl = np.einsum("ij,ij->i", n, to_light)
+            half = to_eye + to_light
+        lit = ndotl > 0
+        diffuse = np.where(lit, ndotl, 0.0)
+        spec = np.zeros_like(diffuse)
+        if material.specular > 0 and np.any(lit):
+            h = half[lit]
+            ndoth = np.einsum("ij,ij->i", n[lit], h) / np.maximum(np.sqrt(np.einsum("ij,ij->i", h, h)), 1e-12)
+            spec[lit] = np.maximum(ndoth, 0.0) ** material.shininess * material.specular
+        strength = light.intensity * falloff
+        weight = np.asarray(light.color) * (strength * diffuse)[:, None] if np.ndim(strength) else (
+            np.asarray(light.color) * strength * diffuse[:, None])
+        rgb[:, :3] += weight * base
+        rgb[:, :3] += np.asarray(light.color) * (strength * spec)[:, None]
+    return rgb.reshape(*shape[:-1], 4)

@@ -8,7 +8,7 @@ does it (~0.1-0.9 s, once per process). Never call this at import or register ti
 from __future__ import annotations
 
 import contextlib
-from typing import Iterator
+from collections.abc import Iterator
 
 import bpy
 import gpu

@@ -18,7 +18,7 @@ C. *ordered*: anything else. Per pixel, fragments are merged strictly by primiti
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import gpu
 import numpy as np
