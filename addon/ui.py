@@ -45,11 +45,5 @@ class VIEW3D_PT_stencil_passes(bpy.types.Panel):
 classes = (VIEW3D_PT_stencil_passes,)
 
 
-def register() -> None:
-    for cls in classes:
-        bpy.utils.register_class(cls)
-
-
-def unregister() -> None:
-    for cls in reversed(classes):
-        bpy.utils.unregister_class(cls)
+# Registered in order, unregistered in reverse.
+register, unregister = bpy.utils.register_classes_factory(classes)

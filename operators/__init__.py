@@ -10,11 +10,5 @@ from .set_role import STENCIL_PASSES_OT_set_role
 classes = (STENCIL_PASSES_OT_set_role, STENCIL_PASSES_OT_render_frame)
 
 
-def register() -> None:
-    for cls in classes:
-        bpy.utils.register_class(cls)
-
-
-def unregister() -> None:
-    for cls in reversed(classes):
-        bpy.utils.unregister_class(cls)
+# Registered in order, unregistered in reverse.
+register, unregister = bpy.utils.register_classes_factory(classes)

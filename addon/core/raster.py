@@ -310,6 +310,35 @@ def _stencil_after(
     return np.asarray((v & ~write_mask & 0xFF) | (result & write_mask), dtype=np.uint8)
 
 
+def validate_draw(
+    triangles: npt.ArrayLike,
+    stencil_ref: int,
+    color: npt.ArrayLike,
+    clip_distance: npt.ArrayLike | None,
+) -> tuple[FloatArray, int, FloatArray, FloatArray | None] | None:
+    """The checked arguments of a draw, shared by every device: triangles (N, 3, 4),
+    the stencil ref, per-vertex colours (N, 3, 4) and clip distances (N, 3, K) or None.
+    None for an empty draw; ``ValueError`` naming the bad argument otherwise."""
+    ref = check_byte(stencil_ref, "stencil ref")
+    tris = np.asarray(triangles, dtype=np.float64)
+    if tris.ndim != 3 or tris.shape[1:] != (3, 4):
+        raise ValueError(f"triangles must have shape (N, 3, 4), got {tris.shape}")
+    if not np.all(np.isfinite(tris)):
+        raise ValueError("triangles contain a non-finite coordinate")
+    n = tris.shape[0]
+    if n == 0:
+        return None
+    colors = _vertex_colors(color, n)
+    if clip_distance is None:
+        return tris, ref, colors, None
+    cd = np.asarray(clip_distance, dtype=np.float64)
+    if cd.ndim == 2:
+        cd = cd[:, :, None]
+    if cd.ndim != 3 or cd.shape[:2] != (n, 3) or not np.all(np.isfinite(cd)):
+        raise ValueError(f"clip_distance must be finite, shape ({n}, 3) or ({n}, 3, K), got {cd.shape}")
+    return tris, ref, colors, cd
+
+
 class ReferenceDevice:
     """A render target (RGBA float32) and a depth/stencil buffer, driven like D3D12.
 
@@ -388,25 +417,12 @@ class ReferenceDevice:
         values; the part of a triangle where an interpolated distance is negative is
         clipped away.
         """
-        ref = check_byte(stencil_ref, "stencil ref")
-        tris = np.asarray(triangles, dtype=np.float64)
-        if tris.ndim != 3 or tris.shape[1:] != (3, 4):
-            raise ValueError(f"triangles must have shape (N, 3, 4), got {tris.shape}")
-        if not np.all(np.isfinite(tris)):
-            raise ValueError("triangles contain a non-finite coordinate")
-        n = tris.shape[0]
-        if n == 0:
+        inputs = validate_draw(triangles, stencil_ref, color, clip_distance)
+        if inputs is None:
             return
-        parts = [tris, _vertex_colors(color, n)]
-        if clip_distance is not None:
-            cd = np.asarray(clip_distance, dtype=np.float64)
-            if cd.ndim == 2:
-                cd = cd[:, :, None]
-            if cd.ndim != 3 or cd.shape[:2] != (n, 3) or not np.all(np.isfinite(cd)):
-                raise ValueError(
-                    f"clip_distance must be finite, shape ({n}, 3) or ({n}, 3, K), got {cd.shape}"
-                )
-            parts.append(cd)
+        tris, ref, colors, cd = inputs
+        n = tris.shape[0]
+        parts = [tris, colors] + ([] if cd is None else [cd])
         attrs = np.concatenate(parts, axis=2)
         origin = np.arange(n)
         # User clip distances, near (z >= 0), far (z <= w): clipping is an intersection

@@ -33,8 +33,8 @@ from ..core.raster import (
     CullMode,
     PipelineState,
     _check_rects,
-    _vertex_colors,
     quantize_depth,
+    validate_draw,
 )
 from .context import ensure_gpu, gpu_state_guard
 from .shaders import shaders
@@ -194,25 +194,17 @@ class GPUDevice:
     def draw(self, triangles: npt.ArrayLike, pso: PipelineState, stencil_ref: int = 0,
              color: npt.ArrayLike = (1.0, 1.0, 1.0, 1.0), clip_distance: npt.ArrayLike | None = None) -> None:
         """Draw like ``ReferenceDevice.draw`` (same arguments, same result)."""
-        ref = check_byte(stencil_ref, "stencil ref")
-        tris = np.asarray(triangles, dtype=np.float64)
-        if tris.ndim != 3 or tris.shape[1:] != (3, 4):
-            raise ValueError(f"triangles must have shape (N, 3, 4), got {tris.shape}")
-        if not np.all(np.isfinite(tris)):
-            raise ValueError("triangles contain a non-finite coordinate")
-        n = tris.shape[0]
-        if n == 0:
+        inputs = validate_draw(triangles, stencil_ref, color, clip_distance)
+        if inputs is None:
             return
-        colors = _vertex_colors(color, n)
+        tris, ref, colors, cd = inputs
+        n = tris.shape[0]
         clips = np.ones((n, 3, MAX_CLIP_DISTANCES), dtype=np.float32)
         clip_count = 0
-        if clip_distance is not None:
-            cd = np.asarray(clip_distance, dtype=np.float64)
-            if cd.ndim == 2:
-                cd = cd[:, :, None]
-            if cd.ndim != 3 or cd.shape[:2] != (n, 3) or cd.shape[2] > MAX_CLIP_DISTANCES or not np.all(np.isfinite(cd)):
-                raise ValueError(f"clip_distance must be finite, shape ({n}, 3) or ({n}, 3, K<=6), got {cd.shape}")
+        if cd is not None:
             clip_count = cd.shape[2]
+            if clip_count > MAX_CLIP_DISTANCES:
+                raise ValueError(f"the GPU executor takes at most {MAX_CLIP_DISTANCES} clip distances, got {clip_count}")
             clips[:, :, :clip_count] = cd
         batch = self._batch(tris, colors, clips)
         constants = _face_constants(pso, ref)

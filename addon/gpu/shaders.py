@@ -20,26 +20,12 @@ from __future__ import annotations
 import gpu
 
 COMMON = """
-bool cmp_u(int f, uint a, uint b) {
-  if (f == 1) return false;
-  if (f == 2) return a < b;
-  if (f == 3) return a == b;
-  if (f == 4) return a <= b;
-  if (f == 5) return a > b;
-  if (f == 6) return a != b;
-  if (f == 7) return a >= b;
-  return true;
-}
-bool cmp_f(int f, float a, float b) {
-  if (f == 1) return false;
-  if (f == 2) return a < b;
-  if (f == 3) return a == b;
-  if (f == 4) return a <= b;
-  if (f == 5) return a > b;
-  if (f == 6) return a != b;
-  if (f == 7) return a >= b;
-  return true;
-}
+/* D3D12_COMPARISON_FUNC: NEVER=1 LESS=2 EQUAL=3 LESS_EQUAL=4 GREATER=5 NOT_EQUAL=6
+ * GREATER_EQUAL=7 ALWAYS=8; the same rule for stencil (uint) and depth (float). */
+#define COMPARE(f, a, b) ((f) == 1 ? false : (f) == 2 ? (a) < (b) : (f) == 3 ? (a) == (b) : \
+  (f) == 4 ? (a) <= (b) : (f) == 5 ? (a) > (b) : (f) == 6 ? (a) != (b) : (f) == 7 ? (a) >= (b) : true)
+bool cmp_u(int f, uint a, uint b) { return COMPARE(f, a, b); }
+bool cmp_f(int f, float a, float b) { return COMPARE(f, a, b); }
 uint stencil_apply(int op, uint v, uint ref, uint wm) {
   uint r = v;
   if (op == 2) r = 0u;
