@@ -38,8 +38,9 @@ $(VENV)/.stamp: requirements.txt
 	  echo "error: $(PYTHON) not found. Blender 4.2-5.0's bpy module needs Python 3.11:"; \
 	  echo "       install it (e.g. apt-get install python3.11 python3.11-venv, or pyenv install 3.11)"; \
 	  echo "       or run: make PYTHON=/path/to/python3.11 ..."; exit 1; }
-	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' || { \
-	  echo "error: $(PYTHON) is Python $$($(PYTHON) -c 'import platform; print(platform.python_version())'), bpy 5.0.1 needs 3.11"; exit 1; }
+	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' 2>/dev/null || { \
+	  v=$$($(PYTHON) -c 'import platform; print(platform.python_version())' 2>/dev/null || echo "not runnable"); \
+	  echo "error: $(PYTHON) is Python $$v; bpy 5.0.1 needs Python 3.11 (make PYTHON=/path/to/python3.11 ...)"; exit 1; }
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -r requirements.txt
@@ -47,7 +48,7 @@ $(VENV)/.stamp: requirements.txt
 
 # Mesa's EGL and DRI drivers let the gpu module run headless (llvmpipe).
 system-deps:
-	@if ldconfig -p 2>/dev/null | grep -q 'libEGL_mesa.so.0' && [ -e /usr/lib/x86_64-linux-gnu/dri/swrast_dri.so -o -e /usr/lib/x86_64-linux-gnu/dri/kms_swrast_dri.so -o -n "$$(ls /usr/lib/*/dri 2>/dev/null)" ]; then :; \
+	@if ldconfig -p 2>/dev/null | grep -q 'libEGL_mesa.so.0' && ls /usr/lib/*/dri/*swrast_dri.so >/dev/null 2>&1; then :; \
 	elif command -v apt-get >/dev/null 2>&1 && [ "$$(id -u)" = 0 ]; then \
 	  echo "installing Mesa EGL/DRI (headless GPU)"; \
 	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1 >/dev/null; \

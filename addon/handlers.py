@@ -1,11 +1,24 @@
-"""App handlers. The only one frees cached GPU devices before a file loads, so no
-offscreen outlives the data it was made for."""
+"""Everything the extension hooks into Blender at run time, in one place, so that
+unregister can remove all of it and the tests can check that it did.
+
+Today that is one app handler (free cached GPU devices before a file loads). Draw
+handlers and msgbus subscriptions added later go through ``add_draw_handler`` and
+``subscribe`` so that ``registered()`` lists them and ``unregister()`` removes them.
+"""
 
 from __future__ import annotations
+
+from typing import Any
 
 import bpy
 
 from . import runtime
+
+# (space type, handle) of every draw handler added through add_draw_handler.
+_DRAW_HANDLERS: list[tuple[Any, Any]] = []
+# The owner object of every msgbus subscription made through subscribe.
+_MSGBUS_OWNER = object()
+_MSGBUS_KEYS: list[Any] = []
 
 
 @bpy.app.handlers.persistent
@@ -13,12 +26,45 @@ def _free_gpu_on_load(*_args: object) -> None:
     runtime.free_devices()
 
 
+_APP_HANDLERS = (("load_pre", _free_gpu_on_load),)
+
+
+def add_draw_handler(space: Any, callback: Any, args: tuple[Any, ...], region: str, event: str) -> Any:
+    handle = space.draw_handler_add(callback, args, region, event)
+    _DRAW_HANDLERS.append((space, handle))
+    return handle
+
+
+def subscribe(key: Any, notify: Any, args: tuple[Any, ...] = ()) -> None:
+    bpy.msgbus.subscribe_rna(key=key, owner=_MSGBUS_OWNER, args=args, notify=notify)
+    _MSGBUS_KEYS.append(key)
+
+
+def registered() -> dict[str, list[str]]:
+    """What is hooked in now: app handlers, draw handlers, msgbus subscriptions."""
+    apps = [f"{name}:{fn.__name__}" for name, fn in _APP_HANDLERS if fn in getattr(bpy.app.handlers, name)]
+    return {
+        "app_handlers": apps,
+        "draw_handlers": [f"{space.__name__}:{handle!r}" for space, handle in _DRAW_HANDLERS],
+        "msgbus": [repr(key) for key in _MSGBUS_KEYS],
+    }
+
+
 def register() -> None:
-    if _free_gpu_on_load not in bpy.app.handlers.load_pre:
-        bpy.app.handlers.load_pre.append(_free_gpu_on_load)
+    for name, fn in _APP_HANDLERS:
+        handlers = getattr(bpy.app.handlers, name)
+        if fn not in handlers:
+            handlers.append(fn)
 
 
 def unregister() -> None:
-    while _free_gpu_on_load in bpy.app.handlers.load_pre:
-        bpy.app.handlers.load_pre.remove(_free_gpu_on_load)
+    for name, fn in _APP_HANDLERS:
+        handlers = getattr(bpy.app.handlers, name)
+        while fn in handlers:
+            handlers.remove(fn)
+    for space, handle in reversed(_DRAW_HANDLERS):
+        space.draw_handler_remove(handle, "WINDOW")
+    _DRAW_HANDLERS.clear()
+    bpy.msgbus.clear_by_owner(_MSGBUS_OWNER)
+    _MSGBUS_KEYS.clear()
     runtime.free_devices()

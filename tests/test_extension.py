@@ -29,6 +29,7 @@ def _state(bpy):
             for h in (getattr(bpy.app.handlers, name) if isinstance(getattr(bpy.app.handlers, name), list) else [])
             if getattr(h, "__module__", "").startswith(PACKAGE)
         ),
+        "hooks": ext("addon.handlers").registered(),
         "object_props": hasattr(bpy.types.Object, "stencil_passes"),
         "scene_props": hasattr(bpy.types.Scene, "stencil_passes"),
     }
@@ -54,9 +55,11 @@ def test_enable_disable_enable_leaves_nothing_behind(fresh):
     assert on["classes"] and on["object_props"] and on["scene_props"]
     assert "render_frame" in on["operators"] and "set_role" in on["operators"]
     assert any("load_pre" in h for h in on["handlers"])
+    assert on["hooks"]["app_handlers"] == ["load_pre:_free_gpu_on_load"]
     addon_utils.disable(PACKAGE, default_set=True)
     off = _state(bpy)
     assert off["classes"] == [] and off["handlers"] == []
+    assert off["hooks"] == {"app_handlers": [], "draw_handlers": [], "msgbus": []}
     assert not off["object_props"] and not off["scene_props"]
     assert off["operators"] == []
     addon_utils.enable(PACKAGE, default_set=True)
