@@ -15,7 +15,7 @@ import numpy.typing as npt
 
 from .core.matrices import NonPlanarError, fit_plane
 from .core.passes import MirrorSpec, ReceiverSpec, d3d_from_gl_projection
-from .core.shading import Camera, Light, Material, MeshData, SceneData
+from .core.shading import Camera, IndexedMesh, Light, Material, MeshData, SceneData
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -79,11 +79,42 @@ def light_data(obj: bpy.types.Object) -> Light:
 
 @dataclass
 class WorldMesh:
-    """An evaluated mesh in world space: triangles, corner normals, material per triangle."""
+    """An evaluated mesh in world space: triangles, corner normals, material per
+    triangle, and the same with shared corners (``indexed``)."""
 
     triangles: FloatArray
     normals: FloatArray
     material_index: npt.NDArray[np.int32]
+    indexed: IndexedMesh | None = None
+
+
+def _int_attribute(mesh: bpy.types.Mesh, name: str, size: int) -> npt.NDArray[np.int32] | None:
+    """An integer attribute read through the fast attribute API (None when absent)."""
+    attr = mesh.attributes.get(name)
+    if attr is None or attr.data_type != "INT" or len(attr.data) != size:
+        return None
+    out = np.empty(size, dtype=np.int32)
+    attr.data.foreach_get("value", out)
+    return out
+
+
+def _shared_corners(
+    loop_vert: npt.NDArray[np.int32], corner: FloatArray, n_vert: int
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+    """One slot per vertex whose corners all have the same normal (smooth), one per
+    corner elsewhere (sharp edges, flat faces). Returns the slot of every corner and a
+    representative corner of every slot."""
+    n_loop = loop_vert.shape[0]
+    first = np.zeros(n_vert, dtype=np.int64)
+    first[loop_vert[::-1]] = np.arange(n_loop - 1, -1, -1)  # first corner of each vertex
+    same = np.all(corner == corner[first[loop_vert]], axis=1)
+    split = np.zeros(n_vert, dtype=bool)
+    split[loop_vert[~same]] = True
+    key = np.where(split[loop_vert], n_vert + np.arange(n_loop), loop_vert)
+    _, slot = np.unique(key, return_inverse=True)
+    rep = np.empty(int(slot.max()) + 1 if n_loop else 0, dtype=np.int64)
+    rep[slot] = np.arange(n_loop)
+    return slot, rep
 
 
 def world_triangles(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> WorldMesh:
@@ -98,27 +129,34 @@ def world_triangles(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> Wo
             return WorldMesh(empty, empty.copy(), np.zeros(0, dtype=np.int32))
         pos = np.empty(n_vert * 3, dtype=np.float32)
         mesh.attributes["position"].data.foreach_get("vector", pos)
-        tri_vert = np.empty(n_tri * 3, dtype=np.int32)
-        mesh.loop_triangles.foreach_get("vertices", tri_vert)
         tri_loop = np.empty(n_tri * 3, dtype=np.int32)
-        mesh.loop_triangles.foreach_get("loops", tri_loop)
+        mesh.loop_triangles.foreach_get("loops", tri_loop)  # the one slow read (~20 ms/100k)
         corner = np.empty(n_loop * 3, dtype=np.float32)
         mesh.corner_normals.foreach_get("vector", corner)
-        mat = np.empty(n_tri, dtype=np.int32)
-        mesh.loop_triangles.foreach_get("material_index", mat)
+        loop_vert = _int_attribute(mesh, ".corner_vert", n_loop)
+        if loop_vert is None:
+            loop_vert = np.empty(n_loop, dtype=np.int32)
+            mesh.loops.foreach_get("vertex_index", loop_vert)
+        tri_poly = np.empty(n_tri, dtype=np.int32)
+        mesh.loop_triangle_polygons.foreach_get("value", tri_poly)
+        poly_mat = _int_attribute(mesh, "material_index", len(mesh.polygons))
+        mat = np.zeros(n_tri, dtype=np.int32) if poly_mat is None else poly_mat[tri_poly]
         m = _matrix(evaluated.matrix_world)
     finally:
         evaluated.to_mesh_clear()
-    local = pos.reshape(-1, 3).astype(np.float64)[tri_vert.reshape(-1, 3)]
-    world = local @ m[:3, :3].T + m[:3, 3]
     normal_matrix = np.linalg.inv(m[:3, :3]).T if abs(np.linalg.det(m[:3, :3])) > 1e-12 else np.eye(3)
-    normals = corner.reshape(-1, 3).astype(np.float64)[tri_loop.reshape(-1, 3)] @ normal_matrix.T
-    normals /= np.maximum(np.linalg.norm(normals, axis=-1, keepdims=True), 1e-12)
+    corner_n = corner.reshape(-1, 3).astype(np.float64)
+    slot, rep = _shared_corners(loop_vert, corner_n, n_vert)
+    shared_pos = pos.reshape(-1, 3).astype(np.float64)[loop_vert[rep]] @ m[:3, :3].T + m[:3, 3]
+    shared_n = corner_n[rep] @ normal_matrix.T
+    shared_n /= np.maximum(np.linalg.norm(shared_n, axis=-1, keepdims=True), 1e-12)
+    indices = slot[tri_loop.reshape(-1, 3)].astype(np.int32)
     if np.linalg.det(m[:3, :3]) < 0:
         # A negative scale mirrors the mesh: keep the winding counter-clockwise outside.
-        world = world[:, ::-1]
-        normals = normals[:, ::-1]
-    return WorldMesh(world, normals, mat)
+        indices = indices[:, ::-1]
+    indices = np.ascontiguousarray(indices)
+    # Corners sharing a slot have the same position and normal, so this is exact.
+    return WorldMesh(shared_pos[indices], shared_n[indices], mat, IndexedMesh(shared_pos, shared_n, indices))
 
 
 def mesh_world_plane(
@@ -128,23 +166,27 @@ def mesh_world_plane(
     on the side the faces point to. ``SceneError`` names the object and the fix."""
     if obj.type != "MESH":
         raise SceneError(f"{role} '{obj.name}' is not a mesh: use a flat mesh (a plane)")
-    data = world_triangles(obj, depsgraph)
+    return world_plane(obj.name, world_triangles(obj, depsgraph), tolerance, role)
+
+
+def world_plane(name: str, data: WorldMesh, tolerance: float, role: str) -> FloatArray:
+    """``mesh_world_plane`` of an already read mesh."""
     if data.triangles.shape[0] == 0:
-        raise SceneError(f"{role} '{obj.name}' has no faces: give it at least one face")
+        raise SceneError(f"{role} '{name}' has no faces: give it at least one face")
     t = data.triangles
     area_normals = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
     up = area_normals.sum(axis=0)
     if np.linalg.norm(up) < 1e-12:
-        raise SceneError(f"{role} '{obj.name}' has faces pointing both ways: recalculate its normals")
+        raise SceneError(f"{role} '{name}' has faces pointing both ways: recalculate its normals")
     try:
         return fit_plane(t.reshape(-1, 3), tolerance=tolerance, up=up)
     except NonPlanarError as exc:
         raise SceneError(
-            f"{role} '{obj.name}' is not planar: {exc.deviation * 1000:.1f} mm off its best-fit "
+            f"{role} '{name}' is not planar: {exc.deviation * 1000:.1f} mm off its best-fit "
             f"plane (tolerance {tolerance * 1000:.1f} mm): flatten it or raise the tolerance"
         ) from None
     except ValueError:
-        raise SceneError(f"{role} '{obj.name}' is degenerate (its vertices lie on a line)") from None
+        raise SceneError(f"{role} '{name}' is degenerate (its vertices lie on a line)") from None
 
 
 def camera_data(scene: bpy.types.Scene, depsgraph: bpy.types.Depsgraph, width: int, height: int) -> Camera:
@@ -239,20 +281,23 @@ def extract_scene(
             mat = slots[min(int(index), len(slots) - 1)]
             alpha = float(settings.mirror_alpha) if role == "MIRROR" and settings is not None else None
             name = obj.name if index == 0 else f"{obj.name}#{int(index)}"
-            meshes[name] = MeshData(name, data.triangles[sel], data.normals[sel], _material(mat, alpha))
+            indexed = None
+            if data.indexed is not None:
+                indexed = IndexedMesh(data.indexed.vertices, data.indexed.normals, data.indexed.indices[sel])
+            meshes[name] = MeshData(name, data.triangles[sel], data.normals[sel], _material(mat, alpha), indexed)
             names.append(name)
         objects[obj.name] = tuple(names)
         if not names:
             continue
         if role == "MIRROR":
             tol = float(settings.planarity_tolerance)
-            plane = mesh_world_plane(obj, depsgraph, tol, "Mirror")
+            plane = world_plane(obj.name, data, tol, "Mirror")
             mirrors.extend(MirrorSpec(n, plane, float(settings.mirror_alpha)) for n in names)
             continue
         geometry.extend(names)
         if role == "RECEIVER":
             tol = float(settings.planarity_tolerance)
-            plane = mesh_world_plane(obj, depsgraph, tol, "Shadow receiver")
+            plane = world_plane(obj.name, data, tol, "Shadow receiver")
             receivers.extend(ReceiverSpec(n, plane, tuple(names)) for n in names)
         if settings is None or settings.cast_shadow:
             casters.extend(names)

@@ -132,3 +132,27 @@ def test_offscreen_draw_reads_back(gpu_ready, bpy_module):
     assert int((red > 0.5).sum()) in (120, 136)
     # The offscreen is RGBA8: one 8-bit step of tolerance.
     assert np.allclose(out.reshape(16, 16, 4)[red > 0.5][0], (1, 0.5, 0.25, 1), atol=1 / 255)
+
+
+def test_extracted_meshes_share_corners_exactly(fresh):
+    bpy = fresh
+    glue = ext("addon.blender_scene")
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=16, ring_count=8, location=(1, 2, 3))
+    smooth = bpy.context.active_object
+    bpy.ops.object.shade_smooth()
+    bpy.ops.mesh.primitive_cube_add(size=2.0, location=(-2, 0, 0), rotation=(0.3, 0.2, 0.1))
+    flat = bpy.context.active_object  # flat faces, and a negative object scale
+    flat.scale = (1, 2, -1)
+    bpy.context.view_layer.update()
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    for obj, expected_vertices in ((smooth, len(smooth.data.vertices)), (flat, 24)):
+        data = glue.world_triangles(obj, depsgraph)
+        ix = data.indexed
+        assert ix.vertices.shape[0] == expected_vertices  # smooth: one per vertex; flat: one per corner
+        assert np.array_equal(ix.vertices[ix.indices], data.triangles)
+        assert np.array_equal(ix.normals[ix.indices], data.normals)
+        # Counter-clockwise seen from outside even under the negative scale.
+        t = data.triangles
+        face_n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+        centre = np.array(obj.matrix_world.translation)
+        assert np.all(np.einsum("ij,ij->i", face_n, t.mean(axis=1) - centre) > 0)

@@ -198,3 +198,28 @@ def test_exhaustive_stencil_table(api):
             expected[row, v] = rules.stencil_result(int(chosen), v, ref_value, write)
     assert np.array_equal(ref.stencil, expected)
     assert np.array_equal(gpu.stencil, expected)
+
+
+def test_scene_passes_with_every_light_kind_and_recursive_mirrors(api):
+    """GPU-resident scene passes (vertex-shader transform and Blinn-Phong) against the
+    reference: point, spot and sun lights, two facing mirrors to depth 3 (up to 6 clip
+    planes per draw), shadows in mirrors."""
+    P, S = api.passes, ext("addon.core.shading")
+    w, h = 240, 160
+    scene, geo, mirrors, casters, receivers = api.primitives.classic_scene(w, h, 24, 12)
+    back = api.primitives.quad((1.5, -3.0, 0.4), (-3.0, 0.0, 0.0), (0.0, 0.0, 2.0))  # faces +y
+    scene.meshes["back mirror"] = S.MeshData("back mirror", back, material=S.Material((0.9, 0.9, 0.8, 1.0), 0.3, 16))
+    mirrors = [*mirrors, P.MirrorSpec("back mirror", ext("addon.core.matrices").plane_from_point_normal((0, -3, 0), (0, 1, 0)), 0.4)]
+    scene.lights[:] = [
+        S.Light("sun", "SUN", (-0.4, -0.5, 1.0, 0.0), (1.0, 0.95, 0.9), 0.6),
+        S.Light("bulb", "POINT", (1.5, -1.0, 2.5, 1.0), (1.0, 0.6, 0.3), 6.0),
+        S.Light("spot", "SPOT", (-1.0, -2.0, 3.0, 1.0), (0.4, 0.6, 1.0), 12.0, (0.3, 0.6, -1.0), np.radians(50), 0.3),
+    ]
+    seq = P.stencil_passes(scene, geo, mirrors, casters, receivers, P.SequenceOptions(mirror_depth=3))
+    assert max(len(p.clip_planes) for p in seq if isinstance(p, P.DrawPass)) >= 4
+    ref, gpu = both(api, w, h)
+    P.run_passes(ref, scene, seq)
+    P.run_passes(gpu, scene, seq)
+    s, c = agreement(ref, gpu)
+    assert s >= STENCIL_OK and c >= COLOR_OK, (s, c)
+    assert gpu.path_counts["ordered"] == 0  # every built-in pass runs on a fast path

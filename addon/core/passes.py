@@ -465,7 +465,8 @@ def _fullscreen(depth: float) -> FloatArray:
     return quad
 
 
-def _normal_matrix(m: FloatArray) -> FloatArray:
+def normal_matrix(m: FloatArray) -> FloatArray:
+    """The matrix that carries normals under ``m`` (inverse transpose of its 3x3)."""
     a = m[:3, :3]
     det = float(np.linalg.det(a))
     if abs(det) < 1e-12:
@@ -499,7 +500,7 @@ def draw_inputs(scene: SceneData, draw: DrawPass) -> tuple[FloatArray, FloatArra
             cols.append(np.broadcast_to(np.asarray(draw.color, dtype=np.float64), t.shape[:2] + (4,)))
         else:
             pos = world[..., :3] / world[..., 3:4]
-            nrm = mesh.corner_normals() @ _normal_matrix(m).T
+            nrm = mesh.corner_normals() @ normal_matrix(m).T
             nrm /= np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-12)
             shaded = shade(pos, nrm, mesh.material, lights, eye, scene.ambient)
             if draw.alpha is not None:
@@ -532,9 +533,13 @@ def run_passes(
             if p.depth or p.stencil:
                 device.clear_depth_stencil(p.depth, p.stencil, p.depth_value, p.stencil_value, p.rects)
         else:
-            clip, colors, clip_distance = draw_inputs(scene, p)
-            if clip.shape[0]:
-                device.draw(clip, p.pso, p.stencil_ref, colors, clip_distance)
+            # A device may execute scene passes itself (the GPU keeps meshes resident);
+            # the result is the same as drawing the clip-space inputs.
+            fast = getattr(device, "draw_scene_pass", None)
+            if fast is None or not fast(scene, p):
+                clip, colors, clip_distance = draw_inputs(scene, p)
+                if clip.shape[0]:
+                    device.draw(clip, p.pso, p.stencil_ref, colors, clip_distance)
         if after_pass is not None:
             after_pass(index, p, device)
     return device

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["Camera", "Light", "Material", "MeshData", "SceneData", "shade", "transform_light"]
+__all__ = ["Camera", "IndexedMesh", "Light", "Material", "MeshData", "SceneData", "shade", "transform_light"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -28,17 +28,30 @@ class Material:
 
 
 @dataclass(eq=False)
+class IndexedMesh:
+    """The same triangles sharing corners: ``vertices`` (V, 3), ``normals`` (V, 3),
+    ``indices`` (T, 3) int32 with ``vertices[indices] == triangles``. Lets a GPU shade
+    each distinct corner once."""
+
+    vertices: FloatArray
+    normals: FloatArray
+    indices: npt.NDArray[np.int32]
+
+
+@dataclass(eq=False)
 class MeshData:
     """World-space triangles ``(T, 3, 3)`` with optional corner normals ``(T, 3, 3)``.
 
     Without normals, every corner gets its face normal (flat shading); face normals
-    follow the counter-clockwise winding (right-hand rule), as in Blender.
+    follow the counter-clockwise winding (right-hand rule), as in Blender. ``indexed``
+    optionally holds the same geometry with shared corners (see ``IndexedMesh``).
     """
 
     name: str
     triangles: FloatArray
     normals: FloatArray | None = None
     material: Material = field(default_factory=Material)
+    indexed: IndexedMesh | None = None
 
     def __post_init__(self) -> None:
         self.triangles = np.asarray(self.triangles, dtype=np.float64).reshape(-1, 3, 3)

@@ -18,13 +18,14 @@ C. *ordered*: anything else. Per pixel, fragments are merged strictly by primiti
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import gpu
 import numpy as np
 import numpy.typing as npt
 
 from ..core.depth_stencil import ComparisonFunc, check_byte, stencil_order_independent
+from ..core.passes import FULLSCREEN, DrawPass, normal_matrix
 from ..core.raster import (
     DEPTH_FORMATS,
     Blend,
@@ -36,8 +37,9 @@ from ..core.raster import (
     quantize_depth,
     validate_draw,
 )
+from ..core.shading import Light, MeshData, SceneData, transform_light
 from .context import ensure_gpu, gpu_state_guard
-from .shaders import shaders
+from .shaders import MAX_LIGHTS, shaders
 
 Rect = tuple[int, int, int, int]
 
@@ -67,6 +69,39 @@ def hardware_blend_mode(desc: BlendDesc) -> str | None:
     if rgb == add and alpha == add:
         return "ADDITIVE_PREMULT"
     return None
+
+
+def scene_pass_block(scene: SceneData, draw: DrawPass, mesh: MeshData, m: npt.NDArray[np.float64],
+                     lights: list[Light]) -> npt.NDArray[np.float32]:
+    """The ``ScenePass`` uniform block (shaders.SCENE_PASS_STRUCT) of one mesh in one
+    pass, as std140 bytes: matrices column-major, one 16-byte row per vec4."""
+    block = np.zeros(16 * 3 + 4 * (6 + 6 + 4 * MAX_LIGHTS), dtype=np.float32)
+    rows = block.reshape(-1, 4)
+    normal = np.eye(4)
+    normal[:3, :3] = normal_matrix(m)
+    for i, matrix in enumerate((scene.camera.view_projection @ m, m, normal)):
+        rows[4 * i : 4 * i + 4] = np.asarray(matrix).T  # column-major
+    at = 12
+    for i, plane in enumerate(draw.clip_planes):
+        rows[at + i] = plane
+    at += 6
+    rows[at].view(np.int32)[:] = (int(draw.color is not None), len(lights), 0, 0)
+    mat = mesh.material
+    rows[at + 1] = mat.base_color
+    rows[at + 2] = (mat.specular, mat.shininess, -1.0 if draw.alpha is None else draw.alpha, 0.0)
+    rows[at + 3] = draw.color if draw.color is not None else (0.0, 0.0, 0.0, 0.0)
+    rows[at + 4] = (*scene.camera.position, 1.0)
+    rows[at + 5] = (*scene.ambient, 1.0)
+    at += 6
+    kinds = {"SUN": 0.0, "POINT": 1.0, "SPOT": 2.0}
+    for i, light in enumerate(lights):
+        axis = np.asarray(light.direction, dtype=np.float64)
+        axis = axis / (np.linalg.norm(axis) or 1.0)
+        rows[at + i] = light.vector
+        rows[at + MAX_LIGHTS + i] = (*(np.asarray(light.color) * light.intensity), kinds[light.kind])
+        rows[at + 2 * MAX_LIGHTS + i] = (*axis, np.cos(light.spot_size / 2))
+        rows[at + 3 * MAX_LIGHTS + i, 0] = np.cos(light.spot_size / 2 * (1 - light.spot_blend))
+    return block
 
 
 def _face_constants(pso: PipelineState, stencil_ref: int) -> dict[str, tuple[int, ...]]:
@@ -112,6 +147,7 @@ class GPUDevice:
         self._fb_color = gpu.types.GPUFrameBuffer(color_slots=(self._color,))
         self._fb_stencil = gpu.types.GPUFrameBuffer(color_slots=(self._stencil,))
         self._ordered: dict[str, gpu.types.GPUTexture] | None = None
+        self._meshes: dict[int, tuple[MeshData, object, gpu.types.GPUBatch]] = {}
         self._shaders = shaders()
         quad = np.array([[-1, -1], [3, -1], [-1, 3]], dtype=np.float32)
         fmt = gpu.types.GPUVertFormat()
@@ -133,6 +169,7 @@ class GPUDevice:
         self._color = self._depth = self._stencil = None  # type: ignore[assignment]
         self._fb = self._fb_color = self._fb_stencil = None  # type: ignore[assignment]
         self._ordered = None
+        self._meshes = {}
 
     # -- clears ----------------------------------------------------------------------
     def _clear(self, color: Sequence[float] | None, depth: float | None, stencil: int | None,
@@ -207,27 +244,101 @@ class GPUDevice:
                 raise ValueError(f"the GPU executor takes at most {MAX_CLIP_DISTANCES} clip distances, got {clip_count}")
             clips[:, :, :clip_count] = cd
         batch = self._batch(tris, colors, clips)
+        uniform = bool(np.all(colors == colors[0, 0]))
+        self._dispatch(batch, pso, ref, clip_count, uniform, lambda: self._screen_rect(tris), False, None)
+
+    def _dispatch(
+        self,
+        batch: gpu.types.GPUBatch,
+        pso: PipelineState,
+        ref: int,
+        clip_count: int,
+        uniform_color: bool,
+        rect: Callable[[], tuple[int, int, int, int]],
+        scene: bool,
+        extra: Callable[[gpu.types.GPUShader], None] | None,
+    ) -> None:
+        """Pick the path for this state (module docstring) and draw ``batch`` with it.
+        ``extra`` sets the scene shaders' uniforms after the shader is bound."""
         constants = _face_constants(pso, ref)
-        constants["ds_misc"] = constants["ds_misc"][:3] + (int(self._d24),)
+        constants["ds_misc"] = (*constants["ds_misc"][:3], int(self._d24))
         rs = constants["rs_misc"]
         constants["rs_misc"] = (rs[0], rs[1], 0, clip_count)
         ds = pso.depth_stencil
         blend_mode = hardware_blend_mode(pso.blend)
         depth_func = ds.depth_func if ds.depth_enable else ComparisonFunc.ALWAYS
-        uniform = bool(np.all(colors == colors[0, 0]))
         faces = {CullMode.NONE: (True, False), CullMode.BACK: (True,), CullMode.FRONT: (False,)}[
             pso.rasterizer.cull_mode]
+        shaders = self._shaders.paths[scene]
         if not ds.writes_stencil and blend_mode is not None and depth_func in _DEPTH_TESTS:
             self.path_counts["hardware"] += 1
-            self._draw_hardware(batch, pso, constants, blend_mode)
+            self._draw_hardware(batch, pso, constants, blend_mode, shaders["hardware"], extra)
         elif (ds.writes_stencil and not ds.writes_depth and blend_mode is not None
-              and (uniform or pso.blend.render_target_write_mask == 0)
+              and (uniform_color or pso.blend.render_target_write_mask == 0)
               and stencil_order_independent(ds, ref, faces)):
             self.path_counts["atomic"] += 1
-            self._draw_atomic(batch, pso, constants, blend_mode)
+            self._draw_atomic(batch, pso, constants, blend_mode, shaders["atomic"], extra)
         else:
             self.path_counts["ordered"] += 1
-            self._draw_ordered(batch, constants, self._screen_rect(tris))
+            self._draw_ordered(batch, constants, rect(), shaders["ordered"], extra)
+
+    # -- scene passes: meshes stay on the GPU, transformed and shaded there -------------
+    def draw_scene_pass(self, scene: SceneData, draw: DrawPass) -> bool:
+        """Execute ``draw`` of ``scene`` with GPU-resident meshes (see ``run_passes``).
+
+        Same semantics as ``draw(*draw_inputs(scene, draw))`` with the transform and the
+        per-vertex Blinn-Phong done in float32 in the vertex shader. Returns False (and
+        draws nothing) when the pass is not of that kind: the caller then uses ``draw``.
+        """
+        if draw.geometry == (FULLSCREEN,) or len(draw.clip_planes) > MAX_CLIP_DISTANCES:
+            return False
+        if len(scene.lights) > MAX_LIGHTS:
+            return False
+        m = np.eye(4) if draw.matrix is None else np.asarray(draw.matrix, dtype=np.float64)
+        lights = scene.lights
+        if draw.light_matrix is not None:
+            lights = [transform_light(light, draw.light_matrix) for light in lights]
+        for name in draw.geometry:
+            mesh = scene.meshes.get(name)
+            if mesh is None:
+                raise KeyError(f"pass {draw.label!r} draws unknown mesh {name!r}")
+            if mesh.triangles.shape[0] == 0:
+                continue
+            batch = self._mesh_batch(mesh)
+            ubo = gpu.types.GPUUniformBuf(scene_pass_block(scene, draw, mesh, m, lights))
+
+            def extra(sh: gpu.types.GPUShader, ubo: gpu.types.GPUUniformBuf = ubo) -> None:
+                sh.uniform_block("sp", ubo)
+
+            self._dispatch(batch, draw.pso, draw.stencil_ref, len(draw.clip_planes), draw.color is not None,
+                           lambda: (0, 0, self.width, self.height), True, extra)
+        return True
+
+    def _mesh_batch(self, mesh: MeshData) -> gpu.types.GPUBatch:
+        """The mesh's vertex buffer, built once while the same ``MeshData`` is drawn."""
+        cached = self._meshes.get(id(mesh))
+        if cached is not None and cached[0] is mesh and cached[1] is mesh.triangles:
+            return cached[2]
+        if len(self._meshes) > 256:
+            self._meshes.clear()
+        fmt = gpu.types.GPUVertFormat()
+        fmt.attr_add(id="pos", comp_type="F32", len=3, fetch_mode="FLOAT")
+        fmt.attr_add(id="nrm", comp_type="F32", len=3, fetch_mode="FLOAT")
+        if mesh.indexed is not None:
+            # Shared corners: each distinct (position, normal) is transformed and shaded once.
+            ix = mesh.indexed
+            vbo = gpu.types.GPUVertBuf(fmt, ix.vertices.shape[0])
+            vbo.attr_fill("pos", np.ascontiguousarray(ix.vertices, dtype=np.float32))
+            vbo.attr_fill("nrm", np.ascontiguousarray(ix.normals, dtype=np.float32))
+            ibo = gpu.types.GPUIndexBuf(type="TRIS", seq=np.ascontiguousarray(ix.indices, dtype=np.int32))
+            batch = gpu.types.GPUBatch(type="TRIS", buf=vbo, elem=ibo)
+        else:
+            vbo = gpu.types.GPUVertBuf(fmt, mesh.triangles.shape[0] * 3)
+            vbo.attr_fill("pos", np.ascontiguousarray(mesh.triangles.reshape(-1, 3), dtype=np.float32))
+            vbo.attr_fill("nrm", np.ascontiguousarray(mesh.corner_normals().reshape(-1, 3), dtype=np.float32))
+            batch = gpu.types.GPUBatch(type="TRIS", buf=vbo)
+        self._meshes[id(mesh)] = (mesh, mesh.triangles, batch)
+        return batch
 
     def _batch(self, tris: npt.NDArray[np.float64], colors: npt.NDArray[np.float64],
                clips: npt.NDArray[np.float32]) -> gpu.types.GPUBatch:
@@ -267,12 +378,12 @@ class GPUDevice:
         gpu.state.color_mask_set(bool(m & 1), bool(m & 2), bool(m & 4), bool(m & 8))
 
     def _draw_hardware(self, batch: gpu.types.GPUBatch, pso: PipelineState,
-                       constants: dict[str, tuple[int, ...]], blend_mode: str) -> None:
+                       constants: dict[str, tuple[int, ...]], blend_mode: str,
+                       sh: gpu.types.GPUShader, extra: Callable[[gpu.types.GPUShader], None] | None) -> None:
         ds = pso.depth_stencil
-        sh = self._shaders.hardware
         with gpu_state_guard(), self._fb.bind():
             self._begin_target()
-            gpu.state.clip_distances_set(MAX_CLIP_DISTANCES)
+            gpu.state.clip_distances_set(constants["rs_misc"][3])  # only the planes in use
             gpu.state.front_facing_set(False)
             gpu.state.blend_set(blend_mode)
             self._color_mask(pso)
@@ -284,19 +395,21 @@ class GPUDevice:
                 gpu.state.depth_mask_set(False)
             sh.bind()
             self._set_constants(sh, constants)
+            if extra is not None:
+                extra(sh)
             sh.image("stencil_img", self._stencil)
             batch.draw(sh)
 
     def _draw_atomic(self, batch: gpu.types.GPUBatch, pso: PipelineState,
-                     constants: dict[str, tuple[int, ...]], blend_mode: str) -> None:
-        sh = self._shaders.atomic
+                     constants: dict[str, tuple[int, ...]], blend_mode: str,
+                     sh: gpu.types.GPUShader, extra: Callable[[gpu.types.GPUShader], None] | None) -> None:
         # With every colour channel masked llvmpipe skips the fragment shader, image
         # writes included: such draws render into a scratch target instead.
         no_color = pso.blend.render_target_write_mask == 0
         fb = self._ordered_images()["fb_dummy"] if no_color else self._fb_color
         with gpu_state_guard(), fb.bind():
             self._begin_target()
-            gpu.state.clip_distances_set(MAX_CLIP_DISTANCES)
+            gpu.state.clip_distances_set(constants["rs_misc"][3])  # only the planes in use
             gpu.state.front_facing_set(False)
             gpu.state.blend_set("NONE" if no_color else blend_mode)
             if not no_color:
@@ -305,6 +418,8 @@ class GPUDevice:
             gpu.state.depth_mask_set(False)
             sh.bind()
             self._set_constants(sh, constants)
+            if extra is not None:
+                extra(sh)
             sh.image("stencil_img", self._stencil)
             sh.uniform_sampler("depth_tex", self._depth)
             batch.draw(sh)
@@ -339,7 +454,8 @@ class GPUDevice:
         return self._ordered
 
     def _draw_ordered(self, batch: gpu.types.GPUBatch, constants: dict[str, tuple[int, ...]],
-                      rect: tuple[int, int, int, int]) -> None:
+                      rect: tuple[int, int, int, int], sh: gpu.types.GPUShader,
+                      extra: Callable[[gpu.types.GPUShader], None] | None) -> None:
         if rect[2] == 0 or rect[3] == 0:
             return
         img = self._ordered_images()
@@ -349,7 +465,6 @@ class GPUDevice:
             gpu.state.scissor_set(*rect)
             gpu.state.scissor_test_set(True)
 
-        sh = self._shaders.ordered
         count = np.zeros(1, dtype=np.uint32)
         count_buf = gpu.types.Buffer("UINT", 1, count)
         img["done_img"].clear(format="UINT", value=(0,))
@@ -365,7 +480,7 @@ class GPUDevice:
                 copy.uniform_sampler("depth_tex", self._depth)
                 copy.image("depth_img", img["depth_img"])
                 self._fullscreen.draw(copy)
-            gpu.state.clip_distances_set(MAX_CLIP_DISTANCES)
+            gpu.state.clip_distances_set(constants["rs_misc"][3])  # only the planes in use
             gpu.state.front_facing_set(False)
             while True:
                 img["next_img"].clear(format="UINT", value=(0x7FFFFFFF,))  # > any key
@@ -376,6 +491,8 @@ class GPUDevice:
                         sh.bind()
                         rs = constants["rs_misc"]
                         self._set_constants(sh, {**constants, "rs_misc": (rs[0], rs[1], mode, rs[3])})
+                        if extra is not None:
+                            extra(sh)
                         sh.image("stencil_img", self._stencil)
                         sh.image("depth_img", img["depth_img"])
                         sh.image("color_img", self._color)

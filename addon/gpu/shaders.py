@@ -128,6 +128,87 @@ void main() {
 }
 """
 
+# The scene vertex shader: world-space meshes stay on the GPU for a whole sequence; each
+# pass only sets matrices, clip planes, lights and the material. Shading is the same
+# per-vertex Blinn-Phong as ``core.shading.shade`` (in float32).
+VERTEX_SCENE = """
+void main() {
+  vec4 src = vec4(pos, 1.0);
+  vec4 clip = sp.clip_from_source * src;
+  gl_Position = vec4(clip.x, -clip.y, 2.0 * clip.z - clip.w, clip.w);
+  v_z = vec2(clip.z, clip.w - clip.z);
+  int n = rs_misc.w;
+  gl_ClipDistance[0] = (n > 0) ? dot(sp.clip_planes[0], src) : 1.0;
+  gl_ClipDistance[1] = (n > 1) ? dot(sp.clip_planes[1], src) : 1.0;
+  gl_ClipDistance[2] = (n > 2) ? dot(sp.clip_planes[2], src) : 1.0;
+  gl_ClipDistance[3] = (n > 3) ? dot(sp.clip_planes[3], src) : 1.0;
+  gl_ClipDistance[4] = (n > 4) ? dot(sp.clip_planes[4], src) : 1.0;
+  gl_ClipDistance[5] = (n > 5) ? dot(sp.clip_planes[5], src) : 1.0;
+  if (sp.shade_mode.x == 1) {
+    v_col = sp.override_color;
+    return;
+  }
+  vec4 wp = sp.world_from_source * src;
+  vec3 p = wp.xyz / wp.w;
+  vec3 nn = mat3(sp.normal_matrix) * nrm;
+  nn /= max(length(nn), 1e-12);
+  vec3 base = sp.mat_base.rgb;
+  vec3 rgb = sp.ambient.rgb * base;
+  vec3 to_eye = sp.eye.xyz - p;
+  to_eye /= max(length(to_eye), 1e-12);
+  for (int i = 0; i < sp.shade_mode.y; i++) {
+    vec3 to_light;
+    float falloff = 1.0;
+    if (sp.l_col[i].w == 0.0) {
+      to_light = normalize(sp.l_vec[i].xyz);
+    } else {
+      to_light = sp.l_vec[i].xyz - p;
+      float d2 = max(dot(to_light, to_light), 1e-12);
+      to_light /= sqrt(d2);
+      falloff = 1.0 / d2;
+      if (sp.l_col[i].w == 2.0) {
+        float cos_angle = -dot(to_light, sp.l_dir[i].xyz);
+        float t = clamp((cos_angle - sp.l_dir[i].w) / max(sp.l_spot[i].x - sp.l_dir[i].w, 1e-9), 0.0, 1.0);
+        falloff *= t * t * (3.0 - 2.0 * t);
+      }
+    }
+    float ndotl = dot(nn, to_light);
+    if (ndotl > 0.0) {
+      float spec = 0.0;
+      if (sp.mat_params.x > 0.0) {
+        vec3 h = to_eye + to_light;
+        float ndoth = dot(nn, h) / max(length(h), 1e-12);
+        spec = pow(max(ndoth, 0.0), sp.mat_params.y) * sp.mat_params.x;
+      }
+      rgb += sp.l_col[i].rgb * falloff * (ndotl * base + spec);
+    }
+  }
+  v_col = vec4(rgb, sp.mat_params.z >= 0.0 ? sp.mat_params.z : sp.mat_base.a);
+}
+"""
+MAX_LIGHTS = 8
+# The scene pass's data as one std140 uniform block: every member is a vec4, ivec4 or
+# mat4 (column-major), so the layout is plain 16-byte rows; ``scene_pass_block`` in the
+# executor packs it in this order.
+SCENE_PASS_STRUCT = """
+struct ScenePass {
+  mat4 clip_from_source;
+  mat4 world_from_source;
+  mat4 normal_matrix;
+  vec4 clip_planes[6];
+  ivec4 shade_mode;
+  vec4 mat_base;
+  vec4 mat_params;
+  vec4 override_color;
+  vec4 eye;
+  vec4 ambient;
+  vec4 l_vec[8];
+  vec4 l_col[8];
+  vec4 l_dir[8];
+  vec4 l_spot[8];
+};
+"""
+
 # Path A: stencil only read (constant during the draw); hardware depth test and blend.
 FRAGMENT_HARDWARE = """
 void main() {
@@ -181,7 +262,7 @@ void main() {
   bool front = is_front();
   if (culled(front)) { return; }
   ivec2 p = ivec2(gl_FragCoord.xy);
-  uint key = uint(v_tid) + 1u;
+  uint key = uint(TRIANGLE_ID) + 1u;
   if (rs_misc.z == 0) {
     if (key > imageLoad(done_img, p).x) {
       imageAtomicMin(next_img, p, key);
@@ -241,28 +322,41 @@ _CONSTANTS = ("st_front", "st_back", "st_misc", "ds_misc", "rs_misc", "bl_rgb", 
 
 
 def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
-                   samplers: tuple[tuple[int, str], ...] = (), blend: bool = False) -> gpu.types.GPUShaderCreateInfo:
-    iface = gpu.types.GPUStageInterfaceInfo("stencil_passes_iface")
+                   samplers: tuple[tuple[int, str], ...] = (), blend: bool = False,
+                   scene: bool = False) -> gpu.types.GPUShaderCreateInfo:
+    """Triangles given in clip space (``scene=False``: the device's ``draw``) or as
+    world-space meshes transformed and shaded in the vertex shader (``scene=True``)."""
+    iface = gpu.types.GPUStageInterfaceInfo("stencil_passes_scene_iface" if scene else "stencil_passes_iface")
     iface.smooth("VEC4", "v_col")
-    iface.flat("INT", "v_tid")
+    if not scene:
+        iface.flat("INT", "v_tid")
     iface.smooth("VEC2", "v_z")
     info = gpu.types.GPUShaderCreateInfo()
     for name in _CONSTANTS:
         info.push_constant("IVEC4", name)
-    info.vertex_in(0, "VEC4", "pos")
-    info.vertex_in(1, "VEC4", "col")
-    info.vertex_in(2, "VEC4", "clip_a")
-    info.vertex_in(3, "VEC4", "clip_b")
-    info.vertex_in(4, "INT", "tid")
-    info.vertex_in(5, "VEC2", "zc")
+    if scene:
+        info.typedef_source(SCENE_PASS_STRUCT)
+        info.uniform_buf(0, "ScenePass", "sp")
+        info.vertex_in(0, "VEC3", "pos")
+        info.vertex_in(1, "VEC3", "nrm")
+    else:
+        info.vertex_in(0, "VEC4", "pos")
+        info.vertex_in(1, "VEC4", "col")
+        info.vertex_in(2, "VEC4", "clip_a")
+        info.vertex_in(3, "VEC4", "clip_b")
+        info.vertex_in(4, "INT", "tid")
+        info.vertex_in(5, "VEC2", "zc")
     info.vertex_out(iface)
     for slot, fmt, kind, name in images:
         info.image(slot, fmt, kind, name, qualifiers={"READ", "WRITE"})
     for slot, name in samplers:
         info.sampler(slot, "FLOAT_2D", name)
     info.fragment_out(0, "VEC4", "frag_color")
-    info.vertex_source(VERTEX)
-    info.fragment_source(COMMON + (BLEND if blend else "") + fragment)
+    info.vertex_source(VERTEX_SCENE if scene else VERTEX)
+    # The triangle's index in its draw: an attribute for clip-space triangles, the
+    # primitive id for (indexed) scene meshes.
+    triangle_id = "#define TRIANGLE_ID gl_PrimitiveID\n" if scene else "#define TRIANGLE_ID v_tid\n"
+    info.fragment_source(triangle_id + COMMON + (BLEND if blend else "") + fragment)
     return info
 
 
@@ -289,17 +383,21 @@ class Shaders:
 
     def __init__(self) -> None:
         stencil = (0, "R32UI", "UINT_2D", "stencil_img")
-        self.hardware = gpu.shader.create_from_info(_geometry_info(FRAGMENT_HARDWARE, (stencil,)))
-        self.atomic = gpu.shader.create_from_info(
-            _geometry_info(FRAGMENT_ATOMIC, (stencil,), ((0, "depth_tex"),))
+        ordered_images = (
+            stencil, (1, "R32F", "FLOAT_2D", "depth_img"), (2, "RGBA32F", "FLOAT_2D", "color_img"),
+            (3, "R32UI", "UINT_2D", "next_img"), (4, "R32UI", "UINT_2D", "done_img"),
+            (5, "R32UI", "UINT_2D", "count_img"),
         )
-        self.ordered = gpu.shader.create_from_info(_geometry_info(
-            FRAGMENT_ORDERED,
-            (stencil, (1, "R32F", "FLOAT_2D", "depth_img"), (2, "RGBA32F", "FLOAT_2D", "color_img"),
-             (3, "R32UI", "UINT_2D", "next_img"), (4, "R32UI", "UINT_2D", "done_img"),
-             (5, "R32UI", "UINT_2D", "count_img")),
-            blend=True,
-        ))
+        # paths[scene][path]: scene=False takes clip-space triangles, True world meshes.
+        self.paths: dict[bool, dict[str, gpu.types.GPUShader]] = {}
+        for scene in (False, True):
+            self.paths[scene] = {
+                "hardware": gpu.shader.create_from_info(_geometry_info(FRAGMENT_HARDWARE, (stencil,), scene=scene)),
+                "atomic": gpu.shader.create_from_info(
+                    _geometry_info(FRAGMENT_ATOMIC, (stencil,), ((0, "depth_tex"),), scene=scene)),
+                "ordered": gpu.shader.create_from_info(
+                    _geometry_info(FRAGMENT_ORDERED, ordered_images, blend=True, scene=scene)),
+            }
         self.clear = gpu.shader.create_from_info(_fullscreen_info(FRAGMENT_CLEAR, (stencil,), clear=True))
         self.depth_to_image = gpu.shader.create_from_info(_fullscreen_info(
             FRAGMENT_DEPTH_TO_IMAGE, ((0, "R32F", "FLOAT_2D", "depth_img"),), ((0, "depth_tex"),)
