@@ -18,6 +18,7 @@ C. *ordered*: anything else. Per pixel, fragments are merged strictly by primiti
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Callable, Sequence
 
 import gpu
@@ -147,7 +148,9 @@ class GPUDevice:
         self._fb_color = gpu.types.GPUFrameBuffer(color_slots=(self._color,))
         self._fb_stencil = gpu.types.GPUFrameBuffer(color_slots=(self._stencil,))
         self._ordered: dict[str, gpu.types.GPUTexture] | None = None
-        self._meshes: dict[int, tuple[MeshData, object, gpu.types.GPUBatch]] = {}
+        # Vertex buffers of the meshes being drawn; an entry goes with its MeshData.
+        self._meshes: weakref.WeakKeyDictionary[MeshData, tuple[object, gpu.types.GPUBatch]] = (
+            weakref.WeakKeyDictionary())
         self._shaders = shaders()
         quad = np.array([[-1, -1], [3, -1], [-1, 3]], dtype=np.float32)
         fmt = gpu.types.GPUVertFormat()
@@ -169,11 +172,26 @@ class GPUDevice:
         self._color = self._depth = self._stencil = None  # type: ignore[assignment]
         self._fb = self._fb_color = self._fb_stencil = None  # type: ignore[assignment]
         self._ordered = None
-        self._meshes = {}
+        self._meshes.clear()
 
     # -- clears ----------------------------------------------------------------------
     def _clear(self, color: Sequence[float] | None, depth: float | None, stencil: int | None,
                rects: Sequence[Rect] | None) -> None:
+        if rects is None:  # whole targets: the GPU's own clears, no shader
+            if stencil is not None:
+                self._stencil.clear(format="UINT", value=(int(stencil),))
+            if color is not None or depth is not None:
+                with gpu_state_guard(), self._fb.bind():
+                    self._begin_target()
+                    gpu.state.color_mask_set(True, True, True, True)
+                    gpu.state.depth_mask_set(True)
+                    kwargs: dict[str, object] = {}
+                    if color is not None:
+                        kwargs["color"] = tuple(color)
+                    if depth is not None:
+                        kwargs["depth"] = float(depth)
+                    self._fb.clear(**kwargs)
+            return
         sh = self._shaders.clear
         # A stencil-only clear must still run the fragment shader (see _draw_atomic).
         stencil_only = color is None and depth is None
@@ -316,11 +334,9 @@ class GPUDevice:
 
     def _mesh_batch(self, mesh: MeshData) -> gpu.types.GPUBatch:
         """The mesh's vertex buffer, built once while the same ``MeshData`` is drawn."""
-        cached = self._meshes.get(id(mesh))
-        if cached is not None and cached[0] is mesh and cached[1] is mesh.triangles:
-            return cached[2]
-        if len(self._meshes) > 256:
-            self._meshes.clear()
+        cached = self._meshes.get(mesh)
+        if cached is not None and cached[0] is mesh.triangles:
+            return cached[1]
         fmt = gpu.types.GPUVertFormat()
         fmt.attr_add(id="pos", comp_type="F32", len=3, fetch_mode="FLOAT")
         fmt.attr_add(id="nrm", comp_type="F32", len=3, fetch_mode="FLOAT")
@@ -337,7 +353,7 @@ class GPUDevice:
             vbo.attr_fill("pos", np.ascontiguousarray(mesh.triangles.reshape(-1, 3), dtype=np.float32))
             vbo.attr_fill("nrm", np.ascontiguousarray(mesh.corner_normals().reshape(-1, 3), dtype=np.float32))
             batch = gpu.types.GPUBatch(type="TRIS", buf=vbo)
-        self._meshes[id(mesh)] = (mesh, mesh.triangles, batch)
+        self._meshes[mesh] = (mesh.triangles, batch)
         return batch
 
     def _batch(self, tris: npt.NDArray[np.float64], colors: npt.NDArray[np.float64],
