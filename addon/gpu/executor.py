@@ -553,6 +553,14 @@ class GPUDevice:
         return out.reshape(self.height, self.width)
 
     @property
+    def depth_codes(self) -> npt.NDArray[np.generic]:
+        """Depth as stored: uint32 24-bit codes for D24, float32 for D32 (as ReferenceDevice)."""
+        d = self.depth
+        if self._d24:
+            return np.asarray(np.rint(d.astype(np.float64) * float(2**24 - 1)), dtype=np.uint32)
+        return d
+
+    @property
     def stencil(self) -> npt.NDArray[np.uint8]:
         out = np.zeros(self.width * self.height, dtype=np.uint32)
         with self._fb_stencil.bind():
