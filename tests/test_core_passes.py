@@ -164,6 +164,10 @@ def test_shadow_is_confined_to_its_receiver():
     assert np.isclose(confined.color[floor][:, 0], 0.4).sum() > 50   # but on the floor
     in_air = np.isclose(free.color[sky][:, 0], 0.25)                 # sky 0.5 * (1 - 0.5)
     assert in_air.sum() > 20                                         # the textbook shadow hangs in the air
+    textbook = next(p for p in stencil_passes(scene, geo, casters=("caster",), receivers=[recv],
+                                              options=SequenceOptions.classic()) if p.label == "shadow sun/floor")
+    face = textbook.pso.depth_stencil.front_face
+    assert (face.stencil_func.name, face.stencil_pass_op.name, textbook.stencil_ref) == ("EQUAL", "INCR", 0)
 
 
 def test_no_anti_shadows():

@@ -290,10 +290,15 @@ def shadow_sequence(
                 ref, read = RECEIVER_BIT | level, RECEIVER_BIT | SHADOWED_BIT | LEVEL_MASK
             else:
                 ref, read = level, SHADOWED_BIT | LEVEL_MASK
+            # In the real world without confinement this is the textbook pass exactly:
+            # EQUAL 0 / INCR over the whole stencil. Elsewhere the same idea on one bit.
+            textbook = not options.confine_to_receiver and level == 0
+            op, write = (StencilOp.INCR, 0xFF) if textbook else (StencilOp.INVERT, SHADOWED_BIT)
+            read = 0xFF if textbook else read
             passes.append(DrawPass(
                 f"shadow {tag}", casters_here,
-                _pso(depth_write=False, stencil=_ops(ComparisonFunc.EQUAL, StencilOp.INVERT),
-                     read_mask=read, write_mask=SHADOWED_BIT,
+                _pso(depth_write=False, stencil=_ops(ComparisonFunc.EQUAL, op),
+                     read_mask=read, write_mask=write,
                      blend=BlendDesc.alpha_blend(), cull=CullMode.NONE),
                 stencil_ref=ref, matrix=flatten, color=options.shadow_color,
                 clip_planes=tuple(shadow_clips),
@@ -302,8 +307,8 @@ def shadow_sequence(
             # shadow is confined to it, over the flattened casters otherwise.
             unmark = _pso(depth_enable=False, depth_write=False,
                           stencil=_ops(ComparisonFunc.ALWAYS, StencilOp.ZERO),
-                          write_mask=RECEIVER_BIT | SHADOWED_BIT, blend=BlendDesc.no_color(),
-                          cull=CullMode.NONE)
+                          write_mask=0xFF if textbook else RECEIVER_BIT | SHADOWED_BIT,
+                          blend=BlendDesc.no_color(), cull=CullMode.NONE)
             if options.confine_to_receiver:
                 passes.append(DrawPass(f"shadow unmark {tag}", (recv.mesh,), unmark,
                                        matrix=matrix, clip_planes=clip_planes))
