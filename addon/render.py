@@ -111,8 +111,11 @@ def render_frame(
 
 def write_outputs(result: RenderResult, png: str | None = None, exr: str | None = None, half: bool = False) -> list[str]:
     """Write the result: PNG (sRGB, 8-bit) and/or multilayer EXR
-    (``<layer>.Combined.RGBA``, ``<layer>.Depth.Z``, ``<layer>.Stencil.X``)."""
+    (``<layer>.Combined.RGBA``, ``<layer>.Depth.Z``, ``<layer>.Stencil.X``). Paths may be
+    Blender-relative (``//`` = the .blend's folder). Returns the absolute paths written."""
     written = []
+    png = bpy.path.abspath(png) if png else None
+    exr = bpy.path.abspath(exr) if exr else None
     if png:
         os.makedirs(os.path.dirname(os.path.abspath(png)), exist_ok=True)
         write_png(png, result.color)
