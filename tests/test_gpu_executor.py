@@ -264,7 +264,7 @@ def test_reference_device_cases_hold_on_the_gpu(api, case, monkeypatch):
         marks = [m for m in fn.pytestmark if m.name == "parametrize"]
         names = [n.strip() for n in marks[0].args[0].split(",")]
         for values in marks[0].args[1]:
-            fn(**dict(zip(names, values)))
+            fn(**dict(zip(names, values, strict=True)))
     else:
         fn()
     assert stand_in.made >= 1  # the case really ran on GPU devices
