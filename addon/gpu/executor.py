@@ -217,6 +217,13 @@ class GPUDevice:
             # Scissor state belongs to the framebuffer in Blender: reset it while bound.
             gpu.state.scissor_set(0, 0, self.width, self.height)
             gpu.state.scissor_test_set(False)
+        if stencil is not None:
+            self._image_barrier()
+
+    def _image_barrier(self) -> None:
+        """Make this draw's image writes visible to later image loads and texture
+        fetches. llvmpipe is coherent without it; real GPUs are not."""
+        gpu.compute.dispatch(self._shaders.barrier, 1, 1, 1)
 
     def _begin_target(self) -> None:
         """Viewport and scissor of the framebuffer just bound (both are per framebuffer)."""
@@ -439,6 +446,7 @@ class GPUDevice:
             sh.image("stencil_img", self._stencil)
             sh.uniform_sampler("depth_tex", self._depth)
             batch.draw(sh)
+        self._image_barrier()
 
     def _screen_rect(self, tris: npt.NDArray[np.float64]) -> tuple[int, int, int, int]:
         """A pixel rectangle (x, y, w, h) holding every fragment of ``tris``: the box
@@ -496,6 +504,7 @@ class GPUDevice:
                 copy.uniform_sampler("depth_tex", self._depth)
                 copy.image("depth_img", img["depth_img"])
                 self._fullscreen.draw(copy)
+            self._image_barrier()
             gpu.state.clip_distances_set(constants["rs_misc"][3])  # only the planes in use
             gpu.state.front_facing_set(False)
             while True:
@@ -516,6 +525,7 @@ class GPUDevice:
                         sh.image("done_img", img["done_img"])
                         sh.image("count_img", img["count_img"])
                         batch.draw(sh)
+                    self._image_barrier()
                     if mode == 0:
                         with img["fb_count"].bind():
                             img["fb_count"].read_color(0, 0, 1, 1, 1, 0, "UINT", data=count_buf)

@@ -399,12 +399,22 @@ class Shaders:
                     _geometry_info(FRAGMENT_ORDERED, ordered_images, blend=True, scene=scene)),
             }
         self.clear = gpu.shader.create_from_info(_fullscreen_info(FRAGMENT_CLEAR, (stencil,), clear=True))
+        # An empty compute shader: gpu.compute.dispatch is the one call of the Python
+        # API that issues a memory barrier (texture fetch + shader image access).
+        self.barrier = gpu.shader.create_from_info(_barrier_info())
         self.depth_to_image = gpu.shader.create_from_info(_fullscreen_info(
             FRAGMENT_DEPTH_TO_IMAGE, ((0, "R32F", "FLOAT_2D", "depth_img"),), ((0, "depth_tex"),)
         ))
         self.image_to_depth = gpu.shader.create_from_info(_fullscreen_info(
             FRAGMENT_IMAGE_TO_DEPTH, ((0, "R32F", "FLOAT_2D", "depth_img"),)
         ))
+
+
+def _barrier_info() -> gpu.types.GPUShaderCreateInfo:
+    info = gpu.types.GPUShaderCreateInfo()
+    info.local_group_size(1, 1, 1)
+    info.compute_source("void main() {}")
+    return info
 
 
 _SHADERS: Shaders | None = None
