@@ -14,6 +14,15 @@ B. *atomic*: the draw writes stencil but no depth, its colour is one constant, a
 C. *ordered*: anything else. Per pixel, fragments are merged strictly by primitive
    index: one pass finds each pixel's next primitive (atomicMin), one merges it
    (stencil, depth and colour all in images); repeated until no fragment is left.
+
+Geometry arrives two ways. ``draw`` takes clip-space triangles and per-vertex colours,
+exactly like the reference device. ``draw_scene_pass`` (used by ``run_passes``) keeps a
+pass sequence's meshes on the GPU: each mesh is uploaded once with shared corners, and
+the pass's matrix, clip planes, lights and material arrive as one uniform block; the
+vertex shader transforms and shades (the same Blinn-Phong as ``core.shading``).
+
+Writes through images are made visible to later draws by an explicit barrier (see
+``_image_barrier``); llvmpipe, the only driver this was measured on, does not need it.
 """
 
 from __future__ import annotations
