@@ -102,6 +102,9 @@ Pass = ClearPass | DrawPass
 
 
 class Device(Protocol):
+    """What ``run_passes`` needs of a device: ``ReferenceDevice`` and ``GPUDevice`` both
+    are one. A device may also offer ``draw_scene_pass(scene, draw) -> bool``."""
+
     width: int
     height: int
 

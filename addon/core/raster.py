@@ -152,7 +152,9 @@ def quantize_depth(depth: npt.ArrayLike, depth_format: str) -> npt.NDArray[np.ge
     return np.asarray(d, dtype=np.float32)
 
 
-def _check_rects(rects: Sequence[Rect] | None, width: int, height: int) -> list[Rect]:
+def clip_rects(rects: Sequence[Rect] | None, width: int, height: int) -> list[Rect]:
+    """D3D12_RECTs (left, top, right, bottom; right/bottom exclusive) clamped to the
+    target; None means the whole target. ValueError for a malformed rect."""
     if rects is None:
         return [(0, 0, width, height)]
     out = []
@@ -379,7 +381,7 @@ class ReferenceDevice:
         value = np.asarray(rgba, dtype=np.float32)
         if value.shape != (4,) or not np.all(np.isfinite(value)):
             raise ValueError(f"clear colour must be 4 finite floats, got {rgba!r}")
-        for left, top, right, bottom in _check_rects(rects, self.width, self.height):
+        for left, top, right, bottom in clip_rects(rects, self.width, self.height):
             self.color[top:bottom, left:right] = value
 
     def clear_depth_stencil(
@@ -395,7 +397,7 @@ class ReferenceDevice:
             raise ValueError(f"depth clear value must be in [0, 1], got {depth_value!r}")
         s = check_byte(stencil_value, "stencil clear value")
         code = quantize_depth(depth_value, self.depth_format)
-        for left, top, right, bottom in _check_rects(rects, self.width, self.height):
+        for left, top, right, bottom in clip_rects(rects, self.width, self.height):
             if depth:
                 self._depth[top:bottom, left:right] = code
             if stencil:

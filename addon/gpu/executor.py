@@ -43,7 +43,7 @@ from ..core.raster import (
     BlendOp,
     CullMode,
     PipelineState,
-    _check_rects,
+    clip_rects,
     quantize_depth,
     validate_draw,
 )
@@ -217,7 +217,7 @@ class GPUDevice:
             sh.uniform_float("clear_depth", float(depth) if depth is not None else 1.0)
             sh.uniform_int("clear_flags", (0, 0, int(stencil is not None), int(stencil or 0)))
             sh.image("stencil_img", self._stencil)
-            for left, top, right, bottom in _check_rects(rects, self.width, self.height):
+            for left, top, right, bottom in clip_rects(rects, self.width, self.height):
                 if right <= left or bottom <= top:
                     continue
                 # GL window y = D3D row (the vertex shaders flip y), so rects map 1:1.
