@@ -425,12 +425,17 @@ class GPUDevice:
             else:
                 gpu.state.depth_test_set("ALWAYS")
                 gpu.state.depth_mask_set(False)
-            sh.bind()
-            self._set_constants(sh, constants)
-            if extra is not None:
-                extra(sh)
-            sh.image("stencil_img", self._stencil)
+            self._bind(sh, constants, extra)
             batch.draw(sh)
+
+    def _bind(self, sh: gpu.types.GPUShader, constants: dict[str, tuple[int, ...]],
+              extra: Callable[[gpu.types.GPUShader], None] | None) -> None:
+        """Bind a geometry shader with its state constants, scene uniforms and stencil."""
+        sh.bind()
+        self._set_constants(sh, constants)
+        if extra is not None:
+            extra(sh)
+        sh.image("stencil_img", self._stencil)
 
     def _draw_atomic(self, batch: gpu.types.GPUBatch, pso: PipelineState,
                      constants: dict[str, tuple[int, ...]], blend_mode: str,
@@ -448,11 +453,7 @@ class GPUDevice:
                 self._color_mask(pso)
             gpu.state.depth_test_set("NONE")
             gpu.state.depth_mask_set(False)
-            sh.bind()
-            self._set_constants(sh, constants)
-            if extra is not None:
-                extra(sh)
-            sh.image("stencil_img", self._stencil)
+            self._bind(sh, constants, extra)
             sh.uniform_sampler("depth_tex", self._depth)
             batch.draw(sh)
         self._image_barrier()
@@ -522,12 +523,8 @@ class GPUDevice:
                 for mode in (0, 1):
                     with img["fb_dummy"].bind():
                         begin()
-                        sh.bind()
                         rs = constants["rs_misc"]
-                        self._set_constants(sh, {**constants, "rs_misc": (rs[0], rs[1], mode, rs[3])})
-                        if extra is not None:
-                            extra(sh)
-                        sh.image("stencil_img", self._stencil)
+                        self._bind(sh, {**constants, "rs_misc": (rs[0], rs[1], mode, rs[3])}, extra)
                         sh.image("depth_img", img["depth_img"])
                         sh.image("color_img", self._color)
                         sh.image("next_img", img["next_img"])
