@@ -13,6 +13,7 @@ import bpy
 import numpy as np
 import numpy.typing as npt
 
+from . import runtime
 from .core.matrices import NonPlanarError, fit_plane
 from .core.passes import MirrorSpec, ReceiverSpec, d3d_from_gl_projection
 from .core.shading import Camera, IndexedMesh, Light, Material, MeshData, SceneData
@@ -230,6 +231,32 @@ def _material(mat: bpy.types.Material | None, alpha: float | None = None) -> Mat
     return Material(tuple(float(c) for c in color), specular * (1.0 - roughness), shininess)  # type: ignore[arg-type]
 
 
+MeshParts = dict[int, tuple[FloatArray, FloatArray, IndexedMesh | None]]
+
+
+def _read_parts(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> tuple[WorldMesh, MeshParts]:
+    """The evaluated mesh and its triangles split by material slot."""
+    data = world_triangles(obj, depsgraph)
+    parts: MeshParts = {}
+    for index in np.unique(data.material_index) if data.triangles.shape[0] else []:
+        sel = data.material_index == index
+        indexed = None
+        if data.indexed is not None:
+            indexed = IndexedMesh(data.indexed.vertices, data.indexed.normals, data.indexed.indices[sel])
+        parts[int(index)] = (data.triangles[sel], data.normals[sel], indexed)
+    return data, parts
+
+
+def _fingerprint(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> tuple[object, ...]:
+    """Cheap facts that change with the evaluated mesh; the change tracker does the rest."""
+    evaluated = obj.evaluated_get(depsgraph)
+    mesh = evaluated.data
+    return (
+        mesh.as_pointer(), len(mesh.vertices), len(mesh.loops), len(mesh.polygons),
+        tuple(float(v) for row in evaluated.matrix_world for v in row),
+    )
+
+
 @dataclass
 class ExtractedScene:
     """A Blender scene as pass-sequence input: the pure scene and its layout."""
@@ -273,18 +300,15 @@ def extract_scene(
             continue
         settings = getattr(obj, "stencil_passes", None)
         role = settings.role if settings is not None else "NONE"
-        data = world_triangles(obj, depsgraph)
+        data, parts = runtime.cached_mesh(obj.name, _fingerprint(obj, depsgraph),
+                                          lambda obj=obj: _read_parts(obj, depsgraph))
         slots = [s.material for s in obj.material_slots] or [None]
         names = []
-        for index in np.unique(data.material_index) if data.triangles.shape[0] else []:
-            sel = data.material_index == index
-            mat = slots[min(int(index), len(slots) - 1)]
+        for index, (tris, normals, indexed) in parts.items():
+            mat = slots[min(index, len(slots) - 1)]
             alpha = float(settings.mirror_alpha) if role == "MIRROR" and settings is not None else None
-            name = obj.name if index == 0 else f"{obj.name}#{int(index)}"
-            indexed = None
-            if data.indexed is not None:
-                indexed = IndexedMesh(data.indexed.vertices, data.indexed.normals, data.indexed.indices[sel])
-            meshes[name] = MeshData(name, data.triangles[sel], data.normals[sel], _material(mat, alpha), indexed)
+            name = obj.name if index == 0 else f"{obj.name}#{index}"
+            meshes[name] = MeshData(name, tris, normals, _material(mat, alpha), indexed)
             names.append(name)
         objects[obj.name] = tuple(names)
         if not names:

@@ -1,9 +1,10 @@
 """Everything the extension hooks into Blender at run time, in one place, so that
 unregister can remove all of it and the tests can check that it did.
 
-Today that is one app handler (free cached GPU devices before a file loads). Draw
-handlers and msgbus subscriptions added later go through ``add_draw_handler`` and
-``subscribe`` so that ``registered()`` lists them and ``unregister()`` removes them.
+App handlers: free the GPU devices and the mesh cache before a file loads, and track
+changes (depsgraph updates, frame changes) so cached meshes are re-read when they may
+have changed. Draw handlers and msgbus subscriptions go through ``add_draw_handler``
+and ``subscribe`` so that ``registered()`` lists them and ``unregister()`` removes them.
 """
 
 from __future__ import annotations
@@ -24,9 +25,30 @@ _MSGBUS_KEYS: list[Any] = []
 @bpy.app.handlers.persistent
 def _free_gpu_on_load(*_args: object) -> None:
     runtime.free_devices()
+    runtime.free_meshes()
 
 
-_APP_HANDLERS = (("load_pre", _free_gpu_on_load),)
+@bpy.app.handlers.persistent
+def _track_updates(_scene: object, depsgraph: bpy.types.Depsgraph) -> None:
+    for update in depsgraph.updates:
+        changed = update.id
+        if isinstance(changed, bpy.types.Object):
+            if update.is_updated_geometry or update.is_updated_transform:
+                runtime.note_object_changed(changed.original.name)
+        elif update.is_updated_geometry:
+            runtime.note_everything_changed()  # a mesh, curve, node group...: be safe
+
+
+@bpy.app.handlers.persistent
+def _track_frame(*_args: object) -> None:
+    runtime.note_everything_changed()
+
+
+_APP_HANDLERS = (
+    ("load_pre", _free_gpu_on_load),
+    ("depsgraph_update_post", _track_updates),
+    ("frame_change_post", _track_frame),
+)
 
 
 def add_draw_handler(space: Any, callback: Any, args: tuple[Any, ...], region: str, event: str) -> Any:
@@ -55,6 +77,8 @@ def register() -> None:
         handlers = getattr(bpy.app.handlers, name)
         if fn not in handlers:
             handlers.append(fn)
+    runtime.free_meshes()
+    runtime.tracking = True
 
 
 def unregister() -> None:
@@ -67,4 +91,6 @@ def unregister() -> None:
     _DRAW_HANDLERS.clear()
     bpy.msgbus.clear_by_owner(_MSGBUS_OWNER)
     _MSGBUS_KEYS.clear()
+    runtime.tracking = False
+    runtime.free_meshes()
     runtime.free_devices()

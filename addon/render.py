@@ -84,7 +84,12 @@ def render_frame(
     if executor not in ("GPU", "REFERENCE"):
         raise ValueError(f"executor must be 'GPU' or 'REFERENCE', got {executor!r}")
     options = options or sequence_options(scene)
-    depsgraph = view_layer.depsgraph if view_layer.depsgraph else bpy.context.evaluated_depsgraph_get()
+    # An evaluated, up-to-date depsgraph (this also runs the change tracker's handler).
+    if view_layer == bpy.context.view_layer:
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+    else:
+        depsgraph = view_layer.depsgraph
+        depsgraph.update()
     extracted: ExtractedScene = extract_scene(scene, view_layer, depsgraph, w, h)
     passes = stencil_passes(
         extracted.scene, extracted.geometry, extracted.mirrors, extracted.casters,

@@ -1,10 +1,28 @@
-"""Process-wide caches: GPU devices by (size, format), freed on unload and file load."""
+"""Process-wide caches, freed on unregister and before a file loads:
+
+- GPU devices by (size, depth format);
+- evaluated meshes read from Blender, by object name. An entry is reused only while
+  the change tracker (``addon.handlers``: depsgraph updates, frame changes) has seen no
+  change to that object and its cheap fingerprint (evaluated mesh, sizes, matrix) still
+  matches. Without the tracker (handlers not registered) nothing is cached.
+
+No Blender ID is held here: objects are known by name.
+"""
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Callable, Hashable
+from typing import Any, TypeVar
+
+T = TypeVar("T")
 
 _DEVICES: dict[tuple[int, int, str], Any] = {}
+_MESHES: dict[str, tuple[Hashable, Any]] = {}
+_OBJECT_STAMPS: dict[str, int] = {}
+_generation = 0
+tracking = False  # set while the change handlers are registered
+mesh_cache_hits = 0
+mesh_cache_misses = 0
 
 
 def gpu_device(width: int, height: int, depth_format: str) -> Any:
@@ -19,6 +37,36 @@ def gpu_device(width: int, height: int, depth_format: str) -> Any:
     else:
         device.reset()
     return device
+
+
+def note_object_changed(name: str) -> None:
+    _OBJECT_STAMPS[name] = _OBJECT_STAMPS.get(name, 0) + 1
+
+
+def note_everything_changed() -> None:
+    global _generation
+    _generation += 1
+
+
+def cached_mesh(name: str, fingerprint: Hashable, build: Callable[[], T]) -> T:
+    """``build()``, or its earlier result for object ``name`` when nothing changed."""
+    global mesh_cache_hits, mesh_cache_misses
+    if not tracking:
+        return build()
+    key = (fingerprint, _generation, _OBJECT_STAMPS.get(name, 0))
+    hit = _MESHES.get(name)
+    if hit is not None and hit[0] == key:
+        mesh_cache_hits += 1
+        return hit[1]  # type: ignore[no-any-return]
+    mesh_cache_misses += 1
+    value = build()
+    _MESHES[name] = (key, value)
+    return value
+
+
+def free_meshes() -> None:
+    _MESHES.clear()
+    note_everything_changed()
 
 
 def free_devices() -> None:

@@ -60,11 +60,12 @@ def bench_gpu() -> None:
     import bpy
     import classic_scene
 
-    from addon import properties, render
+    from addon import handlers, properties, render
 
     w, h = 1920, 1080
     bpy.ops.wm.read_factory_settings(use_empty=True)
     properties.register()
+    handlers.register()  # the change tracker: unchanged meshes are not read again
     try:
         scene = classic_scene.build(bpy.context.scene, w, h)
         # A dense sphere: 256 x 196 segments, ~100k triangles in the whole scene.
@@ -94,6 +95,7 @@ def bench_gpu() -> None:
               f"(median {gp_med:.3f} s); Workbench AA off: {wb:.3f} s (median {wb_med:.3f} s); "
               f"ratio {gp / wb:.2f} (target <= 0.5); draw paths {counts}")
     finally:
+        handlers.unregister()
         properties.unregister()
 
 

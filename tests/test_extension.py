@@ -55,7 +55,8 @@ def test_enable_disable_enable_leaves_nothing_behind(fresh):
     assert on["classes"] and on["object_props"] and on["scene_props"]
     assert "render_frame" in on["operators"] and "set_role" in on["operators"]
     assert any("load_pre" in h for h in on["handlers"])
-    assert on["hooks"]["app_handlers"] == ["load_pre:_free_gpu_on_load"]
+    assert on["hooks"]["app_handlers"] == [
+        "load_pre:_free_gpu_on_load", "depsgraph_update_post:_track_updates", "frame_change_post:_track_frame"]
     addon_utils.disable(PACKAGE, default_set=True)
     off = _state(bpy)
     assert off["classes"] == [] and off["handlers"] == []

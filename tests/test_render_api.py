@@ -173,3 +173,30 @@ def test_render_frames_follows_animation_with_progress(classic, tmp_path, capsys
     a, b = (exr.read_frame(p).color for p in written)
     assert np.abs(a - b).max() > 0.1  # the sphere moved
     assert "frame 2 (2/2)" in capsys.readouterr().out
+
+
+def test_mesh_cache_follows_edits(classic):
+    bpy, scene = classic
+    render, runtime = ext("addon.render"), ext("addon.runtime")
+    assert runtime.tracking
+    first = render.render_frame(scene, executor="REFERENCE", width=96, height=54)
+    hits, misses = runtime.mesh_cache_hits, runtime.mesh_cache_misses
+    again = render.render_frame(scene, executor="REFERENCE", width=96, height=54)
+    assert runtime.mesh_cache_hits - hits == 5 and runtime.mesh_cache_misses == misses  # five meshes
+    assert np.array_equal(first.color, again.color)
+    # A transform edit: the sphere is read again and the image changes.
+    scene.objects["Sphere"].location.x -= 0.6
+    bpy.context.view_layer.update()
+    moved = render.render_frame(scene, executor="REFERENCE", width=96, height=54)
+    assert runtime.mesh_cache_misses > misses
+    assert np.abs(moved.color - first.color).max() > 0.1
+    # A mesh edit through the data API.
+    misses = runtime.mesh_cache_misses
+    floor = scene.objects["Floor"].data
+    for v in floor.vertices:
+        v.co.z -= 0.5
+    floor.update()
+    bpy.context.view_layer.update()
+    lowered = render.render_frame(scene, executor="REFERENCE", width=96, height=54)
+    assert runtime.mesh_cache_misses > misses
+    assert np.abs(lowered.color - moved.color).max() > 0.05

@@ -157,8 +157,9 @@ class GPUDevice:
         self._fb_color = gpu.types.GPUFrameBuffer(color_slots=(self._color,))
         self._fb_stencil = gpu.types.GPUFrameBuffer(color_slots=(self._stencil,))
         self._ordered: dict[str, gpu.types.GPUTexture] | None = None
-        # Vertex buffers of the meshes being drawn; an entry goes with its MeshData.
-        self._meshes: weakref.WeakKeyDictionary[MeshData, tuple[object, gpu.types.GPUBatch]] = (
+        # Vertex buffers of the meshes being drawn, keyed by their IndexedMesh (reused
+        # across frames while the mesh cache keeps it) or MeshData; an entry goes with it.
+        self._meshes: weakref.WeakKeyDictionary[object, tuple[object, gpu.types.GPUBatch]] = (
             weakref.WeakKeyDictionary())
         self._shaders = shaders()
         quad = np.array([[-1, -1], [3, -1], [-1, 3]], dtype=np.float32)
@@ -350,7 +351,8 @@ class GPUDevice:
 
     def _mesh_batch(self, mesh: MeshData) -> gpu.types.GPUBatch:
         """The mesh's vertex buffer, built once while the same ``MeshData`` is drawn."""
-        cached = self._meshes.get(mesh)
+        owner: object = mesh.indexed if mesh.indexed is not None else mesh
+        cached = self._meshes.get(owner)
         if cached is not None and cached[0] is mesh.triangles:
             return cached[1]
         fmt = gpu.types.GPUVertFormat()
@@ -369,7 +371,7 @@ class GPUDevice:
             vbo.attr_fill("pos", np.ascontiguousarray(mesh.triangles.reshape(-1, 3), dtype=np.float32))
             vbo.attr_fill("nrm", np.ascontiguousarray(mesh.corner_normals().reshape(-1, 3), dtype=np.float32))
             batch = gpu.types.GPUBatch(type="TRIS", buf=vbo)
-        self._meshes[mesh] = (mesh.triangles, batch)
+        self._meshes[owner] = (mesh.triangles, batch)
         return batch
 
     def _batch(self, tris: npt.NDArray[np.float64], colors: npt.NDArray[np.float64],
