@@ -9,6 +9,7 @@ Positions are world space (scene units, metres in Blender); light vectors follow
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import numpy.typing as npt
@@ -125,11 +126,12 @@ class Camera:
     view: FloatArray
     projection: FloatArray
 
-    @property
+    # Computed once: every pass asks for them.
+    @cached_property
     def view_projection(self) -> FloatArray:
         return np.asarray(self.projection, dtype=np.float64) @ np.asarray(self.view, dtype=np.float64)
 
-    @property
+    @cached_property
     def position(self) -> FloatArray:
         return np.asarray(np.linalg.inv(np.asarray(self.view, dtype=np.float64))[:3, 3])
 
