@@ -16,7 +16,7 @@ import numpy.typing as npt
 from . import runtime
 from .core.matrices import NonPlanarError, fit_plane
 from .core.passes import MirrorSpec, ReceiverSpec, d3d_from_gl_projection
-from .core.shading import Camera, IndexedMesh, Light, Material, MeshData, SceneData
+from .core.shading import Camera, IndexedMesh, Light, Material, MeshData, SceneData, is_closed
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -87,6 +87,7 @@ class WorldMesh:
     normals: FloatArray
     material_index: npt.NDArray[np.int32]
     indexed: IndexedMesh | None = None
+    closed: bool = False
 
 
 def _int_attribute(mesh: bpy.types.Mesh, name: str, size: int) -> npt.NDArray[np.int32] | None:
@@ -157,7 +158,8 @@ def world_triangles(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> Wo
         indices = indices[:, ::-1]
     indices = np.ascontiguousarray(indices)
     # Corners sharing a slot have the same position and normal, so this is exact.
-    return WorldMesh(shared_pos[indices], shared_n[indices], mat, IndexedMesh(shared_pos, shared_n, indices))
+    closed = is_closed(loop_vert[tri_loop].reshape(-1, 3))
+    return WorldMesh(shared_pos[indices], shared_n[indices], mat, IndexedMesh(shared_pos, shared_n, indices), closed)
 
 
 def mesh_world_plane(
@@ -232,6 +234,7 @@ def _material(mat: bpy.types.Material | None, alpha: float | None = None) -> Mat
 
 
 MeshParts = dict[int, tuple[FloatArray, FloatArray, IndexedMesh | None]]
+# A multi-material object is closed as a whole; its parts are always drawn together.
 
 
 def _read_parts(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> tuple[WorldMesh, MeshParts]:
@@ -308,7 +311,7 @@ def extract_scene(
             mat = slots[min(index, len(slots) - 1)]
             alpha = float(settings.mirror_alpha) if role == "MIRROR" and settings is not None else None
             name = obj.name if index == 0 else f"{obj.name}#{index}"
-            meshes[name] = MeshData(name, tris, normals, _material(mat, alpha), indexed)
+            meshes[name] = MeshData(name, tris, normals, _material(mat, alpha), indexed, data.closed)
             names.append(name)
         objects[obj.name] = tuple(names)
         if not names:

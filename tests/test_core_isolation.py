@@ -10,11 +10,11 @@ from conftest import ROOT
 
 def test_core_imports_no_blender_module():
     code = (
-        "import sys; sys.path.insert(0, %r)\n"
+        f"import sys; sys.path.insert(0, {ROOT!r})\n"
         "import addon.core.matrices, addon.core.depth_stencil, addon.core.raster, addon.core.passes, "
         "addon.core.shading, addon.core.primitives, addon.core.image_io\n"
         "bad = sorted(m for m in ('bpy', 'gpu', 'mathutils', 'bmesh') if m in sys.modules)\n"
-        "print('BLENDER', bad)\n" % ROOT
+        "print('BLENDER', bad)\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert "BLENDER []" in out.stdout, out.stdout + out.stderr

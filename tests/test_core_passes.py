@@ -243,3 +243,23 @@ def test_recursive_mirrors_count_levels():
         assert not (dev.stencil & LEVEL_MASK).any()
     with pytest.raises(ValueError):
         SequenceOptions(mirror_depth=4)
+
+
+def test_closed_casters_cull_without_changing_a_pixel():
+    from dataclasses import replace
+
+    from addon.core.raster import CullMode
+
+    scene, geo, mirrors, casters, receivers = classic_scene(W, H, 24, 12)
+    assert scene.meshes["object"].closed
+    culled_seq = stencil_passes(scene, geo, mirrors, casters, receivers)
+    shadow = next(p for p in culled_seq if p.label == "shadow sun/floor")
+    assert shadow.pso.rasterizer.cull_mode == CullMode.BACK
+    culled = render(scene, culled_seq)
+    scene.meshes["object"] = replace(scene.meshes["object"], closed=False)
+    full_seq = stencil_passes(scene, geo, mirrors, casters, receivers)
+    assert next(p for p in full_seq if p.label == "shadow sun/floor").pso.rasterizer.cull_mode == CullMode.NONE
+    full = render(scene, full_seq)
+    assert np.array_equal(culled.stencil, full.stencil)
+    assert np.array_equal(culled.color, full.color)
+    assert culled.fragments < full.fragments  # and it did skip work

@@ -298,11 +298,15 @@ def shadow_sequence(
             textbook = not options.confine_to_receiver and level == 0
             op, write = (StencilOp.INCR, 0xFF) if textbook else (StencilOp.INVERT, SHADOWED_BIT)
             read = 0xFF if textbook else read
+            # Closed casters: their light-facing triangles alone cover the whole shadow,
+            # and after flattening the others face away from the camera: cull them.
+            closed = all(scene.meshes[c].closed for c in casters_here if c in scene.meshes)
+            cull = CullMode.BACK if closed and options.no_anti_shadows and options.cull == CullMode.BACK else CullMode.NONE
             passes.append(DrawPass(
                 f"shadow {tag}", casters_here,
                 _pso(depth_write=False, stencil=_ops(ComparisonFunc.EQUAL, op),
                      read_mask=read, write_mask=write,
-                     blend=BlendDesc.alpha_blend(), cull=CullMode.NONE),
+                     blend=BlendDesc.alpha_blend(), reflected=reflected, cull=cull),
                 stencil_ref=ref, matrix=flatten, color=options.shadow_color,
                 clip_planes=tuple(shadow_clips),
             ))

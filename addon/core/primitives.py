@@ -12,7 +12,7 @@ import numpy.typing as npt
 
 from .matrices import plane_from_point_normal
 from .passes import MirrorSpec, ReceiverSpec, look_at, perspective_projection
-from .shading import Camera, Light, Material, MeshData, SceneData
+from .shading import Camera, Light, Material, MeshData, SceneData, is_closed
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -26,17 +26,14 @@ def quad(corner: npt.ArrayLike, u: npt.ArrayLike, v: npt.ArrayLike) -> FloatArra
 
 
 def box(center: npt.ArrayLike, size: npt.ArrayLike) -> FloatArray:
-    """An axis-aligned box (12 triangles, outward normals)."""
+    """An axis-aligned box: 12 triangles, outward normals, corners shared exactly."""
     c = np.asarray(center, dtype=np.float64)
     h = np.asarray(size, dtype=np.float64) / 2
-    ex, ey, ez = np.diag(2 * h)
-    lo = c - h
-    hi = c + h
-    return np.concatenate([
-        quad(lo, ey, ex), quad(hi, -ex, -ey),  # bottom (-z), top (+z)
-        quad(lo, ex, ez), quad(hi, -ez, -ex),  # front (-y), back (+y)
-        quad(lo, ez, ey), quad(hi, -ey, -ez),  # left (-x), right (+x)
-    ])
+    corners = np.array([[c[i] + (h[i] if (k >> i) & 1 else -h[i]) for i in range(3)] for k in range(8)])
+    # Corner k has x, y, z bits (k & 1, k & 2, k & 4); faces counter-clockwise from outside.
+    faces = [(0, 2, 3, 1), (4, 5, 7, 6), (0, 1, 5, 4), (2, 6, 7, 3), (0, 4, 6, 2), (1, 3, 7, 5)]
+    tris = [(a, b, cc) for a, b, cc, d in faces] + [(a, cc, d) for a, b, cc, d in faces]
+    return np.asarray(corners[np.array(tris)], dtype=np.float64)
 
 
 def uv_sphere(
@@ -48,6 +45,10 @@ def uv_sphere(
     phi = np.linspace(0, 2 * np.pi, segments + 1)
     st, ct = np.sin(theta)[:, None], np.cos(theta)[:, None]
     n = np.stack([st * np.cos(phi)[None, :], st * np.sin(phi)[None, :], np.broadcast_to(ct, (rings + 1, segments + 1))], axis=-1)
+    # Exact seam and poles, so the surface is closed by vertex position.
+    n[:, -1] = n[:, 0]
+    n[0] = (0.0, 0.0, 1.0)
+    n[-1] = (0.0, 0.0, -1.0)
     a = n[:-1, :-1]
     b = n[1:, :-1]
     cc = n[1:, 1:]
@@ -58,6 +59,12 @@ def uv_sphere(
     area = np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
     tri_n = tri_n[area > 1e-12]
     return c + radius * tri_n, tri_n
+
+
+def closed_by_position(triangles: FloatArray) -> bool:
+    """``is_closed`` for triangles given by positions (vertices identified exactly)."""
+    _, ids = np.unique(np.asarray(triangles).reshape(-1, 3), axis=0, return_inverse=True)
+    return is_closed(ids.reshape(-1, 3))
 
 
 class ClassicLayout:
@@ -92,7 +99,8 @@ def classic_scene(
         "floor": MeshData("floor", floor, material=Material((0.55, 0.5, 0.45, 1.0), 0.1, 16)),
         "wall": MeshData("wall", wall, material=Material((0.35, 0.45, 0.6, 1.0), 0.05, 8)),
         "mirror": MeshData("mirror", mirror, material=Material((0.7, 0.8, 0.9, 0.3), 0.5, 64)),
-        "object": MeshData("object", obj_tris, obj_n, Material((0.8, 0.25, 0.2, 1.0), 0.6, 48)),
+        "object": MeshData("object", obj_tris, obj_n, Material((0.8, 0.25, 0.2, 1.0), 0.6, 48),
+                           closed=closed_by_position(sphere) and closed_by_position(pedestal)),
     }
     sun = Light("sun", "SUN", (-0.4, -0.5, 1.0, 0.0), (1.0, 0.97, 0.9), 1.0)
     view = look_at((2.2, -5.5, 2.6), (0.0, 0.8, 1.0))

@@ -14,7 +14,7 @@ from functools import cached_property
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["Camera", "IndexedMesh", "Light", "Material", "MeshData", "SceneData", "shade", "transform_light"]
+__all__ = ["Camera", "IndexedMesh", "Light", "Material", "MeshData", "SceneData", "is_closed", "shade", "transform_light"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -53,6 +53,7 @@ class MeshData:
     normals: FloatArray | None = None
     material: Material = field(default_factory=Material)
     indexed: IndexedMesh | None = None
+    closed: bool = False  # a watertight, consistently wound surface (see is_closed)
 
     def __post_init__(self) -> None:
         self.triangles = np.asarray(self.triangles, dtype=np.float64).reshape(-1, 3, 3)
@@ -71,6 +72,27 @@ class MeshData:
         length = np.linalg.norm(n, axis=1, keepdims=True)
         n = n / np.where(length > 0, length, 1.0)
         return np.repeat(n[:, None, :], 3, axis=1)
+
+
+def is_closed(vertex_indices: npt.ArrayLike) -> bool:
+    """True when triangles (T, 3) of vertex indices form closed, consistently oriented
+    surfaces: every directed edge occurs once and its reverse occurs once too.
+
+    A closed caster's shadow is covered entirely by its light-facing triangles, so its
+    light-back-facing ones may be culled without changing a pixel.
+    """
+    tri = np.asarray(vertex_indices, dtype=np.int64).reshape(-1, 3)
+    if tri.shape[0] == 0:
+        return False
+    start, end = tri.ravel(), np.roll(tri, -1, axis=1).ravel()
+    if np.any(start == end):
+        return False
+    n = int(tri.max()) + 1
+    forward = np.sort(start * n + end)
+    if np.any(forward[1:] == forward[:-1]):
+        return False  # an edge used twice the same way: non-manifold or flipped faces
+    backward = np.sort(end * n + start)
+    return bool(np.array_equal(forward, backward))
 
 
 @dataclass(frozen=True)
