@@ -40,6 +40,7 @@ class VIEW3D_PT_stencil_passes(bpy.types.Panel):
         row.operator("stencil_passes.set_role", text="Receiver").role = "RECEIVER"
         row.operator("stencil_passes.set_role", text="Regular").role = "NONE"
         layout.operator("stencil_passes.render_frame", icon="RENDER_STILL")
+        layout.operator("stencil_passes.render_animation", icon="RENDER_ANIMATION")
 
 
 classes = (VIEW3D_PT_stencil_passes,)

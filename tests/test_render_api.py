@@ -200,3 +200,16 @@ def test_mesh_cache_follows_edits(classic):
     lowered = render.render_frame(scene, executor="REFERENCE", width=96, height=54)
     assert runtime.mesh_cache_misses > misses
     assert np.abs(lowered.color - moved.color).max() > 0.05
+
+
+def test_render_animation_operator(classic, tmp_path):
+    bpy, scene = classic
+    scene.frame_start, scene.frame_end, scene.frame_current = 3, 4, 7
+    scene.render.resolution_percentage = 25
+    assert bpy.ops.stencil_passes.render_animation(filepath=str(tmp_path / "anim_####")) == {"FINISHED"}
+    for frame in (3, 4):
+        assert _png_size(str(tmp_path / f"anim_{frame:04d}.png"))[:2] == (W // 4, H // 4)
+        assert (tmp_path / f"anim_{frame:04d}.exr").stat().st_size > 500
+    assert scene.frame_current == 7  # the user's frame is restored
+    with pytest.raises(RuntimeError, match="Nothing to write"):
+        bpy.ops.stencil_passes.render_animation(filepath=str(tmp_path / "x"), write_png=False, write_exr=False)
