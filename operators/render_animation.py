@@ -3,33 +3,22 @@
 from __future__ import annotations
 
 import bpy
-from bpy.props import BoolProperty, StringProperty
+
+from .output_options import RenderOutputOptions
 
 
-class STENCIL_PASSES_OT_render_animation(bpy.types.Operator):
+class STENCIL_PASSES_OT_render_animation(RenderOutputOptions, bpy.types.Operator):
     """Render every frame of the scene's range with stencil mirrors and planar shadows"""
 
     bl_idname = "stencil_passes.render_animation"
     bl_label = "Render Stencil Animation"
     bl_options = {"REGISTER"}
 
-    filepath: StringProperty(  # type: ignore[valid-type]
-        name="File Path", description="Output path without extension; #### is the frame number",
-        default="//stencil_passes/frame_####", subtype="FILE_PATH",
-    )
-    write_png: BoolProperty(name="PNG", default=True)  # type: ignore[valid-type]
-    write_exr: BoolProperty(name="OpenEXR", default=True)  # type: ignore[valid-type]
-
-    @classmethod
-    def poll(cls, context: bpy.types.Context) -> bool:
-        return context.scene is not None and context.scene.camera is not None
-
     def execute(self, context: bpy.types.Context) -> set[str]:
         from ..addon import render
 
         scene = context.scene
-        if not (self.write_png or self.write_exr):
-            self.report({"ERROR"}, "Nothing to write: enable PNG or OpenEXR")
+        if not self.outputs_chosen():
             return {"CANCELLED"}
         # '####' becomes the frame number, as in Blender's own output paths.
         pattern = bpy.path.abspath(self.filepath).replace("%", "%%").replace("####", "%04d")

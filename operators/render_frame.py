@@ -3,30 +3,22 @@
 from __future__ import annotations
 
 import bpy
-from bpy.props import BoolProperty, StringProperty
+
+from .output_options import RenderOutputOptions
 
 
-class STENCIL_PASSES_OT_render_frame(bpy.types.Operator):
+class STENCIL_PASSES_OT_render_frame(RenderOutputOptions, bpy.types.Operator):
     """Render the current frame with stencil mirrors and planar shadows and write it to disk"""
 
     bl_idname = "stencil_passes.render_frame"
     bl_label = "Render Stencil Frame"
     bl_options = {"REGISTER"}
 
-    filepath: StringProperty(  # type: ignore[valid-type]
-        name="File Path", description="Output path without extension (// = next to the .blend)",
-        default="//stencil_passes/frame_####", subtype="FILE_PATH",
-    )
-    write_png: BoolProperty(name="PNG", default=True)  # type: ignore[valid-type]
-    write_exr: BoolProperty(name="OpenEXR", description="Combined, Depth and Stencil layers", default=True)  # type: ignore[valid-type]
-
-    @classmethod
-    def poll(cls, context: bpy.types.Context) -> bool:
-        return context.scene is not None and context.scene.camera is not None
-
     def execute(self, context: bpy.types.Context) -> set[str]:
         from ..addon import render
 
+        if not self.outputs_chosen():
+            return {"CANCELLED"}
         scene = context.scene
         base = bpy.path.abspath(self.filepath)
         base = base.replace("####", f"{scene.frame_current:04d}")
