@@ -213,3 +213,22 @@ def test_render_animation_operator(classic, tmp_path):
     assert scene.frame_current == 7  # the user's frame is restored
     with pytest.raises(RuntimeError, match="Nothing to write"):
         bpy.ops.stencil_passes.render_animation(filepath=str(tmp_path / "x"), write_png=False, write_exr=False)
+
+
+def test_bad_input_is_reported_with_the_fix(classic, tmp_path):
+    bpy, scene = classic
+    render = ext("addon.render")
+    with pytest.raises(ValueError, match="executor must be"):
+        render.render_frame(scene, executor="VULKAN")
+    camera = scene.camera
+    scene.camera = None
+    with pytest.raises(render.SceneError, match="has no camera: add one and make it active"):
+        render.render_frame(scene, executor="REFERENCE")
+    with pytest.raises(RuntimeError, match="poll"):
+        bpy.ops.stencil_passes.render_frame(filepath=str(tmp_path / "x"))
+    scene.camera = camera
+    # An output folder that cannot be created is reported, not raised as a traceback.
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    with pytest.raises(RuntimeError, match="Error"):
+        bpy.ops.stencil_passes.render_frame(filepath=str(blocker / "sub" / "shot"))
