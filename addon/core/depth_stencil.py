@@ -8,6 +8,7 @@ Enum values are D3D12's (``D3D12_COMPARISON_FUNC``, ``D3D12_STENCIL_OP``,
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 from enum import IntEnum
 from typing import TypeVar
 
@@ -211,6 +212,7 @@ def apply_stencil_op(
     return np.asarray((v & ~m & 0xFF) | (result & m), dtype=np.uint8)
 
 
+@lru_cache(maxsize=512)
 def stencil_order_independent(
     desc: DepthStencilDesc, ref: int, faces: tuple[bool, ...] = (True, False)
 ) -> bool:
@@ -222,7 +224,8 @@ def stencil_order_independent(
     then so does any sequence of fragments (adjacent swaps generate every order). With
     depth writes off and one colour for the whole draw, such a draw can then be executed
     with atomics in whatever order the hardware picks and still give D3D's result.
-    ``faces`` lists the facings that can occur (True = front).
+    ``faces`` lists the facings that can occur (True = front). Cached: a sequence asks
+    the same few questions every frame (descs are frozen, hence hashable).
     """
     values = np.arange(256, dtype=np.int32)
     kinds = []
