@@ -8,8 +8,8 @@ Enum values are D3D12's (``D3D12_COMPARISON_FUNC``, ``D3D12_STENCIL_OP``,
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
 from enum import IntEnum
+from functools import lru_cache
 from typing import TypeVar
 
 import numpy as np

@@ -81,10 +81,14 @@ def hardware_blend_mode(desc: BlendDesc) -> str | None:
     return None
 
 
-def scene_pass_block(scene: SceneData, draw: DrawPass, mesh: MeshData, m: npt.NDArray[np.float64],
+_MATERIAL_ROW = 16 * 3 // 4 + 6 + 1  # row of mat_base in the block
+
+
+def scene_pass_block(scene: SceneData, draw: DrawPass, m: npt.NDArray[np.float64],
                      lights: list[Light]) -> npt.NDArray[np.float32]:
-    """The ``ScenePass`` uniform block (shaders.SCENE_PASS_STRUCT) of one mesh in one
-    pass, as std140 bytes: matrices column-major, one 16-byte row per vec4."""
+    """The ``ScenePass`` uniform block (shaders.SCENE_PASS_STRUCT) of one pass, as std140
+    float32 rows: matrices column-major, one 16-byte row per vec4. The material rows
+    are left for ``with_material`` (one copy of the block per mesh)."""
     block = np.zeros(16 * 3 + 4 * (6 + 6 + 4 * MAX_LIGHTS), dtype=np.float32)
     rows = block.reshape(-1, 4)
     normal = np.eye(4)
@@ -96,9 +100,6 @@ def scene_pass_block(scene: SceneData, draw: DrawPass, mesh: MeshData, m: npt.ND
         rows[at + i] = plane
     at += 6
     rows[at].view(np.int32)[:] = (int(draw.color is not None), len(lights), 0, 0)
-    mat = mesh.material
-    rows[at + 1] = mat.base_color
-    rows[at + 2] = (mat.specular, mat.shininess, -1.0 if draw.alpha is None else draw.alpha, 0.0)
     rows[at + 3] = draw.color if draw.color is not None else (0.0, 0.0, 0.0, 0.0)
     rows[at + 4] = (*scene.camera.position, 1.0)
     rows[at + 5] = (*scene.ambient, 1.0)
@@ -112,6 +113,16 @@ def scene_pass_block(scene: SceneData, draw: DrawPass, mesh: MeshData, m: npt.ND
         rows[at + 2 * MAX_LIGHTS + i] = (*axis, np.cos(light.spot_size / 2))
         rows[at + 3 * MAX_LIGHTS + i, 0] = np.cos(light.spot_size / 2 * (1 - light.spot_blend))
     return block
+
+
+def with_material(block: npt.NDArray[np.float32], mesh: MeshData, draw: DrawPass) -> npt.NDArray[np.float32]:
+    """A copy of a pass's block with ``mesh``'s material (mat_base, mat_params)."""
+    out = block.copy()
+    rows = out.reshape(-1, 4)
+    mat = mesh.material
+    rows[_MATERIAL_ROW] = mat.base_color
+    rows[_MATERIAL_ROW + 1] = (mat.specular, mat.shininess, -1.0 if draw.alpha is None else draw.alpha, 0.0)
+    return out
 
 
 def _face_constants(pso: PipelineState, stencil_ref: int) -> dict[str, tuple[int, ...]]:
@@ -333,6 +344,7 @@ class GPUDevice:
         lights = scene.lights
         if draw.light_matrix is not None:
             lights = [transform_light(light, draw.light_matrix) for light in lights]
+        block = scene_pass_block(scene, draw, m, lights)
         for name in draw.geometry:
             mesh = scene.meshes.get(name)
             if mesh is None:
@@ -340,7 +352,7 @@ class GPUDevice:
             if mesh.triangles.shape[0] == 0:
                 continue
             batch = self._mesh_batch(mesh)
-            ubo = gpu.types.GPUUniformBuf(scene_pass_block(scene, draw, mesh, m, lights))
+            ubo = gpu.types.GPUUniformBuf(with_material(block, mesh, draw))
 
             def extra(sh: gpu.types.GPUShader, ubo: gpu.types.GPUUniformBuf = ubo) -> None:
                 sh.uniform_block("sp", ubo)
