@@ -235,7 +235,7 @@ def test_bad_input_is_reported_with_the_fix(classic, tmp_path):
 
 
 def test_cpu_culling_changes_no_pixel(classic):
-    bpy, scene = classic
+    _, scene = classic
     render, runtime = ext("addon.render"), ext("addon.runtime")
     with_culling = render.render_frame(scene, executor="GPU")
     device = runtime.gpu_device(W, H, "D24_UNORM_S8_UINT")
