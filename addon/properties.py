@@ -7,16 +7,16 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty
 
 
+ROLE_ITEMS = (
+    ("NONE", "Regular", "Drawn normally; casts shadows when enabled"),
+    ("MIRROR", "Mirror", "A planar mirror: shows the scene reflected, blended with its alpha"),
+    ("RECEIVER", "Shadow Receiver", "A planar surface that receives planar shadows"),
+)
+
+
 class StencilPassesObjectSettings(bpy.types.PropertyGroup):
     role: EnumProperty(  # type: ignore[valid-type]
-        name="Role",
-        description="What this object is in the stencil passes",
-        items=(
-            ("NONE", "Regular", "Drawn normally; casts shadows when enabled"),
-            ("MIRROR", "Mirror", "A planar mirror: shows the scene reflected, blended with its alpha"),
-            ("RECEIVER", "Shadow Receiver", "A planar surface that receives planar shadows"),
-        ),
-        default="NONE",
+        name="Role", description="What this object is in the stencil passes", items=ROLE_ITEMS, default="NONE",
     )
     mirror_alpha: FloatProperty(  # type: ignore[valid-type]
         name="Mirror Alpha", description="Opacity of the mirror surface over its reflection",

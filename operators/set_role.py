@@ -5,6 +5,8 @@ from __future__ import annotations
 import bpy
 from bpy.props import EnumProperty
 
+from ..addon.properties import ROLE_ITEMS
+
 
 class STENCIL_PASSES_OT_set_role(bpy.types.Operator):
     """Make the selected meshes mirrors, shadow receivers or regular objects"""
@@ -13,15 +15,7 @@ class STENCIL_PASSES_OT_set_role(bpy.types.Operator):
     bl_label = "Set Stencil Role"
     bl_options = {"REGISTER", "UNDO"}
 
-    role: EnumProperty(  # type: ignore[valid-type]
-        name="Role",
-        items=(
-            ("NONE", "Regular", ""),
-            ("MIRROR", "Mirror", ""),
-            ("RECEIVER", "Shadow Receiver", ""),
-        ),
-        default="MIRROR",
-    )
+    role: EnumProperty(name="Role", items=ROLE_ITEMS, default="MIRROR")  # type: ignore[valid-type]
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
