@@ -6,7 +6,6 @@ from __future__ import annotations
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty
 
-
 ROLE_ITEMS = (
     ("NONE", "Regular", "Drawn normally; casts shadows when enabled"),
     ("MIRROR", "Mirror", "A planar mirror: shows the scene reflected, blended with its alpha"),
