@@ -248,3 +248,17 @@ def test_cpu_culling_changes_no_pixel(classic):
     assert np.array_equal(with_culling.stencil, without.stencil)
     assert np.array_equal(with_culling.color, without.color)
     assert np.array_equal(with_culling.depth, without.depth)
+
+
+@pytest.mark.parametrize("executor", ["GPU", "REFERENCE"])
+def test_buffers_after_any_pass(classic, executor):
+    _, scene = classic
+    render = ext("addon.render")
+    probe = render.render_frame(scene, executor="REFERENCE", width=96, height=54)
+    mark = next(i for i, p in enumerate(probe.passes) if p.label == "mirror mark Mirror")
+    result = render.render_frame(scene, executor=executor, width=96, height=54, snapshot_passes=(1, mark))
+    color, depth, stencil = result.snapshots[mark]
+    assert stencil.dtype == np.uint8 and color.shape == (54, 96, 4) and depth.shape == (54, 96)
+    assert (stencil == 1).sum() > 100          # the mirror's visible pixels are marked...
+    assert not result.stencil.any()            # ...and unwound by the end of the sequence
+    assert not result.snapshots[1][2].any()    # after the opaque pass nothing is marked yet
