@@ -20,10 +20,8 @@ __all__ = [
     "fit_plane",
     "normalize_plane",
     "plane_from_point_normal",
-    "reflect_plane",
     "reflection_matrix",
     "shadow_matrix",
-    "signed_distance",
 ]
 
 # Relative size below which a vector counts as zero (normals, light directions).
@@ -71,13 +69,6 @@ def normalize_plane(plane: ArrayLike) -> Float64Array:
     if length <= _DEGENERATE:
         raise ValueError("plane normal is zero")
     return p / length
-
-
-def signed_distance(plane: ArrayLike, points: ArrayLike) -> Float64Array:
-    """Signed distances of ``points`` (..., 3) from ``plane`` (positive in front)."""
-    p = normalize_plane(plane)
-    pts = np.asarray(points, dtype=np.float64)
-    return np.asarray(pts @ p[:3] + p[3], dtype=np.float64)
 
 
 def fit_plane(
@@ -134,12 +125,6 @@ def reflection_matrix(plane: ArrayLike) -> Float64Array:
     p = normalize_plane(plane)
     n4 = np.array([p[0], p[1], p[2], 0.0])
     return np.asarray(np.eye(4) - 2.0 * np.outer(n4, p), dtype=np.float64)
-
-
-def reflect_plane(plane: ArrayLike, mirror: ArrayLike) -> Float64Array:
-    """``plane`` reflected about ``mirror`` (plane equations transform by R^-T = R^T)."""
-    r = reflection_matrix(mirror)
-    return normalize_plane(r.T @ _finite_vector(plane, 4, "plane"))
 
 
 def shadow_matrix(plane: ArrayLike, light: ArrayLike) -> Float64Array:
