@@ -88,15 +88,17 @@ def test_top_edge_versus_bottom_edge():
 def test_winding_and_cull_modes():
     cw = quad_tris(0, 0, 4, 4, 4, 4)
     ccw = cw[:, ::-1]
-    for tris, front_ccw, cull, drawn in [
-        (cw, False, CullMode.BACK, True), (ccw, False, CullMode.BACK, False),
-        (ccw, True, CullMode.BACK, True), (cw, True, CullMode.BACK, False),
-        (cw, False, CullMode.FRONT, False), (ccw, False, CullMode.FRONT, True),
-        (ccw, False, CullMode.NONE, True),
-    ]:
-        dev = ReferenceDevice(4, 4)
-        dev.draw(tris, PipelineState(rasterizer=RasterizerDesc(cull, front_ccw)))
-        assert bool(dev.color[..., 0].all()) == drawn, (front_ccw, cull)
+    # Every winding x front_counter_clockwise x cull mode (replayed on the GPU, where
+    # the rasterizer's own face culling must drop exactly these).
+    for tris, clockwise in ((cw, True), (ccw, False)):
+        for front_ccw in (False, True):
+            for cull in (CullMode.NONE, CullMode.FRONT, CullMode.BACK):
+                front = clockwise != front_ccw
+                drawn = cull == CullMode.NONE or (cull == CullMode.BACK) == front
+                dev = ReferenceDevice(4, 4)
+                dev.draw(tris, PipelineState(rasterizer=RasterizerDesc(cull, front_ccw)))
+                assert bool(dev.color[..., 0].all()) == drawn, (clockwise, front_ccw, cull)
+                assert bool(dev.color[..., 0].any()) == drawn, (clockwise, front_ccw, cull)
 
 
 def test_separate_front_and_back_stencil_ops():

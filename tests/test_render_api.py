@@ -234,22 +234,6 @@ def test_bad_input_is_reported_with_the_fix(classic, tmp_path):
         bpy.ops.stencil_passes.render_frame(filepath=str(blocker / "sub" / "shot"))
 
 
-def test_cpu_culling_changes_no_pixel(classic):
-    _, scene = classic
-    render, runtime = ext("addon.render"), ext("addon.runtime")
-    with_culling = render.render_frame(scene, executor="GPU")
-    device = runtime.gpu_device(W, H, "D24_UNORM_S8_UINT")
-    assert device.cpu_culling and device.cpu_culled > 1000  # llvmpipe here: it ran
-    device.cpu_culling = False
-    try:
-        without = render.render_frame(scene, executor="GPU")
-    finally:
-        device.cpu_culling = True
-    assert np.array_equal(with_culling.stencil, without.stencil)
-    assert np.array_equal(with_culling.color, without.color)
-    assert np.array_equal(with_culling.depth, without.depth)
-
-
 @pytest.mark.parametrize("executor", ["GPU", "REFERENCE"])
 def test_buffers_after_any_pass(classic, executor):
     _, scene = classic

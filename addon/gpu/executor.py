@@ -62,14 +62,6 @@ _DEPTH_TESTS = {
     ComparisonFunc.ALWAYS: "ALWAYS",
 }
 MAX_CLIP_DISTANCES = 6  # what Blender enables at most
-CPU_CULL_MIN_TRIANGLES = 256
-
-
-def _software_renderer() -> bool:
-    """True on CPU rasterizers (llvmpipe, softpipe, SwiftShader), where every triangle
-    costs set-up time even when the GPU would cull it."""
-    name = gpu.platform.renderer_get().lower()
-    return any(word in name for word in ("llvmpipe", "softpipe", "swiftshader", "software"))
 
 
 def hardware_blend_mode(desc: BlendDesc) -> str | None:
@@ -133,6 +125,22 @@ def with_material(block: npt.NDArray[np.float32], mesh: MeshData, draw: DrawPass
     return out
 
 
+def hardware_cull_mode(cull: CullMode, front_counter_clockwise: bool) -> str:
+    """The ``gpu.state.face_culling_set`` mode discarding the triangles D3D culls.
+
+    With ``front_facing_set(False)`` and the y flip of the vertex shaders, GL's front
+    faces are the ones clockwise on screen; D3D's front faces are those too unless
+    ``front_counter_clockwise``. The fragment shaders test the same rule again, so this
+    only lets the rasterizer drop the triangles early.
+    """
+    if cull == CullMode.NONE:
+        return "NONE"
+    gl_back_is_d3d_back = not front_counter_clockwise
+    if cull == CullMode.BACK:
+        return "BACK" if gl_back_is_d3d_back else "FRONT"
+    return "FRONT" if gl_back_is_d3d_back else "BACK"
+
+
 def _face_constants(pso: PipelineState, stencil_ref: int) -> dict[str, tuple[int, ...]]:
     ds = pso.depth_stencil
     bl = pso.blend
@@ -180,9 +188,6 @@ class GPUDevice:
         # across frames while the mesh cache keeps it) or MeshData; an entry goes with it.
         self._meshes: weakref.WeakKeyDictionary[object, tuple[object, gpu.types.GPUBatch, object]] = (
             weakref.WeakKeyDictionary())
-        # Drop surely culled triangles on the CPU first: pays off on software rasterizers.
-        self.cpu_culling = _software_renderer()
-        self.cpu_culled = 0  # triangles dropped that way (for tests and benchmarks)
         self._shaders = shaders()
         quad = np.array([[-1, -1], [3, -1], [-1, 3]], dtype=np.float32)
         fmt = gpu.types.GPUVertFormat()
@@ -363,8 +368,6 @@ class GPUDevice:
             if mesh.triangles.shape[0] == 0:
                 continue
             batch = self._mesh_batch(mesh)
-            if self.cpu_culling and mesh.indexed is not None:
-                batch = self._culled_batch(mesh, draw, scene.camera.view_projection @ m) or batch
             ubo = gpu.types.GPUUniformBuf(with_material(block, mesh, draw))
 
             def extra(sh: gpu.types.GPUShader, ubo: gpu.types.GPUUniformBuf = ubo) -> None:
@@ -373,42 +376,6 @@ class GPUDevice:
             self._dispatch(batch, draw.pso, draw.stencil_ref, len(draw.clip_planes), draw.color is not None,
                            lambda: (0, 0, self.width, self.height), True, extra)
         return True
-
-    def _culled_batch(self, mesh: MeshData, draw: DrawPass,
-                      clip_from_source: npt.NDArray[np.float64]) -> gpu.types.GPUBatch | None:
-        """The mesh without the triangles the pass's cull mode surely discards.
-
-        Software rasterizers pay for every triangle before culling it; dropping the ones
-        whose screen-space winding is certainly culled (all vertices in front of the eye,
-        area clearly of the culled sign) changes no pixel: the rasterizer still culls the
-        rest, and the order of the kept triangles is unchanged. None when not worth it.
-        """
-        cull = draw.pso.rasterizer.cull_mode
-        ix = mesh.indexed
-        if cull == CullMode.NONE or ix is None or ix.indices.shape[0] < CPU_CULL_MIN_TRIANGLES:
-            return None
-        h = ix.vertices @ clip_from_source[:3, :3].T + clip_from_source[:3, 3]
-        w = ix.vertices @ clip_from_source[3, :3] + clip_from_source[3, 3]
-        tri = ix.indices
-        in_front = np.all(w[tri] > 1e-9, axis=1)
-        safe_w = np.where(w > 1e-9, w, 1.0)
-        x, y = h[:, 0] / safe_w, -h[:, 1] / safe_w  # screen orientation: y grows down
-        x0, x1, x2 = x[tri[:, 0]], x[tri[:, 1]], x[tri[:, 2]]
-        y0, y1, y2 = y[tri[:, 0]], y[tri[:, 1]], y[tri[:, 2]]
-        area = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)  # > 0: clockwise on screen
-        front = -area if draw.pso.rasterizer.front_counter_clockwise else area
-        eps = 1e-12
-        culled = (front < -eps) if cull == CullMode.BACK else (front > eps)
-        keep = ~(culled & in_front)
-        if keep.all():
-            return None
-        self.cpu_culled += int((~keep).sum())
-        entry = self._meshes.get(ix)
-        if entry is None:
-            return None
-        vbo = entry[2]
-        ibo = gpu.types.GPUIndexBuf(type="TRIS", seq=np.ascontiguousarray(tri[keep], dtype=np.int32))
-        return gpu.types.GPUBatch(type="TRIS", buf=vbo, elem=ibo)
 
     def _mesh_batch(self, mesh: MeshData) -> gpu.types.GPUBatch:
         """The mesh's vertex buffer, built once while the same ``MeshData`` is drawn."""
@@ -480,6 +447,8 @@ class GPUDevice:
             self._begin_target()
             gpu.state.clip_distances_set(constants["rs_misc"][3])  # only the planes in use
             gpu.state.front_facing_set(False)
+            gpu.state.face_culling_set(hardware_cull_mode(pso.rasterizer.cull_mode,
+                                                         pso.rasterizer.front_counter_clockwise))
             gpu.state.blend_set(blend_mode)
             self._color_mask(pso)
             if ds.depth_enable:
@@ -511,6 +480,8 @@ class GPUDevice:
             self._begin_target()
             gpu.state.clip_distances_set(constants["rs_misc"][3])  # only the planes in use
             gpu.state.front_facing_set(False)
+            gpu.state.face_culling_set(hardware_cull_mode(pso.rasterizer.cull_mode,
+                                                         pso.rasterizer.front_counter_clockwise))
             gpu.state.blend_set("NONE" if no_color else blend_mode)
             if not no_color:
                 self._color_mask(pso)
@@ -580,13 +551,14 @@ class GPUDevice:
             self._image_barrier()
             gpu.state.clip_distances_set(constants["rs_misc"][3])  # only the planes in use
             gpu.state.front_facing_set(False)
+            rs = constants["rs_misc"]
+            gpu.state.face_culling_set(hardware_cull_mode(CullMode(rs[0]), bool(rs[1])))
             while True:
                 img["next_img"].clear(format="UINT", value=(0x7FFFFFFF,))  # > any key
                 img["count_img"].clear(format="UINT", value=(0,))
                 for mode in (0, 1):
                     with img["fb_dummy"].bind():
                         begin()
-                        rs = constants["rs_misc"]
                         self._bind(sh, {**constants, "rs_misc": (rs[0], rs[1], mode, rs[3])}, extra)
                         sh.image("depth_img", img["depth_img"])
                         sh.image("color_img", self._color)
@@ -604,6 +576,7 @@ class GPUDevice:
                 if count[0] == 0:
                     break
             gpu.state.clip_distances_set(0)
+            gpu.state.face_culling_set("NONE")
             with self._fb.bind():
                 begin()
                 gpu.state.color_mask_set(False, False, False, False)
