@@ -26,6 +26,7 @@ __all__ = [
     "compare",
     "stencil_order_independent",
     "stencil_test",
+    "untouched_where_zero",
 ]
 
 UInt8Array = npt.NDArray[np.uint8]
@@ -254,3 +255,52 @@ def stencil_order_independent(
             if not np.array_equal(pass_a + pass_b[f_a], pass_b + pass_a[f_b]):
                 return False
     return True
+
+
+@lru_cache(maxsize=512)
+def untouched_where_zero(
+    desc: DepthStencilDesc, ref: int, faces: tuple[bool, ...] = (True, False), writes_target: bool = True
+) -> tuple[int, ...]:
+    """The bit masks ``B`` such that the draw leaves every pixel whose stored stencil
+    has ``value & B == 0`` exactly as it was, whatever its depth test does there.
+
+    A pixel is untouched when, for each facing in ``faces`` and each depth outcome, the
+    stencil op maps its value to itself and, if ``writes_target`` (the draw writes
+    colour or depth), the fragment fails the stencil or depth test. An executor that
+    knows where the bits of ``B`` can be non-zero may then scissor the draw to there:
+    no pixel changes. Only the minimal masks are returned (a superset of one is valid
+    too), fewest bits first; ``(0,)`` means the draw changes nothing anywhere, ``()``
+    that no mask proves anything. Cached like ``stencil_order_independent``.
+    """
+    values = np.arange(256, dtype=np.int32)
+    untouched = np.ones(256, dtype=bool)
+    depth_outcomes = (True, False) if desc.depth_enable else (True,)
+    for front in faces:
+        face = desc.front_face if front else desc.back_face
+        for depth_pass in depth_outcomes:
+            if desc.stencil_enable:
+                s_pass = stencil_test(ref, values, desc.stencil_read_mask, face.stencil_func)
+                ops = np.where(
+                    ~s_pass,
+                    int(face.stencil_fail_op),
+                    int(face.stencil_pass_op if depth_pass else face.stencil_depth_fail_op),
+                )
+                new = values.copy()
+                for op in StencilOp:
+                    sel = ops == op
+                    new[sel] = apply_stencil_op(op, values[sel], ref, desc.stencil_write_mask)
+            else:
+                s_pass = np.ones(256, dtype=bool)
+                new = values
+            untouched &= new == values
+            if writes_target:
+                untouched &= ~(s_pass & depth_pass)
+    masks = values[:, None]  # rows: candidate B, columns: stored values
+    covered = (values[None, :] & masks) == 0
+    valid = np.all(untouched[None, :] | ~covered, axis=1)
+    # Minimal: no valid proper subset (subset test: b & B == b).
+    subset = ((masks.T & values[:, None]) == masks.T) & (masks.T != values[:, None])
+    has_valid_subset = np.any(subset & valid[None, :], axis=1)
+    minimal = values[valid & ~has_valid_subset]
+    order = np.argsort([bin(int(b)).count("1") for b in minimal], kind="stable")
+    return tuple(int(b) for b in minimal[order])

@@ -21,6 +21,12 @@ pass sequence's meshes on the GPU: each mesh is uploaded once with shared corner
 the pass's matrix, clip planes, lights and material arrive as one uniform block; the
 vertex shader transforms and shades (the same Blinn-Phong as ``core.shading``).
 
+Stencil bounds: per stencil bit the device keeps a rectangle outside which that bit is
+surely 0 (clears and stencil-writing draws grow it). ``untouched_where_zero`` tells,
+for a draw's state, which bits being 0 prove a pixel unchanged; the draw is then
+scissored to where those bits may be set (the reflection passes to the mirror, for
+example), or skipped when they are 0 everywhere. No pixel differs.
+
 Writes through images are made visible to later draws by an explicit barrier (see
 ``_image_barrier``); llvmpipe, the only driver this was measured on, does not need it.
 """
@@ -34,7 +40,7 @@ import gpu
 import numpy as np
 import numpy.typing as npt
 
-from ..core.depth_stencil import ComparisonFunc, check_byte, stencil_order_independent
+from ..core.depth_stencil import ComparisonFunc, check_byte, stencil_order_independent, untouched_where_zero
 from ..core.passes import FULLSCREEN, DrawPass, normal_matrix
 from ..core.raster import (
     DEPTH_FORMATS,
@@ -51,7 +57,24 @@ from ..core.shading import Light, MeshData, SceneData, transform_light
 from .context import ensure_gpu, gpu_state_guard
 from .shaders import MAX_LIGHTS, shaders
 
-Rect = tuple[int, int, int, int]
+Rect = tuple[int, int, int, int]  # (left, top, right, bottom) in pixels, row 0 = top
+
+
+def _union(a: Rect | None, b: Rect | None) -> Rect | None:
+    if a is None or b is None:
+        return a if b is None else b
+    return (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
+
+
+def _intersection(a: Rect | None, b: Rect | None) -> Rect | None:
+    if a is None or b is None:
+        return None
+    r = (max(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), min(a[3], b[3]))
+    return r if r[0] < r[2] and r[1] < r[3] else None
+
+
+def _area(r: Rect | None) -> int:
+    return 0 if r is None else (r[2] - r[0]) * (r[3] - r[1])
 
 _DEPTH_TESTS = {
     ComparisonFunc.LESS: "LESS",
@@ -186,8 +209,11 @@ class GPUDevice:
         self._ordered: dict[str, gpu.types.GPUTexture] | None = None
         # Vertex buffers of the meshes being drawn, keyed by their IndexedMesh (reused
         # across frames while the mesh cache keeps it) or MeshData; an entry goes with it.
-        self._meshes: weakref.WeakKeyDictionary[object, tuple[object, gpu.types.GPUBatch, object]] = (
+        self._meshes: weakref.WeakKeyDictionary[
+            object, tuple[object, gpu.types.GPUBatch, npt.NDArray[np.float64]]] = (
             weakref.WeakKeyDictionary())
+        # Scissor draws to where the stencil can let them change anything (module docstring).
+        self.stencil_bounds = True
         self._shaders = shaders()
         quad = np.array([[-1, -1], [3, -1], [-1, 3]], dtype=np.float32)
         fmt = gpu.types.GPUVertFormat()
@@ -201,6 +227,9 @@ class GPUDevice:
         """Clear every buffer (colour 0, depth 1, stencil 0) and the counters."""
         self.path_counts = {"hardware": 0, "atomic": 0, "ordered": 0}
         self.ordered_iterations = 0
+        self.bounded_draws = 0  # draws scissored by the stencil bounds
+        self.skipped_draws = 0  # draws the stencil bounds proved to change nothing
+        self._bits: list[Rect | None] = [None] * 8
         self.clear_render_target((0.0, 0.0, 0.0, 0.0))
         self.clear_depth_stencil()
 
@@ -214,6 +243,15 @@ class GPUDevice:
     # -- clears ----------------------------------------------------------------------
     def _clear(self, color: Sequence[float] | None, depth: float | None, stencil: int | None,
                rects: Sequence[Rect] | None) -> None:
+        if stencil is not None:
+            if rects is None:
+                full = (0, 0, self.width, self.height)
+                self._bits = [full if stencil >> bit & 1 else None for bit in range(8)]
+            else:
+                for rect in clip_rects(rects, self.width, self.height):
+                    for bit in range(8):
+                        if stencil >> bit & 1:
+                            self._bits[bit] = _union(self._bits[bit], _intersection(rect, (0, 0, self.width, self.height)))
         if rects is None:  # whole targets: the GPU's own clears, no shader
             if stencil is not None:
                 self._stencil.clear(format="UINT", value=(int(stencil),))
@@ -307,7 +345,8 @@ class GPUDevice:
             clips[:, :, :clip_count] = cd
         batch = self._batch(tris, colors, clips)
         uniform = bool(np.all(colors == colors[0, 0]))
-        self._dispatch(batch, pso, ref, clip_count, uniform, lambda: self._screen_rect(tris), False, None)
+        self._dispatch(batch, pso, ref, clip_count, uniform, lambda: self._screen_rect(tris),
+                       self._shaders.paths.__getitem__, None)
 
     def _dispatch(
         self,
@@ -316,33 +355,72 @@ class GPUDevice:
         ref: int,
         clip_count: int,
         uniform_color: bool,
-        rect: Callable[[], tuple[int, int, int, int]],
-        scene: bool,
+        bounds: Callable[[], Rect],
+        shader: Callable[[str], gpu.types.GPUShader],
         extra: Callable[[gpu.types.GPUShader], None] | None,
     ) -> None:
         """Pick the path for this state (module docstring) and draw ``batch`` with it.
-        ``extra`` sets the scene shaders' uniforms after the shader is bound."""
+        ``bounds`` gives a pixel rectangle holding every fragment of the draw, ``shader``
+        the shader of a path; ``extra`` sets the scene shaders' uniforms once bound."""
+        ds = pso.depth_stencil
+        faces = {CullMode.NONE: (True, False), CullMode.BACK: (True,), CullMode.FRONT: (False,)}[
+            pso.rasterizer.cull_mode]
+        rect = self._stencil_scissor(pso, ref, faces, bounds())
+        if rect is None:
+            self.skipped_draws += 1
+            return
         constants = _face_constants(pso, ref)
         constants["ds_misc"] = (*constants["ds_misc"][:3], int(self._d24))
         rs = constants["rs_misc"]
         constants["rs_misc"] = (rs[0], rs[1], 0, clip_count)
-        ds = pso.depth_stencil
         blend_mode = hardware_blend_mode(pso.blend)
         depth_func = ds.depth_func if ds.depth_enable else ComparisonFunc.ALWAYS
-        faces = {CullMode.NONE: (True, False), CullMode.BACK: (True,), CullMode.FRONT: (False,)}[
-            pso.rasterizer.cull_mode]
-        shaders = self._shaders.paths[scene]
         if not ds.writes_stencil and blend_mode is not None and depth_func in _DEPTH_TESTS:
             self.path_counts["hardware"] += 1
-            self._draw_hardware(batch, pso, constants, blend_mode, shaders["hardware"], extra)
+            self._draw_hardware(batch, pso, constants, blend_mode, shader("hardware"), extra, rect)
         elif (ds.writes_stencil and not ds.writes_depth and blend_mode is not None
               and (uniform_color or pso.blend.render_target_write_mask == 0)
               and stencil_order_independent(ds, ref, faces)):
             self.path_counts["atomic"] += 1
-            self._draw_atomic(batch, pso, constants, blend_mode, shaders["atomic"], extra)
+            self._draw_atomic(batch, pso, constants, blend_mode, shader("atomic"), extra, rect)
         else:
             self.path_counts["ordered"] += 1
-            self._draw_ordered(batch, constants, rect(), shaders["ordered"], extra)
+            self._draw_ordered(batch, constants, rect, shader("ordered"), extra)
+        if ds.writes_stencil:
+            for bit in range(8):
+                if ds.stencil_write_mask >> bit & 1:
+                    self._bits[bit] = _union(self._bits[bit], rect)
+
+    def _stencil_scissor(self, pso: PipelineState, ref: int, faces: tuple[bool, ...], bounds: Rect) -> Rect | None:
+        """The part of ``bounds`` where the draw may change a pixel (None: nowhere).
+
+        Outside the stencil bounds of a mask from ``untouched_where_zero`` the draw is
+        proved to change nothing; of the masks, the one with the smallest area wins.
+        """
+        full = (0, 0, self.width, self.height)
+        rect = _intersection(bounds, full)
+        ds = pso.depth_stencil
+        if rect is None or not (self.stencil_bounds and ds.stencil_enable):
+            return rect
+        writes = pso.blend.render_target_write_mask != 0 or ds.writes_depth
+        best: Rect | None = rect
+        for mask in untouched_where_zero(ds, ref, faces, writes):
+            where: Rect | None = None
+            for bit in range(8):
+                if mask >> bit & 1:
+                    where = _union(where, self._bits[bit])
+            candidate = _intersection(rect, where)
+            if _area(candidate) < _area(best):
+                best = candidate
+        if best != rect:
+            self.bounded_draws += 1
+        return best
+
+    def _scissor(self, rect: Rect) -> None:
+        """Scissor the bound framebuffer to ``rect`` (after ``_begin_target``)."""
+        if rect != (0, 0, self.width, self.height):
+            gpu.state.scissor_set(rect[0], rect[1], rect[2] - rect[0], rect[3] - rect[1])
+            gpu.state.scissor_test_set(True)
 
     # -- scene passes: meshes stay on the GPU, transformed and shaded there -------------
     def draw_scene_pass(self, scene: SceneData, draw: DrawPass) -> bool:
@@ -361,28 +439,36 @@ class GPUDevice:
         if draw.light_matrix is not None:
             lights = [transform_light(light, draw.light_matrix) for light in lights]
         block = scene_pass_block(scene, draw, m, lights)
+        kinds = None if draw.color is not None else tuple(light.kind for light in lights)
+        clips = len(draw.clip_planes)
+
+        def shader(path: str) -> gpu.types.GPUShader:
+            return self._shaders.scene(path, kinds, clips)
+
         for name in draw.geometry:
             mesh = scene.meshes.get(name)
             if mesh is None:
                 raise KeyError(f"pass {draw.label!r} draws unknown mesh {name!r}")
             if mesh.triangles.shape[0] == 0:
                 continue
-            batch = self._mesh_batch(mesh)
+            batch, corners = self._mesh_batch(mesh)
             ubo = gpu.types.GPUUniformBuf(with_material(block, mesh, draw))
+            clip_corners = corners @ (scene.camera.view_projection @ m).T
 
             def extra(sh: gpu.types.GPUShader, ubo: gpu.types.GPUUniformBuf = ubo) -> None:
                 sh.uniform_block("sp", ubo)
 
-            self._dispatch(batch, draw.pso, draw.stencil_ref, len(draw.clip_planes), draw.color is not None,
-                           lambda: (0, 0, self.width, self.height), True, extra)
+            self._dispatch(batch, draw.pso, draw.stencil_ref, clips, draw.color is not None,
+                           lambda c=clip_corners: self._screen_rect(c), shader, extra)
         return True
 
-    def _mesh_batch(self, mesh: MeshData) -> gpu.types.GPUBatch:
-        """The mesh's vertex buffer, built once while the same ``MeshData`` is drawn."""
+    def _mesh_batch(self, mesh: MeshData) -> tuple[gpu.types.GPUBatch, npt.NDArray[np.float64]]:
+        """The mesh's vertex buffer, built once while the same ``MeshData`` is drawn, and
+        the 8 corners of its bounding box (homogeneous, source space)."""
         owner: object = mesh.indexed if mesh.indexed is not None else mesh
         cached = self._meshes.get(owner)
         if cached is not None and cached[0] is mesh.triangles:
-            return cached[1]
+            return cached[1], cached[2]
         fmt = gpu.types.GPUVertFormat()
         fmt.attr_add(id="pos", comp_type="F32", len=3, fetch_mode="FLOAT")
         fmt.attr_add(id="nrm", comp_type="F32", len=3, fetch_mode="FLOAT")
@@ -399,8 +485,11 @@ class GPUDevice:
             vbo.attr_fill("pos", np.ascontiguousarray(mesh.triangles.reshape(-1, 3), dtype=np.float32))
             vbo.attr_fill("nrm", np.ascontiguousarray(mesh.corner_normals().reshape(-1, 3), dtype=np.float32))
             batch = gpu.types.GPUBatch(type="TRIS", buf=vbo)
-        self._meshes[owner] = (mesh.triangles, batch, vbo)
-        return batch
+        points = mesh.triangles.reshape(-1, 3)
+        lo, hi = points.min(axis=0), points.max(axis=0)
+        corners = np.array([[(hi if i >> k & 1 else lo)[k] for k in range(3)] + [1.0] for i in range(8)])
+        self._meshes[owner] = (mesh.triangles, batch, corners)
+        return batch, corners
 
     def _batch(self, tris: npt.NDArray[np.float64], colors: npt.NDArray[np.float64],
                clips: npt.NDArray[np.float32]) -> gpu.types.GPUBatch:
@@ -441,10 +530,12 @@ class GPUDevice:
 
     def _draw_hardware(self, batch: gpu.types.GPUBatch, pso: PipelineState,
                        constants: dict[str, tuple[int, ...]], blend_mode: str,
-                       sh: gpu.types.GPUShader, extra: Callable[[gpu.types.GPUShader], None] | None) -> None:
+                       sh: gpu.types.GPUShader, extra: Callable[[gpu.types.GPUShader], None] | None,
+                       rect: Rect) -> None:
         ds = pso.depth_stencil
         with gpu_state_guard(), self._fb.bind():
             self._begin_target()
+            self._scissor(rect)
             gpu.state.clip_distances_set(constants["rs_misc"][3])  # only the planes in use
             gpu.state.front_facing_set(False)
             gpu.state.face_culling_set(hardware_cull_mode(pso.rasterizer.cull_mode,
@@ -459,6 +550,7 @@ class GPUDevice:
                 gpu.state.depth_mask_set(False)
             self._bind(sh, constants, extra)
             batch.draw(sh)
+            self._begin_target()  # scissor state belongs to the framebuffer: reset it
 
     def _bind(self, sh: gpu.types.GPUShader, constants: dict[str, tuple[int, ...]],
               extra: Callable[[gpu.types.GPUShader], None] | None) -> None:
@@ -471,13 +563,15 @@ class GPUDevice:
 
     def _draw_atomic(self, batch: gpu.types.GPUBatch, pso: PipelineState,
                      constants: dict[str, tuple[int, ...]], blend_mode: str,
-                     sh: gpu.types.GPUShader, extra: Callable[[gpu.types.GPUShader], None] | None) -> None:
+                     sh: gpu.types.GPUShader, extra: Callable[[gpu.types.GPUShader], None] | None,
+                     rect: Rect) -> None:
         # With every colour channel masked llvmpipe skips the fragment shader, image
         # writes included: such draws render into a scratch target instead.
         no_color = pso.blend.render_target_write_mask == 0
         fb = self._ordered_images()["fb_dummy"] if no_color else self._fb_color
         with gpu_state_guard(), fb.bind():
             self._begin_target()
+            self._scissor(rect)
             gpu.state.clip_distances_set(constants["rs_misc"][3])  # only the planes in use
             gpu.state.front_facing_set(False)
             gpu.state.face_culling_set(hardware_cull_mode(pso.rasterizer.cull_mode,
@@ -490,13 +584,15 @@ class GPUDevice:
             self._bind(sh, constants, extra)
             sh.uniform_sampler("depth_tex", self._depth)
             batch.draw(sh)
+            self._begin_target()  # scissor state belongs to the framebuffer: reset it
         self._image_barrier()
 
-    def _screen_rect(self, tris: npt.NDArray[np.float64]) -> tuple[int, int, int, int]:
-        """A pixel rectangle (x, y, w, h) holding every fragment of ``tris``: the box
-        of the projected vertices when all lie in front of the eye, else everything."""
+    def _screen_rect(self, tris: npt.NDArray[np.float64]) -> Rect:
+        """A pixel rectangle (left, top, right, bottom) holding every fragment of the
+        clip-space points ``tris`` (..., 4) and of their convex hull: the box of the
+        projected points when all lie in front of the eye, else everything."""
         w = tris[..., 3]
-        if np.any(w <= 0):
+        if w.size == 0 or not np.all(w > 0):
             return (0, 0, self.width, self.height)
         x = (tris[..., 0] / w + 1) * 0.5 * self.width
         y = (1 - tris[..., 1] / w) * 0.5 * self.height
@@ -504,7 +600,7 @@ class GPUDevice:
         x1 = int(np.clip(np.ceil(x.max()) + 1, 0, self.width))
         y0 = int(np.clip(np.floor(y.min()) - 1, 0, self.height))
         y1 = int(np.clip(np.ceil(y.max()) + 1, 0, self.height))
-        return (x0, y0, max(x1 - x0, 0), max(y1 - y0, 0))
+        return (x0, y0, x1, y1)
 
     def _ordered_images(self) -> dict[str, gpu.types.GPUTexture]:
         if self._ordered is None:
@@ -522,15 +618,13 @@ class GPUDevice:
         return self._ordered
 
     def _draw_ordered(self, batch: gpu.types.GPUBatch, constants: dict[str, tuple[int, ...]],
-                      rect: tuple[int, int, int, int], sh: gpu.types.GPUShader,
+                      rect: Rect, sh: gpu.types.GPUShader,
                       extra: Callable[[gpu.types.GPUShader], None] | None) -> None:
-        if rect[2] == 0 or rect[3] == 0:
-            return
         img = self._ordered_images()
 
         def begin() -> None:  # the copies in and out touch only the draw's rectangle
             self._begin_target()
-            gpu.state.scissor_set(*rect)
+            gpu.state.scissor_set(rect[0], rect[1], rect[2] - rect[0], rect[3] - rect[1])
             gpu.state.scissor_test_set(True)
 
         count = np.zeros(1, dtype=np.uint32)

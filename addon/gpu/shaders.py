@@ -130,24 +130,32 @@ void main() {
 
 # The scene vertex shader: world-space meshes stay on the GPU for a whole sequence; each
 # pass only sets matrices, clip planes, lights and the material. Shading is the same
-# per-vertex Blinn-Phong as ``core.shading.shade`` (in float32).
-VERTEX_SCENE = """
+# per-vertex Blinn-Phong as ``core.shading.shade`` (in float32). The lights' kinds are
+# compiled in (``scene_vertex_source``): software rasterizers run both sides of every
+# branch, so a loop over runtime kinds costs the point and spot maths for a sun too.
+VERTEX_SCENE_HEAD = """
+vec3 blinn_phong(vec3 nn, vec3 to_eye, vec3 to_light, vec3 base, vec3 color) {
+  float ndotl = dot(nn, to_light);
+  if (ndotl <= 0.0) { return vec3(0.0); }
+  float spec = 0.0;
+  if (sp.mat_params.x > 0.0) {
+    vec3 h = to_eye + to_light;
+    float ndoth = dot(nn, h) / max(length(h), 1e-12);
+    spec = pow(max(ndoth, 0.0), sp.mat_params.y) * sp.mat_params.x;
+  }
+  return color * (ndotl * base + spec);
+}
 void main() {
   vec4 src = vec4(pos, 1.0);
   vec4 clip = sp.clip_from_source * src;
   gl_Position = vec4(clip.x, -clip.y, 2.0 * clip.z - clip.w, clip.w);
   v_z = vec2(clip.z, clip.w - clip.z);
-  int n = rs_misc.w;
-  gl_ClipDistance[0] = (n > 0) ? dot(sp.clip_planes[0], src) : 1.0;
-  gl_ClipDistance[1] = (n > 1) ? dot(sp.clip_planes[1], src) : 1.0;
-  gl_ClipDistance[2] = (n > 2) ? dot(sp.clip_planes[2], src) : 1.0;
-  gl_ClipDistance[3] = (n > 3) ? dot(sp.clip_planes[3], src) : 1.0;
-  gl_ClipDistance[4] = (n > 4) ? dot(sp.clip_planes[4], src) : 1.0;
-  gl_ClipDistance[5] = (n > 5) ? dot(sp.clip_planes[5], src) : 1.0;
-  if (sp.shade_mode.x == 1) {
-    v_col = sp.override_color;
-    return;
-  }
+CLIP_DISTANCES"""
+VERTEX_SCENE_UNLIT = """
+  v_col = sp.override_color;
+}
+"""
+VERTEX_SCENE_LIT = """
   vec4 wp = sp.world_from_source * src;
   vec3 p = wp.xyz / wp.w;
   vec3 nn = mat3(sp.normal_matrix) * nrm;
@@ -156,36 +164,45 @@ void main() {
   vec3 rgb = sp.ambient.rgb * base;
   vec3 to_eye = sp.eye.xyz - p;
   to_eye /= max(length(to_eye), 1e-12);
-  for (int i = 0; i < sp.shade_mode.y; i++) {
-    vec3 to_light;
-    float falloff = 1.0;
-    if (sp.l_col[i].w == 0.0) {
-      to_light = normalize(sp.l_vec[i].xyz);
-    } else {
-      to_light = sp.l_vec[i].xyz - p;
-      float d2 = max(dot(to_light, to_light), 1e-12);
-      to_light /= sqrt(d2);
-      falloff = 1.0 / d2;
-      if (sp.l_col[i].w == 2.0) {
-        float cos_angle = -dot(to_light, sp.l_dir[i].xyz);
-        float t = clamp((cos_angle - sp.l_dir[i].w) / max(sp.l_spot[i].x - sp.l_dir[i].w, 1e-9), 0.0, 1.0);
-        falloff *= t * t * (3.0 - 2.0 * t);
-      }
-    }
-    float ndotl = dot(nn, to_light);
-    if (ndotl > 0.0) {
-      float spec = 0.0;
-      if (sp.mat_params.x > 0.0) {
-        vec3 h = to_eye + to_light;
-        float ndoth = dot(nn, h) / max(length(h), 1e-12);
-        spec = pow(max(ndoth, 0.0), sp.mat_params.y) * sp.mat_params.x;
-      }
-      rgb += sp.l_col[i].rgb * falloff * (ndotl * base + spec);
-    }
-  }
+  vec3 to_light;
+  float d2, cos_angle, t;
+"""
+LIGHT_SOURCE = {
+    "SUN": """
+  rgb += blinn_phong(nn, to_eye, normalize(sp.l_vec[I].xyz), base, sp.l_col[I].rgb);
+""",
+    "POINT": """
+  to_light = sp.l_vec[I].xyz - p;
+  d2 = max(dot(to_light, to_light), 1e-12);
+  rgb += blinn_phong(nn, to_eye, to_light / sqrt(d2), base, sp.l_col[I].rgb) / d2;
+""",
+    "SPOT": """
+  to_light = sp.l_vec[I].xyz - p;
+  d2 = max(dot(to_light, to_light), 1e-12);
+  to_light /= sqrt(d2);
+  cos_angle = -dot(to_light, sp.l_dir[I].xyz);
+  t = clamp((cos_angle - sp.l_dir[I].w) / max(sp.l_spot[I].x - sp.l_dir[I].w, 1e-9), 0.0, 1.0);
+  rgb += blinn_phong(nn, to_eye, to_light, base, sp.l_col[I].rgb) * (t * t * (3.0 - 2.0 * t) / d2);
+""",
+}
+VERTEX_SCENE_TAIL = """
   v_col = vec4(rgb, sp.mat_params.z >= 0.0 ? sp.mat_params.z : sp.mat_base.a);
 }
 """
+
+
+def scene_vertex_source(lights: tuple[str, ...] | None, clip_count: int) -> str:
+    """The scene vertex shader for lights of these kinds, in block order (None: the
+    pass draws one override colour, unlit) and ``clip_count`` user clip planes (only
+    those are written: unused clip distances cost vertex output too)."""
+    clips = "".join(f"  gl_ClipDistance[{i}] = dot(sp.clip_planes[{i}], src);\n" for i in range(int(clip_count)))
+    head = VERTEX_SCENE_HEAD.replace("CLIP_DISTANCES", clips)
+    if lights is None:
+        return head + VERTEX_SCENE_UNLIT
+    body = "".join(LIGHT_SOURCE[kind].replace("[I]", f"[{i}]") for i, kind in enumerate(lights))
+    return head + VERTEX_SCENE_LIT + body + VERTEX_SCENE_TAIL
+
+
 MAX_LIGHTS = 8
 # The scene pass's data as one std140 uniform block: every member is a vec4, ivec4 or
 # mat4 (column-major), so the layout is plain 16-byte rows; ``scene_pass_block`` in the
@@ -323,18 +340,19 @@ _CONSTANTS = ("st_front", "st_back", "st_misc", "ds_misc", "rs_misc", "bl_rgb", 
 
 def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
                    samplers: tuple[tuple[int, str], ...] = (), blend: bool = False,
-                   scene: bool = False) -> gpu.types.GPUShaderCreateInfo:
-    """Triangles given in clip space (``scene=False``: the device's ``draw``) or as
-    world-space meshes transformed and shaded in the vertex shader (``scene=True``)."""
-    iface = gpu.types.GPUStageInterfaceInfo("stencil_passes_scene_iface" if scene else "stencil_passes_iface")
+                   scene: str | None = None) -> gpu.types.GPUShaderCreateInfo:
+    """Triangles given in clip space (``scene=None``: the device's ``draw``) or as
+    world-space meshes transformed and shaded by the vertex shader ``scene``."""
+    iface = gpu.types.GPUStageInterfaceInfo("stencil_passes_scene_iface" if scene is not None
+                                            else "stencil_passes_iface")
     iface.smooth("VEC4", "v_col")
-    if not scene:
+    if scene is None:
         iface.flat("INT", "v_tid")
     iface.smooth("VEC2", "v_z")
     info = gpu.types.GPUShaderCreateInfo()
     for name in _CONSTANTS:
         info.push_constant("IVEC4", name)
-    if scene:
+    if scene is not None:
         info.typedef_source(SCENE_PASS_STRUCT)
         info.uniform_buf(0, "ScenePass", "sp")
         info.vertex_in(0, "VEC3", "pos")
@@ -352,10 +370,10 @@ def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
     for slot, name in samplers:
         info.sampler(slot, "FLOAT_2D", name)
     info.fragment_out(0, "VEC4", "frag_color")
-    info.vertex_source(VERTEX_SCENE if scene else VERTEX)
+    info.vertex_source(scene if scene is not None else VERTEX)
     # The triangle's index in its draw: an attribute for clip-space triangles, the
     # primitive id for (indexed) scene meshes.
-    triangle_id = "#define TRIANGLE_ID gl_PrimitiveID\n" if scene else "#define TRIANGLE_ID v_tid\n"
+    triangle_id = "#define TRIANGLE_ID gl_PrimitiveID\n" if scene is not None else "#define TRIANGLE_ID v_tid\n"
     info.fragment_source(triangle_id + COMMON + (BLEND if blend else "") + fragment)
     return info
 
@@ -388,16 +406,15 @@ class Shaders:
             (3, "R32UI", "UINT_2D", "next_img"), (4, "R32UI", "UINT_2D", "done_img"),
             (5, "R32UI", "UINT_2D", "count_img"),
         )
-        # paths[scene][path]: scene=False takes clip-space triangles, True world meshes.
-        self.paths: dict[bool, dict[str, gpu.types.GPUShader]] = {}
-        for scene in (False, True):
-            self.paths[scene] = {
-                "hardware": gpu.shader.create_from_info(_geometry_info(FRAGMENT_HARDWARE, (stencil,), scene=scene)),
-                "atomic": gpu.shader.create_from_info(
-                    _geometry_info(FRAGMENT_ATOMIC, (stencil,), ((0, "depth_tex"),), scene=scene)),
-                "ordered": gpu.shader.create_from_info(
-                    _geometry_info(FRAGMENT_ORDERED, ordered_images, blend=True, scene=scene)),
-            }
+        self._images = {
+            "hardware": ((stencil,), (), False),
+            "atomic": ((stencil,), ((0, "depth_tex"),), False),
+            "ordered": (ordered_images, (), True),
+        }
+        self._fragments = {"hardware": FRAGMENT_HARDWARE, "atomic": FRAGMENT_ATOMIC, "ordered": FRAGMENT_ORDERED}
+        # paths[path]: the shaders of clip-space triangles; scene variants on demand.
+        self.paths = {path: self._compile(path, None) for path in self._fragments}
+        self._scene: dict[tuple[str, tuple[str, ...] | None, int], gpu.types.GPUShader] = {}
         self.clear = gpu.shader.create_from_info(_fullscreen_info(FRAGMENT_CLEAR, (stencil,), clear=True))
         # An empty compute shader: gpu.compute.dispatch is the one call of the Python
         # API that issues a memory barrier (texture fetch + shader image access).
@@ -408,6 +425,21 @@ class Shaders:
         self.image_to_depth = gpu.shader.create_from_info(_fullscreen_info(
             FRAGMENT_IMAGE_TO_DEPTH, ((0, "R32F", "FLOAT_2D", "depth_img"),)
         ))
+
+
+    def _compile(self, path: str, vertex: str | None) -> gpu.types.GPUShader:
+        images, samplers, blend = self._images[path]
+        return gpu.shader.create_from_info(
+            _geometry_info(self._fragments[path], images, samplers, blend=blend, scene=vertex))
+
+    def scene(self, path: str, lights: tuple[str, ...] | None, clip_count: int) -> gpu.types.GPUShader:
+        """The ``path`` shader for scene meshes lit by lights of these kinds (None:
+        unlit) with ``clip_count`` clip planes; compiled on first use."""
+        key = (path, lights, int(clip_count))
+        shader = self._scene.get(key)
+        if shader is None:
+            shader = self._scene[key] = self._compile(path, scene_vertex_source(lights, clip_count))
+        return shader
 
 
 def _barrier_info() -> gpu.types.GPUShaderCreateInfo:
