@@ -293,6 +293,7 @@ def extract_scene(
     mirrors: list[MirrorSpec] = []
     receivers: list[ReceiverSpec] = []
     lights: list[Light] = []
+    runtime.note_frame(scene.name, (scene.frame_current, scene.frame_subframe), read=True)
     for obj in view_layer.objects:
         if not obj.visible_get(view_layer=view_layer):
             continue

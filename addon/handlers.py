@@ -35,13 +35,26 @@ def _track_updates(_scene: object, depsgraph: bpy.types.Depsgraph) -> None:
         if isinstance(changed, bpy.types.Object):
             if update.is_updated_geometry or update.is_updated_transform:
                 runtime.note_object_changed(changed.original.name)
-        elif update.is_updated_geometry:
-            runtime.note_everything_changed()  # a mesh, curve, node group...: be safe
+        elif isinstance(changed, (bpy.types.Collection, bpy.types.Scene)):
+            # Membership changes: every object whose evaluated mesh changes with them
+            # reports its own update.
+            continue
+        elif not update.is_updated_geometry:
+            continue
+        elif isinstance(changed, (bpy.types.Mesh, bpy.types.Curve, bpy.types.MetaBall)):
+            data = changed.original
+            for obj in bpy.data.objects:  # its users report themselves too; to be sure
+                if obj.data == data:
+                    runtime.note_object_changed(obj.name)
+        else:
+            runtime.note_everything_changed()  # a node group, a texture...: be safe
 
 
 @bpy.app.handlers.persistent
-def _track_frame(*_args: object) -> None:
-    runtime.note_everything_changed()
+def _track_frame(scene: bpy.types.Scene, *_args: object) -> None:
+    # A render re-sets the current frame: only another frame than the one the cached
+    # meshes were read at is a change.
+    runtime.note_frame(scene.name, (scene.frame_current, scene.frame_subframe))
 
 
 _APP_HANDLERS = (

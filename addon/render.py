@@ -20,7 +20,7 @@ import numpy.typing as npt
 
 from .blender_scene import ExtractedScene, SceneError, extract_scene
 from .core.image_io import write_png
-from .core.passes import Pass, SequenceOptions, run_passes, stencil_passes
+from .core.passes import ClearPass, Pass, SequenceOptions, run_passes, stencil_passes
 from .core.raster import ReferenceDevice
 
 __all__ = ["RenderResult", "SceneError", "render_frame", "render_frames", "sequence_options", "write_outputs"]
@@ -99,7 +99,10 @@ def render_frame(
     if executor == "GPU":
         from . import runtime
 
-        device = runtime.gpu_device(w, h, depth_format)
+        first = passes[0]
+        whole_clear = (isinstance(first, ClearPass) and first.color is not None and first.depth
+                       and first.stencil and first.rects is None)
+        device = runtime.gpu_device(w, h, depth_format, clear=not whole_clear)
     else:
         device = ReferenceDevice(w, h, depth_format)
     snapshots: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}

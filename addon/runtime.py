@@ -19,14 +19,17 @@ T = TypeVar("T")
 _DEVICES: dict[tuple[int, int, str], Any] = {}
 _MESHES: dict[str, tuple[Hashable, Any]] = {}
 _OBJECT_STAMPS: dict[str, int] = {}
+_READ_AT: dict[str, tuple[int, float]] = {}  # the frame meshes were last read at, per scene
 _generation = 0
 tracking = False  # set while the change handlers are registered
 mesh_cache_hits = 0
 mesh_cache_misses = 0
 
 
-def gpu_device(width: int, height: int, depth_format: str) -> Any:
-    """A cleared ``GPUDevice`` of that size (reused between renders of one size)."""
+def gpu_device(width: int, height: int, depth_format: str, clear: bool = True) -> Any:
+    """A ``GPUDevice`` of that size (reused between renders of one size), its counters
+    reset; its buffers cleared too unless ``clear`` is False (the caller's first pass
+    clears them anyway: a 1080p clear costs milliseconds on a software rasterizer)."""
     from .gpu.executor import GPUDevice
 
     key = (width, height, depth_format)
@@ -35,7 +38,7 @@ def gpu_device(width: int, height: int, depth_format: str) -> Any:
         device = GPUDevice(width, height, depth_format)
         _DEVICES[key] = device
     else:
-        device.reset()
+        device.reset(clear=clear)
     return device
 
 
@@ -46,6 +49,16 @@ def note_object_changed(name: str) -> None:
 def note_everything_changed() -> None:
     global _generation
     _generation += 1
+
+
+def note_frame(scene: str, frame: tuple[int, float], read: bool = False) -> None:
+    """The frame of scene ``scene`` is now ``frame``: a change unless the cached meshes
+    were read at that frame. ``read=True``: meshes are being read at it."""
+    if read:
+        _READ_AT[scene] = frame
+    elif _READ_AT.get(scene) != frame:
+        _READ_AT.pop(scene, None)
+        note_everything_changed()
 
 
 def cached_mesh(name: str, fingerprint: Hashable, build: Callable[[], T]) -> T:
@@ -66,6 +79,7 @@ def cached_mesh(name: str, fingerprint: Hashable, build: Callable[[], T]) -> T:
 
 def free_meshes() -> None:
     _MESHES.clear()
+    _READ_AT.clear()
     note_everything_changed()
 
 

@@ -22,6 +22,9 @@ sys.path.insert(0, os.path.join(ROOT, "samples"))
 os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="stencil_passes_bench_"))
 
 
+REPEAT = 7
+
+
 def best_of(fn, repeat=3):
     times = []
     for _ in range(repeat):
@@ -85,15 +88,23 @@ def bench_gpu() -> None:
         scene.render.engine = "BLENDER_WORKBENCH"
         scene.display.render_aa = "OFF"
         scene.render.filepath = os.path.join(tempfile.gettempdir(), "stencil_passes_bench_wb.png")
-        wb, wb_med = best_of(lambda: bpy.ops.render.render(write_still=False))
-        result = []
-        gp, gp_med = best_of(lambda: result.append(render.render_frame(scene, executor="GPU")))
+        # Interleaved, so that a slow spell of this shared machine hits both alike.
+        wb_times, gpu_times, result = [], [], []
+        for _ in range(REPEAT):
+            start = time.perf_counter()
+            bpy.ops.render.render(write_still=False)
+            wb_times.append(time.perf_counter() - start)
+            start = time.perf_counter()
+            result.append(render.render_frame(scene, executor="GPU"))
+            gpu_times.append(time.perf_counter() - start)
+        wb, wb_med = min(wb_times), statistics.median(wb_times)
+        gp, gp_med = min(gpu_times), statistics.median(gpu_times)
         from addon import runtime
 
         counts = next(iter(runtime._DEVICES.values())).path_counts
         print(f"GPU executor, {len(result[-1].passes)} passes, {tris} triangles, {w}x{h}: {gp:.3f} s "
               f"(median {gp_med:.3f} s); Workbench AA off: {wb:.3f} s (median {wb_med:.3f} s); "
-              f"ratio {gp / wb:.2f} (target <= 0.5); draw paths {counts}")
+              f"ratio {gp / wb:.2f} (of medians {gp_med / wb_med:.2f}; target <= 0.5); draw paths {counts}")
     finally:
         handlers.unregister()
         properties.unregister()

@@ -17,6 +17,7 @@ from addon.core.depth_stencil import (
     apply_stencil_op,
     stencil_order_independent,
     stencil_test,
+    untouched_where_zero,
 )
 from addon.core.raster import Blend, BlendDesc, BlendOp, CullMode, RasterizerDesc
 
@@ -146,3 +147,56 @@ def _brute_force_order_independent(desc, ref) -> bool:
 def test_order_independence_is_decided_correctly(desc, ref, expected):
     assert stencil_order_independent(desc, ref, (True,)) == expected
     assert _brute_force_order_independent(desc, ref) == expected
+
+
+def _untouched_brute_force(desc, ref, writes_target):
+    """The stored values every fragment kind leaves exactly as they were."""
+    face = desc.front_face
+    keep = []
+    for v in range(256):
+        same = True
+        for depth_ok in (True, False):
+            s_ok = rules.stencil_passes(ref, v, desc.stencil_read_mask, int(face.stencil_func))
+            op = face.stencil_fail_op if not s_ok else (face.stencil_pass_op if depth_ok else face.stencil_depth_fail_op)
+            if rules.stencil_result(int(op), v, ref, desc.stencil_write_mask) != v:
+                same = False
+            if writes_target and s_ok and depth_ok:
+                same = False
+        keep.append(same)
+    return keep
+
+
+@pytest.mark.parametrize("writes_target", [True, False])
+def test_untouched_where_zero_masks_are_proofs_and_minimal(writes_target):
+    rng = np.random.default_rng(5)
+    found = 0
+    for _ in range(60):
+        ops = [StencilOp(int(rng.integers(1, 9))) for _ in range(3)]
+        desc = _desc(ComparisonFunc(int(rng.integers(1, 9))), *ops, read=int(rng.choice(MASKS)),
+                     write=int(rng.choice(MASKS)))
+        ref = int(rng.integers(256))
+        keep = _untouched_brute_force(desc, ref, writes_target)
+        masks = untouched_where_zero(desc, ref, (True,), writes_target)
+        valid = [all(keep[v] for v in range(256) if v & b == 0) for b in range(256)]
+        for b in masks:
+            assert valid[b], (desc, ref, b)
+            # minimal: dropping any bit breaks the proof
+            assert all(not valid[b & ~(1 << i)] for i in range(8) if b >> i & 1), (desc, ref, b)
+        # complete: every valid mask contains one of those returned
+        for b in range(256):
+            if valid[b]:
+                assert any(m & b == m for m in masks), (desc, ref, b)
+        found += bool(masks)
+    assert found > 5
+
+
+def test_untouched_where_zero_on_the_mirror_passes():
+    # Reflection: stencil EQUAL level 1 on the level bits, colour and depth written: a
+    # pixel whose bit 0 is 0 cannot be level 1, so it is untouched.
+    reflect = _desc(ComparisonFunc.EQUAL, read=0x0F)
+    assert untouched_where_zero(reflect, 1) == (0x01,)
+    # Level 0 passes everywhere the level is 0: no proof.
+    assert untouched_where_zero(reflect, 0) == ()
+    # Unmark (ALWAYS / ZERO on the receiver bits, no colour): untouched where both are 0.
+    unmark = _desc(ComparisonFunc.ALWAYS, ok=StencilOp.ZERO, write=0xC0)
+    assert untouched_where_zero(unmark, 0, writes_target=False) == (0xC0,)

@@ -184,6 +184,32 @@ def test_mesh_cache_follows_edits(classic):
     again = render.render_frame(scene, executor="REFERENCE", width=96, height=54)
     assert runtime.mesh_cache_hits - hits == 5 and runtime.mesh_cache_misses == misses  # five meshes
     assert np.array_equal(first.color, again.color)
+    # A Workbench render in between (it tags the scene collection) changes no mesh.
+    engine = scene.render.engine
+    scene.render.engine = "BLENDER_WORKBENCH"
+    try:
+        bpy.ops.render.render(write_still=False)
+    finally:
+        scene.render.engine = engine
+    hits = runtime.mesh_cache_hits
+    render.render_frame(scene, executor="REFERENCE", width=96, height=54)
+    assert runtime.mesh_cache_hits - hits == 5 and runtime.mesh_cache_misses == misses
+    # A new object linked to the collection is read (and seen); the others are reused.
+    extra = bpy.data.objects.new("Extra", scene.objects["Pedestal"].data.copy())
+    extra.location = (-0.9, 0.4, 0.0)
+    scene.collection.objects.link(extra)
+    try:
+        hits = runtime.mesh_cache_hits
+        added = render.render_frame(scene, executor="REFERENCE", width=96, height=54)
+        assert runtime.mesh_cache_misses == misses + 1 and runtime.mesh_cache_hits - hits == 5
+        assert np.abs(added.color - first.color).max() > 0.1
+    finally:
+        mesh = extra.data
+        bpy.data.objects.remove(extra)
+        bpy.data.meshes.remove(mesh)
+    gone = render.render_frame(scene, executor="REFERENCE", width=96, height=54)
+    assert np.array_equal(gone.color, first.color)
+    misses = runtime.mesh_cache_misses
     # A transform edit: the sphere is read again and the image changes.
     scene.objects["Sphere"].location.x -= 0.6
     bpy.context.view_layer.update()
@@ -232,6 +258,25 @@ def test_bad_input_is_reported_with_the_fix(classic, tmp_path):
     blocker.write_text("not a folder")
     with pytest.raises(RuntimeError, match="Error"):
         bpy.ops.stencil_passes.render_frame(filepath=str(blocker / "sub" / "shot"))
+
+
+def test_stencil_bounds_scissor_changes_no_pixel(classic):
+    """The GPU executor scissors draws to where the stencil lets them act (the mirror's
+    passes to the mirror) and skips draws it proves idle: the same buffers as without."""
+    _, scene = classic
+    render, runtime = ext("addon.render"), ext("addon.runtime")
+    bounded = render.render_frame(scene, executor="GPU")
+    device = runtime._DEVICES[(W, H, "D24_UNORM_S8_UINT")]  # the one that just rendered
+    assert device.bounded_draws >= 4  # depth reset, reflection, shadow in the mirror...
+    device.stencil_bounds = False
+    try:
+        plain = render.render_frame(scene, executor="GPU")
+        assert device.bounded_draws == 0 and device.skipped_draws == 0
+    finally:
+        device.stencil_bounds = True
+    assert np.array_equal(bounded.stencil, plain.stencil)
+    assert np.array_equal(bounded.color, plain.color)
+    assert np.array_equal(bounded.depth, plain.depth)
 
 
 @pytest.mark.parametrize("executor", ["GPU", "REFERENCE"])

@@ -228,11 +228,26 @@ def stencil_order_independent(
     ``faces`` lists the facings that can occur (True = front). Cached: a sequence asks
     the same few questions every frame (descs are frozen, hence hashable).
     """
+    kinds = [(new, (s_pass & depth_pass).astype(np.int32))
+             for new, s_pass, depth_pass in _fragment_kinds(desc, ref, faces, (True, False))]
+    for f_a, pass_a in kinds:
+        for f_b, pass_b in kinds:
+            if not np.array_equal(f_b[f_a], f_a[f_b]):
+                return False
+            if not np.array_equal(pass_a + pass_b[f_a], pass_b + pass_a[f_b]):
+                return False
+    return True
+
+
+def _fragment_kinds(desc: DepthStencilDesc, ref: int, faces: tuple[bool, ...],
+                    depth_outcomes: tuple[bool, ...]) -> list[tuple[npt.NDArray[np.int32], BoolArray, bool]]:
+    """For each facing x depth outcome: the new stencil of each of the 256 stored values,
+    whether the stencil test passes for it, and the depth outcome."""
     values = np.arange(256, dtype=np.int32)
     kinds = []
     for front in faces:
         face = desc.front_face if front else desc.back_face
-        for depth_pass in (True, False):
+        for depth_pass in depth_outcomes:
             if desc.stencil_enable:
                 s_pass = stencil_test(ref, values, desc.stencil_read_mask, face.stencil_func)
                 ops = np.where(
@@ -247,14 +262,8 @@ def stencil_order_independent(
             else:
                 s_pass = np.ones(256, dtype=bool)
                 new = values.copy()
-            kinds.append((new, (s_pass & depth_pass).astype(np.int32)))
-    for f_a, pass_a in kinds:
-        for f_b, pass_b in kinds:
-            if not np.array_equal(f_b[f_a], f_a[f_b]):
-                return False
-            if not np.array_equal(pass_a + pass_b[f_a], pass_b + pass_a[f_b]):
-                return False
-    return True
+            kinds.append((new, s_pass, depth_pass))
+    return kinds
 
 
 @lru_cache(maxsize=512)
@@ -274,32 +283,15 @@ def untouched_where_zero(
     """
     values = np.arange(256, dtype=np.int32)
     untouched = np.ones(256, dtype=bool)
-    depth_outcomes = (True, False) if desc.depth_enable else (True,)
-    for front in faces:
-        face = desc.front_face if front else desc.back_face
-        for depth_pass in depth_outcomes:
-            if desc.stencil_enable:
-                s_pass = stencil_test(ref, values, desc.stencil_read_mask, face.stencil_func)
-                ops = np.where(
-                    ~s_pass,
-                    int(face.stencil_fail_op),
-                    int(face.stencil_pass_op if depth_pass else face.stencil_depth_fail_op),
-                )
-                new = values.copy()
-                for op in StencilOp:
-                    sel = ops == op
-                    new[sel] = apply_stencil_op(op, values[sel], ref, desc.stencil_write_mask)
-            else:
-                s_pass = np.ones(256, dtype=bool)
-                new = values
-            untouched &= new == values
-            if writes_target:
-                untouched &= ~(s_pass & depth_pass)
+    for new, s_pass, depth_pass in _fragment_kinds(desc, ref, faces, (True, False) if desc.depth_enable else (True,)):
+        untouched &= new == values
+        if writes_target:
+            untouched &= ~(s_pass & depth_pass)
     masks = values[:, None]  # rows: candidate B, columns: stored values
     covered = (values[None, :] & masks) == 0
     valid = np.all(untouched[None, :] | ~covered, axis=1)
     # Minimal: no valid proper subset (subset test: b & B == b).
-    subset = ((masks.T & values[:, None]) == masks.T) & (masks.T != values[:, None])
+    subset = ((masks.T & values[:, None]) == masks.T) & (values[:, None] != masks.T)
     has_valid_subset = np.any(subset & valid[None, :], axis=1)
     minimal = values[valid & ~has_valid_subset]
     order = np.argsort([bin(int(b)).count("1") for b in minimal], kind="stable")

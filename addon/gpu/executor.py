@@ -221,17 +221,19 @@ class GPUDevice:
         vbo = gpu.types.GPUVertBuf(fmt, 3)
         vbo.attr_fill("pos", quad)
         self._fullscreen = gpu.types.GPUBatch(type="TRIS", buf=vbo)
+        self._bits: list[Rect | None] = [None] * 8  # per stencil bit: where it may be 1
         self.reset()
 
-    def reset(self) -> None:
-        """Clear every buffer (colour 0, depth 1, stencil 0) and the counters."""
+    def reset(self, clear: bool = True) -> None:
+        """Reset the counters and clear every buffer (colour 0, depth 1, stencil 0);
+        ``clear=False`` leaves the buffers for a caller that clears them next."""
         self.path_counts = {"hardware": 0, "atomic": 0, "ordered": 0}
         self.ordered_iterations = 0
         self.bounded_draws = 0  # draws scissored by the stencil bounds
         self.skipped_draws = 0  # draws the stencil bounds proved to change nothing
-        self._bits: list[Rect | None] = [None] * 8
-        self.clear_render_target((0.0, 0.0, 0.0, 0.0))
-        self.clear_depth_stencil()
+        if clear:
+            self.clear_render_target((0.0, 0.0, 0.0, 0.0))
+            self.clear_depth_stencil()
 
     def free(self) -> None:
         """Drop the GPU resources (textures go with their last reference)."""

@@ -196,6 +196,8 @@ def scene_vertex_source(lights: tuple[str, ...] | None, clip_count: int) -> str:
     pass draws one override colour, unlit) and ``clip_count`` user clip planes (only
     those are written: unused clip distances cost vertex output too)."""
     clips = "".join(f"  gl_ClipDistance[{i}] = dot(sp.clip_planes[{i}], src);\n" for i in range(int(clip_count)))
+    # Clipping may stay on after clip_distances_set(0) (BLENDER-NOTES): write plane 0.
+    clips = clips or "  gl_ClipDistance[0] = 1.0;\n"
     head = VERTEX_SCENE_HEAD.replace("CLIP_DISTANCES", clips)
     if lights is None:
         return head + VERTEX_SCENE_UNLIT
