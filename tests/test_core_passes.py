@@ -17,6 +17,8 @@ from addon.core.passes import (
     look_at,
     perspective_projection,
     run_passes,
+    scissor_pixels,
+    screen_footprint,
     stencil_passes,
 )
 from addon.core.primitives import box, classic_scene, quad
@@ -263,3 +265,40 @@ def test_closed_casters_cull_without_changing_a_pixel():
     assert np.array_equal(culled.stencil, full.stencil)
     assert np.array_equal(culled.color, full.color)
     assert culled.fragments < full.fragments  # and it did skip work
+
+
+def test_shadow_scissor_changes_no_pixel_and_bounds_every_shadow():
+    """Each shadow's mark, shadow and unmark are scissored to the screen box of the
+    flattened casters: the same buffers as without, far fewer fragments, and every pixel
+    the shadow darkens lies inside the box."""
+    scene, geo, mirrors, casters, receivers = classic_scene(W, H, 24, 12)
+    scissored_seq = stencil_passes(scene, geo, mirrors, casters, receivers)
+    plain_seq = stencil_passes(scene, geo, mirrors, casters, receivers, SequenceOptions(scissor_shadows=False))
+    shadow_passes = [p for p in scissored_seq if isinstance(p, DrawPass) and p.label.startswith("shadow")]
+    assert len(shadow_passes) == 6 and all(p.scissor is not None for p in shadow_passes)
+    assert all(p.scissor is None for p in plain_seq if isinstance(p, DrawPass))
+    scissored, plain = render(scene, scissored_seq), render(scene, plain_seq)
+    assert np.array_equal(scissored.stencil, plain.stencil)
+    assert np.array_equal(scissored.color, plain.color)
+    assert np.array_equal(scissored.depth_codes, plain.depth_codes)
+    assert scissored.fragments < 0.8 * plain.fragments
+    # The box is conservative: the real-world shadow darkens pixels only inside it.
+    no_shadow = render(scene, [p for p in plain_seq if not (isinstance(p, DrawPass) and p.label == "shadow sun/floor")])
+    darkened = np.argwhere(np.any(no_shadow.color != plain.color, axis=-1))
+    assert darkened.size > 20
+    left, top, right, bottom = scissor_pixels(next(p.scissor for p in shadow_passes if p.label == "shadow sun/floor"), W, H)
+    assert (darkened[:, 0] >= top).all() and (darkened[:, 0] < bottom).all()
+    assert (darkened[:, 1] >= left).all() and (darkened[:, 1] < right).all()
+    assert (right - left) * (bottom - top) < 0.5 * W * H
+
+
+def test_screen_footprint_is_none_behind_the_eye_and_empty_for_no_mesh():
+    scene, *_ = classic_scene(W, H, 24, 12)
+    behind = np.eye(4)
+    behind[:3, 3] = 20 * scene.camera.view[2, :3]  # along the camera's backward axis: behind it
+    assert screen_footprint(scene, ["object"], np.eye(4)) is not None
+    assert screen_footprint(scene, ["object"], behind) is None
+    assert screen_footprint(scene, []) == (0.0, 0.0, 0.0, 0.0)
+    assert scissor_pixels(None, W, H) is None
+    assert scissor_pixels((0.0, 0.0, 1.0, 1.0), W, H) == (0, 0, W, H)
+    assert scissor_pixels((0.5, 0.25, 0.5, 0.25), W, H) == (W // 2 - 1, H // 4 - 1, W // 2 + 1, H // 4 + 1)

@@ -101,6 +101,23 @@ def test_winding_and_cull_modes():
                 assert bool(dev.color[..., 0].any()) == drawn, (clockwise, front_ccw, cull)
 
 
+def test_scissor_rect_discards_before_any_test():
+    # RSSetScissorRects: fragments outside the rect change nothing, not even the stencil.
+    dev = ReferenceDevice(6, 4)
+    pso = stencil_pso(ok=Op.INCR, fail=Op.INCR, dfail=Op.INCR)
+    dev.draw(quad_tris(0, 0, 6, 4, 6, 4), pso, color=(1, 0, 0, 1), scissor=(1, 1, 4, 3))
+    inside = np.zeros((4, 6), dtype=bool)
+    inside[1:3, 1:4] = True
+    assert np.array_equal(dev.stencil == 1, inside) and np.all(dev.stencil[~inside] == 0)
+    assert np.array_equal(dev.color[..., 0] == 1, inside)
+    assert np.array_equal(dev.depth_codes < dev.depth_codes.max(), inside)
+    # A rect reaching past the target is clamped; an empty one draws nothing.
+    dev.draw(quad_tris(0, 0, 6, 4, 6, 4), pso, scissor=(4, -5, 99, 1))
+    assert np.all(dev.stencil[0, 4:] == 1) and dev.stencil.sum() == 6 + 2
+    dev.draw(quad_tris(0, 0, 6, 4, 6, 4), pso, scissor=(3, 3, 3, 4))
+    assert dev.stencil.sum() == 8
+
+
 def test_separate_front_and_back_stencil_ops():
     cw = quad_tris(0, 0, 4, 2, 4, 4)      # top half, front
     ccw = quad_tris(0, 2, 4, 4, 4, 4)[:, ::-1]  # bottom half, back

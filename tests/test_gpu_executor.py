@@ -239,7 +239,8 @@ class _GPUAsReference:
 
 RASTER_CASES = [
     "test_shared_edges_cover_every_pixel_exactly_once", "test_top_left_rule", "test_top_edge_versus_bottom_edge",
-    "test_winding_and_cull_modes", "test_separate_front_and_back_stencil_ops",
+    "test_winding_and_cull_modes", "test_scissor_rect_discards_before_any_test",
+    "test_separate_front_and_back_stencil_ops",
     "test_near_far_clipping_and_no_wraparound", "test_user_clip_distance",
     "test_failing_fragments_write_no_colour_and_no_depth",
     "test_submission_order_inside_one_draw_prevents_double_blending", "test_blend_factors_and_ops",

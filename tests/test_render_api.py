@@ -271,7 +271,7 @@ def test_stencil_bounds_scissor_changes_no_pixel(classic):
     device.stencil_bounds = False
     try:
         plain = render.render_frame(scene, executor="GPU")
-        assert device.bounded_draws == 0 and device.skipped_draws == 0
+        assert device.bounded_draws == 0
     finally:
         device.stencil_bounds = True
     assert np.array_equal(bounded.stencil, plain.stencil)

@@ -49,6 +49,8 @@ __all__ = [
     "opaque_pass",
     "perspective_projection",
     "run_passes",
+    "scissor_pixels",
+    "screen_footprint",
     "shadow_sequence",
     "stencil_mark_pass",
     "stencil_passes",
@@ -83,7 +85,10 @@ class DrawPass:
     carries the lights for shading (None = identity). ``color`` overrides shading with
     one RGBA (shadows); ``alpha`` overrides only the alpha of the shaded colour (mirrors). ``clip_planes`` are planes evaluated on the *source* world
     position: a point is kept where ``plane . (p, 1) >= 0``. ``fullscreen_depth`` is the
-    depth of the ``FULLSCREEN`` quad.
+    depth of the ``FULLSCREEN`` quad. ``scissor`` is the pass's scissor rectangle as
+    fractions of the target (left, top, right, bottom in [0, 1], row 0 = top; None =
+    the whole target): resolution-independent, it becomes the device's D3D12_RECT in
+    ``run_passes`` (``scissor_pixels``).
     """
 
     label: str
@@ -96,9 +101,47 @@ class DrawPass:
     alpha: float | None = None
     clip_planes: tuple[FloatArray, ...] = ()
     fullscreen_depth: float = 1.0
+    scissor: tuple[float, float, float, float] | None = None
 
 
 Pass = ClearPass | DrawPass
+
+
+def scissor_pixels(scissor: tuple[float, float, float, float] | None, width: int,
+                   height: int) -> tuple[int, int, int, int] | None:
+    """A pass's fractional scissor as a pixel D3D12_RECT, rounded outward by one more
+    pixel (a conservative bound stays one); None stays None (no scissor)."""
+    if scissor is None:
+        return None
+    left, top, right, bottom = scissor
+    return (max(int(np.floor(left * width)) - 1, 0), max(int(np.floor(top * height)) - 1, 0),
+            min(int(np.ceil(right * width)) + 1, width), min(int(np.ceil(bottom * height)) + 1, height))
+
+
+def screen_footprint(scene: SceneData, meshes: Sequence[str],
+                     matrix: FloatArray | None = None) -> tuple[float, float, float, float] | None:
+    """A fractional rectangle (as ``DrawPass.scissor``) holding every fragment of
+    ``meshes`` drawn with ``matrix`` (None = identity), or None when there is no such
+    bound (a bounding-box corner at or behind the eye plane).
+
+    The bound is the screen box of the meshes' bounding-box corners: with every corner
+    in front of the eye (clip w > 0), every point of the box is, and the projection of
+    the box lies in the convex hull of the projected corners. ``matrix`` may be any
+    projective map (a shadow matrix S for example): the test is on the final w.
+    """
+    m = np.eye(4) if matrix is None else np.asarray(matrix, dtype=np.float64)
+    corners = [scene.meshes[name].bounding_corners for name in meshes
+               if name in scene.meshes and scene.meshes[name].triangles.shape[0]]
+    if not corners:
+        return (0.0, 0.0, 0.0, 0.0)
+    clip = np.concatenate(corners) @ (scene.camera.view_projection @ m).T
+    w = clip[:, 3]
+    if not np.all(w > 1e-9):
+        return None
+    u = (clip[:, 0] / w + 1.0) * 0.5
+    v = (1.0 - clip[:, 1] / w) * 0.5
+    return (float(np.clip(u.min(), 0, 1)), float(np.clip(v.min(), 0, 1)),
+            float(np.clip(u.max(), 0, 1)), float(np.clip(v.max(), 0, 1)))
 
 
 class Device(Protocol):
@@ -110,7 +153,7 @@ class Device(Protocol):
 
     def clear_render_target(self, rgba: Sequence[float], rects: Sequence[tuple[int, int, int, int]] | None = None) -> None: ...
     def clear_depth_stencil(self, depth: bool = True, stencil: bool = True, depth_value: float = 1.0, stencil_value: int = 0, rects: Sequence[tuple[int, int, int, int]] | None = None) -> None: ...
-    def draw(self, triangles: npt.ArrayLike, pso: PipelineState, stencil_ref: int = 0, color: npt.ArrayLike = (1.0, 1.0, 1.0, 1.0), clip_distance: npt.ArrayLike | None = None) -> None: ...
+    def draw(self, triangles: npt.ArrayLike, pso: PipelineState, stencil_ref: int = 0, color: npt.ArrayLike = (1.0, 1.0, 1.0, 1.0), clip_distance: npt.ArrayLike | None = None, scissor: tuple[int, int, int, int] | None = None) -> None: ...
 
 
 # -- states -----------------------------------------------------------------------------
@@ -207,6 +250,9 @@ class SequenceOptions:
     shadow_color: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.5)
     shadow_offset: float = 0.002
     cull: CullMode = CullMode.BACK
+    # Scissor each shadow's passes to the screen box of its flattened casters: the same
+    # pixels, far fewer fragments (a receiver is large, a shadow small).
+    scissor_shadows: bool = True
 
     def __post_init__(self) -> None:
         if not 0 <= self.mirror_depth <= MAX_MIRROR_DEPTH:
@@ -281,6 +327,8 @@ def shadow_sequence(
             casters_here = tuple(c for c in casters if c != recv.mesh and c not in recv.exclude)
             if not casters_here:
                 continue
+            # Marks outside the shadow would only be unmarked again: scissor all three.
+            scissor = screen_footprint(scene, casters_here, flatten) if options.scissor_shadows else None
             if options.confine_to_receiver:
                 passes.append(DrawPass(
                     f"shadow mark receiver {tag}", (recv.mesh,),
@@ -289,6 +337,7 @@ def shadow_sequence(
                          write_mask=RECEIVER_BIT | SHADOWED_BIT,
                          blend=BlendDesc.no_color(), reflected=reflected, cull=options.cull),
                     stencil_ref=RECEIVER_BIT | level, matrix=matrix, clip_planes=clip_planes,
+                    scissor=scissor,
                 ))
                 ref, read = RECEIVER_BIT | level, RECEIVER_BIT | SHADOWED_BIT | LEVEL_MASK
             else:
@@ -308,7 +357,7 @@ def shadow_sequence(
                      read_mask=read, write_mask=write,
                      blend=BlendDesc.alpha_blend(), reflected=reflected, cull=cull),
                 stencil_ref=ref, matrix=flatten, color=options.shadow_color,
-                clip_planes=tuple(shadow_clips),
+                clip_planes=tuple(shadow_clips), scissor=scissor,
             ))
             # Clear both bits again where they can be set: over the receiver when the
             # shadow is confined to it, over the flattened casters otherwise.
@@ -318,10 +367,11 @@ def shadow_sequence(
                           blend=BlendDesc.no_color(), cull=CullMode.NONE)
             if options.confine_to_receiver:
                 passes.append(DrawPass(f"shadow unmark {tag}", (recv.mesh,), unmark,
-                                       matrix=matrix, clip_planes=clip_planes))
+                                       matrix=matrix, clip_planes=clip_planes, scissor=scissor))
             else:
                 passes.append(DrawPass(f"shadow unmark {tag}", casters_here, unmark, matrix=flatten,
-                                       color=options.shadow_color, clip_planes=tuple(shadow_clips)))
+                                       color=options.shadow_color, clip_planes=tuple(shadow_clips),
+                                       scissor=scissor))
     return passes
 
 
@@ -551,7 +601,8 @@ def run_passes(
             if fast is None or not fast(scene, p):
                 clip, colors, clip_distance = draw_inputs(scene, p)
                 if clip.shape[0]:
-                    device.draw(clip, p.pso, p.stencil_ref, colors, clip_distance)
+                    device.draw(clip, p.pso, p.stencil_ref, colors, clip_distance,
+                                scissor_pixels(p.scissor, device.width, device.height))
         if after_pass is not None:
             after_pass(index, p, device)
     return device

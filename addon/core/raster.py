@@ -411,17 +411,21 @@ class ReferenceDevice:
         stencil_ref: int = 0,
         color: npt.ArrayLike = (1.0, 1.0, 1.0, 1.0),
         clip_distance: npt.ArrayLike | None = None,
+        scissor: Rect | None = None,
     ) -> None:
         """Draw ``triangles`` (N, 3, 4) clip-space, in order, with ``pso``.
 
         ``color``: one RGBA, (N, 4) per triangle or (N, 3, 4) per vertex.
         ``clip_distance``: optional (N, 3) or (N, 3, K) per-vertex ``SV_ClipDistance``
         values; the part of a triangle where an interpolated distance is negative is
-        clipped away.
+        clipped away. ``scissor``: one D3D12_RECT (left, top, right, bottom; pixels,
+        right/bottom exclusive) as set by ``RSSetScissorRects``: fragments outside it
+        are discarded before any test. None = the whole target.
         """
         inputs = validate_draw(triangles, stencil_ref, color, clip_distance)
         if inputs is None:
             return
+        rect = clip_rects(None if scissor is None else (scissor,), self.width, self.height)[0]
         tris, ref, colors, cd = inputs
         n = tris.shape[0]
         parts = [tris, colors] + ([] if cd is None else [cd])
@@ -441,9 +445,9 @@ class ReferenceDevice:
                     attrs, origin = _clip(attrs, origin, dist)
         if attrs.shape[0] == 0:
             return
-        self._rasterize(attrs, pso, ref)
+        self._rasterize(attrs, pso, ref, rect)
 
-    def _rasterize(self, attrs: FloatArray, pso: PipelineState, ref: int) -> None:
+    def _rasterize(self, attrs: FloatArray, pso: PipelineState, ref: int, scissor: Rect) -> None:
         w_clip = attrs[:, :, 3]
         keep = np.all(w_clip > 0.0, axis=1)
         attrs = attrs[keep]
@@ -478,10 +482,11 @@ class ReferenceDevice:
         front = front[sel]
         area = np.abs(area[sel])
 
-        x0 = np.clip(np.ceil(sx.min(axis=1) - 0.5), 0, self.width).astype(np.int64)
-        x1 = np.clip(np.floor(sx.max(axis=1) - 0.5), -1, self.width - 1).astype(np.int64)
-        y0 = np.clip(np.ceil(sy.min(axis=1) - 0.5), 0, self.height).astype(np.int64)
-        y1 = np.clip(np.floor(sy.max(axis=1) - 0.5), -1, self.height - 1).astype(np.int64)
+        left, top, right, bottom = scissor
+        x0 = np.clip(np.ceil(sx.min(axis=1) - 0.5), left, self.width).astype(np.int64)
+        x1 = np.clip(np.floor(sx.max(axis=1) - 0.5), -1, right - 1).astype(np.int64)
+        y0 = np.clip(np.ceil(sy.min(axis=1) - 0.5), top, self.height).astype(np.int64)
+        y1 = np.clip(np.floor(sy.max(axis=1) - 0.5), -1, bottom - 1).astype(np.int64)
         bw = np.maximum(x1 - x0 + 1, 0)
         bh = np.maximum(y1 - y0 + 1, 0)
         count = bw * bh

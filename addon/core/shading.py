@@ -64,6 +64,15 @@ class MeshData:
         if not np.all(np.isfinite(self.triangles)):
             raise ValueError(f"mesh {self.name!r} has a non-finite vertex")
 
+    @cached_property
+    def bounding_corners(self) -> FloatArray:
+        """The 8 corners of the axis-aligned bounding box, homogeneous (8, 4): every
+        point of the mesh is a convex combination of them."""
+        points = self.indexed.vertices if self.indexed is not None else self.triangles.reshape(-1, 3)
+        lo, hi = points.min(axis=0), points.max(axis=0)
+        bits = (np.arange(8)[:, None] >> np.arange(3)) & 1
+        return np.concatenate([np.where(bits == 1, hi, lo), np.ones((8, 1))], axis=1)
+
     def corner_normals(self) -> FloatArray:
         if self.normals is not None:
             return self.normals

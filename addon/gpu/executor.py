@@ -41,7 +41,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ..core.depth_stencil import ComparisonFunc, check_byte, stencil_order_independent, untouched_where_zero
-from ..core.passes import FULLSCREEN, DrawPass, normal_matrix
+from ..core.passes import FULLSCREEN, DrawPass, normal_matrix, scissor_pixels
 from ..core.raster import (
     DEPTH_FORMATS,
     Blend,
@@ -209,8 +209,7 @@ class GPUDevice:
         self._ordered: dict[str, gpu.types.GPUTexture] | None = None
         # Vertex buffers of the meshes being drawn, keyed by their IndexedMesh (reused
         # across frames while the mesh cache keeps it) or MeshData; an entry goes with it.
-        self._meshes: weakref.WeakKeyDictionary[
-            object, tuple[object, gpu.types.GPUBatch, npt.NDArray[np.float64]]] = (
+        self._meshes: weakref.WeakKeyDictionary[object, tuple[object, gpu.types.GPUBatch]] = (
             weakref.WeakKeyDictionary())
         # Scissor draws to where the stencil can let them change anything (module docstring).
         self.stencil_bounds = True
@@ -331,11 +330,13 @@ class GPUDevice:
 
     # -- draws -----------------------------------------------------------------------
     def draw(self, triangles: npt.ArrayLike, pso: PipelineState, stencil_ref: int = 0,
-             color: npt.ArrayLike = (1.0, 1.0, 1.0, 1.0), clip_distance: npt.ArrayLike | None = None) -> None:
+             color: npt.ArrayLike = (1.0, 1.0, 1.0, 1.0), clip_distance: npt.ArrayLike | None = None,
+             scissor: Rect | None = None) -> None:
         """Draw like ``ReferenceDevice.draw`` (same arguments, same result)."""
         inputs = validate_draw(triangles, stencil_ref, color, clip_distance)
         if inputs is None:
             return
+        scissor = clip_rects(None if scissor is None else (scissor,), self.width, self.height)[0]
         tris, ref, colors, cd = inputs
         n = tris.shape[0]
         clips = np.ones((n, 3, MAX_CLIP_DISTANCES), dtype=np.float32)
@@ -347,7 +348,7 @@ class GPUDevice:
             clips[:, :, :clip_count] = cd
         batch = self._batch(tris, colors, clips)
         uniform = bool(np.all(colors == colors[0, 0]))
-        self._dispatch(batch, pso, ref, clip_count, uniform, lambda: self._screen_rect(tris),
+        self._dispatch(batch, pso, ref, clip_count, uniform, lambda: _intersection(self._screen_rect(tris), scissor),
                        self._shaders.paths.__getitem__, None)
 
     def _dispatch(
@@ -357,12 +358,13 @@ class GPUDevice:
         ref: int,
         clip_count: int,
         uniform_color: bool,
-        bounds: Callable[[], Rect],
+        bounds: Callable[[], Rect | None],
         shader: Callable[[str], gpu.types.GPUShader],
         extra: Callable[[gpu.types.GPUShader], None] | None,
     ) -> None:
         """Pick the path for this state (module docstring) and draw ``batch`` with it.
-        ``bounds`` gives a pixel rectangle holding every fragment of the draw, ``shader``
+        ``bounds`` gives a pixel rectangle holding every fragment of the draw (None: no
+        fragment; the draw's scissor is applied there), ``shader``
         the shader of a path; ``extra`` sets the scene shaders' uniforms once bound."""
         ds = pso.depth_stencil
         faces = {CullMode.NONE: (True, False), CullMode.BACK: (True,), CullMode.FRONT: (False,)}[
@@ -393,7 +395,8 @@ class GPUDevice:
                 if ds.stencil_write_mask >> bit & 1:
                     self._bits[bit] = _union(self._bits[bit], rect)
 
-    def _stencil_scissor(self, pso: PipelineState, ref: int, faces: tuple[bool, ...], bounds: Rect) -> Rect | None:
+    def _stencil_scissor(self, pso: PipelineState, ref: int, faces: tuple[bool, ...],
+                         bounds: Rect | None) -> Rect | None:
         """The part of ``bounds`` where the draw may change a pixel (None: nowhere).
 
         Outside the stencil bounds of a mask from ``untouched_where_zero`` the draw is
@@ -441,6 +444,8 @@ class GPUDevice:
         if draw.light_matrix is not None:
             lights = [transform_light(light, draw.light_matrix) for light in lights]
         block = scene_pass_block(scene, draw, m, lights)
+        scissor = clip_rects(None if draw.scissor is None else (scissor_pixels(draw.scissor, self.width, self.height),),
+                             self.width, self.height)[0]
         kinds = None if draw.color is not None else tuple(light.kind for light in lights)
         clips = len(draw.clip_planes)
 
@@ -453,24 +458,23 @@ class GPUDevice:
                 raise KeyError(f"pass {draw.label!r} draws unknown mesh {name!r}")
             if mesh.triangles.shape[0] == 0:
                 continue
-            batch, corners = self._mesh_batch(mesh)
+            batch = self._mesh_batch(mesh)
             ubo = gpu.types.GPUUniformBuf(with_material(block, mesh, draw))
-            clip_corners = corners @ (scene.camera.view_projection @ m).T
+            clip_corners = mesh.bounding_corners @ (scene.camera.view_projection @ m).T
 
             def extra(sh: gpu.types.GPUShader, ubo: gpu.types.GPUUniformBuf = ubo) -> None:
                 sh.uniform_block("sp", ubo)
 
             self._dispatch(batch, draw.pso, draw.stencil_ref, clips, draw.color is not None,
-                           lambda c=clip_corners: self._screen_rect(c), shader, extra)
+                           lambda c=clip_corners: _intersection(self._screen_rect(c), scissor), shader, extra)
         return True
 
-    def _mesh_batch(self, mesh: MeshData) -> tuple[gpu.types.GPUBatch, npt.NDArray[np.float64]]:
-        """The mesh's vertex buffer, built once while the same ``MeshData`` is drawn, and
-        the 8 corners of its bounding box (homogeneous, source space)."""
+    def _mesh_batch(self, mesh: MeshData) -> gpu.types.GPUBatch:
+        """The mesh's vertex buffer, built once while the same ``MeshData`` is drawn."""
         owner: object = mesh.indexed if mesh.indexed is not None else mesh
         cached = self._meshes.get(owner)
         if cached is not None and cached[0] is mesh.triangles:
-            return cached[1], cached[2]
+            return cached[1]
         fmt = gpu.types.GPUVertFormat()
         fmt.attr_add(id="pos", comp_type="F32", len=3, fetch_mode="FLOAT")
         fmt.attr_add(id="nrm", comp_type="F32", len=3, fetch_mode="FLOAT")
@@ -487,11 +491,8 @@ class GPUDevice:
             vbo.attr_fill("pos", np.ascontiguousarray(mesh.triangles.reshape(-1, 3), dtype=np.float32))
             vbo.attr_fill("nrm", np.ascontiguousarray(mesh.corner_normals().reshape(-1, 3), dtype=np.float32))
             batch = gpu.types.GPUBatch(type="TRIS", buf=vbo)
-        points = mesh.triangles.reshape(-1, 3)
-        lo, hi = points.min(axis=0), points.max(axis=0)
-        corners = np.array([[(hi if i >> k & 1 else lo)[k] for k in range(3)] + [1.0] for i in range(8)])
-        self._meshes[owner] = (mesh.triangles, batch, corners)
-        return batch, corners
+        self._meshes[owner] = (mesh.triangles, batch)
+        return batch
 
     def _batch(self, tris: npt.NDArray[np.float64], colors: npt.NDArray[np.float64],
                clips: npt.NDArray[np.float32]) -> gpu.types.GPUBatch:
