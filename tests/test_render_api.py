@@ -210,12 +210,20 @@ def test_mesh_cache_follows_edits(classic):
     gone = render.render_frame(scene, executor="REFERENCE", width=96, height=54)
     assert np.array_equal(gone.color, first.color)
     misses = runtime.mesh_cache_misses
+    # The GPU keeps the unchanged meshes' vertex buffers from one frame to the next.
+    render.render_frame(scene, executor="GPU", width=96, height=54)
+    device = runtime._DEVICES[(96, 54, "D24_UNORM_S8_UINT")]
+    uploads = device.mesh_uploads
+    render.render_frame(scene, executor="GPU", width=96, height=54)
+    assert device.mesh_uploads == uploads
     # A transform edit: the sphere is read again and the image changes.
     scene.objects["Sphere"].location.x -= 0.6
     bpy.context.view_layer.update()
     moved = render.render_frame(scene, executor="REFERENCE", width=96, height=54)
     assert runtime.mesh_cache_misses > misses
     assert np.abs(moved.color - first.color).max() > 0.1
+    render.render_frame(scene, executor="GPU", width=96, height=54)
+    assert device.mesh_uploads == uploads + 1  # the sphere alone
     # A mesh edit through the data API.
     misses = runtime.mesh_cache_misses
     floor = scene.objects["Floor"].data

@@ -209,8 +209,9 @@ class GPUDevice:
         self._ordered: dict[str, gpu.types.GPUTexture] | None = None
         # Vertex buffers of the meshes being drawn, keyed by their IndexedMesh (reused
         # across frames while the mesh cache keeps it) or MeshData; an entry goes with it.
-        self._meshes: weakref.WeakKeyDictionary[object, tuple[object, gpu.types.GPUBatch]] = (
+        self._meshes: weakref.WeakKeyDictionary[object, gpu.types.GPUBatch] = (
             weakref.WeakKeyDictionary())
+        self.mesh_uploads = 0  # vertex buffers built (for tests and benchmarks)
         # Scissor draws to where the stencil can let them change anything (module docstring).
         self.stencil_bounds = True
         self._shaders = shaders()
@@ -471,10 +472,12 @@ class GPUDevice:
 
     def _mesh_batch(self, mesh: MeshData) -> gpu.types.GPUBatch:
         """The mesh's vertex buffer, built once while the same ``MeshData`` is drawn."""
+        # Keyed by the IndexedMesh the mesh cache hands out again while the object is
+        # unchanged (a MeshData is made anew for every frame, its arrays are views).
         owner: object = mesh.indexed if mesh.indexed is not None else mesh
         cached = self._meshes.get(owner)
-        if cached is not None and cached[0] is mesh.triangles:
-            return cached[1]
+        if cached is not None:
+            return cached
         fmt = gpu.types.GPUVertFormat()
         fmt.attr_add(id="pos", comp_type="F32", len=3, fetch_mode="FLOAT")
         fmt.attr_add(id="nrm", comp_type="F32", len=3, fetch_mode="FLOAT")
@@ -491,7 +494,8 @@ class GPUDevice:
             vbo.attr_fill("pos", np.ascontiguousarray(mesh.triangles.reshape(-1, 3), dtype=np.float32))
             vbo.attr_fill("nrm", np.ascontiguousarray(mesh.corner_normals().reshape(-1, 3), dtype=np.float32))
             batch = gpu.types.GPUBatch(type="TRIS", buf=vbo)
-        self._meshes[owner] = (mesh.triangles, batch)
+        self._meshes[owner] = batch
+        self.mesh_uploads += 1
         return batch
 
     def _batch(self, tris: npt.NDArray[np.float64], colors: npt.NDArray[np.float64],
