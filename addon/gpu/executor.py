@@ -153,8 +153,9 @@ def hardware_cull_mode(cull: CullMode, front_counter_clockwise: bool) -> str:
 
     With ``front_facing_set(False)`` and the y flip of the vertex shaders, GL's front
     faces are the ones clockwise on screen; D3D's front faces are those too unless
-    ``front_counter_clockwise``. The fragment shaders test the same rule again, so this
-    only lets the rasterizer drop the triangles early.
+    ``front_counter_clockwise``. GL decides facing by the sign of the same window-space
+    area ``gl_FrontFacing`` reports, and zero-area triangles cover nothing in either
+    API, so the rasterizer culls exactly what D3D culls (the shaders do not test again).
     """
     if cull == CullMode.NONE:
         return "NONE"
@@ -450,8 +451,11 @@ class GPUDevice:
         kinds = None if draw.color is not None else tuple(light.kind for light in lights)
         clips = len(draw.clip_planes)
 
+        ds = draw.pso.depth_stencil
+        state = (ds.stencil_enable, ds.front_face == ds.back_face, self._d24)
+
         def shader(path: str) -> gpu.types.GPUShader:
-            return self._shaders.scene(path, kinds, clips)
+            return self._shaders.scene(path, kinds, clips, state)
 
         for name in draw.geometry:
             mesh = scene.meshes.get(name)

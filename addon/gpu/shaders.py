@@ -70,10 +70,21 @@ float fragment_depth(vec2 zc_clip, int d24) {
 bool is_front() {
   return (rs_misc.y != 0) ? !gl_FrontFacing : gl_FrontFacing;
 }
-bool culled(bool front) {
-  return (rs_misc.x == 3 && !front) || (rs_misc.x == 2 && front);
-}
 """
+# Generic state switches; the scene shaders compile them in (``state_defines``).
+GENERIC_STATE = """
+#define STENCIL_ON (st_misc.w != 0)
+#define D24_ON ds_misc.w
+#define FACE_DESC (is_front() ? st_front : st_back)
+"""
+
+
+def state_defines(stencil: bool, one_sided: bool, d24: bool) -> str:
+    """The state switches as constants: software rasterizers run both sides of every
+    branch, so a disabled stencil test or an unused back face still cost time."""
+    face = "st_front" if one_sided else "(is_front() ? st_front : st_back)"
+    return (f"#define STENCIL_ON {'true' if stencil else 'false'}\n#define D24_ON {int(d24)}\n"
+            f"#define FACE_DESC {face}\n")
 
 BLEND = """
 vec4 blend_factor(int f, vec4 s, vec4 d) {
@@ -231,12 +242,10 @@ struct ScenePass {
 # Path A: stencil only read (constant during the draw); hardware depth test and blend.
 FRAGMENT_HARDWARE = """
 void main() {
-  bool front = is_front();
-  if (culled(front)) { discard; }
   ivec2 p = ivec2(gl_FragCoord.xy);
-  gl_FragDepth = fragment_depth(v_z, ds_misc.w);
-  if (st_misc.w != 0) {
-    ivec4 f = front ? st_front : st_back;
+  gl_FragDepth = fragment_depth(v_z, D24_ON);
+  if (STENCIL_ON) {
+    ivec4 f = FACE_DESC;
     uint s = imageLoad(stencil_img, p).x;
     uint rm = uint(st_misc.y);
     if (!cmp_u(f.x, uint(st_misc.x) & rm, s & rm)) { discard; }
@@ -249,19 +258,17 @@ void main() {
 # result: checked by stencil_order_independent); depth from a texture (no depth writes).
 FRAGMENT_ATOMIC = """
 void main() {
-  bool front = is_front();
-  if (culled(front)) { discard; }
   ivec2 p = ivec2(gl_FragCoord.xy);
-  float z = fragment_depth(v_z, ds_misc.w);
+  float z = fragment_depth(v_z, D24_ON);
   bool dpass = (ds_misc.x == 0) || cmp_f(ds_misc.y, z, texelFetch(depth_tex, p, 0).r);
-  ivec4 f = front ? st_front : st_back;
+  ivec4 f = FACE_DESC;
   uint ref = uint(st_misc.x), rm = uint(st_misc.y), wm = uint(st_misc.z);
   uint old = imageLoad(stencil_img, p).x;
   bool spass = true;
   for (int i = 0; i < 4096; i++) {
-    spass = (st_misc.w == 0) || cmp_u(f.x, ref & rm, old & rm);
+    spass = !(STENCIL_ON) || cmp_u(f.x, ref & rm, old & rm);
     int op = !spass ? f.y : (!dpass ? f.z : f.w);
-    uint nv = (st_misc.w == 0) ? old : stencil_apply(op, old, ref, wm);
+    uint nv = !(STENCIL_ON) ? old : stencil_apply(op, old, ref, wm);
     if (nv == old) { break; }
     uint prev = imageAtomicCompSwap(stencil_img, p, old, nv);
     if (prev == old) { break; }
@@ -278,8 +285,6 @@ void main() {
 FRAGMENT_ORDERED = """
 void main() {
   frag_color = vec4(0.0);
-  bool front = is_front();
-  if (culled(front)) { return; }
   ivec2 p = ivec2(gl_FragCoord.xy);
   uint key = uint(TRIANGLE_ID) + 1u;
   if (rs_misc.z == 0) {
@@ -290,13 +295,13 @@ void main() {
     return;
   }
   if (key != imageLoad(next_img, p).x) { return; }
-  float z = fragment_depth(v_z, ds_misc.w);
+  float z = fragment_depth(v_z, D24_ON);
   bool dpass = (ds_misc.x == 0) || cmp_f(ds_misc.y, z, imageLoad(depth_img, p).x);
-  ivec4 f = front ? st_front : st_back;
+  ivec4 f = FACE_DESC;
   uint ref = uint(st_misc.x), rm = uint(st_misc.y), wm = uint(st_misc.z);
   uint s = imageLoad(stencil_img, p).x;
-  bool spass = (st_misc.w == 0) || cmp_u(f.x, ref & rm, s & rm);
-  if (st_misc.w != 0) {
+  bool spass = !(STENCIL_ON) || cmp_u(f.x, ref & rm, s & rm);
+  if (STENCIL_ON) {
     int op = !spass ? f.y : (!dpass ? f.z : f.w);
     imageStore(stencil_img, p, uvec4(stencil_apply(op, s, ref, wm)));
   }
@@ -342,9 +347,10 @@ _CONSTANTS = ("st_front", "st_back", "st_misc", "ds_misc", "rs_misc", "bl_rgb", 
 
 def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
                    samplers: tuple[tuple[int, str], ...] = (), blend: bool = False,
-                   scene: str | None = None) -> gpu.types.GPUShaderCreateInfo:
+                   scene: str | None = None, state: str = GENERIC_STATE) -> gpu.types.GPUShaderCreateInfo:
     """Triangles given in clip space (``scene=None``: the device's ``draw``) or as
-    world-space meshes transformed and shaded by the vertex shader ``scene``."""
+    world-space meshes transformed and shaded by the vertex shader ``scene``; ``state``
+    defines the fragment shader's state switches (``state_defines``)."""
     iface = gpu.types.GPUStageInterfaceInfo("stencil_passes_scene_iface" if scene is not None
                                             else "stencil_passes_iface")
     iface.smooth("VEC4", "v_col")
@@ -376,7 +382,7 @@ def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
     # The triangle's index in its draw: an attribute for clip-space triangles, the
     # primitive id for (indexed) scene meshes.
     triangle_id = "#define TRIANGLE_ID gl_PrimitiveID\n" if scene is not None else "#define TRIANGLE_ID v_tid\n"
-    info.fragment_source(triangle_id + COMMON + (BLEND if blend else "") + fragment)
+    info.fragment_source(triangle_id + COMMON + state + (BLEND if blend else "") + fragment)
     return info
 
 
@@ -416,7 +422,7 @@ class Shaders:
         self._fragments = {"hardware": FRAGMENT_HARDWARE, "atomic": FRAGMENT_ATOMIC, "ordered": FRAGMENT_ORDERED}
         # paths[path]: the shaders of clip-space triangles; scene variants on demand.
         self.paths = {path: self._compile(path, None) for path in self._fragments}
-        self._scene: dict[tuple[str, tuple[str, ...] | None, int], gpu.types.GPUShader] = {}
+        self._scene: dict[tuple[str, tuple[str, ...] | None, int, str], gpu.types.GPUShader] = {}
         self.clear = gpu.shader.create_from_info(_fullscreen_info(FRAGMENT_CLEAR, (stencil,), clear=True))
         # An empty compute shader: gpu.compute.dispatch is the one call of the Python
         # API that issues a memory barrier (texture fetch + shader image access).
@@ -429,18 +435,21 @@ class Shaders:
         ))
 
 
-    def _compile(self, path: str, vertex: str | None) -> gpu.types.GPUShader:
+    def _compile(self, path: str, vertex: str | None, state: str = GENERIC_STATE) -> gpu.types.GPUShader:
         images, samplers, blend = self._images[path]
         return gpu.shader.create_from_info(
-            _geometry_info(self._fragments[path], images, samplers, blend=blend, scene=vertex))
+            _geometry_info(self._fragments[path], images, samplers, blend=blend, scene=vertex, state=state))
 
-    def scene(self, path: str, lights: tuple[str, ...] | None, clip_count: int) -> gpu.types.GPUShader:
+    def scene(self, path: str, lights: tuple[str, ...] | None, clip_count: int,
+              state: tuple[bool, bool, bool]) -> gpu.types.GPUShader:
         """The ``path`` shader for scene meshes lit by lights of these kinds (None:
-        unlit) with ``clip_count`` clip planes; compiled on first use."""
-        key = (path, lights, int(clip_count))
+        unlit) with ``clip_count`` clip planes and ``state`` = (stencil test on, one
+        stencil desc for both faces, D24) compiled in; compiled on first use."""
+        defines = state_defines(*state)
+        key = (path, lights, int(clip_count), defines)
         shader = self._scene.get(key)
         if shader is None:
-            shader = self._scene[key] = self._compile(path, scene_vertex_source(lights, clip_count))
+            shader = self._scene[key] = self._compile(path, scene_vertex_source(lights, clip_count), defines)
         return shader
 
 
