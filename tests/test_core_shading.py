@@ -62,3 +62,29 @@ def test_reflected_lights():
         Light("bad", "SUN", (0, 0, 1, 1))
     with pytest.raises(ValueError):
         Light("bad", "AREA", (0, 0, 1, 1))
+
+
+def test_normal_matrix_is_the_inverse_transpose():
+    from addon.core.passes import normal_matrix
+
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        m = np.eye(4)
+        m[:3, :] = rng.normal(size=(3, 4))
+        assert np.allclose(normal_matrix(m), np.linalg.inv(m[:3, :3]).T, rtol=1e-9, atol=1e-9)
+    mirror = reflection_matrix(plane_from_point_normal((0, 1, 0), (0, 1, 0)))
+    assert np.allclose(normal_matrix(mirror), mirror[:3, :3])  # a reflection is orthogonal
+    flatten = np.diag([1.0, 1.0, 0.0, 1.0])
+    assert np.array_equal(normal_matrix(flatten), np.eye(3))  # singular: unused
+
+
+def test_bounding_corners_hold_every_vertex():
+    from addon.core.primitives import uv_sphere
+    from addon.core.shading import MeshData
+
+    sphere = MeshData("s", *uv_sphere((1.0, -2.0, 0.5), 0.75, 16, 8))
+    corners = sphere.bounding_corners
+    assert corners.shape == (8, 4) and np.all(corners[:, 3] == 1)
+    lo, hi = corners[:, :3].min(axis=0), corners[:, :3].max(axis=0)
+    assert np.allclose(lo, (0.25, -2.75, -0.25)) and np.allclose(hi, (1.75, -1.25, 1.25))
+    assert len({tuple(c) for c in corners}) == 8

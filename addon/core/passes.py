@@ -529,11 +529,15 @@ def _fullscreen(depth: float) -> FloatArray:
 
 def normal_matrix(m: FloatArray) -> FloatArray:
     """The matrix that carries normals under ``m`` (inverse transpose of its 3x3)."""
-    a = m[:3, :3]
-    det = float(np.linalg.det(a))
+    a = np.asarray(m, dtype=np.float64)[:3, :3]
+    # Cofactors by cross products: inv(A)^T has columns (a1 x a2, a2 x a0, a0 x a1) / det
+    # for the columns a_i of A. No LAPACK call: on a busy 2-core machine its thread
+    # pool cost ~0.4 ms per 3x3 inverse.
+    cof = np.cross(a[:, [1, 2, 0]].T, a[:, [2, 0, 1]].T).T
+    det = float(a[:, 0] @ cof[:, 0])
     if abs(det) < 1e-12:
         return np.eye(3)  # singular (flattening): shading is overridden anyway
-    return np.asarray(np.linalg.inv(a).T)
+    return np.asarray(cof / det)
 
 
 def draw_inputs(scene: SceneData, draw: DrawPass) -> tuple[FloatArray, FloatArray, FloatArray | None]:

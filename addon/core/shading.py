@@ -38,6 +38,17 @@ class IndexedMesh:
     normals: FloatArray
     indices: npt.NDArray[np.int32]
 
+    @cached_property
+    def bounding_corners(self) -> FloatArray:
+        """As ``MeshData.bounding_corners``."""
+        return _box_corners(self.vertices)
+
+
+def _box_corners(points: FloatArray) -> FloatArray:
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    bits = (np.arange(8)[:, None] >> np.arange(3)) & 1
+    return np.concatenate([np.where(bits == 1, hi, lo), np.ones((8, 1))], axis=1)
+
 
 @dataclass(eq=False)
 class MeshData:
@@ -68,10 +79,9 @@ class MeshData:
     def bounding_corners(self) -> FloatArray:
         """The 8 corners of the axis-aligned bounding box, homogeneous (8, 4): every
         point of the mesh is a convex combination of them."""
-        points = self.indexed.vertices if self.indexed is not None else self.triangles.reshape(-1, 3)
-        lo, hi = points.min(axis=0), points.max(axis=0)
-        bits = (np.arange(8)[:, None] >> np.arange(3)) & 1
-        return np.concatenate([np.where(bits == 1, hi, lo), np.ones((8, 1))], axis=1)
+        if self.indexed is not None:
+            return self.indexed.bounding_corners  # kept across frames with the mesh cache
+        return _box_corners(self.triangles.reshape(-1, 3))
 
     def corner_normals(self) -> FloatArray:
         if self.normals is not None:

@@ -696,7 +696,7 @@ class GPUDevice:
     # -- read-back -------------------------------------------------------------------
     @property
     def color(self) -> npt.NDArray[np.float32]:
-        out = np.zeros(self.width * self.height * 4, dtype=np.float32)
+        out = np.empty(self.width * self.height * 4, dtype=np.float32)  # filled whole; faster than zeros
         with self._fb_color.bind():
             self._fb_color.read_color(0, 0, self.width, self.height, 4, 0, "FLOAT",
                                       data=gpu.types.Buffer("FLOAT", out.size, out))
@@ -704,7 +704,7 @@ class GPUDevice:
 
     @property
     def depth(self) -> npt.NDArray[np.float32]:
-        out = np.zeros(self.width * self.height, dtype=np.float32)
+        out = np.empty(self.width * self.height, dtype=np.float32)
         with self._fb.bind():
             self._fb.read_depth(0, 0, self.width, self.height, data=gpu.types.Buffer("FLOAT", out.size, out))
         return out.reshape(self.height, self.width)
@@ -719,7 +719,7 @@ class GPUDevice:
 
     @property
     def stencil(self) -> npt.NDArray[np.uint8]:
-        out = np.zeros(self.width * self.height, dtype=np.uint32)
+        out = np.empty(self.width * self.height, dtype=np.uint32)
         with self._fb_stencil.bind():
             self._fb_stencil.read_color(0, 0, self.width, self.height, 1, 0, "UINT",
                                         data=gpu.types.Buffer("UINT", out.size, out))
