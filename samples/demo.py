@@ -31,7 +31,10 @@ def main() -> int:
         gpu_result = render.render_frame(scene, executor="GPU")
         png, exr = os.path.join(out, "classic.png"), os.path.join(out, "classic.exr")
         render.write_outputs(gpu_result, png=png, exr=exr)
-        print(f"GPU executor: {len(gpu_result.passes)} passes at {width}x{height} in {gpu_result.seconds:.2f} s")
+        first = gpu_result.seconds
+        again = render.render_frame(scene, executor="GPU").seconds  # shaders compiled, meshes on the GPU
+        print(f"GPU executor: {len(gpu_result.passes)} passes at {width}x{height} in {again:.3f} s"
+              f" ({first:.2f} s for the first frame: GPU start, shader compiles, uploads)")
         ref = render.render_frame(scene, executor="REFERENCE")
         print(f"Reference device: {ref.seconds:.2f} s")
         stencil_match = float(np.mean(gpu_result.stencil == ref.stencil))
