@@ -79,11 +79,14 @@ def test_fixed_cases(api):
     assert sum(gpu.path_counts.values()) == 1  # one draw per device
 
 
-def test_classic_sequence_pass_by_pass(api):
+@pytest.mark.parametrize("fmt", ["D24_UNORM_S8_UINT", "D32_FLOAT_S8X24_UINT"])
+def test_classic_sequence_pass_by_pass(api, fmt):
+    """Scene passes (GPU-resident meshes, shaders specialised per state and format)
+    against the reference after every pass: stencil, colour and depth."""
     w, h = 320, 180
     scene, geo, mirrors, casters, receivers = api.primitives.classic_scene(w, h, 24, 12)
     seq = api.passes.stencil_passes(scene, geo, mirrors, casters, receivers)
-    ref, gpu = both(api, w, h)
+    ref, gpu = both(api, w, h, fmt)
     snaps: dict[int, list] = {}
 
     def keep(i, p, dev):
@@ -92,11 +95,34 @@ def test_classic_sequence_pass_by_pass(api):
     api.passes.run_passes(ref, scene, seq, keep)
     api.passes.run_passes(gpu, scene, seq, keep)
     for i, p in enumerate(seq):
-        (rc, rs, _), (gc, gs, _) = snaps[i]
+        (rc, rs, rd), (gc, gs, gd) = snaps[i]
         assert np.mean(rs == gs) >= STENCIL_OK, p.label
         assert np.mean(np.abs(rc - gc).max(axis=2) <= 1 / 255) >= COLOR_OK, p.label
+        assert np.mean(np.abs(rd - gd) <= 1e-6) >= STENCIL_OK, p.label  # a few D24 codes at most
     assert gpu.path_counts["hardware"] >= 2 and gpu.path_counts["atomic"] >= 2
     assert np.any(snaps[len(seq) - 1][0][0] != snaps[1][0][0])  # the sequence did change the image
+
+
+def test_two_sided_stencil_on_scene_passes(api):
+    """A user pass over scene meshes with different front and back stencil ops (the
+    shaders pick the face at run time only then), replayed against the reference."""
+    DS, R, P = api.ds, api.raster, api.passes
+    w, h = 160, 90
+    scene, geo, *_ = api.primitives.classic_scene(w, h, 24, 12)
+    front = DS.DepthStencilOpDesc(DS.StencilOp.KEEP, DS.StencilOp.KEEP, DS.StencilOp.INCR_SAT, DS.ComparisonFunc.ALWAYS)
+    back = DS.DepthStencilOpDesc(DS.StencilOp.KEEP, DS.StencilOp.REPLACE, DS.StencilOp.INVERT,
+                                 DS.ComparisonFunc.ALWAYS)
+    pso = R.PipelineState(DS.DepthStencilDesc(True, DS.DepthWriteMask.ZERO, DS.ComparisonFunc.LESS, True,
+                                              0xFF, 0xFF, front, back),
+                          R.BlendDesc.no_color(), R.RasterizerDesc(R.CullMode.NONE))
+    seq = [P.ClearPass("clear", color=(0, 0, 0, 1)), P.opaque_pass("opaque", ("floor", "wall")),
+           P.DrawPass("both faces", ("object",), pso, stencil_ref=9)]
+    ref, gpu = both(api, w, h)
+    P.run_passes(ref, scene, seq)
+    P.run_passes(gpu, scene, seq)
+    assert len(set(np.unique(ref.stencil).tolist()) - {0}) >= 2  # front, back and both faces seen
+    assert gpu.path_counts["ordered"] == 1  # INCR_SAT and INVERT do not commute: strict order
+    assert np.mean(ref.stencil == gpu.stencil) >= STENCIL_OK
 
 
 def random_pso(api, rng):
