@@ -108,7 +108,7 @@ def test_two_sided_stencil_on_scene_passes(api):
     shaders pick the face at run time only then), replayed against the reference."""
     DS, R, P = api.ds, api.raster, api.passes
     w, h = 160, 90
-    scene, geo, *_ = api.primitives.classic_scene(w, h, 24, 12)
+    scene, *_ = api.primitives.classic_scene(w, h, 24, 12)
     front = DS.DepthStencilOpDesc(DS.StencilOp.KEEP, DS.StencilOp.KEEP, DS.StencilOp.INCR_SAT, DS.ComparisonFunc.ALWAYS)
     back = DS.DepthStencilOpDesc(DS.StencilOp.KEEP, DS.StencilOp.REPLACE, DS.StencilOp.INVERT,
                                  DS.ComparisonFunc.ALWAYS)
