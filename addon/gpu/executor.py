@@ -19,7 +19,10 @@ Geometry arrives two ways. ``draw`` takes clip-space triangles and per-vertex co
 exactly like the reference device. ``draw_scene_pass`` (used by ``run_passes``) keeps a
 pass sequence's meshes on the GPU: each mesh is uploaded once with shared corners, and
 the pass's matrix, clip planes, lights and material arrive as one uniform block; the
-vertex shader transforms and shades (the same Blinn-Phong as ``core.shading``).
+vertex shader transforms and shades (the same Blinn-Phong as ``core.shading``). Scene
+shaders are compiled per light kinds, clip plane count and stencil state (software
+rasterizers execute both sides of every branch). Culling is the rasterizer's own
+(``hardware_cull_mode``); a draw's scissor rect (``DrawPass.scissor``) is GL's scissor.
 
 Stencil bounds: per stencil bit the device keeps a rectangle outside which that bit is
 surely 0 (clears and stencil-writing draws grow it). ``untouched_where_zero`` tells,

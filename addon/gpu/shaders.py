@@ -11,7 +11,8 @@ Push constants (all ``IVEC4``, ``'UINT'`` constants do not work in the Python AP
 ``st_front``/``st_back`` = (func, fail op, depth-fail op, pass op) of each face,
 ``st_misc`` = (ref, read mask, write mask, stencil enable),
 ``ds_misc`` = (depth enable, depth func, depth write, D24),
-``rs_misc`` = (cull mode, front counter-clockwise, mode, clip distance count),
+``rs_misc`` = (cull mode (culled by the rasterizer, not here), front counter-clockwise,
+mode, clip distance count),
 ``bl_rgb`` = (enable, src, dest, op), ``bl_alpha`` = (src, dest, op, write mask).
 """
 
