@@ -295,3 +295,26 @@ def test_reference_device_cases_hold_on_the_gpu(api, case, monkeypatch):
     else:
         fn()
     assert stand_in.made >= 1  # the case really ran on GPU devices
+
+
+def test_stencil_bounds_follow_clears_and_draws(api):
+    """The executor's per-bit stencil bounds: a rect clear sets bits inside the rect only,
+    so a full-screen EQUAL draw is scissored to it; a draw proved idle is skipped."""
+    DS, R = api.ds, api.raster
+    w, h = 32, 16
+    ref, gpu = both(api, w, h)
+    quad = np.array([[[-1, -1, 0.5, 1], [-1, 3, 0.5, 1], [3, -1, 0.5, 1]]], dtype=float)  # covers all
+    test = DS.DepthStencilOpDesc(stencil_func=DS.ComparisonFunc.EQUAL)
+    pso = R.PipelineState(DS.DepthStencilDesc(False, DS.DepthWriteMask.ZERO, DS.ComparisonFunc.ALWAYS, True,
+                                              0xFF, 0xFF, test, test), R.BlendDesc(), R.RasterizerDesc(R.CullMode.NONE))
+    for dev in (ref, gpu):
+        dev.clear_depth_stencil(stencil_value=0)
+        dev.clear_depth_stencil(depth=False, stencil_value=5, rects=[(3, 2, 11, 9)])
+        dev.draw(quad, pso, stencil_ref=5, color=(1, 0, 0, 1))
+        dev.draw(quad, pso, stencil_ref=8, color=(0, 1, 0, 1))  # bit 3 is set nowhere: idle
+    assert gpu.bounded_draws == 1 and gpu.skipped_draws == 1
+    red = np.zeros((h, w), dtype=bool)
+    red[2:9, 3:11] = True
+    assert np.array_equal(ref.color[..., 0] == 1, red)
+    assert np.array_equal(gpu.color[..., 0] == 1, red) and np.array_equal(gpu.stencil, ref.stencil)
+    assert not np.any(gpu.color[..., 1])

@@ -249,15 +249,15 @@ class GPUDevice:
     # -- clears ----------------------------------------------------------------------
     def _clear(self, color: Sequence[float] | None, depth: float | None, stencil: int | None,
                rects: Sequence[Rect] | None) -> None:
-        if stencil is not None:
+        if stencil is not None:  # the stencil bounds: a whole clear sets them, rects grow them
+            full = (0, 0, self.width, self.height)
             if rects is None:
-                full = (0, 0, self.width, self.height)
                 self._bits = [full if stencil >> bit & 1 else None for bit in range(8)]
             else:
                 for rect in clip_rects(rects, self.width, self.height):
                     for bit in range(8):
                         if stencil >> bit & 1:
-                            self._bits[bit] = _union(self._bits[bit], _intersection(rect, (0, 0, self.width, self.height)))
+                            self._bits[bit] = _union(self._bits[bit], _intersection(rect, full))
         if rects is None:  # whole targets: the GPU's own clears, no shader
             if stencil is not None:
                 self._stencil.clear(format="UINT", value=(int(stencil),))
@@ -422,8 +422,8 @@ class GPUDevice:
             candidate = _intersection(rect, where)
             if _area(candidate) < _area(best):
                 best = candidate
-        if best != rect:
-            self.bounded_draws += 1
+        if best is not None and best != rect:
+            self.bounded_draws += 1  # (a draw left with nothing counts as skipped)
         return best
 
     def _scissor(self, rect: Rect) -> None:
