@@ -293,7 +293,7 @@ def extract_scene(
     mirrors: list[MirrorSpec] = []
     receivers: list[ReceiverSpec] = []
     lights: list[Light] = []
-    runtime.note_frame(scene.name, (scene.frame_current, scene.frame_subframe), read=True)
+    runtime.note_meshes_read(scene.name, (scene.frame_current, scene.frame_subframe))
     for obj in view_layer.objects:
         if not obj.visible_get(view_layer=view_layer):
             continue

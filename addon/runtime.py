@@ -51,14 +51,17 @@ def note_everything_changed() -> None:
     _generation += 1
 
 
-def note_frame(scene: str, frame: tuple[int, float], read: bool = False) -> None:
+def note_frame(scene: str, frame: tuple[int, float]) -> None:
     """The frame of scene ``scene`` is now ``frame``: a change unless the cached meshes
-    were read at that frame. ``read=True``: meshes are being read at it."""
-    if read:
-        _READ_AT[scene] = frame
-    elif _READ_AT.get(scene) != frame:
+    were read at that frame (a render re-sets the current frame)."""
+    if _READ_AT.get(scene) != frame:
         _READ_AT.pop(scene, None)
         note_everything_changed()
+
+
+def note_meshes_read(scene: str, frame: tuple[int, float]) -> None:
+    """Meshes of scene ``scene`` are being read at ``frame``."""
+    _READ_AT[scene] = frame
 
 
 def cached_mesh(name: str, fingerprint: Hashable, build: Callable[[], T]) -> T:

@@ -166,6 +166,11 @@ def clip_rects(rects: Sequence[Rect] | None, width: int, height: int) -> list[Re
     return out
 
 
+def scissor_rect(scissor: Rect | None, width: int, height: int) -> Rect:
+    """A draw's scissor D3D12_RECT clamped to the target; None means the whole target."""
+    return clip_rects(None if scissor is None else (scissor,), width, height)[0]
+
+
 def _clip(
     attrs: FloatArray, origin: npt.NDArray[np.int64], dist: FloatArray
 ) -> tuple[FloatArray, npt.NDArray[np.int64]]:
@@ -425,7 +430,7 @@ class ReferenceDevice:
         inputs = validate_draw(triangles, stencil_ref, color, clip_distance)
         if inputs is None:
             return
-        rect = clip_rects(None if scissor is None else (scissor,), self.width, self.height)[0]
+        rect = scissor_rect(scissor, self.width, self.height)
         tris, ref, colors, cd = inputs
         n = tris.shape[0]
         parts = [tris, colors] + ([] if cd is None else [cd])

@@ -54,6 +54,7 @@ from ..core.raster import (
     PipelineState,
     clip_rects,
     quantize_depth,
+    scissor_rect,
     validate_draw,
 )
 from ..core.shading import Light, MeshData, SceneData, transform_light
@@ -107,7 +108,7 @@ def hardware_blend_mode(desc: BlendDesc) -> str | None:
     return None
 
 
-_MATERIAL_ROW = 16 * 3 // 4 + 6 + 1  # row of mat_base in the block
+_MATERIAL_ROW = 16 * 3 // 4 + 6  # row of mat_base in the block
 
 
 def scene_pass_block(scene: SceneData, draw: DrawPass, m: npt.NDArray[np.float64],
@@ -115,7 +116,7 @@ def scene_pass_block(scene: SceneData, draw: DrawPass, m: npt.NDArray[np.float64
     """The ``ScenePass`` uniform block (shaders.SCENE_PASS_STRUCT) of one pass, as std140
     float32 rows: matrices column-major, one 16-byte row per vec4. The material rows
     are left for ``with_material`` (one copy of the block per mesh)."""
-    block = np.zeros(16 * 3 + 4 * (6 + 6 + 4 * MAX_LIGHTS), dtype=np.float32)
+    block = np.zeros(16 * 3 + 4 * (6 + 5 + 4 * MAX_LIGHTS), dtype=np.float32)
     rows = block.reshape(-1, 4)
     normal = np.eye(4)
     normal[:3, :3] = normal_matrix(m)
@@ -124,18 +125,17 @@ def scene_pass_block(scene: SceneData, draw: DrawPass, m: npt.NDArray[np.float64
     at = 12
     for i, plane in enumerate(draw.clip_planes):
         rows[at + i] = plane
-    at += 6
-    rows[at].view(np.int32)[:] = (int(draw.color is not None), len(lights), 0, 0)
-    rows[at + 3] = draw.color if draw.color is not None else (0.0, 0.0, 0.0, 0.0)
-    rows[at + 4] = (*scene.camera.position, 1.0)
-    rows[at + 5] = (*scene.ambient, 1.0)
-    at += 6
-    kinds = {"SUN": 0.0, "POINT": 1.0, "SPOT": 2.0}
+    at += 6  # then mat_base and mat_params (with_material)
+    rows[at + 2] = draw.color if draw.color is not None else (0.0, 0.0, 0.0, 0.0)
+    rows[at + 3] = (*scene.camera.position, 1.0)
+    rows[at + 4] = (*scene.ambient, 1.0)
+    at += 5
+    # Whether a pass is lit and the lights' kinds are compiled into its shader.
     for i, light in enumerate(lights):
         axis = np.asarray(light.direction, dtype=np.float64)
         axis = axis / (np.linalg.norm(axis) or 1.0)
         rows[at + i] = light.vector
-        rows[at + MAX_LIGHTS + i] = (*(np.asarray(light.color) * light.intensity), kinds[light.kind])
+        rows[at + MAX_LIGHTS + i] = (*(np.asarray(light.color) * light.intensity), 0.0)
         rows[at + 2 * MAX_LIGHTS + i] = (*axis, np.cos(light.spot_size / 2))
         rows[at + 3 * MAX_LIGHTS + i, 0] = np.cos(light.spot_size / 2 * (1 - light.spot_blend))
     return block
@@ -341,7 +341,7 @@ class GPUDevice:
         inputs = validate_draw(triangles, stencil_ref, color, clip_distance)
         if inputs is None:
             return
-        scissor = clip_rects(None if scissor is None else (scissor,), self.width, self.height)[0]
+        scissor = scissor_rect(scissor, self.width, self.height)
         tris, ref, colors, cd = inputs
         n = tris.shape[0]
         clips = np.ones((n, 3, MAX_CLIP_DISTANCES), dtype=np.float32)
@@ -426,6 +426,14 @@ class GPUDevice:
             self.bounded_draws += 1  # (a draw left with nothing counts as skipped)
         return best
 
+    @staticmethod
+    def _raster_state(constants: dict[str, tuple[int, ...]]) -> None:
+        """Clip planes in use, winding and face culling of a geometry draw (``rs_misc``)."""
+        cull, front_ccw, _mode, clip_count = constants["rs_misc"]
+        gpu.state.clip_distances_set(clip_count)  # only the planes in use
+        gpu.state.front_facing_set(False)
+        gpu.state.face_culling_set(hardware_cull_mode(CullMode(cull), bool(front_ccw)))
+
     def _scissor(self, rect: Rect) -> None:
         """Scissor the bound framebuffer to ``rect`` (after ``_begin_target``)."""
         if rect != (0, 0, self.width, self.height):
@@ -449,8 +457,8 @@ class GPUDevice:
         if draw.light_matrix is not None:
             lights = [transform_light(light, draw.light_matrix) for light in lights]
         block = scene_pass_block(scene, draw, m, lights)
-        scissor = clip_rects(None if draw.scissor is None else (scissor_pixels(draw.scissor, self.width, self.height),),
-                             self.width, self.height)[0]
+        scissor = scissor_rect(scissor_pixels(draw.scissor, self.width, self.height), self.width, self.height)
+        clip_from_source = scene.camera.view_projection @ m
         kinds = None if draw.color is not None else tuple(light.kind for light in lights)
         clips = len(draw.clip_planes)
 
@@ -468,7 +476,7 @@ class GPUDevice:
                 continue
             batch = self._mesh_batch(mesh)
             ubo = gpu.types.GPUUniformBuf(with_material(block, mesh, draw))
-            clip_corners = mesh.bounding_corners @ (scene.camera.view_projection @ m).T
+            clip_corners = mesh.bounding_corners @ clip_from_source.T
 
             def extra(sh: gpu.types.GPUShader, ubo: gpu.types.GPUUniformBuf = ubo) -> None:
                 sh.uniform_block("sp", ubo)
@@ -550,10 +558,7 @@ class GPUDevice:
         with gpu_state_guard(), self._fb.bind():
             self._begin_target()
             self._scissor(rect)
-            gpu.state.clip_distances_set(constants["rs_misc"][3])  # only the planes in use
-            gpu.state.front_facing_set(False)
-            gpu.state.face_culling_set(hardware_cull_mode(pso.rasterizer.cull_mode,
-                                                         pso.rasterizer.front_counter_clockwise))
+            self._raster_state(constants)
             gpu.state.blend_set(blend_mode)
             self._color_mask(pso)
             if ds.depth_enable:
@@ -586,10 +591,7 @@ class GPUDevice:
         with gpu_state_guard(), fb.bind():
             self._begin_target()
             self._scissor(rect)
-            gpu.state.clip_distances_set(constants["rs_misc"][3])  # only the planes in use
-            gpu.state.front_facing_set(False)
-            gpu.state.face_culling_set(hardware_cull_mode(pso.rasterizer.cull_mode,
-                                                         pso.rasterizer.front_counter_clockwise))
+            self._raster_state(constants)
             gpu.state.blend_set("NONE" if no_color else blend_mode)
             if not no_color:
                 self._color_mask(pso)
@@ -657,10 +659,8 @@ class GPUDevice:
                 copy.image("depth_img", img["depth_img"])
                 self._fullscreen.draw(copy)
             self._image_barrier()
-            gpu.state.clip_distances_set(constants["rs_misc"][3])  # only the planes in use
-            gpu.state.front_facing_set(False)
+            self._raster_state(constants)
             rs = constants["rs_misc"]
-            gpu.state.face_culling_set(hardware_cull_mode(CullMode(rs[0]), bool(rs[1])))
             while True:
                 img["next_img"].clear(format="UINT", value=(0x7FFFFFFF,))  # > any key
                 img["count_img"].clear(format="UINT", value=(0,))

@@ -72,18 +72,19 @@ bool is_front() {
   return (rs_misc.y != 0) ? !gl_FrontFacing : gl_FrontFacing;
 }
 """
+_TWO_SIDED = "(is_front() ? st_front : st_back)"
 # Generic state switches; the scene shaders compile them in (``state_defines``).
-GENERIC_STATE = """
+GENERIC_STATE = f"""
 #define STENCIL_ON (st_misc.w != 0)
 #define D24_ON ds_misc.w
-#define FACE_DESC (is_front() ? st_front : st_back)
+#define FACE_DESC {_TWO_SIDED}
 """
 
 
 def state_defines(stencil: bool, one_sided: bool, d24: bool) -> str:
     """The state switches as constants: software rasterizers run both sides of every
     branch, so a disabled stencil test or an unused back face still cost time."""
-    face = "st_front" if one_sided else "(is_front() ? st_front : st_back)"
+    face = "st_front" if one_sided else _TWO_SIDED
     return (f"#define STENCIL_ON {'true' if stencil else 'false'}\n#define D24_ON {int(d24)}\n"
             f"#define FACE_DESC {face}\n")
 
@@ -227,7 +228,6 @@ struct ScenePass {
   mat4 world_from_source;
   mat4 normal_matrix;
   vec4 clip_planes[6];
-  ivec4 shade_mode;
   vec4 mat_base;
   vec4 mat_params;
   vec4 override_color;
