@@ -236,7 +236,9 @@ def test_recursive_mirrors_count_levels():
     def spy(i, p, dev):
         levels_seen.update(np.unique(dev.stencil & LEVEL_MASK).tolist())
 
-    for depth, top in ((1, 1), (2, 2), (3, 3)):
+    # A mirror at the depth limit is marked and isolated too (one level more), only
+    # without a reflection in it.
+    for depth, top in ((1, 2), (2, 3), (3, 4)):
         levels_seen.clear()
         passes = stencil_passes(scene, ("floor",), specs, options=SequenceOptions(mirror_depth=depth))
         dev = ReferenceDevice(W, H)

@@ -14,8 +14,9 @@ Stencil bit layout of the built-in sequences:
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from enum import Enum
 from typing import Protocol
 
 import numpy as np
@@ -41,6 +42,7 @@ __all__ = [
     "DrawPass",
     "MirrorSpec",
     "Pass",
+    "PassKind",
     "ReceiverSpec",
     "SequenceOptions",
     "d3d_from_gl_projection",
@@ -64,6 +66,23 @@ SHADOWED_BIT = 0x80
 MAX_MIRROR_DEPTH = 3
 
 
+class PassKind(str, Enum):
+    """What a pass does in a sequence: bakes, tests and the inspector select passes by
+    this (and by ``chain``, ``light``, ``receiver``, ``level``), never by their label."""
+
+    CLEAR = "clear"
+    OPAQUE = "opaque"
+    MARK = "mark"                    # a mirror's visible pixels: stencil level + 1
+    RESET = "reset"                  # inside a marked mirror: clear colour, far depth
+    REFLECT = "reflect"              # the mirror's world, reflected
+    SURFACE = "surface"              # a mirror surface blended over what it shows
+    UNWIND = "unwind"                # the mirror's level back to the outer one (DECR)
+    SHADOW_MARK = "shadow_mark"      # the receiver's visible pixels
+    SHADOW = "shadow"                # flattened casters, blended once per pixel
+    SHADOW_UNMARK = "shadow_unmark"  # the receiver and shadow bits cleared again
+    CUSTOM = "custom"                # a pass a caller composed
+
+
 @dataclass(frozen=True)
 class ClearPass:
     """``ClearRenderTargetView`` (when ``color`` is given) and ``ClearDepthStencilView``."""
@@ -75,6 +94,11 @@ class ClearPass:
     depth_value: float = 1.0
     stencil_value: int = 0
     rects: tuple[tuple[int, int, int, int], ...] | None = None
+    kind: PassKind = PassKind.CLEAR
+    chain: tuple[str, ...] = ()
+    light: str | None = None
+    receiver: str | None = None
+    level: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,6 +113,11 @@ class DrawPass:
     fractions of the target (left, top, right, bottom in [0, 1], row 0 = top; None =
     the whole target): resolution-independent, it becomes the device's D3D12_RECT in
     ``run_passes`` (``scissor_pixels``).
+
+    Identity (what the pass is, as data): ``kind``; ``chain``, the mirror meshes the
+    pass is seen through, outermost first (the mirror a mark, reset, reflect, surface or
+    unwind pass belongs to is the last); ``light`` and ``receiver`` of a shadow pass;
+    ``level``, the stencil recursion level the pass tests (0 = the real world).
     """
 
     label: str
@@ -102,6 +131,11 @@ class DrawPass:
     clip_planes: tuple[FloatArray, ...] = ()
     fullscreen_depth: float = 1.0
     scissor: tuple[float, float, float, float] | None = None
+    kind: PassKind = PassKind.CUSTOM
+    chain: tuple[str, ...] = ()
+    light: str | None = None
+    receiver: str | None = None
+    level: int = 0
 
 
 Pass = ClearPass | DrawPass
@@ -195,7 +229,7 @@ def _pso(
 
 def opaque_pass(label: str, geometry: tuple[str, ...], cull: CullMode = CullMode.BACK) -> DrawPass:
     """Step 1 of the mirror demo: draw normally, stencil untouched."""
-    return DrawPass(label, geometry, _pso(cull=cull))
+    return DrawPass(label, geometry, _pso(cull=cull), kind=PassKind.OPAQUE)
 
 
 def stencil_mark_pass(label: str, geometry: tuple[str, ...], ref: int) -> DrawPass:
@@ -217,11 +251,33 @@ def stencil_mark_pass(label: str, geometry: tuple[str, ...], ref: int) -> DrawPa
 
 @dataclass(frozen=True, eq=False)
 class MirrorSpec:
-    """A planar mirror: its mesh, its world plane, the alpha its surface is blended with."""
+    """A planar mirror: its mesh, its world plane, the alpha its surface is blended with.
+
+    The plane's normal points to the mirror's front, the side its faces point to; a
+    mirror reflects on its front only, unless ``two_sided`` (then the plane is turned
+    toward the eye). Seen from behind, a one-sided mirror is its opaque material.
+
+    What it reflects: ``sources`` are meshes drawn with the reflection matrix R (None:
+    every mesh of the sequence's ``geometry``, unless ``reflected`` is given);
+    ``reflected`` are meshes whose world geometry already is R · source (a rig's
+    reflections), drawn as they are. ``reflected_receivers`` maps a shadow receiver to
+    its already reflected mesh, so a shadow seen in the mirror marks exactly the pixels
+    that reflection drew; a computed receiver shows in the mirror when it is a source.
+    """
 
     mesh: str
     plane: FloatArray
     alpha: float = 0.3
+    sources: tuple[str, ...] | None = None
+    reflected: tuple[str, ...] = ()
+    reflected_receivers: Mapping[str, str] = field(default_factory=dict)
+    two_sided: bool = False
+
+    def computed_sources(self, geometry: tuple[str, ...]) -> tuple[str, ...]:
+        """The meshes this mirror reflects with R (the rest of what it shows is ``reflected``)."""
+        if self.sources is not None:
+            return self.sources
+        return () if self.reflected or self.reflected_receivers else geometry
 
 
 @dataclass(frozen=True, eq=False)
@@ -285,13 +341,19 @@ def shadow_sequence(
     level: int = 0,
     matrix: FloatArray | None = None,
     clip_planes: tuple[FloatArray, ...] = (),
+    chain: tuple[str, ...] = (),
+    receiver_draws: Mapping[str, tuple[str, FloatArray | None, tuple[FloatArray, ...]]] | None = None,
 ) -> list[Pass]:
     """Planar shadows of ``casters`` on each receiver, one per shadow-casting light.
 
     Each (light, receiver) pair: mark the receiver's visible pixels (RECEIVER_BIT, clear
     SHADOWED_BIT), draw the casters flattened by T·S with stencil EQUAL / INVERT on
     SHADOWED_BIT so every pixel is blended once, then clear both bits. ``level`` and
-    ``matrix`` place the whole sequence inside a mirror (stencil level ``level``).
+    ``matrix`` place the whole sequence inside a mirror (stencil level ``level``, seen
+    through the mirror meshes ``chain``). ``receiver_draws`` says how each receiver is
+    drawn for its mark and unmark, as (mesh, matrix, clip planes), exactly as that
+    level drew it (a rig's reflected receiver); a receiver missing from it is not seen
+    at this level and gets no shadow. None: every receiver, with ``matrix``.
     """
     passes: list[Pass] = []
     base = np.eye(4) if matrix is None else np.asarray(matrix, dtype=np.float64)
@@ -301,6 +363,14 @@ def shadow_sequence(
         if not light.casts_shadow:
             continue
         for recv in receivers:
+            if receiver_draws is None:
+                recv_mesh, recv_matrix, recv_clips = recv.mesh, matrix, clip_planes
+            elif recv.mesh in receiver_draws:
+                recv_mesh, recv_matrix, recv_clips = receiver_draws[recv.mesh]
+            else:
+                continue
+            recv_reflected = recv_matrix is not None and bool(np.linalg.det(np.asarray(recv_matrix)[:3, :3]) < 0)
+            ident = {"chain": chain, "level": level, "light": light.name, "receiver": recv.mesh}
             plane = normalize_plane(recv.plane)
             lv = np.asarray(light.vector, dtype=np.float64)
             if light.kind != "SUN":
@@ -331,13 +401,13 @@ def shadow_sequence(
             scissor = screen_footprint(scene, casters_here, flatten) if options.scissor_shadows else None
             if options.confine_to_receiver:
                 passes.append(DrawPass(
-                    f"shadow mark receiver {tag}", (recv.mesh,),
+                    f"shadow mark receiver {tag}", (recv_mesh,),
                     _pso(depth_write=False, depth_func=ComparisonFunc.LESS_EQUAL,
                          stencil=level_test, read_mask=LEVEL_MASK,
                          write_mask=RECEIVER_BIT | SHADOWED_BIT,
-                         blend=BlendDesc.no_color(), reflected=reflected, cull=options.cull),
-                    stencil_ref=RECEIVER_BIT | level, matrix=matrix, clip_planes=clip_planes,
-                    scissor=scissor,
+                         blend=BlendDesc.no_color(), reflected=recv_reflected, cull=options.cull),
+                    stencil_ref=RECEIVER_BIT | level, matrix=recv_matrix, clip_planes=recv_clips,
+                    scissor=scissor, kind=PassKind.SHADOW_MARK, **ident,  # type: ignore[arg-type]
                 ))
                 ref, read = RECEIVER_BIT | level, RECEIVER_BIT | SHADOWED_BIT | LEVEL_MASK
             else:
@@ -357,7 +427,8 @@ def shadow_sequence(
                      read_mask=read, write_mask=write,
                      blend=BlendDesc.alpha_blend(), reflected=reflected, cull=cull),
                 stencil_ref=ref, matrix=flatten, color=options.shadow_color,
-                clip_planes=tuple(shadow_clips), scissor=scissor,
+                clip_planes=tuple(shadow_clips), scissor=scissor, kind=PassKind.SHADOW,
+                **ident,  # type: ignore[arg-type]
             ))
             # Clear both bits again where they can be set: over the receiver when the
             # shadow is confined to it, over the flattened casters otherwise.
@@ -366,43 +437,48 @@ def shadow_sequence(
                           write_mask=0xFF if textbook else RECEIVER_BIT | SHADOWED_BIT,
                           blend=BlendDesc.no_color(), cull=CullMode.NONE)
             if options.confine_to_receiver:
-                passes.append(DrawPass(f"shadow unmark {tag}", (recv.mesh,), unmark,
-                                       matrix=matrix, clip_planes=clip_planes, scissor=scissor))
+                passes.append(DrawPass(f"shadow unmark {tag}", (recv_mesh,), unmark,
+                                       matrix=recv_matrix, clip_planes=recv_clips, scissor=scissor,
+                                       kind=PassKind.SHADOW_UNMARK, **ident))  # type: ignore[arg-type]
             else:
                 passes.append(DrawPass(f"shadow unmark {tag}", casters_here, unmark, matrix=flatten,
                                        color=options.shadow_color, clip_planes=tuple(shadow_clips),
-                                       scissor=scissor))
+                                       scissor=scissor, kind=PassKind.SHADOW_UNMARK,
+                                       **ident))  # type: ignore[arg-type]
     return passes
 
 
 def _mirror_surface(
-    mirror: MirrorSpec, tag: str, level: int, pass_op: StencilOp, matrix: FloatArray | None,
+    mirror: MirrorSpec, chain: tuple[str, ...], level: int, matrix: FloatArray | None,
     clips: tuple[FloatArray, ...],
 ) -> list[DrawPass]:
-    """The mirror surface blended with its alpha where the stencil level is ``level``,
-    writing its depth back (depth ALWAYS); then, when ``pass_op`` is not KEEP, a
-    stencil-only draw of the same surface applies it to the level (DECR to unwind).
+    """The mirror surface blended with its alpha where the stencil level is ``level``
+    (its marked pixels), writing its depth back (depth ALWAYS: the mark proved it
+    visible); then a stencil-only draw of the same surface DECRs the level back.
 
     Two draws rather than one: the colour draw only reads the stencil, so both run on
     the executors' fast paths. (A mirror mesh whose faces overlap on screen would be
     blended once per face; planar mirror meshes do not overlap.)
     """
-    read_level = _ops(ComparisonFunc.EQUAL)
-    passes = [DrawPass(
-        f"mirror surface {tag}", (mirror.mesh,),
-        _pso(depth_func=ComparisonFunc.ALWAYS, stencil=read_level, read_mask=LEVEL_MASK,
-             blend=BlendDesc.alpha_blend(), cull=CullMode.NONE),
-        stencil_ref=level, matrix=matrix, light_matrix=matrix, alpha=mirror.alpha, clip_planes=clips,
-    )]
-    if pass_op != StencilOp.KEEP:
-        passes.append(DrawPass(
+    tag = "/".join(chain)
+    ident = {"chain": chain, "level": level}
+    return [
+        DrawPass(
+            f"mirror surface {tag}", (mirror.mesh,),
+            _pso(depth_func=ComparisonFunc.ALWAYS, stencil=_ops(ComparisonFunc.EQUAL), read_mask=LEVEL_MASK,
+                 blend=BlendDesc.alpha_blend(), cull=CullMode.NONE),
+            stencil_ref=level, matrix=matrix, light_matrix=matrix, alpha=mirror.alpha, clip_planes=clips,
+            kind=PassKind.SURFACE, **ident,  # type: ignore[arg-type]
+        ),
+        DrawPass(
             f"mirror unwind {tag}", (mirror.mesh,),
-            _pso(depth_enable=False, depth_write=False, stencil=_ops(ComparisonFunc.EQUAL, pass_op),
+            _pso(depth_enable=False, depth_write=False, stencil=_ops(ComparisonFunc.EQUAL, StencilOp.DECR),
                  read_mask=LEVEL_MASK, write_mask=LEVEL_MASK, blend=BlendDesc.no_color(),
                  cull=CullMode.NONE),
-            stencil_ref=level, matrix=matrix, clip_planes=clips,
-        ))
-    return passes
+            stencil_ref=level, matrix=matrix, clip_planes=clips, kind=PassKind.UNWIND,
+            **ident,  # type: ignore[arg-type]
+        ),
+    ]
 
 
 def _mirror_level(
@@ -420,59 +496,101 @@ def _mirror_level(
 
     ``matrix`` maps source world positions to this level's virtual world (R1·R2·…) and
     ``clips`` are this level's source-space clip planes. Each mirror is seen at
-    ``matrix`` applied to it; the real camera must be on its front side.
+    ``matrix`` applied to it. A mirror at the depth limit is marked, isolated and
+    blended like any other, only without a reflection in it.
     """
     level = len(chain)
     eye = scene.camera.position
     at_level = matrix if level else None
+    outer_reflected = level % 2 == 1  # det(matrix) = (-1)^level
     passes: list[Pass] = []
     for index, mirror in enumerate(mirrors):
         if chain and chain[-1] == index:
             continue  # a mirror does not see itself
-        tag = "/".join(mirrors[i].mesh for i in (*chain, index))
-        if level >= options.mirror_depth:
-            # Depth limit: the mirror shows as its bare surface (no further reflection).
-            passes += _mirror_surface(mirror, tag, level, StencilOp.KEEP, at_level, clips)
+        names = tuple(mirrors[i].mesh for i in (*chain, index))
+        tag = "/".join(names)
+        ident = {"chain": names, "level": level}
+        # This mirror's plane in this level's world; its positive side is the front.
+        plane_level = normalize_plane(np.linalg.inv(matrix).T @ normalize_plane(mirror.plane))
+        side = float(plane_level[:3] @ eye + plane_level[3])
+        if abs(side) < 1e-9:
+            continue  # seen edge-on: covers no pixel
+        if side < 0 and not mirror.two_sided:
+            # Its back: an opaque surface of the mirror's material, tested like any other.
+            passes.append(DrawPass(
+                f"mirror back {tag}", (mirror.mesh,),
+                _pso(stencil=_ops(ComparisonFunc.EQUAL), read_mask=LEVEL_MASK, cull=CullMode.NONE),
+                stencil_ref=level, matrix=at_level, light_matrix=at_level, alpha=1.0, clip_planes=clips,
+                kind=PassKind.SURFACE, **ident,  # type: ignore[arg-type]
+            ))
             continue
-        plane_here = _oriented(np.linalg.inv(matrix).T @ normalize_plane(mirror.plane), eye)
-        if plane_here is None:
-            continue  # seen edge-on: nothing to reflect
-        inner = reflection_matrix(plane_here) @ matrix
+        plane_here = plane_level if side > 0 else -plane_level
         new_level = level + 1
-        # Mark: visible pixels of this mirror at this level go level -> level + 1.
+        # Mark: visible pixels of this mirror at this level go level -> level + 1. A
+        # one-sided mirror culls its back faces, as the book's mirror does.
         passes.append(DrawPass(
             f"mirror mark {tag}", (mirror.mesh,),
             _pso(depth_write=False, stencil=_ops(ComparisonFunc.EQUAL, StencilOp.INCR),
                  read_mask=LEVEL_MASK, write_mask=LEVEL_MASK, blend=BlendDesc.no_color(),
-                 cull=CullMode.NONE),
-            stencil_ref=level, matrix=at_level, clip_planes=clips,
+                 reflected=outer_reflected, cull=CullMode.NONE if mirror.two_sided else CullMode.BACK),
+            stencil_ref=level, matrix=at_level, clip_planes=clips, kind=PassKind.MARK,
+            **ident,  # type: ignore[arg-type]
         ))
         if options.reset_mirror_depth:
-            # Depth behind the mirror (a wall) would hide the reflection: set it to far.
+            # Isolate the mirror's world: what was drawn behind the mirror (a wall, an
+            # object behind a free-standing mirror) must not show through it, and its
+            # depth would hide the reflection. Clear colour and far depth where marked.
             passes.append(DrawPass(
                 f"mirror reset depth {tag}", (FULLSCREEN,),
                 _pso(depth_func=ComparisonFunc.ALWAYS, stencil=_ops(ComparisonFunc.EQUAL),
-                     read_mask=LEVEL_MASK, blend=BlendDesc.no_color(), cull=CullMode.NONE),
-                stencil_ref=new_level,
+                     read_mask=LEVEL_MASK, cull=CullMode.NONE),
+                stencil_ref=new_level, color=scene.background, kind=PassKind.RESET,
+                chain=names, level=new_level,
             ))
-        # Source-space clip planes of the reflected world: the earlier constraints carried
-        # through this mirror's reflection, plus "in front of this mirror".
-        step = np.linalg.inv(matrix) @ inner  # this mirror's reflection in source space
-        inner_clips = tuple(step.T @ c for c in clips)
-        if options.clip_at_mirror:
-            inner_clips += (matrix.T @ plane_here,)
-        passes.append(DrawPass(
-            f"reflect {tag}", geometry,
-            _pso(stencil=_ops(ComparisonFunc.EQUAL), read_mask=LEVEL_MASK,
-                 reflected=new_level % 2 == 1, cull=options.cull),
-            stencil_ref=new_level, matrix=inner, light_matrix=inner, clip_planes=inner_clips,
-        ))
-        if options.shadows_in_mirrors and receivers:
-            passes += shadow_sequence(scene, casters, receivers, options, new_level, inner, inner_clips)
-        passes += _mirror_level(scene, geometry, mirrors, casters, receivers, options,
-                                (*chain, index), inner, inner_clips)
+        if level < options.mirror_depth:
+            inner = reflection_matrix(plane_here) @ matrix
+            # Source-space clip planes of the reflected world: the earlier constraints
+            # carried through this mirror's reflection, plus "in front of this mirror".
+            step = np.linalg.inv(matrix) @ inner  # this mirror's reflection in source space
+            inner_clips = tuple(step.T @ c for c in clips)
+            if options.clip_at_mirror:
+                inner_clips += (matrix.T @ plane_here,)
+            # A rig's reflections p' = R p (R: this mirror in the real world) are drawn
+            # with the outer matrix; their clip planes carried back through R.
+            real_r = reflection_matrix(mirror.plane)
+            rig_clips = tuple(real_r.T @ c for c in inner_clips)
+            reflect = _pso(stencil=_ops(ComparisonFunc.EQUAL), read_mask=LEVEL_MASK,
+                           reflected=new_level % 2 == 1, cull=options.cull)
+            reflect_rig = _pso(stencil=_ops(ComparisonFunc.EQUAL), read_mask=LEVEL_MASK,
+                               reflected=outer_reflected, cull=options.cull)
+            computed = mirror.computed_sources(geometry)
+            inner_ident = {"chain": names, "level": new_level}
+            if computed:
+                passes.append(DrawPass(
+                    f"reflect {tag}", computed, reflect, stencil_ref=new_level, matrix=inner,
+                    light_matrix=inner, clip_planes=inner_clips, kind=PassKind.REFLECT,
+                    **inner_ident,  # type: ignore[arg-type]
+                ))
+            if mirror.reflected:
+                passes.append(DrawPass(
+                    f"reflect {tag}" + (" (rig)" if computed else ""), mirror.reflected, reflect_rig,
+                    stencil_ref=new_level, matrix=at_level, light_matrix=inner, clip_planes=rig_clips,
+                    kind=PassKind.REFLECT, **inner_ident,  # type: ignore[arg-type]
+                ))
+            if options.shadows_in_mirrors and receivers:
+                # The receivers this mirror shows, drawn as its reflect pass drew them.
+                draws: dict[str, tuple[str, FloatArray | None, tuple[FloatArray, ...]]] = {}
+                for recv in receivers:
+                    if recv.mesh in mirror.reflected_receivers:
+                        draws[recv.mesh] = (mirror.reflected_receivers[recv.mesh], at_level, rig_clips)
+                    elif recv.mesh in computed:
+                        draws[recv.mesh] = (recv.mesh, inner, inner_clips)
+                passes += shadow_sequence(scene, casters, receivers, options, new_level, inner, inner_clips,
+                                          chain=names, receiver_draws=draws)
+            passes += _mirror_level(scene, geometry, mirrors, casters, receivers, options,
+                                    (*chain, index), inner, inner_clips)
         # The surface over its reflection; restores its depth and the level (DECR).
-        passes += _mirror_surface(mirror, tag, new_level, StencilOp.DECR, at_level, clips)
+        passes += _mirror_surface(mirror, names, new_level, at_level, clips)
     return passes
 
 
@@ -505,7 +623,7 @@ def stencil_passes(
 ) -> list[Pass]:
     """The full composite: clear, opaque scene, shadows, then mirrors (with their content)."""
     passes: list[Pass] = [
-        ClearPass("clear", color=scene.background),
+        ClearPass("clear", color=scene.background, kind=PassKind.CLEAR),
         opaque_pass("opaque", geometry, cull=options.cull),
     ]
     if receivers and casters:
@@ -544,7 +662,8 @@ def draw_inputs(scene: SceneData, draw: DrawPass) -> tuple[FloatArray, FloatArra
     """Clip-space triangles (N, 3, 4), per-vertex colours (N, 3, 4), clip distances (N, 3, K)."""
     if draw.geometry == (FULLSCREEN,):
         quad = _fullscreen(draw.fullscreen_depth)
-        return quad, np.ones((2, 3, 4)), None
+        rgba = (1.0, 1.0, 1.0, 1.0) if draw.color is None else draw.color
+        return quad, np.broadcast_to(np.asarray(rgba, dtype=np.float64), (2, 3, 4)).copy(), None
     tris, cols, src = [], [], []
     m = np.eye(4) if draw.matrix is None else np.asarray(draw.matrix, dtype=np.float64)
     lights: list[Light] = scene.lights
