@@ -36,6 +36,10 @@ class SceneError(ValueError):
     """Bad input, with a message that names the object and the fix."""
 
 
+# Object types whose evaluated geometry is a mesh (text and filled curves too).
+MESH_LIKE = frozenset({"MESH", "CURVE", "FONT", "SURFACE", "META"})
+
+
 def _matrix(m: object) -> FloatArray:
     return np.array(m, dtype=np.float64)
 
@@ -167,8 +171,9 @@ def mesh_world_plane(
 ) -> FloatArray:
     """The world-space plane of a flat mesh (evaluated, all modifiers applied), its normal
     on the side the faces point to. ``SceneError`` names the object and the fix."""
-    if obj.type != "MESH":
-        raise SceneError(f"{role} '{obj.name}' is not a mesh: use a flat mesh (a plane)")
+    if obj.type not in MESH_LIKE:
+        raise SceneError(f"{role} '{obj.name}' is a {obj.type.lower()}, not a surface: use a flat mesh "
+                         "(a plane), or a filled curve or text")
     return world_plane(obj.name, world_triangles(obj, depsgraph), tolerance, role)
 
 
@@ -178,9 +183,19 @@ def world_plane(name: str, data: WorldMesh, tolerance: float, role: str) -> Floa
         raise SceneError(f"{role} '{name}' has no faces: give it at least one face")
     t = data.triangles
     area_normals = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    area = float(np.linalg.norm(area_normals, axis=1).sum()) / 2
+    extent = float(np.ptp(t.reshape(-1, 3), axis=0).max())
+    if area <= 1e-12 * max(extent * extent, 1e-12) or area < 1e-12:
+        points = t.reshape(-1, 3)
+        if np.allclose(points, points[0], atol=1e-9):
+            raise SceneError(f"{role} '{name}' has zero area: all its vertices are at one point; "
+                             "scale it up or give it real faces")
+        raise SceneError(f"{role} '{name}' has zero area: its vertices lie on a line; "
+                         "give it faces that span a plane")
     up = area_normals.sum(axis=0)
-    if np.linalg.norm(up) < 1e-12:
-        raise SceneError(f"{role} '{name}' has faces pointing both ways: recalculate its normals")
+    if np.linalg.norm(up) < 1e-9 * 2 * area:
+        raise SceneError(f"{role} '{name}' has faces pointing both ways: recalculate its normals "
+                         "(Mesh › Normals › Recalculate Outside) so they all face its front")
     try:
         return fit_plane(t.reshape(-1, 3), tolerance=tolerance, up=up)
     except NonPlanarError as exc:
@@ -189,7 +204,7 @@ def world_plane(name: str, data: WorldMesh, tolerance: float, role: str) -> Floa
             f"plane (tolerance {tolerance * 1000:.1f} mm): flatten it or raise the tolerance"
         ) from None
     except ValueError:
-        raise SceneError(f"{role} '{name}' is degenerate (its vertices lie on a line)") from None
+        raise SceneError(f"{role} '{name}' has zero area: its vertices lie on a line") from None
 
 
 def camera_data(scene: bpy.types.Scene, depsgraph: bpy.types.Depsgraph, width: int, height: int) -> Camera:
@@ -254,15 +269,18 @@ def _fingerprint(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> tuple
     """Cheap facts that change with the evaluated mesh; the change tracker does the rest."""
     evaluated = obj.evaluated_get(depsgraph)
     mesh = evaluated.data
-    return (
-        mesh.as_pointer(), len(mesh.vertices), len(mesh.loops), len(mesh.polygons),
-        tuple(float(v) for row in evaluated.matrix_world for v in row),
-    )
+    matrix = tuple(float(v) for row in evaluated.matrix_world for v in row)
+    if not isinstance(mesh, bpy.types.Mesh):  # a curve, text, metaball: the tracker decides
+        return (obj.type, mesh.as_pointer() if mesh is not None else 0, matrix)
+    return (mesh.as_pointer(), len(mesh.vertices), len(mesh.loops), len(mesh.polygons), matrix)
 
 
 @dataclass
 class ExtractedScene:
-    """A Blender scene as pass-sequence input: the pure scene and its layout."""
+    """A Blender scene as pass-sequence input: the pure scene and its layout.
+
+    ``objects`` maps an object's name to its mesh parts (one per material slot);
+    ``mirror_objects`` lists the mirrors' object names in mask order (index 1, 2, ...)."""
 
     scene: SceneData
     geometry: tuple[str, ...]
@@ -270,6 +288,23 @@ class ExtractedScene:
     casters: tuple[str, ...]
     receivers: list[ReceiverSpec]
     objects: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    mirror_objects: list[str] = field(default_factory=list)
+
+    def mirror_index(self, mesh: str) -> int:
+        """The mask index (1, 2, ...) of the mirror a mesh part belongs to; 0 if none."""
+        for index, name in enumerate(self.mirror_objects, 1):
+            if mesh in self.objects.get(name, ()):
+                return index
+        return 0
+
+
+def _part_name(obj_name: str, index: int) -> str:
+    return obj_name if index == 0 else f"{obj_name}#{index}"
+
+
+def _mirror_order(obj: bpy.types.Object) -> tuple[int, str]:
+    order = int(getattr(obj.stencil_passes, "rig_order", 0) or 1 << 30)
+    return (order, obj.name)
 
 
 def extract_scene(
@@ -279,30 +314,43 @@ def extract_scene(
     width: int,
     height: int,
 ) -> ExtractedScene:
-    """Read every visible mesh and light of ``view_layer``.
+    """Read every visible mesh and light of ``view_layer`` (objects hidden for render
+    are left out, as a render engine leaves them out).
 
     An object's role comes from its Stencil Passes settings (``obj.stencil_passes``):
     MIRROR objects become mirrors (drawn blended over their reflection), RECEIVER objects
     receive planar shadows; every other visible mesh is drawn normally and casts shadows
     unless its ``cast_shadow`` is off. Multi-material meshes become one entry per slot.
+
+    Rigs: a mirror with a rig (``rig_collection``) reflects exactly its rig's visible
+    REFLECTION objects, as they are (their geometry already is R · source); a mirror
+    without one reflects every mesh (computed). Generated objects are never drawn in the
+    real world, and REFLECTED_LIGHT objects are not real lights (the sequence reflects
+    the lights itself, level by level).
     """
     meshes: dict[str, MeshData] = {}
     objects: dict[str, tuple[str, ...]] = {}
     geometry: list[str] = []
     casters: list[str] = []
-    mirrors: list[MirrorSpec] = []
+    mirror_objs: list[tuple[bpy.types.Object, WorldMesh, tuple[str, ...]]] = []
     receivers: list[ReceiverSpec] = []
     lights: list[Light] = []
+    # Per mirror object name: its rig's reflected parts, and receiver part -> reflected part.
+    reflected: dict[str, list[str]] = {}
+    reflected_receivers: dict[str, dict[str, str]] = {}
+    reflection_sources: list[tuple[str, str, str]] = []  # (mirror, source, reflection) names
     runtime.note_meshes_read(scene.name, (scene.frame_current, scene.frame_subframe))
     for obj in view_layer.objects:
-        if not obj.visible_get(view_layer=view_layer):
-            continue
-        if obj.type == "LIGHT":
-            lights.append(light_data(obj))
-            continue
-        if obj.type != "MESH":
+        if obj.hide_render or not obj.visible_get(view_layer=view_layer):
             continue
         settings = getattr(obj, "stencil_passes", None)
+        kind = settings.rig_kind if settings is not None else "NONE"
+        if obj.type == "LIGHT":
+            if kind == "NONE":
+                lights.append(light_data(obj))
+            continue
+        if obj.type not in MESH_LIKE or kind in ("FRAME", "REFLECTED_LIGHT", "SHADOW"):
+            continue
         role = settings.role if settings is not None else "NONE"
         data, parts = runtime.cached_mesh(obj.name, _fingerprint(obj, depsgraph),
                                           lambda obj=obj: _read_parts(obj, depsgraph))
@@ -311,16 +359,22 @@ def extract_scene(
         for index, (tris, normals, indexed) in parts.items():
             mat = slots[min(index, len(slots) - 1)]
             alpha = float(settings.mirror_alpha) if role == "MIRROR" and settings is not None else None
-            name = obj.name if index == 0 else f"{obj.name}#{index}"
+            name = _part_name(obj.name, index)
             meshes[name] = MeshData(name, tris, normals, _material(mat, alpha), indexed, data.closed)
             names.append(name)
         objects[obj.name] = tuple(names)
         if not names:
             continue
+        if kind == "REFLECTION":
+            mirror = settings.rig_plane
+            source = settings.rig_source
+            if mirror is not None:
+                reflected.setdefault(mirror.name, []).extend(names)
+                if source is not None:
+                    reflection_sources.append((mirror.name, source.name, obj.name))
+            continue
         if role == "MIRROR":
-            tol = float(settings.planarity_tolerance)
-            plane = world_plane(obj.name, data, tol, "Mirror")
-            mirrors.extend(MirrorSpec(n, plane, float(settings.mirror_alpha)) for n in names)
+            mirror_objs.append((obj, data, tuple(names)))
             continue
         geometry.extend(names)
         if role == "RECEIVER":
@@ -329,8 +383,31 @@ def extract_scene(
             receivers.extend(ReceiverSpec(n, plane, tuple(names)) for n in names)
         if settings is None or settings.cast_shadow:
             casters.extend(names)
+    receiver_parts = {r.mesh for r in receivers}
+    for mirror_name, source_name, reflection_name in reflection_sources:
+        for part in objects[reflection_name]:  # part k of a reflection is part k of its source
+            index = 0 if part == reflection_name else int(part[len(reflection_name) + 1:])
+            source_part = _part_name(source_name, index)
+            if source_part in receiver_parts:
+                reflected_receivers.setdefault(mirror_name, {})[source_part] = part
+    mirrors: list[MirrorSpec] = []
+    mirror_names: list[str] = []
+    for obj, data, names in sorted(mirror_objs, key=lambda item: _mirror_order(item[0])):
+        settings = obj.stencil_passes
+        plane = world_plane(obj.name, data, float(settings.planarity_tolerance), "Mirror")
+        rigged = getattr(settings, "rig_collection", None) is not None
+        two_sided = bool(getattr(settings, "mirror_two_sided", False))
+        for n in names:
+            if rigged:
+                mirrors.append(MirrorSpec(n, plane, float(settings.mirror_alpha), sources=(),
+                                          reflected=tuple(reflected.get(obj.name, ())),
+                                          reflected_receivers=reflected_receivers.get(obj.name, {}),
+                                          two_sided=two_sided))
+            else:
+                mirrors.append(MirrorSpec(n, plane, float(settings.mirror_alpha), two_sided=two_sided))
+        mirror_names.append(obj.name)
     world = scene.world
     ambient = tuple(float(c) for c in world.color) if world is not None else (0.05, 0.05, 0.05)
     camera = camera_data(scene, depsgraph, width, height)
     pure = SceneData(meshes, lights, camera, ambient, (*ambient, 1.0))  # type: ignore[arg-type]
-    return ExtractedScene(pure, tuple(geometry), mirrors, tuple(casters), receivers, objects)
+    return ExtractedScene(pure, tuple(geometry), mirrors, tuple(casters), receivers, objects, mirror_names)

@@ -8,7 +8,9 @@ multilayer image with Combined, Depth and Stencil passes:
 
 from __future__ import annotations
 
+import contextlib
 import os
+import tempfile
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,8 +45,8 @@ def write_frame(
     layer: str = "ViewLayer",
     half: bool = False,
 ) -> None:
-    """Write the given buffers as one multilayer EXR (ZIP compression)."""
-    OpenEXR = _openexr()
+    """Write the given buffers as one multilayer EXR (ZIP compression, atomically)."""
+    _openexr()
     channels: dict[str, np.ndarray] = {}
     shape = None
     if color is not None:
@@ -69,10 +71,52 @@ def write_frame(
     for name, array in channels.items():
         if array.shape != shape:
             raise ValueError(f"channel {name} has shape {array.shape}, expected {shape}")
+    write_channels(path, channels)
+
+
+def write_channels(path: str, channels: dict[str, np.ndarray]) -> None:
+    """Write named channels (float16 → HALF, float32 → FLOAT, uint32 → UINT; all one
+    shape, row 0 = top) as one scanline EXR, ZIP compressed, atomically: the file is
+    written beside its final name and renamed over it, so a reader never sees half a
+    file and a failed write leaves the old file. Folders are created."""
+    OpenEXR = _openexr()
+    shapes = {a.shape for a in channels.values()}
+    if len(shapes) != 1:
+        raise ValueError(f"channels differ in shape: {sorted(shapes)}")
+    for name, array in channels.items():
+        if array.dtype not in (np.float16, np.float32, np.uint32):
+            raise ValueError(f"channel {name}: dtype {array.dtype} is not float16, float32 or uint32")
+    contiguous = {name: np.ascontiguousarray(a) for name, a in channels.items()}  # strided views write wrong
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    directory = os.path.dirname(os.path.abspath(path))
+    final = os.path.abspath(path)
+    directory = os.path.dirname(final)
     os.makedirs(directory, exist_ok=True)
-    OpenEXR.File(header, channels).write(path)
+    fd, temporary = tempfile.mkstemp(prefix=".stencil_passes_", suffix=".exr", dir=directory)
+    os.close(fd)
+    try:
+        OpenEXR.File(header, contiguous).write(temporary)
+        os.replace(temporary, final)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.remove(temporary)
+        raise
+
+
+def read_channels(path: str) -> dict[str, np.ndarray]:
+    """Every channel of an EXR file by its full name (validated: a truncated or
+    foreign file raises ``ExrError`` naming it)."""
+    OpenEXR = _openexr()
+    if not os.path.isfile(path):
+        raise ExrError(f"'{path}' does not exist")
+    try:
+        with OpenEXR.File(path, separate_channels=True) as f:
+            if not f.parts:
+                raise ExrError(f"'{path}' has no image parts (truncated or not an EXR)")
+            return {name: np.array(ch.pixels) for name, ch in f.channels().items()}
+    except (RuntimeError, ValueError, OSError) as exc:
+        if isinstance(exc, ExrError):
+            raise
+        raise ExrError(f"'{path}' is not a readable OpenEXR file: {exc}") from exc
 
 
 def read_frame(path: str, layer: str | None = None) -> ExrFrame:

@@ -13,7 +13,42 @@ ROLE_ITEMS = (
 )
 
 
+RIG_KIND_ITEMS = (
+    ("NONE", "None", "An object of the user's (not generated)"),
+    ("REFLECTION", "Reflection", "The reflection of rig_source in the mirror rig_plane"),
+    ("REFLECTED_LIGHT", "Reflected Light", "The light rig_source reflected in the mirror rig_plane"),
+    ("SHADOW", "Shadow", "The planar shadow of rig_source cast by rig_light on rig_plane"),
+    ("FRAME", "Frame", "A helper empty of a rig: the mirror's plane frame and its flip"),
+)
+
+
 class StencilPassesObjectSettings(bpy.types.PropertyGroup):
+    rig_kind: EnumProperty(  # type: ignore[valid-type]
+        name="Rig Kind", description="What the extension generated this object as (None: the user's own)",
+        items=RIG_KIND_ITEMS, default="NONE",
+    )
+    # Pointers, not names: renames keep the rig, and nothing holds a Python reference.
+    rig_source: PointerProperty(  # type: ignore[valid-type]
+        name="Source", description="The object this one was generated from", type=bpy.types.Object,
+    )
+    rig_plane: PointerProperty(  # type: ignore[valid-type]
+        name="Plane", description="The mirror or receiver whose plane this object uses", type=bpy.types.Object,
+    )
+    rig_light: PointerProperty(  # type: ignore[valid-type]
+        name="Light", description="The light of a generated shadow", type=bpy.types.Object,
+    )
+    rig_collection: PointerProperty(  # type: ignore[valid-type]
+        name="Rig Collection", description="The collection holding this mirror's generated objects",
+        type=bpy.types.Collection,
+    )
+    rig_order: IntProperty(  # type: ignore[valid-type]
+        name="Rig Order", description="Position of this mirror in the sidebar's list; its index in the "
+        "baked mirror mask is its rank in that order (1, 2, ...)", default=0, min=0,
+    )
+    mirror_two_sided: BoolProperty(  # type: ignore[valid-type]
+        name="Two-Sided", description="Reflect when seen from behind too (a one-sided mirror shows its "
+        "material from behind)", default=False,
+    )
     role: EnumProperty(  # type: ignore[valid-type]
         name="Role", description="What this object is in the stencil passes", items=ROLE_ITEMS, default="NONE",
     )

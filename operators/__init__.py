@@ -4,11 +4,21 @@ from __future__ import annotations
 
 import bpy
 
+from .add_mirror import STENCIL_PASSES_OT_add_mirror
+from .bake_mask import STENCIL_PASSES_OT_bake_mask
+from .remove_rig import STENCIL_PASSES_OT_remove_rig
 from .render_animation import STENCIL_PASSES_OT_render_animation
 from .render_frame import STENCIL_PASSES_OT_render_frame
 from .set_role import STENCIL_PASSES_OT_set_role
 
-classes = (STENCIL_PASSES_OT_set_role, STENCIL_PASSES_OT_render_frame, STENCIL_PASSES_OT_render_animation)
+classes = (
+    STENCIL_PASSES_OT_set_role,
+    STENCIL_PASSES_OT_add_mirror,
+    STENCIL_PASSES_OT_remove_rig,
+    STENCIL_PASSES_OT_bake_mask,
+    STENCIL_PASSES_OT_render_frame,
+    STENCIL_PASSES_OT_render_animation,
+)
 
 
 # Registered in order, unregistered in reverse.

@@ -1,0 +1,428 @@
+"""Mirror rigs as real Blender objects (DESIGN.md §5).
+
+A mirror rig is a collection ``Mirror <name>`` inside the scene's ``Stencil Passes``
+collection, holding:
+
+- one **reflection** per source: a mesh object at the world origin whose geometry
+  nodes modifier reads the source's evaluated geometry (Object Info, Relative) and the
+  mirror's evaluated geometry, fits the mirror plane (mean position, mean face normal),
+  reflects every point about it and flips the faces, so the result is world geometry
+  R · source with outward normals: real geometry (not instances) that follows moves,
+  rotations, scale, parenting, constraints, modifiers and animation of the source and
+  the mirror with no Python at all (a file keeps working where the extension is off);
+- one **reflected light** per scene light: a light object sharing the source's light
+  data, placed by constraints only: an Empty ``F`` parented to the mirror, whose XY
+  plane is the mirror plane, a child Empty ``Fs`` scaled (1, 1, −1), and the light
+  parented to ``Fs`` with a Copy Transforms constraint (target the source light, target
+  space Custom = ``F``, owner space Local): its world matrix is F·S·F⁻¹·M = R·M. Its
+  light linking lights only the rig's reflections, so it never lights the real scene.
+
+Every generated object carries ``obj.stencil_passes`` pointers (``rig_kind``,
+``rig_source``, ``rig_plane``): the pass sequences read the rig from these, so hiding
+a reflection or giving it another material changes the bake. No function here keeps a
+Python reference to an ID past its call.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+
+import bpy
+import numpy as np
+from mathutils import Matrix, Vector
+
+from .blender_scene import MESH_LIKE, SceneError, mesh_world_plane
+
+__all__ = [
+    "MESH_LIKE",
+    "RigReport",
+    "build_mirror_rig",
+    "default_sources",
+    "mirror_objects",
+    "reflection_node_group",
+    "remove_rigs",
+    "rig_objects",
+]
+
+ROOT_COLLECTION = "Stencil Passes"
+GROUP_TAG = "stencil_passes_group"
+REFLECTION_GROUP_VERSION = "REFLECTION_1"
+
+
+@dataclass
+class RigReport:
+    """What a rig operation did, in words an artist reads in the status bar."""
+
+    mirror: str
+    created: list[str] = field(default_factory=list)
+    kept: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+
+    def message(self) -> str:
+        parts = [f"Mirror '{self.mirror}':"]
+        parts.append(f"{len(self.created)} created" + (f" ({', '.join(self.created)})" if self.created else ""))
+        parts.append(f"{len(self.kept)} kept")
+        if self.skipped:
+            parts.append("skipped " + "; ".join(self.skipped))
+        return " ".join(parts)
+
+
+# -- lookup -----------------------------------------------------------------------------
+
+
+def _settings(obj: bpy.types.Object) -> bpy.types.PropertyGroup | None:
+    return getattr(obj, "stencil_passes", None)
+
+
+def rig_kind(obj: bpy.types.Object) -> str:
+    s = _settings(obj)
+    return str(s.rig_kind) if s is not None else "NONE"
+
+
+def rig_objects(mirror: bpy.types.Object, kinds: Iterable[str] | None = None) -> list[bpy.types.Object]:
+    """Generated objects whose ``rig_plane`` is ``mirror`` (in every scene)."""
+    wanted = set(kinds) if kinds is not None else {"REFLECTION", "REFLECTED_LIGHT", "FRAME"}
+    return [o for o in bpy.data.objects
+            if rig_kind(o) in wanted and o.stencil_passes.rig_plane == mirror]
+
+
+def mirror_objects(scene: bpy.types.Scene) -> list[bpy.types.Object]:
+    """The scene's mirrors in the sidebar's order (rig order, then name): the baked
+    mirror mask gives the n-th of them the index n (1, 2, ...)."""
+    mirrors = [o for o in scene.objects if (s := _settings(o)) is not None and s.role == "MIRROR"]
+    return sorted(mirrors, key=lambda o: (o.stencil_passes.rig_order or 1 << 30, o.name))
+
+
+def _editable(obj: bpy.types.Object, what: str) -> None:
+    if obj.library is not None or (obj.override_library is not None and obj.override_library.is_system_override):
+        lib = obj.library.filepath if obj.library is not None else "a library override"
+        raise SceneError(f"{what} '{obj.name}' is linked from {lib} and cannot be rigged: make it local "
+                         "(Object › Relations › Make Local) or override it first")
+
+
+def default_sources(view_layer: bpy.types.ViewLayer, mirror: bpy.types.Object,
+                    plane: np.ndarray) -> list[bpy.types.Object]:
+    """Every visible renderable object with a point of its bounding box on the
+    mirror's front side: what a mirror reflects when no source is selected. Other
+    mirrors and generated objects are left out (mirrors see each other through the
+    recursion setting)."""
+    found = []
+    for obj in view_layer.objects:
+        if obj == mirror or obj.type not in MESH_LIKE or rig_kind(obj) != "NONE":
+            continue
+        s = _settings(obj)
+        if s is not None and s.role == "MIRROR":
+            continue
+        if not obj.visible_get(view_layer=view_layer) or obj.hide_render:
+            continue
+        corners = np.array([obj.matrix_world @ Vector(c) for c in obj.bound_box], dtype=np.float64)
+        if np.any(corners @ plane[:3] + plane[3] > 1e-6):
+            found.append(obj)
+    return found
+
+
+# -- the reflection node group ----------------------------------------------------------
+
+
+def reflection_node_group() -> bpy.types.NodeTree:
+    """The geometry-nodes group that reflects a source about a mirror's fitted plane
+    (one, shared by every reflection; found by its tag, so a rename keeps it)."""
+    for group in bpy.data.node_groups:
+        if group.get(GROUP_TAG) == REFLECTION_GROUP_VERSION:
+            return group
+    ng = bpy.data.node_groups.new("Stencil Passes Reflection", "GeometryNodeTree")
+    ng[GROUP_TAG] = REFLECTION_GROUP_VERSION
+    ng.interface.new_socket("Source", in_out="INPUT", socket_type="NodeSocketObject")
+    ng.interface.new_socket("Mirror", in_out="INPUT", socket_type="NodeSocketObject")
+    ng.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+    nodes, links = ng.nodes, ng.links
+    group_in = nodes.new("NodeGroupInput")
+    group_out = nodes.new("NodeGroupOutput")
+
+    def object_geometry(socket: str) -> bpy.types.NodeSocket:
+        info = nodes.new("GeometryNodeObjectInfo")
+        info.transform_space = "RELATIVE"  # world space: the reflection sits at the origin
+        links.new(group_in.outputs[socket], info.inputs["Object"])
+        realize = nodes.new("GeometryNodeRealizeInstances")
+        links.new(info.outputs["Geometry"], realize.inputs["Geometry"])
+        return realize.outputs["Geometry"]
+
+    source = object_geometry("Source")
+    mirror = object_geometry("Mirror")
+
+    def statistic(domain: str, attribute: bpy.types.NodeSocket) -> bpy.types.NodeSocket:
+        stat = nodes.new("GeometryNodeAttributeStatistic")
+        stat.data_type = "FLOAT_VECTOR"
+        stat.domain = domain
+        links.new(mirror, stat.inputs["Geometry"])
+        links.new(attribute, stat.inputs["Attribute"])
+        return stat.outputs["Mean"]
+
+    def vector_math(op: str, *inputs: bpy.types.NodeSocket | None) -> bpy.types.Node:
+        node = nodes.new("ShaderNodeVectorMath")
+        node.operation = op
+        for i, socket in enumerate(inputs):
+            if socket is not None:
+                links.new(socket, node.inputs[i])
+        return node
+
+    # The plane: mean of the mirror's points and mean of its face normals (a planar
+    # mirror's faces all share the normal; the extension refuses other mirrors).
+    centre = statistic("POINT", nodes.new("GeometryNodeInputPosition").outputs["Position"])
+    mean_normal = statistic("FACE", nodes.new("GeometryNodeInputNormal").outputs["Normal"])
+    normal = vector_math("NORMALIZE", mean_normal).outputs["Vector"]
+    # p' = p - 2 ((p - c) . n) n
+    position = nodes.new("GeometryNodeInputPosition").outputs["Position"]
+    offset_from_plane = vector_math("SUBTRACT", position, centre).outputs["Vector"]
+    distance = vector_math("DOT_PRODUCT", offset_from_plane, normal).outputs["Value"]
+    twice = nodes.new("ShaderNodeMath")
+    twice.operation = "MULTIPLY"
+    links.new(distance, twice.inputs[0])
+    twice.inputs[1].default_value = -2.0
+    move = vector_math("SCALE", normal)
+    links.new(twice.outputs["Value"], move.inputs["Scale"])
+    set_position = nodes.new("GeometryNodeSetPosition")
+    links.new(source, set_position.inputs["Geometry"])
+    links.new(move.outputs["Vector"], set_position.inputs["Offset"])
+    # A reflection turns a surface inside out: flip the faces back so they face outward.
+    flip = nodes.new("GeometryNodeFlipFaces")
+    links.new(set_position.outputs["Geometry"], flip.inputs["Mesh"])
+    links.new(flip.outputs["Mesh"], group_out.inputs["Geometry"])
+    for i, node in enumerate(nodes):
+        node.location = (200 * (i % 8), -200 * (i // 8))
+    return ng
+
+
+def _group_input(group: bpy.types.NodeTree, name: str) -> str:
+    return next(item.identifier for item in group.interface.items_tree
+                if getattr(item, "in_out", None) == "INPUT" and item.name == name)
+
+
+# -- building ---------------------------------------------------------------------------
+
+
+def _rig_collection(scene: bpy.types.Scene, mirror: bpy.types.Object) -> bpy.types.Collection:
+    settings = mirror.stencil_passes
+    if settings.rig_collection is not None:
+        coll = settings.rig_collection
+        if coll not in scene.collection.children_recursive:
+            _root(scene).children.link(coll)
+        return coll
+    coll = bpy.data.collections.new(f"Mirror {mirror.name}")
+    _root(scene).children.link(coll)
+    settings.rig_collection = coll
+    return coll
+
+
+def _root(scene: bpy.types.Scene) -> bpy.types.Collection:
+    for coll in scene.collection.children:
+        if coll.get(GROUP_TAG) == "ROOT":
+            return coll
+    root = bpy.data.collections.new(ROOT_COLLECTION)
+    root[GROUP_TAG] = "ROOT"
+    scene.collection.children.link(root)
+    return root
+
+
+def _mark(obj: bpy.types.Object, kind: str, source: bpy.types.Object | None, mirror: bpy.types.Object) -> None:
+    s = obj.stencil_passes
+    s.rig_kind = kind
+    s.rig_source = source
+    s.rig_plane = mirror
+    obj.hide_select = True  # generated: not selectable by default (the outliner can change it)
+
+
+def plane_frame(plane: np.ndarray, near: np.ndarray) -> Matrix:
+    """A rigid frame whose XY plane is ``plane`` and whose Z is its normal, with its
+    origin at the point of the plane nearest to ``near``."""
+    n = plane[:3] / np.linalg.norm(plane[:3])
+    origin = near - (near @ n + plane[3]) * n
+    helper = np.array([0.0, 0.0, 1.0]) if abs(n[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    x = np.cross(helper, n)
+    x /= np.linalg.norm(x)
+    y = np.cross(n, x)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = x, y, n, origin
+    return Matrix(m.tolist())
+
+
+def _frames(coll: bpy.types.Collection, mirror: bpy.types.Object, plane: np.ndarray,
+            centre: np.ndarray) -> tuple[bpy.types.Object, bpy.types.Object]:
+    """The mirror's frame ``F`` (parented to the mirror) and its flip ``Fs``, made or updated."""
+    frames = {o.get(GROUP_TAG): o for o in rig_objects(mirror, ("FRAME",))}
+    frame = frames.get("FRAME")
+    if frame is None:
+        frame = bpy.data.objects.new(f"{mirror.name} Frame", None)
+        frame.empty_display_type = "SINGLE_ARROW"  # shows the mirror's front
+        frame[GROUP_TAG] = "FRAME"
+        coll.objects.link(frame)
+        _mark(frame, "FRAME", mirror, mirror)
+    flip = frames.get("FLIP")
+    if flip is None:
+        flip = bpy.data.objects.new(f"{mirror.name} Frame Flip", None)
+        flip.empty_display_size = 0.01
+        flip[GROUP_TAG] = "FLIP"
+        coll.objects.link(flip)
+        _mark(flip, "FRAME", mirror, mirror)
+    size = float(np.ptp(np.array([mirror.matrix_world @ Vector(c) for c in mirror.bound_box]), axis=0).max())
+    frame.empty_display_size = max(size * 0.25, 0.01)
+    frame.parent = mirror
+    frame.matrix_parent_inverse = mirror.matrix_world.inverted()
+    frame.matrix_basis = plane_frame(plane, centre)
+    flip.parent = frame
+    flip.matrix_parent_inverse = Matrix.Identity(4)
+    flip.matrix_basis = Matrix.Diagonal((1.0, 1.0, -1.0, 1.0))
+    return frame, flip
+
+
+def _add_reflection(coll: bpy.types.Collection, source: bpy.types.Object, mirror: bpy.types.Object,
+                    group: bpy.types.NodeTree) -> bpy.types.Object:
+    mesh = bpy.data.meshes.new(f"{source.name} Reflection")
+    obj = bpy.data.objects.new(f"{source.name} (reflected in {mirror.name})", mesh)
+    coll.objects.link(obj)
+    _mark(obj, "REFLECTION", source, mirror)
+    mod = obj.modifiers.new("Stencil Reflection", "NODES")
+    mod.node_group = group
+    mod[_group_input(group, "Source")] = source
+    mod[_group_input(group, "Mirror")] = mirror
+    # Relations are rebuilt only on a group re-assignment (BLENDER-NOTES).
+    mod.node_group = mod.node_group
+    # The geometry lives in the virtual world behind the mirror: keep it out of the
+    # real scene's lighting in EEVEE and Cycles (camera rays only).
+    for attr in ("visible_diffuse", "visible_glossy", "visible_transmission",
+                 "visible_volume_scatter", "visible_shadow"):
+        if hasattr(obj, attr):
+            setattr(obj, attr, False)
+    obj.lock_location = obj.lock_rotation = obj.lock_scale = (True, True, True)
+    obj.update_tag()
+    return obj
+
+
+def _add_reflected_light(coll: bpy.types.Collection, light: bpy.types.Object, mirror: bpy.types.Object,
+                         frame: bpy.types.Object, flip: bpy.types.Object) -> bpy.types.Object:
+    obj = bpy.data.objects.new(f"{light.name} (reflected in {mirror.name})", light.data)
+    coll.objects.link(obj)
+    _mark(obj, "REFLECTED_LIGHT", light, mirror)
+    obj.parent = flip
+    con = obj.constraints.new("COPY_TRANSFORMS")
+    con.name = "Stencil Reflect"
+    con.target = light
+    con.target_space = "CUSTOM"
+    con.space_object = frame
+    con.owner_space = "LOCAL"
+    linking = getattr(obj, "light_linking", None)
+    if linking is not None:  # it lights the mirror's world only
+        linking.receiver_collection = coll
+    return obj
+
+
+def _validate_sources(mirror: bpy.types.Object, sources: Sequence[bpy.types.Object]) -> list[str]:
+    """Refuse what cannot be a source (raises), return notes for what is skipped."""
+    notes = []
+    for src in sources:
+        if src == mirror:
+            raise SceneError(f"Mirror '{mirror.name}' cannot reflect itself: deselect it as a source "
+                             "(the active object is the mirror, the other selected objects are reflected)")
+        kind = rig_kind(src)
+        if kind != "NONE":
+            owner = src.stencil_passes.rig_plane
+            raise SceneError(f"'{src.name}' is a generated {kind.lower().replace('_', ' ')} of "
+                             f"'{owner.name if owner else '?'}'s rig, not a source: select the object it was made from")
+        _editable(src, "Source")
+    for src in sources:
+        if src.type not in MESH_LIKE and src.type != "LIGHT":
+            notes.append(f"'{src.name}' ({src.type.lower()}: nothing to reflect)")
+    return notes
+
+
+def build_mirror_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, mirror: bpy.types.Object,
+                     sources: Sequence[bpy.types.Object] | None = None) -> RigReport:
+    """Make or update the rig of ``mirror``: a reflection per source (None: every
+    visible renderable object on its front side), a reflected light per scene light.
+
+    Everything is validated before anything changes: a ``SceneError`` (non-planar or
+    degenerate mirror, a library-linked mirror or source, the mirror as its own source)
+    leaves the file as it was. Running it again adds new sources and updates the
+    mirror's frame; it never duplicates a reflection.
+    """
+    report = RigReport(mirror.name)
+    if mirror.type not in MESH_LIKE:
+        raise SceneError(f"Mirror '{mirror.name}' is a {mirror.type.lower()}, not a surface: make the "
+                         "mirror the active object (a flat mesh, or a filled curve or text)")
+    _editable(mirror, "Mirror")
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    settings = mirror.stencil_passes
+    plane = mesh_world_plane(mirror, depsgraph, float(settings.planarity_tolerance), "Mirror")
+    if sources is None:
+        chosen = default_sources(view_layer, mirror, plane)
+    else:
+        report.skipped += _validate_sources(mirror, sources)
+        chosen = [s for s in sources if s.type in MESH_LIKE]
+    for src in sources or ():
+        s = _settings(src)
+        if s is not None and s.role == "MIRROR" and src in chosen:
+            chosen.remove(src)
+            report.skipped.append(f"'{src.name}' (a mirror: mirrors see each other through Mirror Recursion)")
+    lights = [o for o in view_layer.objects if o.type == "LIGHT" and rig_kind(o) == "NONE"]
+    # -- from here on, changes --
+    coll = _rig_collection(scene, mirror)
+    if settings.rig_order == 0:
+        settings.rig_order = 1 + max((o.stencil_passes.rig_order for o in bpy.data.objects
+                                      if _settings(o) is not None), default=0)
+    settings.role = "MIRROR"
+    corners = np.array([mirror.matrix_world @ Vector(c) for c in mirror.bound_box], dtype=np.float64)
+    frame, flip = _frames(coll, mirror, plane, corners.mean(axis=0))
+    group = reflection_node_group()
+    have = {o.stencil_passes.rig_source: o for o in rig_objects(mirror, ("REFLECTION",))}
+    for src in chosen:
+        if src in have:
+            report.kept.append(src.name)
+            continue
+        report.created.append(_add_reflection(coll, src, mirror, group).name)
+    have_lights = {o.stencil_passes.rig_source for o in rig_objects(mirror, ("REFLECTED_LIGHT",))}
+    for light in lights:
+        if light in have_lights:
+            report.kept.append(light.name)
+            continue
+        report.created.append(_add_reflected_light(coll, light, mirror, frame, flip).name)
+    view_layer.update()
+    return report
+
+
+def remove_rigs(mirrors: Iterable[bpy.types.Object]) -> list[str]:
+    """Delete the generated objects of each mirror's rig (and the rig's collection and
+    meshes when nothing else uses them), and make the mirror a regular object again.
+    Nothing of the user's is removed. Returns the names of the deleted objects."""
+    removed: list[str] = []
+    for mirror in list(mirrors):
+        coll = mirror.stencil_passes.rig_collection
+        for obj in rig_objects(mirror):
+            mesh = obj.data if obj.type == "MESH" else None
+            removed.append(obj.name)
+            bpy.data.objects.remove(obj)
+            if mesh is not None and mesh.users == 0:
+                bpy.data.meshes.remove(mesh)
+        if coll is not None and not coll.all_objects:
+            bpy.data.collections.remove(coll)
+        mirror.stencil_passes.rig_collection = None
+        mirror.stencil_passes.rig_order = 0
+        mirror.stencil_passes.role = "NONE"
+    for coll in list(bpy.data.collections):
+        if coll.get(GROUP_TAG) == "ROOT" and not coll.children and not coll.objects:
+            bpy.data.collections.remove(coll)
+    for group in list(bpy.data.node_groups):
+        if group.get(GROUP_TAG) == REFLECTION_GROUP_VERSION and group.users == 0:
+            bpy.data.node_groups.remove(group)
+    return removed
+
+
+def rig_owner(obj: bpy.types.Object) -> bpy.types.Object | None:
+    """The mirror whose rig ``obj`` belongs to, or ``obj`` itself if it is a rigged mirror."""
+    if rig_kind(obj) in ("REFLECTION", "REFLECTED_LIGHT", "FRAME"):
+        plane = obj.stencil_passes.rig_plane
+        return plane if plane is not None else None
+    s = _settings(obj)
+    if s is not None and s.role == "MIRROR":
+        return obj
+    return None

@@ -1,0 +1,37 @@
+"""Remove the generated objects of the selected mirrors' rigs (or of the rigs the
+selected generated objects belong to), and nothing else."""
+
+from __future__ import annotations
+
+import bpy
+
+
+class STENCIL_PASSES_OT_remove_rig(bpy.types.Operator):
+    """Delete the generated objects of the selected mirrors' rigs; the mirrors and sources stay as they are"""
+
+    bl_idname = "stencil_passes.remove_rig"
+    bl_label = "Remove Stencil Rig"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        return bool(context.selected_objects) or context.active_object is not None
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        from ..addon import rigs
+
+        chosen = list(context.selected_objects)
+        if context.active_object is not None and context.active_object not in chosen:
+            chosen.append(context.active_object)
+        owners = []
+        for obj in chosen:
+            owner = rigs.rig_owner(obj)
+            if owner is not None and owner not in owners:
+                owners.append(owner)
+        if not owners:
+            self.report({"ERROR"}, "No rig selected: select a mirror (or one of its generated objects)")
+            return {"CANCELLED"}
+        names = [o.name for o in owners]
+        removed = rigs.remove_rigs(owners)
+        self.report({"INFO"}, f"Removed {len(removed)} generated objects of {', '.join(repr(n) for n in names)}")
+        return {"FINISHED"}
