@@ -298,6 +298,26 @@ class ExtractedScene:
         return 0
 
 
+def _slot_materials(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> list[bpy.types.Material | None]:
+    """The material of each slot as a renderer sees it: an object-linked slot's own
+    material, else the evaluated geometry's (geometry nodes carry the materials of what
+    they output, e.g. a rig's reflection shows its source's materials)."""
+    evaluated = obj.evaluated_get(depsgraph)
+    data = getattr(evaluated, "data", None)
+    data_materials = list(getattr(data, "materials", None) or [])
+    count = max(len(obj.material_slots), len(data_materials))
+    slots: list[bpy.types.Material | None] = []
+    for i in range(count):
+        slot = obj.material_slots[i] if i < len(obj.material_slots) else None
+        if slot is not None and slot.link == "OBJECT":
+            slots.append(slot.material)
+        elif i < len(data_materials):
+            slots.append(data_materials[i])
+        else:
+            slots.append(slot.material if slot is not None else None)
+    return slots or [None]
+
+
 def _part_name(obj_name: str, index: int) -> str:
     return obj_name if index == 0 else f"{obj_name}#{index}"
 
@@ -354,7 +374,7 @@ def extract_scene(
         role = settings.role if settings is not None else "NONE"
         data, parts = runtime.cached_mesh(obj.name, _fingerprint(obj, depsgraph),
                                           lambda obj=obj: _read_parts(obj, depsgraph))
-        slots = [s.material for s in obj.material_slots] or [None]
+        slots = _slot_materials(obj, depsgraph)
         names = []
         for index, (tris, normals, indexed) in parts.items():
             mat = slots[min(index, len(slots) - 1)]

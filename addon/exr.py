@@ -103,8 +103,8 @@ def write_channels(path: str, channels: dict[str, np.ndarray]) -> None:
 
 
 def read_channels(path: str) -> dict[str, np.ndarray]:
-    """Every channel of an EXR file by its full name (validated: a truncated or
-    foreign file raises ``ExrError`` naming it)."""
+    """Every channel of an EXR file by its full name, from every part (Blender 5 writes
+    one part per pass), validated: a truncated or foreign file raises ``ExrError``."""
     OpenEXR = _openexr()
     if not os.path.isfile(path):
         raise ExrError(f"'{path}' does not exist")
@@ -112,7 +112,7 @@ def read_channels(path: str) -> dict[str, np.ndarray]:
         with OpenEXR.File(path, separate_channels=True) as f:
             if not f.parts:
                 raise ExrError(f"'{path}' has no image parts (truncated or not an EXR)")
-            return {name: np.array(ch.pixels) for name, ch in f.channels().items()}
+            return {name: np.array(ch.pixels) for part in f.parts for name, ch in part.channels.items()}
     except (RuntimeError, ValueError, OSError) as exc:
         if isinstance(exc, ExrError):
             raise
@@ -121,18 +121,7 @@ def read_channels(path: str) -> dict[str, np.ndarray]:
 
 def read_frame(path: str, layer: str | None = None) -> ExrFrame:
     """Read a frame written by ``write_frame`` (or Blender); validates what it reads."""
-    OpenEXR = _openexr()
-    if not os.path.isfile(path):
-        raise ExrError(f"'{path}' does not exist")
-    try:
-        with OpenEXR.File(path, separate_channels=True) as f:
-            if not f.parts:
-                raise ExrError(f"'{path}' has no image parts (truncated or not an EXR)")
-            channels = {name: ch.pixels for name, ch in f.channels().items()}
-    except (RuntimeError, ValueError, OSError) as exc:
-        if isinstance(exc, ExrError):
-            raise
-        raise ExrError(f"'{path}' is not a readable OpenEXR file: {exc}") from exc
+    channels = read_channels(path)
     layers = sorted({n.split(".")[0] for n in channels if n.count(".") == 2})
     if layer is None:
         if not layers:

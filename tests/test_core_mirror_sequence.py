@@ -105,10 +105,10 @@ def test_a_mirror_at_the_depth_limit_stays_behind_objects_in_front_of_it():
     for options in (SequenceOptions(mirror_depth=0), SequenceOptions(mirror_depth=0, reset_mirror_depth=False)):
         dev = render(scene, stencil_passes(scene, geometry, [spec], options=options))
         assert np.allclose(dev.color[y, x, :3], (1.0, 0.0, 0.0)), options
-        # Beside it the bare mirror is blended over the clear colour (no reflection).
+        # Beside it the bare mirror is blended over the clear colour (no reflection;
+        # nothing is behind this mirror, so with or without the reset).
         mx, my = project(scene, (-1.5, 1.0, 2.6))
-        expected = (0.0, 0.0, 0.3) if options.reset_mirror_depth else (0.0, 0.0, 0.3)
-        assert np.allclose(dev.color[my, mx, :3], expected, atol=1e-6)
+        assert np.allclose(dev.color[my, mx, :3], (0.0, 0.0, 0.3), atol=1e-6)
         assert not (dev.stencil & LEVEL_MASK).any()
 
 

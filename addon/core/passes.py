@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 from typing import Protocol
 
 import numpy as np
@@ -66,7 +66,7 @@ SHADOWED_BIT = 0x80
 MAX_MIRROR_DEPTH = 3
 
 
-class PassKind(str, Enum):
+class PassKind(StrEnum):
     """What a pass does in a sequence: bakes, tests and the inspector select passes by
     this (and by ``chain``, ``light``, ``receiver``, ``level``), never by their label."""
 
