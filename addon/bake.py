@@ -31,7 +31,17 @@ import numpy as np
 import numpy.typing as npt
 
 from .blender_scene import ExtractedScene, SceneError, extract_scene
-from .core.passes import LEVEL_MASK, SHADOWED_BIT, DrawPass, Pass, PassKind, run_passes, stencil_passes
+from .core.passes import (
+    LEVEL_MASK,
+    SHADOWED_BIT,
+    DrawPass,
+    Pass,
+    PassKind,
+    run_passes,
+    scissor_pixels,
+    screen_footprint,
+    stencil_passes,
+)
 from .core.raster import ReferenceDevice
 
 __all__ = ["BACKGROUND_Z", "BakeResult", "bake_frame", "blender_z", "frame_path", "pass_layer_name",
@@ -61,17 +71,21 @@ def blender_z(depth: npt.ArrayLike, projection: npt.ArrayLike) -> npt.NDArray[np
     """D3D depth in [0, 1] → distance along the camera axis (Blender's Z pass).
 
     With the D3D projection P (camera space → clip, z in [0, w]), a view-space point at
-    z_v < 0 stores d = (P22 z_v + P23) / (P32 z_v + P33); solved for z_v, Z = −z_v.
-    Works for perspective and orthographic cameras. Depth 1 (the clear value) is the
-    background: 1e10 as in Blender.
+    z_v < 0 stores d = (P22 z_v + P23) / (P32 z_v + P33); solved for z_v,
+    Z = −z_v = (d P33 − P23) / (d P32 − P22). Works for perspective and orthographic
+    cameras. Depth 1 (the clear value) is the background: 1e10 as in Blender. float32
+    arithmetic (the stored depth is float32 or 24-bit): a few ms at 1080p.
     """
-    d = np.asarray(depth, dtype=np.float64)
+    d = np.asarray(depth, dtype=np.float32)
     p = np.asarray(projection, dtype=np.float64)
-    denominator = d * p[3, 2] - p[2, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
-        z_view = (p[2, 3] - d * p[3, 3]) / denominator
-    z = np.where(d >= 1.0, BACKGROUND_Z, -z_view)
-    return np.asarray(z, dtype=np.float32)
+        if p[3, 2] != 0.0 and p[3, 3] == 0.0:  # perspective: Z = P23 / (d·(−P32) + P22)
+            z = np.float32(p[2, 3]) / (d * np.float32(-p[3, 2]) + np.float32(p[2, 2]))
+        else:
+            z = (d * np.float32(p[3, 3]) - np.float32(p[2, 3])) / (d * np.float32(p[3, 2]) - np.float32(p[2, 2]))
+    z = np.asarray(z, dtype=np.float32)
+    np.copyto(z, np.float32(BACKGROUND_Z), where=d >= 1.0)
+    return z
 
 
 def pass_layer_name(index: int, p: Pass) -> str:
@@ -149,19 +163,28 @@ def bake_frame(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer | None = 
                               dev.stencil.copy()))  # type: ignore[attr-defined]
         if not isinstance(p, DrawPass) or p.kind not in needs_stencil:
             return
-        stencil = dev.stencil  # type: ignore[attr-defined]
-        if p.kind == PassKind.MARK and p.level == 0 and p.chain:
-            mirror_index = extracted.mirror_index(p.chain[-1])
-            mirror_mask[((stencil & LEVEL_MASK) == 1) & (mirror_mask == 0)] = mirror_index
-        elif p.kind == PassKind.SHADOW and p.light in light_bit:
+        is_mark = p.kind == PassKind.MARK and p.level == 0 and bool(p.chain)
+        if not is_mark and not (p.kind == PassKind.SHADOW and p.light in light_bit):
+            return
+        # Only the rectangle the pass can have touched is read back (its scissor, or the
+        # screen box of what it drew; the whole target when there is no such bound).
+        box = p.scissor if p.scissor is not None else screen_footprint(extracted.scene, p.geometry, p.matrix)
+        rect = scissor_pixels(box, width, height) or (0, 0, width, height)
+        left, top, right, bottom = rect
+        read = getattr(dev, "read_stencil", None)
+        stencil = read(rect) if read is not None else dev.stencil[top:bottom, left:right]  # type: ignore[attr-defined]
+        if is_mark:
+            region = mirror_mask[top:bottom, left:right]
+            region[((stencil & LEVEL_MASK) == 1) & (region == 0)] = extracted.mirror_index(p.chain[-1])
+        else:
             if p.pso.depth_stencil.stencil_write_mask == SHADOWED_BIT:
                 darkened = (stencil & SHADOWED_BIT) != 0
             else:  # the textbook pass: EQUAL 0 / INCR over the whole stencil, level 0
                 darkened = stencil != 0
-            shadow_mask[darkened] |= np.uint32(1 << light_bit[p.light])
+            shadow_mask[top:bottom, left:right][darkened] |= np.uint32(1 << light_bit[p.light])
 
     run_passes(device, extracted.scene, passes, after)
-    color = device.color.copy()
+    color = device.color if executor == "GPU" else device.color.copy()  # the GPU's is a fresh read-back
     depth = blender_z(device.depth, projection)
     seconds = time.perf_counter() - started
     return BakeResult(color, depth, mirror_mask, shadow_mask, list(extracted.mirror_objects), lights,

@@ -51,10 +51,27 @@ def _track_updates(_scene: object, depsgraph: bpy.types.Depsgraph) -> None:
 
 
 @bpy.app.handlers.persistent
-def _track_frame(scene: bpy.types.Scene, *_args: object) -> None:
-    # A render re-sets the current frame: only another frame than the one the cached
-    # meshes were read at is a change.
-    runtime.note_frame(scene.name, (scene.frame_current, scene.frame_subframe))
+def _track_frame(scene: bpy.types.Scene, depsgraph: bpy.types.Depsgraph | None = None, *_args: object) -> None:
+    # The frame change's depsgraph lists exactly what the new frame re-evaluated
+    # (animated objects, their dependents such as a rig's reflections, time-dependent
+    # modifiers): only those are re-read; a static scene keeps every cached mesh.
+    changed: list[str] | None = None
+    # A render's own depsgraph reports every object as updated (it is new): only the
+    # viewport depsgraph's list says what the frame change changed.
+    if depsgraph is not None and depsgraph.mode == "VIEWPORT":
+        changed = []
+        for update in depsgraph.updates:
+            changed_id = update.id
+            if isinstance(changed_id, bpy.types.Object):
+                if update.is_updated_transform or update.is_updated_geometry:
+                    changed.append(changed_id.original.name)
+            elif isinstance(changed_id, (bpy.types.Scene, bpy.types.Collection, bpy.types.Action,
+                                         bpy.types.Mesh, bpy.types.Curve, bpy.types.MetaBall)):
+                continue  # membership, keys; a changed mesh's objects report themselves
+            elif update.is_updated_geometry:
+                changed = None  # a node group, a texture...: be safe
+                break
+    runtime.note_frame(scene.name, (scene.frame_current, scene.frame_subframe), changed)
 
 
 _APP_HANDLERS = (

@@ -51,12 +51,19 @@ def note_everything_changed() -> None:
     _generation += 1
 
 
-def note_frame(scene: str, frame: tuple[int, float]) -> None:
-    """The frame of scene ``scene`` is now ``frame``: a change unless the cached meshes
-    were read at that frame (a render re-sets the current frame)."""
-    if _READ_AT.get(scene) != frame:
-        _READ_AT.pop(scene, None)
-        note_everything_changed()
+def note_frame(scene: str, frame: tuple[int, float], changed: list[str] | None = None) -> None:
+    """The frame of scene ``scene`` is now ``frame``. ``changed``: the objects the frame
+    change re-evaluated (from its depsgraph); only they are stale. Without that list,
+    everything is, unless the cached meshes were read at that frame (a render re-sets
+    the current frame)."""
+    if _READ_AT.get(scene) == frame:
+        return  # the meshes were read at this very frame (a render re-setting it)
+    if changed is not None:
+        for name in changed:
+            note_object_changed(name)
+        return
+    _READ_AT.pop(scene, None)
+    note_everything_changed()
 
 
 def note_meshes_read(scene: str, frame: tuple[int, float]) -> None:

@@ -10,6 +10,8 @@ ratio against a baseline measured in the same process, next to the raw seconds.
 
 from __future__ import annotations
 
+import importlib
+import importlib.util
 import os
 import statistics
 import sys
@@ -110,6 +112,124 @@ def bench_gpu() -> None:
         properties.unregister()
 
 
+def load_extension():  # type: ignore[no-untyped-def]
+    """The repository as the package ``stencil_passes`` (what Blender installs), so that
+    its operators and relative imports work without installing the zip."""
+    if "stencil_passes" in sys.modules:
+        return sys.modules["stencil_passes"]
+    spec = importlib.util.spec_from_file_location("stencil_passes", os.path.join(ROOT, "__init__.py"),
+                                                  submodule_search_locations=[ROOT])
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["stencil_passes"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def dense_sphere(bpy, name: str, rings: int, segments: int, radius: float, location) -> object:
+    """A UV sphere of rings x segments quads (2·rings·segments triangles) built through
+    the fast attribute API (primitive_uv_sphere_add takes minutes at 1M vertices)."""
+    import numpy as np
+
+    theta = np.linspace(0.0, np.pi, rings + 1)
+    phi = np.linspace(0.0, 2 * np.pi, segments, endpoint=False)
+    t, p = np.meshgrid(theta, phi, indexing="ij")
+    co = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], axis=-1).reshape(-1, 3) * radius
+    i = np.arange(rings)[:, None] * segments
+    j = np.arange(segments)[None, :]
+    jn = (j + 1) % segments
+    quads = np.stack([i + j, i + segments + j, i + segments + jn, i + jn], axis=-1).reshape(-1, 4)
+    mesh = bpy.data.meshes.new(name)
+    mesh.vertices.add(co.shape[0])
+    mesh.vertices.foreach_set("co", co.astype(np.float32).ravel())
+    mesh.loops.add(quads.size)
+    mesh.loops.foreach_set("vertex_index", quads.astype(np.int32).ravel())
+    mesh.polygons.add(quads.shape[0])
+    mesh.polygons.foreach_set("loop_start", (np.arange(quads.shape[0]) * 4).astype(np.int32))
+    mesh.polygons.foreach_set("loop_total", np.full(quads.shape[0], 4, dtype=np.int32))
+    mesh.update(calc_edges=True)
+    mesh.validate()
+    mesh.shade_smooth() if hasattr(mesh, "shade_smooth") else None
+    obj = bpy.data.objects.new(name, mesh)
+    obj.location = location
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def bench_rig(target_triangles: int) -> None:
+    """The mirror + shadow *rig* (made with the operators: the mirror reflects the
+    sphere, floor and pedestal through generated reflections; the floor receives the
+    sun's shadow), baked at 1920x1080 against a Workbench render (AA off) of the same
+    scene, interleaved in one process. Also: a frame change in the static scene must
+    re-read and re-upload no mesh."""
+    import bpy
+    import classic_scene
+
+    extension = load_extension()
+    bake = importlib.import_module("stencil_passes.addon.bake")
+    runtime = importlib.import_module("stencil_passes.addon.runtime")
+
+    w, h = 1920, 1080
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    extension.register()
+    try:
+        scene = classic_scene.build(bpy.context.scene, w, h)
+        rings = max(8, int((target_triangles / 2) ** 0.5 / 1.4))
+        segments = max(8, int(target_triangles / (2 * rings)))
+        old = scene.objects["Sphere"]
+        material = old.data.materials[0]
+        bpy.data.objects.remove(old)
+        sphere = dense_sphere(bpy, "Sphere", rings, segments, 0.5, (0.3, 0.0, 1.1))
+        sphere.data.materials.append(material)
+        mirror = scene.objects["Mirror"]
+        mirror.stencil_passes.role = "NONE"
+        for obj in bpy.context.view_layer.objects:
+            obj.select_set(obj.name in ("Mirror", "Sphere", "Pedestal", "Floor"))
+        bpy.context.view_layer.objects.active = mirror
+        bpy.ops.stencil_passes.add_mirror()
+        bpy.context.view_layer.update()
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        tris = sum(len(o.evaluated_get(depsgraph).data.loop_triangles) for o in scene.objects
+                   if o.type == "MESH" and o.stencil_passes.rig_kind == "NONE")
+        start = time.perf_counter()
+        first = bake.bake_frame(scene)
+        first_time = time.perf_counter() - start
+        bake.bake_frame(scene)
+        misses = runtime.mesh_cache_misses
+        device = next(iter(runtime._DEVICES.values()))
+        uploads = device.mesh_uploads
+        scene.frame_set(scene.frame_current + 1)
+        start = time.perf_counter()
+        bake.bake_frame(scene)
+        frame_change = time.perf_counter() - start
+        reread = runtime.mesh_cache_misses - misses, device.mesh_uploads - uploads
+        scene.render.engine = "BLENDER_WORKBENCH"
+        scene.display.render_aa = "OFF"
+        bpy.ops.render.render(write_still=False)  # warm-up
+        wb_times, gpu_times = [], []
+        for _ in range(REPEAT):
+            start = time.perf_counter()
+            bpy.ops.render.render(write_still=False)
+            wb_times.append(time.perf_counter() - start)
+            start = time.perf_counter()
+            bake.bake_frame(scene)
+            gpu_times.append(time.perf_counter() - start)
+        wb, wb_med = min(wb_times), statistics.median(wb_times)
+        gp, gp_med = min(gpu_times), statistics.median(gpu_times)
+        print(f"rig bake (GPU), {len(first.passes)} passes, {tris} source triangles (+ their reflections), "
+              f"{w}x{h}: {gp:.3f} s (median {gp_med:.3f} s); Workbench AA off: {wb:.3f} s (median {wb_med:.3f} s); "
+              f"ratio {gp / wb:.2f} (of medians {gp_med / wb_med:.2f}; target <= 0.5); first bake "
+              f"{first_time:.2f} s; after a frame change {frame_change:.3f} s, re-read {reread[0]} meshes, "
+              f"re-uploaded {reread[1]}")
+    finally:
+        extension.unregister()
+
+
 if __name__ == "__main__":
-    bench_reference()
-    bench_gpu()
+    only = sys.argv[1:]
+    if not only or "reference" in only:
+        bench_reference()
+    if not only or "gpu" in only:
+        bench_gpu()
+    if not only or "rig" in only:
+        bench_rig(100_000)
+        bench_rig(2_000_000) if "small" not in only else None

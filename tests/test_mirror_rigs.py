@@ -80,6 +80,8 @@ def room(fresh):
     bpy.ops.object.camera_add(location=(0.3, -6, 1.6), rotation=(math.radians(88), 0, 0))
     scene = bpy.context.scene
     scene.camera = bpy.context.active_object
+    scene.world = bpy.data.worlds.new("World")
+    scene.world.color = (0.4, 0.4, 0.4)  # the ambient light
     scene.render.resolution_x, scene.render.resolution_y = 160, 120
     scene.render.resolution_percentage = 100
     bpy.context.view_layer.update()
@@ -317,3 +319,62 @@ def test_library_linked_mirrors_and_sources_are_refused(room, tmp_path):
     bpy.context.view_layer.update()
     refused(bpy, r"Mirror 'LibGlass' is linked from .*library.blend.* Make Local", linked, bpy.data.objects["Suzanne"])
     refused(bpy, r"Source 'LibGlass' is linked from", bpy.data.objects["Mirror"], linked)
+
+
+def test_frame_changes_reread_only_what_moves_and_renders_follow(room, gpu_ready, tmp_path):
+    bpy = room
+    objs = bpy.data.objects
+    scene = bpy.context.scene
+    runtime, bake = ext("addon.runtime"), ext("addon.bake")
+    select(bpy, objs["Mirror"], objs["Suzanne"], objs["Cube"])
+    bpy.ops.stencil_passes.add_mirror()
+    scene.frame_start, scene.frame_end = 1, 2
+    cube = objs["Cube"]
+    scene.frame_set(1)
+    first = bake.bake_frame(scene)
+    device = runtime._DEVICES[(160, 120, "D24_UNORM_S8_UINT")]
+    misses, uploads = runtime.mesh_cache_misses, device.mesh_uploads
+    # A static scene: a frame change re-reads and re-uploads nothing.
+    scene.frame_set(2)
+    bake.bake_frame(scene)
+    scene.frame_set(1)
+    again = bake.bake_frame(scene)
+    assert runtime.mesh_cache_misses == misses and device.mesh_uploads == uploads
+    assert np.array_equal(first.color, again.color)
+    # Animated: the cube and its reflection alone are read again, and the bake moves.
+    cube.keyframe_insert("location", frame=1)
+    cube.location.z += 1.2  # up, above Suzanne: its reflection moves across the mirror
+    cube.keyframe_insert("location", frame=2)
+    scene.frame_set(1)
+    bake.bake_frame(scene)
+    misses = runtime.mesh_cache_misses
+    scene.frame_set(2)
+    moved = bake.bake_frame(scene)
+    assert runtime.mesh_cache_misses - misses == 2  # Cube and "Cube (reflected in Mirror)"
+    refl = next(o for o in objs if o.stencil_passes.rig_source == cube and o.stencil_passes.rig_kind == "REFLECTION")
+    assert_reflects(bpy, refl, cube, objs["Mirror"])
+    changed = np.abs(moved.color - first.color).max(axis=2) > 0.02  # grey cube on grey: 0.056
+    assert changed[moved.mirror_mask == 1].sum() > 20
+    # Blender's own animation render (Workbench) evaluates the rig per frame too. (The
+    # opaque mirror hides its virtual world behind it in Workbench: hide the mirror.)
+    objs["Mirror"].hide_render = True
+    scene.render.engine = "BLENDER_WORKBENCH"
+    scene.render.filepath = str(tmp_path / "wb_")
+    scene.render.image_settings.file_format = "PNG"
+    refl.hide_render = True
+    bpy.ops.render.render(animation=True)
+    plain = [tmp_path / f"wb_{f:04d}.png" for f in (1, 2)]
+    refl.hide_render = False
+    scene.render.filepath = str(tmp_path / "rig_")
+    bpy.ops.render.render(animation=True)
+    rigged = [tmp_path / f"rig_{f:04d}.png" for f in (1, 2)]
+    assert all(p.exists() for p in plain + rigged)
+    # The reflection is visible in Workbench at both frames, at a different place in each.
+    images = [bpy.data.images.load(str(p)) for p in plain + rigged]
+    px = []
+    for im in images:
+        a = np.empty(len(im.pixels), dtype=np.float32)
+        im.pixels.foreach_get(a)
+        px.append(a.reshape(im.size[1], im.size[0], 4))
+    diff1, diff2 = np.abs(px[2] - px[0]).max(axis=2) > 0.05, np.abs(px[3] - px[1]).max(axis=2) > 0.05
+    assert diff1.sum() > 20 and diff2.sum() > 20 and not np.array_equal(diff1, diff2)

@@ -720,6 +720,18 @@ class GPUDevice:
             return np.asarray(np.rint(d.astype(np.float64) * float(2**24 - 1)), dtype=np.uint32)
         return d
 
+    def read_stencil(self, rect: Rect) -> npt.NDArray[np.uint8]:
+        """The stencil inside ``rect`` (left, top, right, bottom; row 0 = top), read back
+        alone: a mask of a small mirror costs a small read-back."""
+        left, top, right, bottom = rect
+        w, h = max(right - left, 0), max(bottom - top, 0)
+        if w == 0 or h == 0:
+            return np.zeros((h, w), dtype=np.uint8)
+        out = np.empty(w * h, dtype=np.uint32)
+        with self._fb_stencil.bind():
+            self._fb_stencil.read_color(left, top, w, h, 1, 0, "UINT", data=gpu.types.Buffer("UINT", out.size, out))
+        return out.reshape(h, w).astype(np.uint8)
+
     @property
     def stencil(self) -> npt.NDArray[np.uint8]:
         out = np.empty(self.width * self.height, dtype=np.uint32)
