@@ -126,29 +126,37 @@ def load_extension():  # type: ignore[no-untyped-def]
 
 
 def dense_sphere(bpy, name: str, rings: int, segments: int, radius: float, location) -> object:
-    """A UV sphere of rings x segments quads (2·rings·segments triangles) built through
-    the fast attribute API (primitive_uv_sphere_add takes minutes at 1M vertices)."""
+    """A closed UV sphere (one vertex per pole, like Blender's): rings bands of segments
+    faces, about 2·rings·segments triangles, built through the fast attribute API
+    (primitive_uv_sphere_add takes minutes at 1M vertices)."""
     import numpy as np
 
-    theta = np.linspace(0.0, np.pi, rings + 1)
+    theta = np.linspace(0.0, np.pi, rings + 1)[1:-1]  # the rings between the poles
     phi = np.linspace(0.0, 2 * np.pi, segments, endpoint=False)
     t, p = np.meshgrid(theta, phi, indexing="ij")
-    co = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], axis=-1).reshape(-1, 3) * radius
-    i = np.arange(rings)[:, None] * segments
-    j = np.arange(segments)[None, :]
+    ring_co = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], axis=-1).reshape(-1, 3)
+    co = np.concatenate([ring_co, [[0, 0, 1], [0, 0, -1]]]) * radius
+    top, bottom = ring_co.shape[0], ring_co.shape[0] + 1
+    j = np.arange(segments)
     jn = (j + 1) % segments
+    i = np.arange(rings - 2)[:, None] * segments
     quads = np.stack([i + j, i + segments + j, i + segments + jn, i + jn], axis=-1).reshape(-1, 4)
+    last = (rings - 2) * segments
+    caps_top = np.stack([np.full(segments, top), j, jn], axis=-1)
+    caps_bottom = np.stack([np.full(segments, bottom), last + jn, last + j], axis=-1)
+    loops = np.concatenate([quads.ravel(), caps_top.ravel(), caps_bottom.ravel()]).astype(np.int32)
+    sizes = np.concatenate([np.full(quads.shape[0], 4), np.full(2 * segments, 3)]).astype(np.int32)
     mesh = bpy.data.meshes.new(name)
     mesh.vertices.add(co.shape[0])
     mesh.vertices.foreach_set("co", co.astype(np.float32).ravel())
-    mesh.loops.add(quads.size)
-    mesh.loops.foreach_set("vertex_index", quads.astype(np.int32).ravel())
-    mesh.polygons.add(quads.shape[0])
-    mesh.polygons.foreach_set("loop_start", (np.arange(quads.shape[0]) * 4).astype(np.int32))
-    mesh.polygons.foreach_set("loop_total", np.full(quads.shape[0], 4, dtype=np.int32))
+    mesh.loops.add(loops.size)
+    mesh.loops.foreach_set("vertex_index", loops)
+    mesh.polygons.add(sizes.size)
+    mesh.polygons.foreach_set("loop_start", (np.cumsum(sizes) - sizes).astype(np.int32))
+    mesh.polygons.foreach_set("loop_total", sizes)
     mesh.update(calc_edges=True)
     mesh.validate()
-    mesh.shade_smooth() if hasattr(mesh, "shade_smooth") else None
+    mesh.shade_smooth()
     obj = bpy.data.objects.new(name, mesh)
     obj.location = location
     bpy.context.scene.collection.objects.link(obj)

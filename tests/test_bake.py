@@ -342,3 +342,40 @@ def test_bake_refuses_bad_input_with_the_fix(wall_room, tmp_path):
         bpy.ops.stencil_passes.bake_mask(filepath=str(tmp_path / "a.exr"))
     scene.camera = camera
     assert "Stencil Mask" not in bpy.data.images and not list(tmp_path.glob("*.exr"))
+
+
+def test_dropping_surely_culled_shadow_triangles_changes_no_pixel(wall_room):
+    """The GPU drops a closed caster's light-back-facing triangles before its shadow
+    draws (DrawPass.culled_facing); the rasterizer would cull them: same buffers."""
+    import dataclasses
+
+    bpy = wall_room
+    objs = bpy.data.objects
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    sun.data.energy = 0.0
+    sun.rotation_euler = (-0.7, 0.4, 0.0)
+    bpy.context.scene.collection.objects.link(sun)
+    objs["Floor"].stencil_passes.role = "RECEIVER"
+    for name in ("Floor", "Wall"):
+        objs[name].stencil_passes.cast_shadow = False
+    objs["Suzanne"].hide_render = True  # not a closed surface: its shadow is not culled
+    add_mirror(bpy, "Mirror", "Cube", "Floor")
+    scene = bpy.context.scene
+    glue, passes_mod, runtime = ext("addon.blender_scene"), ext("addon.core.passes"), ext("addon.runtime")
+    extracted = glue.extract_scene(scene, bpy.context.view_layer, bpy.context.evaluated_depsgraph_get(), 160, 120)
+    seq = passes_mod.stencil_passes(extracted.scene, extracted.geometry, extracted.mirrors, extracted.casters,
+                                    extracted.receivers)
+    hinted = [p for p in seq if getattr(p, "culled_facing", None) is not None]
+    assert {p.level for p in hinted} == {0, 1}  # direct and in the mirror
+    plain = [dataclasses.replace(p, culled_facing=None) if p in hinted else p for p in seq]
+    device = runtime.gpu_device(160, 120, "D24_UNORM_S8_UINT")
+    passes_mod.run_passes(device, extracted.scene, seq)
+    assert device.dropped_triangles > 0
+    a = (device.color, device.depth, device.stencil)
+    device = runtime.gpu_device(160, 120, "D24_UNORM_S8_UINT")
+    passes_mod.run_passes(device, extracted.scene, plain)
+    assert device.dropped_triangles == 0
+    for x, y in zip(a, (device.color, device.depth, device.stencil), strict=True):
+        assert np.array_equal(x, y)
+    ref = passes_mod.run_passes(ext("addon.core.raster").ReferenceDevice(160, 120), extracted.scene, seq)
+    assert np.mean(ref.stencil == a[2]) > 0.999

@@ -15,7 +15,7 @@ Stencil bit layout of the built-in sequences:
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from typing import Protocol
 
@@ -118,6 +118,12 @@ class DrawPass:
     pass is seen through, outermost first (the mirror a mark, reset, reflect, surface or
     unwind pass belongs to is the last); ``light`` and ``receiver`` of a shadow pass;
     ``level``, the stencil recursion level the pass tests (0 = the real world).
+
+    ``culled_facing``: (Lx, Ly, Lz, Lw, s), a promise that this pass's rasterizer culls
+    every triangle with s · n · (L.xyz − L.w · p) < 0, n its face normal and p a point
+    of it (in the meshes' own space): a device may drop those before drawing (faces
+    turned away from the camera, a flattened shadow's light-back-facing triangles).
+    Exactness stays with the rasterizer's cull; a device keeps the near edge-on ones.
     """
 
     label: str
@@ -131,6 +137,7 @@ class DrawPass:
     clip_planes: tuple[FloatArray, ...] = ()
     fullscreen_depth: float = 1.0
     scissor: tuple[float, float, float, float] | None = None
+    culled_facing: tuple[float, float, float, float, float] | None = None
     kind: PassKind = PassKind.CUSTOM
     chain: tuple[str, ...] = ()
     light: str | None = None
@@ -225,6 +232,27 @@ def _pso(
         # Blender meshes are counter-clockwise front-facing; a reflection flips that.
         RasterizerDesc(cull, front_counter_clockwise=not reflected),
     )
+
+
+def camera_facing(scene: SceneData, matrix: FloatArray | None,
+                  cull: CullMode) -> tuple[float, float, float, float, float] | None:
+    """``DrawPass.culled_facing`` of a pass that culls ``cull`` faces of meshes drawn with
+    ``matrix``: the camera as seen from the meshes' own space (a position, or a direction
+    for an orthographic camera). A face is front-facing iff n · (eye − p) > 0 there, also
+    through a reflection (the pass flips its winding with it)."""
+    if cull == CullMode.NONE:
+        return None
+    m = np.eye(4) if matrix is None else np.asarray(matrix, dtype=np.float64)
+    inverse = np.linalg.inv(m)
+    projection = np.asarray(scene.camera.projection, dtype=np.float64)
+    if projection[3, 3] != 0.0 and projection[3, 2] == 0.0:  # orthographic: a direction
+        toward = np.asarray(scene.camera.view, dtype=np.float64)[2, :3]
+        eye = inverse @ np.array([*toward, 0.0])
+    else:
+        eye = inverse @ np.array([*scene.camera.position, 1.0])
+        eye = eye / eye[3]
+    sign = 1.0 if cull == CullMode.BACK else -1.0
+    return (float(eye[0]), float(eye[1]), float(eye[2]), float(eye[3]), sign)
 
 
 def opaque_pass(label: str, geometry: tuple[str, ...], cull: CullMode = CullMode.BACK) -> DrawPass:
@@ -421,13 +449,23 @@ def shadow_sequence(
             # and after flattening the others face away from the camera: cull them.
             closed = all(scene.meshes[c].closed for c in casters_here if c in scene.meshes)
             cull = CullMode.BACK if closed and options.no_anti_shadows and options.cull == CullMode.BACK else CullMode.NONE
+            # Which triangles that cull drops, in source terms: a flattened triangle faces
+            # the (virtual) camera iff sign(n·L_t) · sign(N·L) · side(camera) > 0, with
+            # side() taken against the lifted plane (N·L > 0 here: no anti-shadows).
+            culled_facing = None
+            if cull == CullMode.BACK:
+                eye_here = np.linalg.inv(base) @ np.array([*scene.camera.position, 1.0])
+                side = float(plane[:3] @ (eye_here[:3] / eye_here[3]) + plane[3] - options.shadow_offset)
+                if abs(side) > 1e-9:
+                    culled_facing = (*(float(v) for v in lv), 1.0 if side > 0 else -1.0)
             passes.append(DrawPass(
                 f"shadow {tag}", casters_here,
                 _pso(depth_write=False, stencil=_ops(ComparisonFunc.EQUAL, op),
                      read_mask=read, write_mask=write,
                      blend=BlendDesc.alpha_blend(), reflected=reflected, cull=cull),
                 stencil_ref=ref, matrix=flatten, color=options.shadow_color,
-                clip_planes=tuple(shadow_clips), scissor=scissor, kind=PassKind.SHADOW,
+                clip_planes=tuple(shadow_clips), scissor=scissor, culled_facing=culled_facing,
+                kind=PassKind.SHADOW,
                 **ident,  # type: ignore[arg-type]
             ))
             # Clear both bits again where they can be set: over the receiver when the
@@ -568,13 +606,15 @@ def _mirror_level(
             if computed:
                 passes.append(DrawPass(
                     f"reflect {tag}", computed, reflect, stencil_ref=new_level, matrix=inner,
-                    light_matrix=inner, clip_planes=inner_clips, kind=PassKind.REFLECT,
+                    light_matrix=inner, clip_planes=inner_clips,
+                    culled_facing=camera_facing(scene, inner, options.cull), kind=PassKind.REFLECT,
                     **inner_ident,  # type: ignore[arg-type]
                 ))
             if mirror.reflected:
                 passes.append(DrawPass(
                     f"reflect {tag}" + (" (rig)" if computed else ""), mirror.reflected, reflect_rig,
                     stencil_ref=new_level, matrix=at_level, light_matrix=inner, clip_planes=rig_clips,
+                    culled_facing=camera_facing(scene, at_level, options.cull),
                     kind=PassKind.REFLECT, **inner_ident,  # type: ignore[arg-type]
                 ))
             if options.shadows_in_mirrors and receivers:
@@ -622,9 +662,10 @@ def stencil_passes(
     options: SequenceOptions = SequenceOptions(),
 ) -> list[Pass]:
     """The full composite: clear, opaque scene, shadows, then mirrors (with their content)."""
+    opaque = opaque_pass("opaque", geometry, cull=options.cull)
     passes: list[Pass] = [
         ClearPass("clear", color=scene.background, kind=PassKind.CLEAR),
-        opaque_pass("opaque", geometry, cull=options.cull),
+        replace(opaque, culled_facing=camera_facing(scene, None, options.cull)),
     ]
     if receivers and casters:
         passes += shadow_sequence(scene, casters, receivers, options)

@@ -215,6 +215,14 @@ class GPUDevice:
         # across frames while the mesh cache keeps it) or MeshData; an entry goes with it.
         self._meshes: weakref.WeakKeyDictionary[object, gpu.types.GPUBatch] = (
             weakref.WeakKeyDictionary())
+        self._vertex_buffers: weakref.WeakKeyDictionary[object, gpu.types.GPUVertBuf] = (
+            weakref.WeakKeyDictionary())
+        # Per IndexedMesh: face normals, and the batches without surely culled triangles
+        # by ``culled_facing`` (a few: one light seen at a few levels).
+        self._face_normals: weakref.WeakKeyDictionary[object, tuple[np.ndarray, np.ndarray, np.ndarray]] = (
+            weakref.WeakKeyDictionary())
+        self._facing: weakref.WeakKeyDictionary[object, dict[tuple[float, ...], tuple[gpu.types.GPUBatch, int]]] = (
+            weakref.WeakKeyDictionary())
         self.mesh_uploads = 0  # vertex buffers built (for tests and benchmarks)
         # Scissor draws to where the stencil can let them change anything (module docstring).
         self.stencil_bounds = True
@@ -235,6 +243,7 @@ class GPUDevice:
         self.ordered_iterations = 0
         self.bounded_draws = 0  # draws scissored by the stencil bounds
         self.skipped_draws = 0  # draws the stencil bounds proved to change nothing
+        self.dropped_triangles = 0  # surely culled triangles never submitted (culled_facing)
         if clear:
             self.clear_render_target((0.0, 0.0, 0.0, 0.0))
             self.clear_depth_stencil()
@@ -245,6 +254,9 @@ class GPUDevice:
         self._fb = self._fb_color = self._fb_stencil = None  # type: ignore[assignment]
         self._ordered = None
         self._meshes.clear()
+        self._vertex_buffers.clear()
+        self._face_normals.clear()
+        self._facing.clear()
 
     # -- clears ----------------------------------------------------------------------
     def _clear(self, color: Sequence[float] | None, depth: float | None, stencil: int | None,
@@ -475,6 +487,8 @@ class GPUDevice:
             if mesh.triangles.shape[0] == 0:
                 continue
             batch = self._mesh_batch(mesh)
+            if draw.culled_facing is not None:
+                batch = self._facing_batch(mesh, batch, draw.culled_facing)
             ubo = gpu.types.GPUUniformBuf(with_material(block, mesh, draw))
             clip_corners = mesh.bounding_corners @ clip_from_source.T
 
@@ -504,6 +518,7 @@ class GPUDevice:
             vbo.attr_fill("nrm", np.ascontiguousarray(ix.normals, dtype=np.float32))
             ibo = gpu.types.GPUIndexBuf(type="TRIS", seq=np.ascontiguousarray(ix.indices, dtype=np.int32))
             batch = gpu.types.GPUBatch(type="TRIS", buf=vbo, elem=ibo)
+            self._vertex_buffers[ix] = vbo
         else:
             vbo = gpu.types.GPUVertBuf(fmt, mesh.triangles.shape[0] * 3)
             vbo.attr_fill("pos", np.ascontiguousarray(mesh.triangles.reshape(-1, 3), dtype=np.float32))
@@ -511,6 +526,46 @@ class GPUDevice:
             batch = gpu.types.GPUBatch(type="TRIS", buf=vbo)
         self._meshes[owner] = batch
         self.mesh_uploads += 1
+        return batch
+
+    def _facing_batch(self, mesh: MeshData, full: gpu.types.GPUBatch,
+                      facing: tuple[float, float, float, float, float]) -> gpu.types.GPUBatch:
+        """``full`` without the triangles the pass's rasterizer culls anyway (see
+        ``DrawPass.culled_facing``), sharing its vertex buffer; kept while the mesh and
+        the camera (or light) stay the same. A software rasterizer pays nearly as much
+        for a culled triangle as for a drawn one: this halves a closed mesh's draws."""
+        ix = mesh.indexed
+        if ix is None:
+            return full
+        known = self._facing.setdefault(ix, {})
+        if facing in known:
+            batch, dropped = known[facing]
+            self.dropped_triangles += dropped
+            return batch
+        normals = self._face_normals.get(ix)
+        if normals is None:
+            v = ix.vertices[ix.indices]
+            n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+            radius = float(np.abs(ix.vertices).max()) if ix.vertices.size else 0.0
+            normals = (n, np.einsum("ij,ij->i", n, v[:, 0]), np.linalg.norm(n, axis=1) * max(radius, 1.0))
+            self._face_normals[ix] = normals
+        n, n_dot_p, n_scale = normals
+        light, sign = np.asarray(facing[:4], dtype=np.float64), facing[4]
+        dot = n @ light[:3] - light[3] * n_dot_p  # n · (L.xyz − L.w p)
+        # |L.xyz − L.w p| <= |L.xyz| + |L.w| · max|p|: a generous margin, so a triangle
+        # anywhere near edge-on is kept and the rasterizer decides.
+        scale = n_scale * (float(np.linalg.norm(light[:3])) + abs(float(light[3])))
+        keep = sign * dot >= -1e-5 * scale
+        if keep.all():
+            batch = full
+        else:
+            ibo = gpu.types.GPUIndexBuf(type="TRIS", seq=np.ascontiguousarray(ix.indices[keep], dtype=np.int32))
+            batch = gpu.types.GPUBatch(type="TRIS", buf=self._vertex_buffers[ix], elem=ibo)
+        if len(known) >= 4:
+            known.pop(next(iter(known)))  # a moving light: keep the latest few
+        dropped = int(keep.size - keep.sum())
+        known[facing] = (batch, dropped)
+        self.dropped_triangles += dropped
         return batch
 
     def _batch(self, tris: npt.NDArray[np.float64], colors: npt.NDArray[np.float64],
