@@ -452,12 +452,13 @@ def shadow_sequence(
             # Which triangles that cull drops, in source terms: a flattened triangle faces
             # the (virtual) camera iff sign(n·L_t) · sign(N·L) · side(camera) > 0, with
             # side() taken against the lifted plane (N·L > 0 here: no anti-shadows).
-            culled_facing = None
+            culled_facing: tuple[float, float, float, float, float] | None = None
             if cull == CullMode.BACK:
                 eye_here = np.linalg.inv(base) @ np.array([*scene.camera.position, 1.0])
                 side = float(plane[:3] @ (eye_here[:3] / eye_here[3]) + plane[3] - options.shadow_offset)
                 if abs(side) > 1e-9:
-                    culled_facing = (*(float(v) for v in lv), 1.0 if side > 0 else -1.0)
+                    culled_facing = (float(lv[0]), float(lv[1]), float(lv[2]), float(lv[3]),
+                                     1.0 if side > 0 else -1.0)
             passes.append(DrawPass(
                 f"shadow {tag}", casters_here,
                 _pso(depth_write=False, stencil=_ops(ComparisonFunc.EQUAL, op),
