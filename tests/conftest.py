@@ -73,3 +73,16 @@ def ext(name: str):
     import importlib
 
     return importlib.import_module(f"{PACKAGE}.{name}")
+
+
+@pytest.fixture(params=["REFERENCE", "GPU"])
+def make_device(request):
+    """A device factory ``(width, height, depth_format="D24_UNORM_S8_UINT")``: every D3D12
+    rule case runs on the reference device and on the GPU executor, with the same
+    expected numbers."""
+    if request.param == "REFERENCE":
+        from addon.core.raster import ReferenceDevice
+
+        return ReferenceDevice
+    request.getfixturevalue("gpu_ready")
+    return ext("addon.gpu.executor").GPUDevice

@@ -1,6 +1,7 @@
-"""The reference device: rasterisation rules, clipping, depth formats, stencil, blending.
-
-Expected numbers are derived by hand (pixel counts of known shapes, closed-form colours)."""
+"""The D3D12 rules every device obeys: rasterisation, clipping, depth formats, stencil,
+blending, clears. Each case runs on the reference device and on the GPU executor
+(``make_device``, conftest), with the same expected numbers, derived by hand (pixel
+counts of known shapes, closed-form colours)."""
 
 from __future__ import annotations
 
@@ -21,7 +22,6 @@ from addon.core.raster import (
     CullMode,
     PipelineState,
     RasterizerDesc,
-    ReferenceDevice,
 )
 
 NO_CULL = RasterizerDesc(CullMode.NONE)
@@ -50,20 +50,20 @@ def stencil_pso(func=F.ALWAYS, ok=Op.KEEP, fail=Op.KEEP, dfail=Op.KEEP, read=0xF
         blend or BlendDesc(), raster)
 
 
-def test_shared_edges_cover_every_pixel_exactly_once():
-    dev = ReferenceDevice(16, 16)
+def test_shared_edges_cover_every_pixel_exactly_once(make_device):
+    dev = make_device(16, 16)
     fan = px_to_clip([[(8, 8), (0, 0), (16, 0)], [(8, 8), (16, 0), (16, 16)],
                       [(8, 8), (16, 16), (0, 16)], [(8, 8), (0, 16), (0, 0)]], 16, 16)
     dev.draw(fan, stencil_pso(ok=Op.INCR, depth=False))
     assert np.all(dev.stencil == 1)  # no pixel twice, none missed (centres on edges included)
 
 
-def test_top_left_rule():
+def test_top_left_rule(make_device):
     # A 4x4 pixel square exactly on pixel boundaries covers 16 pixels; shifting it by
     # half a pixel puts pixel centres on its edges: top and left edges include them,
     # bottom and right exclude them, so it still covers 16.
     for shift in (0.0, 0.5):
-        dev = ReferenceDevice(10, 10)
+        dev = make_device(10, 10)
         dev.draw(quad_tris(2 + shift, 2 + shift, 6 + shift, 6 + shift, 10, 10), PipelineState(rasterizer=NO_CULL))
         cov = dev.color[..., 0] > 0
         assert cov.sum() == 16
@@ -74,18 +74,18 @@ def test_top_left_rule():
         assert (xs.min(), xs.max(), ys.min(), ys.max()) == (first, first + 3, first, first + 3)
 
 
-def test_top_edge_versus_bottom_edge():
+def test_top_edge_versus_bottom_edge(make_device):
     # Triangle with a horizontal top edge on row-centre y = 2.5 and one with a horizontal
     # bottom edge on y = 2.5: the first includes row 2, the second excludes it.
     top = px_to_clip([[(0, 2.5), (8, 2.5), (0, 6.5)]], 8, 8)
     bottom = px_to_clip([[(0, 2.5), (8, 2.5), (0, -1.5)]], 8, 8)
     for tri, row_in in ((top, True), (bottom, False)):
-        dev = ReferenceDevice(8, 8)
+        dev = make_device(8, 8)
         dev.draw(tri, PipelineState(rasterizer=NO_CULL))
         assert bool(dev.color[2, 0, 0] > 0) == row_in
 
 
-def test_winding_and_cull_modes():
+def test_winding_and_cull_modes(make_device):
     cw = quad_tris(0, 0, 4, 4, 4, 4)
     ccw = cw[:, ::-1]
     # Every winding x front_counter_clockwise x cull mode (replayed on the GPU, where
@@ -95,15 +95,15 @@ def test_winding_and_cull_modes():
             for cull in (CullMode.NONE, CullMode.FRONT, CullMode.BACK):
                 front = clockwise != front_ccw
                 drawn = cull == CullMode.NONE or (cull == CullMode.BACK) == front
-                dev = ReferenceDevice(4, 4)
+                dev = make_device(4, 4)
                 dev.draw(tris, PipelineState(rasterizer=RasterizerDesc(cull, front_ccw)))
                 assert bool(dev.color[..., 0].all()) == drawn, (clockwise, front_ccw, cull)
                 assert bool(dev.color[..., 0].any()) == drawn, (clockwise, front_ccw, cull)
 
 
-def test_scissor_rect_discards_before_any_test():
+def test_scissor_rect_discards_before_any_test(make_device):
     # RSSetScissorRects: fragments outside the rect change nothing, not even the stencil.
-    dev = ReferenceDevice(6, 4)
+    dev = make_device(6, 4)
     pso = stencil_pso(ok=Op.INCR, fail=Op.INCR, dfail=Op.INCR)
     dev.draw(quad_tris(0, 0, 6, 4, 6, 4), pso, color=(1, 0, 0, 1), scissor=(1, 1, 4, 3))
     inside = np.zeros((4, 6), dtype=bool)
@@ -118,16 +118,16 @@ def test_scissor_rect_discards_before_any_test():
     assert dev.stencil.sum() == 8
 
 
-def test_separate_front_and_back_stencil_ops():
+def test_separate_front_and_back_stencil_ops(make_device):
     cw = quad_tris(0, 0, 4, 2, 4, 4)      # top half, front
     ccw = quad_tris(0, 2, 4, 4, 4, 4)[:, ::-1]  # bottom half, back
     pso = stencil_pso(ok=Op.REPLACE, back=DepthStencilOpDesc(Op.KEEP, Op.KEEP, Op.INVERT, F.ALWAYS))
-    dev = ReferenceDevice(4, 4)
+    dev = make_device(4, 4)
     dev.draw(np.concatenate([cw, ccw]), pso, stencil_ref=7)
     assert np.all(dev.stencil[:2] == 7) and np.all(dev.stencil[2:] == 255)
 
 
-def test_near_far_clipping_and_no_wraparound():
+def test_near_far_clipping_and_no_wraparound(make_device):
     # A floor triangle 1 m below the eye reaching from 2 m in front to 2 m behind the
     # camera. Its far vertex has w < 0: projected without clipping it would land in the
     # upper half of the screen. Clipped at z = 0 it covers only the lower half.
@@ -138,21 +138,21 @@ def test_near_far_clipping_and_no_wraparound():
     tri = (view_pts @ proj.T)[None]
     assert tri[0, 2, 3] < 0
     w, h = 32, 32
-    dev = ReferenceDevice(w, h)
+    dev = make_device(w, h)
     dev.draw(tri, PipelineState(rasterizer=NO_CULL))
     cov = dev.color[..., 0] > 0
     assert cov[h - 1, w // 2]  # straight down, just in front of the camera
     assert not cov[: h // 2].any()
     assert np.all((dev.depth[cov] >= 0.0) & (dev.depth[cov] <= 1.0))
     # Entirely beyond the far plane (z > w): nothing at all.
-    dev2 = ReferenceDevice(w, h)
+    dev2 = make_device(w, h)
     far = quad_tris(0, 0, w, h, w, h, z=1.5)
     dev2.draw(far, PipelineState(rasterizer=NO_CULL))
     assert not (dev2.color[..., 0] > 0).any()
 
 
-def test_user_clip_distance():
-    dev = ReferenceDevice(8, 8)
+def test_user_clip_distance(make_device):
+    dev = make_device(8, 8)
     tris = quad_tris(0, 0, 8, 8, 8, 8)
     # Distance = x_ndc: keeps the right half.
     dist = tris[..., 0].copy()
@@ -161,23 +161,23 @@ def test_user_clip_distance():
     assert cov[:, 4:].all() and not cov[:, :4].any()
 
 
-def test_depth_d24_ties_and_d32_resolves():
+def test_depth_d24_ties_and_d32_resolves(make_device):
     z1 = 0.001  # 16777.215 in 24-bit steps
     z2 = z1 + 0.2 / (2**24 - 1)  # 16777.415: the same D24 code, a different float32
     for fmt, second_passes in (("D24_UNORM_S8_UINT", False), ("D32_FLOAT_S8X24_UINT", True)):
-        dev = ReferenceDevice(4, 4, fmt)
+        dev = make_device(4, 4, fmt)
         dev.draw(quad_tris(0, 0, 4, 4, 4, 4, z=z2), PipelineState(rasterizer=NO_CULL), color=(1, 0, 0, 1))
         # z1 < z2 in float64, but D24 stores both as the same code: LESS fails.
         dev.draw(quad_tris(0, 0, 4, 4, 4, 4, z=z1), PipelineState(rasterizer=NO_CULL), color=(0, 1, 0, 1))
         assert bool(dev.color[0, 0, 1] == 1) == second_passes, fmt
-    dev = ReferenceDevice(2, 2)
+    dev = make_device(2, 2)
     assert dev.depth_codes.dtype == np.uint32
     dev.clear_depth_stencil(depth_value=0.25)
     assert dev.depth_codes[0, 0] == round(0.25 * (2**24 - 1))
 
 
-def test_failing_fragments_write_no_colour_and_no_depth():
-    dev = ReferenceDevice(4, 4)
+def test_failing_fragments_write_no_colour_and_no_depth(make_device):
+    dev = make_device(4, 4)
     dev.clear_depth_stencil(stencil_value=3)
     dev.draw(quad_tris(0, 0, 4, 4, 4, 4, z=0.2), stencil_pso(func=F.EQUAL, fail=Op.INCR), stencil_ref=1)
     assert np.all(dev.color == 0) and np.all(dev.depth == 1.0) and np.all(dev.stencil == 4)
@@ -187,10 +187,10 @@ def test_failing_fragments_write_no_colour_and_no_depth():
     assert np.all(dev.stencil == 9) and np.all(dev.color == 0)
 
 
-def test_submission_order_inside_one_draw_prevents_double_blending():
+def test_submission_order_inside_one_draw_prevents_double_blending(make_device):
     # Two overlapping triangles in ONE draw, stencil EQUAL 0 / INCR: the overlap is
     # blended once. Floor colour 0.8, shadow black alpha 0.5 -> 0.4 everywhere covered.
-    dev = ReferenceDevice(16, 16)
+    dev = make_device(16, 16)
     dev.clear_render_target((0.8, 0.8, 0.8, 1.0))
     tris = np.concatenate([quad_tris(0, 0, 10, 10, 16, 16), quad_tris(6, 6, 16, 16, 16, 16)])
     dev.draw(tris, stencil_pso(func=F.EQUAL, ok=Op.INCR, depth=False, blend=BlendDesc.alpha_blend()),
@@ -200,7 +200,7 @@ def test_submission_order_inside_one_draw_prevents_double_blending():
     assert np.allclose(dev.color[covered][:, 0], 0.4)
     assert np.allclose(dev.color[~covered][:, 0], 0.8)
     # Without the stencil the overlap darkens twice: 0.2.
-    dev2 = ReferenceDevice(16, 16)
+    dev2 = make_device(16, 16)
     dev2.clear_render_target((0.8, 0.8, 0.8, 1.0))
     dev2.draw(tris, PipelineState(DepthStencilDesc(depth_enable=False), BlendDesc.alpha_blend(), NO_CULL),
               color=(0, 0, 0, 0.5))
@@ -218,18 +218,18 @@ def test_submission_order_inside_one_draw_prevents_double_blending():
     (Blend.ONE, Blend.ONE, BlendOp.MIN, lambda s, d: np.minimum(s, d)),
     (Blend.ZERO, Blend.ZERO, BlendOp.MAX, lambda s, d: np.maximum(s, d)),
 ])
-def test_blend_factors_and_ops(src, dst, op, expected):
+def test_blend_factors_and_ops(make_device, src, dst, op, expected):
     s = np.array([0.6, 0.2, 0.9, 0.25], dtype=np.float32)
     d = np.array([0.3, 0.7, 0.1, 0.5], dtype=np.float32)
-    dev = ReferenceDevice(2, 2)
+    dev = make_device(2, 2)
     dev.clear_render_target(d)
     desc = BlendDesc(True, src, dst, op, 0xF, src, dst, op)
     dev.draw(quad_tris(0, 0, 2, 2, 2, 2), PipelineState(blend=desc, rasterizer=NO_CULL), color=s)
     assert np.allclose(dev.color[0, 0], expected(s.astype(float), d.astype(float)), atol=1e-6)
 
 
-def test_render_target_write_mask_and_clear_rects():
-    dev = ReferenceDevice(8, 4)
+def test_render_target_write_mask_and_clear_rects(make_device):
+    dev = make_device(8, 4)
     dev.clear_render_target((0.1, 0.2, 0.3, 0.4))
     dev.draw(quad_tris(0, 0, 8, 4, 8, 4), PipelineState(blend=BlendDesc(render_target_write_mask=0b0101),
              rasterizer=NO_CULL), color=(1, 1, 1, 1))
@@ -248,7 +248,7 @@ def test_render_target_write_mask_and_clear_rects():
         dev.clear_depth_stencil(stencil_value=256)
 
 
-def test_perspective_correct_colour():
+def test_perspective_correct_colour(make_device):
     # A quad receding in depth: w = 1 at the bottom edge, w = 3 at the top. Colour goes
     # 0 -> 1 bottom to top in world space, so at the screen's middle row (which is not the
     # quad's middle) the colour is the perspective-correct value, not 0.5.
@@ -259,7 +259,7 @@ def test_perspective_correct_colour():
     tr = [w1, w1, 0.5 * w1, w1]
     tris = np.array([[tl, tr, br], [tl, br, bl]])
     cols = np.array([[[1] * 4, [1] * 4, [0, 0, 0, 1]], [[1] * 4, [0, 0, 0, 1], [0, 0, 0, 1]]], dtype=float)
-    dev = ReferenceDevice(4, 64)
+    dev = make_device(4, 64)
     dev.draw(tris, PipelineState(rasterizer=NO_CULL), color=cols)
     row = 31  # centre y_ndc = 1 - 31.5/32 = 1/64
     y_ndc = 1 - (row + 0.5) / 32
@@ -270,16 +270,18 @@ def test_perspective_correct_colour():
     assert abs(expected - s) > 0.1  # really not affine
 
 
-def test_mask_area_of_a_triangle():
+def test_mask_area_of_a_triangle(make_device):
     # Right triangle with legs of 40 px on pixel corners: pixels whose centres are inside
     # (x + 0.5) + (y + 0.5) < 40, plus the hypotenuse centres (not top-left): 40*39/2.
-    dev = ReferenceDevice(64, 64)
+    dev = make_device(64, 64)
     dev.draw(px_to_clip([[(0, 0), (40, 0), (0, 40)]], 64, 64), stencil_pso(ok=Op.REPLACE, depth=False), 1)
-    assert int((dev.stencil == 1).sum()) == 40 * 39 // 2 + 0 * 40
+    # Pixel centres (x + 0.5, y + 0.5) strictly inside x + y < 40; those on the hypotenuse
+    # (x + y = 39) lie on a bottom-right edge, which the top-left rule leaves out.
+    assert int((dev.stencil == 1).sum()) == sum(39 - y for y in range(39)) == 780
 
 
-def test_validation():
-    dev = ReferenceDevice(2, 2)
+def test_validation(make_device):
+    dev = make_device(2, 2)
     with pytest.raises(ValueError):
         dev.draw(np.zeros((1, 3, 3)), PipelineState())
     with pytest.raises(ValueError):
@@ -287,6 +289,41 @@ def test_validation():
     with pytest.raises(ValueError):
         dev.draw(quad_tris(0, 0, 2, 2, 2, 2), PipelineState(), stencil_ref=300)
     with pytest.raises(ValueError):
-        ReferenceDevice(2, 2, "D16_UNORM")
+        make_device(2, 2, "D16_UNORM")
     with pytest.raises(ValueError):
         dev.draw(quad_tris(0, 0, 2, 2, 2, 2), PipelineState(), color=np.ones((3, 4)))
+
+
+def test_clear_rects_outside_the_target_clear_nothing(make_device):
+    """D3D12 clears only the intersection of each rect with the target: a rect above,
+    left of, right of or below the target clears nothing; one partly outside clears its
+    part inside."""
+    dev = make_device(8, 8)
+    dev.clear_render_target((0.0, 0.0, 0.0, 0.0))
+    dev.clear_depth_stencil(depth_value=1.0, stencil_value=0)
+    outside = [(2, -6, 6, -4), (-6, 2, -4, 6), (9, 2, 12, 6), (2, 8, 6, 12), (-3, -3, 0, 0)]
+    dev.clear_depth_stencil(depth_value=0.25, stencil_value=9, rects=outside)
+    dev.clear_render_target((1.0, 1.0, 1.0, 1.0), rects=outside)
+    assert not dev.stencil.any() and np.all(dev.depth == 1.0) and not dev.color.any()
+    dev.clear_depth_stencil(depth=False, stencil_value=3, rects=[(-2, -2, 2, 3), (6, 7, 20, 20)])
+    expected = np.zeros((8, 8), np.uint8)
+    expected[0:3, 0:2] = 3
+    expected[7:8, 6:8] = 3
+    assert np.array_equal(dev.stencil, expected)
+    dev.clear_render_target((0.5, 0.5, 0.5, 0.5), rects=[(7, -1, 9, 1)])
+    assert int((dev.color[..., 0] == 0.5).sum()) == 1 and dev.color[0, 7, 0] == 0.5
+
+
+def test_a_constant_depth_stays_constant_at_a_d24_rounding_tie(make_device):
+    """z = 0.5 is a D24 tie (0.5 · (2^24 − 1) = 8388607.5): the same plane drawn again
+    with the other diagonal passes depth EQUAL on every pixel."""
+    w, h = 37, 29
+    dev = make_device(w, h, "D24_UNORM_S8_UINT")
+    a, b, c, d = (0, 0), (w, 0), (w, h), (0, h)
+    first = px_to_clip([[a, b, c], [a, c, d]], w, h, z=0.5)
+    other = px_to_clip([[a, b, d], [b, c, d]], w, h, z=0.5)
+    dev.draw(first, PipelineState(rasterizer=NO_CULL), color=(1, 0, 0, 1))
+    assert len(np.unique(dev.depth_codes)) == 1
+    equal = PipelineState(DepthStencilDesc(depth_func=F.EQUAL), rasterizer=NO_CULL)
+    dev.draw(other, equal, color=(0, 1, 0, 1))
+    assert np.all(dev.color[..., 1] == 1.0)

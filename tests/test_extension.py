@@ -40,11 +40,48 @@ def test_installed_from_the_zip_with_the_bundled_wheel(installed):
     assert installed.__name__ == "bl_ext.user_default.stencil_passes"
     import OpenEXR
 
-    # The wheel came from the zip, unpacked into the extension's site-packages.
-    assert os.sep + "extensions" + os.sep in OpenEXR.__file__ or "site-packages" in OpenEXR.__file__
-    assert OpenEXR.__version__.startswith("3.5.3") or hasattr(OpenEXR, "File")
+    assert OpenEXR.__version__ == "3.5.3"
     exts_lib = [p for p in sys.path if os.path.join("extensions", ".local") in p]
     assert exts_lib, "the extension's wheel directory is not on sys.path"
+
+
+BUNDLED_WHEEL_PROBE = """
+import glob, importlib.util, os, sys, tempfile
+import numpy as np
+root = os.environ["BLENDER_USER_RESOURCES"]
+site = glob.glob(os.path.join(root, "extensions", ".local", "lib", "python*", "site-packages"))[0]
+sys.path.insert(0, site)  # as Blender's own Python has it: no other OpenEXR anywhere
+import OpenEXR
+assert os.path.realpath(OpenEXR.__file__).startswith(os.path.realpath(site) + os.sep), OpenEXR.__file__
+# The installed extension's EXR module writes and reads a frame with it.
+path = os.path.join(root, "extensions", "user_default", "stencil_passes", "addon", "exr.py")
+spec = importlib.util.spec_from_file_location("installed_exr", path)
+exr = importlib.util.module_from_spec(spec)
+sys.modules["installed_exr"] = exr  # dataclasses look their module up
+spec.loader.exec_module(exr)
+out = os.path.join(tempfile.mkdtemp(), "probe.exr")
+stencil = np.arange(12, dtype=np.uint32).reshape(3, 4)
+exr.write_frame(out, np.full((3, 4, 4), 0.5, np.float32), np.ones((3, 4), np.float32), stencil)
+assert np.array_equal(exr.read_frame(out).stencil, stencil)
+print(OpenEXR.__version__, OpenEXR.__file__)
+"""
+
+
+def test_the_bundled_openexr_wheel_is_what_the_extension_imports(installed):
+    """Blender's Python has no OpenEXR: the extension must run on the wheel its zip
+    bundles. A clean interpreter that sees only that wheel imports it from the
+    extension's own site-packages and writes and reads a frame with it (in this process
+    the venv's OpenEXR would shadow it, proving nothing)."""
+    import subprocess
+
+    from conftest import USER_RESOURCES
+
+    env = dict(os.environ, BLENDER_USER_RESOURCES=USER_RESOURCES)
+    done = subprocess.run([sys.executable, "-c", BUNDLED_WHEEL_PROBE], env=env, capture_output=True,
+                          text=True, timeout=120, check=False)
+    assert done.returncode == 0, done.stderr
+    version, path = done.stdout.split()
+    assert version == "3.5.3" and os.path.join("extensions", ".local") in path
 
 
 def test_enable_disable_enable_leaves_nothing_behind(fresh):

@@ -166,8 +166,9 @@ def test_random_scenes(api, seed):
     w, h = 96, 72
     ref, gpu = both(api, w, h, fmt)
     clear = (float(rng.uniform(0.2, 1.0)), int(rng.integers(0, 256)))
+    clear_color = tuple(float(v) for v in rng.uniform(0, 1, 4).round(3))
     for dev in (ref, gpu):
-        dev.clear_render_target(tuple(rng.uniform(0, 1, 4).round(3)) if False else (0.3, 0.4, 0.5, 0.6))
+        dev.clear_render_target(clear_color)
         dev.clear_depth_stencil(depth_value=clear[0], stencil_value=clear[1])
         dev.clear_depth_stencil(depth=False, stencil_value=(clear[1] + 7) % 256, rects=[(10, 5, 50, 40)])
     for _ in range(int(rng.integers(3, 8))):
@@ -249,52 +250,6 @@ def test_scene_passes_with_every_light_kind_and_recursive_mirrors(api):
     s, c = agreement(ref, gpu)
     assert s >= STENCIL_OK and c >= COLOR_OK, (s, c)
     assert gpu.path_counts["ordered"] == 0  # every built-in pass runs on a fast path
-
-
-class _GPUAsReference:
-    """Stands in for ``ReferenceDevice`` in the reference device's own test module."""
-
-    def __init__(self, factory):
-        self.factory = factory
-        self.made = 0
-
-    def __call__(self, width, height, depth_format="D24_UNORM_S8_UINT"):
-        self.made += 1
-        return self.factory(width, height, depth_format)
-
-
-RASTER_CASES = [
-    "test_shared_edges_cover_every_pixel_exactly_once", "test_top_left_rule", "test_top_edge_versus_bottom_edge",
-    "test_winding_and_cull_modes", "test_scissor_rect_discards_before_any_test",
-    "test_separate_front_and_back_stencil_ops",
-    "test_near_far_clipping_and_no_wraparound", "test_user_clip_distance",
-    "test_failing_fragments_write_no_colour_and_no_depth",
-    "test_submission_order_inside_one_draw_prevents_double_blending", "test_blend_factors_and_ops",
-    "test_perspective_correct_colour", "test_mask_area_of_a_triangle",
-    "test_depth_d24_ties_and_d32_resolves", "test_render_target_write_mask_and_clear_rects", "test_validation",
-]
-
-
-@pytest.mark.parametrize("case", RASTER_CASES)
-def test_reference_device_cases_hold_on_the_gpu(api, case, monkeypatch):
-    """The reference device's fixed cases, with their exact expected numbers, run
-    against the GPU executor."""
-    import inspect
-
-    import test_core_raster as cases
-
-    stand_in = _GPUAsReference(api.GPUDevice)
-    monkeypatch.setattr(cases, "ReferenceDevice", stand_in)
-    fn = getattr(cases, case)
-    params = inspect.signature(fn).parameters
-    if params:  # parametrised cases: run every parameter set
-        marks = [m for m in fn.pytestmark if m.name == "parametrize"]
-        names = [n.strip() for n in marks[0].args[0].split(",")]
-        for values in marks[0].args[1]:
-            fn(**dict(zip(names, values, strict=True)))
-    else:
-        fn()
-    assert stand_in.made >= 1  # the case really ran on GPU devices
 
 
 def test_stencil_bounds_follow_clears_and_draws(api):

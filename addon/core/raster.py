@@ -153,8 +153,10 @@ def quantize_depth(depth: npt.ArrayLike, depth_format: str) -> npt.NDArray[np.ge
 
 
 def clip_rects(rects: Sequence[Rect] | None, width: int, height: int) -> list[Rect]:
-    """D3D12_RECTs (left, top, right, bottom; right/bottom exclusive) clamped to the
-    target; None means the whole target. ValueError for a malformed rect."""
+    """D3D12_RECTs (left, top, right, bottom; right/bottom exclusive) intersected with
+    the target, as D3D12 clears and scissors them: every coordinate is clamped into the
+    target, and a rect that keeps no pixel is dropped (a rect above or left of the
+    target clears nothing). None means the whole target. ValueError for a malformed rect."""
     if rects is None:
         return [(0, 0, width, height)]
     out = []
@@ -162,13 +164,18 @@ def clip_rects(rects: Sequence[Rect] | None, width: int, height: int) -> list[Re
         if len(rect) != 4:
             raise ValueError(f"a rect is (left, top, right, bottom), got {rect!r}")
         left, top, right, bottom = (int(v) for v in rect)
-        out.append((max(left, 0), max(top, 0), min(right, width), min(bottom, height)))
+        left, right = min(max(left, 0), width), min(max(right, 0), width)
+        top, bottom = min(max(top, 0), height), min(max(bottom, 0), height)
+        if left < right and top < bottom:
+            out.append((left, top, right, bottom))
     return out
 
 
 def scissor_rect(scissor: Rect | None, width: int, height: int) -> Rect:
-    """A draw's scissor D3D12_RECT clamped to the target; None means the whole target."""
-    return clip_rects(None if scissor is None else (scissor,), width, height)[0]
+    """A draw's scissor D3D12_RECT clamped to the target; None means the whole target;
+    a scissor outside the target is (0, 0, 0, 0): nothing is drawn."""
+    kept = clip_rects(None if scissor is None else (scissor,), width, height)
+    return kept[0] if kept else (0, 0, 0, 0)
 
 
 def _clip(
@@ -534,7 +541,9 @@ class ReferenceDevice:
             b0 = bary[1][idx] / a_t
             b1 = bary[2][idx] / a_t
             b2 = bary[0][idx] / a_t
-            z = b0 * sz[ft, 0] + b1 * sz[ft, 1] + b2 * sz[ft, 2]
+            # Anchored at vertex 0, so that a constant depth stays exactly constant (at a
+            # D24 rounding tie, b0·z + b1·z + b2·z can round to the next code).
+            z = sz[ft, 0] + b1 * (sz[ft, 1] - sz[ft, 0]) + b2 * (sz[ft, 2] - sz[ft, 0])
             p0 = b0 * inv_w[ft, 0]
             p1 = b1 * inv_w[ft, 1]
             p2 = b2 * inv_w[ft, 2]
