@@ -239,3 +239,70 @@ def test_passes_carry_their_identity():
     assert (PassKind.REFLECT, 1, ("mirror",)) in kinds and (PassKind.UNWIND, 1, ("mirror",)) in kinds
     assert [p.light for p in passes if p.kind == PassKind.SHADOW] == ["sun", "sun"]
     assert {p.kind for p in passes} >= {PassKind.SHADOW_MARK, PassKind.SHADOW_UNMARK, PassKind.SURFACE}
+
+
+def test_classic_is_the_books_draw_list_pass_for_pass(make_device):
+    """SequenceOptions.classic(): Luna's StencilApp.cpp, every state pinned."""
+    from addon.core.depth_stencil import ComparisonFunc as F
+    from addon.core.depth_stencil import DepthWriteMask
+    from addon.core.depth_stencil import StencilOp as Op
+    from addon.core.matrices import shadow_matrix
+    from addon.core.raster import Blend, CullMode
+
+    scene, geometry, _ = room(wall=True, alpha=0.3)
+    scene.lights.append(Light("sun", "SUN", (1.0, -0.5, 0.7, 0.0), intensity=0.0))
+    floor_plane = plane_from_point_normal((0, 0, 0), (0, 0, 1))
+    mirror = MirrorSpec("mirror", MIRROR_PLANE, 0.3, sources=("cube",))  # "reflect the skull only"
+    options = SequenceOptions.classic()
+    assert options.shadow_offset == 0.001 and options.book
+    seq = stencil_passes(scene, geometry, [mirror], ("cube",), [ReceiverSpec("floor", floor_plane)], options)
+    assert [p.kind for p in seq] == [PassKind.CLEAR, PassKind.OPAQUE, PassKind.MARK, PassKind.REFLECT,
+                                     PassKind.SURFACE, PassKind.SHADOW]  # no reset, no unwind, shadow last
+    _, opaque, mark, reflect, surface, shadow = seq
+
+    def faces(p):
+        ds = p.pso.depth_stencil
+        assert ds.front_face == ds.back_face
+        f = ds.front_face
+        return (f.stencil_fail_op, f.stencil_depth_fail_op, f.stencil_pass_op, f.stencil_func)
+
+    ds = mark.pso.depth_stencil
+    assert mark.pso.blend.render_target_write_mask == 0
+    assert (ds.depth_enable, ds.depth_write_mask, ds.depth_func) == (True, DepthWriteMask.ZERO, F.LESS)
+    assert ds.stencil_enable and (ds.stencil_read_mask, ds.stencil_write_mask) == (0xFF, 0xFF)
+    assert faces(mark) == (Op.KEEP, Op.KEEP, Op.REPLACE, F.ALWAYS) and mark.stencil_ref == 1
+    assert mark.pso.rasterizer.cull_mode == CullMode.BACK and mark.pso.rasterizer.front_counter_clockwise
+    r = reflection_matrix(MIRROR_PLANE)
+    ds = reflect.pso.depth_stencil
+    assert reflect.geometry == ("cube",)
+    assert faces(reflect) == (Op.KEEP, Op.KEEP, Op.KEEP, F.EQUAL) and reflect.stencil_ref == 1
+    assert (ds.depth_enable, ds.depth_write_mask, ds.depth_func) == (True, DepthWriteMask.ALL, F.LESS)
+    assert reflect.pso.rasterizer.cull_mode == CullMode.BACK
+    assert not reflect.pso.rasterizer.front_counter_clockwise  # winding flipped
+    assert np.allclose(reflect.matrix, r) and np.allclose(reflect.light_matrix, r) and reflect.clip_planes == ()
+    blend = surface.pso.blend
+    assert (blend.blend_enable, blend.src_blend, blend.dest_blend) == (True, Blend.SRC_ALPHA, Blend.INV_SRC_ALPHA)
+    assert (blend.src_blend_alpha, blend.dest_blend_alpha) == (Blend.ONE, Blend.ZERO)
+    ds = surface.pso.depth_stencil
+    assert not ds.stencil_enable and (ds.depth_write_mask, ds.depth_func) == (DepthWriteMask.ALL, F.LESS)
+    assert surface.pso.rasterizer.cull_mode == CullMode.BACK and surface.alpha == 0.3
+    ds = shadow.pso.depth_stencil
+    assert faces(shadow) == (Op.KEEP, Op.KEEP, Op.INCR, F.EQUAL) and shadow.stencil_ref == 0
+    assert (ds.depth_write_mask, ds.depth_func) == (DepthWriteMask.ALL, F.LESS)
+    assert shadow.pso.blend == blend and shadow.pso.rasterizer.cull_mode == CullMode.BACK
+    lift = np.eye(4)
+    lift[2, 3] = 0.001  # after the projection
+    assert np.allclose(shadow.matrix, lift @ shadow_matrix(floor_plane, (1.0, -0.5, 0.7, 0.0)))
+    # What the book leaves in the stencil: 1 on the visible mirror and on the shadow.
+    dev = make_device(W, H)
+    marked = np.zeros((H, W), dtype=bool)
+
+    def spy(i, p, d):
+        if p.kind == PassKind.MARK:
+            marked[:] = d.stencil == 1
+
+    run_passes(dev, scene, seq, spy)
+    shadowed = np.isclose(dev.color[..., 0], 0.1, atol=1e-3) & ~marked  # grey 0.2 floor at alpha 0.5
+    assert marked.sum() > 2000 and shadowed.sum() > 30
+    assert set(np.unique(dev.stencil)) == {0, 1}
+    assert np.array_equal(dev.stencil == 1, marked | shadowed)

@@ -30,7 +30,7 @@ from .depth_stencil import (
     StencilOp,
 )
 from .matrices import normalize_plane, reflection_matrix, shadow_matrix
-from .raster import BlendDesc, CullMode, PipelineState, RasterizerDesc
+from .raster import Blend, BlendDesc, BlendOp, CullMode, PipelineState, RasterizerDesc
 from .shading import Light, SceneData, shade, transform_light
 
 __all__ = [
@@ -45,6 +45,7 @@ __all__ = [
     "PassKind",
     "ReceiverSpec",
     "SequenceOptions",
+    "book_sequence",
     "d3d_from_gl_projection",
     "look_at",
     "mirror_sequence",
@@ -337,6 +338,8 @@ class SequenceOptions:
     # Scissor each shadow's passes to the screen box of its flattened casters: the same
     # pixels, far fewer fragments (a receiver is large, a shadow small).
     scissor_shadows: bool = True
+    # The book's StencilApp.cpp draw list, pass for pass (see ``book_sequence``).
+    book: bool = False
 
     def __post_init__(self) -> None:
         if not 0 <= self.mirror_depth <= MAX_MIRROR_DEPTH:
@@ -346,7 +349,11 @@ class SequenceOptions:
 
     @classmethod
     def classic(cls) -> SequenceOptions:
-        return cls(False, False, False, False, False, 1)
+        """Luna's StencilApp.cpp exactly (``book_sequence``): no §2 improvement, the
+        shadow lifted 0.001 after its projection, drawn last."""
+        return cls(clip_at_mirror=False, reset_mirror_depth=False, confine_to_receiver=False,
+                   no_anti_shadows=False, shadows_in_mirrors=False, mirror_depth=1, shadow_offset=0.001,
+                   book=True)
 
 
 # -- sequences --------------------------------------------------------------------------
@@ -654,6 +661,88 @@ def mirror_sequence(
     return _mirror_level(scene, geometry, mirrors, casters, receivers, options, (), np.eye(4), ())
 
 
+def book_sequence(
+    scene: SceneData,
+    geometry: tuple[str, ...],
+    mirrors: Sequence[MirrorSpec] = (),
+    casters: tuple[str, ...] = (),
+    receivers: Sequence[ReceiverSpec] = (),
+    options: SequenceOptions = SequenceOptions.classic(),
+) -> list[Pass]:
+    """The draw list of Luna's StencilApp.cpp (Introduction to 3D Game Programming with
+    DirectX 12, ch. 11), in Blender's winding (counter-clockwise is front):
+
+    1. clear; 2. opaque (depth LESS, cull BACK);
+    3. per mirror: mark it — colour writes off, depth LESS write ZERO, stencil ALWAYS /
+       REPLACE ref 1, cull BACK;
+    4. its sources reflected by R — stencil EQUAL ref 1, depth LESS write ALL, winding
+       flipped, lights reflected, no clip plane, no depth reset;
+    5. the mirror blended — SRC_ALPHA / INV_SRC_ALPHA, alpha ONE / ZERO, depth LESS write
+       ALL, cull BACK, no stencil;
+    6. last, each planar shadow — the casters flattened by T·S (T lifts ``shadow_offset``
+       along the plane normal after the projection), stencil EQUAL ref 0 / INCR, depth
+       LESS write ALL, the same blend, cull BACK.
+
+    The final stencil is what the book leaves: 1 on the mirror and on the shadow. (With
+    several mirrors each is marked with 1 too, as the book's method knows one mirror.)
+    """
+    level_one = _ops(ComparisonFunc.EQUAL)
+    book_blend = BlendDesc(True, Blend.SRC_ALPHA, Blend.INV_SRC_ALPHA, BlendOp.ADD, 0xF,
+                           Blend.ONE, Blend.ZERO, BlendOp.ADD)
+    passes: list[Pass] = [
+        ClearPass("clear", color=scene.background, kind=PassKind.CLEAR),
+        opaque_pass("opaque", geometry, cull=CullMode.BACK),
+    ]
+    for mirror in mirrors:
+        names = (mirror.mesh,)
+        r = reflection_matrix(mirror.plane)
+        passes.append(DrawPass(
+            f"mirror mark {mirror.mesh}", names,
+            _pso(depth_write=False, stencil=_ops(ComparisonFunc.ALWAYS, StencilOp.REPLACE),
+                 blend=BlendDesc.no_color(), cull=CullMode.BACK),
+            stencil_ref=1, kind=PassKind.MARK, chain=names,
+        ))
+        sources = mirror.computed_sources(geometry)
+        if sources:
+            passes.append(DrawPass(
+                f"reflect {mirror.mesh}", sources,
+                _pso(stencil=level_one, reflected=True, cull=CullMode.BACK),
+                stencil_ref=1, matrix=r, light_matrix=r, kind=PassKind.REFLECT, chain=names, level=1,
+            ))
+        if mirror.reflected:
+            passes.append(DrawPass(
+                f"reflect {mirror.mesh}" + (" (rig)" if sources else ""), mirror.reflected,
+                _pso(stencil=level_one, cull=CullMode.BACK),
+                stencil_ref=1, light_matrix=r, kind=PassKind.REFLECT, chain=names, level=1,
+            ))
+        passes.append(DrawPass(
+            f"mirror surface {mirror.mesh}", names, _pso(blend=book_blend, cull=CullMode.BACK),
+            alpha=mirror.alpha, kind=PassKind.SURFACE, chain=names,
+        ))
+    for light in scene.lights:
+        if not light.casts_shadow:
+            continue
+        for recv in receivers:
+            plane = normalize_plane(recv.plane)
+            lv = np.asarray(light.vector, dtype=np.float64)
+            try:
+                s = shadow_matrix(plane, lv)
+            except ValueError:
+                continue
+            lift = np.eye(4)
+            lift[:3, 3] = plane[:3] * options.shadow_offset
+            shadow_casters = tuple(c for c in casters if c != recv.mesh and c not in recv.exclude)
+            if not shadow_casters:
+                continue
+            passes.append(DrawPass(
+                f"shadow {light.name}/{recv.mesh}", shadow_casters,
+                _pso(stencil=_ops(ComparisonFunc.EQUAL, StencilOp.INCR), blend=book_blend, cull=CullMode.BACK),
+                stencil_ref=0, matrix=lift @ s, color=options.shadow_color, kind=PassKind.SHADOW,
+                light=light.name, receiver=recv.mesh,
+            ))
+    return passes
+
+
 def stencil_passes(
     scene: SceneData,
     geometry: tuple[str, ...],
@@ -662,7 +751,10 @@ def stencil_passes(
     receivers: Sequence[ReceiverSpec] = (),
     options: SequenceOptions = SequenceOptions(),
 ) -> list[Pass]:
-    """The full composite: clear, opaque scene, shadows, then mirrors (with their content)."""
+    """The full composite: clear, opaque scene, shadows, then mirrors (with their content);
+    with ``options.book`` the book's draw list instead (``book_sequence``)."""
+    if options.book:
+        return book_sequence(scene, geometry, mirrors, casters, receivers, options)
     opaque = opaque_pass("opaque", geometry, cull=options.cull)
     passes: list[Pass] = [
         ClearPass("clear", color=scene.background, kind=PassKind.CLEAR),
