@@ -266,6 +266,9 @@ def test_classic_is_the_books_draw_list_pass_for_pass(make_device):
         f = ds.front_face
         return (f.stencil_fail_op, f.stencil_depth_fail_op, f.stencil_pass_op, f.stencil_func)
 
+    ds = opaque.pso.depth_stencil
+    assert not ds.stencil_enable and (ds.depth_write_mask, ds.depth_func) == (DepthWriteMask.ALL, F.LESS)
+    assert opaque.pso.rasterizer.cull_mode == CullMode.BACK
     ds = mark.pso.depth_stencil
     assert mark.pso.blend.render_target_write_mask == 0
     assert (ds.depth_enable, ds.depth_write_mask, ds.depth_func) == (True, DepthWriteMask.ZERO, F.LESS)
