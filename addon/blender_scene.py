@@ -7,7 +7,7 @@ once, no Python reference to an ID is kept.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import bpy
 import numpy as np
@@ -359,6 +359,8 @@ def extract_scene(
     reflected: dict[str, list[str]] = {}
     reflected_receivers: dict[str, dict[str, str]] = {}
     reflection_sources: list[tuple[str, str, str]] = []  # (mirror, source, reflection) names
+    rig_shadows: dict[str, dict[str, list[str]]] = {}  # receiver -> light -> shadow parts
+    rigged_receivers: dict[str, tuple[float, float, float, float]] = {}  # receiver -> shadow RGBA
     runtime.note_meshes_read(scene.name, (scene.frame_current, scene.frame_subframe))
     for obj in view_layer.objects:
         if obj.hide_render or not obj.visible_get(view_layer=view_layer):
@@ -369,7 +371,7 @@ def extract_scene(
             if kind == "NONE":
                 lights.append(light_data(obj))
             continue
-        if obj.type not in MESH_LIKE or kind in ("FRAME", "REFLECTED_LIGHT", "SHADOW"):
+        if obj.type not in MESH_LIKE or kind in ("FRAME", "REFLECTED_LIGHT"):
             continue
         role = settings.role if settings is not None else "NONE"
         data, parts = runtime.cached_mesh(obj.name, _fingerprint(obj, depsgraph),
@@ -384,6 +386,11 @@ def extract_scene(
             names.append(name)
         objects[obj.name] = tuple(names)
         if not names:
+            continue
+        if kind == "SHADOW":
+            receiver, light = settings.rig_plane, settings.rig_light
+            if receiver is not None and light is not None:
+                rig_shadows.setdefault(receiver.name, {}).setdefault(light.name, []).extend(names)
             continue
         if kind == "REFLECTION":
             mirror = settings.rig_plane
@@ -401,8 +408,19 @@ def extract_scene(
             tol = float(settings.planarity_tolerance)
             plane = world_plane(obj.name, data, tol, "Shadow receiver")
             receivers.extend(ReceiverSpec(n, plane, tuple(names)) for n in names)
+            if getattr(settings, "rig_collection", None) is not None:
+                rigged_receivers[obj.name] = (*(float(c) for c in settings.shadow_color),
+                                              float(settings.shadow_opacity))  # type: ignore[assignment]
         if settings is None or settings.cast_shadow:
             casters.extend(names)
+    # A rigged receiver shows its rig's shadows (each part the shadows of the whole object).
+    owner = {n: name for name, parts in objects.items() for n in parts}
+    receivers = [
+        replace(r, shadows={light: tuple(parts) for light, parts in rig_shadows.get(owner[r.mesh], {}).items()},
+                color=rigged_receivers[owner[r.mesh]])
+        if owner.get(r.mesh) in rigged_receivers else r
+        for r in receivers
+    ]
     receiver_parts = {r.mesh for r in receivers}
     for mirror_name, source_name, reflection_name in reflection_sources:
         for part in objects[reflection_name]:  # part k of a reflection is part k of its source

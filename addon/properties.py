@@ -4,7 +4,7 @@ keeps them even where the extension is disabled)."""
 from __future__ import annotations
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, PointerProperty
 
 ROLE_ITEMS = (
     ("NONE", "Regular", "Drawn normally; casts shadows when enabled"),
@@ -20,6 +20,17 @@ RIG_KIND_ITEMS = (
     ("SHADOW", "Shadow", "The planar shadow of rig_source cast by rig_light on rig_plane"),
     ("FRAME", "Frame", "A helper empty of a rig: the mirror's plane frame and its flip"),
 )
+
+
+def _offset_changed(settings: bpy.types.PropertyGroup) -> None:
+    # The shadows' geometry nodes take the offset as an input: refresh them (a file
+    # opened without the extension keeps the last value).
+    from . import shadow_rigs
+
+    receiver = settings.id_data
+    shadow_rigs.refresh_offsets(receiver)
+    if receiver.stencil_passes.rig_collection is not None and receiver.stencil_passes.role == "RECEIVER":
+        shadow_rigs.shadow_material(receiver)
 
 
 class StencilPassesObjectSettings(bpy.types.PropertyGroup):
@@ -48,6 +59,19 @@ class StencilPassesObjectSettings(bpy.types.PropertyGroup):
     mirror_two_sided: BoolProperty(  # type: ignore[valid-type]
         name="Two-Sided", description="Reflect when seen from behind too (a one-sided mirror shows its "
         "material from behind)", default=False,
+    )
+    shadow_offset: FloatProperty(  # type: ignore[valid-type]
+        name="Shadow Offset", description="Lift of this receiver's rig shadows along its normal, against "
+        "z-fighting", default=0.001, min=0.0, max=0.01, unit="LENGTH", precision=4,
+        update=lambda self, context: _offset_changed(self),
+    )
+    shadow_color: FloatVectorProperty(  # type: ignore[valid-type]
+        name="Shadow Colour", description="Colour of this receiver's rig shadows", subtype="COLOR",
+        size=3, min=0.0, max=1.0, default=(0.0, 0.0, 0.0), update=lambda self, context: _offset_changed(self),
+    )
+    shadow_opacity: FloatProperty(  # type: ignore[valid-type]
+        name="Shadow Opacity", description="How much a rig shadow darkens its receiver (once per light)",
+        default=0.5, min=0.0, max=1.0, subtype="FACTOR", update=lambda self, context: _offset_changed(self),
     )
     role: EnumProperty(  # type: ignore[valid-type]
         name="Role", description="What this object is in the stencil passes", items=ROLE_ITEMS, default="NONE",

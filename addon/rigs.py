@@ -59,8 +59,10 @@ class RigReport:
     kept: list[str] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
 
+    kind: str = "Mirror"
+
     def message(self) -> str:
-        parts = [f"Mirror '{self.mirror}':"]
+        parts = [f"{self.kind} '{self.mirror}':"]
         parts.append(f"{len(self.created)} created" + (f" ({', '.join(self.created)})" if self.created else ""))
         parts.append(f"{len(self.kept)} kept")
         if self.skipped:
@@ -81,8 +83,8 @@ def rig_kind(obj: bpy.types.Object) -> str:
 
 
 def rig_objects(mirror: bpy.types.Object, kinds: Iterable[str] | None = None) -> list[bpy.types.Object]:
-    """Generated objects whose ``rig_plane`` is ``mirror`` (in every scene)."""
-    wanted = set(kinds) if kinds is not None else {"REFLECTION", "REFLECTED_LIGHT", "FRAME"}
+    """Generated objects whose ``rig_plane`` is ``mirror`` (or receiver), in every scene."""
+    wanted = set(kinds) if kinds is not None else {"REFLECTION", "REFLECTED_LIGHT", "FRAME", "SHADOW"}
     return [o for o in bpy.data.objects
             if rig_kind(o) in wanted and o.stencil_passes.rig_plane == mirror]
 
@@ -202,14 +204,14 @@ def _group_input(group: bpy.types.NodeTree, name: str) -> str:
 # -- building ---------------------------------------------------------------------------
 
 
-def _rig_collection(scene: bpy.types.Scene, mirror: bpy.types.Object) -> bpy.types.Collection:
+def _rig_collection(scene: bpy.types.Scene, mirror: bpy.types.Object, prefix: str = "Mirror") -> bpy.types.Collection:
     settings = mirror.stencil_passes
     if settings.rig_collection is not None:
         coll = settings.rig_collection
         if coll not in scene.collection.children_recursive:
             _root(scene).children.link(coll)
         return coll
-    coll = bpy.data.collections.new(f"Mirror {mirror.name}")
+    coll = bpy.data.collections.new(f"{prefix} {mirror.name}")
     _root(scene).children.link(coll)
     settings.rig_collection = coll
     return coll
@@ -412,17 +414,22 @@ def remove_rigs(mirrors: Iterable[bpy.types.Object]) -> list[str]:
         if coll.get(GROUP_TAG) == "ROOT" and not coll.children and not coll.objects:
             bpy.data.collections.remove(coll)
     for group in list(bpy.data.node_groups):
-        if group.get(GROUP_TAG) == REFLECTION_GROUP_VERSION and group.users == 0:
+        if group.get(GROUP_TAG) in (REFLECTION_GROUP_VERSION, "SHADOW_1") and group.users == 0:
             bpy.data.node_groups.remove(group)
+    for material in list(bpy.data.materials):
+        if material.get(GROUP_TAG) == "SHADOW_MATERIAL" and material.users == 0:
+            bpy.data.materials.remove(material)
     return removed
 
 
 def rig_owner(obj: bpy.types.Object) -> bpy.types.Object | None:
     """The mirror whose rig ``obj`` belongs to, or ``obj`` itself if it is a rigged mirror."""
-    if rig_kind(obj) in ("REFLECTION", "REFLECTED_LIGHT", "FRAME"):
+    if rig_kind(obj) in ("REFLECTION", "REFLECTED_LIGHT", "FRAME", "SHADOW"):
         plane = obj.stencil_passes.rig_plane
         return plane if plane is not None else None
     s = _settings(obj)
+    if s is not None and s.role in ("MIRROR", "RECEIVER") and s.rig_collection is not None:
+        return obj
     if s is not None and s.role == "MIRROR":
         return obj
     return None

@@ -5,6 +5,7 @@ from __future__ import annotations
 import bpy
 
 from .add_mirror import STENCIL_PASSES_OT_add_mirror
+from .add_planar_shadow import STENCIL_PASSES_OT_add_planar_shadow
 from .bake_mask import STENCIL_PASSES_OT_bake_mask
 from .remove_rig import STENCIL_PASSES_OT_remove_rig
 from .render_animation import STENCIL_PASSES_OT_render_animation
@@ -14,6 +15,7 @@ from .set_role import STENCIL_PASSES_OT_set_role
 classes = (
     STENCIL_PASSES_OT_set_role,
     STENCIL_PASSES_OT_add_mirror,
+    STENCIL_PASSES_OT_add_planar_shadow,
     STENCIL_PASSES_OT_remove_rig,
     STENCIL_PASSES_OT_bake_mask,
     STENCIL_PASSES_OT_render_frame,

@@ -314,12 +314,17 @@ class ReceiverSpec:
     """A shadow receiver: its mesh and its world plane (normal toward the lit side).
 
     ``exclude`` names further meshes that never cast onto it (other parts of the same
-    object); the receiver itself never does.
+    object); the receiver itself never does. ``shadows``: a rig's shadow meshes per light
+    name, already projected onto this plane (and clipped, and lifted): drawn as they are
+    instead of the casters flattened by the shadow matrix; None: computed from the
+    casters. ``color``: the shadows' RGBA (None: the sequence's ``shadow_color``).
     """
 
     mesh: str
     plane: FloatArray
     exclude: tuple[str, ...] = ()
+    shadows: Mapping[str, tuple[str, ...]] | None = None
+    color: tuple[float, float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -429,7 +434,14 @@ def shadow_sequence(
                 if light.kind != "SUN":  # nor parts beyond the light
                     shadow_clips.append(np.array([*(-plane[:3]), light_side - plane[3]]))
             tag = f"{light.name}/{recv.mesh}" + (f"@L{level}" if level else "")
-            casters_here = tuple(c for c in casters if c != recv.mesh and c not in recv.exclude)
+            shadow_color = recv.color if recv.color is not None else options.shadow_color
+            if recv.shadows is not None:
+                # A rig's shadows: already flattened, clipped and lifted in the world.
+                casters_here = tuple(m for m in recv.shadows.get(light.name, ()) if m in scene.meshes)
+                flatten = base
+                shadow_clips = list(clip_planes)
+            else:
+                casters_here = tuple(c for c in casters if c != recv.mesh and c not in recv.exclude)
             if not casters_here:
                 continue
             # Marks outside the shadow would only be unmarked again: scissor all three.
@@ -456,11 +468,17 @@ def shadow_sequence(
             # and after flattening the others face away from the camera: cull them.
             closed = all(scene.meshes[c].closed for c in casters_here if c in scene.meshes)
             cull = CullMode.BACK if closed and options.no_anti_shadows and options.cull == CullMode.BACK else CullMode.NONE
+            if recv.shadows is not None:
+                # A closed flattened mesh: its camera-facing triangles cover it (the
+                # caster's light-facing ones), as drawn.
+                cull = CullMode.BACK if closed and options.cull == CullMode.BACK else CullMode.NONE
             # Which triangles that cull drops, in source terms: a flattened triangle faces
             # the (virtual) camera iff sign(n·L_t) · sign(N·L) · side(camera) > 0, with
             # side() taken against the lifted plane (N·L > 0 here: no anti-shadows).
             culled_facing: tuple[float, float, float, float, float] | None = None
-            if cull == CullMode.BACK:
+            if recv.shadows is not None:
+                culled_facing = camera_facing(scene, base, cull)
+            elif cull == CullMode.BACK:
                 eye_here = np.linalg.inv(base) @ np.array([*scene.camera.position, 1.0])
                 side = float(plane[:3] @ (eye_here[:3] / eye_here[3]) + plane[3] - options.shadow_offset)
                 if abs(side) > 1e-9:
@@ -471,7 +489,7 @@ def shadow_sequence(
                 _pso(depth_write=False, stencil=_ops(ComparisonFunc.EQUAL, op),
                      read_mask=read, write_mask=write,
                      blend=BlendDesc.alpha_blend(), reflected=reflected, cull=cull),
-                stencil_ref=ref, matrix=flatten, color=options.shadow_color,
+                stencil_ref=ref, matrix=flatten, color=shadow_color,
                 clip_planes=tuple(shadow_clips), scissor=scissor, culled_facing=culled_facing,
                 kind=PassKind.SHADOW,
                 **ident,  # type: ignore[arg-type]
@@ -488,7 +506,7 @@ def shadow_sequence(
                                        kind=PassKind.SHADOW_UNMARK, **ident))  # type: ignore[arg-type]
             else:
                 passes.append(DrawPass(f"shadow unmark {tag}", casters_here, unmark, matrix=flatten,
-                                       color=options.shadow_color, clip_planes=tuple(shadow_clips),
+                                       color=shadow_color, clip_planes=tuple(shadow_clips),
                                        scissor=scissor, kind=PassKind.SHADOW_UNMARK,
                                        **ident))  # type: ignore[arg-type]
     return passes
@@ -731,13 +749,19 @@ def book_sequence(
                 continue
             lift = np.eye(4)
             lift[:3, 3] = plane[:3] * options.shadow_offset
-            shadow_casters = tuple(c for c in casters if c != recv.mesh and c not in recv.exclude)
+            flatten: FloatArray | None = lift @ s
+            if recv.shadows is not None:  # a rig's shadows, projected already
+                shadow_casters = tuple(m for m in recv.shadows.get(light.name, ()) if m in scene.meshes)
+                flatten = None
+            else:
+                shadow_casters = tuple(c for c in casters if c != recv.mesh and c not in recv.exclude)
             if not shadow_casters:
                 continue
             passes.append(DrawPass(
                 f"shadow {light.name}/{recv.mesh}", shadow_casters,
                 _pso(stencil=_ops(ComparisonFunc.EQUAL, StencilOp.INCR), blend=book_blend, cull=CullMode.BACK),
-                stencil_ref=0, matrix=lift @ s, color=options.shadow_color, kind=PassKind.SHADOW,
+                stencil_ref=0, matrix=flatten,
+                color=recv.color if recv.color is not None else options.shadow_color, kind=PassKind.SHADOW,
                 light=light.name, receiver=recv.mesh,
             ))
     return passes

@@ -1,0 +1,259 @@
+"""Planar-shadow rigs as real Blender objects (DESIGN.md §5).
+
+A shadow rig is a collection ``Shadows <receiver>`` inside ``Stencil Passes``, holding
+one **shadow** per caster × light: a mesh at the world origin whose geometry nodes
+modifier (``shadow_nodes``) projects the caster's evaluated geometry onto the receiver's
+fitted plane along the light (``shadow_matrix``), clipped exactly to what can cast, and
+lifted by the rig's offset. It follows the light, the caster, the receiver, their
+modifiers and animation without Python. Drivers without expressions (single property
+reads) feed it the light's energy and "cast shadow" switch and the caster's shadow ray
+visibility, so a light of energy 0, a light that casts no shadow or a caster invisible
+to shadow rays casts nothing, live, also where the extension is disabled.
+
+Its material darkens what is behind it once per shadow object, however the projected
+triangles overlap: EEVEE blends only its front-most layer (Transparency Overlap off),
+Cycles turns it fully transparent behind the first transparent layer (Light Path ›
+Transparent Depth). The pass sequences draw the shadow objects themselves (stencil
+EQUAL / INVERT per light: each pixel darkened once), confined to the receiver.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import bpy
+import numpy as np
+from mathutils import Vector
+
+from .blender_scene import MESH_LIKE, SceneError, light_vector, mesh_world_plane
+from .rigs import GROUP_TAG, RigReport, _editable, _mark, _rig_collection, rig_kind, rig_objects
+from .shadow_nodes import shadow_node_group
+
+__all__ = ["build_shadow_rig", "default_lights", "refresh_offsets", "shadow_material"]
+
+
+def _inputs(group: bpy.types.NodeTree) -> dict[str, str]:
+    return {item.name: item.identifier for item in group.interface.items_tree
+            if getattr(item, "in_out", None) == "INPUT"}
+
+
+def default_lights(view_layer: bpy.types.ViewLayer) -> list[bpy.types.Object]:
+    """The view layer's visible lights that cast shadows (the user's, not generated)."""
+    return [o for o in view_layer.objects if o.type == "LIGHT" and rig_kind(o) == "NONE"
+            and o.visible_get(view_layer=view_layer) and not o.hide_render
+            and bool(getattr(o.data, "use_shadow", True))]
+
+
+def shadow_material(receiver: bpy.types.Object) -> bpy.types.Material:
+    """The receiver rig's shadow material (made once, tagged; colour and opacity from
+    the receiver's settings)."""
+    settings = receiver.stencil_passes
+    for mat in bpy.data.materials:
+        if mat.get(GROUP_TAG) == "SHADOW_MATERIAL" and mat.get("stencil_passes_receiver") == receiver.name:
+            break
+    else:
+        mat = bpy.data.materials.new(f"Stencil Shadow ({receiver.name})")
+        mat[GROUP_TAG] = "SHADOW_MATERIAL"
+        mat["stencil_passes_receiver"] = receiver.name
+        if bpy.app.version < (5, 0, 0):
+            mat.use_nodes = True
+        nodes, links = mat.node_tree.nodes, mat.node_tree.links
+        nodes.clear()
+        out = nodes.new("ShaderNodeOutputMaterial")
+        dark = nodes.new("ShaderNodeEmission")
+        dark.name = "Shadow Colour"
+        clear = nodes.new("ShaderNodeBsdfTransparent")
+        mix = nodes.new("ShaderNodeMixShader")
+        mix.name = "Shadow Opacity"
+        links.new(clear.outputs[0], mix.inputs[1])
+        links.new(dark.outputs[0], mix.inputs[2])
+        # Cycles: behind a first transparent layer (the same shadow's other triangles),
+        # fully transparent, so overlaps darken once.
+        path = nodes.new("ShaderNodeLightPath")
+        deeper = nodes.new("ShaderNodeMath")
+        deeper.operation = "GREATER_THAN"
+        deeper.inputs[1].default_value = 0.5
+        links.new(path.outputs["Transparent Depth"], deeper.inputs[0])
+        once = nodes.new("ShaderNodeMixShader")
+        links.new(deeper.outputs[0], once.inputs[0])
+        links.new(mix.outputs[0], once.inputs[1])
+        links.new(clear.outputs[0], once.inputs[2])
+        links.new(once.outputs[0], out.inputs["Surface"])
+        for i, node in enumerate(nodes):
+            node.location = (200 * i, 0)
+        if hasattr(mat, "surface_render_method"):
+            mat.surface_render_method = "BLENDED"
+        if hasattr(mat, "use_transparency_overlap"):
+            mat.use_transparency_overlap = False  # EEVEE: the front-most layer only
+        if hasattr(mat, "blend_method"):
+            try:
+                mat.blend_method = "BLEND"
+            except TypeError:
+                pass
+        mat.use_backface_culling = False
+    rgb = tuple(settings.shadow_color)
+    nodes = mat.node_tree.nodes
+    nodes["Shadow Colour"].inputs["Color"].default_value = (*rgb, 1.0)
+    nodes["Shadow Opacity"].inputs[0].default_value = float(settings.shadow_opacity)
+    mat.diffuse_color = (*rgb, float(settings.shadow_opacity))  # Workbench and the viewport
+    return mat
+
+
+def _drive(obj: bpy.types.Object, path: str, id_type: str, target: bpy.types.ID, prop: str) -> None:
+    """``obj[path]`` := ``target.prop``: a driver that reads one property, no expression."""
+    obj.driver_remove(path)
+    fcurve = obj.driver_add(path)
+    driver = fcurve.driver
+    driver.type = "AVERAGE"
+    var = driver.variables.new()
+    var.name = "value"
+    var.type = "SINGLE_PROP"
+    var.targets[0].id_type = id_type
+    var.targets[0].id = target
+    var.targets[0].data_path = prop
+
+
+def _configure(obj: bpy.types.Object, caster: bpy.types.Object, receiver: bpy.types.Object,
+               light: bpy.types.Object, group: bpy.types.NodeTree) -> None:
+    ids = _inputs(group)
+    mod = obj.modifiers.get("Stencil Shadow") or obj.modifiers.new("Stencil Shadow", "NODES")
+    mod.node_group = group
+    mod[ids["Caster"]] = caster
+    mod[ids["Receiver"]] = receiver
+    mod[ids["Light"]] = light
+    mod[ids["Is Sun"]] = light.data.type == "SUN"
+    mod[ids["Offset"]] = float(receiver.stencil_passes.shadow_offset)
+    mod[ids["Energy"]] = float(light.data.energy)
+    mod[ids["Light Casts Shadow"]] = bool(getattr(light.data, "use_shadow", True))
+    mod[ids["Caster Casts Shadow"]] = bool(getattr(caster, "visible_shadow", True))
+    base = f'modifiers["{mod.name}"]'
+    _drive(obj, f'{base}["{ids["Energy"]}"]', "LIGHT", light.data, "energy")
+    _drive(obj, f'{base}["{ids["Light Casts Shadow"]}"]', "LIGHT", light.data, "use_shadow")
+    _drive(obj, f'{base}["{ids["Caster Casts Shadow"]}"]', "OBJECT", caster, "visible_shadow")
+    mod.node_group = mod.node_group  # relations are rebuilt on a re-assignment (BLENDER-NOTES)
+    obj.update_tag()
+
+
+def _add_shadow(coll: bpy.types.Collection, caster: bpy.types.Object, receiver: bpy.types.Object,
+                light: bpy.types.Object, group: bpy.types.NodeTree, material: bpy.types.Material) -> bpy.types.Object:
+    mesh = bpy.data.meshes.new(f"{caster.name} Shadow")
+    obj = bpy.data.objects.new(f"{caster.name} shadow of {light.name} on {receiver.name}", mesh)
+    coll.objects.link(obj)
+    _mark(obj, "SHADOW", caster, receiver)
+    obj.stencil_passes.rig_light = light
+    # A shadow must not cast shadows itself nor light anything; mirrors may see it.
+    for attr in ("visible_diffuse", "visible_shadow", "visible_transmission", "visible_volume_scatter"):
+        if hasattr(obj, attr):
+            setattr(obj, attr, False)
+    obj.lock_location = obj.lock_rotation = obj.lock_scale = (True, True, True)
+    _configure(obj, caster, receiver, light, group)
+    # An object-linked slot: the caster's own materials are not the shadow's.
+    mesh.materials.append(None)
+    obj.material_slots[0].link = "OBJECT"
+    obj.material_slots[0].material = material
+    return obj
+
+
+def _check_light(light: bpy.types.Object, receiver: bpy.types.Object, plane: np.ndarray) -> None:
+    lv = light_vector(light)
+    side = float(plane[:3] @ lv[:3] + plane[3] * lv[3])
+    if light.data.type == "SUN":
+        if abs(side) < 1e-6:
+            raise SceneError(f"Sun '{light.name}' is parallel to receiver '{receiver.name}': its light grazes "
+                             "the plane and casts no shadow on it: tilt the sun or the receiver")
+    elif abs(side) < 1e-6:
+        raise SceneError(f"Light '{light.name}' lies in the plane of receiver '{receiver.name}': it casts "
+                         "no shadow on it: move the light off the plane")
+
+
+def _notes(casters: Sequence[bpy.types.Object], lights: Sequence[bpy.types.Object],
+           depsgraph: bpy.types.Depsgraph) -> tuple[list[bpy.types.Object], list[str]]:
+    kept, notes = [], []
+    for caster in casters:
+        evaluated = caster.evaluated_get(depsgraph)
+        mesh = evaluated.to_mesh()
+        faces = len(mesh.polygons) if mesh is not None else 0
+        evaluated.to_mesh_clear()
+        if faces == 0:
+            notes.append(f"'{caster.name}' (no faces: nothing to cast)")
+            continue
+        kept.append(caster)
+        if np.linalg.det(np.array(caster.matrix_world)[:3, :3]) < 0:
+            notes.append(f"'{caster.name}' has a negative scale (its shadow keeps the right winding)")
+        corners = np.array([caster.matrix_world @ Vector(c) for c in caster.bound_box])
+        lo, hi = corners.min(axis=0), corners.max(axis=0)
+        for light in lights:
+            if light.data.type != "SUN" and np.all(lo <= light.location) and np.all(np.array(light.location) <= hi):
+                notes.append(f"light '{light.name}' is inside '{caster.name}''s bounds: only what lies "
+                             "between the light and the receiver casts")
+    for light in lights:
+        if float(light.data.energy) <= 0.0:
+            notes.append(f"light '{light.name}' has energy 0: its shadows appear when it rises")
+    return kept, notes
+
+
+def build_shadow_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, receiver: bpy.types.Object,
+                     casters: Sequence[bpy.types.Object], lights: Sequence[bpy.types.Object] | None = None) -> RigReport:
+    """Make or update the shadow rig of ``receiver``: one shadow per caster × light
+    (lights None: the visible lights that cast shadows). Validated before anything
+    changes; ``SceneError`` names the object and the fix."""
+    report = RigReport(receiver.name, kind="Receiver")
+    if receiver.type not in MESH_LIKE:
+        raise SceneError(f"Receiver '{receiver.name}' is a {receiver.type.lower()}, not a surface: make the "
+                         "receiver the active object (a flat mesh, or a filled curve or text)")
+    _editable(receiver, "Receiver")
+    settings = receiver.stencil_passes
+    if settings.role == "MIRROR":
+        raise SceneError(f"'{receiver.name}' is a mirror: a mirror cannot also receive planar shadows "
+                         "(remove its mirror rig first)")
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    plane = mesh_world_plane(receiver, depsgraph, float(settings.planarity_tolerance), "Shadow receiver")
+    for caster in casters:
+        if caster == receiver:
+            raise SceneError(f"Receiver '{receiver.name}' cannot cast a shadow onto itself: deselect it as a "
+                             "caster (the active object receives, the other selected meshes cast)")
+        if rig_kind(caster) != "NONE":
+            raise SceneError(f"'{caster.name}' is a generated object, not a caster: select the object it was made from")
+    meshes = [c for c in casters if c.type in MESH_LIKE]
+    report.skipped += [f"'{c.name}' ({c.type.lower()}: casts nothing)" for c in casters
+                       if c.type not in MESH_LIKE and c.type != "LIGHT"]
+    if not meshes:
+        raise SceneError(f"No caster selected for receiver '{receiver.name}': select the meshes that cast, "
+                         "then the receiver last (active)")
+    chosen_lights = list(lights) if lights else default_lights(view_layer)
+    if not chosen_lights:
+        raise SceneError(f"No light casts a shadow onto '{receiver.name}': add a light with Cast Shadow on, "
+                         "or select one")
+    for light in chosen_lights:
+        _check_light(light, receiver, plane)
+    meshes, notes = _notes(meshes, chosen_lights, depsgraph)
+    report.skipped += notes
+    # -- from here on, changes --
+    coll = _rig_collection(scene, receiver, "Shadows")
+    settings.role = "RECEIVER"
+    group = shadow_node_group()
+    material = shadow_material(receiver)
+    have = {(o.stencil_passes.rig_source, o.stencil_passes.rig_light): o for o in rig_objects(receiver, ("SHADOW",))}
+    for caster in meshes:
+        for light in chosen_lights:
+            existing = have.get((caster, light))
+            if existing is not None:
+                _configure(existing, caster, receiver, light, group)  # the light may have changed type
+                report.kept.append(existing.name)
+                continue
+            report.created.append(_add_shadow(coll, caster, receiver, light, group, material).name)
+    view_layer.update()
+    return report
+
+
+def refresh_offsets(receiver: bpy.types.Object) -> None:
+    """Push the receiver's shadow offset (and colour, opacity) to its rig's shadows."""
+    group = next((g for g in bpy.data.node_groups if g.get(GROUP_TAG) == "SHADOW_1"), None)
+    if group is None:
+        return
+    offset_id = _inputs(group)["Offset"]
+    for obj in rig_objects(receiver, ("SHADOW",)):
+        mod = obj.modifiers.get("Stencil Shadow")
+        if mod is not None:
+            mod[offset_id] = float(receiver.stencil_passes.shadow_offset)
+            obj.update_tag()
