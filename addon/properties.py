@@ -22,9 +22,11 @@ RIG_KIND_ITEMS = (
 )
 
 
-def _offset_changed(settings: bpy.types.PropertyGroup) -> None:
+def _on_shadow_setting(settings: bpy.types.PropertyGroup, _context: bpy.types.Context) -> None:
     # The shadows' geometry nodes take the offset as an input: refresh them (a file
-    # opened without the extension keeps the last value).
+    # opened without the extension keeps the last value). (A named function: with
+    # postponed annotations Blender evaluates the property from a string, where a
+    # lambda would not see this module.)
     from . import shadow_rigs
 
     receiver = settings.id_data
@@ -63,15 +65,15 @@ class StencilPassesObjectSettings(bpy.types.PropertyGroup):
     shadow_offset: FloatProperty(  # type: ignore[valid-type]
         name="Shadow Offset", description="Lift of this receiver's rig shadows along its normal, against "
         "z-fighting", default=0.001, min=0.0, max=0.01, unit="LENGTH", precision=4,
-        update=lambda self, context: _offset_changed(self),
+        update=_on_shadow_setting,
     )
     shadow_color: FloatVectorProperty(  # type: ignore[valid-type]
         name="Shadow Colour", description="Colour of this receiver's rig shadows", subtype="COLOR",
-        size=3, min=0.0, max=1.0, default=(0.0, 0.0, 0.0), update=lambda self, context: _offset_changed(self),
+        size=3, min=0.0, max=1.0, default=(0.0, 0.0, 0.0), update=_on_shadow_setting,
     )
     shadow_opacity: FloatProperty(  # type: ignore[valid-type]
         name="Shadow Opacity", description="How much a rig shadow darkens its receiver (once per light)",
-        default=0.5, min=0.0, max=1.0, subtype="FACTOR", update=lambda self, context: _offset_changed(self),
+        default=0.5, min=0.0, max=1.0, subtype="FACTOR", update=_on_shadow_setting,
     )
     role: EnumProperty(  # type: ignore[valid-type]
         name="Role", description="What this object is in the stencil passes", items=ROLE_ITEMS, default="NONE",

@@ -1,0 +1,322 @@
+"""Planar-shadow rigs as real objects: add_planar_shadow, geometry = shadow_matrix ·
+caster (lifted), live without Python, exact no-anti-shadow clipping, lights that cast
+nothing, the bake, and bad input refused before anything changes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import PACKAGE, ext
+from test_mirror_rigs import plane_object, select, snapshot, world_vertices
+
+
+@pytest.fixture
+def yard(fresh):
+    """A floor (z = 0, 8 m), a cube and a sphere above it, a sun and a point light, a camera."""
+    bpy = fresh
+    plane_object(bpy, "Floor", 8.0)
+    bpy.ops.mesh.primitive_cube_add(size=1.0, location=(0.3, 0.2, 0.9), rotation=(0.3, 0.2, 0.4))
+    bpy.context.active_object.name = "Cube"
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=0.4, location=(-1.2, 0.5, 1.0))
+    bpy.context.active_object.name = "Ball"
+    bpy.ops.object.light_add(type="SUN", rotation=(0.5, 0.3, 0.0))
+    bpy.context.active_object.name = "Sun"
+    bpy.ops.object.light_add(type="POINT", location=(1.0, -1.0, 4.0))
+    bpy.context.active_object.name = "Bulb"
+    bpy.ops.object.camera_add(location=(0.0, -8.0, 5.0), rotation=(math.radians(58), 0, 0))
+    scene = bpy.context.scene
+    scene.camera = bpy.context.active_object
+    scene.world = bpy.data.worlds.new("World")
+    scene.world.color = (0.5, 0.5, 0.5)
+    scene.render.resolution_x, scene.render.resolution_y = 160, 120
+    scene.render.resolution_percentage = 100
+    bpy.context.view_layer.update()
+    return bpy
+
+
+def add_shadow(bpy, receiver, *others):
+    objs = bpy.data.objects
+    select(bpy, objs[receiver], *(objs[o] for o in others))
+    assert bpy.ops.stencil_passes.add_planar_shadow() == {"FINISHED"}
+
+
+def shadows(bpy):
+    return {(o.stencil_passes.rig_source.name, o.stencil_passes.rig_light.name): o
+            for o in bpy.data.objects if o.stencil_passes.rig_kind == "SHADOW"}
+
+
+def light4(bpy, light):
+    return ext("addon.blender_scene").light_vector(bpy.data.objects[light])
+
+
+def expected_shadow(bpy, caster, light, offset=0.001, receiver="Floor"):
+    """Numpy: the caster's evaluated vertices through lift · S (the receiver's plane)."""
+    m = ext("addon.core.matrices")
+    plane = ext("addon.blender_scene").mesh_world_plane(bpy.data.objects[receiver], bpy.context.evaluated_depsgraph_get())
+    s = m.shadow_matrix(plane, light4(bpy, light))
+    points, _ = world_vertices(bpy, bpy.data.objects[caster])
+    h = np.concatenate([points, np.ones((len(points), 1))], axis=1) @ s.T
+    return h[:, :3] / h[:, 3:] + plane[:3] * offset
+
+
+def test_add_planar_shadow_builds_one_shadow_per_caster_and_light(yard):
+    bpy = yard
+    add_shadow(bpy, "Floor", "Cube", "Ball")
+    found = shadows(bpy)
+    assert set(found) == {("Cube", "Sun"), ("Cube", "Bulb"), ("Ball", "Sun"), ("Ball", "Bulb")}
+    for (caster, light), obj in found.items():
+        assert obj.stencil_passes.rig_plane == bpy.data.objects["Floor"] and obj.hide_select
+        got, _ = world_vertices(bpy, obj)
+        assert np.abs(got - expected_shadow(bpy, caster, light)).max() < 2e-5, (caster, light)
+    assert bpy.data.objects["Floor"].stencil_passes.role == "RECEIVER"
+    # Selected lights only; again: nothing duplicated; a new caster is added once.
+    before = sorted(o.name for o in bpy.data.objects)
+    add_shadow(bpy, "Floor", "Cube", "Ball")
+    assert sorted(o.name for o in bpy.data.objects) == before
+    bpy.ops.mesh.primitive_cone_add(location=(1.5, 1.5, 1.0))
+    bpy.context.active_object.name = "Cone"
+    add_shadow(bpy, "Floor", "Cone", "Sun")
+    assert set(shadows(bpy)) - set(found) == {("Cone", "Sun")}
+    # Lights that do not cast shadows are not chosen by default.
+    bpy.data.objects["Bulb"].data.use_shadow = False
+    bpy.ops.mesh.primitive_cube_add(size=0.3, location=(-2, -2, 0.5))
+    bpy.context.active_object.name = "Small"
+    add_shadow(bpy, "Floor", "Small")
+    assert {k for k in shadows(bpy) if k[0] == "Small"} == {("Small", "Sun")}
+    # The offset is the rig's setting (at most 1 cm), pushed to its shadows live.
+    floor = bpy.data.objects["Floor"]
+    floor.stencil_passes.shadow_offset = 0.004
+    assert floor.stencil_passes.shadow_offset == pytest.approx(0.004)
+    floor.stencil_passes.shadow_offset = 0.5
+    assert floor.stencil_passes.shadow_offset == pytest.approx(0.01)
+    floor.stencil_passes.shadow_offset = 0.004
+    got, _ = world_vertices(bpy, shadows(bpy)[("Cube", "Sun")])
+    assert np.abs(got - expected_shadow(bpy, "Cube", "Sun", 0.004)).max() < 2e-5
+    # remove_rig: the generated objects go, nothing else.
+    select(bpy, floor)
+    bpy.ops.stencil_passes.remove_rig()
+    assert not shadows(bpy) and floor.stencil_passes.role == "NONE"
+    assert sorted(o.name for o in bpy.data.objects) == sorted(["Floor", "Cube", "Ball", "Sun", "Bulb", "Camera",
+                                                                "Cone", "Small"])
+
+
+def test_shadows_follow_lights_casters_receiver_and_animation_without_python(yard, tmp_path):
+    bpy = yard
+    import addon_utils
+
+    objs = bpy.data.objects
+    add_shadow(bpy, "Floor", "Cube", "Sun", "Bulb")
+    handlers = ext("addon.handlers")
+    handlers.unregister()
+    try:
+        objs["Sun"].rotation_euler = (0.2, -0.6, 0.3)
+        objs["Bulb"].location = (-0.5, 0.5, 3.0)
+        objs["Cube"].location = (0.0, -0.5, 1.2)
+        objs["Cube"].modifiers.new("Bevel", "BEVEL").width = 0.1
+        objs["Floor"].rotation_euler = (0.1, 0.0, 0.0)
+        objs["Floor"].location.z = 0.1
+        for light in ("Sun", "Bulb"):
+            got, _ = world_vertices(bpy, shadows(bpy)[("Cube", light)])
+            assert np.abs(got - expected_shadow(bpy, "Cube", light)).max() < 5e-5, light
+        objs["Cube"].keyframe_insert("location", frame=1)
+        objs["Cube"].location.x += 1.0
+        objs["Cube"].keyframe_insert("location", frame=5)
+        for frame in (1, 3, 5):
+            bpy.context.scene.frame_set(frame)
+            got, _ = world_vertices(bpy, shadows(bpy)[("Cube", "Sun")])
+            assert np.abs(got - expected_shadow(bpy, "Cube", "Sun")).max() < 5e-5, frame
+    finally:
+        handlers.register()
+    path = str(tmp_path / "shadows.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    addon_utils.disable(PACKAGE, default_set=True)
+    try:
+        bpy.ops.wm.open_mainfile(filepath=path)
+        objs = bpy.data.objects
+        objs["Sun"].rotation_euler = (0.6, 0.1, 0.0)
+        objs["Sun"].data.energy = 0.0  # the driver, no Python: casts nothing
+        bpy.context.view_layer.update()
+        shadow = next(o for o in objs if o.name.startswith("Cube shadow of Sun"))
+        assert len(world_vertices(bpy, shadow)[0]) == 0
+        objs["Sun"].data.energy = 2.0
+        bpy.context.view_layer.update()
+        got, _ = world_vertices(bpy, shadow)
+        assert len(got) > 0
+    finally:
+        addon_utils.enable(PACKAGE, default_set=True)
+    got, _ = world_vertices(bpy, next(o for o in bpy.data.objects if o.name.startswith("Cube shadow of Sun")))
+    assert np.abs(got - expected_shadow(bpy, "Cube", "Sun")).max() < 5e-5
+
+
+def clipped_shadow_area(bpy, caster, light):
+    """Numpy: the sum over the caster's triangles of the area of the projection of the
+    part that can cast (above the floor, below a point light): exact clipping."""
+    m = ext("addon.core.matrices")
+    l4 = light4(bpy, light)
+    s = m.shadow_matrix(np.array([0.0, 0.0, 1.0, 0.0]), l4)
+    glue = ext("addon.blender_scene")
+    tris = glue.world_triangles(bpy.data.objects[caster], bpy.context.evaluated_depsgraph_get()).triangles
+
+    def clip(poly, a, b):
+        out = []
+        for i in range(len(poly)):
+            p, q = poly[i], poly[(i + 1) % len(poly)]
+            dp, dq = a @ p + b, a @ q + b
+            if dp >= 0:
+                out.append(p)
+            if (dp >= 0) != (dq >= 0):
+                out.append(p + (q - p) * dp / (dp - dq))
+        return out
+
+    total = 0.0
+    for tri in tris:
+        poly = clip(list(tri), np.array([0.0, 0.0, 1.0]), 0.0)
+        if l4[3] == 1.0:
+            poly = clip(poly, np.array([0.0, 0.0, -1.0]), l4[2] * (1 - 1e-4))
+        if len(poly) < 3:
+            continue
+        h = np.concatenate([np.array(poly), np.ones((len(poly), 1))], axis=1) @ s.T
+        xy = h[:, :2] / h[:, 3:]
+        total += abs(0.5 * (xy[:, 0] @ np.roll(xy[:, 1], -1) - xy[:, 1] @ np.roll(xy[:, 0], -1)))
+    return total
+
+
+def shadow_area(bpy, obj):
+    glue = ext("addon.blender_scene")
+    t = glue.world_triangles(obj, bpy.context.evaluated_depsgraph_get()).triangles
+    if len(t) == 0:
+        return 0.0, 0.0
+    return float(np.abs(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])[:, 2]).sum() / 2), float(np.abs(t[..., 2] - 0.001).max())
+
+
+def test_no_anti_shadows_exactly(yard, gpu_ready):
+    bpy = yard
+    objs = bpy.data.objects
+    objs["Cube"].location.z = 0.2  # partly below the floor
+    objs["Bulb"].location = (0.4, 0.3, 0.55)  # inside the cube's height: parts above it cast nothing
+    add_shadow(bpy, "Floor", "Cube", "Sun", "Bulb")
+    for light in ("Sun", "Bulb"):
+        area, off_plane = shadow_area(bpy, shadows(bpy)[("Cube", light)])
+        assert off_plane < 1e-5  # every point on the lifted plane: nothing folded under it
+        expected = clipped_shadow_area(bpy, "Cube", light)
+        # (Below the bulb the shadow reaches 10^4 m away: float32 geometry there.)
+        tolerance = 1e-4 if light == "Sun" else 2e-3
+        assert expected > 0.1 and abs(area - expected) < tolerance * expected, (light, area, expected)
+    # The bake agrees: reference and GPU, the bulb's shadow reaching far away included.
+    bake = ext("addon.bake")
+    gpu = bake.bake_frame(bpy.context.scene)
+    ref = bake.bake_frame(bpy.context.scene, executor="REFERENCE")
+    assert (gpu.shadow_mask > 0).sum() > 100
+    assert np.mean(gpu.shadow_mask == ref.shadow_mask) > 0.999
+    assert np.mean(np.abs(gpu.color - ref.color).max(axis=2) <= 1 / 255) > 0.995
+    # A light below the floor casts nothing at all.
+    objs["Bulb"].location.z = -1.0
+    bpy.context.view_layer.update()
+    assert shadow_area(bpy, shadows(bpy)[("Cube", "Bulb")])[0] == 0.0
+    bulb_bit = 1 << bake.bake_frame(bpy.context.scene).lights.index("Bulb")
+    assert not (bake.bake_frame(bpy.context.scene).shadow_mask & bulb_bit).any()
+
+
+def test_lights_that_cast_nothing(yard, gpu_ready):
+    bpy = yard
+    objs = bpy.data.objects
+    bake = ext("addon.bake")
+    add_shadow(bpy, "Floor", "Cube", "Sun")
+    shadow = shadows(bpy)[("Cube", "Sun")]
+    base = bake.bake_frame(bpy.context.scene).shadow_mask
+    assert base.sum() > 100
+    for setting, off, on in ((("Sun", "data", "energy"), 0.0, 1.0), (("Sun", "data", "use_shadow"), False, True),
+                             (("Cube", None, "visible_shadow"), False, True)):
+        name, data, prop = setting
+        target = getattr(objs[name], data) if data else objs[name]
+        setattr(target, prop, off)
+        bpy.context.view_layer.update()
+        assert len(world_vertices(bpy, shadow)[0]) == 0, prop  # the rig is kept, empty
+        assert not bake.bake_frame(bpy.context.scene).shadow_mask.any(), prop
+        setattr(target, prop, on)
+        bpy.context.view_layer.update()
+        assert np.array_equal(bake.bake_frame(bpy.context.scene).shadow_mask, base), prop
+
+
+def test_rig_shadows_are_confined_and_darken_once_in_the_bake(yard, gpu_ready):
+    bpy = yard
+    objs = bpy.data.objects
+    bake = ext("addon.bake")
+    objs["Floor"].scale = (0.3, 0.3, 1.0)  # a small floor: the sun's shadow leaves it
+    objs["Bulb"].data.use_shadow = False
+    add_shadow(bpy, "Floor", "Cube", "Ball")
+    floor = objs["Floor"]
+    floor.stencil_passes.shadow_opacity = 0.5
+    result = bake.bake_frame(bpy.context.scene, per_pass=True)
+    opaque = next(c for i, p, c, d, s in result.per_pass if p.kind == "opaque")
+    # The floor's visible pixels: the receiver bit right after the receiver's mark.
+    floor_px = next(s for i, p, c, d, s in result.per_pass if p.kind == "shadow_mark") & 0x40 != 0
+    dark = result.shadow_mask > 0
+    assert dark.sum() > 50 and floor_px.sum() > dark.sum()
+    assert not (dark & ~floor_px).any()                      # confined to the receiver
+    # Darkened once (black at opacity 0.5), however the shadows of the two casters and
+    # the projected triangles of each overlap.
+    assert np.allclose(result.color[dark][:, :3], opaque[dark][:, :3] * 0.5, atol=2e-3)
+    assert np.array_equal(result.color[~dark], opaque[~dark])
+
+
+def test_bad_receivers_and_lights_are_refused(yard, tmp_path):
+    bpy = yard
+    objs = bpy.data.objects
+
+    def refused(match, receiver, *others):
+        before = snapshot(bpy)
+        select(bpy, objs[receiver], *(objs[o] for o in others))
+        with pytest.raises(RuntimeError, match=match):
+            bpy.ops.stencil_passes.add_planar_shadow()
+        assert snapshot(bpy) == before
+
+    bumpy = plane_object(bpy, "Bumpy", 4.0, (0, 0, -0.5))
+    bumpy.data.vertices[0].co.z = 0.01
+    refused(r"Shadow receiver 'Bumpy' is not planar: \d+\.\d mm off its best-fit plane", "Bumpy", "Cube")
+    sun = objs["Sun"]
+    sun.rotation_euler = (math.radians(90), 0, 0)  # its light runs along the floor
+    refused(r"Sun 'Sun' is parallel to receiver 'Floor'", "Floor", "Cube", "Sun")
+    sun.rotation_euler = (0.5, 0.3, 0.0)
+    objs["Bulb"].location = (2.0, 2.0, 0.0)
+    refused(r"Light 'Bulb' lies in the plane of receiver 'Floor'", "Floor", "Cube", "Bulb")
+    rigs, glue = ext("addon.shadow_rigs"), ext("addon.blender_scene")
+    before = snapshot(bpy)
+    with pytest.raises(glue.SceneError, match="Receiver 'Floor' cannot cast a shadow onto itself"):
+        rigs.build_shadow_rig(bpy.context.scene, bpy.context.view_layer, objs["Floor"], [objs["Floor"]])
+    assert snapshot(bpy) == before
+    # Library-linked receiver.
+    lib_path = str(tmp_path / "lib.blend")
+    lib_floor = plane_object(bpy, "LibFloor", 4.0, (0, 0, -1))
+    bpy.data.libraries.write(lib_path, {lib_floor, lib_floor.data})
+    bpy.data.objects.remove(lib_floor)
+    with bpy.data.libraries.load(lib_path, link=True) as (_data_from, data_to):
+        data_to.objects = ["LibFloor"]
+    bpy.context.scene.collection.objects.link(data_to.objects[0])
+    refused(r"Receiver 'LibFloor' is linked from .* Make Local", "LibFloor", "Cube", "Sun")
+
+
+def test_allowed_with_a_note(yard):
+    bpy = yard
+    objs = bpy.data.objects
+    objs["Bulb"].location = (0.3, 0.2, 0.9)  # inside the cube
+    objs["Sun"].data.energy = 0.0
+    objs["Ball"].scale = (-1.0, 1.0, 1.0)
+    empty = bpy.data.objects.new("Hollow", bpy.data.meshes.new("Hollow"))
+    bpy.context.scene.collection.objects.link(empty)
+    select(bpy, objs["Floor"], objs["Cube"], objs["Ball"], empty, objs["Sun"], objs["Bulb"])
+    rigs = ext("addon.shadow_rigs")
+    report = rigs.build_shadow_rig(bpy.context.scene, bpy.context.view_layer, objs["Floor"],
+                                   [objs["Cube"], objs["Ball"], empty], [objs["Sun"], objs["Bulb"]])
+    text = report.message()
+    assert "'Hollow' (no faces" in text and "negative scale" in text
+    assert "light 'Bulb' is inside 'Cube'" in text and "light 'Sun' has energy 0" in text
+    assert set(shadows(bpy)) == {("Cube", "Sun"), ("Cube", "Bulb"), ("Ball", "Sun"), ("Ball", "Bulb")}
+    # The negative-scale ball's shadow is no anti-shadow and keeps its winding: as drawn
+    # with back faces culled, GPU and reference agree with a computed shadow of it.
+    objs["Sun"].data.energy = 1.0
+    bpy.context.view_layer.update()
+    got, _ = world_vertices(bpy, shadows(bpy)[("Ball", "Sun")])
+    assert np.abs(got - expected_shadow(bpy, "Ball", "Sun")).max() < 2e-5
