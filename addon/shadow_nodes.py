@@ -137,9 +137,16 @@ def _clip_faces(b: Builder, geometry: bpy.types.NodeSocket, a: Expr, offset: Exp
 
 
 def _clip(b: Builder, geometry: bpy.types.NodeSocket, a: Expr, offset: Expr) -> bpy.types.NodeSocket:
-    """``geometry`` clipped exactly to a·p + offset ≥ 0 (untouched when nothing is below)."""
+    """``geometry`` clipped exactly to a·p + offset ≥ 0 (untouched when its bounding
+    box is all on the kept side: one min/max pass, no field evaluated per point)."""
+    box = b.node("GeometryNodeBoundBox")
+    b.link(geometry, box.inputs["Geometry"])
+    lo, hi = b.expr(box.outputs["Min"]), b.expr(box.outputs["Max"])
+    magnitude = b.node("ShaderNodeVectorMath", operation="ABSOLUTE")
+    b.link(a.socket, magnitude.inputs[0])
+    # The lowest corner of the box: a·centre + offset − |a|·half-extent.
+    lowest = b.dot(a, (lo + hi) * 0.5) + offset - b.dot(b.expr(magnitude.outputs["Vector"]), (hi - lo) * 0.5)
     dist = b.dot(a, b.position()) + offset
-    lowest = b.statistic(geometry, dist, "POINT", "Min")
     below_point = b.on_domain(b.as_float(dist < 0.0), "POINT")
     separate = b.node("GeometryNodeSeparateGeometry", domain="FACE")
     b.link(geometry, separate.inputs["Geometry"])
@@ -183,8 +190,9 @@ def shadow_node_group() -> bpy.types.NodeTree:
     # No anti-shadows: cast only what is above the plane and (point light) below the light.
     above_plane = _clip(b, caster, n, d)
     # Below a point light: w' = P·L − (n·p + d) w > 0. Kept from a hair under the light's
-    # plane (w' ≥ 1e-4 · P·L): a point on it would cast to infinity.
-    toward_light = _clip(b, above_plane, n * (-1.0) * l_w, pl * (1.0 - 1e-4) - d * l_w)
+    # plane (w' ≥ 1e-4 · P·L): a point on it would cast to infinity. (A sun: w = 0.)
+    below_light = _clip(b, above_plane, n * (-1.0), pl * (1.0 - 1e-4) - d)
+    toward_light = b.geometry_switch(is_sun, above_plane, below_light)
     p = b.position()
     dist = b.dot(n, p) + d
     projected = (p * pl - l_xyz * dist) / (pl - dist * l_w) + n * b.expr(group_in.outputs["Offset"])

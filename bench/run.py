@@ -232,12 +232,84 @@ def bench_rig(target_triangles: int) -> None:
         extension.unregister()
 
 
+def bench_shadow_update() -> None:
+    """A shadow rig's update after a light move, for a 1,000,000-vertex caster (the
+    geometry-nodes projection, evaluated by the depsgraph), against a numpy round trip
+    of the same vertices through the fast attribute API: read, 4×4 multiply, divide,
+    write. Interleaved in one process; the target is a ratio of at most 1.0."""
+    import bpy
+    import numpy as np
+
+    extension = load_extension()
+    matrices = importlib.import_module("stencil_passes.addon.core.matrices")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    extension.register()
+    try:
+        scene = bpy.context.scene
+        floor_mesh = bpy.data.meshes.new("Floor")
+        floor_mesh.from_pydata([(-9, -9, 0), (9, -9, 0), (9, 9, 0), (-9, 9, 0)], [], [(0, 1, 2, 3)])
+        floor = bpy.data.objects.new("Floor", floor_mesh)
+        scene.collection.objects.link(floor)
+        caster = dense_sphere(bpy, "Caster", 500, 2000, 1.0, (0.0, 0.0, 2.0))
+        vertices = len(caster.data.vertices)
+        sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+        sun.rotation_euler = (0.3, 0.2, 0.0)
+        scene.collection.objects.link(sun)
+        for obj in scene.objects:
+            obj.select_set(obj in (floor, caster, sun))
+        bpy.context.view_layer.objects.active = floor
+        bpy.ops.stencil_passes.add_planar_shadow()
+        shadow = next(o for o in scene.objects if o.stencil_passes.rig_kind == "SHADOW")
+        target = bpy.data.meshes.new("Round trip")  # the numpy baseline writes here
+        target.vertices.add(vertices)
+        plane = np.array([0.0, 0.0, 1.0, 0.0])
+
+        def move_light() -> None:
+            sun.rotation_euler.x += 0.001
+            bpy.context.view_layer.update()
+            evaluated = shadow.evaluated_get(bpy.context.evaluated_depsgraph_get())
+            assert len(evaluated.data.vertices) == vertices
+
+        def numpy_round_trip() -> None:
+            sun.rotation_euler.x += 0.001
+            m = np.array(sun.matrix_world)
+            toward = m[:3, :3] @ np.array([0.0, 0.0, 1.0])
+            s = matrices.shadow_matrix(plane, (*toward, 0.0))
+            co = np.empty(vertices * 3, dtype=np.float32)
+            caster.data.attributes["position"].data.foreach_get("vector", co)
+            h = co.reshape(-1, 3) @ s[:3, :3].T.astype(np.float32) + s[:3, 3].astype(np.float32)
+            w = co.reshape(-1, 3) @ s[3, :3].astype(np.float32) + np.float32(s[3, 3])
+            out = (h / w[:, None]).astype(np.float32)
+            target.attributes["position"].data.foreach_set("vector", out.ravel())
+            target.update()
+
+        move_light()
+        numpy_round_trip()
+        rig_times, numpy_times = [], []
+        for _ in range(REPEAT):
+            start = time.perf_counter()
+            move_light()
+            rig_times.append(time.perf_counter() - start)
+            start = time.perf_counter()
+            numpy_round_trip()
+            numpy_times.append(time.perf_counter() - start)
+        rig, rig_med = min(rig_times), statistics.median(rig_times)
+        base, base_med = min(numpy_times), statistics.median(numpy_times)
+        print(f"shadow rig update after a light move, {vertices} vertices: {rig * 1000:.1f} ms (median "
+              f"{rig_med * 1000:.1f} ms); numpy round trip: {base * 1000:.1f} ms (median {base_med * 1000:.1f} ms); "
+              f"ratio {rig / base:.2f} (of medians {rig_med / base_med:.2f}; target <= 1.0)")
+    finally:
+        extension.unregister()
+
+
 if __name__ == "__main__":
     only = sys.argv[1:]
     if not only or "reference" in only:
         bench_reference()
     if not only or "gpu" in only:
         bench_gpu()
+    if not only or "shadow" in only:
+        bench_shadow_update()
     if not only or "rig" in only:
         bench_rig(100_000)
         bench_rig(2_000_000) if "small" not in only else None
