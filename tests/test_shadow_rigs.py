@@ -320,3 +320,97 @@ def test_allowed_with_a_note(yard):
     bpy.context.view_layer.update()
     got, _ = world_vertices(bpy, shadows(bpy)[("Ball", "Sun")])
     assert np.abs(got - expected_shadow(bpy, "Ball", "Sun")).max() < 2e-5
+
+
+def render_linear(bpy, scene, path):
+    """Render the scene camera to a float EXR (Standard view: scene-linear values)."""
+    scene.view_settings.view_transform = "Standard"
+    scene.render.image_settings.file_format = "OPEN_EXR"
+    scene.render.filepath = str(path)
+    bpy.ops.render.render(write_still=True)
+    channels = ext("addon.exr").read_channels(str(path))
+    r = next(v for k, v in channels.items() if k.endswith("R"))
+    return r
+
+
+@pytest.fixture
+def overlap_stage(yard):
+    """An emissive white floor (lights do not change it), the cube casting a shadow
+    whose projected triangles overlap everywhere (top and bottom, every side twice),
+    hidden from the camera; only the shadow object darkens the floor."""
+    bpy = yard
+    objs = bpy.data.objects
+    floor = objs["Floor"]
+    mat = bpy.data.materials.new("Glow")
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    nodes = mat.node_tree.nodes
+    nodes.clear()
+    emit = nodes.new("ShaderNodeEmission")
+    emit.inputs["Strength"].default_value = 1.0
+    out = nodes.new("ShaderNodeOutputMaterial")
+    mat.node_tree.links.new(emit.outputs[0], out.inputs["Surface"])
+    floor.data.materials.append(mat)
+    for name in ("Ball", "Bulb"):
+        bpy.data.objects.remove(objs[name])
+    objs["Cube"].visible_camera = False
+    scene = bpy.context.scene
+    scene.world.color = (0.0, 0.0, 0.0)
+    if scene.world.node_tree is not None and "Background" in scene.world.node_tree.nodes:
+        scene.world.node_tree.nodes["Background"].inputs["Color"].default_value = (0, 0, 0, 1)
+    scene.render.resolution_x, scene.render.resolution_y = 96, 72
+    add_shadow(bpy, "Floor", "Cube", "Sun")
+    return bpy
+
+
+@pytest.mark.parametrize("engine", ["CYCLES", "EEVEE"])
+def test_blenders_own_renders_darken_a_shadow_once(overlap_stage, tmp_path, engine):
+    bpy = overlap_stage
+    scene = bpy.context.scene
+    if engine == "CYCLES":
+        scene.render.engine = "CYCLES"
+        scene.cycles.samples = 1
+        scene.cycles.use_denoising = False
+        scene.cycles.use_adaptive_sampling = False
+        scene.cycles.transparent_max_bounces = 16  # room for every layer: the material decides
+    else:
+        items = {i.identifier for i in scene.render.bl_rna.properties["engine"].enum_items}
+        scene.render.engine = "BLENDER_EEVEE_NEXT" if "BLENDER_EEVEE_NEXT" in items else "BLENDER_EEVEE"
+        scene.eevee.taa_render_samples = 1
+    r = render_linear(bpy, scene, tmp_path / f"{engine}.exr")
+    floor = r > 0.05
+    shadow = floor & (r < 0.9)
+    assert shadow.sum() > 40, engine
+    # Inside the shadow (away from its anti-aliased edge) one layer: 1 · (1 − 0.5).
+    inner = shadow.copy()
+    for axis in (0, 1):
+        for step in (-1, 1):
+            inner &= np.roll(shadow, step, axis)
+    assert inner.sum() > 20
+    assert np.abs(r[inner] - 0.5).max() < 0.03, (engine, np.unique(np.round(r[inner], 2)))
+
+
+def test_rig_shadows_show_in_rig_mirrors(yard, gpu_ready):
+    """A mirror rig that reflects the floor shows the floor's rig shadows too, confined
+    to the reflected floor, darkened once, the same on the GPU and the reference."""
+    bpy = yard
+    objs = bpy.data.objects
+    bake = ext("addon.bake")
+    mirror = plane_object(bpy, "Mirror", 3.0, (0.0, 2.5, 1.5), (math.radians(90), 0, 0))
+    mirror.stencil_passes.mirror_alpha = 0.0
+    objs["Camera"].location = (0.5, -6.0, 2.0)
+    objs["Camera"].rotation_euler = (math.radians(80), 0, 0)
+    objs["Bulb"].data.use_shadow = False
+    objs["Sun"].rotation_euler = (-0.6, 0.2, 0.0)  # shadows fall toward the camera side
+    add_shadow(bpy, "Floor", "Cube", "Ball")
+    select(bpy, mirror, objs["Floor"], objs["Cube"], objs["Ball"])
+    assert bpy.ops.stencil_passes.add_mirror() == {"FINISHED"}
+    gpu = bake.bake_frame(bpy.context.scene)
+    ref = bake.bake_frame(bpy.context.scene, executor="REFERENCE")
+    in_mirror = gpu.mirror_mask == 1
+    assert in_mirror.sum() > 1000
+    assert (gpu.shadow_mask[in_mirror] > 0).sum() > 20 and (gpu.shadow_mask[~in_mirror] > 0).sum() > 20
+    levels = {p.level for p in gpu.passes if p.kind == "shadow"}
+    assert levels == {0, 1}
+    assert np.mean(gpu.shadow_mask == ref.shadow_mask) > 0.999
+    assert np.mean(np.abs(gpu.color - ref.color).max(axis=2) <= 1 / 255) > 0.995
