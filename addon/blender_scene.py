@@ -407,7 +407,8 @@ def extract_scene(
         if role == "RECEIVER":
             tol = float(settings.planarity_tolerance)
             plane = world_plane(obj.name, data, tol, "Shadow receiver")
-            receivers.extend(ReceiverSpec(n, plane, tuple(names)) for n in names)
+            model = str(getattr(settings, "shadow_model", "CLASSIC"))
+            receivers.extend(ReceiverSpec(n, plane, tuple(names), model=model) for n in names)
             if getattr(settings, "rig_collection", None) is not None:
                 rigged_receivers[obj.name] = (*(float(c) for c in settings.shadow_color),
                                               float(settings.shadow_opacity))  # type: ignore[assignment]

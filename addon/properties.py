@@ -75,6 +75,15 @@ class StencilPassesObjectSettings(bpy.types.PropertyGroup):
         name="Shadow Opacity", description="How much a rig shadow darkens its receiver (once per light)",
         default=0.5, min=0.0, max=1.0, subtype="FACTOR", update=_on_shadow_setting,
     )
+    shadow_model: EnumProperty(  # type: ignore[valid-type]
+        name="Shadow Model", description="How planar shadows darken this receiver",
+        items=(
+            ("CLASSIC", "Classic", "The shadow colour blended once per light (the book's)"),
+            ("LIGHT_REMOVED", "Light Removed", "A shadowed pixel is shaded without that light: no highlight "
+             "inside a shadow; where two lights' shadows overlap only the ambient is left"),
+        ),
+        default="CLASSIC",
+    )
     role: EnumProperty(  # type: ignore[valid-type]
         name="Role", description="What this object is in the stencil passes", items=ROLE_ITEMS, default="NONE",
     )

@@ -40,6 +40,7 @@ class VIEW3D_PT_stencil_passes(bpy.types.Panel):
             rigs_box.label(text="Select a mirror (active) and what it reflects")
         row = rigs_box.row(align=True)
         row.operator("stencil_passes.add_mirror", icon="ADD")
+        row.operator("stencil_passes.add_planar_shadow", icon="LIGHT_SUN", text="Add Shadow")
         row.operator("stencil_passes.remove_rig", icon="REMOVE", text="Remove Rig")
         obj = context.object
         if obj is not None and obj.type in rigs.MESH_LIKE:
@@ -55,6 +56,11 @@ class VIEW3D_PT_stencil_passes(bpy.types.Panel):
                 if settings.role == "MIRROR":
                     box.prop(settings, "mirror_alpha")
                     box.prop(settings, "mirror_two_sided")
+                if settings.role == "RECEIVER":
+                    box.prop(settings, "shadow_model")
+                    box.prop(settings, "shadow_color")
+                    box.prop(settings, "shadow_opacity")
+                    box.prop(settings, "shadow_offset")
                 if settings.role != "NONE":
                     box.prop(settings, "planarity_tolerance")
                 box.prop(settings, "cast_shadow")

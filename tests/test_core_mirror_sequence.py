@@ -309,3 +309,49 @@ def test_classic_is_the_books_draw_list_pass_for_pass(make_device):
     assert marked.sum() > 2000 and shadowed.sum() > 30
     assert set(np.unique(dev.stencil)) == {0, 1}
     assert np.array_equal(dev.stencil == 1, marked | shadowed)
+
+
+def test_light_removed_shadows_shade_without_the_light(make_device):
+    """ReceiverSpec(model="LIGHT_REMOVED"): a pixel in light A's shadow is exactly what
+    the scene shows without light A (no highlight of A there); in both shadows only the
+    ambient is left; elsewhere nothing changes. Same on both devices."""
+    floor = MeshData("floor", quad((-3, -3, 0), (6, 0, 0), (0, 6, 0)),
+                     material=Material((0.6, 0.6, 0.6, 1.0), 0.8, 16.0))
+    cube = MeshData("cube", box((0.0, 0.0, 1.0), (0.6, 0.6, 0.6)), material=flat((0.9, 0.1, 0.1)))
+    sun_a = Light("A", "SUN", (0.7, 0.3, 1.0, 0.0), intensity=0.5)
+    sun_b = Light("B", "SUN", (0.3, 0.7, 1.0, 0.0), intensity=0.4)
+    cam = Camera(look_at((0, -6, 5), (0, 0, 0)), perspective_projection(np.radians(60), W / H, 0.1, 50))
+    scene = SceneData({"floor": floor, "cube": cube}, [sun_a, sun_b], cam, (0.2, 0.2, 0.2), BACKGROUND)
+    plane = plane_from_point_normal((0, 0, 0), (0, 0, 1))
+    removed = ReceiverSpec("floor", plane, model="LIGHT_REMOVED")
+    geometry = ("floor", "cube")
+
+    def draw(lights, receivers, casters=("cube",)):
+        s = SceneData(scene.meshes, lights, cam, scene.ambient, BACKGROUND)
+        dev = make_device(W, H)
+        bits = np.zeros((H, W), dtype=np.uint8)
+
+        def spy(i, p, d):
+            if p.kind == PassKind.SHADOW:
+                bits[:] |= np.where(d.stencil & 0x80, 1 if p.light == "A" else 2, 0).astype(np.uint8)
+
+        run_passes(dev, s, stencil_passes(s, geometry, (), casters, receivers), spy)
+        return dev.color.copy(), bits
+
+    got, bits = draw([sun_a, sun_b], [removed])
+    only_b, _ = draw([sun_b], [])
+    only_a, _ = draw([sun_a], [])
+    ambient, _ = draw([], [])
+    full, _ = draw([sun_a, sun_b], [])
+    cube_px = np.all(np.abs(full[..., :3] - got[..., :3]) < 1e-5, axis=2) & (bits == 0)
+    assert (bits == 1).sum() > 30 and (bits == 2).sum() > 30 and (bits == 3).sum() > 10
+    for value, reference in ((1, only_b), (2, only_a), (3, ambient)):
+        px = bits == value
+        assert np.abs(got[px][:, :3] - reference[px][:, :3]).max() < 1e-5, value
+    assert cube_px.sum() > 0.9 * (bits == 0).sum()
+    assert np.abs(got[bits == 0] - full[bits == 0]).max() < 1e-5
+    # The passes carry what they do.
+    seq = stencil_passes(scene, geometry, (), ("cube",), [removed])
+    unlight = [p for p in seq if p.kind == PassKind.UNLIGHT]
+    assert [(p.lights, p.ambient, p.receiver) for p in unlight] == [(("A",), False, "floor"), (("B",), False, "floor")]
+    assert all(p.pso.blend.render_target_write_mask == 0 for p in seq if p.kind == PassKind.SHADOW)

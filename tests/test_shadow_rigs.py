@@ -414,3 +414,23 @@ def test_rig_shadows_show_in_rig_mirrors(yard, gpu_ready):
     assert levels == {0, 1}
     assert np.mean(gpu.shadow_mask == ref.shadow_mask) > 0.999
     assert np.mean(np.abs(gpu.color - ref.color).max(axis=2) <= 1 / 255) > 0.995
+
+
+def test_light_removed_model_in_the_bake(yard, gpu_ready):
+    bpy = yard
+    objs = bpy.data.objects
+    bake = ext("addon.bake")
+    objs["Bulb"].data.use_shadow = False
+    add_shadow(bpy, "Floor", "Cube", "Ball", "Sun")
+    floor = objs["Floor"]
+    floor.stencil_passes.shadow_model = "LIGHT_REMOVED"
+    scene = bpy.context.scene
+    gpu = bake.bake_frame(scene)
+    ref = bake.bake_frame(scene, executor="REFERENCE")
+    shadowed = gpu.shadow_mask > 0
+    assert shadowed.sum() > 50
+    assert np.mean(np.abs(gpu.color - ref.color).max(axis=2) <= 1 / 255) > 0.995
+    objs["Sun"].hide_render = True  # the scene without the sun: what its shadow must show
+    without = bake.bake_frame(scene, executor="REFERENCE")
+    assert np.abs(ref.color[shadowed] - without.color[shadowed]).max() < 1e-4
+    assert (np.abs(ref.color[~shadowed] - without.color[~shadowed]).max(axis=1) > 1e-3).mean() > 0.5

@@ -65,6 +65,9 @@ LEVEL_MASK = 0x0F
 RECEIVER_BIT = 0x40
 SHADOWED_BIT = 0x80
 MAX_MIRROR_DEPTH = 3
+# CLASSIC: the shadow colour blended once over the receiver; LIGHT_REMOVED: a shadowed
+# receiver pixel is shaded without that light (its contribution subtracted once).
+SHADOW_MODELS = ("CLASSIC", "LIGHT_REMOVED")
 
 
 class PassKind(StrEnum):
@@ -81,6 +84,7 @@ class PassKind(StrEnum):
     SHADOW_MARK = "shadow_mark"      # the receiver's visible pixels
     SHADOW = "shadow"                # flattened casters, blended once per pixel
     SHADOW_UNMARK = "shadow_unmark"  # the receiver and shadow bits cleared again
+    UNLIGHT = "unlight"              # a shadowed receiver without the light (light removed)
     CUSTOM = "custom"                # a pass a caller composed
 
 
@@ -120,6 +124,9 @@ class DrawPass:
     unwind pass belongs to is the last); ``light`` and ``receiver`` of a shadow pass;
     ``level``, the stencil recursion level the pass tests (0 = the real world).
 
+    ``lights``: the names of the lights that shade this pass (None: all of them);
+    ``ambient`` False leaves the ambient term out (a light's contribution alone).
+
     ``culled_facing``: (Lx, Ly, Lz, Lw, s), a promise that this pass's rasterizer culls
     every triangle with s · n · (L.xyz − L.w · p) < 0, n its face normal and p a point
     of it (in the meshes' own space): a device may drop those before drawing (faces
@@ -139,6 +146,8 @@ class DrawPass:
     fullscreen_depth: float = 1.0
     scissor: tuple[float, float, float, float] | None = None
     culled_facing: tuple[float, float, float, float, float] | None = None
+    lights: tuple[str, ...] | None = None
+    ambient: bool = True
     kind: PassKind = PassKind.CUSTOM
     chain: tuple[str, ...] = ()
     light: str | None = None
@@ -318,6 +327,9 @@ class ReceiverSpec:
     name, already projected onto this plane (and clipped, and lifted): drawn as they are
     instead of the casters flattened by the shadow matrix; None: computed from the
     casters. ``color``: the shadows' RGBA (None: the sequence's ``shadow_color``).
+    ``model``: ``"CLASSIC"`` blends the shadow colour once per light; ``"LIGHT_REMOVED"``
+    shades a shadowed pixel without that light (subtracting its contribution once), so a
+    highlight vanishes in the shadow and two lights' overlap leaves the ambient alone.
     """
 
     mesh: str
@@ -325,6 +337,11 @@ class ReceiverSpec:
     exclude: tuple[str, ...] = ()
     shadows: Mapping[str, tuple[str, ...]] | None = None
     color: tuple[float, float, float, float] | None = None
+    model: str = "CLASSIC"
+
+    def __post_init__(self) -> None:
+        if self.model not in SHADOW_MODELS:
+            raise ValueError(f"receiver {self.mesh!r}: shadow model must be one of {SHADOW_MODELS}, got {self.model!r}")
 
 
 @dataclass(frozen=True)
@@ -362,6 +379,9 @@ class SequenceOptions:
 
 
 # -- sequences --------------------------------------------------------------------------
+
+# The light-removed model's redraw: RGB dst − src (REV_SUBTRACT, ONE/ONE), alpha kept.
+SUBTRACT_LIGHT = BlendDesc(True, Blend.ONE, Blend.ONE, BlendOp.REV_SUBTRACT, 0xF, Blend.ZERO, Blend.ONE, BlendOp.ADD)
 
 
 def _oriented(plane: FloatArray, eye: FloatArray) -> FloatArray | None:
@@ -446,7 +466,10 @@ def shadow_sequence(
                 continue
             # Marks outside the shadow would only be unmarked again: scissor all three.
             scissor = screen_footprint(scene, casters_here, flatten) if options.scissor_shadows else None
-            if options.confine_to_receiver:
+            # The light-removed model redraws the receiver: it needs the receiver marked.
+            removed = recv.model == "LIGHT_REMOVED"
+            confine = options.confine_to_receiver or removed
+            if confine:
                 passes.append(DrawPass(
                     f"shadow mark receiver {tag}", (recv_mesh,),
                     _pso(depth_write=False, depth_func=ComparisonFunc.LESS_EQUAL,
@@ -461,7 +484,7 @@ def shadow_sequence(
                 ref, read = level, SHADOWED_BIT | LEVEL_MASK
             # In the real world without confinement this is the textbook pass exactly:
             # EQUAL 0 / INCR over the whole stencil. Elsewhere the same idea on one bit.
-            textbook = not options.confine_to_receiver and level == 0
+            textbook = not confine and level == 0
             op, write = (StencilOp.INCR, 0xFF) if textbook else (StencilOp.INVERT, SHADOWED_BIT)
             read = 0xFF if textbook else read
             # Closed casters: their light-facing triangles alone cover the whole shadow,
@@ -488,19 +511,33 @@ def shadow_sequence(
                 f"shadow {tag}", casters_here,
                 _pso(depth_write=False, stencil=_ops(ComparisonFunc.EQUAL, op),
                      read_mask=read, write_mask=write,
-                     blend=BlendDesc.alpha_blend(), reflected=reflected, cull=cull),
+                     blend=BlendDesc.no_color() if removed else BlendDesc.alpha_blend(),
+                     reflected=reflected, cull=cull),
                 stencil_ref=ref, matrix=flatten, color=shadow_color,
                 clip_planes=tuple(shadow_clips), scissor=scissor, culled_facing=culled_facing,
                 kind=PassKind.SHADOW,
                 **ident,  # type: ignore[arg-type]
             ))
+            if removed:
+                # Each shadowed receiver pixel once: the receiver again, lit by this light
+                # alone (its diffuse and highlight, no ambient), subtracted (dst − src).
+                passes.append(DrawPass(
+                    f"shadow remove light {tag}", (recv_mesh,),
+                    _pso(depth_write=False, depth_func=ComparisonFunc.LESS_EQUAL,
+                         stencil=_ops(ComparisonFunc.EQUAL), read_mask=RECEIVER_BIT | SHADOWED_BIT | LEVEL_MASK,
+                         blend=SUBTRACT_LIGHT, reflected=recv_reflected, cull=options.cull),
+                    stencil_ref=RECEIVER_BIT | SHADOWED_BIT | level, matrix=recv_matrix,
+                    light_matrix=matrix, clip_planes=recv_clips, scissor=scissor,
+                    lights=(light.name,), ambient=False, kind=PassKind.UNLIGHT,
+                    **ident,  # type: ignore[arg-type]
+                ))
             # Clear both bits again where they can be set: over the receiver when the
             # shadow is confined to it, over the flattened casters otherwise.
             unmark = _pso(depth_enable=False, depth_write=False,
                           stencil=_ops(ComparisonFunc.ALWAYS, StencilOp.ZERO),
                           write_mask=0xFF if textbook else RECEIVER_BIT | SHADOWED_BIT,
                           blend=BlendDesc.no_color(), cull=CullMode.NONE)
-            if options.confine_to_receiver:
+            if confine:
                 passes.append(DrawPass(f"shadow unmark {tag}", (recv_mesh,), unmark,
                                        matrix=recv_matrix, clip_planes=recv_clips, scissor=scissor,
                                        kind=PassKind.SHADOW_UNMARK, **ident))  # type: ignore[arg-type]
@@ -816,6 +853,14 @@ def normal_matrix(m: FloatArray) -> FloatArray:
     return np.asarray(cof / det)
 
 
+def pass_lights(scene: SceneData, draw: DrawPass) -> list[Light]:
+    """The lights that shade ``draw`` (its ``lights`` subset), carried by its light matrix."""
+    lights = [light for light in scene.lights if draw.lights is None or light.name in draw.lights]
+    if draw.light_matrix is not None:
+        lights = [transform_light(light, draw.light_matrix) for light in lights]
+    return lights
+
+
 def draw_inputs(scene: SceneData, draw: DrawPass) -> tuple[FloatArray, FloatArray, FloatArray | None]:
     """Clip-space triangles (N, 3, 4), per-vertex colours (N, 3, 4), clip distances (N, 3, K)."""
     if draw.geometry == (FULLSCREEN,):
@@ -824,9 +869,8 @@ def draw_inputs(scene: SceneData, draw: DrawPass) -> tuple[FloatArray, FloatArra
         return quad, np.broadcast_to(np.asarray(rgba, dtype=np.float64), (2, 3, 4)).copy(), None
     tris, cols, src = [], [], []
     m = np.eye(4) if draw.matrix is None else np.asarray(draw.matrix, dtype=np.float64)
-    lights: list[Light] = scene.lights
-    if draw.light_matrix is not None:
-        lights = [transform_light(light, draw.light_matrix) for light in scene.lights]
+    lights = pass_lights(scene, draw)
+    ambient = scene.ambient if draw.ambient else (0.0, 0.0, 0.0)
     eye = scene.camera.position
     for name in draw.geometry:
         mesh = scene.meshes.get(name)
@@ -845,7 +889,7 @@ def draw_inputs(scene: SceneData, draw: DrawPass) -> tuple[FloatArray, FloatArra
             pos = world[..., :3] / world[..., 3:4]
             nrm = mesh.corner_normals() @ normal_matrix(m).T
             nrm /= np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-12)
-            shaded = shade(pos, nrm, mesh.material, lights, eye, scene.ambient)
+            shaded = shade(pos, nrm, mesh.material, lights, eye, ambient)
             if draw.alpha is not None:
                 shaded[..., 3] = draw.alpha
             cols.append(shaded)

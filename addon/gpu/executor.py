@@ -44,7 +44,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ..core.depth_stencil import ComparisonFunc, check_byte, stencil_order_independent, untouched_where_zero
-from ..core.passes import FULLSCREEN, DrawPass, normal_matrix, scissor_pixels
+from ..core.passes import FULLSCREEN, DrawPass, normal_matrix, pass_lights, scissor_pixels
 from ..core.raster import (
     DEPTH_FORMATS,
     Blend,
@@ -57,7 +57,7 @@ from ..core.raster import (
     scissor_rect,
     validate_draw,
 )
-from ..core.shading import Light, MeshData, SceneData, transform_light
+from ..core.shading import Light, MeshData, SceneData
 from .context import ensure_gpu, gpu_state_guard
 from .shaders import MAX_LIGHTS, shaders
 
@@ -128,7 +128,7 @@ def scene_pass_block(scene: SceneData, draw: DrawPass, m: npt.NDArray[np.float64
     at += 6  # then mat_base and mat_params (with_material)
     rows[at + 2] = draw.color if draw.color is not None else (0.0, 0.0, 0.0, 0.0)
     rows[at + 3] = (*scene.camera.position, 1.0)
-    rows[at + 4] = (*scene.ambient, 1.0)
+    rows[at + 4] = (*(scene.ambient if draw.ambient else (0.0, 0.0, 0.0)), 1.0)
     at += 5
     # Whether a pass is lit and the lights' kinds are compiled into its shader.
     for i, light in enumerate(lights):
@@ -465,9 +465,7 @@ class GPUDevice:
         if len(scene.lights) > MAX_LIGHTS:
             return False
         m = np.eye(4) if draw.matrix is None else np.asarray(draw.matrix, dtype=np.float64)
-        lights = scene.lights
-        if draw.light_matrix is not None:
-            lights = [transform_light(light, draw.light_matrix) for light in lights]
+        lights = pass_lights(scene, draw)
         block = scene_pass_block(scene, draw, m, lights)
         scissor = scissor_rect(scissor_pixels(draw.scissor, self.width, self.height), self.width, self.height)
         clip_from_source = scene.camera.view_projection @ m
