@@ -33,6 +33,9 @@ def _on_shadow_setting(settings: bpy.types.PropertyGroup, _context: bpy.types.Co
     shadow_rigs.refresh_offsets(receiver)
     if receiver.stencil_passes.rig_collection is not None and receiver.stencil_passes.role == "RECEIVER":
         shadow_rigs.shadow_material(receiver)
+        for light in {o.stencil_passes.rig_light for o in shadow_rigs.rig_objects(receiver, ("SHADOW",))}:
+            if light is not None:
+                shadow_rigs.shadow_material(receiver, light)
 
 
 class StencilPassesObjectSettings(bpy.types.PropertyGroup):

@@ -44,17 +44,83 @@ def default_lights(view_layer: bpy.types.ViewLayer) -> list[bpy.types.Object]:
             and bool(getattr(o.data, "use_shadow", True))]
 
 
-def shadow_material(receiver: bpy.types.Object) -> bpy.types.Material:
+def _spot_fade(mat: bpy.types.Material, light: bpy.types.Object) -> bpy.types.NodeSocket:
+    """Nodes computing a spot's cone falloff at the shading point (``core.passes.
+    spot_falloff``): the point in the light's own space (Texture Coordinate › Object,
+    the spot shining along its −Z), its cone read from the light by drivers."""
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    coords = nodes.new("ShaderNodeTexCoord")
+    coords.object = light
+    length = nodes.new("ShaderNodeVectorMath")
+    length.operation = "LENGTH"
+    links.new(coords.outputs["Object"], length.inputs[0])
+    xyz = nodes.new("ShaderNodeSeparateXYZ")
+    links.new(coords.outputs["Object"], xyz.inputs[0])
+    cos_angle = nodes.new("ShaderNodeMath")
+    cos_angle.operation = "DIVIDE"
+    links.new(xyz.outputs["Z"], cos_angle.inputs[0])
+    links.new(length.outputs["Value"], cos_angle.inputs[1])
+    flip = nodes.new("ShaderNodeMath")
+    flip.operation = "MULTIPLY"
+    flip.inputs[1].default_value = -1.0
+    links.new(cos_angle.outputs[0], flip.inputs[0])
+
+    def value(name: str, prop: str) -> bpy.types.Node:
+        node = nodes.new("ShaderNodeValue")
+        node.name = name
+        fcurve = mat.node_tree.driver_add(f'nodes["{name}"].outputs[0].default_value')
+        fcurve.driver.type = "AVERAGE"
+        var = fcurve.driver.variables.new()
+        var.type = "SINGLE_PROP"
+        var.targets[0].id_type = "LIGHT"
+        var.targets[0].id = light.data
+        var.targets[0].data_path = prop
+        return node
+
+    size, blend = value("Spot Size", "spot_size"), value("Spot Blend", "spot_blend")
+    half = nodes.new("ShaderNodeMath")
+    half.operation = "MULTIPLY"
+    half.inputs[1].default_value = 0.5
+    links.new(size.outputs[0], half.inputs[0])
+    outer = nodes.new("ShaderNodeMath")
+    outer.operation = "COSINE"
+    links.new(half.outputs[0], outer.inputs[0])
+    keep = nodes.new("ShaderNodeMath")
+    keep.operation = "SUBTRACT"
+    keep.inputs[0].default_value = 1.0
+    links.new(blend.outputs[0], keep.inputs[1])
+    inner_angle = nodes.new("ShaderNodeMath")
+    inner_angle.operation = "MULTIPLY"
+    links.new(half.outputs[0], inner_angle.inputs[0])
+    links.new(keep.outputs[0], inner_angle.inputs[1])
+    inner = nodes.new("ShaderNodeMath")
+    inner.operation = "COSINE"
+    links.new(inner_angle.outputs[0], inner.inputs[0])
+    fade = nodes.new("ShaderNodeMapRange")
+    fade.interpolation_type = "SMOOTHSTEP"
+    fade.clamp = True
+    links.new(flip.outputs[0], fade.inputs["Value"])
+    links.new(outer.outputs[0], fade.inputs["From Min"])
+    links.new(inner.outputs[0], fade.inputs["From Max"])
+    return fade.outputs["Result"]
+
+
+def shadow_material(receiver: bpy.types.Object, light: bpy.types.Object | None = None) -> bpy.types.Material:
     """The receiver rig's shadow material (made once, tagged; colour and opacity from
-    the receiver's settings)."""
+    the receiver's settings). A spot gets its own, faded by its cone."""
     settings = receiver.stencil_passes
+    spot = light if light is not None and light.data.type == "SPOT" else None
+    spot_name = spot.name if spot is not None else ""
     for mat in bpy.data.materials:
-        if mat.get(GROUP_TAG) == "SHADOW_MATERIAL" and mat.get("stencil_passes_receiver") == receiver.name:
+        if (mat.get(GROUP_TAG) == "SHADOW_MATERIAL" and mat.get("stencil_passes_receiver") == receiver.name
+                and mat.get("stencil_passes_spot", "") == spot_name):
             break
     else:
-        mat = bpy.data.materials.new(f"Stencil Shadow ({receiver.name})")
+        suffix = f", {spot_name}" if spot is not None else ""
+        mat = bpy.data.materials.new(f"Stencil Shadow ({receiver.name}{suffix})")
         mat[GROUP_TAG] = "SHADOW_MATERIAL"
         mat["stencil_passes_receiver"] = receiver.name
+        mat["stencil_passes_spot"] = spot_name
         if bpy.app.version < (5, 0, 0):
             mat.use_nodes = True
         nodes, links = mat.node_tree.nodes, mat.node_tree.links
@@ -74,6 +140,13 @@ def shadow_material(receiver: bpy.types.Object) -> bpy.types.Material:
         deeper.operation = "GREATER_THAN"
         deeper.inputs[1].default_value = 0.5
         links.new(path.outputs["Transparent Depth"], deeper.inputs[0])
+        opacity = nodes.new("ShaderNodeMath")
+        opacity.name = "Opacity"
+        opacity.operation = "MULTIPLY"
+        opacity.inputs[1].default_value = 1.0
+        links.new(opacity.outputs[0], mix.inputs[0])
+        if spot is not None:
+            links.new(_spot_fade(mat, spot), opacity.inputs[1])
         once = nodes.new("ShaderNodeMixShader")
         links.new(deeper.outputs[0], once.inputs[0])
         links.new(mix.outputs[0], once.inputs[1])
@@ -94,7 +167,7 @@ def shadow_material(receiver: bpy.types.Object) -> bpy.types.Material:
     rgb = tuple(settings.shadow_color)
     nodes = mat.node_tree.nodes
     nodes["Shadow Colour"].inputs["Color"].default_value = (*rgb, 1.0)
-    nodes["Shadow Opacity"].inputs[0].default_value = float(settings.shadow_opacity)
+    nodes["Opacity"].inputs[0].default_value = float(settings.shadow_opacity)
     mat.diffuse_color = (*rgb, float(settings.shadow_opacity))  # Workbench and the viewport
     return mat
 
@@ -232,7 +305,6 @@ def build_shadow_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, re
     coll = _rig_collection(scene, receiver, "Shadows")
     settings.role = "RECEIVER"
     group = shadow_node_group()
-    material = shadow_material(receiver)
     have = {(o.stencil_passes.rig_source, o.stencil_passes.rig_light): o for o in rig_objects(receiver, ("SHADOW",))}
     for caster in meshes:
         for light in chosen_lights:
@@ -241,7 +313,8 @@ def build_shadow_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, re
                 _configure(existing, caster, receiver, light, group)  # the light may have changed type
                 report.kept.append(existing.name)
                 continue
-            report.created.append(_add_shadow(coll, caster, receiver, light, group, material).name)
+            report.created.append(_add_shadow(coll, caster, receiver, light, group,
+                                              shadow_material(receiver, light)).name)
     view_layer.update()
     return report
 

@@ -355,3 +355,46 @@ def test_light_removed_shadows_shade_without_the_light(make_device):
     unlight = [p for p in seq if p.kind == PassKind.UNLIGHT]
     assert [(p.lights, p.ambient, p.receiver) for p in unlight] == [(("A",), False, "floor"), (("B",), False, "floor")]
     assert all(p.pso.blend.render_target_write_mask == 0 for p in seq if p.kind == PassKind.SHADOW)
+
+
+def test_a_spots_shadow_lies_inside_its_cone_faded_like_its_light(make_device):
+    """Classic model: a spot's shadow darkens by alpha · falloff(p) (0 outside the cone,
+    so no fragment, no stencil bit there). Numbers from spot_falloff at pixel centres."""
+    from addon.core.passes import spot_falloff
+
+    floor = MeshData("floor", quad((-4, -4, 0), (8, 0, 0), (0, 8, 0)), material=flat((0.8, 0.8, 0.8)))
+    # A long thin bar under the spot: its shadow, three times as wide, runs out of the cone.
+    slab = MeshData("slab", box((0.0, 0.0, 2.0), (0.3, 6.0, 0.1)), material=flat((0.2, 0.2, 0.9)))
+    spot = Light("spot", "SPOT", (0.0, 0.0, 3.0, 1.0), intensity=0.0, direction=(0.0, 0.0, -1.0),
+                 spot_size=np.radians(90), spot_blend=0.5)
+    cam = Camera(look_at((0, -0.01, 9), (0, 0, 0)), perspective_projection(np.radians(60), W / H, 0.1, 50))
+    scene = SceneData({"floor": floor, "slab": slab}, [spot], cam, (1.0, 1.0, 1.0), BACKGROUND)
+    receivers = [ReceiverSpec("floor", plane_from_point_normal((0, 0, 0), (0, 0, 1)))]
+    seq = stencil_passes(scene, ("floor", "slab"), (), ("slab",), receivers)
+    shadow = next(p for p in seq if p.kind == PassKind.SHADOW)
+    assert shadow.attenuate and shadow.lights == ("spot",)
+    dev = make_device(W, H)
+    shadowed = np.zeros((H, W), dtype=bool)
+
+    def spy(i, p, d):
+        if p.kind == PassKind.SHADOW:
+            shadowed[:] = (d.stencil & 0x80) != 0
+
+    run_passes(dev, scene, seq, spy)
+    # Floor points under each pixel centre (the floor is z = 0): un-project.
+    inv = np.linalg.inv(cam.view_projection)
+    ys, xs = np.mgrid[0:H, 0:W]
+    ndc = np.stack([(xs + 0.5) / W * 2 - 1, 1 - (ys + 0.5) / H * 2], axis=-1)
+    near = np.einsum("ij,hwj->hwi", inv, np.concatenate([ndc, np.zeros((H, W, 1)), np.ones((H, W, 1))], axis=-1))
+    far = np.einsum("ij,hwj->hwi", inv, np.concatenate([ndc, np.ones((H, W, 2))], axis=-1))
+    near, far = near[..., :3] / near[..., 3:], far[..., :3] / far[..., 3:]
+    t = near[..., 2] / (near[..., 2] - far[..., 2])
+    ground = near + (far - near) * t[..., None]
+    f = spot_falloff(spot, ground)
+    floor_visible = np.abs(dev.color[..., 2] - dev.color[..., 0]) < 1e-6  # grey, not the blue slab
+    inside = floor_visible & shadowed
+    assert inside.sum() > 200 and (f[floor_visible] == 0).sum() > 200
+    assert not (shadowed & floor_visible & (f == 0)).any()          # nothing outside the cone
+    expected = 0.8 * (1 - 0.5 * f)
+    err = np.abs(dev.color[..., 0] - expected)[inside]
+    assert np.quantile(err, 0.99) < 2e-3 and err.max() < 2e-2       # faded like the light

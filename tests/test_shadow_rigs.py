@@ -434,3 +434,51 @@ def test_light_removed_model_in_the_bake(yard, gpu_ready):
     without = bake.bake_frame(scene, executor="REFERENCE")
     assert np.abs(ref.color[shadowed] - without.color[shadowed]).max() < 1e-4
     assert (np.abs(ref.color[~shadowed] - without.color[~shadowed]).max(axis=1) > 1e-3).mean() > 0.5
+
+
+def test_a_spot_shadow_lies_in_its_cone_in_the_bake_and_in_cycles(overlap_stage, tmp_path):
+    """Seen from straight above: a long bar under a spot. Its shadow fades with the
+    spot's cone (spot_falloff at the floor point under each pixel centre) in the bake
+    and in Cycles' render of the rig, and is gone outside the cone."""
+    bpy = overlap_stage
+    objs = bpy.data.objects
+    scene = bpy.context.scene
+    passes = ext("addon.core.passes")
+    for obj in [o for o in objs if o.stencil_passes.rig_kind == "SHADOW"]:
+        bpy.data.objects.remove(obj)
+    objs["Cube"].location = (0.0, 0.0, 2.0)
+    objs["Cube"].rotation_euler = (0.0, 0.0, 0.0)
+    objs["Cube"].scale = (0.3, 6.0, 0.1)
+    bpy.ops.object.light_add(type="SPOT", location=(0.0, 0.0, 3.0))
+    spot = bpy.context.active_object
+    spot.name = "Spot"
+    spot.data.spot_size, spot.data.spot_blend = math.radians(90), 0.5
+    objs["Camera"].location = (0.0, 0.0, 16.0)
+    objs["Camera"].rotation_euler = (0.0, 0.0, 0.0)
+    add_shadow(bpy, "Floor", "Cube", "Spot")
+    # The floor point under each pixel centre (orthogonal enough: compute exactly).
+    w, h = scene.render.resolution_x, scene.render.resolution_y
+    cam = ext("addon.blender_scene").camera_data(scene, bpy.context.evaluated_depsgraph_get(), w, h)
+    inv = np.linalg.inv(cam.view_projection)
+    ys, xs = np.mgrid[0:h, 0:w]
+    ndc = np.stack([(xs + 0.5) / w * 2 - 1, 1 - (ys + 0.5) / h * 2], axis=-1)
+    near = np.einsum("ij,hwj->hwi", inv, np.concatenate([ndc, np.zeros((h, w, 1)), np.ones((h, w, 1))], axis=-1))
+    far = np.einsum("ij,hwj->hwi", inv, np.concatenate([ndc, np.ones((h, w, 2))], axis=-1))
+    near, far = near[..., :3] / near[..., 3:], far[..., :3] / far[..., 3:]
+    ground = near + (far - near) * (near[..., 2] / (near[..., 2] - far[..., 2]))[..., None]
+    light = ext("addon.blender_scene").light_data(spot)
+    f = passes.spot_falloff(light, ground)
+    baked = ext("addon.bake").bake_frame(scene, executor="REFERENCE")
+    shadowed = baked.shadow_mask > 0
+    strip = (np.abs(ground[..., 0]) < 0.4) & (np.abs(ground[..., 0]) > 0.25)  # beside the bar itself
+    strip &= np.abs(ground[..., 1]) < 3.9  # on the floor (8 m)
+    assert (strip & (f > 0.5)).sum() > 10 and (strip & (f == 0)).sum() > 10
+    assert not (shadowed & (f == 0)).any() and shadowed[strip & (f > 0.05)].all()
+    scene.render.engine = "CYCLES"
+    scene.cycles.samples = 1
+    scene.cycles.use_denoising = False
+    scene.cycles.transparent_max_bounces = 16
+    r = render_linear(bpy, scene, tmp_path / "spot.exr")
+    assert np.all(r[strip & (f == 0)] > 0.98)                  # outside the cone: no shadow
+    lit = strip & (f > 0.05)
+    assert np.abs(r[lit] - (1 - 0.5 * f[lit])).max() < 0.05      # faded like the light

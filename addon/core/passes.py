@@ -30,7 +30,7 @@ from .depth_stencil import (
     StencilOp,
 )
 from .matrices import normalize_plane, reflection_matrix, shadow_matrix
-from .raster import Blend, BlendDesc, BlendOp, CullMode, PipelineState, RasterizerDesc
+from .raster import Blend, BlendDesc, BlendOp, CullMode, FragmentShader, PipelineState, RasterizerDesc
 from .shading import Light, SceneData, shade, transform_light
 
 __all__ = [
@@ -126,6 +126,9 @@ class DrawPass:
 
     ``lights``: the names of the lights that shade this pass (None: all of them);
     ``ambient`` False leaves the ambient term out (a light's contribution alone).
+    ``attenuate``: the colour's alpha is multiplied per fragment by the spot cone falloff
+    of the pass's first light at the fragment's world position (``spot_falloff``), and
+    fragments outside the cone are discarded (a spot's shadow lies inside its cone).
 
     ``culled_facing``: (Lx, Ly, Lz, Lw, s), a promise that this pass's rasterizer culls
     every triangle with s · n · (L.xyz − L.w · p) < 0, n its face normal and p a point
@@ -148,6 +151,7 @@ class DrawPass:
     culled_facing: tuple[float, float, float, float, float] | None = None
     lights: tuple[str, ...] | None = None
     ambient: bool = True
+    attenuate: bool = False
     kind: PassKind = PassKind.CUSTOM
     chain: tuple[str, ...] = ()
     light: str | None = None
@@ -204,7 +208,7 @@ class Device(Protocol):
 
     def clear_render_target(self, rgba: Sequence[float], rects: Sequence[tuple[int, int, int, int]] | None = None) -> None: ...
     def clear_depth_stencil(self, depth: bool = True, stencil: bool = True, depth_value: float = 1.0, stencil_value: int = 0, rects: Sequence[tuple[int, int, int, int]] | None = None) -> None: ...
-    def draw(self, triangles: npt.ArrayLike, pso: PipelineState, stencil_ref: int = 0, color: npt.ArrayLike = (1.0, 1.0, 1.0, 1.0), clip_distance: npt.ArrayLike | None = None, scissor: tuple[int, int, int, int] | None = None) -> None: ...
+    def draw(self, triangles: npt.ArrayLike, pso: PipelineState, stencil_ref: int = 0, color: npt.ArrayLike = (1.0, 1.0, 1.0, 1.0), clip_distance: npt.ArrayLike | None = None, scissor: tuple[int, int, int, int] | None = None, fragment: FragmentShader | None = None) -> None: ...
 
 
 # -- states -----------------------------------------------------------------------------
@@ -507,6 +511,9 @@ def shadow_sequence(
                 if abs(side) > 1e-9:
                     culled_facing = (float(lv[0]), float(lv[1]), float(lv[2]), float(lv[3]),
                                      1.0 if side > 0 else -1.0)
+            # A spot darkens only inside its cone, faded like its own light (classic; the
+            # light-removed model subtracts the spot's own, already faded, light).
+            spot = light.kind == "SPOT" and not removed
             passes.append(DrawPass(
                 f"shadow {tag}", casters_here,
                 _pso(depth_write=False, stencil=_ops(ComparisonFunc.EQUAL, op),
@@ -515,7 +522,8 @@ def shadow_sequence(
                      reflected=reflected, cull=cull),
                 stencil_ref=ref, matrix=flatten, color=shadow_color,
                 clip_planes=tuple(shadow_clips), scissor=scissor, culled_facing=culled_facing,
-                kind=PassKind.SHADOW,
+                lights=(light.name,) if spot else None, light_matrix=matrix if spot else None,
+                attenuate=spot, kind=PassKind.SHADOW,
                 **ident,  # type: ignore[arg-type]
             ))
             if removed:
@@ -853,6 +861,40 @@ def normal_matrix(m: FloatArray) -> FloatArray:
     return np.asarray(cof / det)
 
 
+def spot_falloff(light: Light, points: FloatArray) -> FloatArray:
+    """A spot's cone falloff at world ``points`` (..., 3): 0 outside the cone, 1 inside
+    its inner cone, smoothstep between (``shading.shade`` lights spots the same way)."""
+    v = np.asarray(light.vector, dtype=np.float64)
+    to_light = v[:3] - np.asarray(points, dtype=np.float64)
+    to_light /= np.maximum(np.linalg.norm(to_light, axis=-1, keepdims=True), 1e-12)
+    axis = np.asarray(light.direction, dtype=np.float64)
+    cos_angle = -(to_light @ (axis / np.linalg.norm(axis)))
+    outer = np.cos(light.spot_size / 2)
+    inner = np.cos(light.spot_size / 2 * (1 - light.spot_blend))
+    t = np.clip((cos_angle - outer) / max(inner - outer, 1e-9), 0.0, 1.0)
+    return np.asarray(t * t * (3 - 2 * t))
+
+
+def fragment_shader(scene: SceneData, draw: DrawPass) -> Callable[[FloatArray], tuple[FloatArray, npt.NDArray[np.bool_]]] | None:
+    """The reference device's pixel shader of ``draw`` (None: the interpolated colour).
+    An attenuated pass interpolates world positions; this turns them into its colour."""
+    if not draw.attenuate:
+        return None
+    lights = pass_lights(scene, draw)
+    if not lights or lights[0].kind != "SPOT":
+        return None
+    light = lights[0]
+    rgba = np.asarray(draw.color if draw.color is not None else (0.0, 0.0, 0.0, 1.0), dtype=np.float64)
+
+    def shade_fragments(world: FloatArray) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+        f = spot_falloff(light, world[:, :3] / world[:, 3:4])
+        out = np.broadcast_to(rgba, world.shape).copy()
+        out[:, 3] *= f
+        return out, f > 0.0
+
+    return shade_fragments
+
+
 def pass_lights(scene: SceneData, draw: DrawPass) -> list[Light]:
     """The lights that shade ``draw`` (its ``lights`` subset), carried by its light matrix."""
     lights = [light for light in scene.lights if draw.lights is None or light.name in draw.lights]
@@ -883,7 +925,9 @@ def draw_inputs(scene: SceneData, draw: DrawPass) -> tuple[FloatArray, FloatArra
         world = np.einsum("tvj,ij->tvi", homog, m)
         src.append(homog)
         tris.append(world)
-        if draw.color is not None:
+        if draw.attenuate and draw.color is not None:
+            cols.append(world)  # world positions: the pixel shader attenuates (fragment_shader)
+        elif draw.color is not None:
             cols.append(np.broadcast_to(np.asarray(draw.color, dtype=np.float64), t.shape[:2] + (4,)))
         else:
             pos = world[..., :3] / world[..., 3:4]
@@ -925,7 +969,11 @@ def run_passes(
             fast = getattr(device, "draw_scene_pass", None)
             if fast is None or not fast(scene, p):
                 clip, colors, clip_distance = draw_inputs(scene, p)
-                if clip.shape[0]:
+                shader = fragment_shader(scene, p)
+                if clip.shape[0] and shader is not None:
+                    device.draw(clip, p.pso, p.stencil_ref, colors, clip_distance,
+                                scissor_pixels(p.scissor, device.width, device.height), fragment=shader)
+                elif clip.shape[0]:
                     device.draw(clip, p.pso, p.stencil_ref, colors, clip_distance,
                                 scissor_pixels(p.scissor, device.width, device.height))
         if after_pass is not None:

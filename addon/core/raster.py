@@ -16,7 +16,7 @@ This is the oracle the GPU executor is held to. Conventions:
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
 
@@ -150,6 +150,9 @@ def quantize_depth(depth: npt.ArrayLike, depth_format: str) -> npt.NDArray[np.ge
     if depth_format == "D24_UNORM_S8_UINT":
         return np.asarray(np.rint(d * _D24_MAX), dtype=np.uint32)
     return np.asarray(d, dtype=np.float32)
+
+
+FragmentShader = Callable[[npt.NDArray[np.float64]], tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_]]]
 
 
 def clip_rects(rects: Sequence[Rect] | None, width: int, height: int) -> list[Rect]:
@@ -424,6 +427,7 @@ class ReferenceDevice:
         color: npt.ArrayLike = (1.0, 1.0, 1.0, 1.0),
         clip_distance: npt.ArrayLike | None = None,
         scissor: Rect | None = None,
+        fragment: FragmentShader | None = None,
     ) -> None:
         """Draw ``triangles`` (N, 3, 4) clip-space, in order, with ``pso``.
 
@@ -432,7 +436,10 @@ class ReferenceDevice:
         values; the part of a triangle where an interpolated distance is negative is
         clipped away. ``scissor``: one D3D12_RECT (left, top, right, bottom; pixels,
         right/bottom exclusive) as set by ``RSSetScissorRects``: fragments outside it
-        are discarded before any test. None = the whole target.
+        are discarded before any test. None = the whole target. ``fragment``: a pixel
+        shader, ``fragment(interpolated colours (M, 4)) -> (RGBA (M, 4), kept (M,) bool)``;
+        a fragment it does not keep is discarded before the stencil and depth tests
+        (``color`` then carries whatever the shader interpolates, e.g. world positions).
         """
         inputs = validate_draw(triangles, stencil_ref, color, clip_distance)
         if inputs is None:
@@ -457,9 +464,10 @@ class ReferenceDevice:
                     attrs, origin = _clip(attrs, origin, dist)
         if attrs.shape[0] == 0:
             return
-        self._rasterize(attrs, pso, ref, rect)
+        self._rasterize(attrs, pso, ref, rect, fragment)
 
-    def _rasterize(self, attrs: FloatArray, pso: PipelineState, ref: int, scissor: Rect) -> None:
+    def _rasterize(self, attrs: FloatArray, pso: PipelineState, ref: int, scissor: Rect,
+                   fragment: FragmentShader | None = None) -> None:
         w_clip = attrs[:, :, 3]
         keep = np.all(w_clip > 0.0, axis=1)
         attrs = attrs[keep]
@@ -551,7 +559,11 @@ class ReferenceDevice:
             frag_color = (
                 p0[:, None] * col[ft, 0] + p1[:, None] * col[ft, 1] + p2[:, None] * col[ft, 2]
             ) / norm[:, None]
-            self._merge(px[idx], py[idx], z, frag_color, front[ft], pso, ref)
+            fx, fy, front_ft = px[idx], py[idx], front[ft]
+            if fragment is not None:
+                frag_color, kept = fragment(frag_color)
+                fx, fy, z, frag_color, front_ft = fx[kept], fy[kept], z[kept], frag_color[kept], front_ft[kept]
+            self._merge(fx, fy, z, frag_color, front_ft, pso, ref)
 
     def _merge(
         self,

@@ -348,8 +348,13 @@ class GPUDevice:
     # -- draws -----------------------------------------------------------------------
     def draw(self, triangles: npt.ArrayLike, pso: PipelineState, stencil_ref: int = 0,
              color: npt.ArrayLike = (1.0, 1.0, 1.0, 1.0), clip_distance: npt.ArrayLike | None = None,
-             scissor: Rect | None = None) -> None:
-        """Draw like ``ReferenceDevice.draw`` (same arguments, same result)."""
+             scissor: Rect | None = None, fragment: object | None = None) -> None:
+        """Draw like ``ReferenceDevice.draw`` (same arguments, same result). A CPU pixel
+        shader (``fragment``) cannot run here: the scene passes that need one (spot
+        attenuation) run in ``draw_scene_pass``."""
+        if fragment is not None:
+            raise ValueError("the GPU executor runs pixel shaders only in scene passes (draw_scene_pass); "
+                             "this pass fell back to clip-space triangles (too many clip planes or lights)")
         inputs = validate_draw(triangles, stencil_ref, color, clip_distance)
         if inputs is None:
             return
@@ -475,8 +480,10 @@ class GPUDevice:
         ds = draw.pso.depth_stencil
         state = (ds.stencil_enable, ds.front_face == ds.back_face, self._d24)
 
+        attenuate = draw.attenuate and draw.color is not None and bool(lights) and lights[0].kind == "SPOT"
+
         def shader(path: str) -> gpu.types.GPUShader:
-            return self._shaders.scene(path, kinds, clips, state)
+            return self._shaders.scene(path, kinds, clips, state, attenuate)
 
         for name in draw.geometry:
             mesh = scene.meshes.get(name)

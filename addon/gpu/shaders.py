@@ -168,6 +168,12 @@ VERTEX_SCENE_UNLIT = """
   v_col = sp.override_color;
 }
 """
+VERTEX_SCENE_UNLIT_WORLD = """
+  v_col = sp.override_color;
+  vec4 wp = sp.world_from_source * src;
+  v_wp = wp.xyz / wp.w;
+}
+"""
 VERTEX_SCENE_LIT = """
   vec4 wp = sp.world_from_source * src;
   vec3 p = wp.xyz / wp.w;
@@ -204,7 +210,7 @@ VERTEX_SCENE_TAIL = """
 """
 
 
-def scene_vertex_source(lights: tuple[str, ...] | None, clip_count: int) -> str:
+def scene_vertex_source(lights: tuple[str, ...] | None, clip_count: int, attenuate: bool = False) -> str:
     """The scene vertex shader for lights of these kinds, in block order (None: the
     pass draws one override colour, unlit) and ``clip_count`` user clip planes (only
     those are written: unused clip distances cost vertex output too)."""
@@ -213,7 +219,7 @@ def scene_vertex_source(lights: tuple[str, ...] | None, clip_count: int) -> str:
     clips = clips or "  gl_ClipDistance[0] = 1.0;\n"
     head = VERTEX_SCENE_HEAD.replace("CLIP_DISTANCES", clips)
     if lights is None:
-        return head + VERTEX_SCENE_UNLIT
+        return head + (VERTEX_SCENE_UNLIT_WORLD if attenuate else VERTEX_SCENE_UNLIT)
     body = "".join(LIGHT_SOURCE[kind].replace("[I]", f"[{i}]") for i, kind in enumerate(lights))
     return head + VERTEX_SCENE_LIT + body + VERTEX_SCENE_TAIL
 
@@ -243,6 +249,7 @@ struct ScenePass {
 # Path A: stencil only read (constant during the draw); hardware depth test and blend.
 FRAGMENT_HARDWARE = """
 void main() {
+  vec4 color_in = FRAG_INPUT;
   ivec2 p = ivec2(gl_FragCoord.xy);
   gl_FragDepth = fragment_depth(v_z, D24_ON);
   if (STENCIL_ON) {
@@ -251,7 +258,7 @@ void main() {
     uint rm = uint(st_misc.y);
     if (!cmp_u(f.x, uint(st_misc.x) & rm, s & rm)) { discard; }
   }
-  frag_color = v_col;
+  frag_color = color_in;
 }
 """
 
@@ -259,6 +266,7 @@ void main() {
 # result: checked by stencil_order_independent); depth from a texture (no depth writes).
 FRAGMENT_ATOMIC = """
 void main() {
+  vec4 color_in = FRAG_INPUT;
   ivec2 p = ivec2(gl_FragCoord.xy);
   float z = fragment_depth(v_z, D24_ON);
   bool dpass = (ds_misc.x == 0) || cmp_f(ds_misc.y, z, texelFetch(depth_tex, p, 0).r);
@@ -276,7 +284,7 @@ void main() {
     old = prev;
   }
   if (!(spass && dpass)) { discard; }
-  frag_color = v_col;
+  frag_color = color_in;
 }
 """
 
@@ -285,6 +293,7 @@ void main() {
 # images). Repeated until no fragment is left.
 FRAGMENT_ORDERED = """
 void main() {
+  vec4 color_in = FRAG_INPUT;
   frag_color = vec4(0.0);
   ivec2 p = ivec2(gl_FragCoord.xy);
   uint key = uint(TRIANGLE_ID) + 1u;
@@ -309,7 +318,7 @@ void main() {
   if (spass && dpass) {
     if (ds_misc.x != 0 && ds_misc.z != 0) { imageStore(depth_img, p, vec4(z)); }
     if (bl_alpha.w != 0) {
-      imageStore(color_img, p, blend_apply(v_col, imageLoad(color_img, p)));
+      imageStore(color_img, p, blend_apply(color_in, imageLoad(color_img, p)));
     }
   }
   imageStore(done_img, p, uvec4(key));
@@ -343,18 +352,39 @@ void main() {
 }
 """
 
+# The fragment's colour: the interpolated one, or (an attenuated scene pass) its alpha
+# times the falloff of the spot in light slot 0 at the fragment's world position, with
+# fragments outside the cone discarded before any stencil or depth work
+# (``core.passes.spot_falloff``, in float32).
+PLAIN_INPUT = "#define FRAG_INPUT v_col\n"
+ATTENUATED_INPUT = """
+vec4 attenuated_input() {
+  vec3 to_light = sp.l_vec[0].xyz - v_wp;
+  to_light /= max(length(to_light), 1e-12);
+  float cos_angle = -dot(to_light, sp.l_dir[0].xyz);
+  float t = clamp((cos_angle - sp.l_dir[0].w) / max(sp.l_spot[0].x - sp.l_dir[0].w, 1e-9), 0.0, 1.0);
+  float f = t * t * (3.0 - 2.0 * t);
+  if (f <= 0.0) { discard; }
+  return vec4(v_col.rgb, v_col.a * f);
+}
+#define FRAG_INPUT attenuated_input()
+"""
+
 _CONSTANTS = ("st_front", "st_back", "st_misc", "ds_misc", "rs_misc", "bl_rgb", "bl_alpha")
 
 
 def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
                    samplers: tuple[tuple[int, str], ...] = (), blend: bool = False,
-                   scene: str | None = None, state: str = GENERIC_STATE) -> gpu.types.GPUShaderCreateInfo:
+                   scene: str | None = None, state: str = GENERIC_STATE,
+                   attenuate: bool = False) -> gpu.types.GPUShaderCreateInfo:
     """Triangles given in clip space (``scene=None``: the device's ``draw``) or as
     world-space meshes transformed and shaded by the vertex shader ``scene``; ``state``
     defines the fragment shader's state switches (``state_defines``)."""
-    iface = gpu.types.GPUStageInterfaceInfo("stencil_passes_scene_iface" if scene is not None
-                                            else "stencil_passes_iface")
+    iface = gpu.types.GPUStageInterfaceInfo(("stencil_passes_lit_iface" if attenuate else "stencil_passes_scene_iface")
+                                            if scene is not None else "stencil_passes_iface")
     iface.smooth("VEC4", "v_col")
+    if attenuate:
+        iface.smooth("VEC3", "v_wp")
     if scene is None:
         iface.flat("INT", "v_tid")
     iface.smooth("VEC2", "v_z")
@@ -383,7 +413,8 @@ def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
     # The triangle's index in its draw: an attribute for clip-space triangles, the
     # primitive id for (indexed) scene meshes.
     triangle_id = "#define TRIANGLE_ID gl_PrimitiveID\n" if scene is not None else "#define TRIANGLE_ID v_tid\n"
-    info.fragment_source(triangle_id + COMMON + state + (BLEND if blend else "") + fragment)
+    frag_input = ATTENUATED_INPUT if attenuate else PLAIN_INPUT
+    info.fragment_source(triangle_id + COMMON + state + (BLEND if blend else "") + frag_input + fragment)
     return info
 
 
@@ -436,21 +467,25 @@ class Shaders:
         ))
 
 
-    def _compile(self, path: str, vertex: str | None, state: str = GENERIC_STATE) -> gpu.types.GPUShader:
+    def _compile(self, path: str, vertex: str | None, state: str = GENERIC_STATE,
+                 attenuate: bool = False) -> gpu.types.GPUShader:
         images, samplers, blend = self._images[path]
         return gpu.shader.create_from_info(
-            _geometry_info(self._fragments[path], images, samplers, blend=blend, scene=vertex, state=state))
+            _geometry_info(self._fragments[path], images, samplers, blend=blend, scene=vertex, state=state,
+                           attenuate=attenuate))
 
     def scene(self, path: str, lights: tuple[str, ...] | None, clip_count: int,
-              state: tuple[bool, bool, bool]) -> gpu.types.GPUShader:
+              state: tuple[bool, bool, bool], attenuate: bool = False) -> gpu.types.GPUShader:
         """The ``path`` shader for scene meshes lit by lights of these kinds (None:
         unlit) with ``clip_count`` clip planes and ``state`` = (stencil test on, one
-        stencil desc for both faces, D24) compiled in; compiled on first use."""
+        stencil desc for both faces, D24) compiled in; ``attenuate``: an unlit pass whose
+        alpha the spot in light slot 0 fades (``ATTENUATED_INPUT``). Compiled on first use."""
         defines = state_defines(*state)
-        key = (path, lights, int(clip_count), defines)
+        key = (path, lights, int(clip_count), defines + ("attenuate" if attenuate else ""))
         shader = self._scene.get(key)
         if shader is None:
-            shader = self._scene[key] = self._compile(path, scene_vertex_source(lights, clip_count), defines)
+            shader = self._scene[key] = self._compile(path, scene_vertex_source(lights, clip_count, attenuate),
+                                                      defines, attenuate)
         return shader
 
 
