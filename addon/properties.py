@@ -32,10 +32,9 @@ def _on_shadow_setting(settings: bpy.types.PropertyGroup, _context: bpy.types.Co
     receiver = settings.id_data
     shadow_rigs.refresh_offsets(receiver)
     if receiver.stencil_passes.rig_collection is not None and receiver.stencil_passes.role == "RECEIVER":
-        shadow_rigs.shadow_material(receiver)
-        for light in {o.stencil_passes.rig_light for o in shadow_rigs.rig_objects(receiver, ("SHADOW",))}:
-            if light is not None:
-                shadow_rigs.shadow_material(receiver, light)
+        for obj in shadow_rigs.rig_objects(receiver, ("SHADOW",)):
+            if obj.material_slots and obj.material_slots[0].material is not None:
+                shadow_rigs.update_material(obj.material_slots[0].material, receiver)
 
 
 class StencilPassesObjectSettings(bpy.types.PropertyGroup):

@@ -414,7 +414,7 @@ def remove_rigs(mirrors: Iterable[bpy.types.Object]) -> list[str]:
         if coll.get(GROUP_TAG) == "ROOT" and not coll.children and not coll.objects:
             bpy.data.collections.remove(coll)
     for group in list(bpy.data.node_groups):
-        if group.get(GROUP_TAG) in (REFLECTION_GROUP_VERSION, "SHADOW_1") and group.users == 0:
+        if group.get(GROUP_TAG) in (REFLECTION_GROUP_VERSION, "SHADOW_1", "SHADOW_2", "SHADOW_3") and group.users == 0:
             bpy.data.node_groups.remove(group)
     for material in list(bpy.data.materials):
         if material.get(GROUP_TAG) == "SHADOW_MATERIAL" and material.users == 0:

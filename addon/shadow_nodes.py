@@ -26,7 +26,7 @@ from .nodes import Builder, Expr
 __all__ = ["SHADOW_GROUP_VERSION", "shadow_node_group"]
 
 GROUP_TAG = "stencil_passes_group"
-SHADOW_GROUP_VERSION = "SHADOW_1"
+SHADOW_GROUP_VERSION = "SHADOW_3"
 INPUTS = (
     ("Caster", "NodeSocketObject"),
     ("Receiver", "NodeSocketObject"),
@@ -36,6 +36,7 @@ INPUTS = (
     ("Energy", "NodeSocketFloat"),
     ("Light Casts Shadow", "NodeSocketBool"),
     ("Caster Casts Shadow", "NodeSocketBool"),
+    ("Material", "NodeSocketMaterial"),
 )
 
 
@@ -204,5 +205,9 @@ def shadow_node_group() -> bpy.types.NodeTree:
     empty = b.node("GeometryNodeDeleteGeometry", domain="POINT")
     b.link(caster, empty.inputs["Geometry"])  # a light that casts nothing: no geometry at all
     out = b.geometry_switch(casts, set_position.outputs["Geometry"], empty.outputs["Geometry"])
-    b.link(out, group_out.inputs["Geometry"])
+    # The shadow's own material on every face (not the caster's).
+    material = b.node("GeometryNodeSetMaterial")
+    b.link(out, material.inputs["Geometry"])
+    b.link(group_in.outputs["Material"], material.inputs["Material"])
+    b.link(material.outputs["Geometry"], group_out.inputs["Geometry"])
     return ng

@@ -25,11 +25,11 @@ import bpy
 import numpy as np
 from mathutils import Vector
 
-from .blender_scene import MESH_LIKE, SceneError, light_vector, mesh_world_plane
+from .blender_scene import MESH_LIKE, SceneError, light_vector, mesh_world_plane, world_triangles
 from .rigs import GROUP_TAG, RigReport, _editable, _mark, _rig_collection, rig_kind, rig_objects
-from .shadow_nodes import shadow_node_group
+from .shadow_nodes import SHADOW_GROUP_VERSION, shadow_node_group
 
-__all__ = ["build_shadow_rig", "default_lights", "refresh_offsets", "shadow_material"]
+__all__ = ["build_shadow_rig", "default_lights", "refresh_offsets", "shadow_material", "update_material"]
 
 
 def _inputs(group: bpy.types.NodeTree) -> dict[str, str]:
@@ -105,22 +105,28 @@ def _spot_fade(mat: bpy.types.Material, light: bpy.types.Object) -> bpy.types.No
     return fade.outputs["Result"]
 
 
-def shadow_material(receiver: bpy.types.Object, light: bpy.types.Object | None = None) -> bpy.types.Material:
+def shadow_material(receiver: bpy.types.Object, light: bpy.types.Object | None = None,
+                    closed: bool = False) -> bpy.types.Material:
     """The receiver rig's shadow material (made once, tagged; colour and opacity from
-    the receiver's settings). A spot gets its own, faded by its cone."""
+    the receiver's settings). A spot gets its own, faded by its cone. ``closed``: for
+    the shadows of closed casters, with backface culling: the flattened faces turned
+    away from the light then face away from a camera on the lit side, so EEVEE (and
+    Workbench) draw one layer (the light-facing faces cover the whole shadow)."""
     settings = receiver.stencil_passes
     spot = light if light is not None and light.data.type == "SPOT" else None
     spot_name = spot.name if spot is not None else ""
     for mat in bpy.data.materials:
         if (mat.get(GROUP_TAG) == "SHADOW_MATERIAL" and mat.get("stencil_passes_receiver") == receiver.name
-                and mat.get("stencil_passes_spot", "") == spot_name):
+                and mat.get("stencil_passes_spot", "") == spot_name
+                and bool(mat.get("stencil_passes_closed", False)) == closed):
             break
     else:
-        suffix = f", {spot_name}" if spot is not None else ""
+        suffix = (f", {spot_name}" if spot is not None else "") + (", closed" if closed else "")
         mat = bpy.data.materials.new(f"Stencil Shadow ({receiver.name}{suffix})")
         mat[GROUP_TAG] = "SHADOW_MATERIAL"
         mat["stencil_passes_receiver"] = receiver.name
         mat["stencil_passes_spot"] = spot_name
+        mat["stencil_passes_closed"] = closed
         if bpy.app.version < (5, 0, 0):
             mat.use_nodes = True
         nodes, links = mat.node_tree.nodes, mat.node_tree.links
@@ -163,13 +169,19 @@ def shadow_material(receiver: bpy.types.Object, light: bpy.types.Object | None =
                 mat.blend_method = "BLEND"
             except TypeError:
                 pass
-        mat.use_backface_culling = False
+        mat.use_backface_culling = closed
+    update_material(mat, receiver)
+    return mat
+
+
+def update_material(mat: bpy.types.Material, receiver: bpy.types.Object) -> None:
+    """The receiver's shadow colour and opacity into one of its shadow materials."""
+    settings = receiver.stencil_passes
     rgb = tuple(settings.shadow_color)
     nodes = mat.node_tree.nodes
     nodes["Shadow Colour"].inputs["Color"].default_value = (*rgb, 1.0)
     nodes["Opacity"].inputs[0].default_value = float(settings.shadow_opacity)
     mat.diffuse_color = (*rgb, float(settings.shadow_opacity))  # Workbench and the viewport
-    return mat
 
 
 def _drive(obj: bpy.types.Object, path: str, id_type: str, target: bpy.types.ID, prop: str) -> None:
@@ -187,7 +199,7 @@ def _drive(obj: bpy.types.Object, path: str, id_type: str, target: bpy.types.ID,
 
 
 def _configure(obj: bpy.types.Object, caster: bpy.types.Object, receiver: bpy.types.Object,
-               light: bpy.types.Object, group: bpy.types.NodeTree) -> None:
+               light: bpy.types.Object, group: bpy.types.NodeTree, material: bpy.types.Material) -> None:
     ids = _inputs(group)
     mod = obj.modifiers.get("Stencil Shadow") or obj.modifiers.new("Stencil Shadow", "NODES")
     mod.node_group = group
@@ -199,6 +211,7 @@ def _configure(obj: bpy.types.Object, caster: bpy.types.Object, receiver: bpy.ty
     mod[ids["Energy"]] = float(light.data.energy)
     mod[ids["Light Casts Shadow"]] = bool(getattr(light.data, "use_shadow", True))
     mod[ids["Caster Casts Shadow"]] = bool(getattr(caster, "visible_shadow", True))
+    mod[ids["Material"]] = material
     base = f'modifiers["{mod.name}"]'
     _drive(obj, f'{base}["{ids["Energy"]}"]', "LIGHT", light.data, "energy")
     _drive(obj, f'{base}["{ids["Light Casts Shadow"]}"]', "LIGHT", light.data, "use_shadow")
@@ -219,7 +232,7 @@ def _add_shadow(coll: bpy.types.Collection, caster: bpy.types.Object, receiver: 
         if hasattr(obj, attr):
             setattr(obj, attr, False)
     obj.lock_location = obj.lock_rotation = obj.lock_scale = (True, True, True)
-    _configure(obj, caster, receiver, light, group)
+    _configure(obj, caster, receiver, light, group, material)
     # An object-linked slot: the caster's own materials are not the shadow's.
     mesh.materials.append(None)
     obj.material_slots[0].link = "OBJECT"
@@ -240,13 +253,12 @@ def _check_light(light: bpy.types.Object, receiver: bpy.types.Object, plane: np.
 
 
 def _notes(casters: Sequence[bpy.types.Object], lights: Sequence[bpy.types.Object],
-           depsgraph: bpy.types.Depsgraph) -> tuple[list[bpy.types.Object], list[str]]:
+           depsgraph: bpy.types.Depsgraph, caster_closed: dict[str, bool]) -> tuple[list[bpy.types.Object], list[str]]:
     kept, notes = [], []
     for caster in casters:
-        evaluated = caster.evaluated_get(depsgraph)
-        mesh = evaluated.to_mesh()
-        faces = len(mesh.polygons) if mesh is not None else 0
-        evaluated.to_mesh_clear()
+        data = world_triangles(caster, depsgraph)
+        faces = data.triangles.shape[0]
+        caster_closed[caster.name] = data.closed
         if faces == 0:
             notes.append(f"'{caster.name}' (no faces: nothing to cast)")
             continue
@@ -299,7 +311,8 @@ def build_shadow_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, re
                          "or select one")
     for light in chosen_lights:
         _check_light(light, receiver, plane)
-    meshes, notes = _notes(meshes, chosen_lights, depsgraph)
+    closed: dict[str, bool] = {}
+    meshes, notes = _notes(meshes, chosen_lights, depsgraph, closed)
     report.skipped += notes
     # -- from here on, changes --
     coll = _rig_collection(scene, receiver, "Shadows")
@@ -310,18 +323,20 @@ def build_shadow_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, re
         for light in chosen_lights:
             existing = have.get((caster, light))
             if existing is not None:
-                _configure(existing, caster, receiver, light, group)  # the light may have changed type
+                material = shadow_material(receiver, light, closed[caster.name])
+                _configure(existing, caster, receiver, light, group, material)  # the light may have changed
+                existing.material_slots[0].material = material
                 report.kept.append(existing.name)
                 continue
             report.created.append(_add_shadow(coll, caster, receiver, light, group,
-                                              shadow_material(receiver, light)).name)
+                                              shadow_material(receiver, light, closed[caster.name])).name)
     view_layer.update()
     return report
 
 
 def refresh_offsets(receiver: bpy.types.Object) -> None:
     """Push the receiver's shadow offset (and colour, opacity) to its rig's shadows."""
-    group = next((g for g in bpy.data.node_groups if g.get(GROUP_TAG) == "SHADOW_1"), None)
+    group = next((g for g in bpy.data.node_groups if g.get(GROUP_TAG) == SHADOW_GROUP_VERSION), None)
     if group is None:
         return
     offset_id = _inputs(group)["Offset"]

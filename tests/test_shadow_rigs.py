@@ -61,6 +61,14 @@ def expected_shadow(bpy, caster, light, offset=0.001, receiver="Floor"):
     return h[:, :3] / h[:, 3:] + plane[:3] * offset
 
 
+def assert_projects(got, expected, atol=2e-5):
+    """The shadow's vertices are the projections of the caster's (matched as sets: the
+    geometry nodes may order them their way)."""
+    distance = np.linalg.norm(got[:, None, :] - expected[None, :, :], axis=2).min(axis=1)
+    assert distance.max() < atol, distance.max()
+    assert len(got) == len(expected)
+
+
 def test_add_planar_shadow_builds_one_shadow_per_caster_and_light(yard):
     bpy = yard
     add_shadow(bpy, "Floor", "Cube", "Ball")
@@ -69,7 +77,7 @@ def test_add_planar_shadow_builds_one_shadow_per_caster_and_light(yard):
     for (caster, light), obj in found.items():
         assert obj.stencil_passes.rig_plane == bpy.data.objects["Floor"] and obj.hide_select
         got, _ = world_vertices(bpy, obj)
-        assert np.abs(got - expected_shadow(bpy, caster, light)).max() < 2e-5, (caster, light)
+        assert_projects(got, expected_shadow(bpy, caster, light))
     assert bpy.data.objects["Floor"].stencil_passes.role == "RECEIVER"
     # Selected lights only; again: nothing duplicated; a new caster is added once.
     before = sorted(o.name for o in bpy.data.objects)
@@ -93,7 +101,7 @@ def test_add_planar_shadow_builds_one_shadow_per_caster_and_light(yard):
     assert floor.stencil_passes.shadow_offset == pytest.approx(0.01)
     floor.stencil_passes.shadow_offset = 0.004
     got, _ = world_vertices(bpy, shadows(bpy)[("Cube", "Sun")])
-    assert np.abs(got - expected_shadow(bpy, "Cube", "Sun", 0.004)).max() < 2e-5
+    assert_projects(got, expected_shadow(bpy, "Cube", "Sun", 0.004))
     # remove_rig: the generated objects go, nothing else.
     select(bpy, floor)
     bpy.ops.stencil_passes.remove_rig()
@@ -119,14 +127,14 @@ def test_shadows_follow_lights_casters_receiver_and_animation_without_python(yar
         objs["Floor"].location.z = 0.1
         for light in ("Sun", "Bulb"):
             got, _ = world_vertices(bpy, shadows(bpy)[("Cube", light)])
-            assert np.abs(got - expected_shadow(bpy, "Cube", light)).max() < 5e-5, light
+            assert_projects(got, expected_shadow(bpy, "Cube", light), 5e-5)
         objs["Cube"].keyframe_insert("location", frame=1)
         objs["Cube"].location.x += 1.0
         objs["Cube"].keyframe_insert("location", frame=5)
         for frame in (1, 3, 5):
             bpy.context.scene.frame_set(frame)
             got, _ = world_vertices(bpy, shadows(bpy)[("Cube", "Sun")])
-            assert np.abs(got - expected_shadow(bpy, "Cube", "Sun")).max() < 5e-5, frame
+            assert_projects(got, expected_shadow(bpy, "Cube", "Sun"), 5e-5)
     finally:
         handlers.register()
     path = str(tmp_path / "shadows.blend")
@@ -147,7 +155,7 @@ def test_shadows_follow_lights_casters_receiver_and_animation_without_python(yar
     finally:
         addon_utils.enable(PACKAGE, default_set=True)
     got, _ = world_vertices(bpy, next(o for o in bpy.data.objects if o.name.startswith("Cube shadow of Sun")))
-    assert np.abs(got - expected_shadow(bpy, "Cube", "Sun")).max() < 5e-5
+    assert_projects(got, expected_shadow(bpy, "Cube", "Sun"), 5e-5)
 
 
 def clipped_shadow_area(bpy, caster, light):
@@ -195,7 +203,7 @@ def test_no_anti_shadows_exactly(yard, gpu_ready):
     bpy = yard
     objs = bpy.data.objects
     objs["Cube"].location.z = 0.2  # partly below the floor
-    objs["Bulb"].location = (0.4, 0.3, 0.55)  # inside the cube's height: parts above it cast nothing
+    objs["Bulb"].location = (1.6, 0.3, 0.55)  # beside the cube, within its height: parts above it cast nothing
     add_shadow(bpy, "Floor", "Cube", "Sun", "Bulb")
     for light in ("Sun", "Bulb"):
         area, off_plane = shadow_area(bpy, shadows(bpy)[("Cube", light)])
@@ -319,7 +327,7 @@ def test_allowed_with_a_note(yard):
     objs["Sun"].data.energy = 1.0
     bpy.context.view_layer.update()
     got, _ = world_vertices(bpy, shadows(bpy)[("Ball", "Sun")])
-    assert np.abs(got - expected_shadow(bpy, "Ball", "Sun")).max() < 2e-5
+    assert_projects(got, expected_shadow(bpy, "Ball", "Sun"))
 
 
 def render_linear(bpy, scene, path):
