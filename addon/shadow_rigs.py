@@ -110,9 +110,8 @@ def shadow_material(receiver: bpy.types.Object, light: bpy.types.Object | None =
     """The receiver rig's shadow material (made once, tagged; colour and opacity from
     the receiver's settings). A spot gets its own, faded by its cone. ``closed``: for
     the shadows of closed casters, with backface culling: the flattened faces turned
-    away from the light then face away from a camera on the lit side, so EEVEE (and
-    Workbench) draw one layer (the light-facing faces cover the whole shadow)."""
-    settings = receiver.stencil_passes
+    away from the light then face away from a camera on the lit side, so EEVEE draws
+    one layer (the light-facing faces cover the whole shadow)."""
     spot = light if light is not None and light.data.type == "SPOT" else None
     spot_name = spot.name if spot is not None else ""
     for mat in bpy.data.materials:
