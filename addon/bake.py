@@ -24,6 +24,7 @@ from __future__ import annotations
 import re
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import bpy
@@ -138,10 +139,22 @@ def bake_frame(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer | None = 
     if not extracted.mirrors and not extracted.receivers:
         raise SceneError(f"Nothing to bake in scene '{scene.name}': it has no mirror and no shadow receiver "
                          "(select a mirror and the objects it reflects, then Add Mirror)")
-    settings = getattr(scene, "stencil_passes", None)
-    depth_format = settings.depth_format if settings is not None else "D24_UNORM_S8_UINT"
     passes = stencil_passes(extracted.scene, extracted.geometry, extracted.mirrors, extracted.casters,
                             extracted.receivers, sequence_options(scene))
+    result = run_sequence(scene, extracted, passes, width, height, executor=executor, per_pass=per_pass)
+    result.layer = view_layer.name
+    result.seconds = time.perf_counter() - started
+    return result
+
+
+def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list[Pass], width: int, height: int, *,
+                 executor: str = "GPU", per_pass: bool = False,
+                 after_pass: Callable[[int, Pass, object], None] | None = None) -> BakeResult:
+    """Execute ``passes`` and collect the bake's buffers: colour, Blender Z, the mirror
+    mask (after each level-0 mark), the per-light shadow bits (after each shadow pass);
+    ``after_pass`` sees every pass too (the composite's extra masks, the stencil view)."""
+    settings = getattr(scene, "stencil_passes", None)
+    depth_format = settings.depth_format if settings is not None else "D24_UNORM_S8_UINT"
     if executor == "GPU":
         from . import runtime
 
@@ -161,18 +174,16 @@ def bake_frame(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer | None = 
         if per_pass:
             snapshots.append((index, p, dev.color.copy(), blender_z(dev.depth, projection),  # type: ignore[attr-defined]
                               dev.stencil.copy()))  # type: ignore[attr-defined]
+        if after_pass is not None:
+            after_pass(index, p, dev)
         if not isinstance(p, DrawPass) or p.kind not in needs_stencil:
             return
         is_mark = p.kind == PassKind.MARK and p.level == 0 and bool(p.chain)
         if not is_mark and not (p.kind == PassKind.SHADOW and p.light in light_bit):
             return
-        # Only the rectangle the pass can have touched is read back (its scissor, or the
-        # screen box of what it drew; the whole target when there is no such bound).
-        box = p.scissor if p.scissor is not None else screen_footprint(extracted.scene, p.geometry, p.matrix)
-        rect = scissor_pixels(box, width, height) or (0, 0, width, height)
+        rect = pass_rect(extracted, p, width, height)
         left, top, right, bottom = rect
-        read = getattr(dev, "read_stencil", None)
-        stencil = read(rect) if read is not None else dev.stencil[top:bottom, left:right]  # type: ignore[attr-defined]
+        stencil = read_stencil(dev, rect)
         if is_mark:
             region = mirror_mask[top:bottom, left:right]
             region[((stencil & LEVEL_MASK) == 1) & (region == 0)] = extracted.mirror_index(p.chain[-1])
@@ -186,9 +197,24 @@ def bake_frame(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer | None = 
     run_passes(device, extracted.scene, passes, after)
     color = device.color if executor == "GPU" else device.color.copy()  # the GPU's is a fresh read-back
     depth = blender_z(device.depth, projection)
-    seconds = time.perf_counter() - started
     return BakeResult(color, depth, mirror_mask, shadow_mask, list(extracted.mirror_objects), lights,
-                      passes, view_layer.name, executor, seconds, snapshots)
+                      passes, "ViewLayer", executor, 0.0, snapshots)
+
+
+def pass_rect(extracted: ExtractedScene, p: DrawPass, width: int, height: int) -> tuple[int, int, int, int]:
+    """The pixel rectangle a pass can have touched: its scissor, or the screen box of
+    what it drew (the whole target when there is no such bound)."""
+    box = p.scissor if p.scissor is not None else screen_footprint(extracted.scene, p.geometry, p.matrix)
+    return scissor_pixels(box, width, height) or (0, 0, width, height)
+
+
+def read_stencil(dev: object, rect: tuple[int, int, int, int]) -> npt.NDArray[np.uint8]:
+    """The device's stencil inside ``rect`` (a small read-back on the GPU)."""
+    left, top, right, bottom = rect
+    read = getattr(dev, "read_stencil", None)
+    if read is not None:
+        return read(rect)  # type: ignore[no-any-return]
+    return dev.stencil[top:bottom, left:right]  # type: ignore[attr-defined, no-any-return]
 
 
 def write_exr(result: BakeResult, filepath: str) -> str:

@@ -333,9 +333,13 @@ def extract_scene(
     depsgraph: bpy.types.Depsgraph,
     width: int,
     height: int,
+    camera: Camera | None = None,
+    viewport: bpy.types.SpaceView3D | None = None,
 ) -> ExtractedScene:
     """Read every visible mesh and light of ``view_layer`` (objects hidden for render
-    are left out, as a render engine leaves them out).
+    are left out, as a render engine leaves them out). ``camera``: another view than the
+    scene camera's (the viewport composite); ``viewport``: a 3D view whose visibility
+    rules apply instead of the render's (its hidden objects, its local view).
 
     An object's role comes from its Stencil Passes settings (``obj.stencil_passes``):
     MIRROR objects become mirrors (drawn blended over their reflection), RECEIVER objects
@@ -363,7 +367,10 @@ def extract_scene(
     rigged_receivers: dict[str, tuple[float, float, float, float]] = {}  # receiver -> shadow RGBA
     runtime.note_meshes_read(scene.name, (scene.frame_current, scene.frame_subframe))
     for obj in view_layer.objects:
-        if obj.hide_render or not obj.visible_get(view_layer=view_layer):
+        if viewport is not None:
+            if not obj.visible_get(view_layer=view_layer, viewport=viewport):
+                continue
+        elif obj.hide_render or not obj.visible_get(view_layer=view_layer):
             continue
         settings = getattr(obj, "stencil_passes", None)
         kind = settings.rig_kind if settings is not None else "NONE"
@@ -447,6 +454,7 @@ def extract_scene(
         mirror_names.append(obj.name)
     world = scene.world
     ambient = tuple(float(c) for c in world.color) if world is not None else (0.05, 0.05, 0.05)
-    camera = camera_data(scene, depsgraph, width, height)
+    runtime.evict_missing({o.name for o in bpy.data.objects})
+    camera = camera if camera is not None else camera_data(scene, depsgraph, width, height)
     pure = SceneData(meshes, lights, camera, ambient, (*ambient, 1.0))  # type: ignore[arg-type]
     return ExtractedScene(pure, tuple(geometry), mirrors, tuple(casters), receivers, objects, mirror_names)

@@ -15,7 +15,7 @@ import bpy
 
 from . import runtime
 
-# (space type, handle) of every draw handler added through add_draw_handler.
+# (space type, handle, region type) of every draw handler added through add_draw_handler.
 _DRAW_HANDLERS: list[tuple[Any, Any]] = []
 # The owner object of every msgbus subscription made through subscribe.
 _MSGBUS_OWNER = object()
@@ -30,6 +30,7 @@ def _free_gpu_on_load(*_args: object) -> None:
 
 @bpy.app.handlers.persistent
 def _track_updates(_scene: object, depsgraph: bpy.types.Depsgraph) -> None:
+    runtime.note_any_change()  # a setting, a material, a selection: redraw the composite
     for update in depsgraph.updates:
         changed = update.id
         if isinstance(changed, bpy.types.Object):
@@ -83,7 +84,7 @@ _APP_HANDLERS = (
 
 def add_draw_handler(space: Any, callback: Any, args: tuple[Any, ...], region: str, event: str) -> Any:
     handle = space.draw_handler_add(callback, args, region, event)
-    _DRAW_HANDLERS.append((space, handle))
+    _DRAW_HANDLERS.append((space, handle, region))
     return handle
 
 
@@ -97,7 +98,7 @@ def registered() -> dict[str, list[str]]:
     apps = [f"{name}:{fn.__name__}" for name, fn in _APP_HANDLERS if fn in getattr(bpy.app.handlers, name)]
     return {
         "app_handlers": apps,
-        "draw_handlers": [f"{space.__name__}:{handle!r}" for space, handle in _DRAW_HANDLERS],
+        "draw_handlers": [f"{space.__name__}:{region}" for space, _handle, region in _DRAW_HANDLERS],
         "msgbus": [repr(key) for key in _MSGBUS_KEYS],
     }
 
@@ -109,6 +110,10 @@ def register() -> None:
             handlers.append(fn)
     runtime.free_meshes()
     runtime.tracking = True
+    if not _DRAW_HANDLERS:  # once; drawing itself waits for the composite toggle
+        from . import viewport
+
+        add_draw_handler(bpy.types.SpaceView3D, viewport.draw_callback, (), "WINDOW", "POST_VIEW")
 
 
 def unregister() -> None:
@@ -116,9 +121,12 @@ def unregister() -> None:
         handlers = getattr(bpy.app.handlers, name)
         while fn in handlers:
             handlers.remove(fn)
-    for space, handle in reversed(_DRAW_HANDLERS):
-        space.draw_handler_remove(handle, "WINDOW")
+    for space, handle, region in reversed(_DRAW_HANDLERS):
+        space.draw_handler_remove(handle, region)
     _DRAW_HANDLERS.clear()
+    from . import viewport
+
+    viewport.free()
     bpy.msgbus.clear_by_owner(_MSGBUS_OWNER)
     _MSGBUS_KEYS.clear()
     runtime.tracking = False

@@ -102,9 +102,41 @@ class StencilPassesObjectSettings(bpy.types.PropertyGroup):
     )
 
 
+def _redraw_views(_settings: bpy.types.PropertyGroup, context: bpy.types.Context) -> None:
+    for window in getattr(context.window_manager, "windows", ()):
+        for area in window.screen.areas:
+            if area.type == "VIEW_3D":
+                area.tag_redraw()
+
+
+STENCIL_VIEW_PASSES = (
+    ("mark", "After Mirror Marks", "The stencil right after a mirror's mark (level 0 → 1)"),
+    ("reflect", "After Reflections", "The stencil after a mirror's reflection pass"),
+    ("shadow_mark", "After Receiver Marks", "The stencil after a shadow receiver's mark"),
+    ("shadow", "After Shadows", "The stencil after a shadow pass (the per-light shadow bit)"),
+    ("surface", "After Mirror Surfaces", "The stencil after a mirror surface is blended"),
+)
+
+
 class StencilPassesSceneSettings(bpy.types.PropertyGroup):
+    active_rig_index: IntProperty(  # type: ignore[valid-type]
+        name="Active Rig", description="The rig selected in the sidebar's list", default=0, min=0,
+    )
+    viewport_composite: BoolProperty(  # type: ignore[valid-type]
+        name="Viewport Composite", description="Show the stencil result (reflections in mirrors, shadows on "
+        "receivers) over the 3D views; generated objects outside their mirror or receiver are masked",
+        default=False, update=_redraw_views,
+    )
+    stencil_view: BoolProperty(  # type: ignore[valid-type]
+        name="Stencil View", description="Show the composite's stencil buffer as false colours instead "
+        "(legend in the sidebar)", default=False, update=_redraw_views,
+    )
+    stencil_view_pass: EnumProperty(  # type: ignore[valid-type]
+        name="After Pass", description="Which pass of the sequence the stencil view shows the stencil after "
+        "(the first such pass in the real world)", items=STENCIL_VIEW_PASSES, default="mark", update=_redraw_views,
+    )
     executor: EnumProperty(  # type: ignore[valid-type]
-        name="Executor",
+        name="Executor", description="Which device runs the pass sequences",
         items=(
             ("GPU", "GPU", "Blender's gpu module, stencil emulated with integer images (fast)"),
             ("REFERENCE", "Reference", "The exact CPU reference device (slow, the oracle)"),
@@ -112,7 +144,7 @@ class StencilPassesSceneSettings(bpy.types.PropertyGroup):
         default="GPU",
     )
     depth_format: EnumProperty(  # type: ignore[valid-type]
-        name="Depth Format",
+        name="Depth Format", description="The D3D12 depth/stencil format the passes run in",
         items=(
             ("D24_UNORM_S8_UINT", "D24 UNORM S8", "24-bit normalised depth, 8-bit stencil"),
             ("D32_FLOAT_S8X24_UINT", "D32 FLOAT S8", "32-bit float depth, 8-bit stencil"),
@@ -122,12 +154,18 @@ class StencilPassesSceneSettings(bpy.types.PropertyGroup):
     mirror_depth: IntProperty(  # type: ignore[valid-type]
         name="Mirror Recursion", description="Mirrors seen in mirrors, to this depth", default=1, min=0, max=3,
     )
-    clip_at_mirror: BoolProperty(name="Clip at Mirror", default=True)  # type: ignore[valid-type]
-    confine_to_receiver: BoolProperty(name="Confine to Receiver", default=True)  # type: ignore[valid-type]
-    no_anti_shadows: BoolProperty(name="No Anti-Shadows", default=True)  # type: ignore[valid-type]
-    shadows_in_mirrors: BoolProperty(name="Shadows in Mirrors", default=True)  # type: ignore[valid-type]
+    clip_at_mirror: BoolProperty(  # type: ignore[valid-type]
+        name="Clip at Mirror", description="Nothing behind a mirror's plane shows in it", default=True)
+    confine_to_receiver: BoolProperty(  # type: ignore[valid-type]
+        name="Confine to Receiver", description="No shadow past the receiver's edge", default=True)
+    no_anti_shadows: BoolProperty(  # type: ignore[valid-type]
+        name="No Anti-Shadows", description="What lies below a receiver or beyond a point light casts nothing",
+        default=True)
+    shadows_in_mirrors: BoolProperty(  # type: ignore[valid-type]
+        name="Shadows in Mirrors", description="Mirrors show the planar shadows too", default=True)
     shadow_alpha: FloatProperty(  # type: ignore[valid-type]
-        name="Shadow Alpha", default=0.5, min=0.0, max=1.0, subtype="FACTOR",
+        name="Shadow Alpha", description="Opacity of shadows on receivers without a shadow rig",
+        default=0.5, min=0.0, max=1.0, subtype="FACTOR",
     )
     shadow_offset: FloatProperty(  # type: ignore[valid-type]
         name="Shadow Offset", description="Lift of the shadow along the receiver normal (against z-fighting)",

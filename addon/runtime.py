@@ -21,34 +21,59 @@ _MESHES: dict[str, tuple[Hashable, Any]] = {}
 _OBJECT_STAMPS: dict[str, int] = {}
 _READ_AT: dict[str, tuple[int, float]] = {}  # the frame meshes were last read at, per scene
 _generation = 0
+revision = 0  # bumped by every change the tracker sees: the composite's cache key
+last_viewport_error = ""  # the composite's last bad-input message, for the sidebar
 tracking = False  # set while the change handlers are registered
 mesh_cache_hits = 0
 mesh_cache_misses = 0
 
 
+MAX_DEVICES = 3  # a 1080p device holds ~75 MB: keep the latest few sizes
+
+
 def gpu_device(width: int, height: int, depth_format: str, clear: bool = True) -> Any:
     """A ``GPUDevice`` of that size (reused between renders of one size), its counters
     reset; its buffers cleared too unless ``clear`` is False (the caller's first pass
-    clears them anyway: a 1080p clear costs milliseconds on a software rasterizer)."""
+    clears them anyway: a 1080p clear costs milliseconds on a software rasterizer).
+    At most ``MAX_DEVICES`` are kept, the least recently used freed first."""
     from .gpu.executor import GPUDevice
 
     key = (width, height, depth_format)
-    device = _DEVICES.get(key)
+    device = _DEVICES.pop(key, None)
     if device is None:
+        while len(_DEVICES) >= MAX_DEVICES:
+            _DEVICES.pop(next(iter(_DEVICES))).free()
         device = GPUDevice(width, height, depth_format)
-        _DEVICES[key] = device
     else:
         device.reset(clear=clear)
+    _DEVICES[key] = device  # most recently used last
     return device
 
 
 def note_object_changed(name: str) -> None:
+    global revision
     _OBJECT_STAMPS[name] = _OBJECT_STAMPS.get(name, 0) + 1
+    revision += 1
 
 
 def note_everything_changed() -> None:
-    global _generation
+    global _generation, revision
     _generation += 1
+    revision += 1
+
+
+def note_any_change() -> None:
+    """Something changed (a depsgraph update of any kind): cached composites are stale."""
+    global revision
+    revision += 1
+
+
+def revision_key(scene: Any) -> tuple[int, int, float, bool]:
+    """What a cached composite of ``scene`` is valid for (without the change tracker,
+    nothing is cached: a fresh object each call)."""
+    if not tracking:
+        return (-1, id(object()), 0.0, False)  # never equal
+    return (revision, int(scene.frame_current), float(scene.frame_subframe), True)
 
 
 def note_frame(scene: str, frame: tuple[int, float], changed: list[str] | None = None) -> None:
@@ -85,6 +110,13 @@ def cached_mesh(name: str, fingerprint: Hashable, build: Callable[[], T]) -> T:
     value = build()
     _MESHES[name] = (key, value)
     return value
+
+
+def evict_missing(existing: set[str]) -> None:
+    """Forget cached meshes of objects that no longer exist (deleted, renamed)."""
+    for name in [n for n in _MESHES if n not in existing]:
+        del _MESHES[name]
+        _OBJECT_STAMPS.pop(name, None)
 
 
 def free_meshes() -> None:

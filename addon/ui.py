@@ -1,8 +1,46 @@
-"""The sidebar tab of the 3D viewport (N panel › Stencil)."""
+"""The sidebar tab of the 3D viewport (N panel › Stencil) and the Object › Stencil menu."""
 
 from __future__ import annotations
 
 import bpy
+
+
+def _rig_role(obj: bpy.types.Object) -> str:
+    s = getattr(obj, "stencil_passes", None)
+    if s is None or s.rig_kind != "NONE":
+        return ""
+    return s.role if s.role in ("MIRROR", "RECEIVER") else ""
+
+
+class STENCIL_PASSES_UL_rigs(bpy.types.UIList):
+    """The scene's mirrors and shadow receivers: role, mask index, sources, lights."""
+
+    def draw_item(self, context: bpy.types.Context, layout: bpy.types.UILayout, data: object, item: object,
+                  icon: int, active_data: object, active_property: str, index: int = 0, flt_flag: int = 0) -> None:
+        from . import rigs
+
+        obj = item
+        role = _rig_role(obj)  # type: ignore[arg-type]
+        row = layout.row(align=True)
+        if role == "MIRROR":
+            mirrors = rigs.mirror_objects(context.scene)
+            mask = mirrors.index(obj) + 1 if obj in mirrors else 0
+            sources = len(rigs.rig_objects(obj, ("REFLECTION",)))  # type: ignore[arg-type]
+            lights = len(rigs.rig_objects(obj, ("REFLECTED_LIGHT",)))  # type: ignore[arg-type]
+            row.label(text=obj.name, icon="MOD_MIRROR")  # type: ignore[attr-defined]
+            rigged = obj.stencil_passes.rig_collection is not None  # type: ignore[attr-defined]
+            row.label(text=f"mask {mask} · {sources} src · {lights} lights" if rigged else f"mask {mask} · all")
+        else:
+            shadows = rigs.rig_objects(obj, ("SHADOW",))  # type: ignore[arg-type]
+            casters = len({o.stencil_passes.rig_source for o in shadows})
+            lights = len({o.stencil_passes.rig_light for o in shadows})
+            row.label(text=obj.name, icon="LIGHT_SUN")  # type: ignore[attr-defined]
+            row.label(text=f"receiver · {casters} casters · {lights} lights")
+
+    def filter_items(self, context: bpy.types.Context, data: object, propname: str) -> tuple[list[int], list[int]]:
+        objects = getattr(data, propname)
+        flags = [self.bitflag_filter_item if _rig_role(o) else 0 for o in objects]
+        return flags, []
 
 
 class VIEW3D_PT_stencil_passes(bpy.types.Panel):
@@ -12,9 +50,35 @@ class VIEW3D_PT_stencil_passes(bpy.types.Panel):
     bl_category = "Stencil"
 
     def draw(self, context: bpy.types.Context) -> None:
+        from . import rigs, runtime
+
         layout = self.layout
+        scene = context.scene
+        settings = scene.stencil_passes
+        layout.label(text="Rigs")
+        layout.template_list("STENCIL_PASSES_UL_rigs", "", scene, "objects", settings, "active_rig_index", rows=3)
+        row = layout.row(align=True)
+        row.operator("stencil_passes.add_mirror", icon="ADD", text="Mirror")
+        row.operator("stencil_passes.add_planar_shadow", icon="LIGHT_SUN", text="Shadow")
+        row.operator("stencil_passes.remove_rig", icon="REMOVE", text="Remove")
+        if runtime.last_viewport_error:
+            layout.label(text=runtime.last_viewport_error, icon="ERROR")
+        col = layout.column(heading="Viewport")
+        col.prop(settings, "viewport_composite")
+        sub = col.row(align=True)
+        sub.active = settings.viewport_composite
+        sub.prop(settings, "stencil_view")
+        sub.prop(settings, "stencil_view_pass", text="")
+        if settings.stencil_view:
+            from .viewport import false_colour
+
+            legend = layout.box()
+            legend.label(text="Stencil legend (value: colour)")
+            grid = legend.grid_flow(columns=4, align=True)
+            for value in (0, 1, 2, 3, 0x40, 0x41, 0x80, 0xC0):
+                colour = false_colour([value])[0]
+                grid.label(text=f"{value}: {colour[0]:.2f} {colour[1]:.2f} {colour[2]:.2f}")
         layout.use_property_split = True
-        settings = context.scene.stencil_passes
         col = layout.column()
         col.prop(settings, "executor")
         col.prop(settings, "depth_format")
@@ -25,56 +89,64 @@ class VIEW3D_PT_stencil_passes(bpy.types.Panel):
         col.prop(settings, "shadows_in_mirrors")
         col.prop(settings, "shadow_alpha")
         col.prop(settings, "shadow_offset")
-        from . import rigs
-
-        rigs_box = layout.box()
-        rigs_box.label(text="Mirrors", icon="MOD_MIRROR")
-        mirrors = rigs.mirror_objects(context.scene)
-        for index, mirror in enumerate(mirrors, 1):
-            row = rigs_box.row()
-            count = len(rigs.rig_objects(mirror, ("REFLECTION",)))
-            rigged = mirror.stencil_passes.rig_collection is not None
-            row.label(text=f"{index}. {mirror.name}", icon="MOD_MIRROR")
-            row.label(text=f"{count} reflections" if rigged else "reflects everything")
-        if not mirrors:
-            rigs_box.label(text="Select a mirror (active) and what it reflects")
-        row = rigs_box.row(align=True)
-        row.operator("stencil_passes.add_mirror", icon="ADD")
-        row.operator("stencil_passes.add_planar_shadow", icon="LIGHT_SUN", text="Add Shadow")
-        row.operator("stencil_passes.remove_rig", icon="REMOVE", text="Remove Rig")
         obj = context.object
         if obj is not None and obj.type in rigs.MESH_LIKE:
             box = layout.box()
             box.label(text=obj.name, icon="OBJECT_DATA")
-            settings = obj.stencil_passes
-            if settings.rig_kind != "NONE":
-                box.label(text=f"Generated {settings.rig_kind.lower().replace('_', ' ')}")
-                box.prop(settings, "rig_source")
-                box.prop(settings, "rig_plane")
+            s = obj.stencil_passes
+            if s.rig_kind != "NONE":
+                box.label(text=f"Generated {s.rig_kind.lower().replace('_', ' ')}")
+                box.prop(s, "rig_source")
+                box.prop(s, "rig_plane")
             else:
-                box.prop(settings, "role")
-                if settings.role == "MIRROR":
-                    box.prop(settings, "mirror_alpha")
-                    box.prop(settings, "mirror_two_sided")
-                if settings.role == "RECEIVER":
-                    box.prop(settings, "shadow_model")
-                    box.prop(settings, "shadow_color")
-                    box.prop(settings, "shadow_opacity")
-                    box.prop(settings, "shadow_offset")
-                if settings.role != "NONE":
-                    box.prop(settings, "planarity_tolerance")
-                box.prop(settings, "cast_shadow")
-        row = layout.row(align=True)
-        row.operator("stencil_passes.set_role", text="Mirror").role = "MIRROR"
-        row.operator("stencil_passes.set_role", text="Receiver").role = "RECEIVER"
-        row.operator("stencil_passes.set_role", text="Regular").role = "NONE"
+                box.prop(s, "role")
+                if s.role == "MIRROR":
+                    box.prop(s, "mirror_alpha")
+                    box.prop(s, "mirror_two_sided")
+                if s.role == "RECEIVER":
+                    box.prop(s, "shadow_model")
+                    box.prop(s, "shadow_color")
+                    box.prop(s, "shadow_opacity")
+                    box.prop(s, "shadow_offset")
+                if s.role != "NONE":
+                    box.prop(s, "planarity_tolerance")
+                box.prop(s, "cast_shadow")
         layout.operator("stencil_passes.bake_mask", icon="IMAGE_RGB_ALPHA")
         layout.operator("stencil_passes.render_frame", icon="RENDER_STILL")
         layout.operator("stencil_passes.render_animation", icon="RENDER_ANIMATION")
 
 
-classes = (VIEW3D_PT_stencil_passes,)
+class VIEW3D_MT_stencil_passes(bpy.types.Menu):
+    """Stencil mirrors and planar shadows"""
+
+    bl_label = "Stencil"
+    bl_idname = "VIEW3D_MT_stencil_passes"
+
+    def draw(self, context: bpy.types.Context) -> None:
+        layout = self.layout
+        layout.operator("stencil_passes.add_mirror", icon="MOD_MIRROR")
+        layout.operator("stencil_passes.add_planar_shadow", icon="LIGHT_SUN")
+        layout.operator("stencil_passes.remove_rig", icon="REMOVE")
+        layout.separator()
+        layout.operator("stencil_passes.bake_mask", icon="IMAGE_RGB_ALPHA")
+        layout.operator("stencil_passes.render_frame", icon="RENDER_STILL")
+        layout.operator("stencil_passes.render_animation", icon="RENDER_ANIMATION")
 
 
-# Registered in order, unregistered in reverse.
-register, unregister = bpy.utils.register_classes_factory(classes)
+def _object_menu(self: bpy.types.Menu, context: bpy.types.Context) -> None:
+    self.layout.menu(VIEW3D_MT_stencil_passes.bl_idname)
+
+
+classes = (STENCIL_PASSES_UL_rigs, VIEW3D_PT_stencil_passes, VIEW3D_MT_stencil_passes)
+
+
+def register() -> None:
+    for cls in classes:
+        bpy.utils.register_class(cls)
+    bpy.types.VIEW3D_MT_object.append(_object_menu)
+
+
+def unregister() -> None:
+    bpy.types.VIEW3D_MT_object.remove(_object_menu)
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)

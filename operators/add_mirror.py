@@ -15,7 +15,13 @@ class STENCIL_PASSES_OT_add_mirror(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
-        return context.active_object is not None and context.mode == "OBJECT"
+        if context.mode != "OBJECT":
+            cls.poll_message_set("Switch to Object Mode first")
+            return False
+        if context.active_object is None:
+            cls.poll_message_set("Select what the mirror reflects, then the mirror last (active)")
+            return False
+        return True
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         from ..addon import rigs

@@ -31,7 +31,10 @@ class STENCIL_PASSES_OT_bake_mask(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
-        return context.scene is not None
+        if context.scene is None or context.scene.camera is None:
+            cls.poll_message_set("The scene needs an active camera: the bake renders from it")
+            return False
+        return True
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         import time

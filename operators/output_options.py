@@ -18,7 +18,10 @@ class RenderOutputOptions:
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
-        return context.scene is not None and context.scene.camera is not None
+        if context.scene is None or context.scene.camera is None:
+            cls.poll_message_set("The scene needs an active camera")  # type: ignore[attr-defined]
+            return False
+        return True
 
     def outputs_chosen(self) -> bool:
         """False (with an error report) when neither PNG nor OpenEXR is enabled."""

@@ -15,7 +15,10 @@ class STENCIL_PASSES_OT_remove_rig(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
-        return bool(context.selected_objects) or context.active_object is not None
+        if not context.selected_objects and context.active_object is None:
+            cls.poll_message_set("Select a mirror or receiver (or one of its generated objects)")
+            return False
+        return True
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         from ..addon import rigs

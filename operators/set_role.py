@@ -19,7 +19,10 @@ class STENCIL_PASSES_OT_set_role(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
-        return any(o.type == "MESH" for o in context.selected_objects)
+        if not any(o.type == "MESH" for o in context.selected_objects):
+            cls.poll_message_set("Select one or more meshes")
+            return False
+        return True
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         from ..addon.blender_scene import SceneError, mesh_world_plane

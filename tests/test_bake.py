@@ -338,8 +338,10 @@ def test_bake_refuses_bad_input_with_the_fix(wall_room, tmp_path):
     scene.render.resolution_x = 160
     camera = scene.camera
     scene.camera = None
-    with pytest.raises(RuntimeError, match="has no camera: add one"):
-        bpy.ops.stencil_passes.bake_mask(filepath=str(tmp_path / "a.exr"))
+    with pytest.raises(RuntimeError, match="needs an active camera: the bake renders from it"):
+        bpy.ops.stencil_passes.bake_mask(filepath=str(tmp_path / "a.exr"))  # the poll says why
+    with pytest.raises(bake.SceneError, match="has no camera: add one and make it active"):
+        bake.bake_frame(scene)
     scene.camera = camera
     assert "Stencil Mask" not in bpy.data.images and not list(tmp_path.glob("*.exr"))
 

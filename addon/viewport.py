@@ -1,0 +1,239 @@
+"""The live viewport composite (DESIGN.md §5) and the stencil view.
+
+``composite_view`` runs the full pass sequence for any view (a 3D view's own view and
+window matrices, or a camera's) and returns what the 3D view must show over Blender's
+own drawing: an (H, W, 4) float32 premultiplied RGBA overlay, opaque exactly where the
+stencil result differs from what Blender draws (visible mirror pixels, shadowed receiver
+pixels, and the pixels where Blender would show a generated reflection or shadow
+outside its mirror or off its receiver), transparent elsewhere, and the (H, W) uint8
+mirror mask. Row 0 = top. The same function serves the draw handler (which uploads the
+overlay as a texture and blends it over the region) and the headless tests.
+
+Results are cached per view: a redraw with no change (same matrices, size, options and
+no depsgraph or frame change, ``runtime.revision``) reuses the last one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import bpy
+import numpy as np
+import numpy.typing as npt
+
+from . import runtime
+from .blender_scene import SceneError, extract_scene
+from .core.depth_stencil import ComparisonFunc, DepthStencilDesc, DepthStencilOpDesc, DepthWriteMask, StencilOp
+from .core.passes import DrawPass, Pass, PassKind, d3d_from_gl_projection, stencil_passes
+from .core.raster import BlendDesc, CullMode, PipelineState, RasterizerDesc
+from .core.shading import Camera
+
+__all__ = ["GENERATED_BIT", "CompositeResult", "composite_view", "false_colour", "stencil_legend"]
+
+GENERATED_BIT = 0x20  # the composite's own stencil bit: Blender would show a generated object here
+_CACHE: dict[Any, tuple[Any, CompositeResult]] = {}
+_CACHE_SIZE = 8
+
+
+@dataclass
+class CompositeResult:
+    overlay: npt.NDArray[np.float32]
+    stencil: npt.NDArray[np.uint8]
+    color: npt.NDArray[np.float32]
+    shadow_mask: npt.NDArray[np.uint32]
+    generated: npt.NDArray[np.bool_]
+    view_stencil: npt.NDArray[np.uint8] | None = None  # the raw stencil after the chosen pass
+
+
+def _generated_pass(meshes: tuple[str, ...]) -> DrawPass:
+    """Where Blender's own drawing shows a generated reflection or shadow: drawn last,
+    depth LESS_EQUAL against the final depth (the real world's, mirrors included),
+    colour off, stencil bit GENERATED_BIT set."""
+    mark = DepthStencilOpDesc(StencilOp.KEEP, StencilOp.KEEP, StencilOp.REPLACE, ComparisonFunc.ALWAYS)
+    pso = PipelineState(
+        DepthStencilDesc(True, DepthWriteMask.ZERO, ComparisonFunc.LESS_EQUAL, True, 0xFF, GENERATED_BIT, mark, mark),
+        BlendDesc.no_color(), RasterizerDesc(CullMode.NONE))
+    return DrawPass("generated objects as Blender draws them", meshes, pso, stencil_ref=GENERATED_BIT,
+                    kind=PassKind.CUSTOM)
+
+
+def _matches(p: Pass, selector: tuple[str, int, int] | None) -> bool:
+    return selector is not None and str(p.kind) == selector[0] and p.level == selector[1]
+
+
+def composite_view(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view_matrix: Any, projection_matrix: Any,
+                   width: int, height: int, *, viewport: bpy.types.SpaceView3D | None = None,
+                   executor: str = "GPU", stencil_after: tuple[str, int, int] | None = None,
+                   ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8]]:
+    """``(overlay, stencil)`` of the view (module docstring); ``view_matrix`` world →
+    view and ``projection_matrix`` Blender's (GL) window matrix, e.g. ``region_3d``'s or a
+    camera's. See ``composite`` for the whole result."""
+    result = composite(scene, view_layer, view_matrix, projection_matrix, width, height, viewport=viewport,
+                       executor=executor, stencil_after=stencil_after)
+    return result.overlay, result.stencil
+
+
+def composite(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view_matrix: Any, projection_matrix: Any,
+              width: int, height: int, *, viewport: bpy.types.SpaceView3D | None = None, executor: str = "GPU",
+              stencil_after: tuple[str, int, int] | None = None) -> CompositeResult:
+    """The composite with its parts (colour, masks; ``stencil_after`` = (pass kind,
+    level, n-th such pass) also keeps the raw stencil after that pass for the stencil
+    view)."""
+    from .bake import run_sequence
+    from .render import sequence_options
+
+    view = np.array(view_matrix, dtype=np.float64)
+    proj = np.array(projection_matrix, dtype=np.float64)
+    options = sequence_options(scene)
+    key = (scene.name, view_layer.name, view.tobytes(), proj.tobytes(), int(width), int(height), executor,
+           stencil_after, repr(options), viewport.as_pointer() if viewport is not None else 0)
+    cached = _CACHE.get(key)
+    if cached is not None and cached[0] == runtime.revision_key(scene):
+        return cached[1]
+    with bpy.context.temp_override(scene=scene, view_layer=view_layer):
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+    camera = Camera(view, d3d_from_gl_projection(proj))
+    extracted = extract_scene(scene, view_layer, depsgraph, width, height, camera=camera, viewport=viewport)
+    passes = stencil_passes(extracted.scene, extracted.geometry, extracted.mirrors, extracted.casters,
+                            extracted.receivers, options)
+    generated = tuple(m for spec in extracted.mirrors for m in spec.reflected) + tuple(
+        m for r in extracted.receivers if r.shadows for parts in r.shadows.values() for m in parts)
+    generated = tuple(dict.fromkeys(generated))
+    if generated:
+        passes.append(_generated_pass(generated))
+    seen: dict[str, int] = {}
+    view_stencil: list[npt.NDArray[np.uint8]] = []
+    generated_px = np.zeros((height, width), dtype=bool)
+
+    def after(index: int, p: Pass, dev: Any) -> None:
+        if stencil_after is not None and str(p.kind) == stencil_after[0] and p.level == stencil_after[1]:
+            count = seen.get(str(p.kind), 0)
+            seen[str(p.kind)] = count + 1
+            if count == stencil_after[2]:
+                view_stencil.append(dev.stencil.copy())
+        if generated and p is passes[-1]:
+            generated_px[:] = (dev.stencil & GENERATED_BIT) != 0
+
+    result = run_sequence(scene, extracted, passes, width, height, executor=executor, after_pass=after)
+    stencil = np.minimum(result.mirror_mask, 255).astype(np.uint8)
+    covered = (result.mirror_mask > 0) | (result.shadow_mask > 0) | generated_px
+    overlay = np.zeros((height, width, 4), dtype=np.float32)
+    overlay[covered, :3] = result.color[covered, :3]
+    overlay[covered, 3] = 1.0  # opaque: premultiplied colour = colour
+    out = CompositeResult(overlay, stencil, result.color, result.shadow_mask, generated_px,
+                          view_stencil[0] if view_stencil else None)
+    if len(_CACHE) >= _CACHE_SIZE:
+        _CACHE.pop(next(iter(_CACHE)))
+    _CACHE[key] = (runtime.revision_key(scene), out)
+    return out
+
+
+def clear_cache() -> None:
+    _CACHE.clear()
+
+
+# -- the stencil view -------------------------------------------------------------------
+
+def false_colour(stencil: npt.ArrayLike) -> npt.NDArray[np.float32]:
+    """Stencil values 0–255 → distinct RGB colours (row 0 = top), 0 stays black; the
+    mapping is invertible (``decode_false_colour``): R = value's low nibble, G = its high
+    nibble, B = 1 − value/255, each quantised so a read-back decodes exactly."""
+    s = np.asarray(stencil, dtype=np.uint8)
+    rgb = np.zeros(s.shape + (3,), dtype=np.float32)
+    nonzero = s != 0
+    rgb[..., 0] = np.where(nonzero, (0.25 + (s & 0x0F) / 15.0 * 0.75), 0.0)
+    rgb[..., 1] = np.where(nonzero, ((s >> 4) & 0x0F) / 15.0, 0.0)
+    rgb[..., 2] = np.where(nonzero, 1.0 - s / 255.0 * 0.75, 0.0)
+    return rgb
+
+
+def decode_false_colour(rgb: npt.ArrayLike) -> npt.NDArray[np.uint8]:
+    """The stencil values of a ``false_colour`` image."""
+    c = np.asarray(rgb, dtype=np.float64)
+    low = np.rint((c[..., 0] - 0.25) / 0.75 * 15.0).clip(0, 15).astype(np.uint8)
+    high = np.rint(c[..., 1] * 15.0).clip(0, 15).astype(np.uint8)
+    value = (high << 4) | low
+    return np.where(c[..., 0] > 0.1, value, 0).astype(np.uint8)
+
+
+def stencil_legend(stencil: npt.ArrayLike) -> list[tuple[int, tuple[float, float, float], int]]:
+    """(value, colour, pixel count) of every value present, for the viewport legend."""
+    values, counts = np.unique(np.asarray(stencil, dtype=np.uint8), return_counts=True)
+    colours = false_colour(values)
+    return [(int(v), tuple(float(x) for x in colours[i]), int(counts[i])) for i, v in enumerate(values)]
+
+
+# -- the draw handler -------------------------------------------------------------------
+
+_SHADER: Any = None
+_BATCH: Any = None
+_TEXTURES: dict[int, tuple[Any, Any]] = {}  # region pointer -> (result identity, texture)
+
+
+def _draw_overlay(texture: Any) -> None:
+    import gpu
+    from gpu_extras.batch import batch_for_shader
+    from mathutils import Matrix
+
+    global _SHADER, _BATCH
+    if _SHADER is None:
+        _SHADER = gpu.shader.from_builtin("IMAGE")
+        _BATCH = batch_for_shader(_SHADER, "TRIS", {
+            "pos": ((-1, -1), (1, -1), (1, 1), (-1, -1), (1, 1), (-1, 1)),
+            "texCoord": ((0, 0), (1, 0), (1, 1), (0, 0), (1, 1), (0, 1))})
+    with gpu.matrix.push_pop():
+        gpu.matrix.load_identity()
+        with gpu.matrix.push_pop_projection():
+            gpu.matrix.load_projection_matrix(Matrix.Identity(4))
+            gpu.state.blend_set("ALPHA_PREMULT")
+            gpu.state.depth_test_set("NONE")
+            _SHADER.bind()
+            _SHADER.uniform_sampler("image", texture)
+            _BATCH.draw(_SHADER)
+            gpu.state.blend_set("NONE")
+
+
+def draw_callback() -> None:
+    """``SpaceView3D`` POST_VIEW handler: overlay this view's stencil composite. Never
+    raises into Blender's drawing (a bad rig is reported in the sidebar instead)."""
+    context = bpy.context
+    scene = context.scene
+    settings = getattr(scene, "stencil_passes", None)
+    if settings is None or not settings.viewport_composite:
+        return
+    region, r3d, space = context.region, context.region_data, context.space_data
+    if region is None or r3d is None or region.width < 2 or region.height < 2:
+        return
+    import gpu
+
+    try:
+        selector = (settings.stencil_view_pass, 0, 0) if settings.stencil_view else None
+        result = composite(scene, context.view_layer, r3d.view_matrix, r3d.window_matrix, region.width,
+                           region.height, viewport=space, stencil_after=selector)
+    except (SceneError, ValueError, RuntimeError) as exc:
+        runtime.last_viewport_error = str(exc)
+        return
+    runtime.last_viewport_error = ""
+    image = result.overlay
+    if settings.stencil_view:
+        raw = result.view_stencil if result.view_stencil is not None else result.stencil
+        image = np.ones(raw.shape + (4,), dtype=np.float32)
+        image[..., :3] = false_colour(raw)
+    key = region.as_pointer()
+    known = _TEXTURES.get(key)
+    if known is None or known[0] is not image:
+        flipped = np.ascontiguousarray(image[::-1])  # textures: row 0 = bottom
+        buffer = gpu.types.Buffer("FLOAT", flipped.size, flipped.ravel())
+        texture = gpu.types.GPUTexture((region.width, region.height), format="RGBA32F", data=buffer)
+        _TEXTURES[key] = (image, texture)
+        if len(_TEXTURES) > 8:
+            _TEXTURES.pop(next(iter(_TEXTURES)))
+    _draw_overlay(_TEXTURES[key][1])
+
+
+def free() -> None:
+    global _SHADER, _BATCH
+    _TEXTURES.clear()
+    _SHADER = _BATCH = None
+    clear_cache()

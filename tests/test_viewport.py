@@ -1,0 +1,197 @@
+"""The viewport composite, driven headless: composite_view with a camera's matrices
+(held to the bake), the mask of generated objects Blender would show, the cache, the
+draw handler's own drawing into an offscreen, and the stencil view (held to the
+reference device)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import ext
+from test_bake import add_mirror
+from test_bake import wall_room as wall_room  # the fixture
+
+
+def camera_matrices(bpy, scene):
+    cam = scene.camera
+    w, h = scene.render.resolution_x, scene.render.resolution_y
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    proj = cam.calc_matrix_camera(depsgraph, x=w, y=h, scale_x=1.0, scale_y=1.0)
+    return cam.matrix_world.inverted(), proj, w, h
+
+
+@pytest.fixture
+def rigged(wall_room):
+    bpy = wall_room
+    objs = bpy.data.objects
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    sun.data.energy = 0.5
+    sun.rotation_euler = (-0.7, 0.4, 0.0)
+    bpy.context.scene.collection.objects.link(sun)
+    for name in ("Floor", "Wall"):
+        objs[name].stencil_passes.cast_shadow = False
+    add_mirror(bpy, "Mirror", "Suzanne", "Cube", "Floor")
+    for o in bpy.context.view_layer.objects:
+        o.select_set(o.name in ("Floor", "Suzanne", "Cube"))
+    bpy.context.view_layer.objects.active = objs["Floor"]
+    assert bpy.ops.stencil_passes.add_planar_shadow() == {"FINISHED"}
+    bpy.context.view_layer.update()
+    return bpy
+
+
+def test_composite_view_of_the_camera_equals_the_bake(rigged):
+    bpy = rigged
+    scene = bpy.context.scene
+    viewport, bake = ext("addon.viewport"), ext("addon.bake")
+    view, proj, w, h = camera_matrices(bpy, scene)
+    overlay, stencil = viewport.composite_view(scene, bpy.context.view_layer, view, proj, w, h)
+    baked = bake.bake_frame(scene)
+    assert overlay.shape == (h, w, 4) and overlay.dtype == np.float32
+    assert stencil.shape == (h, w) and stencil.dtype == np.uint8
+    assert np.array_equal(stencil, baked.mirror_mask)
+    shown = overlay[..., 3] > 0
+    result = viewport.composite(scene, bpy.context.view_layer, view, proj, w, h)  # the cached parts
+    # Opaque only on mirror and shadow pixels, and where Blender's drawing would show a
+    # generated object (here only the reflected floor's first 2 cm, coplanar with the
+    # real floor in front of the wall).
+    assert (baked.shadow_mask > 0).sum() > 50
+    assert not (shown & (baked.mirror_mask == 0) & (baked.shadow_mask == 0) & ~result.generated).any()
+    assert result.generated.sum() < 0.01 * w * h
+    assert shown[baked.mirror_mask > 0].all() and shown[baked.shadow_mask > 0].all()
+    inside = baked.mirror_mask == 1
+    assert np.abs(overlay[inside][:, :3] - baked.color[inside][:, :3]).max() < 1e-6
+    assert np.all(overlay[~shown] == 0.0)  # premultiplied: transparent is all zero
+
+
+def test_generated_objects_blender_would_show_are_masked(wall_room):
+    """A free-standing mirror: its reflections stand behind it in the scene, visible to
+    Blender's own drawing around the mirror. The composite covers exactly those pixels
+    with the real scene (where nothing generated is)."""
+    bpy = wall_room
+    objs = bpy.data.objects
+    bpy.data.objects.remove(objs["Wall"])
+    objs["Mirror"].scale = (0.5, 0.5, 1.0)  # small: the reflections stand out around it
+    bpy.context.view_layer.update()
+    add_mirror(bpy, "Mirror", "Suzanne", "Cube")
+    scene = bpy.context.scene
+    viewport = ext("addon.viewport")
+    view, proj, w, h = camera_matrices(bpy, scene)
+    result = viewport.composite(scene, bpy.context.view_layer, view, proj, w, h)
+    outside = result.generated & (result.stencil == 0)
+    assert outside.sum() > 20  # the reflections seen around the mirror
+    # There the overlay shows our real-world colour: no reflection's red or green.
+    colours = result.overlay[outside][:, :3]
+    assert not np.any(np.all(np.abs(colours - (1, 0, 0)) < 1e-4, axis=1))
+    assert np.all(result.overlay[outside][:, 3] == 1.0)
+    # Where Blender itself shows them: a Workbench render, objects in flat object
+    # colours, the reflections in pure magenta.
+    for o in bpy.data.objects:
+        if o.type == "MESH":
+            o.color = (1.0, 0.0, 1.0, 1.0) if o.stencil_passes.rig_kind == "REFLECTION" else (0.2, 0.2, 0.2, 1.0)
+    scene.render.engine = "BLENDER_WORKBENCH"
+    scene.display.render_aa = "OFF"
+    scene.display.shading.light = "FLAT"
+    scene.display.shading.color_type = "OBJECT"
+    scene.view_settings.view_transform = "Standard"
+    scene.render.filepath = str(bpy.app.tempdir) + "/reflections.exr"
+    scene.render.image_settings.file_format = "OPEN_EXR"
+    bpy.ops.render.render(write_still=True)
+    channels = ext("addon.exr").read_channels(scene.render.filepath)
+    r, g = (next(v for k, v in channels.items() if k.endswith(c)) for c in "RG")
+    reflections_px = (r > 0.9) & (g < 0.1)
+    assert reflections_px.sum() > 20
+    # Every pixel where Blender shows a reflection is masked (or is a mirror pixel),
+    # and the mask covers nothing else; a pixel of silhouette difference allowed.
+    missed = reflections_px & ~result.generated & (result.stencil == 0)
+    extra = result.generated & ~reflections_px & (result.stencil == 0)
+    assert missed.sum() <= 0.05 * reflections_px.sum() and extra.sum() <= 0.1 * reflections_px.sum()
+
+
+def test_the_composite_is_cached_until_something_changes(rigged):
+    import time
+
+    bpy = rigged
+    scene = bpy.context.scene
+    viewport = ext("addon.viewport")
+    view, proj, w, h = camera_matrices(bpy, scene)
+    first = viewport.composite(scene, bpy.context.view_layer, view, proj, w, h)
+    start = time.perf_counter()
+    again = viewport.composite(scene, bpy.context.view_layer, view, proj, w, h)
+    assert again is first and time.perf_counter() - start < 0.05
+    bpy.data.objects["Cube"].location.x += 0.3
+    bpy.context.view_layer.update()
+    moved = viewport.composite(scene, bpy.context.view_layer, view, proj, w, h)
+    assert moved is not first and not np.array_equal(moved.color, first.color)
+    scene.stencil_passes.mirror_depth = 0  # a setting: a new result too
+    assert viewport.composite(scene, bpy.context.view_layer, view, proj, w, h) is not moved
+
+
+def test_the_draw_handler_draws_the_overlay(rigged):
+    """The handler's own code, called inside an offscreen with a 3D view's context
+    (headless Blender never calls draw handlers itself)."""
+    import gpu
+
+    bpy = rigged
+    scene = bpy.context.scene
+    viewport, handlers = ext("addon.viewport"), ext("addon.handlers")
+    assert any(entry.startswith("SpaceView3D:WINDOW") for entry in handlers.registered()["draw_handlers"])
+    window = bpy.context.window_manager.windows[0]
+    area = next(a for a in window.screen.areas if a.type == "VIEW_3D")
+    region = next(r for r in area.regions if r.type == "WINDOW")
+    space = area.spaces.active
+    r3d = space.region_3d
+    scene.stencil_passes.viewport_composite = True
+    w, h = region.width, region.height
+    offscreen = gpu.types.GPUOffScreen(w, h, format="RGBA32F")  # scene-linear, like the viewport
+    try:
+        with offscreen.bind():
+            fb = gpu.state.active_framebuffer_get()
+            fb.clear(color=(0.0, 0.0, 0.0, 0.0))
+            with bpy.context.temp_override(window=window, area=area, region=region):
+                viewport.draw_callback()
+            buffer = fb.read_color(0, 0, w, h, 4, 0, "FLOAT")
+        drawn = np.asarray(buffer.to_list(), dtype=np.float32).reshape(h, w, 4)[::-1]
+    finally:
+        offscreen.free()
+        scene.stencil_passes.viewport_composite = False
+    overlay, _ = viewport.composite_view(scene, bpy.context.view_layer, r3d.view_matrix, r3d.window_matrix, w, h,
+                                         viewport=space)
+    shown = overlay[..., 3] > 0
+    assert shown.sum() > 100
+    assert np.abs(drawn[shown][:, :3] - overlay[shown][:, :3]).max() < 1e-3
+    # The rest stays as Blender drew it (bilinear sampling may leak 1e-4 at edges).
+    assert drawn[~shown][:, 3].max() < 1e-3
+
+
+def test_the_stencil_view_decodes_to_the_reference_stencil(rigged):
+    bpy = rigged
+    scene = bpy.context.scene
+    viewport, bake = ext("addon.viewport"), ext("addon.bake")
+    view, proj, w, h = camera_matrices(bpy, scene)
+    for kind in ("mark", "shadow"):
+        result = viewport.composite(scene, bpy.context.view_layer, view, proj, w, h, stencil_after=(kind, 0, 0))
+        ref = bake.bake_frame(scene, per_pass=True, executor="REFERENCE")
+        expected = next(s for i, p, c, d, s in ref.per_pass if p.kind == kind and p.level == 0)
+        assert np.mean(result.view_stencil == expected) > 0.999, kind
+        decoded = viewport.decode_false_colour(viewport.false_colour(result.view_stencil))
+        assert np.array_equal(decoded, result.view_stencil)
+        assert len(np.unique(result.view_stencil)) >= 2
+    legend = viewport.stencil_legend(result.view_stencil)
+    assert sum(count for _, _, count in legend) == w * h and legend[0][0] == 0
+    every = np.arange(256, dtype=np.uint8)
+    assert np.array_equal(viewport.decode_false_colour(viewport.false_colour(every)), every)
+
+
+def test_viewport_visibility_and_local_rules(rigged):
+    bpy = rigged
+    scene = bpy.context.scene
+    viewport = ext("addon.viewport")
+    window = bpy.context.window_manager.windows[0]
+    space = next(a for a in window.screen.areas if a.type == "VIEW_3D").spaces.active
+    view, proj, w, h = camera_matrices(bpy, scene)
+    base = viewport.composite(scene, bpy.context.view_layer, view, proj, w, h, viewport=space)
+    bpy.data.objects["Suzanne"].hide_set(True)  # hidden in the viewport only
+    bpy.context.view_layer.update()
+    hidden = viewport.composite(scene, bpy.context.view_layer, view, proj, w, h, viewport=space)
+    assert not np.array_equal(base.color, hidden.color)
+    bpy.data.objects["Suzanne"].hide_set(False)
