@@ -149,7 +149,7 @@ def bake_frame(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer | None = 
 
 def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list[Pass], width: int, height: int, *,
                  executor: str = "GPU", per_pass: bool = False,
-                 after_pass: Callable[[int, Pass, object], None] | None = None) -> BakeResult:
+                 after_pass: Callable[[int, Pass, object], None] | None = None, depth: bool = True) -> BakeResult:
     """Execute ``passes`` and collect the bake's buffers: colour, Blender Z, the mirror
     mask (after each level-0 mark), the per-light shadow bits (after each shadow pass);
     ``after_pass`` sees every pass too (the composite's extra masks, the stencil view)."""
@@ -196,8 +196,8 @@ def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list
 
     run_passes(device, extracted.scene, passes, after)
     color = device.color if executor == "GPU" else device.color.copy()  # the GPU's is a fresh read-back
-    depth = blender_z(device.depth, projection)
-    return BakeResult(color, depth, mirror_mask, shadow_mask, list(extracted.mirror_objects), lights,
+    z = blender_z(device.depth, projection) if depth else np.zeros((0, 0), dtype=np.float32)
+    return BakeResult(color, z, mirror_mask, shadow_mask, list(extracted.mirror_objects), lights,
                       passes, "ViewLayer", executor, 0.0, snapshots)
 
 

@@ -114,6 +114,11 @@ def _shared_corners(
     first = np.zeros(n_vert, dtype=np.int64)
     first[loop_vert[::-1]] = np.arange(n_loop - 1, -1, -1)  # first corner of each vertex
     same = np.all(corner == corner[first[loop_vert]], axis=1)
+    if same.all():  # smooth everywhere: one slot per vertex (no sort needed)
+        used = np.zeros(n_vert, dtype=bool)
+        used[loop_vert] = True
+        slot_of_vertex = np.cumsum(used) - 1
+        return slot_of_vertex[loop_vert].astype(np.int64), first[np.nonzero(used)[0]]
     split = np.zeros(n_vert, dtype=bool)
     split[loop_vert[~same]] = True
     key = np.where(split[loop_vert], n_vert + np.arange(n_loop), loop_vert)
@@ -265,14 +270,48 @@ def _read_parts(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> tuple[
     return data, parts
 
 
-def _fingerprint(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> tuple[object, ...]:
-    """Cheap facts that change with the evaluated mesh; the change tracker does the rest."""
+def _fingerprint(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> tuple[tuple[object, ...], tuple[float, ...]]:
+    """Cheap facts that change with the evaluated mesh (the change tracker does the
+    rest), and the world matrix apart: a moved object's mesh is moved, not read again."""
     evaluated = obj.evaluated_get(depsgraph)
     mesh = evaluated.data
     matrix = tuple(float(v) for row in evaluated.matrix_world for v in row)
     if not isinstance(mesh, bpy.types.Mesh):  # a curve, text, metaball: the tracker decides
-        return (obj.type, mesh.as_pointer() if mesh is not None else 0, matrix)
-    return (mesh.as_pointer(), len(mesh.vertices), len(mesh.loops), len(mesh.polygons), matrix)
+        return (obj.type, mesh.as_pointer() if mesh is not None else 0), matrix
+    return (mesh.as_pointer(), len(mesh.vertices), len(mesh.loops), len(mesh.polygons)), matrix
+
+
+def _moved(value: tuple[WorldMesh, MeshParts], old: tuple[float, ...], new: tuple[float, ...]
+           ) -> tuple[WorldMesh, MeshParts]:
+    """A cached mesh carried from world matrix ``old`` to ``new`` (positions, normals,
+    and the winding when the new matrix mirrors differently): what reading it again at
+    the new transform gives, without reading it."""
+    data, parts = value
+    if data.indexed is None or data.triangles.shape[0] == 0:
+        return value
+    m_old, m_new = np.array(old).reshape(4, 4), np.array(new).reshape(4, 4)
+    t = m_new @ np.linalg.inv(m_old)
+    lin = t[:3, :3]
+    flip = bool(np.linalg.det(lin) < 0)
+    normal_matrix = np.linalg.inv(lin).T if abs(np.linalg.det(lin)) > 1e-12 else np.eye(3)
+    ix = data.indexed
+    vertices = ix.vertices @ lin.T + t[:3, 3]
+    normals = ix.normals @ normal_matrix.T
+    normals /= np.maximum(np.linalg.norm(normals, axis=-1, keepdims=True), 1e-12)
+
+    def wound(indices: npt.NDArray[np.int32]) -> npt.NDArray[np.int32]:
+        return np.ascontiguousarray(indices[:, ::-1]) if flip else indices
+
+    indices = wound(ix.indices)
+    moved = WorldMesh(vertices[indices], normals[indices], data.material_index,
+                      IndexedMesh(vertices, normals, indices), data.closed)
+    moved_parts: MeshParts = {}
+    for key, (_, _, part_ix) in parts.items():
+        if part_ix is None:
+            continue
+        part_indices = wound(part_ix.indices)
+        moved_parts[key] = (vertices[part_indices], normals[part_indices], IndexedMesh(vertices, normals, part_indices))
+    return moved, moved_parts
 
 
 @dataclass
@@ -289,6 +328,7 @@ class ExtractedScene:
     receivers: list[ReceiverSpec]
     objects: dict[str, tuple[str, ...]] = field(default_factory=dict)
     mirror_objects: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
 
     def mirror_index(self, mesh: str) -> int:
         """The mask index (1, 2, ...) of the mirror a mesh part belongs to; 0 if none."""
@@ -335,11 +375,14 @@ def extract_scene(
     height: int,
     camera: Camera | None = None,
     viewport: bpy.types.SpaceView3D | None = None,
+    skip_bad: bool = False,
 ) -> ExtractedScene:
     """Read every visible mesh and light of ``view_layer`` (objects hidden for render
     are left out, as a render engine leaves them out). ``camera``: another view than the
     scene camera's (the viewport composite); ``viewport``: a 3D view whose visibility
     rules apply instead of the render's (its hidden objects, its local view).
+    ``skip_bad``: a mirror or receiver that is not planar is left out (its message in
+    ``warnings``) instead of stopping the whole scene (the viewport composite).
 
     An object's role comes from its Stencil Passes settings (``obj.stencil_passes``):
     MIRROR objects become mirrors (drawn blended over their reflection), RECEIVER objects
@@ -363,6 +406,7 @@ def extract_scene(
     reflected: dict[str, list[str]] = {}
     reflected_receivers: dict[str, dict[str, str]] = {}
     reflection_sources: list[tuple[str, str, str]] = []  # (mirror, source, reflection) names
+    warnings: list[str] = []
     rig_shadows: dict[str, dict[str, list[str]]] = {}  # receiver -> light -> shadow parts
     rigged_receivers: dict[str, tuple[float, float, float, float]] = {}  # receiver -> shadow RGBA
     runtime.note_meshes_read(scene.name, (scene.frame_current, scene.frame_subframe))
@@ -381,8 +425,9 @@ def extract_scene(
         if obj.type not in MESH_LIKE or kind in ("FRAME", "REFLECTED_LIGHT"):
             continue
         role = settings.role if settings is not None else "NONE"
-        data, parts = runtime.cached_mesh(obj.name, _fingerprint(obj, depsgraph),
-                                          lambda obj=obj: _read_parts(obj, depsgraph))
+        fingerprint, matrix = _fingerprint(obj, depsgraph)
+        data, parts = runtime.cached_mesh(obj.name, fingerprint, lambda obj=obj: _read_parts(obj, depsgraph),
+                                          matrix, _moved)
         slots = _slot_materials(obj, depsgraph)
         names = []
         for index, (tris, normals, indexed) in parts.items():
@@ -413,7 +458,13 @@ def extract_scene(
         geometry.extend(names)
         if role == "RECEIVER":
             tol = float(settings.planarity_tolerance)
-            plane = world_plane(obj.name, data, tol, "Shadow receiver")
+            try:
+                plane = world_plane(obj.name, data, tol, "Shadow receiver")
+            except SceneError as exc:
+                if not skip_bad:
+                    raise
+                warnings.append(str(exc))
+                continue
             model = str(getattr(settings, "shadow_model", "CLASSIC"))
             receivers.extend(ReceiverSpec(n, plane, tuple(names), model=model) for n in names)
             if getattr(settings, "rig_collection", None) is not None:
@@ -440,7 +491,13 @@ def extract_scene(
     mirror_names: list[str] = []
     for obj, data, names in sorted(mirror_objs, key=lambda item: _mirror_order(item[0])):
         settings = obj.stencil_passes
-        plane = world_plane(obj.name, data, float(settings.planarity_tolerance), "Mirror")
+        try:
+            plane = world_plane(obj.name, data, float(settings.planarity_tolerance), "Mirror")
+        except SceneError as exc:
+            if not skip_bad:
+                raise
+            warnings.append(str(exc))
+            continue
         rigged = getattr(settings, "rig_collection", None) is not None
         two_sided = bool(getattr(settings, "mirror_two_sided", False))
         for n in names:
@@ -457,4 +514,4 @@ def extract_scene(
     runtime.evict_missing({o.name for o in bpy.data.objects})
     camera = camera if camera is not None else camera_data(scene, depsgraph, width, height)
     pure = SceneData(meshes, lights, camera, ambient, (*ambient, 1.0))  # type: ignore[arg-type]
-    return ExtractedScene(pure, tuple(geometry), mirrors, tuple(casters), receivers, objects, mirror_names)
+    return ExtractedScene(pure, tuple(geometry), mirrors, tuple(casters), receivers, objects, mirror_names, warnings)

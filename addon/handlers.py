@@ -35,7 +35,7 @@ def _track_updates(_scene: object, depsgraph: bpy.types.Depsgraph) -> None:
         changed = update.id
         if isinstance(changed, bpy.types.Object):
             if update.is_updated_geometry or update.is_updated_transform:
-                runtime.note_object_changed(changed.original.name)
+                runtime.note_object_changed(changed.original.name, update.is_updated_geometry)
         elif isinstance(changed, (bpy.types.Collection, bpy.types.Scene)):
             # Membership changes: every object whose evaluated mesh changes with them
             # reports its own update.
@@ -56,7 +56,7 @@ def _track_frame(scene: bpy.types.Scene, depsgraph: bpy.types.Depsgraph | None =
     # The frame change's depsgraph lists exactly what the new frame re-evaluated
     # (animated objects, their dependents such as a rig's reflections, time-dependent
     # modifiers): only those are re-read; a static scene keeps every cached mesh.
-    changed: list[str] | None = None
+    changed: list[tuple[str, bool]] | None = None
     # A render's own depsgraph reports every object as updated (it is new): only the
     # viewport depsgraph's list says what the frame change changed.
     if depsgraph is not None and depsgraph.mode == "VIEWPORT":
@@ -65,7 +65,7 @@ def _track_frame(scene: bpy.types.Scene, depsgraph: bpy.types.Depsgraph | None =
             changed_id = update.id
             if isinstance(changed_id, bpy.types.Object):
                 if update.is_updated_transform or update.is_updated_geometry:
-                    changed.append(changed_id.original.name)
+                    changed.append((changed_id.original.name, update.is_updated_geometry))
             elif isinstance(changed_id, (bpy.types.Scene, bpy.types.Collection, bpy.types.Action,
                                          bpy.types.Mesh, bpy.types.Curve, bpy.types.MetaBall)):
                 continue  # membership, keys; a changed mesh's objects report themselves

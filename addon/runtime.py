@@ -26,6 +26,7 @@ last_viewport_error = ""  # the composite's last bad-input message, for the side
 tracking = False  # set while the change handlers are registered
 mesh_cache_hits = 0
 mesh_cache_misses = 0
+mesh_cache_moves = 0  # cached meshes moved to a new transform instead of read again
 
 
 MAX_DEVICES = 3  # a 1080p device holds ~75 MB: keep the latest few sizes
@@ -50,9 +51,12 @@ def gpu_device(width: int, height: int, depth_format: str, clear: bool = True) -
     return device
 
 
-def note_object_changed(name: str) -> None:
+def note_object_changed(name: str, geometry: bool = True) -> None:
+    """Object ``name`` changed: its geometry (re-read it), or only its transform (its
+    cached mesh is moved, not read again: ``cached_mesh``'s ``move``)."""
     global revision
-    _OBJECT_STAMPS[name] = _OBJECT_STAMPS.get(name, 0) + 1
+    if geometry:
+        _OBJECT_STAMPS[name] = _OBJECT_STAMPS.get(name, 0) + 1
     revision += 1
 
 
@@ -76,7 +80,7 @@ def revision_key(scene: Any) -> tuple[int, int, float, bool]:
     return (revision, int(scene.frame_current), float(scene.frame_subframe), True)
 
 
-def note_frame(scene: str, frame: tuple[int, float], changed: list[str] | None = None) -> None:
+def note_frame(scene: str, frame: tuple[int, float], changed: list[tuple[str, bool]] | None = None) -> None:
     """The frame of scene ``scene`` is now ``frame``. ``changed``: the objects the frame
     change re-evaluated (from its depsgraph); only they are stale. Without that list,
     everything is, unless the cached meshes were read at that frame (a render re-sets
@@ -84,8 +88,8 @@ def note_frame(scene: str, frame: tuple[int, float], changed: list[str] | None =
     if _READ_AT.get(scene) == frame:
         return  # the meshes were read at this very frame (a render re-setting it)
     if changed is not None:
-        for name in changed:
-            note_object_changed(name)
+        for name, geometry in changed:
+            note_object_changed(name, geometry)
         return
     _READ_AT.pop(scene, None)
     note_everything_changed()
@@ -96,19 +100,28 @@ def note_meshes_read(scene: str, frame: tuple[int, float]) -> None:
     _READ_AT[scene] = frame
 
 
-def cached_mesh(name: str, fingerprint: Hashable, build: Callable[[], T]) -> T:
-    """``build()``, or its earlier result for object ``name`` when nothing changed."""
-    global mesh_cache_hits, mesh_cache_misses
+def cached_mesh(name: str, fingerprint: Hashable, build: Callable[[], T], matrix: Hashable = None,
+                move: Callable[[T, Any, Any], T] | None = None) -> T:
+    """``build()``, or its earlier result for object ``name`` when its geometry did not
+    change: as it was when ``matrix`` (the object's world matrix) is the same too, else
+    ``move(value, old matrix, new matrix)`` (a moved object is not read again)."""
+    global mesh_cache_hits, mesh_cache_misses, mesh_cache_moves
     if not tracking:
         return build()
     key = (fingerprint, _generation, _OBJECT_STAMPS.get(name, 0))
     hit = _MESHES.get(name)
-    if hit is not None and hit[0] == key:
-        mesh_cache_hits += 1
-        return hit[1]  # type: ignore[no-any-return]
+    if hit is not None and hit[0][0] == key:
+        if hit[0][1] == matrix:
+            mesh_cache_hits += 1
+            return hit[1]  # type: ignore[no-any-return]
+        if move is not None:
+            mesh_cache_moves += 1
+            value = move(hit[1], hit[0][1], matrix)
+            _MESHES[name] = ((key, matrix), value)
+            return value
     mesh_cache_misses += 1
     value = build()
-    _MESHES[name] = (key, value)
+    _MESHES[name] = ((key, matrix), value)
     return value
 
 

@@ -94,7 +94,9 @@ def composite(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view_matr
     with bpy.context.temp_override(scene=scene, view_layer=view_layer):
         depsgraph = bpy.context.evaluated_depsgraph_get()
     camera = Camera(view, d3d_from_gl_projection(proj))
-    extracted = extract_scene(scene, view_layer, depsgraph, width, height, camera=camera, viewport=viewport)
+    extracted = extract_scene(scene, view_layer, depsgraph, width, height, camera=camera, viewport=viewport,
+                              skip_bad=True)
+    runtime.last_viewport_error = "; ".join(extracted.warnings)  # the sidebar shows it
     passes = stencil_passes(extracted.scene, extracted.geometry, extracted.mirrors, extracted.casters,
                             extracted.receivers, options)
     generated = tuple(m for spec in extracted.mirrors for m in spec.reflected) + tuple(
@@ -115,12 +117,12 @@ def composite(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view_matr
         if generated and p is passes[-1]:
             generated_px[:] = (dev.stencil & GENERATED_BIT) != 0
 
-    result = run_sequence(scene, extracted, passes, width, height, executor=executor, after_pass=after)
+    result = run_sequence(scene, extracted, passes, width, height, executor=executor, after_pass=after, depth=False)
     stencil = np.minimum(result.mirror_mask, 255).astype(np.uint8)
     covered = (result.mirror_mask > 0) | (result.shadow_mask > 0) | generated_px
-    overlay = np.zeros((height, width, 4), dtype=np.float32)
-    overlay[covered, :3] = result.color[covered, :3]
-    overlay[covered, 3] = 1.0  # opaque: premultiplied colour = colour
+    # Opaque where covered (premultiplied colour = colour), all zero elsewhere.
+    overlay = result.color * covered[..., None]
+    overlay[..., 3] = covered
     out = CompositeResult(overlay, stencil, result.color, result.shadow_mask, generated_px,
                           view_stencil[0] if view_stencil else None)
     if len(_CACHE) >= _CACHE_SIZE:
@@ -214,7 +216,6 @@ def draw_callback() -> None:
     except (SceneError, ValueError, RuntimeError) as exc:
         runtime.last_viewport_error = str(exc)
         return
-    runtime.last_viewport_error = ""
     image = result.overlay
     if settings.stencil_view:
         raw = result.view_stencil if result.view_stencil is not None else result.stencil

@@ -302,6 +302,91 @@ def bench_shadow_update() -> None:
         extension.unregister()
 
 
+def bench_composite() -> None:
+    """The viewport composite at 1920x1080 (~100k triangles, mirror + shadow rigs) of a
+    3D view's own matrices, against GPUOffScreen.draw_view3d of the same view (viewport
+    anti-aliasing off, overlays off), interleaved in one process: after a change (an
+    object moved) the target is <= 0.5x, a repeated composite with no change <= 0.1x."""
+    import bpy
+    import classic_scene
+    import gpu
+
+    extension = load_extension()
+    viewport = importlib.import_module("stencil_passes.addon.viewport")
+    context_mod = importlib.import_module("stencil_passes.addon.gpu.context")
+    w, h = 1920, 1080
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    extension.register()
+    try:
+        bpy.context.preferences.system.viewport_aa = "OFF"
+        scene = classic_scene.build(bpy.context.scene, w, h)
+        old = scene.objects["Sphere"]
+        material = old.data.materials[0]
+        bpy.data.objects.remove(old)
+        sphere = dense_sphere(bpy, "Sphere", 157, 314, 0.5, (0.3, 0.0, 1.1))
+        sphere.data.materials.append(material)
+        scene.objects["Mirror"].stencil_passes.role = "NONE"
+        scene.objects["Floor"].stencil_passes.role = "NONE"
+        for obj in bpy.context.view_layer.objects:
+            obj.select_set(obj.name in ("Mirror", "Sphere", "Pedestal", "Floor"))
+        bpy.context.view_layer.objects.active = scene.objects["Mirror"]
+        bpy.ops.stencil_passes.add_mirror()
+        for obj in bpy.context.view_layer.objects:
+            obj.select_set(obj.name in ("Floor", "Sphere", "Pedestal", "Sun"))
+        bpy.context.view_layer.objects.active = scene.objects["Floor"]
+        bpy.ops.stencil_passes.add_planar_shadow()
+        context_mod.ensure_gpu()
+        window = bpy.context.window_manager.windows[0]
+        area = next(a for a in window.screen.areas if a.type == "VIEW_3D")
+        region = next(r for r in area.regions if r.type == "WINDOW")
+        space = area.spaces.active
+        space.overlay.show_overlays = False
+        cam = scene.camera
+        view = cam.matrix_world.inverted()
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        proj = cam.calc_matrix_camera(depsgraph, x=w, y=h)
+        tris = sum(len(o.evaluated_get(depsgraph).data.loop_triangles) for o in scene.objects
+                   if o.type == "MESH" and o.stencil_passes.rig_kind == "NONE")
+        offscreen = gpu.types.GPUOffScreen(w, h)
+
+        def blender_view() -> None:
+            offscreen.draw_view3d(scene, bpy.context.view_layer, space, region, view, proj, do_color_management=False)
+
+        def change() -> None:
+            sphere.location.x += 1e-4
+            bpy.context.view_layer.update()
+
+        def composite() -> None:
+            viewport.composite_view(scene, bpy.context.view_layer, view, proj, w, h, viewport=space)
+
+        blender_view()
+        change()
+        composite()
+        wb_times, after_change, repeated = [], [], []
+        for _ in range(REPEAT):
+            change()
+            start = time.perf_counter()
+            blender_view()
+            wb_times.append(time.perf_counter() - start)
+            change()
+            start = time.perf_counter()
+            composite()
+            after_change.append(time.perf_counter() - start)
+            start = time.perf_counter()
+            composite()
+            repeated.append(time.perf_counter() - start)
+        base, base_med = min(wb_times), statistics.median(wb_times)
+        ch, ch_med = min(after_change), statistics.median(after_change)
+        rep = min(repeated)
+        offscreen.free()
+        print(f"viewport composite, {tris} source triangles, {w}x{h}: after a change {ch:.3f} s (median "
+              f"{ch_med:.3f} s), repeated {rep * 1000:.2f} ms; draw_view3d (AA off) {base:.3f} s (median "
+              f"{base_med:.3f} s); ratios {ch / base:.2f} (of medians {ch_med / base_med:.2f}; target <= 0.5) "
+              f"and {rep / base:.4f} (target <= 0.1)")
+    finally:
+        extension.unregister()
+
+
 if __name__ == "__main__":
     only = sys.argv[1:]
     if not only or "reference" in only:
@@ -310,6 +395,8 @@ if __name__ == "__main__":
         bench_gpu()
     if not only or "shadow" in only:
         bench_shadow_update()
+    if not only or "composite" in only:
+        bench_composite()
     if not only or "rig" in only:
         bench_rig(100_000)
         bench_rig(2_000_000) if "small" not in only else None

@@ -371,6 +371,8 @@ def test_dropping_surely_culled_shadow_triangles_changes_no_pixel(wall_room):
     assert {p.level for p in hinted} == {0, 1}  # direct and in the mirror
     plain = [dataclasses.replace(p, culled_facing=None) if p in hinted else p for p in seq]
     device = runtime.gpu_device(160, 120, "D24_UNORM_S8_UINT")
+    passes_mod.run_passes(device, extracted.scene, seq)  # meshes drawn once: now kept ones
+    device = runtime.gpu_device(160, 120, "D24_UNORM_S8_UINT")
     passes_mod.run_passes(device, extracted.scene, seq)
     assert device.dropped_triangles > 0
     a = (device.color, device.depth, device.stencil)

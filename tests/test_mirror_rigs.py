@@ -347,10 +347,11 @@ def test_frame_changes_reread_only_what_moves_and_renders_follow(room, gpu_ready
     cube.keyframe_insert("location", frame=2)
     scene.frame_set(1)
     bake.bake_frame(scene)
-    misses = runtime.mesh_cache_misses
+    misses, moves = runtime.mesh_cache_misses, runtime.mesh_cache_moves
     scene.frame_set(2)
     moved = bake.bake_frame(scene)
-    assert runtime.mesh_cache_misses - misses == 2  # Cube and "Cube (reflected in Mirror)"
+    # The cube's mesh is moved (its transform is animated), its reflection read again.
+    assert runtime.mesh_cache_misses - misses == 1 and runtime.mesh_cache_moves - moves == 1
     refl = next(o for o in objs if o.stencil_passes.rig_source == cube and o.stencil_passes.rig_kind == "REFLECTION")
     assert_reflects(bpy, refl, cube, objs["Mirror"])
     changed = np.abs(moved.color - first.color).max(axis=2) > 0.02  # grey cube on grey: 0.056

@@ -216,14 +216,19 @@ def test_mesh_cache_follows_edits(classic):
     uploads = device.mesh_uploads
     render.render_frame(scene, executor="GPU", width=96, height=54)
     assert device.mesh_uploads == uploads
-    # A transform edit: the sphere is read again and the image changes.
+    # A transform edit: the sphere's cached mesh is moved (not read again), and the
+    # image changes exactly as reading it again would make it.
+    moves = runtime.mesh_cache_moves
     scene.objects["Sphere"].location.x -= 0.6
     bpy.context.view_layer.update()
     moved = render.render_frame(scene, executor="REFERENCE", width=96, height=54)
-    assert runtime.mesh_cache_misses > misses
+    assert runtime.mesh_cache_misses == misses and runtime.mesh_cache_moves == moves + 1
     assert np.abs(moved.color - first.color).max() > 0.1
     render.render_frame(scene, executor="GPU", width=96, height=54)
     assert device.mesh_uploads == uploads + 1  # the sphere alone
+    runtime.free_meshes()
+    reread = render.render_frame(scene, executor="REFERENCE", width=96, height=54)
+    assert np.abs(reread.color - moved.color).max() < 1e-5
     # A mesh edit through the data API.
     misses = runtime.mesh_cache_misses
     floor = scene.objects["Floor"].data

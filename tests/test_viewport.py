@@ -195,3 +195,27 @@ def test_viewport_visibility_and_local_rules(rigged):
     hidden = viewport.composite(scene, bpy.context.view_layer, view, proj, w, h, viewport=space)
     assert not np.array_equal(base.color, hidden.color)
     bpy.data.objects["Suzanne"].hide_set(False)
+
+
+def test_a_bad_mirror_is_skipped_with_a_warning(rigged):
+    """In the composite one bent mirror does not stop the others (the bake refuses it)."""
+    import pytest
+
+    bpy = rigged
+    scene = bpy.context.scene
+    viewport, runtime, bake = ext("addon.viewport"), ext("addon.runtime"), ext("addon.bake")
+    view, proj, w, h = camera_matrices(bpy, scene)
+    good = viewport.composite(scene, bpy.context.view_layer, view, proj, w, h)
+    mirror = bpy.data.objects["Mirror"]
+    mirror.data.vertices[0].co.z += 0.05  # bent by 5 cm
+    mirror.data.update()
+    bpy.context.view_layer.update()
+    bent = viewport.composite(scene, bpy.context.view_layer, view, proj, w, h)
+    assert "Mirror 'Mirror' is not planar" in runtime.last_viewport_error
+    # The mirror is left out; everything else is drawn as before (shadows included).
+    assert not bent.stencil.any()
+    outside = good.stencil == 0
+    assert np.array_equal(bent.shadow_mask[outside], good.shadow_mask[outside])
+    assert np.abs(bent.color[outside] - good.color[outside]).max() < 1e-5
+    with pytest.raises(bake.SceneError, match="Mirror 'Mirror' is not planar"):
+        bake.bake_frame(scene)

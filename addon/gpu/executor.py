@@ -224,6 +224,8 @@ class GPUDevice:
         self._facing: weakref.WeakKeyDictionary[object, dict[tuple[float, ...], tuple[gpu.types.GPUBatch, int]]] = (
             weakref.WeakKeyDictionary())
         self.mesh_uploads = 0  # vertex buffers built (for tests and benchmarks)
+        self._drawn_now: weakref.WeakSet[object] = weakref.WeakSet()
+        self._drawn_before: weakref.WeakSet[object] = weakref.WeakSet()
         # Scissor draws to where the stencil can let them change anything (module docstring).
         self.stencil_bounds = True
         self._shaders = shaders()
@@ -240,6 +242,9 @@ class GPUDevice:
         """Reset the counters and clear every buffer (colour 0, depth 1, stencil 0);
         ``clear=False`` leaves the buffers for a caller that clears them next."""
         self.path_counts = {"hardware": 0, "atomic": 0, "ordered": 0}
+        # Meshes drawn before this frame are the stable ones (see draw_scene_pass).
+        self._drawn_before = weakref.WeakSet(list(self._drawn_before) + list(self._drawn_now))
+        self._drawn_now = weakref.WeakSet()
         self.ordered_iterations = 0
         self.bounded_draws = 0  # draws scissored by the stencil bounds
         self.skipped_draws = 0  # draws the stencil bounds proved to change nothing
@@ -492,8 +497,13 @@ class GPUDevice:
             if mesh.triangles.shape[0] == 0:
                 continue
             batch = self._mesh_batch(mesh)
-            if draw.culled_facing is not None:
+            owner = mesh.indexed if mesh.indexed is not None else mesh
+            if draw.culled_facing is not None and owner in self._drawn_before:
+                # A mesh kept from an earlier frame: the index buffer without its surely
+                # culled triangles pays off. (A mesh just read, e.g. moving, draws whole:
+                # the rasterizer culls exactly anyway.)
                 batch = self._facing_batch(mesh, batch, draw.culled_facing)
+            self._drawn_now.add(owner)
             ubo = gpu.types.GPUUniformBuf(with_material(block, mesh, draw))
             clip_corners = mesh.bounding_corners @ clip_from_source.T
 
