@@ -5,6 +5,8 @@ reference device)."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from conftest import ext
@@ -219,3 +221,23 @@ def test_a_bad_mirror_is_skipped_with_a_warning(rigged):
     assert np.abs(bent.color[outside] - good.color[outside]).max() < 1e-5
     with pytest.raises(bake.SceneError, match="Mirror 'Mirror' is not planar"):
         bake.bake_frame(scene)
+
+
+def test_composite_shadows_stay_on_their_receiver(rigged):
+    bpy = rigged
+    scene = bpy.context.scene
+    scene.camera.rotation_euler.x = math.radians(72)  # down onto the floor and its shadows
+    bpy.data.objects["Floor"].scale = (0.5, 0.5, 1.0)  # the shadows reach past its edge
+    bpy.data.objects["Floor"].location.y = -2.3
+    bpy.context.view_layer.update()
+    viewport = ext("addon.viewport")
+    view, proj, w, h = camera_matrices(bpy, scene)
+    marked = viewport.composite(scene, bpy.context.view_layer, view, proj, w, h, stencil_after=("shadow_mark", 0, 0))
+    receiver = (marked.view_stencil & 0x40) != 0  # the floor's visible pixels, as marked
+    shadowed = (marked.shadow_mask > 0) & (marked.stencil == 0)  # seen directly
+    assert shadowed.sum() > 20 and not (shadowed & ~receiver).any()
+    # The shadow objects do reach past the floor (Blender would draw them there): the
+    # composite covers those pixels with the undarkened scene.
+    off_floor = marked.generated & ~receiver & (marked.stencil == 0)
+    assert off_floor.sum() > 5 and np.all(marked.overlay[off_floor][:, 3] == 1.0)
+    assert not (marked.shadow_mask[off_floor] > 0).any()
