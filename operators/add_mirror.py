@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import bpy
 
+from .polls import object_mode_with_active
+
 
 class STENCIL_PASSES_OT_add_mirror(bpy.types.Operator):
     """Make the active object a stencil mirror reflecting the other selected objects (none selected: everything in front of it)"""
@@ -15,13 +17,7 @@ class STENCIL_PASSES_OT_add_mirror(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
-        if context.mode != "OBJECT":
-            cls.poll_message_set("Switch to Object Mode first")
-            return False
-        if context.active_object is None:
-            cls.poll_message_set("Select what the mirror reflects, then the mirror last (active)")
-            return False
-        return True
+        return object_mode_with_active(cls, context, "Select what the mirror reflects, then the mirror last (active)")
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         from ..addon import rigs

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import bpy
 
+from .polls import object_mode_with_active
+
 
 class STENCIL_PASSES_OT_add_planar_shadow(bpy.types.Operator):
     """Make the active object a shadow receiver of the other selected meshes' planar shadows, one per caster and light"""
@@ -16,13 +18,7 @@ class STENCIL_PASSES_OT_add_planar_shadow(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
-        if context.mode != "OBJECT":
-            cls.poll_message_set("Switch to Object Mode first")
-            return False
-        if context.active_object is None:
-            cls.poll_message_set("Select the casters (and lights), then the receiver last (active)")
-            return False
-        return True
+        return object_mode_with_active(cls, context, "Select the casters (and lights), then the receiver last (active)")
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         from ..addon import shadow_rigs

@@ -42,3 +42,19 @@ def stencil_result(op: int, value: int, ref: int, write_mask: int) -> int:
     else:
         r = 255 if value == 0 else value - 1
     return (value & (255 - write_mask)) | (r & write_mask)
+
+
+def ground_under_pixels(view_projection, width: int, height: int):  # type: ignore[no-untyped-def]
+    """The point of the plane z = 0 under each pixel centre (row 0 = top), found by
+    un-projecting the D3D clip-space ray through it: independent of any rasterizer."""
+    import numpy as np
+
+    inv = np.linalg.inv(np.asarray(view_projection, dtype=np.float64))
+    ys, xs = np.mgrid[0:height, 0:width]
+    ndc = np.stack([(xs + 0.5) / width * 2 - 1, 1 - (ys + 0.5) / height * 2], axis=-1)
+    ones = np.ones((height, width, 1))
+    near = np.einsum("ij,hwj->hwi", inv, np.concatenate([ndc, 0 * ones, ones], axis=-1))
+    far = np.einsum("ij,hwj->hwi", inv, np.concatenate([ndc, ones, ones], axis=-1))
+    near, far = near[..., :3] / near[..., 3:], far[..., :3] / far[..., 3:]
+    t = near[..., 2] / (near[..., 2] - far[..., 2])
+    return near + (far - near) * t[..., None]

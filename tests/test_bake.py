@@ -66,6 +66,17 @@ def wall_room(fresh, gpu_ready):
     return bpy
 
 
+def add_sun(bpy, energy, rotation=(-0.7, 0.4, 0.0), name="Sun"):
+    """A sun (its local +Z toward it) and the floor and wall as non-casters."""
+    sun = bpy.data.objects.new(name, bpy.data.lights.new(name, "SUN"))
+    sun.data.energy = energy
+    sun.rotation_euler = rotation
+    bpy.context.scene.collection.objects.link(sun)
+    for receiver in ("Floor", "Wall"):
+        bpy.data.objects[receiver].stencil_passes.cast_shadow = False
+    return sun
+
+
 def multilayer(scene):
     settings = scene.render.image_settings
     if hasattr(settings, "media_type"):  # Blender 5.0: the format, then multilayer
@@ -353,13 +364,8 @@ def test_dropping_surely_culled_shadow_triangles_changes_no_pixel(wall_room):
 
     bpy = wall_room
     objs = bpy.data.objects
-    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
-    sun.data.energy = 0.0
-    sun.rotation_euler = (-0.7, 0.4, 0.0)
-    bpy.context.scene.collection.objects.link(sun)
+    add_sun(bpy, 0.0)
     objs["Floor"].stencil_passes.role = "RECEIVER"
-    for name in ("Floor", "Wall"):
-        objs[name].stencil_passes.cast_shadow = False
     objs["Suzanne"].hide_render = True  # not a closed surface: its shadow is not culled
     add_mirror(bpy, "Mirror", "Cube", "Floor")
     scene = bpy.context.scene

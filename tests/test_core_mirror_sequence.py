@@ -381,15 +381,9 @@ def test_a_spots_shadow_lies_inside_its_cone_faded_like_its_light(make_device):
             shadowed[:] = (d.stencil & 0x80) != 0
 
     run_passes(dev, scene, seq, spy)
-    # Floor points under each pixel centre (the floor is z = 0): un-project.
-    inv = np.linalg.inv(cam.view_projection)
-    ys, xs = np.mgrid[0:H, 0:W]
-    ndc = np.stack([(xs + 0.5) / W * 2 - 1, 1 - (ys + 0.5) / H * 2], axis=-1)
-    near = np.einsum("ij,hwj->hwi", inv, np.concatenate([ndc, np.zeros((H, W, 1)), np.ones((H, W, 1))], axis=-1))
-    far = np.einsum("ij,hwj->hwi", inv, np.concatenate([ndc, np.ones((H, W, 2))], axis=-1))
-    near, far = near[..., :3] / near[..., 3:], far[..., :3] / far[..., 3:]
-    t = near[..., 2] / (near[..., 2] - far[..., 2])
-    ground = near + (far - near) * t[..., None]
+    from d3d_rules import ground_under_pixels
+
+    ground = ground_under_pixels(cam.view_projection, W, H)  # the floor is z = 0
     f = spot_falloff(spot, ground)
     floor_visible = np.abs(dev.color[..., 2] - dev.color[..., 0]) < 1e-6  # grey, not the blue slab
     inside = floor_visible & shadowed

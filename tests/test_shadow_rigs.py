@@ -464,16 +464,11 @@ def test_a_spot_shadow_lies_in_its_cone_in_the_bake_and_in_cycles(overlap_stage,
     objs["Camera"].location = (0.0, 0.0, 16.0)
     objs["Camera"].rotation_euler = (0.0, 0.0, 0.0)
     add_shadow(bpy, "Floor", "Cube", "Spot")
-    # The floor point under each pixel centre (orthogonal enough: compute exactly).
+    from d3d_rules import ground_under_pixels
+
     w, h = scene.render.resolution_x, scene.render.resolution_y
     cam = ext("addon.blender_scene").camera_data(scene, bpy.context.evaluated_depsgraph_get(), w, h)
-    inv = np.linalg.inv(cam.view_projection)
-    ys, xs = np.mgrid[0:h, 0:w]
-    ndc = np.stack([(xs + 0.5) / w * 2 - 1, 1 - (ys + 0.5) / h * 2], axis=-1)
-    near = np.einsum("ij,hwj->hwi", inv, np.concatenate([ndc, np.zeros((h, w, 1)), np.ones((h, w, 1))], axis=-1))
-    far = np.einsum("ij,hwj->hwi", inv, np.concatenate([ndc, np.ones((h, w, 2))], axis=-1))
-    near, far = near[..., :3] / near[..., 3:], far[..., :3] / far[..., 3:]
-    ground = near + (far - near) * (near[..., 2] / (near[..., 2] - far[..., 2]))[..., None]
+    ground = ground_under_pixels(cam.view_projection, w, h)  # the floor point under each pixel centre
     light = ext("addon.blender_scene").light_data(spot)
     f = passes.spot_falloff(light, ground)
     baked = ext("addon.bake").bake_frame(scene, executor="REFERENCE")

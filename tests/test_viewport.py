@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 from conftest import ext
-from test_bake import add_mirror
+from test_bake import add_mirror, add_sun
 from test_bake import wall_room as wall_room  # the fixture
 
 
@@ -26,12 +26,7 @@ def camera_matrices(bpy, scene):
 def rigged(wall_room):
     bpy = wall_room
     objs = bpy.data.objects
-    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
-    sun.data.energy = 0.5
-    sun.rotation_euler = (-0.7, 0.4, 0.0)
-    bpy.context.scene.collection.objects.link(sun)
-    for name in ("Floor", "Wall"):
-        objs[name].stencil_passes.cast_shadow = False
+    add_sun(bpy, 0.5)
     add_mirror(bpy, "Mirror", "Suzanne", "Cube", "Floor")
     for o in bpy.context.view_layer.objects:
         o.select_set(o.name in ("Floor", "Suzanne", "Cube"))
