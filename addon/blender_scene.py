@@ -358,6 +358,25 @@ def _slot_materials(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> li
     return slots or [None]
 
 
+def world_background(world: bpy.types.World | None, fallback: tuple[float, ...]) -> tuple[float, float, float]:
+    """The clear colour: the World's Background node (colour × strength) when the world
+    is a node world whose output is fed by one, as Blender's renders show it; else
+    ``fallback`` (the world colour, which is also the ambient light)."""
+    tree = getattr(world, "node_tree", None) if world is not None else None
+    uses_nodes = world is not None and (bpy.app.version >= (5, 0, 0) or world.use_nodes)
+    if tree is not None and uses_nodes:
+        output = next((n for n in tree.nodes if n.type == "OUTPUT_WORLD" and n.is_active_output), None)
+        link = output.inputs["Surface"].links[0] if output is not None and output.inputs["Surface"].is_linked else None
+        node = link.from_node if link is not None else None
+        if node is not None and node.type == "BACKGROUND":
+            colour, strength = node.inputs["Color"], node.inputs["Strength"]
+            if not colour.is_linked and not strength.is_linked:
+                k = float(strength.default_value)
+                return (float(colour.default_value[0]) * k, float(colour.default_value[1]) * k,
+                        float(colour.default_value[2]) * k)
+    return (float(fallback[0]), float(fallback[1]), float(fallback[2]))
+
+
 def _part_name(obj_name: str, index: int) -> str:
     return obj_name if index == 0 else f"{obj_name}#{index}"
 
@@ -513,5 +532,6 @@ def extract_scene(
     ambient = tuple(float(c) for c in world.color) if world is not None else (0.05, 0.05, 0.05)
     runtime.evict_missing({o.name for o in bpy.data.objects})
     camera = camera if camera is not None else camera_data(scene, depsgraph, width, height)
-    pure = SceneData(meshes, lights, camera, ambient, (*ambient, 1.0))  # type: ignore[arg-type]
+    background = (*world_background(world, ambient), 1.0)  # type: ignore[arg-type]
+    pure = SceneData(meshes, lights, camera, ambient, background)  # type: ignore[arg-type]
     return ExtractedScene(pure, tuple(geometry), mirrors, tuple(casters), receivers, objects, mirror_names, warnings)
