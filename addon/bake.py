@@ -181,6 +181,8 @@ def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list
         is_mark = p.kind == PassKind.MARK and p.level == 0 and bool(p.chain)
         if not is_mark and not (p.kind == PassKind.SHADOW and p.light in light_bit):
             return
+        if not is_mark and p.pso.depth_stencil.stencil_write_mask == 0:
+            return  # the no-double-blend teaching mode: no stencil record of the shadow
         rect = pass_rect(extracted, p, width, height)
         left, top, right, bottom = rect
         stencil = read_stencil(dev, rect)

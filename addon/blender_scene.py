@@ -428,6 +428,7 @@ def extract_scene(
     warnings: list[str] = []
     rig_shadows: dict[str, dict[str, list[str]]] = {}  # receiver -> light -> shadow parts
     rigged_receivers: dict[str, tuple[float, float, float, float]] = {}  # receiver -> shadow RGBA
+    rig_lifts: dict[str, float] = {}
     runtime.note_meshes_read(scene.name, (scene.frame_current, scene.frame_subframe))
     for obj in view_layer.objects:
         if viewport is not None:
@@ -489,13 +490,14 @@ def extract_scene(
             if getattr(settings, "rig_collection", None) is not None:
                 rigged_receivers[obj.name] = (*(float(c) for c in settings.shadow_color),
                                               float(settings.shadow_opacity))  # type: ignore[assignment]
+                rig_lifts[obj.name] = float(settings.shadow_offset)
         if settings is None or settings.cast_shadow:
             casters.extend(names)
     # A rigged receiver shows its rig's shadows (each part the shadows of the whole object).
     owner = {n: name for name, parts in objects.items() for n in parts}
     receivers = [
         replace(r, shadows={light: tuple(parts) for light, parts in rig_shadows.get(owner[r.mesh], {}).items()},
-                color=rigged_receivers[owner[r.mesh]])
+                color=rigged_receivers[owner[r.mesh]], lift=rig_lifts[owner[r.mesh]])
         if owner.get(r.mesh) in rigged_receivers else r
         for r in receivers
     ]

@@ -154,6 +154,24 @@ class StencilPassesSceneSettings(bpy.types.PropertyGroup):
     mirror_depth: IntProperty(  # type: ignore[valid-type]
         name="Mirror Recursion", description="Mirrors seen in mirrors, to this depth", default=1, min=0, max=3,
     )
+    use_stencil: BoolProperty(  # type: ignore[valid-type]
+        name="Stencil Test", description="Teaching: off draws reflections without the stencil test, so they "
+        "spill past the mirror", default=True, update=_redraw_views)
+    flip_winding: BoolProperty(  # type: ignore[valid-type]
+        name="Flip Winding", description="Teaching: off keeps the winding of reflected triangles, so back-face "
+        "culling removes their front faces (the reflection is inside out)", default=True, update=_redraw_views)
+    shadow_lift: BoolProperty(  # type: ignore[valid-type]
+        name="Shadow Lift", description="Teaching: off draws shadows on the receiver plane itself (z-fighting)",
+        default=True, update=_redraw_views)
+    prevent_double_blend: BoolProperty(  # type: ignore[valid-type]
+        name="Darken Once", description="Teaching: off lets every overlapping shadow triangle blend again "
+        "(dark overlaps)", default=True, update=_redraw_views)
+    two_sided_mirrors: BoolProperty(  # type: ignore[valid-type]
+        name="Two-Sided Mirrors", description="Teaching: every mirror reflects from behind too",
+        default=False, update=_redraw_views)
+    book_sequence: BoolProperty(  # type: ignore[valid-type]
+        name="The Book's Sequence", description="Luna's StencilApp.cpp draw list exactly, instead of the "
+        "improved one", default=False, update=_redraw_views)
     clip_at_mirror: BoolProperty(  # type: ignore[valid-type]
         name="Clip at Mirror", description="Nothing behind a mirror's plane shows in it", default=True)
     confine_to_receiver: BoolProperty(  # type: ignore[valid-type]

@@ -46,7 +46,13 @@ def sequence_options(scene: bpy.types.Scene) -> SequenceOptions:
     s = getattr(scene, "stencil_passes", None)
     if s is None:
         return SequenceOptions()
+    if getattr(s, "book_sequence", False):
+        return SequenceOptions.classic()
+    teaching = {name: bool(getattr(s, name)) for name in ("use_stencil", "flip_winding", "shadow_lift",
+                                                           "prevent_double_blend", "two_sided_mirrors")
+                if hasattr(s, name)}
     return SequenceOptions(
+        **teaching,
         clip_at_mirror=s.clip_at_mirror,
         confine_to_receiver=s.confine_to_receiver,
         no_anti_shadows=s.no_anti_shadows,

@@ -83,12 +83,14 @@ class VIEW3D_PT_stencil_passes(bpy.types.Panel):
         col.prop(settings, "executor")
         col.prop(settings, "depth_format")
         col.prop(settings, "mirror_depth")
-        col.prop(settings, "clip_at_mirror")
-        col.prop(settings, "confine_to_receiver")
         col.prop(settings, "no_anti_shadows")
         col.prop(settings, "shadows_in_mirrors")
         col.prop(settings, "shadow_alpha")
         col.prop(settings, "shadow_offset")
+        teach = layout.column(heading="Teaching")
+        for name in ("book_sequence", "use_stencil", "flip_winding", "clip_at_mirror", "two_sided_mirrors",
+                     "shadow_lift", "prevent_double_blend", "confine_to_receiver"):
+            teach.prop(settings, name)
         obj = context.object
         if obj is not None and obj.type in rigs.MESH_LIKE:
             box = layout.box()

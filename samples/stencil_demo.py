@@ -29,7 +29,7 @@ SKULL_KEYS = {
     1: (2.5, -5.0, 1.0),
     3: (3.5, -3.0, 1.6),
     5: (2.5, -0.25, 1.2),   # partly behind the mirror plane (y = 0): clipped in the mirror
-    7: (4.0, -0.9, 0.9),    # its shadow falls past the floor's far edge (y = 0): confined
+    7: (7.0, -3.0, 0.9),    # its shadow falls past the floor's side edge (x = 7.5): confined
     9: (2.5, -5.0, 1.0),
 }
 

@@ -38,9 +38,69 @@ def test_the_stencil_demo_frames(fresh, gpu_ready):
         assert changed.sum() > 0 and not (changed & ~mirror).any(), frame
         areas[frame] = int(direct.sum())
     assert areas[1] > 50
-    assert areas[5] == 0  # behind the wall line: the shadow falls past the floor's edge
+    assert areas[5] == 0  # behind the wall line: the shadow falls past the floor's far edge
     assert 0 < areas[7] < areas[1]  # partly off the floor: confined
     scene.frame_set(5)
     gpu, ref = bake.bake_frame(scene), bake.bake_frame(scene, executor="REFERENCE")
     assert np.array_equal(gpu.mirror_mask, ref.mirror_mask)
     assert np.mean(np.abs(gpu.color - ref.color).max(axis=2) <= 1 / 255) > 0.995
+
+
+def test_each_teaching_mode_shows_its_artifact(fresh, gpu_ready):
+    """Each improvement switched off changes exactly the pixels its artifact predicts."""
+    import stencil_demo
+
+    bpy = fresh
+    scene = stencil_demo.build(bpy.context.scene, 320, 180)
+    settings = scene.stencil_passes
+    bake = ext("addon.bake")
+
+    def bake_with(frame, **switches):
+        for name, value in switches.items():
+            setattr(settings, name, value)
+        scene.frame_set(frame)
+        try:
+            return bake.bake_frame(scene, per_pass=True, executor="REFERENCE")
+        finally:
+            for name, value in switches.items():
+                setattr(settings, name, not value)
+
+    def changed(a, b):
+        return np.abs(a.color - b.color).max(axis=2) > 1e-4
+
+    base = {frame: bake_with(frame) for frame in (1, 5, 7)}
+    mirror = {f: r.mirror_mask > 0 for f, r in base.items()}
+    floor = {f: next(s for i, p, c, d, s in r.per_pass if p.kind == "shadow_mark" and p.level == 0) & 0x40 != 0
+             for f, r in base.items()}
+    shadow = {f: r.shadow_mask > 0 for f, r in base.items()}
+    # No stencil: the reflected skull spills past the mirror.
+    spill = changed(bake_with(1, use_stencil=False), base[1])
+    assert (spill & ~mirror[1]).sum() > 20
+    # No winding flip: the reflection is inside out, inside the mirror only.
+    inside_out = changed(bake_with(1, flip_winding=False), base[1])
+    assert inside_out.sum() > 20 and not (inside_out & ~mirror[1]).any()
+    # No confinement: the shadow hangs past the floor's edge (frame 7).
+    loose = changed(bake_with(7, confine_to_receiver=False), base[7])
+    assert (loose & ~floor[7] & ~mirror[7]).sum() > 5
+    # No double-blend prevention: overlaps darken again, on shadow pixels only.
+    double = bake_with(1, prevent_double_blend=False)
+    darker = changed(double, base[1])
+    assert darker.sum() > 5 and not (darker & ~shadow[1]).any()
+    assert np.all(double.color[darker][:, 0] < base[1].color[darker][:, 0])
+    # No lift: the shadow lies in the floor's plane and loses the depth test (LESS).
+    flat = changed(bake_with(1, shadow_lift=False), base[1])
+    assert flat.sum() > 20 and not (flat & ~shadow[1]).any()
+    # Two-sided mirrors: the demo's camera sees the mirror's front: nothing changes.
+    assert not changed(bake_with(1, two_sided_mirrors=True), base[1]).any()
+    # The book's own sequence: the same mirror pixels marked.
+    book = bake_with(1, book_sequence=True)
+    assert np.array_equal(book.mirror_mask > 0, mirror[1])
+    # No clip plane: a skull behind the wall (behind the mirror plane) shows in the
+    # mirror, and only there; clipped, it does not show at all.
+    skull = bpy.data.objects["Skull"]
+    skull.animation_data_clear()
+    skull.location = (1.0, 1.5, 1.5)
+    bpy.context.view_layer.update()
+    hidden = bake_with(1)
+    unclipped = changed(bake_with(1, clip_at_mirror=False), hidden)
+    assert unclipped.sum() > 5 and not (unclipped & ~mirror[1]).any()

@@ -342,6 +342,7 @@ class ReceiverSpec:
     shadows: Mapping[str, tuple[str, ...]] | None = None
     color: tuple[float, float, float, float] | None = None
     model: str = "CLASSIC"
+    lift: float = 0.0  # the lift already in the rig's shadows (undone by the no-lift teaching mode)
 
     def __post_init__(self) -> None:
         if self.model not in SHADOW_MODELS:
@@ -366,6 +367,15 @@ class SequenceOptions:
     scissor_shadows: bool = True
     # The book's StencilApp.cpp draw list, pass for pass (see ``book_sequence``).
     book: bool = False
+    # Teaching modes: switch a step off to see the artifact it prevents.
+    use_stencil: bool = True            # off: reflections drawn everywhere (they spill past the mirror)
+    flip_winding: bool = True           # off: reflections drawn with their front faces culled (inside out)
+    shadow_lift: bool = True            # off: shadows on the receiver plane itself (z-fighting)
+    prevent_double_blend: bool = True   # off: every overlapping shadow triangle blends (dark overlaps)
+    two_sided_mirrors: bool = False     # on: every mirror reflects from behind too
+
+    TEACHING_MODES = ("use_stencil", "flip_winding", "shadow_lift", "prevent_double_blend", "clip_at_mirror",
+                      "confine_to_receiver", "two_sided_mirrors")
 
     def __post_init__(self) -> None:
         if not 0 <= self.mirror_depth <= MAX_MIRROR_DEPTH:
@@ -449,7 +459,7 @@ def shadow_sequence(
             except ValueError:
                 continue
             lift = np.eye(4)
-            lift[:3, 3] = plane[:3] * options.shadow_offset
+            lift[:3, 3] = plane[:3] * (options.shadow_offset if options.shadow_lift else 0.0)
             flatten = base @ lift @ s
             # The level's clip planes hold for the shadow point (lift·S·p), not for p.
             shadow_clips = [(lift @ s).T @ c for c in clip_planes]
@@ -460,9 +470,14 @@ def shadow_sequence(
             tag = f"{light.name}/{recv.mesh}" + (f"@L{level}" if level else "")
             shadow_color = recv.color if recv.color is not None else options.shadow_color
             if recv.shadows is not None:
-                # A rig's shadows: already flattened, clipped and lifted in the world.
+                # A rig's shadows: already flattened, clipped and lifted in the world
+                # (the teaching mode without a lift moves them back onto the plane).
                 casters_here = tuple(m for m in recv.shadows.get(light.name, ()) if m in scene.meshes)
                 flatten = base
+                if not options.shadow_lift and recv.lift:
+                    down = np.eye(4)
+                    down[:3, 3] = -plane[:3] * recv.lift
+                    flatten = base @ down
                 shadow_clips = list(clip_planes)
             else:
                 casters_here = tuple(c for c in casters if c != recv.mesh and c not in recv.exclude)
@@ -491,6 +506,10 @@ def shadow_sequence(
             textbook = not confine and level == 0
             op, write = (StencilOp.INCR, 0xFF) if textbook else (StencilOp.INVERT, SHADOWED_BIT)
             read = 0xFF if textbook else read
+            if not options.prevent_double_blend:
+                # Teaching mode: the stencil only confines (no bit that says "darkened
+                # already"), so every overlapping triangle blends again.
+                op, write, read = StencilOp.KEEP, 0, read & ~SHADOWED_BIT
             # Closed casters: their light-facing triangles alone cover the whole shadow,
             # and after flattening the others face away from the camera: cull them.
             closed = all(scene.meshes[c].closed for c in casters_here if c in scene.meshes)
@@ -624,7 +643,8 @@ def _mirror_level(
         side = float(plane_level[:3] @ eye + plane_level[3])
         if abs(side) < 1e-9:
             continue  # seen edge-on: covers no pixel
-        if side < 0 and not mirror.two_sided:
+        two_sided = mirror.two_sided or options.two_sided_mirrors
+        if side < 0 and not two_sided:
             # Its back: an opaque surface of the mirror's material, tested like any other.
             passes.append(DrawPass(
                 f"mirror back {tag}", (mirror.mesh,),
@@ -641,7 +661,7 @@ def _mirror_level(
             f"mirror mark {tag}", (mirror.mesh,),
             _pso(depth_write=False, stencil=_ops(ComparisonFunc.EQUAL, StencilOp.INCR),
                  read_mask=LEVEL_MASK, write_mask=LEVEL_MASK, blend=BlendDesc.no_color(),
-                 reflected=outer_reflected, cull=CullMode.NONE if mirror.two_sided else CullMode.BACK),
+                 reflected=outer_reflected, cull=CullMode.NONE if two_sided else CullMode.BACK),
             stencil_ref=level, matrix=at_level, clip_planes=clips, kind=PassKind.MARK,
             **ident,  # type: ignore[arg-type]
         ))
@@ -668,10 +688,14 @@ def _mirror_level(
             # with the outer matrix; their clip planes carried back through R.
             real_r = reflection_matrix(mirror.plane)
             rig_clips = tuple(real_r.T @ c for c in inner_clips)
-            reflect = _pso(stencil=_ops(ComparisonFunc.EQUAL), read_mask=LEVEL_MASK,
-                           reflected=new_level % 2 == 1, cull=options.cull)
-            reflect_rig = _pso(stencil=_ops(ComparisonFunc.EQUAL), read_mask=LEVEL_MASK,
-                               reflected=outer_reflected, cull=options.cull)
+            # Teaching modes: without the stencil test the reflection spills past the
+            # mirror; without the winding flip its front faces are culled (inside out).
+            level_test = _ops(ComparisonFunc.EQUAL) if options.use_stencil else None
+            flip = options.flip_winding
+            reflect = _pso(stencil=level_test, read_mask=LEVEL_MASK,
+                           reflected=(new_level % 2 == 1) == flip, cull=options.cull)
+            reflect_rig = _pso(stencil=level_test, read_mask=LEVEL_MASK,
+                               reflected=outer_reflected == flip, cull=options.cull)
             computed = mirror.computed_sources(geometry)
             inner_ident = {"chain": names, "level": new_level}
             if computed:
