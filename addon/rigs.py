@@ -33,6 +33,7 @@ import numpy as np
 from mathutils import Matrix, Vector
 
 from .blender_scene import MESH_LIKE, SceneError, mesh_world_plane
+from .gn_inputs import set_input
 
 __all__ = [
     "MESH_LIKE",
@@ -286,8 +287,8 @@ def _add_reflection(coll: bpy.types.Collection, source: bpy.types.Object, mirror
     _mark(obj, "REFLECTION", source, mirror)
     mod = obj.modifiers.new("Stencil Reflection", "NODES")
     mod.node_group = group
-    mod[_group_input(group, "Source")] = source
-    mod[_group_input(group, "Mirror")] = mirror
+    set_input(mod, _group_input(group, "Source"), source)
+    set_input(mod, _group_input(group, "Mirror"), mirror)
     # Relations are rebuilt only on a group re-assignment (BLENDER-NOTES).
     mod.node_group = mod.node_group
     # The geometry lives in the virtual world behind the mirror: keep it out of the

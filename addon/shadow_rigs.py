@@ -26,6 +26,7 @@ import numpy as np
 from mathutils import Vector
 
 from .blender_scene import MESH_LIKE, SceneError, light_vector, mesh_world_plane, world_triangles
+from .gn_inputs import driver_path, set_input
 from .rigs import GROUP_TAG, RigReport, _editable, _mark, _rig_collection, rig_kind, rig_objects
 from .shadow_nodes import SHADOW_GROUP_VERSION, shadow_node_group
 
@@ -202,19 +203,16 @@ def _configure(obj: bpy.types.Object, caster: bpy.types.Object, receiver: bpy.ty
     ids = _inputs(group)
     mod = obj.modifiers.get("Stencil Shadow") or obj.modifiers.new("Stencil Shadow", "NODES")
     mod.node_group = group
-    mod[ids["Caster"]] = caster
-    mod[ids["Receiver"]] = receiver
-    mod[ids["Light"]] = light
-    mod[ids["Is Sun"]] = light.data.type == "SUN"
-    mod[ids["Offset"]] = float(receiver.stencil_passes.shadow_offset)
-    mod[ids["Energy"]] = float(light.data.energy)
-    mod[ids["Light Casts Shadow"]] = bool(getattr(light.data, "use_shadow", True))
-    mod[ids["Caster Casts Shadow"]] = bool(getattr(caster, "visible_shadow", True))
-    mod[ids["Material"]] = material
-    base = f'modifiers["{mod.name}"]'
-    _drive(obj, f'{base}["{ids["Energy"]}"]', "LIGHT", light.data, "energy")
-    _drive(obj, f'{base}["{ids["Light Casts Shadow"]}"]', "LIGHT", light.data, "use_shadow")
-    _drive(obj, f'{base}["{ids["Caster Casts Shadow"]}"]', "OBJECT", caster, "visible_shadow")
+    for name, value in (("Caster", caster), ("Receiver", receiver), ("Light", light),
+                        ("Is Sun", light.data.type == "SUN"), ("Offset", float(receiver.stencil_passes.shadow_offset)),
+                        ("Energy", float(light.data.energy)),
+                        ("Light Casts Shadow", bool(getattr(light.data, "use_shadow", True))),
+                        ("Caster Casts Shadow", bool(getattr(caster, "visible_shadow", True))),
+                        ("Material", material)):
+        set_input(mod, ids[name], value)
+    _drive(obj, driver_path(mod, ids["Energy"]), "LIGHT", light.data, "energy")
+    _drive(obj, driver_path(mod, ids["Light Casts Shadow"]), "LIGHT", light.data, "use_shadow")
+    _drive(obj, driver_path(mod, ids["Caster Casts Shadow"]), "OBJECT", caster, "visible_shadow")
     mod.node_group = mod.node_group  # relations are rebuilt on a re-assignment (BLENDER-NOTES)
     obj.update_tag()
 
@@ -342,5 +340,5 @@ def refresh_offsets(receiver: bpy.types.Object) -> None:
     for obj in rig_objects(receiver, ("SHADOW",)):
         mod = obj.modifiers.get("Stencil Shadow")
         if mod is not None:
-            mod[offset_id] = float(receiver.stencil_passes.shadow_offset)
+            set_input(mod, offset_id, float(receiver.stencil_passes.shadow_offset))
             obj.update_tag()
