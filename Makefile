@@ -11,14 +11,21 @@ WHEEL_PLATFORMS := manylinux_2_28_x86_64 win_amd64 macosx_11_0_arm64 macosx_10_1
 WHEEL_PYTHONS := 311 313
 WHEELS := $(foreach p,$(WHEEL_PYTHONS),$(foreach plat,$(WHEEL_PLATFORMS),wheels/openexr-$(OPENEXR)-cp$(p)-cp$(p)-$(plat).whl))
 SOURCES := $(shell find __init__.py blender_manifest.toml addon operators -name '*.py' -o -name '*.toml' 2>/dev/null)
-# Newest 4.2 LTS and 4.5 LTS modules, for `make test-matrix`.
+# Newest 4.2 LTS, 4.5 LTS, 5.2 LTS and 5.3 modules, for `make test-matrix`. Blender 5.1+
+# runs Python 3.13: found on the PATH, or installed by pyenv, or given as PYTHON313=...
 BPY_42 ?= 4.2.23
 BPY_45 ?= 4.5.15
+BPY_52 ?= 5.2.4
+BPY_53 ?= 5.3.0
+PYTHON313 ?= $(firstword $(wildcard $(shell pyenv root 2>/dev/null)/versions/3.13*/bin/python3.13) $(shell python3.13 -c "import sys; print(sys.executable)" 2>/dev/null))
 
-.PHONY: demo test dist bench test-matrix lint system-deps clean
+.PHONY: demo gallery test dist bench test-matrix lint system-deps clean
 
 demo: $(VENV)/.stamp system-deps
 	$(PY) samples/demo.py
+
+gallery: $(VENV)/.stamp system-deps
+	$(PY) samples/gallery.py
 
 test: $(VENV)/.stamp system-deps $(ZIP)
 	$(PY) -m pytest -q tests
@@ -68,13 +75,20 @@ $(ZIP): $(VENV)/.stamp $(WHEELS) $(SOURCES)
 	$(PY) $(VENV)/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py build --source-dir . --output-dir dist
 	$(PY) $(VENV)/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py validate $(ZIP)
 
-$(VENV)-%/.stamp:
-	$(PYTHON) -m venv $(VENV)-$*
-	$(VENV)-$*/bin/python -m pip install -q bpy==$(BPY_$(subst .,,$*)) OpenEXR==$(OPENEXR) pytest
+$(VENV)-4.%/.stamp:
+	$(PYTHON) -m venv $(VENV)-4.$*
+	$(VENV)-4.$*/bin/python -m pip install -q bpy==$(BPY_4$*) OpenEXR==$(OPENEXR) pytest
 	@touch $@
 
-test-matrix: $(ZIP) $(VENV)-4.2/.stamp $(VENV)-4.5/.stamp
-	@for v in 4.2 4.5; do echo "== bpy $$v"; $(VENV)-$$v/bin/python -m pytest -q tests || exit 1; done
+$(VENV)-5.%/.stamp:
+	@test -n "$(PYTHON313)" || { echo "error: bpy 5.$* needs Python 3.13, and no python3.13 was found:"; \
+	  echo "       install it (pyenv install 3.13, or apt-get install python3.13) or run make PYTHON313=/path/to/python3.13 test-matrix"; exit 1; }
+	$(PYTHON313) -m venv $(VENV)-5.$*
+	$(VENV)-5.$*/bin/python -m pip install -q bpy==$(BPY_5$*) OpenEXR==$(OPENEXR) pytest
+	@touch $@
+
+test-matrix: $(ZIP) $(VENV)-4.2/.stamp $(VENV)-4.5/.stamp $(VENV)-5.2/.stamp $(VENV)-5.3/.stamp
+	@for v in 4.2 4.5 5.2 5.3; do echo "== bpy $$v"; $(VENV)-$$v/bin/python -m pytest -q tests || exit 1; done
 	@echo "== bpy 5.0.1"; $(PY) -m pytest -q tests
 
 clean:
