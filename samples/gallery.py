@@ -129,7 +129,7 @@ def main() -> int:
         tiles = []
         for i, (image, label) in enumerate(zip(images, labels, strict=True)):
             is_stencil = i >= len(MODES) and (i - len(MODES)) % 2 == 1
-            tiles.append(_tile(image if image.shape[-1] >= 3 else image, label, linear=not is_stencil))
+            tiles.append(_tile(image, label, linear=not is_stencil))
         sheet = _sheet(tiles[:len(MODES)], 3)
         film = _sheet(tiles[len(MODES):], 4)
         width = max(sheet.shape[1], film.shape[1])
