@@ -163,6 +163,33 @@ def dense_sphere(bpy, name: str, rings: int, segments: int, radius: float, locat
     return obj
 
 
+def rig_scene(bpy, classic_scene, w: int, h: int, rings: int, segments: int,  # type: ignore[no-untyped-def]
+              shadow_rig: bool):
+    """The classic scene with a dense closed sphere, a mirror rig (Add Mirror: sphere,
+    pedestal, floor) and either the floor's receiver role or a shadow rig (Add Planar
+    Shadow: sphere and pedestal, the sun). Returns (scene, sphere)."""
+    scene = classic_scene.build(bpy.context.scene, w, h)
+    old = scene.objects["Sphere"]
+    material = old.data.materials[0]
+    bpy.data.objects.remove(old)
+    sphere = dense_sphere(bpy, "Sphere", rings, segments, 0.5, (0.3, 0.0, 1.1))
+    sphere.data.materials.append(material)
+    scene.objects["Mirror"].stencil_passes.role = "NONE"
+
+    def operator(active: str, others: tuple[str, ...], op) -> None:  # type: ignore[no-untyped-def]
+        for obj in bpy.context.view_layer.objects:
+            obj.select_set(obj.name in (active, *others))
+        bpy.context.view_layer.objects.active = scene.objects[active]
+        op()
+
+    operator("Mirror", ("Sphere", "Pedestal", "Floor"), bpy.ops.stencil_passes.add_mirror)
+    if shadow_rig:
+        scene.objects["Floor"].stencil_passes.role = "NONE"
+        operator("Floor", ("Sphere", "Pedestal", "Sun"), bpy.ops.stencil_passes.add_planar_shadow)
+    bpy.context.view_layer.update()
+    return scene, sphere
+
+
 def bench_rig(target_triangles: int) -> None:
     """The mirror + shadow *rig* (made with the operators: the mirror reflects the
     sphere, floor and pedestal through generated reflections; the floor receives the
@@ -180,21 +207,9 @@ def bench_rig(target_triangles: int) -> None:
     bpy.ops.wm.read_factory_settings(use_empty=True)
     extension.register()
     try:
-        scene = classic_scene.build(bpy.context.scene, w, h)
         rings = max(8, int((target_triangles / 2) ** 0.5 / 1.4))
-        segments = max(8, int(target_triangles / (2 * rings)))
-        old = scene.objects["Sphere"]
-        material = old.data.materials[0]
-        bpy.data.objects.remove(old)
-        sphere = dense_sphere(bpy, "Sphere", rings, segments, 0.5, (0.3, 0.0, 1.1))
-        sphere.data.materials.append(material)
-        mirror = scene.objects["Mirror"]
-        mirror.stencil_passes.role = "NONE"
-        for obj in bpy.context.view_layer.objects:
-            obj.select_set(obj.name in ("Mirror", "Sphere", "Pedestal", "Floor"))
-        bpy.context.view_layer.objects.active = mirror
-        bpy.ops.stencil_passes.add_mirror()
-        bpy.context.view_layer.update()
+        scene, _ = rig_scene(bpy, classic_scene, w, h, rings, max(8, int(target_triangles / (2 * rings))),
+                             shadow_rig=False)
         depsgraph = bpy.context.evaluated_depsgraph_get()
         tris = sum(len(o.evaluated_get(depsgraph).data.loop_triangles) for o in scene.objects
                    if o.type == "MESH" and o.stencil_passes.rig_kind == "NONE")
@@ -319,22 +334,7 @@ def bench_composite() -> None:
     extension.register()
     try:
         bpy.context.preferences.system.viewport_aa = "OFF"
-        scene = classic_scene.build(bpy.context.scene, w, h)
-        old = scene.objects["Sphere"]
-        material = old.data.materials[0]
-        bpy.data.objects.remove(old)
-        sphere = dense_sphere(bpy, "Sphere", 157, 314, 0.5, (0.3, 0.0, 1.1))
-        sphere.data.materials.append(material)
-        scene.objects["Mirror"].stencil_passes.role = "NONE"
-        scene.objects["Floor"].stencil_passes.role = "NONE"
-        for obj in bpy.context.view_layer.objects:
-            obj.select_set(obj.name in ("Mirror", "Sphere", "Pedestal", "Floor"))
-        bpy.context.view_layer.objects.active = scene.objects["Mirror"]
-        bpy.ops.stencil_passes.add_mirror()
-        for obj in bpy.context.view_layer.objects:
-            obj.select_set(obj.name in ("Floor", "Sphere", "Pedestal", "Sun"))
-        bpy.context.view_layer.objects.active = scene.objects["Floor"]
-        bpy.ops.stencil_passes.add_planar_shadow()
+        scene, sphere = rig_scene(bpy, classic_scene, w, h, 157, 314, shadow_rig=True)
         context_mod.ensure_gpu()
         window = bpy.context.window_manager.windows[0]
         area = next(a for a in window.screen.areas if a.type == "VIEW_3D")
