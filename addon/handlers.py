@@ -24,6 +24,9 @@ _MSGBUS_KEYS: list[Any] = []
 
 @bpy.app.handlers.persistent
 def _free_gpu_on_load(*_args: object) -> None:
+    from . import viewport
+
+    viewport.free()  # cached composites and their textures belong to the old file
     runtime.free_devices()
     runtime.free_meshes()
 
