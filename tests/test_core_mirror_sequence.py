@@ -392,3 +392,30 @@ def test_a_spots_shadow_lies_inside_its_cone_faded_like_its_light(make_device):
     expected = 0.8 * (1 - 0.5 * f)
     err = np.abs(dev.color[..., 0] - expected)[inside]
     assert np.quantile(err, 0.99) < 2e-3 and err.max() < 2e-2       # faded like the light
+
+
+def test_a_depth_bias_can_replace_the_shadow_lift(make_device):
+    """SequenceOptions.shadow_depth_bias: a shadow drawn on the receiver plane itself
+    (no lift) is at the mercy of rounding against the receiver's depth; a D3D12 depth
+    bias decides it: pushed away (positive) it is hidden, pulled toward the eye
+    (negative) it is the same shadow the 2 mm lift gives."""
+    floor = MeshData("floor", quad((-3, -3, 0), (6, 0, 0), (0, 6, 0)), material=flat((0.8, 0.8, 0.8)))
+    cube = MeshData("cube", box((0.0, 0.0, 1.0), (0.8, 0.8, 0.8)), material=flat((0.1, 0.1, 0.9)))
+    cam = Camera(look_at((0, -6, 5), (0, 0, 0)), perspective_projection(np.radians(60), W / H, 0.1, 50))
+    scene = SceneData({"floor": floor, "cube": cube}, [Light("sun", "SUN", (0.6, 0.3, 1.0, 0.0), intensity=0.0)],
+                      cam, (1.0, 1.0, 1.0), BACKGROUND)
+    receivers = [ReceiverSpec("floor", plane_from_point_normal((0, 0, 0), (0, 0, 1)))]
+
+    def shadowed(options):
+        dev = make_device(W, H)
+        run_passes(dev, scene, stencil_passes(scene, ("floor", "cube"), (), ("cube",), receivers, options))
+        return np.isclose(dev.color[..., 0], 0.4, atol=1e-3)
+
+    lifted = shadowed(SequenceOptions())
+    pushed = shadowed(SequenceOptions(shadow_lift=False, shadow_depth_bias=(64, 0.0, 1.0)))
+    biased = shadowed(SequenceOptions(shadow_lift=False, shadow_depth_bias=(-8, 0.0, -1.0)))
+    assert lifted.sum() > 100 and pushed.sum() < 0.05 * lifted.sum()
+    assert np.mean(biased == lifted) > 0.998
+    shadow = next(p for p in stencil_passes(scene, ("floor", "cube"), (), ("cube",), receivers,
+                                            SequenceOptions(shadow_depth_bias=(-8, 0.0, -1.0))) if p.kind == PassKind.SHADOW)
+    assert (shadow.pso.rasterizer.depth_bias, shadow.pso.rasterizer.slope_scaled_depth_bias) == (-8, -1.0)

@@ -327,3 +327,42 @@ def test_a_constant_depth_stays_constant_at_a_d24_rounding_tie(make_device):
     equal = PipelineState(DepthStencilDesc(depth_func=F.EQUAL), rasterizer=NO_CULL)
     dev.draw(other, equal, color=(0, 1, 0, 1))
     assert np.all(dev.color[..., 1] == 1.0)
+
+
+def test_depth_bias_d24_d32_slope_and_clamp(make_device):
+    """D3D12's depth bias: r = 2^-24 (D24), r = 2^(e - 23) (FLOAT, e the exponent of the
+    triangle's largest depth), the slope term in pixels, the clamp."""
+    from addon.core.raster import depth_bias
+
+    w, h = 16, 8
+    flat = quad_tris(0, 0, w, h, w, h, z=0.5)
+    for fmt in ("D24_UNORM_S8_UINT", "D32_FLOAT_S8X24_UINT"):
+        dev = make_device(w, h, fmt)
+        raster = RasterizerDesc(CullMode.NONE, depth_bias=10)
+        dev.draw(flat, PipelineState(rasterizer=raster), color=(1, 0, 0, 1))
+        # 0.5 has exponent -1: in FLOAT r = 2^(-1-23) = 2^-24 as well.
+        expected = np.float32(0.5 + 10 * 2.0 ** -24) if fmt != "D24_UNORM_S8_UINT" else None
+        if expected is None:  # 8388617: 0.5 is a D24 tie (8388607.5), + 10 · (2^24 - 1) / 2^24
+            assert np.all(dev.depth_codes == np.rint((0.5 + 10 * 2.0 ** -24) * (2**24 - 1))), fmt
+        else:
+            assert np.all(dev.depth == expected), fmt
+    # The slope term: a plane tilted in x, depth 0.2 → 0.6 across 16 px: ∂z/∂x = 0.025.
+    tilted = px_to_clip([[(0, 0), (w, 0), (w, h)], [(0, 0), (w, h), (0, h)]], w, h)
+    tilted[..., 2] = np.where(tilted[..., 0] > 0, 0.6, 0.2)
+    slope = RasterizerDesc(CullMode.NONE, slope_scaled_depth_bias=2.0)
+    assert np.allclose(depth_bias(tilted, slope, "D32_FLOAT_S8X24_UINT", w, h), 2.0 * 0.4 / w)
+    plain, biased = make_device(w, h, "D32_FLOAT_S8X24_UINT"), make_device(w, h, "D32_FLOAT_S8X24_UINT")
+    plain.draw(tilted, PipelineState(rasterizer=RasterizerDesc(CullMode.NONE)))
+    biased.draw(tilted, PipelineState(rasterizer=slope))
+    assert np.allclose(biased.depth - plain.depth, 0.05, atol=1e-6)
+    clamped = make_device(w, h, "D32_FLOAT_S8X24_UINT")
+    clamped.draw(tilted, PipelineState(rasterizer=RasterizerDesc(CullMode.NONE, depth_bias_clamp=0.01,
+                                                                 slope_scaled_depth_bias=2.0)))
+    assert np.allclose(clamped.depth - plain.depth, 0.01, atol=1e-6)
+    # A negative bias pulls a coplanar redraw in front: LESS passes where it failed.
+    dev = make_device(w, h)
+    dev.draw(flat, PipelineState(rasterizer=RasterizerDesc(CullMode.NONE)), color=(1, 0, 0, 1))
+    dev.draw(flat, PipelineState(rasterizer=RasterizerDesc(CullMode.NONE)), color=(0, 1, 0, 1))
+    assert not np.any(dev.color[..., 1] == 1.0)
+    dev.draw(flat, PipelineState(rasterizer=RasterizerDesc(CullMode.NONE, depth_bias=-2)), color=(0, 0, 1, 1))
+    assert np.all(dev.color[..., 2] == 1.0)

@@ -229,6 +229,7 @@ def _pso(
     blend: BlendDesc | None = None,
     reflected: bool = False,
     cull: CullMode = CullMode.BACK,
+    bias: tuple[int, float, float] | None = None,
 ) -> PipelineState:
     face = stencil or DepthStencilOpDesc()
     return PipelineState(
@@ -244,7 +245,8 @@ def _pso(
         ),
         blend or BlendDesc(),
         # Blender meshes are counter-clockwise front-facing; a reflection flips that.
-        RasterizerDesc(cull, front_counter_clockwise=not reflected),
+        RasterizerDesc(cull, front_counter_clockwise=not reflected, depth_bias=bias[0] if bias else 0,
+                       depth_bias_clamp=bias[1] if bias else 0.0, slope_scaled_depth_bias=bias[2] if bias else 0.0),
     )
 
 
@@ -373,6 +375,9 @@ class SequenceOptions:
     shadow_lift: bool = True            # off: shadows on the receiver plane itself (z-fighting)
     prevent_double_blend: bool = True   # off: every overlapping shadow triangle blends (dark overlaps)
     two_sided_mirrors: bool = False     # on: every mirror reflects from behind too
+    # The shadow passes' D3D12 depth bias (DepthBias, DepthBiasClamp, SlopeScaledDepthBias),
+    # Kilgard's polygon offset, instead of or beside the lift: negative pulls toward the eye.
+    shadow_depth_bias: tuple[int, float, float] | None = None
 
     TEACHING_MODES = ("use_stencil", "flip_winding", "shadow_lift", "prevent_double_blend", "clip_at_mirror",
                       "confine_to_receiver", "two_sided_mirrors")
@@ -538,7 +543,7 @@ def shadow_sequence(
                 _pso(depth_write=False, stencil=_ops(ComparisonFunc.EQUAL, op),
                      read_mask=read, write_mask=write,
                      blend=BlendDesc.no_color() if removed else BlendDesc.alpha_blend(),
-                     reflected=reflected, cull=cull),
+                     reflected=reflected, cull=cull, bias=options.shadow_depth_bias),
                 stencil_ref=ref, matrix=flatten, color=shadow_color,
                 clip_planes=tuple(shadow_clips), scissor=scissor, culled_facing=culled_facing,
                 lights=(light.name,) if spot else None, light_matrix=matrix if spot else None,

@@ -127,14 +127,66 @@ class BlendDesc:
 
 @dataclass(frozen=True)
 class RasterizerDesc:
-    """The parts of ``D3D12_RASTERIZER_DESC`` that matter here; defaults are D3D12's."""
+    """The parts of ``D3D12_RASTERIZER_DESC`` that matter here; defaults are D3D12's.
+
+    Depth bias (D3D12's rules, added to each fragment's depth before the depth test,
+    then clamped to [0, 1]): ``depth_bias · r + slope_scaled_depth_bias · MaxDepthSlope``
+    with r = 2^-24 for D24 UNORM and r = 2^(e − 23) for FLOAT, e the exponent of the
+    largest depth of the triangle's vertices; MaxDepthSlope = max(|∂z/∂x|, |∂z/∂y|) in
+    pixels; a ``depth_bias_clamp`` > 0 caps the bias, < 0 floors it, 0 leaves it.
+    """
 
     cull_mode: CullMode = CullMode.BACK
     front_counter_clockwise: bool = False
+    depth_bias: int = 0
+    depth_bias_clamp: float = 0.0
+    slope_scaled_depth_bias: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "cull_mode", as_enum(CullMode, self.cull_mode, "cull_mode"))
         object.__setattr__(self, "front_counter_clockwise", bool(self.front_counter_clockwise))
+        object.__setattr__(self, "depth_bias", int(self.depth_bias))
+        object.__setattr__(self, "depth_bias_clamp", float(self.depth_bias_clamp))
+        object.__setattr__(self, "slope_scaled_depth_bias", float(self.slope_scaled_depth_bias))
+
+    @property
+    def biased(self) -> bool:
+        return self.depth_bias != 0 or self.slope_scaled_depth_bias != 0.0
+
+
+def depth_bias(triangles: npt.ArrayLike, rasterizer: RasterizerDesc, depth_format: str, width: int,
+               height: int) -> npt.NDArray[np.float64]:
+    """Per triangle (N,) the D3D12 depth bias of clip-space ``triangles`` (N, 3, 4).
+
+    The slope comes from the triangle's plane in homogeneous terms (z = a x + b y + c w
+    over the triangle, so z/w = a X + b Y + c on screen): exact for triangles crossing
+    the eye plane too, where per-vertex z/w is meaningless. The FLOAT exponent uses the
+    largest depth of the vertices in front of the eye.
+    """
+    t = np.asarray(triangles, dtype=np.float64)
+    n = t.shape[0]
+    rs = rasterizer
+    m = t[:, :, [0, 1, 3]]
+    det = np.linalg.det(m)
+    ok = np.abs(det) > 1e-300
+    coef = np.zeros((n, 3))
+    if np.any(ok):
+        coef[ok] = np.linalg.solve(m[ok], t[ok][:, :, 2:3])[:, :, 0]
+    slope = np.maximum(np.abs(coef[:, 0]) * 2.0 / width, np.abs(coef[:, 1]) * 2.0 / height)
+    if depth_format == "D24_UNORM_S8_UINT":
+        unit = np.full(n, 2.0 ** -24)
+    else:
+        w = t[:, :, 3]
+        z = np.where(w > 0, np.clip(t[:, :, 2] / np.where(w > 0, w, 1.0), 0.0, 1.0), 0.0)
+        largest = z.max(axis=1)
+        _, exponent = np.frexp(largest)  # largest = mantissa · 2^exponent, mantissa in [0.5, 1)
+        unit = np.where(largest > 0, np.ldexp(1.0, exponent - 1 - 23), 2.0 ** -149)
+    bias = rs.depth_bias * unit + rs.slope_scaled_depth_bias * slope
+    if rs.depth_bias_clamp > 0:
+        bias = np.minimum(bias, rs.depth_bias_clamp)
+    elif rs.depth_bias_clamp < 0:
+        bias = np.maximum(bias, rs.depth_bias_clamp)
+    return np.asarray(bias)
 
 
 @dataclass(frozen=True)
@@ -447,12 +499,17 @@ class ReferenceDevice:
         rect = scissor_rect(scissor, self.width, self.height)
         tris, ref, colors, cd = inputs
         n = tris.shape[0]
-        parts = [tris, colors] + ([] if cd is None else [cd])
+        # A depth bias rides along as attribute 8 (a constant over the triangle stays one
+        # through clipping); user clip distances follow it.
+        bias = (depth_bias(tris, pso.rasterizer, self.depth_format, self.width, self.height)
+                if pso.rasterizer.biased else None)
+        parts = [tris, colors] + ([] if bias is None else [np.repeat(bias[:, None, None], 3, axis=1)])
+        parts += [] if cd is None else [cd]
         attrs = np.concatenate(parts, axis=2)
         origin = np.arange(n)
         # User clip distances, near (z >= 0), far (z <= w): clipping is an intersection
         # of half-spaces, so the order changes nothing but rounding.
-        for k in range(8, attrs.shape[2]):
+        for k in range(8 if bias is None else 9, attrs.shape[2]):
             attrs, origin = _clip(attrs, origin, attrs[:, :, k])
         attrs, origin = _clip(attrs, origin, attrs[:, :, 2])
         attrs, origin = _clip(attrs, origin, attrs[:, :, 3] - attrs[:, :, 2])
@@ -464,10 +521,10 @@ class ReferenceDevice:
                     attrs, origin = _clip(attrs, origin, dist)
         if attrs.shape[0] == 0:
             return
-        self._rasterize(attrs, pso, ref, rect, fragment)
+        self._rasterize(attrs, pso, ref, rect, fragment, bias is not None)
 
     def _rasterize(self, attrs: FloatArray, pso: PipelineState, ref: int, scissor: Rect,
-                   fragment: FragmentShader | None = None) -> None:
+                   fragment: FragmentShader | None = None, biased: bool = False) -> None:
         w_clip = attrs[:, :, 3]
         keep = np.all(w_clip > 0.0, axis=1)
         attrs = attrs[keep]
@@ -499,6 +556,7 @@ class ReferenceDevice:
         sz = np.take_along_axis(sz[sel], order, axis=1)
         inv_w = np.take_along_axis(inv_w[sel], order, axis=1)
         col = np.take_along_axis(attrs[sel][:, :, 4:8], order[:, :, None], axis=1)
+        tri_bias = attrs[sel][:, 0, 8] if biased else None
         front = front[sel]
         area = np.abs(area[sel])
 
@@ -552,6 +610,8 @@ class ReferenceDevice:
             # Anchored at vertex 0, so that a constant depth stays exactly constant (at a
             # D24 rounding tie, b0·z + b1·z + b2·z can round to the next code).
             z = sz[ft, 0] + b1 * (sz[ft, 1] - sz[ft, 0]) + b2 * (sz[ft, 2] - sz[ft, 0])
+            if tri_bias is not None:
+                z = np.clip(z + tri_bias[ft], 0.0, 1.0)
             p0 = b0 * inv_w[ft, 0]
             p1 = b1 * inv_w[ft, 1]
             p2 = b2 * inv_w[ft, 2]

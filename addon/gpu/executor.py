@@ -53,6 +53,7 @@ from ..core.raster import (
     CullMode,
     PipelineState,
     clip_rects,
+    depth_bias,
     quantize_depth,
     scissor_rect,
     validate_draw,
@@ -373,7 +374,9 @@ class GPUDevice:
             if clip_count > MAX_CLIP_DISTANCES:
                 raise ValueError(f"the GPU executor takes at most {MAX_CLIP_DISTANCES} clip distances, got {clip_count}")
             clips[:, :, :clip_count] = cd
-        batch = self._batch(tris, colors, clips)
+        bias = (depth_bias(tris, pso.rasterizer, "D24_UNORM_S8_UINT" if self._d24 else "D32_FLOAT_S8X24_UINT",
+                           self.width, self.height) if pso.rasterizer.biased else None)
+        batch = self._batch(tris, colors, clips, bias)
         uniform = bool(np.all(colors == colors[0, 0]))
         self._dispatch(batch, pso, ref, clip_count, uniform, lambda: _intersection(self._screen_rect(tris), scissor),
                        self._shaders.paths.__getitem__, None)
@@ -472,6 +475,8 @@ class GPUDevice:
         """
         if draw.geometry == (FULLSCREEN,) or len(draw.clip_planes) > MAX_CLIP_DISTANCES:
             return False
+        if draw.pso.rasterizer.biased:
+            return False  # a depth bias is per triangle: the clip-space path computes it
         if len(scene.lights) > MAX_LIGHTS:
             return False
         m = np.eye(4) if draw.matrix is None else np.asarray(draw.matrix, dtype=np.float64)
@@ -584,7 +589,7 @@ class GPUDevice:
         return batch
 
     def _batch(self, tris: npt.NDArray[np.float64], colors: npt.NDArray[np.float64],
-               clips: npt.NDArray[np.float32]) -> gpu.types.GPUBatch:
+               clips: npt.NDArray[np.float32], bias: npt.NDArray[np.float64] | None = None) -> gpu.types.GPUBatch:
         n = tris.shape[0]
         fmt = gpu.types.GPUVertFormat()
         fmt.attr_add(id="pos", comp_type="F32", len=4, fetch_mode="FLOAT")
@@ -603,8 +608,13 @@ class GPUDevice:
         vbo.attr_fill("clip_b", clip_b)
         vbo.attr_fill("tid", np.repeat(np.arange(n, dtype=np.int32), 3))
         flat = tris.reshape(-1, 4)
-        # (z, w - z) in float64: w - z of a far vertex keeps its digits this way.
-        zc = np.stack([flat[:, 2], flat[:, 3] - flat[:, 2]], axis=1)
+        # (z, w - z) in float64: w - z of a far vertex keeps its digits this way. A depth
+        # bias b, constant over a triangle, enters as z + b·w: still linear in clip space,
+        # so the interpolated z/w is the fragment's depth plus b (clipping stays unbiased).
+        z = flat[:, 2].copy()
+        if bias is not None:
+            z += np.repeat(bias, 3) * flat[:, 3]
+        zc = np.stack([z, flat[:, 3] - z], axis=1)
         vbo.attr_fill("zc", np.ascontiguousarray(zc, dtype=np.float32))
         return gpu.types.GPUBatch(type="TRIS", buf=vbo)
 
