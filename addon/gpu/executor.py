@@ -220,7 +220,8 @@ class GPUDevice:
             weakref.WeakKeyDictionary())
         # Per IndexedMesh: face normals, and the batches without surely culled triangles
         # by ``culled_facing`` (a few: one light seen at a few levels).
-        self._face_normals: weakref.WeakKeyDictionary[object, tuple[np.ndarray, np.ndarray, np.ndarray]] = (
+        self._face_normals: weakref.WeakKeyDictionary[
+            object, tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]] = (
             weakref.WeakKeyDictionary())
         self._facing: weakref.WeakKeyDictionary[object, dict[tuple[float, ...], tuple[gpu.types.GPUBatch, int]]] = (
             weakref.WeakKeyDictionary())
@@ -256,8 +257,8 @@ class GPUDevice:
 
     def free(self) -> None:
         """Drop the GPU resources (textures go with their last reference)."""
-        self._color = self._depth = self._stencil = None  # type: ignore[assignment]
-        self._fb = self._fb_color = self._fb_stencil = None  # type: ignore[assignment]
+        self._color = self._depth = self._stencil = None
+        self._fb = self._fb_color = self._fb_stencil = None
         self._ordered = None
         self._meshes.clear()
         self._vertex_buffers.clear()
@@ -515,8 +516,10 @@ class GPUDevice:
             def extra(sh: gpu.types.GPUShader, ubo: gpu.types.GPUUniformBuf = ubo) -> None:
                 sh.uniform_block("sp", ubo)
 
-            self._dispatch(batch, draw.pso, draw.stencil_ref, clips, draw.color is not None,
-                           lambda c=clip_corners: _intersection(self._screen_rect(c), scissor), shader, extra)
+            def bounds(c: npt.NDArray[np.float64] = clip_corners) -> Rect | None:
+                return _intersection(self._screen_rect(c), scissor)
+
+            self._dispatch(batch, draw.pso, draw.stencil_ref, clips, draw.color is not None, bounds, shader, extra)
         return True
 
     def _mesh_batch(self, mesh: MeshData) -> gpu.types.GPUBatch:
@@ -708,8 +711,8 @@ class GPUDevice:
                 "count_img": gpu.types.GPUTexture((1, 1), format="R32UI"),
                 "dummy": gpu.types.GPUTexture(size, format="R8"),
             }
-            images["fb_dummy"] = gpu.types.GPUFrameBuffer(color_slots=(images["dummy"],))  # type: ignore[assignment]
-            images["fb_count"] = gpu.types.GPUFrameBuffer(color_slots=(images["count_img"],))  # type: ignore[assignment]
+            images["fb_dummy"] = gpu.types.GPUFrameBuffer(color_slots=(images["dummy"],))
+            images["fb_count"] = gpu.types.GPUFrameBuffer(color_slots=(images["count_img"],))
             self._ordered = images
         return self._ordered
 
