@@ -379,3 +379,78 @@ def test_frame_changes_reread_only_what_moves_and_renders_follow(room, gpu_ready
         px.append(a.reshape(im.size[1], im.size[0], 4))
     diff1, diff2 = np.abs(px[2] - px[0]).max(axis=2) > 0.05, np.abs(px[3] - px[1]).max(axis=2) > 0.05
     assert diff1.sum() > 20 and diff2.sum() > 20 and not np.array_equal(diff1, diff2)
+
+
+def test_the_mirror_shows_what_a_cycles_mirror_shows(fresh, gpu_ready, tmp_path):
+    """Against Cycles (a perfect glossy mirror, flat emission colours, 1 sample at pixel
+    centres): inside the baked mirror mask, the same object is seen in the same pixel."""
+    bpy = fresh
+    scene = bpy.context.scene
+    colours = {"Red": (1.0, 0.0, 0.0), "Green": (0.0, 1.0, 0.0), "Blue": (0.0, 0.0, 1.0)}
+    places = {"Red": (-0.8, -0.5, 1.0), "Green": (0.6, -1.5, 0.6), "Blue": (0.2, 0.5, 1.6)}
+    for name, rgb in colours.items():
+        bpy.ops.mesh.primitive_cube_add(size=0.7, location=places[name], rotation=(0.3, 0.2, 0.5))
+        obj = bpy.context.active_object
+        obj.name = name
+        mat = bpy.data.materials.new(name)
+        mat.diffuse_color = (*rgb, 1.0)  # what the stencil passes shade (ambient 1, no lights)
+        if bpy.app.version < (5, 0, 0):
+            mat.use_nodes = True
+        nodes = mat.node_tree.nodes
+        nodes.clear()
+        emit = nodes.new("ShaderNodeEmission")
+        emit.inputs["Color"].default_value = (*rgb, 1.0)
+        out = nodes.new("ShaderNodeOutputMaterial")
+        mat.node_tree.links.new(emit.outputs[0], out.inputs["Surface"])
+        obj.data.materials.append(mat)
+    mirror = plane_object(bpy, "Mirror", 3.0, (0.0, 2.0, 1.2), (math.radians(90), 0, 0))
+    glossy = bpy.data.materials.new("Glossy")
+    if bpy.app.version < (5, 0, 0):
+        glossy.use_nodes = True
+    nodes = glossy.node_tree.nodes
+    nodes.clear()
+    shader = nodes.new("ShaderNodeBsdfGlossy" if "ShaderNodeBsdfGlossy" in dir(bpy.types) else "ShaderNodeBsdfAnisotropic")
+    shader.inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+    shader.inputs["Roughness"].default_value = 0.0
+    out = nodes.new("ShaderNodeOutputMaterial")
+    glossy.node_tree.links.new(shader.outputs[0], out.inputs["Surface"])
+    mirror.data.materials.append(glossy)
+    mirror.visible_shadow = False
+    mirror.stencil_passes.mirror_alpha = 0.0
+    bpy.ops.object.camera_add(location=(0.4, -6.0, 1.8), rotation=(math.radians(86), 0, math.radians(3)))
+    scene.camera = bpy.context.active_object
+    scene.world = bpy.data.worlds.new("World")
+    scene.world.color = (1.0, 1.0, 1.0)  # the stencil passes' ambient
+    if bpy.app.version < (5, 0, 0):
+        scene.world.use_nodes = True
+    scene.world.node_tree.nodes["Background"].inputs["Color"].default_value = (0, 0, 0, 1)  # both: black
+    scene.render.resolution_x, scene.render.resolution_y = 160, 120
+    scene.render.resolution_percentage = 100
+    select(bpy, mirror, *(bpy.data.objects[n] for n in colours))
+    assert bpy.ops.stencil_passes.add_mirror() == {"FINISHED"}
+    # Cycles sees the rig's reflections behind the mirror only through the mirror's
+    # glossy reflection of the real cubes: hide them from Cycles' camera rays.
+    for obj in bpy.data.objects:
+        if obj.stencil_passes.rig_kind == "REFLECTION":
+            obj.visible_camera = obj.visible_glossy = False
+    baked = ext("addon.bake").bake_frame(scene)
+    scene.render.engine = "CYCLES"
+    scene.cycles.samples = 1
+    scene.cycles.use_denoising = False
+    scene.cycles.use_adaptive_sampling = False
+    scene.view_settings.view_transform = "Standard"
+    scene.render.image_settings.file_format = "OPEN_EXR"
+    scene.render.filepath = str(tmp_path / "cycles.exr")
+    bpy.ops.render.render(write_still=True)
+    channels = ext("addon.exr").read_channels(scene.render.filepath)
+    cycles = np.stack([next(v for k, v in channels.items() if k.endswith(c)) for c in "RGB"], axis=-1)
+
+    def classify(rgb):
+        keys = np.array([(0, 0, 0), *colours.values()], dtype=np.float64)
+        return np.argmin(np.linalg.norm(np.asarray(rgb)[..., None, :3] - keys, axis=-1), axis=-1)
+
+    inside = baked.mirror_mask == 1
+    ours, theirs = classify(baked.color[..., :3])[inside], classify(cycles)[inside]
+    assert inside.sum() > 3000 and len(np.unique(ours)) >= 3  # black and reflected cubes
+    assert (ours > 0).sum() > 200  # enough reflected cube pixels to compare
+    assert np.mean(ours == theirs) > 0.97, np.mean(ours == theirs)
