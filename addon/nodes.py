@@ -154,9 +154,6 @@ class Builder:
         self.link(a.socket, node.inputs[0])
         return Expr(self, node.outputs["Vector"], "VECTOR")
 
-    def minimum(self, a: Operand, b: Operand) -> Expr:
-        return self.arith("MINIMUM", a, b)
-
     def compare(self, op: str, a: Operand, b: Operand) -> Expr:
         node = self.node("FunctionNodeCompare", data_type="FLOAT", operation=op)
         self.link(self.const(a).socket, node.inputs[0])

@@ -424,13 +424,11 @@ def remove_rigs(mirrors: Iterable[bpy.types.Object]) -> list[str]:
 
 
 def rig_owner(obj: bpy.types.Object) -> bpy.types.Object | None:
-    """The mirror whose rig ``obj`` belongs to, or ``obj`` itself if it is a rigged mirror."""
-    if rig_kind(obj) in ("REFLECTION", "REFLECTED_LIGHT", "FRAME", "SHADOW"):
-        plane = obj.stencil_passes.rig_plane
-        return plane if plane is not None else None
+    """The mirror or receiver whose rig ``obj`` belongs to, or ``obj`` itself if it is
+    a mirror or a rigged receiver."""
+    if rig_kind(obj) != "NONE":
+        return obj.stencil_passes.rig_plane  # type: ignore[no-any-return]
     s = _settings(obj)
-    if s is not None and s.role in ("MIRROR", "RECEIVER") and s.rig_collection is not None:
-        return obj
-    if s is not None and s.role == "MIRROR":
+    if s is not None and (s.role == "MIRROR" or (s.role == "RECEIVER" and s.rig_collection is not None)):
         return obj
     return None

@@ -49,7 +49,25 @@ def _spot_fade(mat: bpy.types.Material, light: bpy.types.Object) -> bpy.types.No
     """Nodes computing a spot's cone falloff at the shading point (``core.passes.
     spot_falloff``): the point in the light's own space (Texture Coordinate › Object,
     the spot shining along its −Z), its cone read from the light by drivers."""
-    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    tree = mat.node_tree
+    nodes, links = tree.nodes, tree.links
+
+    def math(op: str, a: bpy.types.NodeSocket | float, b: bpy.types.NodeSocket | float = 0.0) -> bpy.types.NodeSocket:
+        node = nodes.new("ShaderNodeMath")
+        node.operation = op
+        for socket, value in zip(node.inputs, (a, b), strict=False):
+            if isinstance(value, float):
+                socket.default_value = value
+            else:
+                links.new(value, socket)
+        return node.outputs[0]
+
+    def driven(name: str, prop: str) -> bpy.types.NodeSocket:
+        node = nodes.new("ShaderNodeValue")
+        node.name = name
+        _drive(tree, f'nodes["{name}"].outputs[0].default_value', "LIGHT", light.data, prop)
+        return node.outputs[0]
+
     coords = nodes.new("ShaderNodeTexCoord")
     coords.object = light
     length = nodes.new("ShaderNodeVectorMath")
@@ -57,52 +75,16 @@ def _spot_fade(mat: bpy.types.Material, light: bpy.types.Object) -> bpy.types.No
     links.new(coords.outputs["Object"], length.inputs[0])
     xyz = nodes.new("ShaderNodeSeparateXYZ")
     links.new(coords.outputs["Object"], xyz.inputs[0])
-    cos_angle = nodes.new("ShaderNodeMath")
-    cos_angle.operation = "DIVIDE"
-    links.new(xyz.outputs["Z"], cos_angle.inputs[0])
-    links.new(length.outputs["Value"], cos_angle.inputs[1])
-    flip = nodes.new("ShaderNodeMath")
-    flip.operation = "MULTIPLY"
-    flip.inputs[1].default_value = -1.0
-    links.new(cos_angle.outputs[0], flip.inputs[0])
-
-    def value(name: str, prop: str) -> bpy.types.Node:
-        node = nodes.new("ShaderNodeValue")
-        node.name = name
-        fcurve = mat.node_tree.driver_add(f'nodes["{name}"].outputs[0].default_value')
-        fcurve.driver.type = "AVERAGE"
-        var = fcurve.driver.variables.new()
-        var.type = "SINGLE_PROP"
-        var.targets[0].id_type = "LIGHT"
-        var.targets[0].id = light.data
-        var.targets[0].data_path = prop
-        return node
-
-    size, blend = value("Spot Size", "spot_size"), value("Spot Blend", "spot_blend")
-    half = nodes.new("ShaderNodeMath")
-    half.operation = "MULTIPLY"
-    half.inputs[1].default_value = 0.5
-    links.new(size.outputs[0], half.inputs[0])
-    outer = nodes.new("ShaderNodeMath")
-    outer.operation = "COSINE"
-    links.new(half.outputs[0], outer.inputs[0])
-    keep = nodes.new("ShaderNodeMath")
-    keep.operation = "SUBTRACT"
-    keep.inputs[0].default_value = 1.0
-    links.new(blend.outputs[0], keep.inputs[1])
-    inner_angle = nodes.new("ShaderNodeMath")
-    inner_angle.operation = "MULTIPLY"
-    links.new(half.outputs[0], inner_angle.inputs[0])
-    links.new(keep.outputs[0], inner_angle.inputs[1])
-    inner = nodes.new("ShaderNodeMath")
-    inner.operation = "COSINE"
-    links.new(inner_angle.outputs[0], inner.inputs[0])
+    cos_angle = math("MULTIPLY", math("DIVIDE", xyz.outputs["Z"], length.outputs["Value"]), -1.0)
+    half = math("MULTIPLY", driven("Spot Size", "spot_size"), 0.5)
+    outer = math("COSINE", half)
+    inner = math("COSINE", math("MULTIPLY", half, math("SUBTRACT", 1.0, driven("Spot Blend", "spot_blend"))))
     fade = nodes.new("ShaderNodeMapRange")
     fade.interpolation_type = "SMOOTHSTEP"
     fade.clamp = True
-    links.new(flip.outputs[0], fade.inputs["Value"])
-    links.new(outer.outputs[0], fade.inputs["From Min"])
-    links.new(inner.outputs[0], fade.inputs["From Max"])
+    links.new(cos_angle, fade.inputs["Value"])
+    links.new(outer, fade.inputs["From Min"])
+    links.new(inner, fade.inputs["From Max"])
     return fade.outputs["Result"]
 
 
@@ -184,10 +166,10 @@ def update_material(mat: bpy.types.Material, receiver: bpy.types.Object) -> None
     mat.diffuse_color = (*rgb, float(settings.shadow_opacity))  # Workbench and the viewport
 
 
-def _drive(obj: bpy.types.Object, path: str, id_type: str, target: bpy.types.ID, prop: str) -> None:
-    """``obj[path]`` := ``target.prop``: a driver that reads one property, no expression."""
-    obj.driver_remove(path)
-    fcurve = obj.driver_add(path)
+def _drive(owner: bpy.types.ID, path: str, id_type: str, target: bpy.types.ID, prop: str) -> None:
+    """``owner.path`` := ``target.prop``: a driver that reads one property, no expression."""
+    owner.driver_remove(path)
+    fcurve = owner.driver_add(path)
     driver = fcurve.driver
     driver.type = "AVERAGE"
     var = driver.variables.new()

@@ -59,6 +59,7 @@ def _generated_pass(meshes: tuple[str, ...]) -> DrawPass:
 
 
 def _matches(p: Pass, selector: tuple[str, int, int] | None) -> bool:
+    """Whether ``p`` is of the selector's (kind, level); its third entry picks the n-th."""
     return selector is not None and str(p.kind) == selector[0] and p.level == selector[1]
 
 
@@ -109,7 +110,7 @@ def composite(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view_matr
     generated_px = np.zeros((height, width), dtype=bool)
 
     def after(index: int, p: Pass, dev: Any) -> None:
-        if stencil_after is not None and str(p.kind) == stencil_after[0] and p.level == stencil_after[1]:
+        if stencil_after is not None and _matches(p, stencil_after):
             count = seen.get(str(p.kind), 0)
             seen[str(p.kind)] = count + 1
             if count == stencil_after[2]:
