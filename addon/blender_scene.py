@@ -7,6 +7,8 @@ once, no Python reference to an ID is kept.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 
 import bpy
@@ -14,6 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from . import runtime
+from .core.errors import StencilPassesError
 from .core.matrices import NonPlanarError, fit_plane
 from .core.passes import MirrorSpec, ReceiverSpec, d3d_from_gl_projection
 from .core.shading import Camera, IndexedMesh, Light, Material, MeshData, SceneData, is_closed
@@ -32,8 +35,8 @@ __all__ = [
 ]
 
 
-class SceneError(ValueError):
-    """Bad input, with a message that names the object and the fix."""
+class SceneError(StencilPassesError, ValueError):
+    """Bad input in the scene, with a message that names the object and the fix."""
 
 
 # Object types whose evaluated geometry is a mesh (text and filled curves too).
@@ -59,7 +62,7 @@ def light_vector(obj: bpy.types.Object) -> FloatArray:
     return np.array([*m[:3, 3], 1.0])
 
 
-def light_data(obj: bpy.types.Object) -> Light:
+def light_data(obj: bpy.types.Object, matrix: FloatArray | None = None) -> Light:
     """A Blender light as a shading ``Light``: a sun's strength is its irradiance; point,
     spot and area powers (W) become radiant intensity P / (4 pi)."""
     light = obj.data
@@ -128,9 +131,15 @@ def _shared_corners(
     return slot, rep
 
 
-def world_triangles(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> WorldMesh:
-    """The evaluated mesh of ``obj`` (all modifiers applied) as world-space triangles."""
-    evaluated = obj.evaluated_get(depsgraph)
+def world_triangles(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph,
+                    matrix: FloatArray | None = None) -> WorldMesh:
+    """The evaluated mesh of ``obj`` (all modifiers applied) as world-space triangles;
+    ``matrix``: another world matrix than the object's (an instance's)."""
+    return _evaluated_triangles(obj.evaluated_get(depsgraph), matrix)
+
+
+def _evaluated_triangles(evaluated: bpy.types.Object, matrix: FloatArray | None = None) -> WorldMesh:
+    """``world_triangles`` of an already evaluated object (e.g. a depsgraph instance)."""
     mesh = evaluated.to_mesh()
     try:
         mesh.calc_loop_triangles()
@@ -152,7 +161,7 @@ def world_triangles(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> Wo
         mesh.loop_triangle_polygons.foreach_get("value", tri_poly)
         poly_mat = _int_attribute(mesh, "material_index", len(mesh.polygons))
         mat = np.zeros(n_tri, dtype=np.int32) if poly_mat is None else poly_mat[tri_poly]
-        m = _matrix(evaluated.matrix_world)
+        m = _matrix(evaluated.matrix_world) if matrix is None else np.asarray(matrix, dtype=np.float64)
     finally:
         evaluated.to_mesh_clear()
     normal_matrix = np.linalg.inv(m[:3, :3]).T if abs(np.linalg.det(m[:3, :3])) > 1e-12 else np.eye(3)
@@ -259,7 +268,11 @@ MeshParts = dict[int, tuple[FloatArray, FloatArray, IndexedMesh | None]]
 
 def _read_parts(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> tuple[WorldMesh, MeshParts]:
     """The evaluated mesh and its triangles split by material slot."""
-    data = world_triangles(obj, depsgraph)
+    return _split_parts(world_triangles(obj, depsgraph))
+
+
+def _split_parts(data: WorldMesh) -> tuple[WorldMesh, MeshParts]:
+    """``data`` and its triangles split by material slot."""
     parts: MeshParts = {}
     for index in np.unique(data.material_index) if data.triangles.shape[0] else []:
         sel = data.material_index == index
@@ -358,6 +371,14 @@ def _slot_materials(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> li
     return slots or [None]
 
 
+def _instance_materials(evaluated: bpy.types.Object) -> list[bpy.types.Material | None]:
+    """The slot materials of an instance's (evaluated) object."""
+    slots = [slot.material for slot in evaluated.material_slots]
+    if not slots:
+        slots = list(getattr(getattr(evaluated, "data", None), "materials", None) or [])
+    return slots or [None]
+
+
 def world_background(world: bpy.types.World | None, fallback: tuple[float, ...]) -> tuple[float, float, float]:
     """The clear colour: the World's Background node (colour × strength) when the world
     is a node world whose output is fed by one, as Blender's renders show it; else
@@ -377,13 +398,148 @@ def world_background(world: bpy.types.World | None, fallback: tuple[float, ...])
     return (float(fallback[0]), float(fallback[1]), float(fallback[2]))
 
 
-def _part_name(obj_name: str, index: int) -> str:
-    return obj_name if index == 0 else f"{obj_name}#{index}"
+def _part_name(base: str, index: int, taken: set[str]) -> str:
+    """The mesh name of material slot ``index`` of the object (or instance) named
+    ``base``: ``base`` itself for slot 0, else ``base#index``, made unique against the
+    names in ``taken`` (an object may be called "Box#1"); the name joins ``taken``."""
+    if index == 0:
+        return base
+    name = f"{base}#{index}"
+    while name in taken:
+        name += "'"
+    taken.add(name)
+    return name
 
 
 def _mirror_order(obj: bpy.types.Object) -> tuple[int, str]:
     order = int(getattr(obj.stencil_passes, "rig_order", 0) or 1 << 30)
     return (order, obj.name)
+
+
+def render_visible_objects(view_layer: bpy.types.ViewLayer) -> set[int]:
+    """Pointers of the objects a render of ``view_layer`` shows, by the rules of
+    Blender's render engines: an object is in when it is not ``hide_render`` and some
+    collection path to it is neither excluded from the view layer nor ``hide_render``.
+    Viewport hiding (the eye, the monitor, local view) does not matter."""
+    visible: set[int] = set()
+
+    def walk(layer: bpy.types.LayerCollection, hidden: bool) -> None:
+        if layer.exclude:
+            return
+        hidden = hidden or bool(getattr(layer.collection, "hide_render", False))
+        if not hidden:
+            visible.update(o.as_pointer() for o in layer.collection.objects if not o.hide_render)
+        for child in layer.children:
+            walk(child, hidden)
+
+    walk(view_layer.layer_collection, False)
+    return visible
+
+
+@contextmanager
+def render_evaluation(view_layer: bpy.types.ViewLayer, depsgraph: bpy.types.Depsgraph) -> Iterator[None]:
+    """While inside, every object a render shows is evaluated and listed by
+    ``depsgraph.object_instances`` like a visible one.
+
+    The viewport depsgraph leaves out what is hidden in the viewport (hidden objects
+    are not instanced, disabled ones not even evaluated), and Python cannot make a
+    render depsgraph; so the viewport flags of those objects, their collections and
+    layer collections are cleared for the extraction and set back exactly afterwards
+    (nothing is saved or drawn in between; undo does not see it)."""
+    wanted = render_visible_objects(view_layer)
+    undo: list[Callable[[], None]] = []
+
+    def restore_later(owner: object, name: str) -> None:
+        setattr(owner, name, False)
+        undo.append(lambda: setattr(owner, name, True))
+
+    def walk(layer: bpy.types.LayerCollection) -> bool:
+        """Clear the viewport flags above render-visible objects; True if any below."""
+        if layer.exclude:
+            return False
+        below = any(o.as_pointer() in wanted for o in layer.collection.objects)
+        for child in layer.children:
+            below = walk(child) or below
+        if below and layer.hide_viewport:
+            restore_later(layer, "hide_viewport")
+        if below and getattr(layer.collection, "hide_viewport", False):
+            restore_later(layer.collection, "hide_viewport")
+        return below
+
+    for obj in view_layer.objects:
+        if obj.as_pointer() not in wanted:
+            continue
+        if obj.hide_viewport:
+            restore_later(obj, "hide_viewport")
+        if obj.hide_get(view_layer=view_layer):
+            obj.hide_set(False, view_layer=view_layer)
+            undo.append(lambda obj=obj: obj.hide_set(True, view_layer=view_layer))
+    walk(view_layer.layer_collection)
+    if undo:
+        depsgraph.update()
+    try:
+        yield
+    finally:
+        for step in reversed(undo):
+            step()
+        if undo:
+            depsgraph.update()
+
+
+@dataclass
+class _Entry:
+    """One thing the depsgraph draws: an object, or an instance of one."""
+
+    evaluated: bpy.types.Object
+    original: bpy.types.Object | None  # the object itself; None for an instance
+    matrix: tuple[float, ...]
+    base: str  # the unique name its mesh parts are named after
+
+
+def _drawn_entries(view_layer: bpy.types.ViewLayer, depsgraph: bpy.types.Depsgraph,
+                   viewport: bpy.types.SpaceView3D | None) -> list[_Entry]:
+    """Every object and instance ``depsgraph`` draws that a render (``viewport=None``:
+    see ``render_visible_objects``) or that 3D view shows, lights included, with unique
+    part names (an object's own name when it is free, else one made unique)."""
+    if viewport is None:
+        wanted = render_visible_objects(view_layer)
+
+        def shown(obj: bpy.types.Object) -> bool:
+            return obj.as_pointer() in wanted
+    else:
+        def shown(obj: bpy.types.Object) -> bool:
+            return bool(obj.visible_get(view_layer=view_layer, viewport=viewport))
+
+    taken = {o.name for o in view_layer.objects}
+    entries: list[_Entry] = []
+    used: set[str] = set()
+    counts: dict[str, int] = {}
+    for inst in depsgraph.object_instances:
+        ob = inst.object
+        original = ob.original
+        if not inst.is_instance:
+            if not shown(original):
+                continue
+            base = original.name if original.name not in used else f"{original.name}@{original.as_pointer():x}"
+            entries.append(_Entry(ob, original, tuple(float(v) for row in inst.matrix_world for v in row), base))
+            used.add(base)
+            continue
+        parent = inst.parent.original if inst.parent is not None else None
+        if parent is not None and not shown(parent):
+            continue
+        if viewport is None and original.hide_render:
+            continue
+        if parent is not None and original == parent and original.type != "MESH":
+            continue  # a text's or curve's own mesh, which its object entry reads
+        if ob.type not in MESH_LIKE and ob.type != "LIGHT":
+            continue
+        k = counts[original.name] = counts.get(original.name, 0) + 1
+        base = f"{original.name} [{parent.name if parent is not None else 'instance'} {k}]"
+        while base in used or base in taken:
+            base += "'"
+        used.add(base)
+        entries.append(_Entry(ob, None, tuple(float(v) for row in inst.matrix_world for v in row), base))
+    return entries
 
 
 def extract_scene(
@@ -413,73 +569,101 @@ def extract_scene(
     without one reflects every mesh (computed). Generated objects are never drawn in the
     real world, and REFLECTED_LIGHT objects are not real lights (the sequence reflects
     the lights itself, level by level).
+
+    Without ``viewport``, everything a render shows is read (``render_visible_objects``),
+    instances too, also what is hidden in the viewport (``render_evaluation``).
     """
+    if viewport is None:
+        with render_evaluation(view_layer, depsgraph):
+            return _extract(scene, view_layer, depsgraph, width, height, camera, None, skip_bad)
+    return _extract(scene, view_layer, depsgraph, width, height, camera, viewport, skip_bad)
+
+
+def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph: bpy.types.Depsgraph,
+             width: int, height: int, camera: Camera | None, viewport: bpy.types.SpaceView3D | None,
+             skip_bad: bool) -> ExtractedScene:
     meshes: dict[str, MeshData] = {}
     objects: dict[str, tuple[str, ...]] = {}
     geometry: list[str] = []
     casters: list[str] = []
-    mirror_objs: list[tuple[bpy.types.Object, WorldMesh, tuple[str, ...]]] = []
+    mirror_objs: list[tuple[bpy.types.Object, str, WorldMesh, tuple[str, ...]]] = []
     receivers: list[ReceiverSpec] = []
     lights: list[Light] = []
     # Per mirror object name: its rig's reflected parts, and receiver part -> reflected part.
-    reflected: dict[str, list[str]] = {}
-    reflected_receivers: dict[str, dict[str, str]] = {}
-    reflection_sources: list[tuple[str, str, str]] = []  # (mirror, source, reflection) names
+    # Keyed by object pointer: a mirror's rig reflections, and receiver part -> reflected part.
+    reflected: dict[int, list[str]] = {}
+    reflected_receivers: dict[int, dict[str, str]] = {}
+    reflection_sources: list[tuple[int, int, str]] = []  # (mirror, source, reflection's name)
+    part_slot: dict[str, int] = {}  # mesh part -> its material slot
     warnings: list[str] = []
-    rig_shadows: dict[str, dict[str, list[str]]] = {}  # receiver -> light -> shadow parts
+    rig_shadows: dict[int, dict[int, list[str]]] = {}  # receiver -> light -> shadow parts (pointers)
     rigged_receivers: dict[str, tuple[float, float, float, float]] = {}  # receiver -> shadow RGBA
     rig_lifts: dict[str, float] = {}
     runtime.note_meshes_read(scene.name, (scene.frame_current, scene.frame_subframe))
-    for obj in view_layer.objects:
-        if viewport is not None:
-            if not obj.visible_get(view_layer=view_layer, viewport=viewport):
-                continue
-        elif obj.hide_render or not obj.visible_get(view_layer=view_layer):
-            continue
-        settings = getattr(obj, "stencil_passes", None)
+    entries = _drawn_entries(view_layer, depsgraph, viewport)
+    taken = {e.base for e in entries}
+    # Objects are known by pointer; names are only what the parts are called.
+    base_of = {e.original.as_pointer(): e.base for e in entries if e.original is not None}
+    for entry in entries:
+        obj = entry.original
+        source = entry.evaluated.original  # an instance's object (its settings say if it is generated)
+        settings = getattr(source, "stencil_passes", None)
         kind = settings.rig_kind if settings is not None else "NONE"
-        if obj.type == "LIGHT":
+        if entry.evaluated.type == "LIGHT":
             if kind == "NONE":
-                lights.append(light_data(obj))
+                lights.append(replace(light_data(entry.evaluated, np.array(entry.matrix).reshape(4, 4)), name=entry.base))
             continue
-        if obj.type not in MESH_LIKE or kind in ("FRAME", "REFLECTED_LIGHT"):
+        if entry.evaluated.type not in MESH_LIKE or kind in ("FRAME", "REFLECTED_LIGHT"):
             continue
+        if obj is None:
+            if kind != "NONE":
+                continue  # an instanced copy of a generated object: the rigs draw theirs
+            settings = None
+            data, parts = _split_parts(_evaluated_triangles(entry.evaluated, np.array(entry.matrix).reshape(4, 4)))
+            slots = _instance_materials(entry.evaluated)
+        else:
+            fingerprint, matrix = _fingerprint(obj, depsgraph)
+            data, parts = runtime.cached_mesh(obj.name, fingerprint, lambda obj=obj: _read_parts(obj, depsgraph),
+                                              matrix, _moved)
+            slots = _slot_materials(obj, depsgraph)
         role = settings.role if settings is not None else "NONE"
-        fingerprint, matrix = _fingerprint(obj, depsgraph)
-        data, parts = runtime.cached_mesh(obj.name, fingerprint, lambda obj=obj: _read_parts(obj, depsgraph),
-                                          matrix, _moved)
-        slots = _slot_materials(obj, depsgraph)
         names = []
         for index, (tris, normals, indexed) in parts.items():
             mat = slots[min(index, len(slots) - 1)]
             alpha = float(settings.mirror_alpha) if role == "MIRROR" and settings is not None else None
-            name = _part_name(obj.name, index)
+            name = _part_name(entry.base, index, taken)
+            part_slot[name] = index
             meshes[name] = MeshData(name, tris, normals, _material(mat, alpha), indexed, data.closed)
             names.append(name)
-        objects[obj.name] = tuple(names)
+        objects[entry.base] = tuple(names)
         if not names:
+            continue
+        if obj is None:
+            geometry.extend(names)
+            if bool(getattr(source, "visible_shadow", True)):
+                casters.extend(names)
             continue
         if kind == "SHADOW":
             receiver, light = settings.rig_plane, settings.rig_light
             if receiver is not None and light is not None:
-                rig_shadows.setdefault(receiver.name, {}).setdefault(light.name, []).extend(names)
+                rig_shadows.setdefault(receiver.as_pointer(), {}).setdefault(light.as_pointer(), []).extend(names)
             continue
         if kind == "REFLECTION":
             mirror = settings.rig_plane
             source = settings.rig_source
             if mirror is not None:
-                reflected.setdefault(mirror.name, []).extend(names)
+                reflected.setdefault(mirror.as_pointer(), []).extend(names)
                 if source is not None:
-                    reflection_sources.append((mirror.name, source.name, obj.name))
+                    reflection_sources.append((mirror.as_pointer(), source.as_pointer(), entry.base))
             continue
         if role == "MIRROR":
-            mirror_objs.append((obj, data, tuple(names)))
+            mirror_objs.append((obj, entry.base, data, tuple(names)))
             continue
         geometry.extend(names)
         if role == "RECEIVER":
             tol = float(settings.planarity_tolerance)
             try:
-                plane = world_plane(obj.name, data, tol, "Shadow receiver")
+                plane = world_plane(entry.base, data, tol, "Shadow receiver")
             except SceneError as exc:
                 if not skip_bad:
                     raise
@@ -488,32 +672,36 @@ def extract_scene(
             model = str(getattr(settings, "shadow_model", "CLASSIC"))
             receivers.extend(ReceiverSpec(n, plane, tuple(names), model=model) for n in names)
             if getattr(settings, "rig_collection", None) is not None:
-                rigged_receivers[obj.name] = (*(float(c) for c in settings.shadow_color),
-                                              float(settings.shadow_opacity))  # type: ignore[assignment]
-                rig_lifts[obj.name] = float(settings.shadow_offset)
-        if settings is None or settings.cast_shadow:
+                rigged_receivers[entry.base] = (*(float(c) for c in settings.shadow_color),
+                                                float(settings.shadow_opacity))  # type: ignore[assignment]
+                rig_lifts[entry.base] = float(settings.shadow_offset)
+        if (settings is None or settings.cast_shadow) and bool(getattr(obj, "visible_shadow", True)):
             casters.extend(names)
     # A rigged receiver shows its rig's shadows (each part the shadows of the whole object).
     owner = {n: name for name, parts in objects.items() for n in parts}
+    shadows_of = {base_of[r]: {base_of[light]: parts for light, parts in by_light.items() if light in base_of}
+                  for r, by_light in rig_shadows.items() if r in base_of}
     receivers = [
-        replace(r, shadows={light: tuple(parts) for light, parts in rig_shadows.get(owner[r.mesh], {}).items()},
+        replace(r, shadows={light: tuple(parts) for light, parts in shadows_of.get(owner[r.mesh], {}).items()},
                 color=rigged_receivers[owner[r.mesh]], lift=rig_lifts[owner[r.mesh]])
         if owner.get(r.mesh) in rigged_receivers else r
         for r in receivers
     ]
     receiver_parts = {r.mesh for r in receivers}
-    for mirror_name, source_name, reflection_name in reflection_sources:
-        for part in objects[reflection_name]:  # part k of a reflection is part k of its source
-            index = 0 if part == reflection_name else int(part[len(reflection_name) + 1:])
-            source_part = _part_name(source_name, index)
-            if source_part in receiver_parts:
-                reflected_receivers.setdefault(mirror_name, {})[source_part] = part
+    for mirror_ptr, source_ptr, reflection_name in reflection_sources:
+        source_name = base_of.get(source_ptr)
+        if source_name is None:
+            continue
+        # Part k of a reflection is part k of its source (the same material slots).
+        for part, source_part in zip(objects[reflection_name], objects.get(source_name, ()), strict=False):
+            if source_part in receiver_parts and part_slot[part] == part_slot[source_part]:
+                reflected_receivers.setdefault(mirror_ptr, {})[source_part] = part
     mirrors: list[MirrorSpec] = []
     mirror_names: list[str] = []
-    for obj, data, names in sorted(mirror_objs, key=lambda item: _mirror_order(item[0])):
+    for obj, base, data, names in sorted(mirror_objs, key=lambda item: _mirror_order(item[0])):
         settings = obj.stencil_passes
         try:
-            plane = world_plane(obj.name, data, float(settings.planarity_tolerance), "Mirror")
+            plane = world_plane(base, data, float(settings.planarity_tolerance), "Mirror")
         except SceneError as exc:
             if not skip_bad:
                 raise
@@ -524,12 +712,12 @@ def extract_scene(
         for n in names:
             if rigged:
                 mirrors.append(MirrorSpec(n, plane, float(settings.mirror_alpha), sources=(),
-                                          reflected=tuple(reflected.get(obj.name, ())),
-                                          reflected_receivers=reflected_receivers.get(obj.name, {}),
+                                          reflected=tuple(reflected.get(obj.as_pointer(), ())),
+                                          reflected_receivers=reflected_receivers.get(obj.as_pointer(), {}),
                                           two_sided=two_sided))
             else:
                 mirrors.append(MirrorSpec(n, plane, float(settings.mirror_alpha), two_sided=two_sided))
-        mirror_names.append(obj.name)
+        mirror_names.append(base)
     world = scene.world
     ambient = tuple(float(c) for c in world.color) if world is not None else (0.05, 0.05, 0.05)
     runtime.evict_missing({o.name for o in bpy.data.objects})

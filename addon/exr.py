@@ -16,8 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from .core.errors import StencilPassesError
 
-class ExrError(ValueError):
+
+class ExrError(StencilPassesError, ValueError):
     """A file is not a readable frame: names the file and what is wrong."""
 
 

@@ -8,10 +8,11 @@ write PNG and OpenEXR. Works in the UI and in ``blender -b`` / the ``bpy`` modul
 
 from __future__ import annotations
 
+import contextlib
 import os
-import sys
+import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 
 import bpy
@@ -19,11 +20,26 @@ import numpy as np
 import numpy.typing as npt
 
 from .blender_scene import ExtractedScene, SceneError, extract_scene
-from .core.image_io import write_png
+from .core.errors import StencilPassesError
+from .core.output_paths import frame_path
 from .core.passes import ClearPass, Pass, SequenceOptions, run_passes, stencil_passes
 from .core.raster import ReferenceDevice
 
-__all__ = ["RenderResult", "SceneError", "render_frame", "render_frames", "sequence_options", "write_outputs"]
+__all__ = [
+    "RENDER_IMAGE",
+    "RenderResult",
+    "SceneError",
+    "StencilPassesError",
+    "claim_frame",
+    "frame_outputs",
+    "render_frame",
+    "render_frames",
+    "sequence_options",
+    "show_result",
+    "write_outputs",
+]
+
+RENDER_IMAGE = "Stencil Render"  # the Image datablock showing the last render, like Render Result
 
 
 @dataclass
@@ -77,8 +93,11 @@ def render_frame(
     """Render the current frame of ``scene`` through the mirror and shadow passes.
 
     Size defaults to the scene's render resolution (with its percentage); ``executor``
-    is "GPU" or "REFERENCE" (default: the scene setting). Raises ``SceneError`` with a
-    message naming the object and the fix for bad input.
+    is "GPU" or "REFERENCE" (default: the scene setting). Any scene and any of its view
+    layers (default: the first). What is drawn is what a render engine draws
+    (``extract_scene``); Film › Transparent makes the background (0, 0, 0, 0). Raises
+    ``StencilPassesError`` (e.g. ``SceneError``) with a message naming the object and
+    the fix for bad input.
     """
     settings = getattr(scene, "stencil_passes", None)
     view_layer = view_layer or scene.view_layers[0]
@@ -90,13 +109,13 @@ def render_frame(
     if executor not in ("GPU", "REFERENCE"):
         raise ValueError(f"executor must be 'GPU' or 'REFERENCE', got {executor!r}")
     options = options or sequence_options(scene)
-    # An evaluated, up-to-date depsgraph (this also runs the change tracker's handler).
-    if view_layer == bpy.context.view_layer:
+    # An evaluated, up-to-date depsgraph of that scene and layer (a layer never shown has
+    # none until asked this way; this also runs the change tracker's handler).
+    with bpy.context.temp_override(scene=scene, view_layer=view_layer):
         depsgraph = bpy.context.evaluated_depsgraph_get()
-    else:
-        depsgraph = view_layer.depsgraph
-        depsgraph.update()
     extracted: ExtractedScene = extract_scene(scene, view_layer, depsgraph, w, h)
+    if scene.render.film_transparent:
+        extracted.scene.background = (0.0, 0.0, 0.0, 0.0)
     passes = stencil_passes(
         extracted.scene, extracted.geometry, extracted.mirrors, extracted.casters,
         extracted.receivers, options,
@@ -123,64 +142,218 @@ def render_frame(
                         view_layer.name, snapshots)
 
 
-def write_outputs(result: RenderResult, png: str | None = None, exr: str | None = None, half: bool = False) -> list[str]:
-    """Write the result: PNG (sRGB, 8-bit) and/or multilayer EXR
-    (``<layer>.Combined.RGBA``, ``<layer>.Depth.Z``, ``<layer>.Stencil.X``). Paths may be
-    Blender-relative (``//`` = the .blend's folder). Returns the absolute paths written."""
-    written = []
-    png = bpy.path.abspath(png) if png else None
-    exr = bpy.path.abspath(exr) if exr else None
-    if png:
-        os.makedirs(os.path.dirname(os.path.abspath(png)), exist_ok=True)
-        write_png(png, result.color)
-        written.append(png)
-    if exr:
-        from . import exr as exr_io
+@contextlib.contextmanager
+def _display_scene(scene: bpy.types.Scene | None) -> Iterator[bpy.types.Scene]:
+    """A temporary scene with ``scene``'s colour management and PNG RGBA 8-bit output:
+    ``Image.save_render`` then writes what Blender's own render saves, without touching
+    the user's output format. (A custom curve mapping is not carried over.)"""
+    temp = bpy.data.scenes.new("Stencil Passes PNG")
+    try:
+        if scene is not None:
+            temp.display_settings.display_device = scene.display_settings.display_device
+            # The view transform first: it decides which looks exist.
+            for name in ("view_transform", "look", "exposure", "gamma"):
+                setattr(temp.view_settings, name, getattr(scene.view_settings, name))
+        settings = temp.render.image_settings
+        settings.file_format = "PNG"
+        settings.color_mode = "RGBA"
+        settings.color_depth = "8"
+        yield temp
+    finally:
+        bpy.data.scenes.remove(temp)
 
-        exr_io.write_frame(exr, result.color, result.depth, result.stencil, result.layer, half)
-        written.append(exr)
-    return written
+
+def _float_image(name: str, color: npt.NDArray[np.float32]) -> bpy.types.Image:
+    """The float Image ``name`` (made or resized) holding ``color`` (row 0 = top; Blender's
+    row 0 is the bottom), scene-linear."""
+    h, w = color.shape[:2]
+    image = bpy.data.images.get(name)
+    if image is not None and (tuple(image.size) != (w, h) or not image.is_float):
+        bpy.data.images.remove(image)
+        image = None
+    if image is None:
+        image = bpy.data.images.new(name, w, h, alpha=True, float_buffer=True)
+    image.pixels.foreach_set(np.ascontiguousarray(color[::-1], dtype=np.float32).ravel())
+    image.update()
+    return image
+
+
+def write_png(path: str, color: npt.NDArray[np.float32], scene: bpy.types.Scene | None = None) -> None:
+    """Write linear ``color`` as an 8-bit RGBA PNG through ``scene``'s colour management
+    (view transform, look, exposure, gamma, display device), as Blender saves its own
+    renders; without a scene, the default (AgX in 4.x/5.x) of a new scene."""
+    image = _float_image("Stencil Passes PNG", color)
+    try:
+        with _display_scene(scene) as temp:
+            image.save_render(path, scene=temp)
+    finally:
+        bpy.data.images.remove(image)
+
+
+def write_outputs(result: RenderResult, png: str | None = None, exr: str | None = None, half: bool = False,
+                  scene: bpy.types.Scene | None = None) -> list[str]:
+    """Write the result: PNG (8-bit, through ``scene``'s colour management, as Blender
+    saves renders) and/or multilayer EXR (scene-linear: ``<layer>.Combined.RGBA``,
+    ``<layer>.Depth.Z``, ``<layer>.Stencil.X``). Paths may be Blender-relative (``//`` =
+    the .blend's folder). Both files or neither: a failed write leaves no file of the
+    frame behind (each is written to a temporary name and renamed when all are done).
+    Returns the absolute paths written; ``StencilPassesError`` names a path that
+    cannot be written."""
+    targets = [(kind, os.path.abspath(bpy.path.abspath(path))) for kind, path in (("png", png), ("exr", exr)) if path]
+    temps: list[tuple[str, str]] = []
+    try:
+        for kind, path in targets:
+            folder = os.path.dirname(path)
+            try:
+                os.makedirs(folder, exist_ok=True)
+                fd, temp = tempfile.mkstemp(prefix=".stencil_", suffix="." + kind, dir=folder)
+                os.close(fd)
+            except OSError as exc:
+                raise StencilPassesError(f"Cannot write '{path}': {exc.strerror or exc}: choose a folder you can "
+                                         "write to in the output path") from None
+            temps.append((temp, path))
+            if kind == "png":
+                write_png(temp, result.color, scene)
+            else:
+                from . import exr as exr_io
+
+                exr_io.write_frame(temp, result.color, result.depth, result.stencil, result.layer, half)
+        for temp, path in temps:
+            os.replace(temp, path)
+    finally:
+        for temp, _ in temps:
+            with contextlib.suppress(OSError):
+                os.remove(temp)
+    return [path for _, path in targets]
+
+
+def show_result(result: RenderResult) -> bpy.types.Image:
+    """Put the frame into the "Stencil Render" image (float, scene-linear, displayed with
+    the scene's view transform like a Render Result) and show it in the Image Editors
+    that show a render or nothing."""
+    image = _float_image(RENDER_IMAGE, result.color)
+    image.use_view_as_render = True
+    wm = bpy.context.window_manager
+    for window in getattr(wm, "windows", ()):
+        for area in window.screen.areas:
+            if area.type != "IMAGE_EDITOR":
+                continue
+            space = area.spaces.active
+            if space.image is None or space.image.type == "RENDER_RESULT" or space.image.name == RENDER_IMAGE:
+                space.image = image
+                area.tag_redraw()
+    return image
+
+
+@dataclass(frozen=True)
+class FrameOutputs:
+    """The files of one frame: ``png`` and ``exr`` paths (None: not written)."""
+
+    frame: int
+    png: str | None
+    exr: str | None
+
+    @property
+    def paths(self) -> list[str]:
+        return [p for p in (self.png, self.exr) if p]
+
+
+def frame_outputs(scene: bpy.types.Scene, frame: int, path: str | None = None, png: bool = True,
+                  exr: bool = True) -> FrameOutputs:
+    """The output files of ``frame`` by Blender's rules (``core.output_paths``): ``path``
+    (default: the scene's Output Properties path), ``//`` relative to the .blend."""
+    base = bpy.path.abspath(scene.render.filepath if path is None else path)
+    if base == "":
+        base = bpy.path.abspath("//")
+    return FrameOutputs(frame, frame_path(base, frame, ".png") if png else None,
+                        frame_path(base, frame, ".exr") if exr else None)
+
+
+def claim_frame(outputs: FrameOutputs, overwrite: bool, placeholder: bool) -> bool:
+    """Whether to render this frame: not when a file of it exists and Overwrite is off
+    (another machine may be rendering it: its placeholder). With Placeholders on, empty
+    files are made first, as Blender does, so other machines skip the frame."""
+    if not overwrite and any(os.path.exists(p) for p in outputs.paths):
+        return False
+    if placeholder:
+        for p in outputs.paths:
+            os.makedirs(os.path.dirname(p) or ".", exist_ok=True)
+            if not os.path.exists(p):
+                open(p, "wb").close()
+    return True
 
 
 def render_frames(
     scene: bpy.types.Scene,
-    frames: range,
+    frames: Iterable[int] | None = None,
     exr_pattern: str | None = None,
     png_pattern: str | None = None,
     progress: Callable[[int, int], None] | None = None,
+    *,
+    path: str | None = None,
+    png: bool = True,
+    exr: bool = True,
+    overwrite: bool | None = None,
+    placeholders: bool | None = None,
     **kwargs: object,
 ) -> list[str]:
-    """Render ``frames`` (``scene.frame_set`` each), writing ``pattern % frame`` files.
+    """Render ``frames`` (default: the scene's start..end by step; ``scene.frame_set``
+    each) and write each frame's files; returns the paths written.
 
-    Progress goes to ``window_manager.progress_*`` in the UI and to a console line in
-    background mode; ``progress(done, total)`` is called too when given.
+    Files: ``path`` by Blender's rules (default: the scene's Output Properties path;
+    ``png``/``exr`` choose the formats), or the older ``exr_pattern``/``png_pattern``
+    with ``%04d``. ``overwrite``/``placeholders`` default to Output Properties'
+    Overwrite and Placeholders: a frame whose file exists is skipped without
+    Overwrite, so machines sharing a folder split the work.
+
+    Progress goes to ``window_manager.progress_*`` in the UI and one console line per
+    frame in background mode; ``progress(done, total)`` is called too when given.
     """
+    if frames is None:
+        frames = range(scene.frame_start, scene.frame_end + 1, max(1, scene.frame_step))
+    frames = list(frames)
+    overwrite = scene.render.use_overwrite if overwrite is None else overwrite
+    placeholders = scene.render.use_placeholder if placeholders is None else placeholders
     written: list[str] = []
     wm = bpy.context.window_manager if not bpy.app.background else None
     total = len(frames)
-    current = scene.frame_current
+    current = scene.frame_current, scene.frame_subframe
     if wm is not None:
         wm.progress_begin(0, total)
     try:
         for i, frame in enumerate(frames):
-            scene.frame_set(frame)
-            result = render_frame(scene, **kwargs)  # type: ignore[arg-type]
-            written += write_outputs(
-                result,
-                png=png_pattern % frame if png_pattern else None,
-                exr=exr_pattern % frame if exr_pattern else None,
-            )
+            if exr_pattern or png_pattern:
+                outputs = FrameOutputs(frame, png_pattern % frame if png_pattern else None,
+                                       exr_pattern % frame if exr_pattern else None)
+            else:
+                outputs = frame_outputs(scene, frame, path, png, exr)
+            if not claim_frame(outputs, overwrite, placeholders):
+                line = f"Stencil Passes: frame {frame} ({i + 1}/{total}) skipped: {outputs.paths[0]} exists"
+            else:
+                written += render_one(scene, frame, outputs, **kwargs)
+                line = f"Stencil Passes: frame {frame} ({i + 1}/{total}) " + ", ".join(outputs.paths)
             if wm is not None:
                 wm.progress_update(i + 1)
             else:
-                sys.stdout.write(f"\rStencil Passes: frame {frame} ({i + 1}/{total})")
-                sys.stdout.flush()
+                print(line, flush=True)
             if progress is not None:
                 progress(i + 1, total)
     finally:
         if wm is not None:
             wm.progress_end()
-        else:
-            sys.stdout.write("\n")
-        scene.frame_set(current)
+        scene.frame_set(current[0], subframe=current[1])
     return written
+
+
+def render_one(scene: bpy.types.Scene, frame: int, outputs: FrameOutputs, **kwargs: object) -> list[str]:
+    """Render ``frame`` of ``scene`` (``scene.frame_set``) and write ``outputs``; a
+    placeholder of this frame is removed if the render fails."""
+    try:
+        scene.frame_set(frame)
+        result = render_frame(scene, **kwargs)  # type: ignore[arg-type]
+        return write_outputs(result, png=outputs.png, exr=outputs.exr, scene=scene)
+    except BaseException:
+        for p in outputs.paths:
+            if os.path.exists(p) and os.path.getsize(p) == 0:
+                os.remove(p)  # our placeholder: the frame is free again
+        raise

@@ -10,11 +10,14 @@ from bpy.props import BoolProperty, StringProperty
 class RenderOutputOptions:
     filepath: StringProperty(  # type: ignore[valid-type]
         name="File Path",
-        description="Output path without extension; #### is the frame number (// = next to the .blend)",
-        default="//stencil_passes/frame_####", subtype="FILE_PATH",
+        description="Output path; empty: the scene's Output Properties path. The last run of # is the frame "
+                    "number (## = 2 digits), none appends 4 digits, // is the .blend's folder, ~ your home",
+        default="", subtype="FILE_PATH",
     )
-    write_png: BoolProperty(name="PNG", default=True)  # type: ignore[valid-type]
-    write_exr: BoolProperty(name="OpenEXR", description="Combined, Depth and Stencil layers", default=True)  # type: ignore[valid-type]
+    write_png: BoolProperty(name="PNG", description="8-bit PNG through the scene's colour management",  # type: ignore[valid-type]
+                            default=True)
+    write_exr: BoolProperty(name="OpenEXR", description="Scene-linear multilayer EXR: Combined, Depth and Stencil",  # type: ignore[valid-type]
+                            default=True)
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
@@ -29,3 +32,7 @@ class RenderOutputOptions:
             return True
         self.report({"ERROR"}, "Nothing to write: enable PNG or OpenEXR")  # type: ignore[attr-defined]
         return False
+
+    def output_path(self) -> str | None:
+        """The chosen path, or None for the scene's Output Properties path."""
+        return self.filepath or None

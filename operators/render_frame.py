@@ -1,6 +1,9 @@
-"""Render the current frame through the stencil passes into PNG and/or OpenEXR files."""
+"""Render the current frame through the stencil passes: the "Stencil Render" image, and
+PNG and/or OpenEXR files."""
 
 from __future__ import annotations
+
+import time
 
 import bpy
 
@@ -8,7 +11,7 @@ from .output_options import RenderOutputOptions
 
 
 class STENCIL_PASSES_OT_render_frame(RenderOutputOptions, bpy.types.Operator):
-    """Render the current frame with stencil mirrors and planar shadows and write it to disk"""
+    """Render the current frame with stencil mirrors and planar shadows, show it in the "Stencil Render" image and write it to disk"""
 
     bl_idname = "stencil_passes.render_frame"
     bl_label = "Render Stencil Frame"
@@ -17,20 +20,18 @@ class STENCIL_PASSES_OT_render_frame(RenderOutputOptions, bpy.types.Operator):
     def execute(self, context: bpy.types.Context) -> set[str]:
         from ..addon import render
 
+        started = time.perf_counter()
         if not self.outputs_chosen():
             return {"CANCELLED"}
         scene = context.scene
-        base = bpy.path.abspath(self.filepath)
-        base = base.replace("####", f"{scene.frame_current:04d}")
+        outputs = render.frame_outputs(scene, scene.frame_current, self.output_path(), self.write_png, self.write_exr)
         try:
             result = render.render_frame(scene, context.view_layer)
-            written = render.write_outputs(
-                result,
-                png=base + ".png" if self.write_png else None,
-                exr=base + ".exr" if self.write_exr else None,
-            )
-        except (ValueError, OSError, RuntimeError) as exc:
+            render.show_result(result)
+            written = render.write_outputs(result, png=outputs.png, exr=outputs.exr, scene=scene)
+        except render.StencilPassesError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        self.report({"INFO"}, f"Rendered {len(result.passes)} passes in {result.seconds:.2f} s: " + ", ".join(written))
+        seconds = time.perf_counter() - started  # the whole operator, files included
+        self.report({"INFO"}, f"Rendered {len(result.passes)} passes in {seconds:.2f} s: " + ", ".join(written))
         return {"FINISHED"}

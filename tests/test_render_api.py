@@ -39,9 +39,9 @@ def test_render_frame_both_executors_agree(classic):
     image = np.array([0.3, 2 * 1.98 - 0.0, 1.1, 1.0])
     clip = view_proj @ image
     x, y = int((clip[0] / clip[3] + 1) / 2 * W), int((1 - clip[1] / clip[3]) / 2 * H)
-    scene.objects["Sphere"].hide_set(True)
+    scene.objects["Sphere"].hide_render = True
     bare = render.render_frame(scene, executor="REFERENCE")
-    scene.objects["Sphere"].hide_set(False)
+    scene.objects["Sphere"].hide_render = False
     r, g, b, _ = ref.color[y, x]
     assert r > g and r > b  # the red sphere seen through the bluish mirror...
     r, g, b, _ = bare.color[y, x]

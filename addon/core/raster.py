@@ -31,6 +31,7 @@ from .depth_stencil import (
     check_byte,
     compare,
 )
+from .errors import D3D12_MAX_TEXTURE_DIMENSION, TargetSizeError
 
 __all__ = [
     "DEPTH_FORMATS",
@@ -408,6 +409,19 @@ def validate_draw(
     return tris, ref, colors, cd
 
 
+def check_target_size(width: int, height: int, depth_format: str, device: str) -> None:
+    """Refuse what no D3D12 device creates: a size below 1×1 or above 16384 per side
+    (``TargetSizeError`` names the limit), or an unknown depth format (``ValueError``)."""
+    if int(width) < 1 or int(height) < 1:
+        raise TargetSizeError(f"A render target must be at least 1×1 pixels, got {width}×{height}")
+    if int(width) > D3D12_MAX_TEXTURE_DIMENSION or int(height) > D3D12_MAX_TEXTURE_DIMENSION:
+        raise TargetSizeError(
+            f"{int(width)}×{int(height)} is beyond {device}'s limit of {D3D12_MAX_TEXTURE_DIMENSION} pixels per "
+            "side (D3D12's largest render target): lower the resolution (or its %) in Output Properties")
+    if depth_format not in DEPTH_FORMATS:
+        raise ValueError(f"depth_format must be one of {DEPTH_FORMATS}, got {depth_format!r}")
+
+
 class ReferenceDevice:
     """A render target (RGBA float32) and a depth/stencil buffer, driven like D3D12.
 
@@ -417,16 +431,19 @@ class ReferenceDevice:
     """
 
     def __init__(self, width: int, height: int, depth_format: str = "D24_UNORM_S8_UINT"):
-        if int(width) < 1 or int(height) < 1:
-            raise ValueError(f"size must be at least 1x1, got {width}x{height}")
-        if depth_format not in DEPTH_FORMATS:
-            raise ValueError(f"depth_format must be one of {DEPTH_FORMATS}, got {depth_format!r}")
+        check_target_size(width, height, depth_format, "the reference device")
         self.width = int(width)
         self.height = int(height)
         self.depth_format = depth_format
-        self.color = np.zeros((self.height, self.width, 4), dtype=np.float32)
-        self._depth = quantize_depth(np.ones((self.height, self.width)), depth_format)
-        self.stencil = np.zeros((self.height, self.width), dtype=np.uint8)
+        try:
+            self.color = np.zeros((self.height, self.width, 4), dtype=np.float32)
+            self._depth = quantize_depth(np.ones((self.height, self.width)), depth_format)
+            self.stencil = np.zeros((self.height, self.width), dtype=np.uint8)
+        except MemoryError:
+            need = self.width * self.height * (16 + 8 + 8 + 1) / 2**30
+            raise TargetSizeError(
+                f"The reference device cannot hold {self.width}×{self.height} (about {need:.1f} GiB of buffers): "
+                "lower the resolution, or render with the GPU executor") from None
         self.fragments = 0
 
     # -- buffers -------------------------------------------------------------------

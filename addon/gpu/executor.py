@@ -44,14 +44,15 @@ import numpy as np
 import numpy.typing as npt
 
 from ..core.depth_stencil import ComparisonFunc, check_byte, stencil_order_independent, untouched_where_zero
+from ..core.errors import TargetSizeError
 from ..core.passes import FULLSCREEN, DrawPass, normal_matrix, pass_lights, scissor_pixels
 from ..core.raster import (
-    DEPTH_FORMATS,
     Blend,
     BlendDesc,
     BlendOp,
     CullMode,
     PipelineState,
+    check_target_size,
     clip_rects,
     depth_bias,
     quantize_depth,
@@ -195,11 +196,13 @@ class GPUDevice:
     """
 
     def __init__(self, width: int, height: int, depth_format: str = "D24_UNORM_S8_UINT"):
-        if int(width) < 1 or int(height) < 1:
-            raise ValueError(f"size must be at least 1x1, got {width}x{height}")
-        if depth_format not in DEPTH_FORMATS:
-            raise ValueError(f"depth_format must be one of {DEPTH_FORMATS}, got {depth_format!r}")
+        check_target_size(width, height, depth_format, "the GPU executor")
         ensure_gpu()
+        limit = int(gpu.capabilities.max_texture_size_get())
+        if int(width) > limit or int(height) > limit:
+            raise TargetSizeError(
+                f"{int(width)}×{int(height)} exceeds this GPU's maximum texture size of {limit} pixels per side: "
+                "lower the resolution (or its %) in Output Properties, or use the reference device")
         self.width = int(width)
         self.height = int(height)
         self.depth_format = depth_format
