@@ -19,7 +19,7 @@ from . import runtime
 from .core.errors import StencilPassesError
 from .core.matrices import NonPlanarError, fit_plane
 from .core.passes import MirrorSpec, ReceiverSpec, d3d_from_gl_projection
-from .core.shading import Camera, IndexedMesh, Light, Material, MeshData, SceneData, is_closed
+from .core.shading import Camera, IndexedMesh, Light, Material, MeshData, SceneData, Texture, is_closed
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -47,12 +47,13 @@ def _matrix(m: object) -> FloatArray:
     return np.array(m, dtype=np.float64)
 
 
-def light_vector(obj: bpy.types.Object) -> FloatArray:
+def light_vector(obj: bpy.types.Object, matrix: FloatArray | None = None) -> FloatArray:
     """The light as the 4-vector of ``shadow_matrix``: SUN → (unit direction toward the
-    light, 0) (a sun shines along its local −Z); POINT, SPOT, AREA → (position, 1)."""
+    light, 0) (a sun shines along its local −Z); POINT, SPOT, AREA → (position, 1).
+    ``matrix``: another world matrix than the object's (an instance's)."""
     if obj.type != "LIGHT":
         raise SceneError(f"'{obj.name}' is not a light (it is a {obj.type.lower()} object)")
-    m = _matrix(obj.matrix_world)
+    m = _matrix(obj.matrix_world) if matrix is None else np.asarray(matrix, dtype=np.float64)
     if obj.data.type == "SUN":
         toward = m[:3, :3] @ np.array([0.0, 0.0, 1.0])
         length = float(np.linalg.norm(toward))
@@ -62,22 +63,33 @@ def light_vector(obj: bpy.types.Object) -> FloatArray:
     return np.array([*m[:3, 3], 1.0])
 
 
+def light_intensity(light: bpy.types.Light) -> float:
+    """``shading.Light.intensity`` of a Blender light, in Blender's units (checked against
+    Cycles' direct light): SUN strength E (W/m²) → E/π; POINT and SPOT power P (W) →
+    P/(4π²); AREA power P → P/π² (with the cosine lobe of ``shading.shade``)."""
+    energy = float(light.energy)
+    if light.type == "SUN":
+        return energy / math.pi
+    if light.type == "AREA":
+        return energy / math.pi**2
+    return energy / (4 * math.pi**2)
+
+
 def light_data(obj: bpy.types.Object, matrix: FloatArray | None = None) -> Light:
-    """A Blender light as a shading ``Light``: a sun's strength is its irradiance; point,
-    spot and area powers (W) become radiant intensity P / (4 pi)."""
+    """A Blender light as a shading ``Light`` (units: ``light_intensity``); ``matrix``:
+    an instance's world matrix instead of the object's."""
     light = obj.data
-    vector = light_vector(obj)
-    m = _matrix(obj.matrix_world)
+    m = _matrix(obj.matrix_world) if matrix is None else np.asarray(matrix, dtype=np.float64)
+    vector = light_vector(obj, m)
     shines = m[:3, :3] @ np.array([0.0, 0.0, -1.0])
     norm = float(np.linalg.norm(shines)) or 1.0
-    kind = {"SUN": "SUN", "SPOT": "SPOT"}.get(light.type, "POINT")
-    intensity = float(light.energy) if kind == "SUN" else float(light.energy) / (4 * math.pi)
+    kind = light.type if light.type in ("SUN", "SPOT", "AREA") else "POINT"
     return Light(
         name=obj.name,
         kind=kind,
         vector=tuple(float(v) for v in vector),  # type: ignore[arg-type]
         color=tuple(float(c) for c in light.color),  # type: ignore[arg-type]
-        intensity=intensity,
+        intensity=light_intensity(light),
         direction=tuple(float(v) for v in shines / norm),  # type: ignore[arg-type]
         spot_size=float(getattr(light, "spot_size", math.pi / 4)),
         spot_blend=float(getattr(light, "spot_blend", 0.15)),
@@ -124,7 +136,12 @@ def _shared_corners(
         return slot_of_vertex[loop_vert].astype(np.int64), first[np.nonzero(used)[0]]
     split = np.zeros(n_vert, dtype=bool)
     split[loop_vert[~same]] = True
-    key = np.where(split[loop_vert], n_vert + np.arange(n_loop), loop_vert)
+    # At a split vertex, one slot per distinct (vertex, normal, UV) among its corners.
+    at_split = np.nonzero(split[loop_vert])[0]
+    rows = np.concatenate([loop_vert[at_split, None].astype(np.float64), corner[at_split]], axis=1)
+    _, distinct = np.unique(rows, axis=0, return_inverse=True)
+    key = loop_vert.astype(np.int64)
+    key[at_split] = n_vert + distinct.ravel()
     _, slot = np.unique(key, return_inverse=True)
     rep = np.empty(int(slot.max()) + 1 if n_loop else 0, dtype=np.int64)
     rep[slot] = np.arange(n_loop)
@@ -161,12 +178,15 @@ def _evaluated_triangles(evaluated: bpy.types.Object, matrix: FloatArray | None 
         mesh.loop_triangle_polygons.foreach_get("value", tri_poly)
         poly_mat = _int_attribute(mesh, "material_index", len(mesh.polygons))
         mat = np.zeros(n_tri, dtype=np.int32) if poly_mat is None else poly_mat[tri_poly]
+        uv = _render_uvs(mesh, n_loop)
         m = _matrix(evaluated.matrix_world) if matrix is None else np.asarray(matrix, dtype=np.float64)
     finally:
         evaluated.to_mesh_clear()
     normal_matrix = np.linalg.inv(m[:3, :3]).T if abs(np.linalg.det(m[:3, :3])) > 1e-12 else np.eye(3)
     corner_n = corner.reshape(-1, 3).astype(np.float64)
-    slot, rep = _shared_corners(loop_vert, corner_n, n_vert)
+    # Corners share a slot when normal and UV agree (a UV seam splits like a sharp edge).
+    features = corner_n if uv is None else np.concatenate([corner_n, uv], axis=1)
+    slot, rep = _shared_corners(loop_vert, features, n_vert)
     shared_pos = pos.reshape(-1, 3).astype(np.float64)[loop_vert[rep]] @ m[:3, :3].T + m[:3, 3]
     shared_n = corner_n[rep] @ normal_matrix.T
     shared_n /= np.maximum(np.linalg.norm(shared_n, axis=-1, keepdims=True), 1e-12)
@@ -175,9 +195,26 @@ def _evaluated_triangles(evaluated: bpy.types.Object, matrix: FloatArray | None 
         # A negative scale mirrors the mesh: keep the winding counter-clockwise outside.
         indices = indices[:, ::-1]
     indices = np.ascontiguousarray(indices)
-    # Corners sharing a slot have the same position and normal, so this is exact.
+    # Corners sharing a slot have the same position, normal and UV, so this is exact.
     closed = is_closed(loop_vert[tri_loop].reshape(-1, 3))
-    return WorldMesh(shared_pos[indices], shared_n[indices], mat, IndexedMesh(shared_pos, shared_n, indices), closed)
+    shared_uv = uv[rep] if uv is not None else None
+    return WorldMesh(shared_pos[indices], shared_n[indices], mat, IndexedMesh(shared_pos, shared_n, indices, shared_uv),
+                     closed)
+
+
+def _render_uvs(mesh: bpy.types.Mesh, n_loop: int) -> FloatArray | None:
+    """The corner UVs (L, 2) of the mesh's active render UV map (what an Image Texture
+    with an unlinked Vector samples), None without a UV map."""
+    layer = next((u for u in mesh.uv_layers if u.active_render), None)
+    if layer is None:
+        return None
+    attr = mesh.attributes.get(layer.name)
+    out = np.empty(n_loop * 2, dtype=np.float32)
+    if attr is not None and attr.domain == "CORNER" and attr.data_type == "FLOAT2":
+        attr.data.foreach_get("vector", out)
+    else:
+        layer.data.foreach_get("uv", out)
+    return out.reshape(-1, 2).astype(np.float64)
 
 
 def mesh_world_plane(
@@ -234,19 +271,68 @@ def camera_data(scene: bpy.types.Scene, depsgraph: bpy.types.Depsgraph, width: i
     return Camera(view, d3d_from_gl_projection(_matrix(gl)))
 
 
+def _surface_node(tree: bpy.types.NodeTree) -> bpy.types.Node | None:
+    """The shader feeding the active Material Output's Surface (or the first Principled
+    BSDF of a tree without one)."""
+    output = next((n for n in tree.nodes if n.type == "OUTPUT_MATERIAL" and n.is_active_output), None)
+    if output is not None:
+        surface = output.inputs.get("Surface")
+        if surface is not None and surface.is_linked:
+            return surface.links[0].from_node
+        return None
+    return next((n for n in tree.nodes if n.type == "BSDF_PRINCIPLED"), None)
+
+
+_TEXTURES: dict[tuple[object, ...], Texture] = {}
+
+
+def image_texture(image: bpy.types.Image) -> Texture | None:
+    """An Image as a scene-linear ``Texture`` (sRGB images decoded with the sRGB curve,
+    float, Linear and Non-Color ones as they are), kept while the image's pointer, size,
+    colour space and file stay the same; None for an image without pixels."""
+    w, h = (int(v) for v in image.size)
+    if w == 0 or h == 0:
+        return None
+    space = image.colorspace_settings.name
+    key = (image.as_pointer(), w, h, space, image.filepath_raw, image.source, bool(image.is_float))
+    cached = _TEXTURES.get(key)
+    if cached is not None:
+        return cached
+    texels = np.empty(w * h * 4, dtype=np.float32)
+    image.pixels.foreach_get(texels)
+    texels = texels.reshape(h, w, 4)
+    if space == "sRGB" and not image.is_float:
+        rgb = texels[..., :3]
+        texels[..., :3] = np.where(rgb <= 0.04045, rgb / 12.92, ((rgb + 0.055) / 1.055) ** 2.4)
+    if len(_TEXTURES) > 32:
+        _TEXTURES.clear()
+    texture = _TEXTURES[key] = Texture(np.ascontiguousarray(texels))
+    return texture
+
+
 def _material(mat: bpy.types.Material | None, alpha: float | None = None) -> Material:
+    """What the stencil render draws of a Blender material: the base colour (Principled
+    BSDF or Diffuse BSDF feeding the output: its Base Color, or an Image Texture linked
+    to it directly, sampled at the active render UV map), alpha, a highlight from
+    Roughness and Specular IOR Level (0: pure Lambert), Backface Culling. A material
+    without nodes, or with another shader, shows its viewport Display colour."""
     if mat is None:
-        return Material((0.8, 0.8, 0.8, 1.0 if alpha is None else alpha))
+        return Material((0.8, 0.8, 0.8, 1.0 if alpha is None else alpha), cull_backfaces=False)
     color = list(mat.diffuse_color)
     specular, roughness = 0.5, float(getattr(mat, "roughness", 0.5))
+    texture = None
     # Blender 5.0 always uses nodes (and deprecates Material.use_nodes).
     uses_nodes = bpy.app.version >= (5, 0, 0) or mat.use_nodes
     tree = mat.node_tree if uses_nodes else None
-    bsdf = next((n for n in tree.nodes if n.type == "BSDF_PRINCIPLED"), None) if tree else None
-    if bsdf is not None:
-        base = bsdf.inputs.get("Base Color")
+    bsdf = _surface_node(tree) if tree else None
+    if bsdf is not None and bsdf.type in ("BSDF_PRINCIPLED", "BSDF_DIFFUSE"):
+        base = bsdf.inputs.get("Base Color") or bsdf.inputs.get("Color")
         if base is not None and not base.is_linked:
             color[:3] = list(base.default_value)[:3]
+        elif base is not None:
+            node = base.links[0].from_node
+            if node.type == "TEX_IMAGE" and node.image is not None:
+                texture = image_texture(node.image)
         a = bsdf.inputs.get("Alpha")
         if a is not None and not a.is_linked:
             color[3] = float(a.default_value)
@@ -254,12 +340,15 @@ def _material(mat: bpy.types.Material | None, alpha: float | None = None) -> Mat
         if r is not None and not r.is_linked:
             roughness = float(r.default_value)
         s = bsdf.inputs.get("Specular IOR Level") or bsdf.inputs.get("Specular")
-        if s is not None and not s.is_linked:
+        if bsdf.type == "BSDF_DIFFUSE":
+            specular = 0.0
+        elif s is not None and not s.is_linked:
             specular = float(s.default_value)
     if alpha is not None:
         color[3] = alpha
     shininess = float(np.clip(2.0 / max(roughness, 0.05) ** 4 - 2.0, 1.0, 512.0))
-    return Material(tuple(float(c) for c in color), specular * (1.0 - roughness), shininess)  # type: ignore[arg-type]
+    return Material(tuple(float(c) for c in color), specular * (1.0 - roughness), shininess,  # type: ignore[arg-type]
+                    texture, bool(getattr(mat, "use_backface_culling", False)))
 
 
 MeshParts = dict[int, tuple[FloatArray, FloatArray, IndexedMesh | None]]
@@ -278,7 +367,8 @@ def _split_parts(data: WorldMesh) -> tuple[WorldMesh, MeshParts]:
         sel = data.material_index == index
         indexed = None
         if data.indexed is not None:
-            indexed = IndexedMesh(data.indexed.vertices, data.indexed.normals, data.indexed.indices[sel])
+            indexed = IndexedMesh(data.indexed.vertices, data.indexed.normals, data.indexed.indices[sel],
+                                  data.indexed.uvs)
         parts[int(index)] = (data.triangles[sel], data.normals[sel], indexed)
     return data, parts
 
@@ -317,13 +407,14 @@ def _moved(value: tuple[WorldMesh, MeshParts], old: tuple[float, ...], new: tupl
 
     indices = wound(ix.indices)
     moved = WorldMesh(vertices[indices], normals[indices], data.material_index,
-                      IndexedMesh(vertices, normals, indices), data.closed)
+                      IndexedMesh(vertices, normals, indices, ix.uvs), data.closed)
     moved_parts: MeshParts = {}
     for key, (_, _, part_ix) in parts.items():
         if part_ix is None:
             continue
         part_indices = wound(part_ix.indices)
-        moved_parts[key] = (vertices[part_indices], normals[part_indices], IndexedMesh(vertices, normals, part_indices))
+        moved_parts[key] = (vertices[part_indices], normals[part_indices],
+                            IndexedMesh(vertices, normals, part_indices, ix.uvs))
     return moved, moved_parts
 
 
@@ -633,7 +724,11 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
             alpha = float(settings.mirror_alpha) if role == "MIRROR" and settings is not None else None
             name = _part_name(entry.base, index, taken)
             part_slot[name] = index
-            meshes[name] = MeshData(name, tris, normals, _material(mat, alpha), indexed, data.closed)
+            material = _material(mat, alpha)
+            uvs = None
+            if material.texture is not None and indexed is not None and indexed.uvs is not None:
+                uvs = indexed.uvs[indexed.indices]
+            meshes[name] = MeshData(name, tris, normals, material, indexed, data.closed, uvs)
             names.append(name)
         objects[entry.base] = tuple(names)
         if not names:
@@ -719,6 +814,9 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
                 mirrors.append(MirrorSpec(n, plane, float(settings.mirror_alpha), two_sided=two_sided))
         mirror_names.append(base)
     world = scene.world
+    # The ambient light is a setting of its own: the World's Viewport Display colour
+    # (world.color), added as ambient · base colour (no occlusion); the background is
+    # what Blender's renders show, the Background node's colour × strength.
     ambient = tuple(float(c) for c in world.color) if world is not None else (0.05, 0.05, 0.05)
     runtime.evict_missing({o.name for o in bpy.data.objects})
     camera = camera if camera is not None else camera_data(scene, depsgraph, width, height)

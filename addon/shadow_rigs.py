@@ -46,8 +46,8 @@ def default_lights(view_layer: bpy.types.ViewLayer) -> list[bpy.types.Object]:
 
 
 def _spot_fade(mat: bpy.types.Material, light: bpy.types.Object) -> bpy.types.NodeSocket:
-    """Nodes computing a spot's cone falloff at the shading point (``core.passes.
-    spot_falloff``): the point in the light's own space (Texture Coordinate › Object,
+    """Nodes computing a spot's cone falloff at the shading point (``core.shading.
+    spot_cone``): the point in the light's own space (Texture Coordinate › Object,
     the spot shining along its −Z), its cone read from the light by drivers."""
     tree = mat.node_tree
     nodes, links = tree.nodes, tree.links
@@ -78,7 +78,8 @@ def _spot_fade(mat: bpy.types.Material, light: bpy.types.Object) -> bpy.types.No
     cos_angle = math("MULTIPLY", math("DIVIDE", xyz.outputs["Z"], length.outputs["Value"]), -1.0)
     half = math("MULTIPLY", driven("Spot Size", "spot_size"), 0.5)
     outer = math("COSINE", half)
-    inner = math("COSINE", math("MULTIPLY", half, math("SUBTRACT", 1.0, driven("Spot Blend", "spot_blend"))))
+    # Cycles' cone: smoothstep from cos(size / 2) over (1 - cos(size / 2)) · blend.
+    inner = math("ADD", outer, math("MULTIPLY", math("SUBTRACT", 1.0, outer), driven("Spot Blend", "spot_blend")))
     fade = nodes.new("ShaderNodeMapRange")
     fade.interpolation_type = "SMOOTHSTEP"
     fade.clamp = True

@@ -145,10 +145,18 @@ def test_extracted_meshes_share_corners_exactly(fresh):
     flat.scale = (1, 2, -1)
     bpy.context.view_layer.update()
     depsgraph = bpy.context.evaluated_depsgraph_get()
-    for obj, expected_vertices in ((smooth, len(smooth.data.vertices)), (flat, 24)):
+
+    def vertex_uv_pairs(obj):
+        """Distinct (vertex, UV) pairs: a UV seam splits a smooth vertex like a sharp edge."""
+        uv = np.array([tuple(d.uv) for d in obj.data.uv_layers.active.data])
+        return len({(lp.vertex_index, *uv[i]) for i, lp in enumerate(obj.data.loops)})
+
+    assert vertex_uv_pairs(smooth) > len(smooth.data.vertices)  # the sphere has a seam
+    for obj, expected_vertices in ((smooth, vertex_uv_pairs(smooth)), (flat, 24)):
         data = glue.world_triangles(obj, depsgraph)
         ix = data.indexed
-        assert ix.vertices.shape[0] == expected_vertices  # smooth: one per vertex; flat: one per corner
+        assert ix.vertices.shape[0] == expected_vertices  # smooth: one per vertex and UV; flat: one per corner
+        assert ix.uvs is not None and ix.uvs.shape == (expected_vertices, 2)
         assert np.array_equal(ix.vertices[ix.indices], data.triangles)
         assert np.array_equal(ix.normals[ix.indices], data.normals)
         # Counter-clockwise seen from outside even under the negative scale.

@@ -61,7 +61,7 @@ def test_reflected_lights():
     with pytest.raises(ValueError):
         Light("bad", "SUN", (0, 0, 1, 1))
     with pytest.raises(ValueError):
-        Light("bad", "AREA", (0, 0, 1, 1))
+        Light("bad", "SPHERE", (0, 0, 1, 1))
 
 
 def test_normal_matrix_is_the_inverse_transpose():

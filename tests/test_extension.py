@@ -54,11 +54,10 @@ sys.path.insert(0, site)  # as Blender's own Python has it: no other OpenEXR any
 import OpenEXR
 assert os.path.realpath(OpenEXR.__file__).startswith(os.path.realpath(site) + os.sep), OpenEXR.__file__
 # The installed extension's EXR module writes and reads a frame with it.
-path = os.path.join(root, "extensions", "user_default", "stencil_passes", "addon", "exr.py")
-spec = importlib.util.spec_from_file_location("installed_exr", path)
-exr = importlib.util.module_from_spec(spec)
-sys.modules["installed_exr"] = exr  # dataclasses look their module up
-spec.loader.exec_module(exr)
+# (addon/ and addon/core/ import no bpy: the extension folder on the path is enough.)
+sys.path.insert(0, os.path.join(root, "extensions", "user_default", "stencil_passes"))
+exr = importlib.import_module("addon.exr")
+assert os.path.realpath(exr.__file__).startswith(os.path.realpath(root)), exr.__file__
 out = os.path.join(tempfile.mkdtemp(), "probe.exr")
 stencil = np.arange(12, dtype=np.uint32).reshape(3, 4)
 exr.write_frame(out, np.full((3, 4, 4), 0.5, np.float32), np.ones((3, 4), np.float32), stencil)

@@ -31,7 +31,7 @@ from .depth_stencil import (
 )
 from .matrices import normalize_plane, reflection_matrix, shadow_matrix
 from .raster import Blend, BlendDesc, BlendOp, CullMode, FragmentShader, PipelineState, RasterizerDesc
-from .shading import Light, SceneData, shade, transform_light
+from .shading import Light, MeshData, SceneData, shade, spot_cone, transform_light
 
 __all__ = [
     "FULLSCREEN",
@@ -891,37 +891,29 @@ def normal_matrix(m: FloatArray) -> FloatArray:
 
 
 def spot_falloff(light: Light, points: FloatArray) -> FloatArray:
-    """A spot's cone falloff at world ``points`` (..., 3): 0 outside the cone, 1 inside
-    its inner cone, smoothstep between (``shading.shade`` lights spots the same way)."""
+    """A spot's cone falloff at world ``points`` (..., 3): ``shading.spot_cone`` (0
+    outside the cone, Cycles' smoothstep across its blend), as ``shading.shade`` lights."""
     v = np.asarray(light.vector, dtype=np.float64)
     to_light = v[:3] - np.asarray(points, dtype=np.float64)
     to_light /= np.maximum(np.linalg.norm(to_light, axis=-1, keepdims=True), 1e-12)
-    axis = np.asarray(light.direction, dtype=np.float64)
-    cos_angle = -(to_light @ (axis / np.linalg.norm(axis)))
-    outer = np.cos(light.spot_size / 2)
-    inner = np.cos(light.spot_size / 2 * (1 - light.spot_blend))
-    t = np.clip((cos_angle - outer) / max(inner - outer, 1e-9), 0.0, 1.0)
-    return np.asarray(t * t * (3 - 2 * t))
+    return spot_cone(light, to_light)
 
 
-def fragment_shader(scene: SceneData, draw: DrawPass) -> Callable[[FloatArray], tuple[FloatArray, npt.NDArray[np.bool_]]] | None:
-    """The reference device's pixel shader of ``draw`` (None: the interpolated colour).
-    An attenuated pass interpolates world positions; this turns them into its colour."""
-    if not draw.attenuate:
-        return None
-    lights = pass_lights(scene, draw)
-    if not lights or lights[0].kind != "SPOT":
-        return None
-    light = lights[0]
-    rgba = np.asarray(draw.color if draw.color is not None else (0.0, 0.0, 0.0, 1.0), dtype=np.float64)
+# Passes that draw what the camera sees of a surface: there a mesh whose material does
+# not ask for Backface Culling is drawn without culling (both sides show, as in Blender).
+# Mirror marks and surfaces stay one-sided (MirrorSpec.two_sided), and shadow passes keep
+# their culls (they decide anti-shadows and double blending, not visibility).
+TWO_SIDED_KINDS = frozenset({PassKind.OPAQUE, PassKind.REFLECT, PassKind.SHADOW_MARK, PassKind.UNLIGHT})
 
-    def shade_fragments(world: FloatArray) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
-        f = spot_falloff(light, world[:, :3] / world[:, 3:4])
-        out = np.broadcast_to(rgba, world.shape).copy()
-        out[:, 3] *= f
-        return out, f > 0.0
 
-    return shade_fragments
+def mesh_pso(draw: DrawPass, mesh: MeshData) -> PipelineState:
+    """The pipeline state ``draw`` uses for ``mesh``: its own, or without culling for a
+    two-sided mesh in a pass of ``TWO_SIDED_KINDS``."""
+    pso = draw.pso
+    if (draw.kind in TWO_SIDED_KINDS and not mesh.material.cull_backfaces
+            and pso.rasterizer.cull_mode != CullMode.NONE):
+        return replace(pso, rasterizer=replace(pso.rasterizer, cull_mode=CullMode.NONE))
+    return pso
 
 
 def pass_lights(scene: SceneData, draw: DrawPass) -> list[Light]:
@@ -932,17 +924,61 @@ def pass_lights(scene: SceneData, draw: DrawPass) -> list[Light]:
     return lights
 
 
-def draw_inputs(scene: SceneData, draw: DrawPass) -> tuple[FloatArray, FloatArray, FloatArray | None]:
-    """Clip-space triangles (N, 3, 4), per-vertex colours (N, 3, 4), clip distances (N, 3, K)."""
+@dataclass
+class DrawCall:
+    """One device draw of a pass: clip-space triangles (N, 3, 4), per-vertex attributes
+    (N, 3, C), clip distances (N, 3, K) or None, the pipeline state and pixel shader."""
+
+    pso: PipelineState
+    clip: FloatArray
+    attributes: FloatArray
+    clip_distance: FloatArray | None
+    fragment: FragmentShader | None
+
+
+def _attenuated_shader(light: Light, rgba: FloatArray) -> FragmentShader:
+    """The override colour, its alpha faded by ``light``'s cone at the fragment's world
+    position (attributes: homogeneous world position); none outside the cone."""
+    def shade_fragments(world: FloatArray, _front: npt.NDArray[np.bool_]) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+        f = spot_falloff(light, world[:, :3] / world[:, 3:4])
+        out = np.broadcast_to(rgba, (world.shape[0], 4)).copy()
+        out[:, 3] *= f
+        return out, f > 0.0
+
+    return shade_fragments
+
+
+def _lit_shader(mesh: MeshData, lights: list[Light], eye: FloatArray, ambient: tuple[float, float, float],
+                alpha: float | None) -> FragmentShader:
+    """Per-pixel shading of ``mesh`` (``shading.shade``); attributes: world position (3),
+    normal (3), texture coordinates (2); back faces lit with the flipped normal."""
+    def shade_fragments(a: FloatArray, front: npt.NDArray[np.bool_]) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+        rgba = shade(a[:, 0:3], a[:, 3:6], mesh.material, lights, eye, ambient, a[:, 6:8], front)
+        if alpha is not None:
+            rgba[:, 3] = alpha
+        return rgba, np.ones(a.shape[0], dtype=bool)
+
+    return shade_fragments
+
+
+def draw_calls(scene: SceneData, draw: DrawPass) -> list[DrawCall]:
+    """The device draws that execute ``draw``, in submission order: unlit passes as one
+    draw per run of meshes with the same pipeline state, lit passes one per mesh (its
+    material is its pixel shader)."""
     if draw.geometry == (FULLSCREEN,):
         quad = _fullscreen(draw.fullscreen_depth)
         rgba = (1.0, 1.0, 1.0, 1.0) if draw.color is None else draw.color
-        return quad, np.broadcast_to(np.asarray(rgba, dtype=np.float64), (2, 3, 4)).copy(), None
-    tris, cols, src = [], [], []
+        return [DrawCall(draw.pso, quad, np.broadcast_to(np.asarray(rgba, dtype=np.float64), (2, 3, 4)).copy(),
+                         None, None)]
     m = np.eye(4) if draw.matrix is None else np.asarray(draw.matrix, dtype=np.float64)
     lights = pass_lights(scene, draw)
     ambient = scene.ambient if draw.ambient else (0.0, 0.0, 0.0)
-    eye = scene.camera.position
+    planes = (np.stack([np.asarray(p, dtype=np.float64) for p in draw.clip_planes], axis=1)
+              if draw.clip_planes else None)
+    attenuated = None
+    if draw.attenuate and draw.color is not None and lights and lights[0].kind == "SPOT":
+        attenuated = _attenuated_shader(lights[0], np.asarray(draw.color, dtype=np.float64))
+    calls: list[DrawCall] = []
     for name in draw.geometry:
         mesh = scene.meshes.get(name)
         if mesh is None:
@@ -952,30 +988,27 @@ def draw_inputs(scene: SceneData, draw: DrawPass) -> tuple[FloatArray, FloatArra
             continue
         homog = np.concatenate([t, np.ones(t.shape[:2] + (1,))], axis=2)
         world = np.einsum("tvj,ij->tvi", homog, m)
-        src.append(homog)
-        tris.append(world)
-        if draw.attenuate and draw.color is not None:
-            cols.append(world)  # world positions: the pixel shader attenuates (fragment_shader)
-        elif draw.color is not None:
-            cols.append(np.broadcast_to(np.asarray(draw.color, dtype=np.float64), t.shape[:2] + (4,)))
-        else:
-            pos = world[..., :3] / world[..., 3:4]
+        clip = np.einsum("tvj,ij->tvi", world, scene.camera.view_projection)
+        distance = np.einsum("tvj,jk->tvk", homog, planes) if planes is not None else None
+        pso = mesh_pso(draw, mesh)
+        if draw.color is None:
             nrm = mesh.corner_normals() @ normal_matrix(m).T
-            nrm /= np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-12)
-            shaded = shade(pos, nrm, mesh.material, lights, eye, ambient)
-            if draw.alpha is not None:
-                shaded[..., 3] = draw.alpha
-            cols.append(shaded)
-    if not tris:
-        return np.zeros((0, 3, 4)), np.zeros((0, 3, 4)), None
-    world_all = np.concatenate(tris)
-    clip = np.einsum("tvj,ij->tvi", world_all, scene.camera.view_projection)
-    clip_distance = None
-    if draw.clip_planes:
-        source = np.concatenate(src)
-        planes = np.stack([np.asarray(p, dtype=np.float64) for p in draw.clip_planes], axis=1)
-        clip_distance = np.einsum("tvj,jk->tvk", source, planes)
-    return clip, np.concatenate(cols), clip_distance
+            uvs = mesh.uvs if mesh.uvs is not None else np.zeros(t.shape[:2] + (2,))
+            attrs = np.concatenate([world[..., :3] / world[..., 3:4], nrm, uvs], axis=2)
+            calls.append(DrawCall(pso, clip, attrs, distance, _lit_shader(mesh, lights, scene.camera.position,
+                                                                          ambient, draw.alpha)))
+            continue
+        attrs = world if attenuated is not None else np.broadcast_to(
+            np.asarray(draw.color, dtype=np.float64), t.shape[:2] + (4,))
+        last = calls[-1] if calls else None
+        if last is not None and last.pso == pso and (last.clip_distance is None) == (distance is None):
+            last.clip = np.concatenate([last.clip, clip])
+            last.attributes = np.concatenate([last.attributes, attrs])
+            if distance is not None and last.clip_distance is not None:
+                last.clip_distance = np.concatenate([last.clip_distance, distance])
+        else:
+            calls.append(DrawCall(pso, clip, np.array(attrs), distance, attenuated))
+    return calls
 
 
 def run_passes(
@@ -994,17 +1027,17 @@ def run_passes(
                 device.clear_depth_stencil(p.depth, p.stencil, p.depth_value, p.stencil_value, p.rects)
         else:
             # A device may execute scene passes itself (the GPU keeps meshes resident);
-            # the result is the same as drawing the clip-space inputs.
+            # the result is the same as the draws of ``draw_calls``.
             fast = getattr(device, "draw_scene_pass", None)
             if fast is None or not fast(scene, p):
-                clip, colors, clip_distance = draw_inputs(scene, p)
-                shader = fragment_shader(scene, p)
-                if clip.shape[0] and shader is not None:
-                    device.draw(clip, p.pso, p.stencil_ref, colors, clip_distance,
-                                scissor_pixels(p.scissor, device.width, device.height), fragment=shader)
-                elif clip.shape[0]:
-                    device.draw(clip, p.pso, p.stencil_ref, colors, clip_distance,
-                                scissor_pixels(p.scissor, device.width, device.height))
+                scissor = scissor_pixels(p.scissor, device.width, device.height)
+                for call in draw_calls(scene, p):
+                    if call.fragment is not None:
+                        device.draw(call.clip, call.pso, p.stencil_ref, call.attributes, call.clip_distance,
+                                    scissor, fragment=call.fragment)
+                    else:
+                        device.draw(call.clip, call.pso, p.stencil_ref, call.attributes, call.clip_distance,
+                                    scissor)
         if after_pass is not None:
             after_pass(index, p, device)
     return device

@@ -205,7 +205,10 @@ def quantize_depth(depth: npt.ArrayLike, depth_format: str) -> npt.NDArray[np.ge
     return np.asarray(d, dtype=np.float32)
 
 
-FragmentShader = Callable[[npt.NDArray[np.float64]], tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_]]]
+# A pixel shader: (interpolated attributes (M, C), front-facing (M,) bool) -> (RGBA (M, 4),
+# kept (M,) bool). "Front" is D3D's (the rasterizer state's winding), as SV_IsFrontFace.
+FragmentShader = Callable[[npt.NDArray[np.float64], npt.NDArray[np.bool_]],
+                          tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_]]]
 
 
 def clip_rects(rects: Sequence[Rect] | None, width: int, height: int) -> list[Rect]:
@@ -279,8 +282,10 @@ def _clip(
     return new_attrs[order], new_origin[order]
 
 
-def _vertex_colors(color: npt.ArrayLike, n: int) -> FloatArray:
+def _vertex_colors(color: npt.ArrayLike, n: int, attributes: bool = False) -> FloatArray:
     c = np.asarray(color, dtype=np.float64)
+    if attributes and c.ndim == 3 and c.shape[:2] == (n, 3) and c.shape[2] >= 1:
+        return c.copy()  # a pixel shader's inputs: any number of attributes per vertex
     if c.shape == (4,):
         return np.broadcast_to(c, (n, 3, 4)).copy()
     if c.shape == (n, 4):
@@ -385,6 +390,7 @@ def validate_draw(
     stencil_ref: int,
     color: npt.ArrayLike,
     clip_distance: npt.ArrayLike | None,
+    attributes: bool = False,
 ) -> tuple[FloatArray, int, FloatArray, FloatArray | None] | None:
     """The checked arguments of a draw, shared by every device: triangles (N, 3, 4),
     the stencil ref, per-vertex colours (N, 3, 4) and clip distances (N, 3, K) or None.
@@ -398,7 +404,7 @@ def validate_draw(
     n = tris.shape[0]
     if n == 0:
         return None
-    colors = _vertex_colors(color, n)
+    colors = _vertex_colors(color, n, attributes)
     if clip_distance is None:
         return tris, ref, colors, None
     cd = np.asarray(clip_distance, dtype=np.float64)
@@ -500,24 +506,27 @@ class ReferenceDevice:
     ) -> None:
         """Draw ``triangles`` (N, 3, 4) clip-space, in order, with ``pso``.
 
-        ``color``: one RGBA, (N, 4) per triangle or (N, 3, 4) per vertex.
+        ``color``: one RGBA, (N, 4) per triangle or (N, 3, 4) per vertex; with a
+        ``fragment`` shader, (N, 3, C): any C attributes it interpolates.
         ``clip_distance``: optional (N, 3) or (N, 3, K) per-vertex ``SV_ClipDistance``
         values; the part of a triangle where an interpolated distance is negative is
         clipped away. ``scissor``: one D3D12_RECT (left, top, right, bottom; pixels,
         right/bottom exclusive) as set by ``RSSetScissorRects``: fragments outside it
         are discarded before any test. None = the whole target. ``fragment``: a pixel
-        shader, ``fragment(interpolated colours (M, 4)) -> (RGBA (M, 4), kept (M,) bool)``;
-        a fragment it does not keep is discarded before the stencil and depth tests
-        (``color`` then carries whatever the shader interpolates, e.g. world positions).
+        shader, ``fragment(interpolated attributes (M, C), front (M,)) -> (RGBA (M, 4),
+        kept (M,) bool)``; a fragment it does not keep is discarded before the stencil and
+        depth tests (``color`` then carries whatever the shader interpolates, e.g. world
+        positions and normals, perspective-correct).
         """
-        inputs = validate_draw(triangles, stencil_ref, color, clip_distance)
+        inputs = validate_draw(triangles, stencil_ref, color, clip_distance, attributes=fragment is not None)
         if inputs is None:
             return
         rect = scissor_rect(scissor, self.width, self.height)
         tris, ref, colors, cd = inputs
         n = tris.shape[0]
-        # A depth bias rides along as attribute 8 (a constant over the triangle stays one
-        # through clipping); user clip distances follow it.
+        width = colors.shape[2]  # attributes after the position
+        # A depth bias rides along after the attributes (a constant over the triangle stays
+        # one through clipping); user clip distances follow it.
         bias = (depth_bias(tris, pso.rasterizer, self.depth_format, self.width, self.height)
                 if pso.rasterizer.biased else None)
         parts = [tris, colors] + ([] if bias is None else [np.repeat(bias[:, None, None], 3, axis=1)])
@@ -526,7 +535,7 @@ class ReferenceDevice:
         origin = np.arange(n)
         # User clip distances, near (z >= 0), far (z <= w): clipping is an intersection
         # of half-spaces, so the order changes nothing but rounding.
-        for k in range(8 if bias is None else 9, attrs.shape[2]):
+        for k in range(4 + width + (0 if bias is None else 1), attrs.shape[2]):
             attrs, origin = _clip(attrs, origin, attrs[:, :, k])
         attrs, origin = _clip(attrs, origin, attrs[:, :, 2])
         attrs, origin = _clip(attrs, origin, attrs[:, :, 3] - attrs[:, :, 2])
@@ -538,10 +547,10 @@ class ReferenceDevice:
                     attrs, origin = _clip(attrs, origin, dist)
         if attrs.shape[0] == 0:
             return
-        self._rasterize(attrs, pso, ref, rect, fragment, bias is not None)
+        self._rasterize(attrs, pso, ref, rect, fragment, bias is not None, width)
 
     def _rasterize(self, attrs: FloatArray, pso: PipelineState, ref: int, scissor: Rect,
-                   fragment: FragmentShader | None = None, biased: bool = False) -> None:
+                   fragment: FragmentShader | None = None, biased: bool = False, width: int = 4) -> None:
         w_clip = attrs[:, :, 3]
         keep = np.all(w_clip > 0.0, axis=1)
         attrs = attrs[keep]
@@ -572,8 +581,8 @@ class ReferenceDevice:
         sy = np.take_along_axis(sy[sel], order, axis=1)
         sz = np.take_along_axis(sz[sel], order, axis=1)
         inv_w = np.take_along_axis(inv_w[sel], order, axis=1)
-        col = np.take_along_axis(attrs[sel][:, :, 4:8], order[:, :, None], axis=1)
-        tri_bias = attrs[sel][:, 0, 8] if biased else None
+        col = np.take_along_axis(attrs[sel][:, :, 4 : 4 + width], order[:, :, None], axis=1)
+        tri_bias = attrs[sel][:, 0, 4 + width] if biased else None
         front = front[sel]
         area = np.abs(area[sel])
 
@@ -638,7 +647,7 @@ class ReferenceDevice:
             ) / norm[:, None]
             fx, fy, front_ft = px[idx], py[idx], front[ft]
             if fragment is not None:
-                frag_color, kept = fragment(frag_color)
+                frag_color, kept = fragment(frag_color, front_ft)
                 fx, fy, z, frag_color, front_ft = fx[kept], fy[kept], z[kept], frag_color[kept], front_ft[kept]
             self._merge(fx, fy, z, frag_color, front_ft, pso, ref)
 

@@ -1,7 +1,12 @@
-"""Scene data and Blinn-Phong shading, computed once per vertex for both executors.
+"""Scene data and the shading model: Lambert diffuse plus a Blinn-Phong highlight,
+evaluated per pixel (the reference device's pixel shader calls ``shade`` on
+interpolated world positions, normals and UVs; the GPU executor runs the same formulas
+in float32 in its fragment shader).
 
-Shading happens on the CPU in numpy and is handed to a device as per-vertex colours,
-so the reference device and the GPU executor shade identically by construction.
+Units are Blender's, so that a white diffuse surface matches Cycles' direct light:
+``Light.intensity`` is scaled so that radiance = albedo · intensity · cos θ · falloff
+(a SUN of strength E W/m² has intensity E/π; a POINT or SPOT of power P W has P/(4π²)
+with falloff 1/d²; an AREA light of power P has P/π² with falloff cos θ_light/d²).
 Positions are world space (scene units, metres in Blender); light vectors follow
 ``matrices.shadow_matrix``: (x, y, z, 0) points toward a sun, (x, y, z, 1) is a position.
 """
@@ -14,18 +19,49 @@ from functools import cached_property
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["Camera", "IndexedMesh", "Light", "Material", "MeshData", "SceneData", "is_closed", "shade", "transform_light"]
+__all__ = [
+    "Camera", "IndexedMesh", "Light", "Material", "MeshData", "SceneData", "Texture", "is_closed", "shade",
+    "spot_cone", "transform_light",
+]
 
 FloatArray = npt.NDArray[np.float64]
 
 
+@dataclass(frozen=True, eq=False)
+class Texture:
+    """A base-colour image: ``texels`` (H, W, 4) float32, scene-linear RGBA, row 0 = the
+    image's bottom row (Blender's and OpenGL's order, v = 0 at the bottom). Sampled
+    bilinearly between texel centres ((i + 0.5) / W), wrapping around (Repeat)."""
+
+    texels: npt.NDArray[np.float32]
+
+    def sample(self, uv: FloatArray) -> FloatArray:
+        """Bilinear samples (M, 4) at texture coordinates ``uv`` (M, 2)."""
+        h, w = self.texels.shape[:2]
+        x = np.asarray(uv[:, 0], dtype=np.float64) * w - 0.5
+        y = np.asarray(uv[:, 1], dtype=np.float64) * h - 0.5
+        x0, y0 = np.floor(x), np.floor(y)
+        fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+        i0, j0 = x0.astype(np.int64) % w, y0.astype(np.int64) % h
+        i1, j1 = (i0 + 1) % w, (j0 + 1) % h
+        t = self.texels.astype(np.float64)
+        top = t[j0, i0] * (1 - fx) + t[j0, i1] * fx
+        bottom = t[j1, i0] * (1 - fx) + t[j1, i1] * fx
+        return np.asarray(top * (1 - fy) + bottom * fy)
+
+
 @dataclass(frozen=True)
 class Material:
-    """Linear RGBA base colour, a specular weight 0..1 and a Blinn-Phong exponent."""
+    """Linear RGBA base colour, a specular weight 0..1 and a Blinn-Phong exponent;
+    ``texture`` (optional) replaces the base colour by its samples at the mesh's UVs
+    (times ``base_color``'s alpha); ``cull_backfaces``: Blender's Backface Culling
+    (off: both sides of a face show, lit from the side they face)."""
 
     base_color: tuple[float, float, float, float] = (0.8, 0.8, 0.8, 1.0)
     specular: float = 0.25
     shininess: float = 32.0
+    texture: Texture | None = None
+    cull_backfaces: bool = True
 
 
 @dataclass(eq=False)
@@ -37,6 +73,7 @@ class IndexedMesh:
     vertices: FloatArray
     normals: FloatArray
     indices: npt.NDArray[np.int32]
+    uvs: FloatArray | None = None  # (V, 2) texture coordinates, when the mesh has a UV map
 
     @cached_property
     def bounding_corners(self) -> FloatArray:
@@ -65,9 +102,12 @@ class MeshData:
     material: Material = field(default_factory=Material)
     indexed: IndexedMesh | None = None
     closed: bool = False  # a watertight, consistently wound surface (see is_closed)
+    uvs: FloatArray | None = None  # (T, 3, 2) texture coordinates per corner
 
     def __post_init__(self) -> None:
         self.triangles = np.asarray(self.triangles, dtype=np.float64).reshape(-1, 3, 3)
+        if self.uvs is not None:
+            self.uvs = np.asarray(self.uvs, dtype=np.float64).reshape(-1, 3, 2)
         if self.normals is not None:
             self.normals = np.asarray(self.normals, dtype=np.float64).reshape(-1, 3, 3)
             if self.normals.shape != self.triangles.shape:
@@ -119,10 +159,12 @@ class Light:
     """A light for shading and shadows.
 
     ``vector``: (dir toward light, 0) for SUN, (position, 1) otherwise. ``direction``
-    is the direction a SPOT shines along (travel direction); ``spot_size`` its full cone
-    angle in radians and ``spot_blend`` 0..1 the soft fraction of the cone edge. POINT and
-    SPOT fall off with the inverse square of the distance; ``intensity`` is in the
-    units that make a SUN of intensity 1 give full diffuse.
+    is the direction a SPOT or AREA light shines along (travel direction); ``spot_size``
+    a spot's full cone angle in radians and ``spot_blend`` 0..1 the soft part of its edge
+    (``spot_cone``). POINT, SPOT and AREA fall off with the inverse square of the
+    distance, AREA also with the cosine of the emission angle (a one-sided Lambertian
+    emitter, seen from afar); ``intensity`` is in the units that make a SUN of
+    intensity 1 give full diffuse (module docstring: Blender's units).
     """
 
     name: str
@@ -136,8 +178,8 @@ class Light:
     casts_shadow: bool = True
 
     def __post_init__(self) -> None:
-        if self.kind not in ("SUN", "POINT", "SPOT"):
-            raise ValueError(f"light {self.name!r}: kind must be SUN, POINT or SPOT")
+        if self.kind not in ("SUN", "POINT", "SPOT", "AREA"):
+            raise ValueError(f"light {self.name!r}: kind must be SUN, POINT, SPOT or AREA")
         v = np.asarray(self.vector, dtype=np.float64)
         if v.shape != (4,) or not np.all(np.isfinite(v)):
             raise ValueError(f"light {self.name!r}: vector must be 4 finite numbers")
@@ -188,6 +230,21 @@ class SceneData:
     background: tuple[float, float, float, float] = (0.05, 0.05, 0.06, 1.0)
 
 
+def spot_cone(light: Light, to_light: FloatArray) -> FloatArray:
+    """A spot's cone mask at points seen along unit vectors ``to_light`` (..., 3) (from
+    the point toward the light), as Cycles has it: with c = cos(spot_size / 2) and the
+    cosine x of the angle off the axis, smoothstep((x − c) / ((1 − c) · spot_blend)),
+    0 outside the cone, a hard edge at blend 0."""
+    axis = np.asarray(light.direction, dtype=np.float64)
+    x = -(np.asarray(to_light, dtype=np.float64) @ (axis / np.linalg.norm(axis)))
+    outer = np.cos(light.spot_size / 2)
+    soft = (1.0 - outer) * light.spot_blend
+    if soft <= 0.0:
+        return np.asarray((x > outer).astype(np.float64))
+    t = np.clip((x - outer) / soft, 0.0, 1.0)
+    return np.asarray(t * t * (3 - 2 * t))
+
+
 def shade(
     positions: FloatArray,
     normals: FloatArray,
@@ -195,19 +252,32 @@ def shade(
     lights: list[Light],
     eye: FloatArray,
     ambient: tuple[float, float, float],
+    uvs: FloatArray | None = None,
+    front: npt.NDArray[np.bool_] | None = None,
 ) -> FloatArray:
-    """Blinn-Phong colour (linear RGBA) at ``positions`` (..., 3) with unit ``normals``.
+    """Colour (linear RGBA) at ``positions`` (..., 3) with ``normals`` (normalised here).
 
-    ambient*base + sum over lights of (base*max(n.l, 0) + specular*max(n.h, 0)^shininess)
-    * light colour * intensity * falloff; alpha is the material's.
+    ambient·base + Σ lights (base·max(n·l, 0) + specular·max(n·h, 0)^shininess) · colour
+    · intensity · falloff; alpha is the material's. ``base`` is the texture's sample at
+    ``uvs`` when the material has a texture and the mesh UVs. ``front`` False flips the
+    normal (the back of a two-sided face is lit from the side it faces, as in Blender).
     """
     shape = np.shape(positions)
     p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     n = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
-    base = np.asarray(material.base_color[:3], dtype=np.float64)
+    n = n / np.maximum(np.sqrt(np.einsum("ij,ij->i", n, n)), 1e-12)[:, None]
+    if front is not None:
+        n = np.where(np.asarray(front).reshape(-1, 1), n, -n)
+    if material.texture is not None and uvs is not None:
+        sampled = material.texture.sample(np.asarray(uvs, dtype=np.float64).reshape(-1, 2))
+        base = sampled[:, :3]
+        alpha = sampled[:, 3] * material.base_color[3]
+    else:
+        base = np.broadcast_to(np.asarray(material.base_color[:3], dtype=np.float64), p.shape)
+        alpha = np.full(p.shape[0], material.base_color[3])
     rgb = np.empty((p.shape[0], 4))
     rgb[:, :3] = np.asarray(ambient) * base
-    rgb[:, 3] = material.base_color[3]
+    rgb[:, 3] = alpha
     to_eye = np.asarray(eye, dtype=np.float64) - p
     to_eye /= np.maximum(np.sqrt(np.einsum("ij,ij->i", to_eye, to_eye)), 1e-12)[:, None]
     for light in lights:
@@ -223,12 +293,10 @@ def shade(
             to_light /= np.sqrt(dist2)[:, None]
             falloff = 1.0 / dist2
             if light.kind == "SPOT":
+                falloff = falloff * spot_cone(light, to_light)
+            elif light.kind == "AREA":
                 axis = np.asarray(light.direction, dtype=np.float64)
-                cos_angle = -(to_light @ (axis / np.linalg.norm(axis)))
-                outer = np.cos(light.spot_size / 2)
-                inner = np.cos(light.spot_size / 2 * (1 - light.spot_blend))
-                t = np.clip((cos_angle - outer) / max(inner - outer, 1e-9), 0.0, 1.0)
-                falloff = falloff * t * t * (3 - 2 * t)
+                falloff = falloff * np.maximum(-(to_light @ (axis / np.linalg.norm(axis))), 0.0)
             ndotl = np.einsum("ij,ij->i", n, to_light)
             half = to_eye + to_light
         lit = ndotl > 0
@@ -238,9 +306,8 @@ def shade(
             h = half[lit]
             ndoth = np.einsum("ij,ij->i", n[lit], h) / np.maximum(np.sqrt(np.einsum("ij,ij->i", h, h)), 1e-12)
             spec[lit] = np.maximum(ndoth, 0.0) ** material.shininess * material.specular
-        strength = light.intensity * falloff
-        weight = np.asarray(light.color) * (strength * diffuse)[:, None] if np.ndim(strength) else (
-            np.asarray(light.color) * strength * diffuse[:, None])
-        rgb[:, :3] += weight * base
-        rgb[:, :3] += np.asarray(light.color) * (strength * spec)[:, None]
+        strength = light.intensity * falloff * np.ones(p.shape[0])
+        colour = np.asarray(light.color)
+        rgb[:, :3] += colour * (strength * diffuse)[:, None] * base
+        rgb[:, :3] += colour * (strength * spec)[:, None]
     return rgb.reshape(*shape[:-1], 4)

@@ -44,8 +44,8 @@ import numpy as np
 import numpy.typing as npt
 
 from ..core.depth_stencil import ComparisonFunc, check_byte, stencil_order_independent, untouched_where_zero
-from ..core.errors import TargetSizeError
-from ..core.passes import FULLSCREEN, DrawPass, normal_matrix, pass_lights, scissor_pixels
+from ..core.errors import StencilPassesError, TargetSizeError
+from ..core.passes import FULLSCREEN, DrawPass, mesh_pso, normal_matrix, pass_lights, scissor_pixels
 from ..core.raster import (
     Blend,
     BlendDesc,
@@ -138,8 +138,9 @@ def scene_pass_block(scene: SceneData, draw: DrawPass, m: npt.NDArray[np.float64
         axis = axis / (np.linalg.norm(axis) or 1.0)
         rows[at + i] = light.vector
         rows[at + MAX_LIGHTS + i] = (*(np.asarray(light.color) * light.intensity), 0.0)
-        rows[at + 2 * MAX_LIGHTS + i] = (*axis, np.cos(light.spot_size / 2))
-        rows[at + 3 * MAX_LIGHTS + i, 0] = np.cos(light.spot_size / 2 * (1 - light.spot_blend))
+        outer = np.cos(light.spot_size / 2)
+        rows[at + 2 * MAX_LIGHTS + i] = (*axis, outer)
+        rows[at + 3 * MAX_LIGHTS + i, 0] = (1.0 - outer) * light.spot_blend  # shading.spot_cone
     return block
 
 
@@ -188,6 +189,11 @@ def _face_constants(pso: PipelineState, stencil_ref: int) -> dict[str, tuple[int
     }
 
 
+class GPULimitError(StencilPassesError):
+    """What this GPU executor cannot draw (too many lights, clip planes): the message
+    names the limit and the way out."""
+
+
 class GPUDevice:
     """Same interface and semantics as ``ReferenceDevice``; call ``free()`` when done.
 
@@ -229,6 +235,7 @@ class GPUDevice:
         self._facing: weakref.WeakKeyDictionary[object, dict[tuple[float, ...], tuple[gpu.types.GPUBatch, int]]] = (
             weakref.WeakKeyDictionary())
         self.mesh_uploads = 0  # vertex buffers built (for tests and benchmarks)
+        self._textures: weakref.WeakKeyDictionary[object, gpu.types.GPUTexture] = weakref.WeakKeyDictionary()
         self._drawn_now: weakref.WeakSet[object] = weakref.WeakSet()
         self._drawn_before: weakref.WeakSet[object] = weakref.WeakSet()
         # Scissor draws to where the stencil can let them change anything (module docstring).
@@ -363,8 +370,8 @@ class GPUDevice:
         shader (``fragment``) cannot run here: the scene passes that need one (spot
         attenuation) run in ``draw_scene_pass``."""
         if fragment is not None:
-            raise ValueError("the GPU executor runs pixel shaders only in scene passes (draw_scene_pass); "
-                             "this pass fell back to clip-space triangles (too many clip planes or lights)")
+            raise GPULimitError("The GPU executor shades per pixel only in scene passes: this pass has more clip "
+                                f"planes than {MAX_CLIP_DISTANCES} or a depth bias; render it with the reference device")
         inputs = validate_draw(triangles, stencil_ref, color, clip_distance)
         if inputs is None:
             return
@@ -481,8 +488,9 @@ class GPUDevice:
             return False
         if draw.pso.rasterizer.biased:
             return False  # a depth bias is per triangle: the clip-space path computes it
-        if len(scene.lights) > MAX_LIGHTS:
-            return False
+        if len(scene.lights) > MAX_LIGHTS and draw.color is None:
+            raise GPULimitError(f"The scene has {len(scene.lights)} lights; the GPU executor shades with at most "
+                                f"{MAX_LIGHTS}: hide some lights from the render, or use the reference device")
         m = np.eye(4) if draw.matrix is None else np.asarray(draw.matrix, dtype=np.float64)
         lights = pass_lights(scene, draw)
         block = scene_pass_block(scene, draw, m, lights)
@@ -496,9 +504,6 @@ class GPUDevice:
 
         attenuate = draw.attenuate and draw.color is not None and bool(lights) and lights[0].kind == "SPOT"
 
-        def shader(path: str) -> gpu.types.GPUShader:
-            return self._shaders.scene(path, kinds, clips, state, attenuate)
-
         for name in draw.geometry:
             mesh = scene.meshes.get(name)
             if mesh is None:
@@ -507,7 +512,14 @@ class GPUDevice:
                 continue
             batch = self._mesh_batch(mesh)
             owner = mesh.indexed if mesh.indexed is not None else mesh
-            if draw.culled_facing is not None and owner in self._drawn_before:
+            pso = mesh_pso(draw, mesh)
+            texture = self._texture(mesh) if kinds is not None else None
+
+            def shader(path: str, textured: bool = texture is not None) -> gpu.types.GPUShader:
+                return self._shaders.scene(path, kinds, clips, state, attenuate, textured)
+
+            if (draw.culled_facing is not None and owner in self._drawn_before
+                    and pso.rasterizer.cull_mode == draw.pso.rasterizer.cull_mode):
                 # A mesh kept from an earlier frame: the index buffer without its surely
                 # culled triangles pays off. (A mesh just read, e.g. moving, draws whole:
                 # the rasterizer culls exactly anyway.)
@@ -516,14 +528,32 @@ class GPUDevice:
             ubo = gpu.types.GPUUniformBuf(with_material(block, mesh, draw))
             clip_corners = mesh.bounding_corners @ clip_from_source.T
 
-            def extra(sh: gpu.types.GPUShader, ubo: gpu.types.GPUUniformBuf = ubo) -> None:
+            def extra(sh: gpu.types.GPUShader, ubo: gpu.types.GPUUniformBuf = ubo,
+                      texture: gpu.types.GPUTexture | None = texture) -> None:
                 sh.uniform_block("sp", ubo)
+                if texture is not None:
+                    sh.uniform_sampler("base_tex", texture)
 
             def bounds(c: npt.NDArray[np.float64] = clip_corners) -> Rect | None:
                 return _intersection(self._screen_rect(c), scissor)
 
-            self._dispatch(batch, draw.pso, draw.stencil_ref, clips, draw.color is not None, bounds, shader, extra)
+            self._dispatch(batch, pso, draw.stencil_ref, clips, draw.color is not None, bounds, shader, extra)
         return True
+
+    def _texture(self, mesh: MeshData) -> gpu.types.GPUTexture | None:
+        """The mesh's base-colour texture on the GPU (RGBA32F texels, as
+        ``shading.Texture``; sampled with texelFetch, bilinear in the shader), uploaded
+        once per ``Texture``; None without a texture or UVs."""
+        tex = mesh.material.texture
+        if tex is None or (mesh.uvs is None and (mesh.indexed is None or mesh.indexed.uvs is None)):
+            return None
+        cached = self._textures.get(tex)
+        if cached is None:
+            h, w = tex.texels.shape[:2]
+            data = np.ascontiguousarray(tex.texels, dtype=np.float32).ravel()
+            cached = gpu.types.GPUTexture((w, h), format="RGBA32F", data=gpu.types.Buffer("FLOAT", data.size, data))
+            self._textures[tex] = cached
+        return cached
 
     def _mesh_batch(self, mesh: MeshData) -> gpu.types.GPUBatch:
         """The mesh's vertex buffer, built once while the same ``MeshData`` is drawn."""
@@ -536,12 +566,15 @@ class GPUDevice:
         fmt = gpu.types.GPUVertFormat()
         fmt.attr_add(id="pos", comp_type="F32", len=3, fetch_mode="FLOAT")
         fmt.attr_add(id="nrm", comp_type="F32", len=3, fetch_mode="FLOAT")
+        fmt.attr_add(id="uv", comp_type="F32", len=2, fetch_mode="FLOAT")
         if mesh.indexed is not None:
             # Shared corners: each distinct (position, normal) is transformed and shaded once.
             ix = mesh.indexed
             vbo = gpu.types.GPUVertBuf(fmt, ix.vertices.shape[0])
             vbo.attr_fill("pos", np.ascontiguousarray(ix.vertices, dtype=np.float32))
             vbo.attr_fill("nrm", np.ascontiguousarray(ix.normals, dtype=np.float32))
+            uvs = ix.uvs if ix.uvs is not None else np.zeros((ix.vertices.shape[0], 2))
+            vbo.attr_fill("uv", np.ascontiguousarray(uvs, dtype=np.float32))
             ibo = gpu.types.GPUIndexBuf(type="TRIS", seq=np.ascontiguousarray(ix.indices, dtype=np.int32))
             batch = gpu.types.GPUBatch(type="TRIS", buf=vbo, elem=ibo)
             self._vertex_buffers[ix] = vbo
@@ -549,6 +582,8 @@ class GPUDevice:
             vbo = gpu.types.GPUVertBuf(fmt, mesh.triangles.shape[0] * 3)
             vbo.attr_fill("pos", np.ascontiguousarray(mesh.triangles.reshape(-1, 3), dtype=np.float32))
             vbo.attr_fill("nrm", np.ascontiguousarray(mesh.corner_normals().reshape(-1, 3), dtype=np.float32))
+            uvs = mesh.uvs if mesh.uvs is not None else np.zeros(mesh.triangles.shape[:2] + (2,))
+            vbo.attr_fill("uv", np.ascontiguousarray(uvs.reshape(-1, 2), dtype=np.float32))
             batch = gpu.types.GPUBatch(type="TRIS", buf=vbo)
         self._meshes[owner] = batch
         self.mesh_uploads += 1

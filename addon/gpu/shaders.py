@@ -141,23 +141,13 @@ void main() {
 }
 """
 
-# The scene vertex shader: world-space meshes stay on the GPU for a whole sequence; each
-# pass only sets matrices, clip planes, lights and the material. Shading is the same
-# per-vertex Blinn-Phong as ``core.shading.shade`` (in float32). The lights' kinds are
-# compiled in (``scene_vertex_source``): software rasterizers run both sides of every
-# branch, so a loop over runtime kinds costs the point and spot maths for a sun too.
+# The scene shaders: world-space meshes stay on the GPU for a whole sequence; each pass
+# only sets matrices, clip planes, lights and the material. The vertex shader transforms;
+# a lit pass shades per fragment (``LIT_INPUT``), with the same formulas as
+# ``core.shading.shade`` in float32. The lights' kinds are compiled in
+# (``scene_fragment_lights``): software rasterizers run both sides of every branch, so a
+# loop over runtime kinds costs the point and spot maths for a sun too.
 VERTEX_SCENE_HEAD = """
-vec3 blinn_phong(vec3 nn, vec3 to_eye, vec3 to_light, vec3 base, vec3 color) {
-  float ndotl = dot(nn, to_light);
-  if (ndotl <= 0.0) { return vec3(0.0); }
-  float spec = 0.0;
-  if (sp.mat_params.x > 0.0) {
-    vec3 h = to_eye + to_light;
-    float ndoth = dot(nn, h) / max(length(h), 1e-12);
-    spec = pow(max(ndoth, 0.0), sp.mat_params.y) * sp.mat_params.x;
-  }
-  return color * (ndotl * base + spec);
-}
 void main() {
   vec4 src = vec4(pos, 1.0);
   vec4 clip = sp.clip_from_source * src;
@@ -175,16 +165,64 @@ VERTEX_SCENE_UNLIT_WORLD = """
 }
 """
 VERTEX_SCENE_LIT = """
+  v_col = vec4(0.0);
   vec4 wp = sp.world_from_source * src;
-  vec3 p = wp.xyz / wp.w;
-  vec3 nn = mat3(sp.normal_matrix) * nrm;
-  nn /= max(length(nn), 1e-12);
-  vec3 base = sp.mat_base.rgb;
+  v_wp = wp.xyz / wp.w;
+  v_nrm = mat3(sp.normal_matrix) * nrm;
+  v_uv = uv;
+}
+"""
+# A spot's cone (``core.shading.spot_cone``): l_dir = (axis, cos(size / 2)), l_spot.x =
+# the soft width (1 - cos(size / 2)) * blend.
+SPOT_CONE = """
+float spot_cone(int i, vec3 to_light) {
+  float x = -dot(to_light, sp.l_dir[i].xyz);
+  float soft = sp.l_spot[i].x;
+  if (soft <= 0.0) { return x > sp.l_dir[i].w ? 1.0 : 0.0; }
+  float t = clamp((x - sp.l_dir[i].w) / soft, 0.0, 1.0);
+  return t * t * (3.0 - 2.0 * t);
+}
+"""
+LIT_HEAD = """
+vec3 blinn_phong(vec3 nn, vec3 to_eye, vec3 to_light, vec3 base, vec3 color) {
+  float ndotl = dot(nn, to_light);
+  if (ndotl <= 0.0) { return vec3(0.0); }
+  float spec = 0.0;
+  if (sp.mat_params.x > 0.0) {
+    vec3 h = to_eye + to_light;
+    float ndoth = dot(nn, h) / max(length(h), 1e-12);
+    spec = pow(max(ndoth, 0.0), sp.mat_params.y) * sp.mat_params.x;
+  }
+  return color * (ndotl * base + spec);
+}
+"""
+# Bilinear between texel centres, wrapping (core.shading.Texture.sample).
+BASE_TEXTURE = """
+vec4 base_texture(vec2 uv) {
+  ivec2 size = textureSize(base_tex, 0);
+  vec2 xy = uv * vec2(size) - 0.5;
+  vec2 lo = floor(xy);
+  vec2 f = xy - lo;
+  ivec2 i0 = ivec2(lo) % size;
+  i0 = (i0 + size) % size;
+  ivec2 i1 = (i0 + 1) % size;
+  vec4 a = mix(texelFetch(base_tex, i0, 0), texelFetch(base_tex, ivec2(i1.x, i0.y), 0), f.x);
+  vec4 b = mix(texelFetch(base_tex, ivec2(i0.x, i1.y), 0), texelFetch(base_tex, i1, 0), f.x);
+  return mix(a, b, f.y);
+}
+"""
+LIT_MAIN = """
+vec4 lit_input() {
+  vec3 nn = v_nrm / max(length(v_nrm), 1e-12);
+  if (!is_front()) { nn = -nn; }  /* the back of a two-sided face */
+  vec4 base4 = BASE_COLOR;
+  vec3 base = base4.rgb;
   vec3 rgb = sp.ambient.rgb * base;
+  vec3 p = v_wp;
   vec3 to_eye = sp.eye.xyz - p;
   to_eye /= max(length(to_eye), 1e-12);
   vec3 to_light;
-  float d2, cos_angle, t;
+  float d2;
 """
 LIGHT_SOURCE = {
     "SUN": """
@@ -199,32 +237,47 @@ LIGHT_SOURCE = {
   to_light = sp.l_vec[I].xyz - p;
   d2 = max(dot(to_light, to_light), 1e-12);
   to_light /= sqrt(d2);
-  cos_angle = -dot(to_light, sp.l_dir[I].xyz);
-  t = clamp((cos_angle - sp.l_dir[I].w) / max(sp.l_spot[I].x - sp.l_dir[I].w, 1e-9), 0.0, 1.0);
-  rgb += blinn_phong(nn, to_eye, to_light, base, sp.l_col[I].rgb) * (t * t * (3.0 - 2.0 * t) / d2);
+  rgb += blinn_phong(nn, to_eye, to_light, base, sp.l_col[I].rgb) * (spot_cone(I, to_light) / d2);
+""",
+    "AREA": """
+  to_light = sp.l_vec[I].xyz - p;
+  d2 = max(dot(to_light, to_light), 1e-12);
+  to_light /= sqrt(d2);
+  rgb += blinn_phong(nn, to_eye, to_light, base, sp.l_col[I].rgb) * (max(-dot(to_light, sp.l_dir[I].xyz), 0.0) / d2);
 """,
 }
-VERTEX_SCENE_TAIL = """
-  v_col = vec4(rgb, sp.mat_params.z >= 0.0 ? sp.mat_params.z : sp.mat_base.a);
+LIT_TAIL = """
+  return vec4(rgb, sp.mat_params.z >= 0.0 ? sp.mat_params.z : base4.a);
 }
+#define FRAG_INPUT lit_input()
 """
 
 
 def scene_vertex_source(lights: tuple[str, ...] | None, clip_count: int, attenuate: bool = False) -> str:
-    """The scene vertex shader for lights of these kinds, in block order (None: the
-    pass draws one override colour, unlit) and ``clip_count`` user clip planes (only
-    those are written: unused clip distances cost vertex output too)."""
+    """The scene vertex shader of a lit pass (``lights`` not None) or an unlit one, with
+    ``clip_count`` user clip planes (only those are written: unused clip distances cost
+    vertex output too)."""
     clips = "".join(f"  gl_ClipDistance[{i}] = dot(sp.clip_planes[{i}], src);\n" for i in range(int(clip_count)))
     # Clipping may stay on after clip_distances_set(0) (BLENDER-NOTES): write plane 0.
     clips = clips or "  gl_ClipDistance[0] = 1.0;\n"
     head = VERTEX_SCENE_HEAD.replace("CLIP_DISTANCES", clips)
     if lights is None:
         return head + (VERTEX_SCENE_UNLIT_WORLD if attenuate else VERTEX_SCENE_UNLIT)
-    body = "".join(LIGHT_SOURCE[kind].replace("[I]", f"[{i}]") for i, kind in enumerate(lights))
-    return head + VERTEX_SCENE_LIT + body + VERTEX_SCENE_TAIL
+    return head + VERTEX_SCENE_LIT
 
 
-MAX_LIGHTS = 8
+def lit_fragment_input(lights: tuple[str, ...], textured: bool) -> str:
+    """``FRAG_INPUT`` of a lit pass: per-fragment shading by lights of these kinds, in
+    block order; ``textured``: the base colour is sampled from ``base_tex``."""
+    body = "".join(LIGHT_SOURCE[kind].replace("[I]", f"[{i}]").replace("(I,", f"({i},")
+                   for i, kind in enumerate(lights))
+    base = "(base_texture(v_uv) * vec4(1.0, 1.0, 1.0, sp.mat_base.a))" if textured else "sp.mat_base"
+    return (SPOT_CONE + LIT_HEAD + (BASE_TEXTURE if textured else "") + LIT_MAIN.replace("BASE_COLOR", base)
+            + body + LIT_TAIL)
+
+
+MAX_LIGHTS = 16
+BASE_TEXTURE_SLOT = 2  # after the depth texture of the atomic path
 # The scene pass's data as one std140 uniform block: every member is a vec4, ivec4 or
 # mat4 (column-major), so the layout is plain 16-byte rows; ``scene_pass_block`` in the
 # executor packs it in this order.
@@ -239,10 +292,10 @@ struct ScenePass {
   vec4 override_color;
   vec4 eye;
   vec4 ambient;
-  vec4 l_vec[8];
-  vec4 l_col[8];
-  vec4 l_dir[8];
-  vec4 l_spot[8];
+  vec4 l_vec[16];
+  vec4 l_col[16];
+  vec4 l_dir[16];
+  vec4 l_spot[16];
 };
 """
 
@@ -357,13 +410,11 @@ void main() {
 # fragments outside the cone discarded before any stencil or depth work
 # (``core.passes.spot_falloff``, in float32).
 PLAIN_INPUT = "#define FRAG_INPUT v_col\n"
-ATTENUATED_INPUT = """
+ATTENUATED_INPUT = SPOT_CONE + """
 vec4 attenuated_input() {
   vec3 to_light = sp.l_vec[0].xyz - v_wp;
   to_light /= max(length(to_light), 1e-12);
-  float cos_angle = -dot(to_light, sp.l_dir[0].xyz);
-  float t = clamp((cos_angle - sp.l_dir[0].w) / max(sp.l_spot[0].x - sp.l_dir[0].w, 1e-9), 0.0, 1.0);
-  float f = t * t * (3.0 - 2.0 * t);
+  float f = spot_cone(0, to_light);
   if (f <= 0.0) { discard; }
   return vec4(v_col.rgb, v_col.a * f);
 }
@@ -376,15 +427,26 @@ _CONSTANTS = ("st_front", "st_back", "st_misc", "ds_misc", "rs_misc", "bl_rgb", 
 def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
                    samplers: tuple[tuple[int, str], ...] = (), blend: bool = False,
                    scene: str | None = None, state: str = GENERIC_STATE,
-                   attenuate: bool = False) -> gpu.types.GPUShaderCreateInfo:
+                   attenuate: bool = False, lit: str | None = None,
+                   textured: bool = False) -> gpu.types.GPUShaderCreateInfo:
     """Triangles given in clip space (``scene=None``: the device's ``draw``) or as
-    world-space meshes transformed and shaded by the vertex shader ``scene``; ``state``
-    defines the fragment shader's state switches (``state_defines``)."""
-    iface = gpu.types.GPUStageInterfaceInfo(("stencil_passes_lit_iface" if attenuate else "stencil_passes_scene_iface")
-                                            if scene is not None else "stencil_passes_iface")
+    world-space meshes transformed by the vertex shader ``scene``; ``lit``: the
+    per-fragment shading (``lit_fragment_input``) of a lit pass, ``textured`` with the
+    ``base_tex`` sampler; ``state`` defines the fragment shader's state switches
+    (``state_defines``)."""
+    if scene is None:
+        iface_name = "stencil_passes_iface"
+    elif lit is not None:
+        iface_name = "stencil_passes_shaded_iface"
+    else:
+        iface_name = "stencil_passes_lit_iface" if attenuate else "stencil_passes_scene_iface"
+    iface = gpu.types.GPUStageInterfaceInfo(iface_name)
     iface.smooth("VEC4", "v_col")
-    if attenuate:
+    if attenuate or lit is not None:
         iface.smooth("VEC3", "v_wp")
+    if lit is not None:
+        iface.smooth("VEC3", "v_nrm")
+        iface.smooth("VEC2", "v_uv")
     if scene is None:
         iface.flat("INT", "v_tid")
     iface.smooth("VEC2", "v_z")
@@ -396,6 +458,7 @@ def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
         info.uniform_buf(0, "ScenePass", "sp")
         info.vertex_in(0, "VEC3", "pos")
         info.vertex_in(1, "VEC3", "nrm")
+        info.vertex_in(2, "VEC2", "uv")
     else:
         info.vertex_in(0, "VEC4", "pos")
         info.vertex_in(1, "VEC4", "col")
@@ -408,12 +471,14 @@ def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
         info.image(slot, fmt, kind, name, qualifiers={"READ", "WRITE"})
     for slot, name in samplers:
         info.sampler(slot, "FLOAT_2D", name)
+    if textured:
+        info.sampler(BASE_TEXTURE_SLOT, "FLOAT_2D", "base_tex")
     info.fragment_out(0, "VEC4", "frag_color")
     info.vertex_source(scene if scene is not None else VERTEX)
     # The triangle's index in its draw: an attribute for clip-space triangles, the
     # primitive id for (indexed) scene meshes.
     triangle_id = "#define TRIANGLE_ID gl_PrimitiveID\n" if scene is not None else "#define TRIANGLE_ID v_tid\n"
-    frag_input = ATTENUATED_INPUT if attenuate else PLAIN_INPUT
+    frag_input = lit if lit is not None else ATTENUATED_INPUT if attenuate else PLAIN_INPUT
     info.fragment_source(triangle_id + COMMON + state + (BLEND if blend else "") + frag_input + fragment)
     return info
 
@@ -468,24 +533,28 @@ class Shaders:
 
 
     def _compile(self, path: str, vertex: str | None, state: str = GENERIC_STATE,
-                 attenuate: bool = False) -> gpu.types.GPUShader:
+                 attenuate: bool = False, lit: str | None = None, textured: bool = False) -> gpu.types.GPUShader:
         images, samplers, blend = self._images[path]
         return gpu.shader.create_from_info(
             _geometry_info(self._fragments[path], images, samplers, blend=blend, scene=vertex, state=state,
-                           attenuate=attenuate))
+                           attenuate=attenuate, lit=lit, textured=textured))
 
     def scene(self, path: str, lights: tuple[str, ...] | None, clip_count: int,
-              state: tuple[bool, bool, bool], attenuate: bool = False) -> gpu.types.GPUShader:
-        """The ``path`` shader for scene meshes lit by lights of these kinds (None:
-        unlit) with ``clip_count`` clip planes and ``state`` = (stencil test on, one
-        stencil desc for both faces, D24) compiled in; ``attenuate``: an unlit pass whose
-        alpha the spot in light slot 0 fades (``ATTENUATED_INPUT``). Compiled on first use."""
+              state: tuple[bool, bool, bool], attenuate: bool = False, textured: bool = False) -> gpu.types.GPUShader:
+        """The ``path`` shader for scene meshes shaded per fragment by lights of these
+        kinds (None: unlit, one override colour) with ``clip_count`` clip planes and
+        ``state`` = (stencil test on, one stencil desc for both faces, D24) compiled in;
+        ``attenuate``: an unlit pass whose alpha the spot in light slot 0 fades
+        (``ATTENUATED_INPUT``); ``textured``: a lit pass sampling ``base_tex``.
+        Compiled on first use."""
         defines = state_defines(*state)
-        key = (path, lights, int(clip_count), defines + ("attenuate" if attenuate else ""))
+        textured = textured and lights is not None
+        key = (path, lights, int(clip_count), defines + ("attenuate" if attenuate else "") + ("tex" if textured else ""))
         shader = self._scene.get(key)
         if shader is None:
+            lit = lit_fragment_input(lights, textured) if lights is not None else None
             shader = self._scene[key] = self._compile(path, scene_vertex_source(lights, clip_count, attenuate),
-                                                      defines, attenuate)
+                                                      defines, attenuate, lit, textured)
         return shader
 
 
