@@ -765,7 +765,8 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
                 warnings.append(str(exc))
                 continue
             model = str(getattr(settings, "shadow_model", "CLASSIC"))
-            receivers.extend(ReceiverSpec(n, plane, tuple(names), model=model) for n in names)
+            two_sided = not any(meshes[n].material.cull_backfaces for n in names)
+            receivers.extend(ReceiverSpec(n, plane, tuple(names), model=model, two_sided=two_sided) for n in names)
             if getattr(settings, "rig_collection", None) is not None:
                 rigged_receivers[entry.base] = (*(float(c) for c in settings.shadow_color),
                                                 float(settings.shadow_opacity))  # type: ignore[assignment]

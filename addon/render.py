@@ -200,6 +200,10 @@ def write_outputs(result: RenderResult, png: str | None = None, exr: str | None 
     Returns the absolute paths written; ``StencilPassesError`` names a path that
     cannot be written."""
     targets = [(kind, os.path.abspath(bpy.path.abspath(path))) for kind, path in (("png", png), ("exr", exr)) if path]
+    for _, path in targets:
+        if os.path.isdir(path):
+            raise StencilPassesError(f"Cannot write '{path}': a folder of that name is in the way: "
+                                     "choose another output path")
     temps: list[tuple[str, str]] = []
     try:
         for kind, path in targets:
@@ -218,8 +222,16 @@ def write_outputs(result: RenderResult, png: str | None = None, exr: str | None 
                 from . import exr as exr_io
 
                 exr_io.write_frame(temp, result.color, result.depth, result.stencil, result.layer, half)
+        done: list[str] = []
         for temp, path in temps:
-            os.replace(temp, path)
+            try:
+                os.replace(temp, path)
+            except OSError as exc:
+                for written in done:  # this frame's files: all or none
+                    with contextlib.suppress(OSError):
+                        os.remove(written)
+                raise StencilPassesError(f"Cannot write '{path}': {exc.strerror or exc}") from None
+            done.append(path)
     finally:
         for temp, _ in temps:
             with contextlib.suppress(OSError):

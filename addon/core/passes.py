@@ -345,6 +345,9 @@ class ReceiverSpec:
     color: tuple[float, float, float, float] | None = None
     model: str = "CLASSIC"
     lift: float = 0.0  # the lift already in the rig's shadows (undone by the no-lift teaching mode)
+    # Both sides receive (a two-sided surface): a light on the plane's negative side casts
+    # onto that side, as if the normal were flipped (a floor whose normals point down).
+    two_sided: bool = False
 
     def __post_init__(self) -> None:
         if self.model not in SHADOW_MODELS:
@@ -457,6 +460,8 @@ def shadow_sequence(
             else:
                 lv = lv / np.linalg.norm(lv[:3])
             light_side = float(plane @ lv)
+            if recv.two_sided and recv.shadows is None and light_side < 0:
+                plane, light_side = -plane, -light_side  # the side this light shines on
             if options.no_anti_shadows and light_side <= 1e-9:
                 continue  # the light is below (or in) the receiver plane: no shadow at all
             try:
