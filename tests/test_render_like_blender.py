@@ -657,3 +657,21 @@ def test_user_fixable_errors_share_one_base_and_name_the_limit(fresh, gpu_ready,
     raster = ext("addon.core.raster")
     with pytest.raises(errors.TargetSizeError):
         raster.ReferenceDevice(0, 5)
+
+
+def test_material_alpha_blends_over_what_is_behind(fresh, gpu_ready):
+    bpy = fresh
+    top_view(bpy)
+    square(bpy, "Floor", 0, 0, size=6, rgb=(0, 0, 1))
+    glass = square(bpy, "Glass", 1, 1, size=2, z=1.0, rgb=(1, 0, 0))
+    glass.data.materials[0].node_tree.nodes["Principled BSDF"].inputs["Alpha"].default_value = 0.25
+    tint = square(bpy, "Tint", 1.5, 1.5, size=1, z=2.0, rgb=(0, 1, 0))
+    tint.data.materials[0].node_tree.nodes["Principled BSDF"].inputs["Alpha"].default_value = 0.5
+    ref, gpu = render_both(bpy)
+    glass_over_floor = 0.25 * np.array([1, 0, 0]) + 0.75 * np.array([0, 0, 1])
+    both = 0.5 * np.array([0, 1, 0]) + 0.5 * glass_over_floor  # sorted: the farther glass first
+    for image in (ref.color, gpu.color):
+        assert shows(image, 0.3, 0.3, glass_over_floor)
+        assert shows(image, 1.7, 1.7, both)
+        assert shows(image, -2, -2, (0, 0, 1))
+        assert image[pixel(1.7, 1.7)][3] == pytest.approx(1.0)

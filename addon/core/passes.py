@@ -85,6 +85,7 @@ class PassKind(StrEnum):
     SHADOW = "shadow"                # flattened casters, blended once per pixel
     SHADOW_UNMARK = "shadow_unmark"  # the receiver and shadow bits cleared again
     UNLIGHT = "unlight"              # a shadowed receiver without the light (light removed)
+    TRANSPARENT = "transparent"      # meshes with alpha < 1, blended last, back to front
     CUSTOM = "custom"                # a pass a caller composed
 
 
@@ -858,7 +859,8 @@ def stencil_passes(
     with ``options.book`` the book's draw list instead (``book_sequence``)."""
     if options.book:
         return book_sequence(scene, geometry, mirrors, casters, receivers, options)
-    opaque = opaque_pass("opaque", geometry, cull=options.cull)
+    see_through = transparent_meshes(scene, geometry)
+    opaque = opaque_pass("opaque", tuple(g for g in geometry if g not in see_through), cull=options.cull)
     passes: list[Pass] = [
         ClearPass("clear", color=scene.background, kind=PassKind.CLEAR),
         replace(opaque, culled_facing=camera_facing(scene, None, options.cull)),
@@ -867,7 +869,32 @@ def stencil_passes(
         passes += shadow_sequence(scene, casters, receivers, options)
     if mirrors:
         passes += mirror_sequence(scene, geometry, mirrors, options, casters, receivers)
+    if see_through:
+        passes.append(transparent_pass(scene, see_through, options.cull))
     return passes
+
+
+def transparent_meshes(scene: SceneData, geometry: tuple[str, ...]) -> tuple[str, ...]:
+    """The meshes of ``geometry`` whose material alpha is below 1."""
+    return tuple(g for g in geometry if g in scene.meshes and scene.meshes[g].material.base_color[3] < 1.0)
+
+
+def transparent_pass(scene: SceneData, meshes: tuple[str, ...], cull: CullMode = CullMode.BACK) -> DrawPass:
+    """Meshes with alpha < 1 over everything drawn before: sorted back to front by the
+    distance of their bounding-box centres from the camera, alpha-blended (SRC_ALPHA,
+    INV_SRC_ALPHA), depth tested LESS_EQUAL without depth writes, so each shows what is
+    behind it (objects sorted, not triangles: EEVEE's Blended mode does the same). In
+    mirrors they are drawn like opaque meshes."""
+    eye = scene.camera.position
+
+    def distance(name: str) -> float:
+        corners = scene.meshes[name].bounding_corners
+        return float(np.linalg.norm(corners[:, :3].mean(axis=0) - eye))
+
+    order = tuple(sorted(meshes, key=distance, reverse=True))
+    return DrawPass("transparent", order, _pso(depth_write=False, depth_func=ComparisonFunc.LESS_EQUAL,
+                                              blend=BlendDesc.alpha_blend(), cull=cull),
+                    kind=PassKind.TRANSPARENT)
 
 
 # -- execution --------------------------------------------------------------------------
@@ -908,7 +935,8 @@ def spot_falloff(light: Light, points: FloatArray) -> FloatArray:
 # not ask for Backface Culling is drawn without culling (both sides show, as in Blender).
 # Mirror marks and surfaces stay one-sided (MirrorSpec.two_sided), and shadow passes keep
 # their culls (they decide anti-shadows and double blending, not visibility).
-TWO_SIDED_KINDS = frozenset({PassKind.OPAQUE, PassKind.REFLECT, PassKind.SHADOW_MARK, PassKind.UNLIGHT})
+TWO_SIDED_KINDS = frozenset({PassKind.OPAQUE, PassKind.REFLECT, PassKind.SHADOW_MARK, PassKind.UNLIGHT,
+                             PassKind.TRANSPARENT})
 
 
 def mesh_pso(draw: DrawPass, mesh: MeshData) -> PipelineState:
