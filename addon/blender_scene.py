@@ -17,7 +17,7 @@ import numpy.typing as npt
 
 from . import runtime
 from .core.errors import StencilPassesError
-from .core.matrices import NonPlanarError, fit_plane
+from .core.matrices import NonPlanarError, fit_plane, reflection_matrix
 from .core.passes import MirrorSpec, ReceiverSpec, d3d_from_gl_projection
 from .core.shading import Camera, IndexedMesh, Light, Material, MeshData, SceneData, Texture, is_closed
 
@@ -155,30 +155,45 @@ def world_triangles(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph,
     return _evaluated_triangles(obj.evaluated_get(depsgraph), matrix)
 
 
-def _evaluated_triangles(evaluated: bpy.types.Object, matrix: FloatArray | None = None) -> WorldMesh:
-    """``world_triangles`` of an already evaluated object (e.g. a depsgraph instance)."""
+def _evaluated_triangles(evaluated: bpy.types.Object, matrix: FloatArray | None = None,
+                         shading: bool = True) -> WorldMesh:
+    """``world_triangles`` of an already evaluated object (e.g. a depsgraph instance).
+    ``shading`` False skips normals and UVs (left zero): a mesh only ever drawn in one
+    flat colour (a rig's shadow) reads faster and shares every corner of a vertex."""
     mesh = evaluated.to_mesh()
     try:
-        mesh.calc_loop_triangles()
-        n_vert, n_loop, n_tri = len(mesh.vertices), len(mesh.loops), len(mesh.loop_triangles)
+        n_vert, n_loop, n_poly = len(mesh.vertices), len(mesh.loops), len(mesh.polygons)
+        # Every face a triangle (each has >= 3 corners): its corners are its triangle, in
+        # order, and the slow triangulation read (~20 ms/100k) is not needed.
+        all_triangles = n_loop == 3 * n_poly
+        if not all_triangles:
+            mesh.calc_loop_triangles()
+        n_tri = n_poly if all_triangles else len(mesh.loop_triangles)
         if n_tri == 0:
             empty = np.zeros((0, 3, 3))
             return WorldMesh(empty, empty.copy(), np.zeros(0, dtype=np.int32))
         pos = np.empty(n_vert * 3, dtype=np.float32)
         mesh.attributes["position"].data.foreach_get("vector", pos)
-        tri_loop = np.empty(n_tri * 3, dtype=np.int32)
-        mesh.loop_triangles.foreach_get("loops", tri_loop)  # the one slow read (~20 ms/100k)
-        corner = np.empty(n_loop * 3, dtype=np.float32)
-        mesh.corner_normals.foreach_get("vector", corner)
+        if all_triangles:
+            tri_loop = np.arange(n_loop, dtype=np.int32)
+        else:
+            tri_loop = np.empty(n_tri * 3, dtype=np.int32)
+            mesh.loop_triangles.foreach_get("loops", tri_loop)
+        corner = np.zeros(n_loop * 3, dtype=np.float32)
+        if shading:
+            mesh.corner_normals.foreach_get("vector", corner)
         loop_vert = _int_attribute(mesh, ".corner_vert", n_loop)
         if loop_vert is None:
             loop_vert = np.empty(n_loop, dtype=np.int32)
             mesh.loops.foreach_get("vertex_index", loop_vert)
-        tri_poly = np.empty(n_tri, dtype=np.int32)
-        mesh.loop_triangle_polygons.foreach_get("value", tri_poly)
+        if all_triangles:
+            tri_poly = np.arange(n_tri, dtype=np.int32)
+        else:
+            tri_poly = np.empty(n_tri, dtype=np.int32)
+            mesh.loop_triangle_polygons.foreach_get("value", tri_poly)
         poly_mat = _int_attribute(mesh, "material_index", len(mesh.polygons))
         mat = np.zeros(n_tri, dtype=np.int32) if poly_mat is None else poly_mat[tri_poly]
-        uv = _render_uvs(mesh, n_loop)
+        uv = _render_uvs(mesh, n_loop) if shading else None
         m = _matrix(evaluated.matrix_world) if matrix is None else np.asarray(matrix, dtype=np.float64)
     finally:
         evaluated.to_mesh_clear()
@@ -355,9 +370,11 @@ MeshParts = dict[int, tuple[FloatArray, FloatArray, IndexedMesh | None]]
 # A multi-material object is closed as a whole; its parts are always drawn together.
 
 
-def _read_parts(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> tuple[WorldMesh, MeshParts]:
-    """The evaluated mesh and its triangles split by material slot."""
-    return _split_parts(world_triangles(obj, depsgraph))
+def _read_parts(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph, shading: bool = True
+                ) -> tuple[WorldMesh, MeshParts]:
+    """The evaluated mesh and its triangles split by material slot (``shading``: see
+    ``_evaluated_triangles``)."""
+    return _split_parts(_evaluated_triangles(obj.evaluated_get(depsgraph), None, shading))
 
 
 def _split_parts(data: WorldMesh) -> tuple[WorldMesh, MeshParts]:
@@ -416,6 +433,29 @@ def _moved(value: tuple[WorldMesh, MeshParts], old: tuple[float, ...], new: tupl
         moved_parts[key] = (vertices[part_indices], normals[part_indices],
                             IndexedMesh(vertices, normals, part_indices, ix.uvs))
     return moved, moved_parts
+
+
+def _reflection_key(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph, fingerprint: tuple[object, ...],
+                    matrix: tuple[float, ...]) -> tuple[tuple[object, ...], tuple[float, ...]]:
+    """The cache key of a rig reflection: its world mesh is R · M_source · (source mesh),
+    so (R · M_source) plays the part of its world matrix, and a moved source or mirror
+    moves the cached mesh instead of reading it again (``handlers.rigid_rig_updates``
+    keeps such a change a move). Its evaluated mesh is new after every evaluation, so
+    the fingerprint keeps only its sizes. Falls back to the plain key when the mirror
+    has no plane."""
+    settings = obj.stencil_passes
+    source, mirror = settings.rig_source, settings.rig_plane
+    if source is None or mirror is None or mirror.type not in MESH_LIKE:
+        return fingerprint, matrix
+    mirror_fp, mirror_matrix = _fingerprint(mirror, depsgraph)
+    mirror_data, _ = runtime.cached_mesh(mirror.name, mirror_fp, lambda: _read_parts(mirror, depsgraph),
+                                         mirror_matrix, _moved)
+    try:
+        plane = world_plane(mirror.name, mirror_data, float(mirror.stencil_passes.planarity_tolerance), "Mirror")
+    except SceneError:
+        return fingerprint, matrix
+    m = reflection_matrix(plane) @ _matrix(source.evaluated_get(depsgraph).matrix_world)
+    return fingerprint[1:], tuple(float(v) for v in m.ravel())
 
 
 @dataclass
@@ -714,7 +754,11 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
             slots = _instance_materials(entry.evaluated)
         else:
             fingerprint, matrix = _fingerprint(obj, depsgraph)
-            data, parts = runtime.cached_mesh(obj.name, fingerprint, lambda obj=obj: _read_parts(obj, depsgraph),
+            if kind == "REFLECTION":
+                fingerprint, matrix = _reflection_key(obj, depsgraph, fingerprint, matrix)
+            shading = kind != "SHADOW"  # a rig's shadow is drawn in one colour, unlit
+            data, parts = runtime.cached_mesh(obj.name, fingerprint,
+                                              lambda obj=obj, shading=shading: _read_parts(obj, depsgraph, shading),
                                               matrix, _moved)
             slots = _slot_materials(obj, depsgraph)
         role = settings.role if settings is not None else "NONE"

@@ -31,14 +31,38 @@ def _free_gpu_on_load(*_args: object) -> None:
     runtime.free_meshes()
 
 
+def rigid_rig_updates(changes: list[tuple[str, bool]]) -> list[tuple[str, bool]]:
+    """``changes`` (object name, geometry changed) with a rig reflection's geometry
+    change turned into a move when its source only moved and its mirror kept its shape:
+    the reflection is then R · (the moved source), a rigid motion of what was read
+    (``blender_scene`` moves the cached mesh by it instead of reading it again)."""
+    geometry = dict(changes)
+    out = []
+    for name, changed_geometry in changes:
+        obj = bpy.data.objects.get(name) if changed_geometry else None
+        settings = getattr(obj, "stencil_passes", None)
+        if settings is not None and settings.rig_kind == "REFLECTION":
+            source, mirror = settings.rig_source, settings.rig_plane
+            if source is not None and mirror is not None:
+                moved = [geometry.get(o.name) for o in (source, mirror)]
+                # Only moves among them, and at least one (else something else changed it).
+                if False in moved and True not in moved:
+                    changed_geometry = False
+        out.append((name, changed_geometry))
+    return out
+
+
 @bpy.app.handlers.persistent
 def _track_updates(_scene: object, depsgraph: bpy.types.Depsgraph) -> None:
     runtime.note_any_change()  # a setting, a material, a selection: redraw the composite
+    changes = [(update.id.original.name, update.is_updated_geometry) for update in depsgraph.updates
+               if isinstance(update.id, bpy.types.Object) and (update.is_updated_geometry or update.is_updated_transform)]
+    for name, geometry in rigid_rig_updates(changes):
+        runtime.note_object_changed(name, geometry)
     for update in depsgraph.updates:
         changed = update.id
         if isinstance(changed, bpy.types.Object):
-            if update.is_updated_geometry or update.is_updated_transform:
-                runtime.note_object_changed(changed.original.name, update.is_updated_geometry)
+            continue
         elif isinstance(changed, (bpy.types.Collection, bpy.types.Scene)):
             # Membership changes: every object whose evaluated mesh changes with them
             # reports its own update.
@@ -75,7 +99,8 @@ def _track_frame(scene: bpy.types.Scene, depsgraph: bpy.types.Depsgraph | None =
             elif update.is_updated_geometry:
                 changed = None  # a node group, a texture...: be safe
                 break
-    runtime.note_frame(scene.name, (scene.frame_current, scene.frame_subframe), changed)
+    runtime.note_frame(scene.name, (scene.frame_current, scene.frame_subframe),
+                       rigid_rig_updates(changed) if changed is not None else None)
 
 
 _APP_HANDLERS = (

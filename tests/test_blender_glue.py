@@ -164,3 +164,23 @@ def test_extracted_meshes_share_corners_exactly(fresh):
         face_n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
         centre = np.array(obj.matrix_world.translation)
         assert np.all(np.einsum("ij,ij->i", face_n, t.mean(axis=1) - centre) > 0)
+
+
+def test_an_all_triangle_mesh_reads_the_same_without_triangulating(fresh):
+    """The fast read of a mesh whose faces are all triangles (its corners are its
+    triangles) equals Blender's own triangulation of it."""
+    bpy = fresh
+    glue = ext("addon.blender_scene")
+    bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=2, location=(0.5, 0, 1))
+    ico = bpy.context.active_object  # triangles only
+    bpy.ops.object.shade_smooth()
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    data = glue.world_triangles(ico, depsgraph)
+    mesh = ico.evaluated_get(depsgraph).to_mesh()
+    mesh.calc_loop_triangles()
+    m = np.array(ico.matrix_world)
+    expected = np.array([[m[:3, :3] @ mesh.vertices[mesh.loops[i].vertex_index].co + m[:3, 3] for i in tri.loops]
+                         for tri in mesh.loop_triangles])
+    ico.evaluated_get(depsgraph).to_mesh_clear()
+    assert data.triangles.shape == expected.shape == (80, 3, 3)
+    assert np.abs(data.triangles - expected).max() < 1e-6
