@@ -1,4 +1,4 @@
-"""The bake (DESIGN.md §5): the full pass sequence from the scene camera at the render
+"""The bake (README › The bake): the full pass sequence from the scene camera at the render
 resolution, as arrays for scripts, as a multilayer OpenEXR and as Image datablocks.
 
     from bl_ext.user_default.stencil_passes.addon import bake

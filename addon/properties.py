@@ -170,7 +170,7 @@ class StencilPassesSceneSettings(bpy.types.PropertyGroup):
         name="Two-Sided Mirrors", description="Teaching: every mirror reflects from behind too",
         default=False, update=_redraw_views)
     book_sequence: BoolProperty(  # type: ignore[valid-type]
-        name="The Book's Sequence", description="Luna's StencilApp.cpp draw list exactly, instead of the "
+        name="The Book's Sequence", description="the draw list of the book's stencil demo exactly, instead of the "
         "improved one", default=False, update=_redraw_views)
     clip_at_mirror: BoolProperty(  # type: ignore[valid-type]
         name="Clip at Mirror", description="Nothing behind a mirror's plane shows in it", default=True)

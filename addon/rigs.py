@@ -1,4 +1,4 @@
-"""Mirror rigs as real Blender objects (DESIGN.md §5).
+"""Mirror rigs as real Blender objects (README › Mirror rigs).
 
 A mirror rig is a collection ``Mirror <name>`` inside the scene's ``Stencil Passes``
 collection, holding:
@@ -289,7 +289,7 @@ def _add_reflection(coll: bpy.types.Collection, source: bpy.types.Object, mirror
     mod.node_group = group
     set_input(mod, _group_input(group, "Source"), source)
     set_input(mod, _group_input(group, "Mirror"), mirror)
-    # Relations are rebuilt only on a group re-assignment (BLENDER-NOTES).
+    # Blender rebuilds depsgraph relations of a modifier only when its group is assigned again.
     mod.node_group = mod.node_group
     # The geometry lives in the virtual world behind the mirror: keep it out of the
     # real scene's lighting in EEVEE and Cycles (camera rays only).

@@ -1,4 +1,4 @@
-"""Planar-shadow rigs as real Blender objects (DESIGN.md §5).
+"""Planar-shadow rigs as real Blender objects (README › Planar-shadow rigs).
 
 A shadow rig is a collection ``Shadows <receiver>`` inside ``Stencil Passes``, holding
 one **shadow** per caster × light: a mesh at the world origin whose geometry nodes
@@ -196,7 +196,7 @@ def _configure(obj: bpy.types.Object, caster: bpy.types.Object, receiver: bpy.ty
     _drive(obj, driver_path(mod, ids["Energy"]), "LIGHT", light.data, "energy")
     _drive(obj, driver_path(mod, ids["Light Casts Shadow"]), "LIGHT", light.data, "use_shadow")
     _drive(obj, driver_path(mod, ids["Caster Casts Shadow"]), "OBJECT", caster, "visible_shadow")
-    mod.node_group = mod.node_group  # relations are rebuilt on a re-assignment (BLENDER-NOTES)
+    mod.node_group = mod.node_group  # relations are rebuilt on a re-assignment (a Blender behaviour: see rigs.py)
     obj.update_tag()
 
 

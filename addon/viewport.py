@@ -1,4 +1,4 @@
-"""The live viewport composite (DESIGN.md §5) and the stencil view.
+"""The live viewport composite (README › The viewport composite) and the stencil view.
 
 ``composite_view`` runs the full pass sequence for any view (a 3D view's own view and
 window matrices, or a camera's) and returns what the 3D view must show over Blender's

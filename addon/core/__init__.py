@@ -5,3 +5,6 @@ Conventions used throughout:
 - Clip space is Direct3D's: a vertex is visible when -w <= x, y <= w and 0 <= z <= w.
 - Images are indexed ``[row, column]`` with row 0 at the top.
 """
+
+# The pass model first: ``passes`` and ``execution`` import each other (see passes.py).
+from . import passes as passes

@@ -183,33 +183,42 @@ def stencil_test(
     return compare(func, np.int32(r & m), v.astype(np.int32) & m)
 
 
-def apply_stencil_op(
-    op: StencilOp | int, value: npt.ArrayLike, ref: int, write_mask: int
-) -> UInt8Array:
-    """The stencil value written back: ``(old & ~write_mask) | (result & write_mask)``."""
-    o = as_enum(StencilOp, op, "stencil op")
+@lru_cache(maxsize=256)
+def stencil_op_table(ref: int) -> UInt8Array:
+    """The one table of D3D12_STENCIL_OP results: ``table[op, value]`` (op by its enum
+    value, 0 unused; value 0..255) before the write mask, for stencil ref ``ref``. The
+    reference device looks every stencil write up here; the GPU shaders name the same
+    enum values (``gpu.shaders.enum_defines``)."""
     r = check_byte(ref, "stencil ref")
+    v = np.arange(256, dtype=np.int32)
+    table = np.zeros((max(StencilOp) + 1, 256), dtype=np.uint8)
+    table[StencilOp.KEEP] = v
+    table[StencilOp.ZERO] = 0
+    table[StencilOp.REPLACE] = r
+    table[StencilOp.INCR_SAT] = np.minimum(v + 1, 255)
+    table[StencilOp.DECR_SAT] = np.maximum(v - 1, 0)
+    table[StencilOp.INVERT] = ~v & 0xFF
+    table[StencilOp.INCR] = (v + 1) & 0xFF
+    table[StencilOp.DECR] = (v - 1) & 0xFF
+    table.flags.writeable = False
+    return table
+
+
+def apply_stencil_op(
+    op: StencilOp | int | npt.ArrayLike, value: npt.ArrayLike, ref: int, write_mask: int
+) -> UInt8Array:
+    """The stencil value written back: ``(old & ~write_mask) | (result & write_mask)``;
+    ``op`` one ``StencilOp`` or one per value (an integer array of enum values)."""
     m = check_byte(write_mask, "stencil write mask")
+    if np.ndim(op) == 0:
+        ops: npt.NDArray[np.int64] | int = int(as_enum(StencilOp, op, "stencil op"))
+    else:
+        ops = np.asarray(op, dtype=np.int64)
     old = np.asarray(value)
     if old.size and (old.min() < 0 or old.max() > 255):
         raise ValueError("stencil values must be in 0..255")
-    v = old.astype(np.int32)
-    if o == StencilOp.KEEP:
-        result = v
-    elif o == StencilOp.ZERO:
-        result = np.zeros_like(v)
-    elif o == StencilOp.REPLACE:
-        result = np.full_like(v, r)
-    elif o == StencilOp.INCR_SAT:
-        result = np.minimum(v + 1, 255)
-    elif o == StencilOp.DECR_SAT:
-        result = np.maximum(v - 1, 0)
-    elif o == StencilOp.INVERT:
-        result = ~v & 0xFF
-    elif o == StencilOp.INCR:
-        result = (v + 1) & 0xFF
-    else:  # DECR
-        result = (v - 1) & 0xFF
+    v = old.astype(np.int64)
+    result = stencil_op_table(ref)[ops, v].astype(np.int64)
     return np.asarray((v & ~m & 0xFF) | (result & m), dtype=np.uint8)
 
 

@@ -26,7 +26,7 @@ import numpy.typing as npt
 from .depth_stencil import (
     DepthStencilDesc,
     DepthStencilOpDesc,
-    StencilOp,
+    apply_stencil_op,
     as_enum,
     check_byte,
     compare,
@@ -372,17 +372,24 @@ def blend_colors(
 def _stencil_after(
     ops: npt.NDArray[np.int64], old: npt.NDArray[np.int32], ref: int, write_mask: int
 ) -> npt.NDArray[np.uint8]:
-    """Vectorised ``apply_stencil_op`` with a per-fragment op."""
-    v = old.astype(np.int32)
-    result = v.copy()
-    result[ops == StencilOp.ZERO] = 0
-    result = np.where(ops == StencilOp.REPLACE, ref, result)
-    result = np.where(ops == StencilOp.INCR_SAT, np.minimum(v + 1, 255), result)
-    result = np.where(ops == StencilOp.DECR_SAT, np.maximum(v - 1, 0), result)
-    result = np.where(ops == StencilOp.INVERT, ~v & 0xFF, result)
-    result = np.where(ops == StencilOp.INCR, (v + 1) & 0xFF, result)
-    result = np.where(ops == StencilOp.DECR, (v - 1) & 0xFF, result)
-    return np.asarray((v & ~write_mask & 0xFF) | (result & write_mask), dtype=np.uint8)
+    """``apply_stencil_op`` with a per-fragment op (the one stencil-op table)."""
+    return apply_stencil_op(ops, old, ref, write_mask)
+
+
+def validate_clear_color(rgba: Sequence[float]) -> npt.NDArray[np.float32]:
+    """The checked ``ClearRenderTargetView`` colour (every device): 4 finite floats."""
+    value = np.asarray(rgba, dtype=np.float32)
+    if value.shape != (4,) or not np.all(np.isfinite(value)):
+        raise ValueError(f"clear colour must be 4 finite floats, got {rgba!r}")
+    return value
+
+
+def validate_clear_depth_stencil(depth_value: float, stencil_value: int) -> int:
+    """The checked ``ClearDepthStencilView`` values (every device): depth in [0, 1],
+    the stencil a byte (returned)."""
+    if not (isinstance(depth_value, (int, float, np.floating)) and 0.0 <= depth_value <= 1.0):
+        raise ValueError(f"depth clear value must be in [0, 1], got {depth_value!r}")
+    return check_byte(stencil_value, "stencil clear value")
 
 
 def validate_draw(
@@ -468,9 +475,7 @@ class ReferenceDevice:
     def clear_render_target(
         self, rgba: Sequence[float], rects: Sequence[Rect] | None = None
     ) -> None:
-        value = np.asarray(rgba, dtype=np.float32)
-        if value.shape != (4,) or not np.all(np.isfinite(value)):
-            raise ValueError(f"clear colour must be 4 finite floats, got {rgba!r}")
+        value = validate_clear_color(rgba)
         for left, top, right, bottom in clip_rects(rects, self.width, self.height):
             self.color[top:bottom, left:right] = value
 
@@ -483,9 +488,7 @@ class ReferenceDevice:
         rects: Sequence[Rect] | None = None,
     ) -> None:
         """``ClearDepthStencilView``: flags DEPTH and/or STENCIL, optional D3D12_RECTs."""
-        if not (isinstance(depth_value, (int, float, np.floating)) and 0.0 <= depth_value <= 1.0):
-            raise ValueError(f"depth clear value must be in [0, 1], got {depth_value!r}")
-        s = check_byte(stencil_value, "stencil clear value")
+        s = validate_clear_depth_stencil(depth_value, stencil_value)
         code = quantize_depth(depth_value, self.depth_format)
         for left, top, right, bottom in clip_rects(rects, self.width, self.height):
             if depth:

@@ -43,9 +43,11 @@ import gpu
 import numpy as np
 import numpy.typing as npt
 
-from ..core.depth_stencil import ComparisonFunc, check_byte, stencil_order_independent, untouched_where_zero
+from ..core.cameras import scissor_pixels
+from ..core.depth_stencil import ComparisonFunc, stencil_order_independent, untouched_where_zero
 from ..core.errors import StencilPassesError, TargetSizeError
-from ..core.passes import FULLSCREEN, DrawPass, mesh_pso, normal_matrix, pass_lights, scissor_pixels
+from ..core.execution import mesh_pso, normal_matrix, pass_lights
+from ..core.passes import FULLSCREEN, DrawPass
 from ..core.raster import (
     Blend,
     BlendDesc,
@@ -57,6 +59,8 @@ from ..core.raster import (
     depth_bias,
     quantize_depth,
     scissor_rect,
+    validate_clear_color,
+    validate_clear_depth_stencil,
     validate_draw,
 )
 from ..core.shading import Light, MeshData, SceneData
@@ -342,16 +346,12 @@ class GPUDevice:
         gpu.state.scissor_test_set(False)
 
     def clear_render_target(self, rgba: Sequence[float], rects: Sequence[Rect] | None = None) -> None:
-        value = np.asarray(rgba, dtype=np.float32)
-        if value.shape != (4,) or not np.all(np.isfinite(value)):
-            raise ValueError(f"clear colour must be 4 finite floats, got {rgba!r}")
+        value = validate_clear_color(rgba)
         self._clear(tuple(float(v) for v in value), None, None, rects)
 
     def clear_depth_stencil(self, depth: bool = True, stencil: bool = True, depth_value: float = 1.0,
                             stencil_value: int = 0, rects: Sequence[Rect] | None = None) -> None:
-        if not (isinstance(depth_value, (int, float, np.floating)) and 0.0 <= depth_value <= 1.0):
-            raise ValueError(f"depth clear value must be in [0, 1], got {depth_value!r}")
-        s = check_byte(stencil_value, "stencil clear value")
+        s = validate_clear_depth_stencil(depth_value, stencil_value)
         stored = float(self._stored_depth(np.asarray([depth_value]))[0])
         if depth or stencil:
             self._clear(None, stored if depth else None, s if stencil else None, rects)

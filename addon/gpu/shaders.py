@@ -20,22 +20,37 @@ from __future__ import annotations
 
 import gpu
 
-COMMON = """
-/* D3D12_COMPARISON_FUNC: NEVER=1 LESS=2 EQUAL=3 LESS_EQUAL=4 GREATER=5 NOT_EQUAL=6
- * GREATER_EQUAL=7 ALWAYS=8; the same rule for stencil (uint) and depth (float). */
-#define COMPARE(f, a, b) ((f) == 1 ? false : (f) == 2 ? (a) < (b) : (f) == 3 ? (a) == (b) : \
-  (f) == 4 ? (a) <= (b) : (f) == 5 ? (a) > (b) : (f) == 6 ? (a) != (b) : (f) == 7 ? (a) >= (b) : true)
+from ..core.depth_stencil import ComparisonFunc, StencilOp
+from ..core.raster import Blend, BlendOp
+
+
+def enum_defines() -> str:
+    """GLSL ``#define``s of the D3D12 enums' values, from the Python enums the reference
+    device uses (``CMP_LESS``, ``SOP_INCR``, ``BLEND_SRC_ALPHA``, ``BOP_MAX``...): the
+    shaders name the values, so the two executors cannot disagree on a number."""
+    lines = [f"#define CMP_{f.name} {int(f)}" for f in ComparisonFunc]
+    lines += [f"#define SOP_{o.name} {int(o)}" for o in StencilOp]
+    lines += [f"#define BLEND_{b.name} {int(b)}" for b in Blend]
+    lines += [f"#define BOP_{o.name} {int(o)}" for o in BlendOp]
+    return "\n".join(lines) + "\n"
+
+
+COMMON = enum_defines() + """
+/* D3D12_COMPARISON_FUNC, the same rule for stencil (uint) and depth (float). */
+#define COMPARE(f, a, b) ((f) == CMP_NEVER ? false : (f) == CMP_LESS ? (a) < (b) : \\
+  (f) == CMP_EQUAL ? (a) == (b) : (f) == CMP_LESS_EQUAL ? (a) <= (b) : (f) == CMP_GREATER ? (a) > (b) : \\
+  (f) == CMP_NOT_EQUAL ? (a) != (b) : (f) == CMP_GREATER_EQUAL ? (a) >= (b) : true)
 bool cmp_u(int f, uint a, uint b) { return COMPARE(f, a, b); }
 bool cmp_f(int f, float a, float b) { return COMPARE(f, a, b); }
 uint stencil_apply(int op, uint v, uint ref, uint wm) {
   uint r = v;
-  if (op == 2) r = 0u;
-  else if (op == 3) r = ref;
-  else if (op == 4) r = min(v + 1u, 255u);
-  else if (op == 5) r = (v == 0u) ? 0u : v - 1u;
-  else if (op == 6) r = (~v) & 255u;
-  else if (op == 7) r = (v + 1u) & 255u;
-  else if (op == 8) r = (v + 255u) & 255u;
+  if (op == SOP_ZERO) r = 0u;
+  else if (op == SOP_REPLACE) r = ref;
+  else if (op == SOP_INCR_SAT) r = min(v + 1u, 255u);
+  else if (op == SOP_DECR_SAT) r = (v == 0u) ? 0u : v - 1u;
+  else if (op == SOP_INVERT) r = (~v) & 255u;
+  else if (op == SOP_INCR) r = (v + 1u) & 255u;
+  else if (op == SOP_DECR) r = (v + 255u) & 255u;
   return (v & ~wm & 255u) | (r & wm);
 }
 /* D3D depth z/w of this fragment. zc = (z, w - z) are clip-space values computed per
@@ -90,24 +105,24 @@ def state_defines(stencil: bool, one_sided: bool, d24: bool) -> str:
 
 BLEND = """
 vec4 blend_factor(int f, vec4 s, vec4 d) {
-  if (f == 1) return vec4(0.0);
-  if (f == 2) return vec4(1.0);
-  if (f == 3) return s;
-  if (f == 4) return vec4(1.0) - s;
-  if (f == 5) return vec4(s.a);
-  if (f == 6) return vec4(1.0 - s.a);
-  if (f == 7) return vec4(d.a);
-  if (f == 8) return vec4(1.0 - d.a);
-  if (f == 9) return d;
-  if (f == 10) return vec4(1.0) - d;
-  float sat = min(s.a, 1.0 - d.a);
+  if (f == BLEND_ZERO) return vec4(0.0);
+  if (f == BLEND_ONE) return vec4(1.0);
+  if (f == BLEND_SRC_COLOR) return s;
+  if (f == BLEND_INV_SRC_COLOR) return vec4(1.0) - s;
+  if (f == BLEND_SRC_ALPHA) return vec4(s.a);
+  if (f == BLEND_INV_SRC_ALPHA) return vec4(1.0 - s.a);
+  if (f == BLEND_DEST_ALPHA) return vec4(d.a);
+  if (f == BLEND_INV_DEST_ALPHA) return vec4(1.0 - d.a);
+  if (f == BLEND_DEST_COLOR) return d;
+  if (f == BLEND_INV_DEST_COLOR) return vec4(1.0) - d;
+  float sat = min(s.a, 1.0 - d.a);  /* BLEND_SRC_ALPHA_SAT */
   return vec4(sat, sat, sat, 1.0);
 }
 vec4 blend_op(int op, vec4 s, vec4 d, vec4 src, vec4 dst) {
-  if (op == 2) return s - d;
-  if (op == 3) return d - s;
-  if (op == 4) return min(src, dst);
-  if (op == 5) return max(src, dst);
+  if (op == BOP_SUBTRACT) return s - d;
+  if (op == BOP_REV_SUBTRACT) return d - s;
+  if (op == BOP_MIN) return min(src, dst);
+  if (op == BOP_MAX) return max(src, dst);
   return s + d;
 }
 vec4 blend_apply(vec4 src, vec4 dst) {
@@ -258,7 +273,7 @@ def scene_vertex_source(lights: tuple[str, ...] | None, clip_count: int, attenua
     ``clip_count`` user clip planes (only those are written: unused clip distances cost
     vertex output too)."""
     clips = "".join(f"  gl_ClipDistance[{i}] = dot(sp.clip_planes[{i}], src);\n" for i in range(int(clip_count)))
-    # Clipping may stay on after clip_distances_set(0) (BLENDER-NOTES): write plane 0.
+    # Blender may leave clipping on after clip_distances_set(0): write plane 0.
     clips = clips or "  gl_ClipDistance[0] = 1.0;\n"
     head = VERTEX_SCENE_HEAD.replace("CLIP_DISTANCES", clips)
     if lights is None:
@@ -408,7 +423,7 @@ void main() {
 # The fragment's colour: the interpolated one, or (an attenuated scene pass) its alpha
 # times the falloff of the spot in light slot 0 at the fragment's world position, with
 # fragments outside the cone discarded before any stencil or depth work
-# (``core.passes.spot_falloff``, in float32).
+# (``core.execution.spot_falloff``, in float32).
 PLAIN_INPUT = "#define FRAG_INPUT v_col\n"
 ATTENUATED_INPUT = SPOT_CONE + """
 vec4 attenuated_input() {
