@@ -35,6 +35,7 @@ from .blender_scene import ExtractedScene, SceneError, extract_scene
 from .core.passes import (
     LEVEL_MASK,
     SHADOWED_BIT,
+    ClearPass,
     DrawPass,
     Pass,
     PassKind,
@@ -149,16 +150,24 @@ def bake_frame(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer | None = 
 
 def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list[Pass], width: int, height: int, *,
                  executor: str = "GPU", per_pass: bool = False,
-                 after_pass: Callable[[int, Pass, object], None] | None = None, depth: bool = True) -> BakeResult:
+                 after_pass: Callable[[int, Pass, object], None] | None = None, depth: bool = True,
+                 color_where: Callable[[npt.NDArray[np.uint32], npt.NDArray[np.uint32]], npt.NDArray[np.bool_]]
+                 | None = None) -> BakeResult:
     """Execute ``passes`` and collect the bake's buffers: colour, Blender Z, the mirror
     mask (after each level-0 mark), the per-light shadow bits (after each shadow pass);
-    ``after_pass`` sees every pass too (the composite's extra masks, the stencil view)."""
+    ``after_pass`` sees every pass too (the composite's extra masks, the stencil view).
+    ``color_where(mirror_mask, shadow_mask)``: the pixels whose colour is wanted; only
+    their bounding box is read back, the rest of ``color`` is zero (the composite)."""
     settings = getattr(scene, "stencil_passes", None)
     depth_format = settings.depth_format if settings is not None else "D24_UNORM_S8_UINT"
     if executor == "GPU":
         from . import runtime
 
-        device = runtime.gpu_device(width, height, depth_format)
+        first = passes[0] if passes else None
+        # The sequence's first pass clears everything anyway: skip the device's own clear.
+        whole_clear = (isinstance(first, ClearPass) and first.color is not None and first.depth
+                       and first.stencil and first.rects is None)
+        device = runtime.gpu_device(width, height, depth_format, clear=not whole_clear)
     else:
         device = ReferenceDevice(width, height, depth_format)
     lights = [light.name for light in extracted.scene.lights]
@@ -197,7 +206,17 @@ def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list
             shadow_mask[top:bottom, left:right][darkened] |= np.uint32(1 << light_bit[p.light])
 
     run_passes(device, extracted.scene, passes, after)
-    color = device.color if executor == "GPU" else device.color.copy()  # the GPU's is a fresh read-back
+    if color_where is not None:
+        color = np.zeros((height, width, 4), dtype=np.float32)
+        wanted = color_where(mirror_mask, shadow_mask)
+        rows, cols = np.flatnonzero(wanted.any(axis=1)), np.flatnonzero(wanted.any(axis=0))
+        if rows.size:
+            rect = (int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1)
+            left, top, right, bottom = rect
+            read = getattr(device, "read_color", None)
+            color[top:bottom, left:right] = read(rect) if read is not None else device.color[top:bottom, left:right]
+    else:
+        color = device.color if executor == "GPU" else device.color.copy()  # the GPU's is a fresh read-back
     z = blender_z(device.depth, projection) if depth else np.zeros((0, 0), dtype=np.float32)
     return BakeResult(color, z, mirror_mask, shadow_mask, list(extracted.mirror_objects), lights,
                       passes, "ViewLayer", executor, 0.0, snapshots)

@@ -422,17 +422,29 @@ def _moved(value: tuple[WorldMesh, MeshParts], old: tuple[float, ...], new: tupl
     def wound(indices: npt.NDArray[np.int32]) -> npt.NDArray[np.int32]:
         return np.ascontiguousarray(indices[:, ::-1]) if flip else indices
 
+    def placed(old: IndexedMesh) -> tuple[IndexedMesh, FloatArray] | None:
+        """Where the GPU may draw the moved mesh from: the mesh first read, and the
+        whole motion since (not for a mirroring move: its winding changes)."""
+        if flip:
+            return None
+        if old.placed is not None:
+            return old.placed[0], t @ old.placed[1]
+        return old, t
+
     indices = wound(ix.indices)
-    moved = WorldMesh(vertices[indices], normals[indices], data.material_index,
-                      IndexedMesh(vertices, normals, indices, ix.uvs), data.closed)
     moved_parts: MeshParts = {}
     for key, (_, _, part_ix) in parts.items():
         if part_ix is None:
             continue
         part_indices = wound(part_ix.indices)
         moved_parts[key] = (vertices[part_indices], normals[part_indices],
-                            IndexedMesh(vertices, normals, part_indices, ix.uvs))
-    return moved, moved_parts
+                            IndexedMesh(vertices, normals, part_indices, ix.uvs, placed(part_ix)))
+    whole = IndexedMesh(vertices, normals, indices, ix.uvs, placed(ix))
+    if len(moved_parts) == 1 and next(iter(moved_parts.values()))[2].indices.shape == indices.shape:
+        # One material: the part is the whole mesh (same triangles, same order).
+        tris, nrms, _ = next(iter(moved_parts.values()))
+        return WorldMesh(tris, nrms, data.material_index, whole, data.closed), moved_parts
+    return WorldMesh(vertices[indices], normals[indices], data.material_index, whole, data.closed), moved_parts
 
 
 def _reflection_key(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph, fingerprint: tuple[object, ...],

@@ -25,9 +25,9 @@ import numpy.typing as npt
 from . import runtime
 from .blender_scene import SceneError, extract_scene
 from .core.depth_stencil import ComparisonFunc, DepthStencilDesc, DepthStencilOpDesc, DepthWriteMask, StencilOp
-from .core.passes import DrawPass, Pass, PassKind, d3d_from_gl_projection, stencil_passes
+from .core.passes import DrawPass, Pass, PassKind, camera_facing, d3d_from_gl_projection, stencil_passes
 from .core.raster import BlendDesc, CullMode, PipelineState, RasterizerDesc
-from .core.shading import Camera
+from .core.shading import Camera, SceneData
 
 __all__ = ["GENERATED_BIT", "CompositeResult", "composite_view", "false_colour", "stencil_legend"]
 
@@ -38,6 +38,12 @@ _CACHE_SIZE = 8
 
 @dataclass
 class CompositeResult:
+    """The composite of one view (row 0 = top): ``overlay`` premultiplied RGBA, opaque on
+    mirror, shadow and masked generated pixels, zero elsewhere; ``stencil`` the mirror
+    mask; ``color`` the sequence's colour read back where the overlay covers (the same
+    array as ``overlay``'s RGB); ``shadow_mask`` light bits; ``generated`` the pixels
+    where Blender's own drawing would show a generated object."""
+
     overlay: npt.NDArray[np.float32]
     stencil: npt.NDArray[np.uint8]
     color: npt.NDArray[np.float32]
@@ -46,16 +52,24 @@ class CompositeResult:
     view_stencil: npt.NDArray[np.uint8] | None = None  # the raw stencil after the chosen pass
 
 
-def _generated_pass(meshes: tuple[str, ...]) -> DrawPass:
+def _generated_passes(scene: SceneData, meshes: tuple[str, ...]) -> list[DrawPass]:
     """Where Blender's own drawing shows a generated reflection or shadow: drawn last,
     depth LESS_EQUAL against the final depth (the real world's, mirrors included),
-    colour off, stencil bit GENERATED_BIT set."""
+    colour off, stencil bit GENERATED_BIT set. Closed meshes are drawn with their back
+    faces culled (and dropped before drawing): along any ray a closed mesh's front face
+    is nearer than its back face, so wherever a back face would pass the depth test the
+    front face does too; the mask is the same, for half the fragments."""
     mark = DepthStencilOpDesc(StencilOp.KEEP, StencilOp.KEEP, StencilOp.REPLACE, ComparisonFunc.ALWAYS)
-    pso = PipelineState(
-        DepthStencilDesc(True, DepthWriteMask.ZERO, ComparisonFunc.LESS_EQUAL, True, 0xFF, GENERATED_BIT, mark, mark),
-        BlendDesc.no_color(), RasterizerDesc(CullMode.NONE))
-    return DrawPass("generated objects as Blender draws them", meshes, pso, stencil_ref=GENERATED_BIT,
-                    kind=PassKind.CUSTOM)
+    depth_stencil = DepthStencilDesc(True, DepthWriteMask.ZERO, ComparisonFunc.LESS_EQUAL, True, 0xFF,
+                                     GENERATED_BIT, mark, mark)
+    closed = tuple(m for m in meshes if m in scene.meshes and scene.meshes[m].closed)
+    passes = []
+    for group, cull in ((tuple(m for m in meshes if m not in closed), CullMode.NONE), (closed, CullMode.BACK)):
+        if group:
+            pso = PipelineState(depth_stencil, BlendDesc.no_color(), RasterizerDesc(cull, front_counter_clockwise=True))
+            passes.append(DrawPass("generated objects as Blender draws them", group, pso, stencil_ref=GENERATED_BIT,
+                                   culled_facing=camera_facing(scene, None, cull), kind=PassKind.CUSTOM))
+    return passes
 
 
 def _matches(p: Pass, selector: tuple[str, int, int] | None) -> bool:
@@ -81,7 +95,7 @@ def composite(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view_matr
     """The composite with its parts (colour, masks; ``stencil_after`` = (pass kind,
     level, n-th such pass) also keeps the raw stencil after that pass for the stencil
     view)."""
-    from .bake import run_sequence
+    from .bake import pass_rect, read_stencil, run_sequence
     from .render import sequence_options
 
     view = np.array(view_matrix, dtype=np.float64)
@@ -103,8 +117,8 @@ def composite(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view_matr
     generated = tuple(m for spec in extracted.mirrors for m in spec.reflected) + tuple(
         m for r in extracted.receivers if r.shadows for parts in r.shadows.values() for m in parts)
     generated = tuple(dict.fromkeys(generated))
-    if generated:
-        passes.append(_generated_pass(generated))
+    generated_passes = _generated_passes(extracted.scene, generated)
+    passes += generated_passes
     seen: dict[str, int] = {}
     view_stencil: list[npt.NDArray[np.uint8]] = []
     generated_px = np.zeros((height, width), dtype=bool)
@@ -115,15 +129,29 @@ def composite(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view_matr
             seen[str(p.kind)] = count + 1
             if count == stencil_after[2]:
                 view_stencil.append(dev.stencil.copy())
-        if generated and p is passes[-1]:
-            generated_px[:] = (dev.stencil & GENERATED_BIT) != 0
+        if generated_passes and p is passes[-1]:
+            # Read back only where the generated passes drew.
+            rects = [pass_rect(extracted, g, width, height) for g in generated_passes]
+            left, top = min(r[0] for r in rects), min(r[1] for r in rects)
+            right, bottom = max(r[2] for r in rects), max(r[3] for r in rects)
+            generated_px[top:bottom, left:right] = (read_stencil(dev, (left, top, right, bottom)) & GENERATED_BIT) != 0
 
-    result = run_sequence(scene, extracted, passes, width, height, executor=executor, after_pass=after, depth=False)
+    def covered_pixels(mirror_mask: npt.NDArray[np.uint32], shadow_mask: npt.NDArray[np.uint32]
+                       ) -> npt.NDArray[np.bool_]:
+        return (mirror_mask > 0) | (shadow_mask > 0) | generated_px
+
+    # Only the covered pixels' colour is read back (their bounding box).
+    result = run_sequence(scene, extracted, passes, width, height, executor=executor, after_pass=after, depth=False,
+                          color_where=covered_pixels)
     stencil = np.minimum(result.mirror_mask, 255).astype(np.uint8)
-    covered = (result.mirror_mask > 0) | (result.shadow_mask > 0) | generated_px
+    covered = covered_pixels(result.mirror_mask, result.shadow_mask)
     # Opaque where covered (premultiplied colour = colour), all zero elsewhere.
-    overlay = result.color * covered[..., None]
-    overlay[..., 3] = covered
+    overlay = result.color  # zero outside the covered pixels' box already
+    rows, cols = np.flatnonzero(covered.any(axis=1)), np.flatnonzero(covered.any(axis=0))
+    if rows.size:
+        box = (slice(int(rows[0]), int(rows[-1]) + 1), slice(int(cols[0]), int(cols[-1]) + 1))
+        overlay[box] *= covered[box][..., None]
+        overlay[box + (3,)] = covered[box]
     out = CompositeResult(overlay, stencil, result.color, result.shadow_mask, generated_px,
                           view_stencil[0] if view_stencil else None)
     if len(_CACHE) >= _CACHE_SIZE:

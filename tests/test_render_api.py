@@ -224,8 +224,11 @@ def test_mesh_cache_follows_edits(classic):
     moved = render.render_frame(scene, executor="REFERENCE", width=96, height=54)
     assert runtime.mesh_cache_misses == misses and runtime.mesh_cache_moves == moves + 1
     assert np.abs(moved.color - first.color).max() > 0.1
-    render.render_frame(scene, executor="GPU", width=96, height=54)
-    assert device.mesh_uploads == uploads + 1  # the sphere alone
+    gpu_moved = render.render_frame(scene, executor="GPU", width=96, height=54)
+    # Drawn from the buffer of its first reading with the motion in its matrices: no
+    # upload, and the same image as the reference's moved mesh.
+    assert device.mesh_uploads == uploads
+    assert np.mean(np.abs(gpu_moved.color - moved.color).max(axis=2) <= 2 / 255) > 0.995
     runtime.free_meshes()
     reread = render.render_frame(scene, executor="REFERENCE", width=96, height=54)
     assert np.abs(reread.color - moved.color).max() < 1e-5

@@ -213,7 +213,8 @@ def test_a_bad_mirror_is_skipped_with_a_warning(rigged):
     assert not bent.stencil.any()
     outside = good.stencil == 0
     assert np.array_equal(bent.shadow_mask[outside], good.shadow_mask[outside])
-    assert np.abs(bent.color[outside] - good.color[outside]).max() < 1e-5
+    same = outside & ~good.generated & ~bent.generated  # (the bent mirror's reflections are not masked)
+    assert np.abs(bent.overlay[same] - good.overlay[same]).max() < 1e-5
     with pytest.raises(bake.SceneError, match="Mirror 'Mirror' is not planar"):
         bake.bake_frame(scene)
 

@@ -74,6 +74,10 @@ class IndexedMesh:
     normals: FloatArray
     indices: npt.NDArray[np.int32]
     uvs: FloatArray | None = None  # (V, 2) texture coordinates, when the mesh has a UV map
+    # (base, t): this mesh is ``base`` moved by the affine 4x4 ``t`` (vertices = t · base
+    # vertices, normals carried by t's normal matrix, the same indices): a device that
+    # holds ``base`` may draw it with t instead of taking these arrays anew.
+    placed: tuple[IndexedMesh, FloatArray] | None = None
 
     @cached_property
     def bounding_corners(self) -> FloatArray:

@@ -63,7 +63,7 @@ from ..core.raster import (
     validate_clear_depth_stencil,
     validate_draw,
 )
-from ..core.shading import Light, MeshData, SceneData
+from ..core.shading import IndexedMesh, Light, MeshData, SceneData
 from .context import ensure_gpu, gpu_state_guard
 from .shaders import MAX_LIGHTS, shaders
 
@@ -118,10 +118,14 @@ _MATERIAL_ROW = 16 * 3 // 4 + 6  # row of mat_base in the block
 
 
 def scene_pass_block(scene: SceneData, draw: DrawPass, m: npt.NDArray[np.float64],
-                     lights: list[Light]) -> npt.NDArray[np.float32]:
+                     lights: list[Light], placement: npt.NDArray[np.float64] | None = None) -> npt.NDArray[np.float32]:
     """The ``ScenePass`` uniform block (shaders.SCENE_PASS_STRUCT) of one pass, as std140
     float32 rows: matrices column-major, one 16-byte row per vec4. The material rows
-    are left for ``with_material`` (one copy of the block per mesh)."""
+    are left for ``with_material`` (one copy of the block per mesh). ``placement``: the
+    vertex buffer holds the mesh before this motion (``IndexedMesh.placed``): it joins
+    the matrices, and the clip planes (on source positions) are carried back by it."""
+    if placement is not None:
+        m = m @ placement
     block = np.zeros(16 * 3 + 4 * (6 + 5 + 4 * MAX_LIGHTS), dtype=np.float32)
     rows = block.reshape(-1, 4)
     normal = np.eye(4)
@@ -130,7 +134,7 @@ def scene_pass_block(scene: SceneData, draw: DrawPass, m: npt.NDArray[np.float64
         rows[4 * i : 4 * i + 4] = np.asarray(matrix).T  # column-major
     at = 12
     for i, plane in enumerate(draw.clip_planes):
-        rows[at + i] = plane
+        rows[at + i] = plane if placement is None else np.asarray(plane) @ placement
     at += 6  # then mat_base and mat_params (with_material)
     rows[at + 2] = draw.color if draw.color is not None else (0.0, 0.0, 0.0, 0.0)
     rows[at + 3] = (*scene.camera.position, 1.0)
@@ -510,8 +514,18 @@ class GPUDevice:
                 raise KeyError(f"pass {draw.label!r} draws unknown mesh {name!r}")
             if mesh.triangles.shape[0] == 0:
                 continue
-            batch = self._mesh_batch(mesh)
-            owner = mesh.indexed if mesh.indexed is not None else mesh
+            placement = mesh.indexed.placed if mesh.indexed is not None else None
+            if placement is not None and placement[0] in self._meshes:
+                # A moved mesh whose first reading is on the GPU: drawn from that buffer
+                # with the motion in its matrices, nothing uploaded.
+                batch = self._meshes[placement[0]]
+                owner: object = placement[0]
+                mesh_block = scene_pass_block(scene, draw, m, lights, placement[1])
+            else:
+                batch = self._mesh_batch(mesh)
+                owner = mesh.indexed if mesh.indexed is not None else mesh
+                mesh_block = block
+                placement = None
             pso = mesh_pso(draw, mesh)
             texture = self._texture(mesh) if kinds is not None else None
 
@@ -521,11 +535,14 @@ class GPUDevice:
             if (draw.culled_facing is not None and owner in self._drawn_before
                     and pso.rasterizer.cull_mode == draw.pso.rasterizer.cull_mode):
                 # A mesh kept from an earlier frame: the index buffer without its surely
-                # culled triangles pays off. (A mesh just read, e.g. moving, draws whole:
-                # the rasterizer culls exactly anyway.)
-                batch = self._facing_batch(mesh, batch, draw.culled_facing)
+                # culled triangles pays off. (A mesh just read draws whole: the rasterizer
+                # culls exactly anyway.)
+                # (Not for a moved mesh: a new index buffer every frame costs more than
+                # the rasterizer's own cull; measured.)
+                if placement is None:
+                    batch = self._facing_batch(mesh, batch, draw.culled_facing)
             self._drawn_now.add(owner)
-            ubo = gpu.types.GPUUniformBuf(with_material(block, mesh, draw))
+            ubo = gpu.types.GPUUniformBuf(with_material(mesh_block, mesh, draw))
             clip_corners = mesh.bounding_corners @ clip_from_source.T
 
             def extra(sh: gpu.types.GPUShader, ubo: gpu.types.GPUUniformBuf = ubo,
@@ -598,6 +615,11 @@ class GPUDevice:
         ix = mesh.indexed
         if ix is None:
             return full
+        return self._facing_batch_of(ix, full, facing)
+
+    def _facing_batch_of(self, ix: IndexedMesh, full: gpu.types.GPUBatch,
+                         facing: tuple[float, float, float, float, float]) -> gpu.types.GPUBatch:
+        """``_facing_batch`` of the indexed mesh whose vertex buffer ``full`` draws."""
         known = self._facing.setdefault(ix, {})
         if facing in known:
             batch, dropped = known[facing]
@@ -840,6 +862,17 @@ class GPUDevice:
         if self._d24:
             return np.asarray(np.rint(d.astype(np.float64) * float(2**24 - 1)), dtype=np.uint32)
         return d
+
+    def read_color(self, rect: Rect) -> npt.NDArray[np.float32]:
+        """The colour inside ``rect`` (left, top, right, bottom; row 0 = top), read back
+        alone (as ``read_stencil``)."""
+        left, top, right, bottom = rect
+        w, h = max(right - left, 0), max(bottom - top, 0)
+        out = np.empty(w * h * 4, dtype=np.float32)
+        if w and h:
+            with self._fb_color.bind():
+                self._fb_color.read_color(left, top, w, h, 4, 0, "FLOAT", data=gpu.types.Buffer("FLOAT", out.size, out))
+        return out.reshape(h, w, 4)
 
     def read_stencil(self, rect: Rect) -> npt.NDArray[np.uint8]:
         """The stencil inside ``rect`` (left, top, right, bottom; row 0 = top), read back
