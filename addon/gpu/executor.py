@@ -532,15 +532,13 @@ class GPUDevice:
             def shader(path: str, textured: bool = texture is not None) -> gpu.types.GPUShader:
                 return self._shaders.scene(path, kinds, clips, state, attenuate, textured)
 
-            if (draw.culled_facing is not None and owner in self._drawn_before
+            if (draw.culled_facing is not None and owner in self._drawn_before and placement is None
                     and pso.rasterizer.cull_mode == draw.pso.rasterizer.cull_mode):
                 # A mesh kept from an earlier frame: the index buffer without its surely
                 # culled triangles pays off. (A mesh just read draws whole: the rasterizer
-                # culls exactly anyway.)
-                # (Not for a moved mesh: a new index buffer every frame costs more than
-                # the rasterizer's own cull; measured.)
-                if placement is None:
-                    batch = self._facing_batch(mesh, batch, draw.culled_facing)
+                # culls exactly anyway. Nor a moved one: a new index buffer every frame
+                # costs more than the rasterizer's own cull, measured.)
+                batch = self._facing_batch(mesh, batch, draw.culled_facing)
             self._drawn_now.add(owner)
             ubo = gpu.types.GPUUniformBuf(with_material(mesh_block, mesh, draw))
             clip_corners = mesh.bounding_corners @ clip_from_source.T
