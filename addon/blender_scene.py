@@ -10,6 +10,7 @@ import math
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import bpy
 import numpy as np
@@ -97,16 +98,29 @@ def light_data(obj: bpy.types.Object, matrix: FloatArray | None = None) -> Light
     )
 
 
-@dataclass
+@dataclass(eq=False)
 class WorldMesh:
-    """An evaluated mesh in world space: triangles, corner normals, material per
-    triangle, and the same with shared corners (``indexed``)."""
+    """An evaluated mesh in world space: shared corners (``indexed``), the material slot
+    of each triangle, and whether it is closed; its triangles and corner normals
+    (T, 3, 3) are made from ``indexed`` when first asked for."""
 
-    triangles: FloatArray
-    normals: FloatArray
+    indexed: IndexedMesh | None
     material_index: npt.NDArray[np.int32]
-    indexed: IndexedMesh | None = None
     closed: bool = False
+
+    @cached_property
+    def triangles(self) -> FloatArray:
+        ix = self.indexed
+        return np.asarray(ix.vertices[ix.indices]) if ix is not None else np.zeros((0, 3, 3))
+
+    @cached_property
+    def normals(self) -> FloatArray:
+        ix = self.indexed
+        return np.asarray(ix.normals[ix.indices]) if ix is not None else np.zeros((0, 3, 3))
+
+    @property
+    def triangle_count(self) -> int:
+        return int(self.indexed.indices.shape[0]) if self.indexed is not None else 0
 
 
 def _int_attribute(mesh: bpy.types.Mesh, name: str, size: int) -> npt.NDArray[np.int32] | None:
@@ -170,8 +184,7 @@ def _evaluated_triangles(evaluated: bpy.types.Object, matrix: FloatArray | None 
             mesh.calc_loop_triangles()
         n_tri = n_poly if all_triangles else len(mesh.loop_triangles)
         if n_tri == 0:
-            empty = np.zeros((0, 3, 3))
-            return WorldMesh(empty, empty.copy(), np.zeros(0, dtype=np.int32))
+            return WorldMesh(None, np.zeros(0, dtype=np.int32))
         pos = np.empty(n_vert * 3, dtype=np.float32)
         mesh.attributes["position"].data.foreach_get("vector", pos)
         if all_triangles:
@@ -213,8 +226,7 @@ def _evaluated_triangles(evaluated: bpy.types.Object, matrix: FloatArray | None 
     # Corners sharing a slot have the same position, normal and UV, so this is exact.
     closed = is_closed(loop_vert[tri_loop].reshape(-1, 3))
     shared_uv = uv[rep] if uv is not None else None
-    return WorldMesh(shared_pos[indices], shared_n[indices], mat, IndexedMesh(shared_pos, shared_n, indices, shared_uv),
-                     closed)
+    return WorldMesh(IndexedMesh(shared_pos, shared_n, indices, shared_uv), mat, closed)
 
 
 def _render_uvs(mesh: bpy.types.Mesh, n_loop: int) -> FloatArray | None:
@@ -245,7 +257,7 @@ def mesh_world_plane(
 
 def world_plane(name: str, data: WorldMesh, tolerance: float, role: str) -> FloatArray:
     """``mesh_world_plane`` of an already read mesh."""
-    if data.triangles.shape[0] == 0:
+    if data.triangle_count == 0:
         raise SceneError(f"{role} '{name}' has no faces: give it at least one face")
     t = data.triangles
     area_normals = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
@@ -366,7 +378,7 @@ def _material(mat: bpy.types.Material | None, alpha: float | None = None) -> Mat
                     texture, bool(getattr(mat, "use_backface_culling", False)))
 
 
-MeshParts = dict[int, tuple[FloatArray, FloatArray, IndexedMesh | None]]
+MeshParts = dict[int, IndexedMesh]  # material slot -> its triangles (sharing the mesh's corners)
 # A multi-material object is closed as a whole; its parts are always drawn together.
 
 
@@ -380,13 +392,13 @@ def _read_parts(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph, shading: 
 def _split_parts(data: WorldMesh) -> tuple[WorldMesh, MeshParts]:
     """``data`` and its triangles split by material slot."""
     parts: MeshParts = {}
-    for index in np.unique(data.material_index) if data.triangles.shape[0] else []:
-        sel = data.material_index == index
-        indexed = None
-        if data.indexed is not None:
-            indexed = IndexedMesh(data.indexed.vertices, data.indexed.normals, data.indexed.indices[sel],
-                                  data.indexed.uvs)
-        parts[int(index)] = (data.triangles[sel], data.normals[sel], indexed)
+    ix = data.indexed
+    if ix is None:
+        return data, parts
+    slots = np.unique(data.material_index)
+    for index in slots:
+        indices = ix.indices if slots.size == 1 else ix.indices[data.material_index == index]
+        parts[int(index)] = IndexedMesh(ix.vertices, ix.normals, indices, ix.uvs, ix.placed)
     return data, parts
 
 
@@ -407,7 +419,7 @@ def _moved(value: tuple[WorldMesh, MeshParts], old: tuple[float, ...], new: tupl
     and the winding when the new matrix mirrors differently): what reading it again at
     the new transform gives, without reading it."""
     data, parts = value
-    if data.indexed is None or data.triangles.shape[0] == 0:
+    if data.indexed is None or data.triangle_count == 0:
         return value
     m_old, m_new = np.array(old).reshape(4, 4), np.array(new).reshape(4, 4)
     t = m_new @ np.linalg.inv(m_old)
@@ -431,20 +443,10 @@ def _moved(value: tuple[WorldMesh, MeshParts], old: tuple[float, ...], new: tupl
             return old.placed[0], t @ old.placed[1]
         return old, t
 
-    indices = wound(ix.indices)
-    moved_parts: MeshParts = {}
-    for key, (_, _, part_ix) in parts.items():
-        if part_ix is None:
-            continue
-        part_indices = wound(part_ix.indices)
-        moved_parts[key] = (vertices[part_indices], normals[part_indices],
-                            IndexedMesh(vertices, normals, part_indices, ix.uvs, placed(part_ix)))
-    whole = IndexedMesh(vertices, normals, indices, ix.uvs, placed(ix))
-    if len(moved_parts) == 1 and next(iter(moved_parts.values()))[2].indices.shape == indices.shape:
-        # One material: the part is the whole mesh (same triangles, same order).
-        tris, nrms, _ = next(iter(moved_parts.values()))
-        return WorldMesh(tris, nrms, data.material_index, whole, data.closed), moved_parts
-    return WorldMesh(vertices[indices], normals[indices], data.material_index, whole, data.closed), moved_parts
+    moved_parts: MeshParts = {
+        key: IndexedMesh(vertices, normals, wound(part.indices), ix.uvs, placed(part)) for key, part in parts.items()}
+    return WorldMesh(IndexedMesh(vertices, normals, wound(ix.indices), ix.uvs, placed(ix)), data.material_index,
+                     data.closed), moved_parts
 
 
 def _reflection_key(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph, fingerprint: tuple[object, ...],
@@ -775,7 +777,7 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
             slots = _slot_materials(obj, depsgraph)
         role = settings.role if settings is not None else "NONE"
         names = []
-        for index, (tris, normals, indexed) in parts.items():
+        for index, indexed in parts.items():
             mat = slots[min(index, len(slots) - 1)]
             alpha = float(settings.mirror_alpha) if role == "MIRROR" and settings is not None else None
             name = _part_name(entry.base, index, taken)
@@ -784,7 +786,7 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
             uvs = None
             if material.texture is not None and indexed is not None and indexed.uvs is not None:
                 uvs = indexed.uvs[indexed.indices]
-            meshes[name] = MeshData(name, tris, normals, material, indexed, data.closed, uvs)
+            meshes[name] = MeshData(name, None, None, material, indexed, data.closed, uvs)  # type: ignore[arg-type]
             names.append(name)
         objects[entry.base] = tuple(names)
         if not names:

@@ -237,7 +237,7 @@ def _notes(casters: Sequence[bpy.types.Object], lights: Sequence[bpy.types.Objec
     kept, notes = [], []
     for caster in casters:
         data = world_triangles(caster, depsgraph)
-        faces = data.triangles.shape[0]
+        faces = data.triangle_count
         caster_closed[caster.name] = data.closed
         if faces == 0:
             notes.append(f"'{caster.name}' (no faces: nothing to cast)")

@@ -40,7 +40,7 @@ def screen_footprint(scene: SceneData, meshes: Sequence[str],
     """
     m = np.eye(4) if matrix is None else np.asarray(matrix, dtype=np.float64)
     corners = [scene.meshes[name].bounding_corners for name in meshes
-               if name in scene.meshes and scene.meshes[name].triangles.shape[0]]
+               if name in scene.meshes and scene.meshes[name].triangle_count]
     if not corners:
         return (0.0, 0.0, 0.0, 0.0)
     clip = np.concatenate(corners) @ (scene.camera.view_projection @ m).T

@@ -101,7 +101,7 @@ class MeshData:
     """
 
     name: str
-    triangles: FloatArray
+    triangles: FloatArray  # None with ``indexed``: made from it on first use (a GPU never needs it)
     normals: FloatArray | None = None
     material: Material = field(default_factory=Material)
     indexed: IndexedMesh | None = None
@@ -109,15 +109,30 @@ class MeshData:
     uvs: FloatArray | None = None  # (T, 3, 2) texture coordinates per corner
 
     def __post_init__(self) -> None:
-        self.triangles = np.asarray(self.triangles, dtype=np.float64).reshape(-1, 3, 3)
+        lazy = self.__dict__.get("_triangles") is None
+        if lazy and self.indexed is None:
+            raise ValueError(f"mesh {self.name!r}: give triangles, or an indexed mesh to make them from")
         if self.uvs is not None:
             self.uvs = np.asarray(self.uvs, dtype=np.float64).reshape(-1, 3, 2)
+        if lazy:
+            # Triangles and corner normals both from the indexed mesh, when first asked for.
+            if not np.all(np.isfinite(self.indexed.vertices)):  # type: ignore[union-attr]
+                raise ValueError(f"mesh {self.name!r} has a non-finite vertex")
+            return
         if self.normals is not None:
             self.normals = np.asarray(self.normals, dtype=np.float64).reshape(-1, 3, 3)
             if self.normals.shape != self.triangles.shape:
                 raise ValueError(f"mesh {self.name!r}: normals must match triangles in shape")
         if not np.all(np.isfinite(self.triangles)):
             raise ValueError(f"mesh {self.name!r} has a non-finite vertex")
+
+    @property
+    def triangle_count(self) -> int:
+        """The number of triangles, without making them."""
+        t = self.__dict__.get("_triangles")
+        if t is None and self.indexed is not None:
+            return int(self.indexed.indices.shape[0])
+        return int(self.triangles.shape[0])
 
     @cached_property
     def bounding_corners(self) -> FloatArray:
@@ -130,11 +145,37 @@ class MeshData:
     def corner_normals(self) -> FloatArray:
         if self.normals is not None:
             return self.normals
+        if self.__dict__.get("_lazy") and self.indexed is not None:
+            normals = np.asarray(self.indexed.normals[self.indexed.indices])
+            self.normals = normals
+            return normals
         t = self.triangles
         n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
         length = np.linalg.norm(n, axis=1, keepdims=True)
         n = n / np.where(length > 0, length, 1.0)
         return np.repeat(n[:, None, :], 3, axis=1)
+
+
+def _get_triangles(self: MeshData) -> FloatArray:
+    t = self.__dict__.get("_triangles")
+    if t is None:
+        ix = self.indexed
+        t = np.asarray(ix.vertices[ix.indices]) if ix is not None else np.zeros((0, 3, 3))
+        self.__dict__["_triangles"] = t
+    return t
+
+
+def _set_triangles(self: MeshData, value: npt.ArrayLike | None) -> None:
+    if value is None:
+        self.__dict__["_triangles"] = None
+        self.__dict__["_lazy"] = True  # normals too come from the indexed mesh
+    else:
+        self.__dict__["_triangles"] = np.asarray(value, dtype=np.float64).reshape(-1, 3, 3)
+
+
+# ``triangles`` as a property over the dataclass field: None given with ``indexed`` is
+# made on first use (the dataclass __init__ assigns through the setter).
+MeshData.triangles = property(_get_triangles, _set_triangles)  # type: ignore[assignment]
 
 
 def is_closed(vertex_indices: npt.ArrayLike) -> bool:
