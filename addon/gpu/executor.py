@@ -512,7 +512,7 @@ class GPUDevice:
             mesh = scene.meshes.get(name)
             if mesh is None:
                 raise KeyError(f"pass {draw.label!r} draws unknown mesh {name!r}")
-            if mesh.triangles.shape[0] == 0:
+            if mesh.triangle_count == 0:  # (without making the triangles)
                 continue
             placement = mesh.indexed.placed if mesh.indexed is not None else None
             if placement is not None and placement[0] in self._meshes:
