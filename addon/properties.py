@@ -110,11 +110,18 @@ def _redraw_views(_settings: bpy.types.PropertyGroup, context: bpy.types.Context
 
 
 STENCIL_VIEW_PASSES = (
-    ("mark", "After Mirror Marks", "The stencil right after a mirror's mark (level 0 → 1)"),
+    ("clear", "After the Clear", "The stencil after the first clear (all zero)"),
+    ("opaque", "After the Opaque Scene", "The stencil after the real world's opaque pass"),
+    ("mark", "After Mirror Marks", "The stencil right after a mirror's mark (level → level + 1)"),
+    ("reset", "After Mirror Resets", "The stencil after a marked mirror's depth and colour reset"),
     ("reflect", "After Reflections", "The stencil after a mirror's reflection pass"),
     ("shadow_mark", "After Receiver Marks", "The stencil after a shadow receiver's mark"),
     ("shadow", "After Shadows", "The stencil after a shadow pass (the per-light shadow bit)"),
+    ("shadow_unmark", "After Receiver Unmarks", "The stencil after a receiver's bits are cleared again"),
+    ("unlight", "After Light Removal", "The stencil after a light-removed receiver redraw"),
     ("surface", "After Mirror Surfaces", "The stencil after a mirror surface is blended"),
+    ("unwind", "After Mirror Unwinds", "The stencil after a mirror's level is taken back (DECR)"),
+    ("transparent", "After Transparent Objects", "The stencil after the see-through objects are blended"),
 )
 
 
@@ -133,7 +140,16 @@ class StencilPassesSceneSettings(bpy.types.PropertyGroup):
     )
     stencil_view_pass: EnumProperty(  # type: ignore[valid-type]
         name="After Pass", description="Which pass of the sequence the stencil view shows the stencil after "
-        "(the first such pass in the real world)", items=STENCIL_VIEW_PASSES, default="mark", update=_redraw_views,
+        "(with Level and Occurrence: passes are picked by what they are, not by their labels)",
+        items=STENCIL_VIEW_PASSES, default="mark", update=_redraw_views,
+    )
+    stencil_view_level: IntProperty(  # type: ignore[valid-type]
+        name="Level", description="The stencil recursion level of the pass: 0 = the real world, 1 = seen in a "
+        "mirror, 2 = in a mirror in a mirror", default=0, min=0, max=15, update=_redraw_views,
+    )
+    stencil_view_occurrence: IntProperty(  # type: ignore[valid-type]
+        name="Occurrence", description="Which pass of that kind and level, in sequence order (0 = the first; "
+        "one per mirror, light or receiver)", default=0, min=0, max=255, update=_redraw_views,
     )
     executor: EnumProperty(  # type: ignore[valid-type]
         name="Executor", description="Which device runs the pass sequences",

@@ -68,16 +68,19 @@ class VIEW3D_PT_stencil_passes(bpy.types.Panel):
         sub = col.row(align=True)
         sub.active = settings.viewport_composite
         sub.prop(settings, "stencil_view")
-        sub.prop(settings, "stencil_view_pass", text="")
         if settings.stencil_view:
-            from .viewport import false_colour
-
-            legend = layout.box()
-            legend.label(text="Stencil legend (value: colour)")
-            grid = legend.grid_flow(columns=4, align=True)
-            for value in (0, 1, 2, 3, 0x40, 0x41, 0x80, 0xC0):
-                colour = false_colour([value])[0]
-                grid.label(text=f"{value}: {colour[0]:.2f} {colour[1]:.2f} {colour[2]:.2f}")
+            box = layout.box()
+            box.active = settings.viewport_composite
+            box.prop(settings, "stencil_view_pass", text="After")
+            row = box.row(align=True)
+            row.prop(settings, "stencil_view_level")
+            row.prop(settings, "stencil_view_occurrence", text="#")
+            if runtime.stencil_view_note:
+                box.label(text=runtime.stencil_view_note, icon="INFO")
+            box.label(text="Legend: value (bits) colour RGB, pixels")
+            grid = box.grid_flow(columns=2, align=True)
+            for value, colour, count in runtime.stencil_legend[:32]:
+                grid.label(text=f"{value:3d} ({value:08b})  {colour[0]:.2f} {colour[1]:.2f} {colour[2]:.2f}  {count}")
         layout.use_property_split = True
         col = layout.column()
         col.prop(settings, "executor")

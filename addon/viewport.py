@@ -50,6 +50,7 @@ class CompositeResult:
     shadow_mask: npt.NDArray[np.uint32]
     generated: npt.NDArray[np.bool_]
     view_stencil: npt.NDArray[np.uint8] | None = None  # the raw stencil after the chosen pass
+    view_image: npt.NDArray[np.float32] | None = None  # its false colours (``stencil_view_image``)
 
 
 def _generated_passes(scene: SceneData, meshes: tuple[str, ...]) -> list[DrawPass]:
@@ -225,6 +226,23 @@ def _draw_overlay(texture: Any) -> None:
             gpu.state.blend_set("NONE")
 
 
+def stencil_view_image(result: CompositeResult, selector: tuple[str, int, int]) -> npt.NDArray[np.float32]:
+    """The false-colour picture of the stencil after the selected pass (made once per
+    composite), and its legend for the sidebar (``runtime.stencil_legend``: the values
+    present, their colours and pixel counts). Without such a pass in the sequence, the
+    mirror mask is shown and the sidebar says so."""
+    if result.view_image is None:
+        raw = result.view_stencil if result.view_stencil is not None else result.stencil
+        image = np.ones(raw.shape + (4,), dtype=np.float32)
+        image[..., :3] = false_colour(raw)
+        result.view_image = image
+        runtime.stencil_legend = stencil_legend(raw)
+        kind, level, n = selector
+        runtime.stencil_view_note = ("" if result.view_stencil is not None else
+                                     f"No {kind} pass #{n} at level {level} in this sequence: showing the mirror mask")
+    return result.view_image
+
+
 def draw_callback() -> None:
     """``SpaceView3D`` POST_VIEW handler: overlay this view's stencil composite. Never
     raises into Blender's drawing (a bad rig is reported in the sidebar instead)."""
@@ -239,17 +257,14 @@ def draw_callback() -> None:
     import gpu
 
     try:
-        selector = (settings.stencil_view_pass, 0, 0) if settings.stencil_view else None
+        selector = ((settings.stencil_view_pass, int(settings.stencil_view_level),
+                     int(settings.stencil_view_occurrence)) if settings.stencil_view else None)
         result = composite(scene, context.view_layer, r3d.view_matrix, r3d.window_matrix, region.width,
                            region.height, viewport=space, stencil_after=selector)
     except (SceneError, ValueError, RuntimeError) as exc:
         runtime.last_viewport_error = str(exc)
         return
-    image = result.overlay
-    if settings.stencil_view:
-        raw = result.view_stencil if result.view_stencil is not None else result.stencil
-        image = np.ones(raw.shape + (4,), dtype=np.float32)
-        image[..., :3] = false_colour(raw)
+    image = stencil_view_image(result, selector) if selector is not None else result.overlay
     key = region.as_pointer()
     known = _TEXTURES.get(key)
     if known is None or known[0] is not image:

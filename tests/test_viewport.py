@@ -175,6 +175,26 @@ def test_the_stencil_view_decodes_to_the_reference_stencil(rigged):
         assert len(np.unique(result.view_stencil)) >= 2
     legend = viewport.stencil_legend(result.view_stencil)
     assert sum(count for _, _, count in legend) == w * h and legend[0][0] == 0
+    # Any pass by its identity: each (kind, level) of the sequence, its last occurrence.
+    occurrences: dict[tuple[str, int], int] = {}
+    for _, p, _, _, _ in ref.per_pass:
+        occurrences[(str(p.kind), p.level)] = occurrences.get((str(p.kind), p.level), 0) + 1
+    assert any(level > 0 for _, level in occurrences)  # passes seen in the mirror too
+    beyond = viewport.composite(scene, bpy.context.view_layer, view, proj, w, h, stencil_after=("mark", 0, 1))
+    assert beyond.view_stencil is None  # one mirror: no second mark at level 0
+    for (kind, level), count in occurrences.items():
+        selector = (kind, level, count - 1)
+        result = viewport.composite(scene, bpy.context.view_layer, view, proj, w, h, stencil_after=selector)
+        expected = [s for i, p, c, d, s in ref.per_pass if str(p.kind) == kind and p.level == level][-1]
+        assert np.mean(result.view_stencil == expected) > 0.999, selector
+        image = viewport.stencil_view_image(result, selector)
+        assert np.array_equal(viewport.decode_false_colour(image[..., :3]), result.view_stencil)
+    runtime = ext("addon.runtime")
+    assert sum(count for _, _, count in runtime.stencil_legend) == w * h and runtime.stencil_view_note == ""
+    missing = viewport.composite(scene, bpy.context.view_layer, view, proj, w, h, stencil_after=("mark", 9, 0))
+    assert missing.view_stencil is None
+    viewport.stencil_view_image(missing, ("mark", 9, 0))
+    assert "No mark pass #0 at level 9" in runtime.stencil_view_note
     every = np.arange(256, dtype=np.uint8)
     assert np.array_equal(viewport.decode_false_colour(viewport.false_colour(every)), every)
 
@@ -237,3 +257,50 @@ def test_composite_shadows_stay_on_their_receiver(rigged):
     off_floor = marked.generated & ~receiver & (marked.stencil == 0)
     assert off_floor.sum() > 5 and np.all(marked.overlay[off_floor][:, 3] == 1.0)
     assert not (marked.shadow_mask[off_floor] > 0).any()
+
+
+def test_several_views_sizes_projections_and_playback(rigged):
+    """Each view gets its own composite (its matrices, its size, perspective or
+    orthographic), a cached one is never another view's, a resize recomposites, and a
+    frame change during playback shows the new frame (and the old one again after)."""
+    bpy = rigged
+    scene = bpy.context.scene
+    viewport = ext("addon.viewport")
+    layer = bpy.context.view_layer
+    view, proj, w, h = camera_matrices(bpy, scene)
+    # A second view: an orthographic camera elsewhere, another size.
+    ortho = bpy.data.objects.new("Ortho", bpy.data.cameras.new("Ortho"))
+    ortho.data.type = "ORTHO"
+    ortho.data.ortho_scale = 9.0
+    ortho.matrix_world = scene.camera.matrix_world.copy()
+    ortho.location.x += 0.7
+    scene.collection.objects.link(ortho)
+    layer.update()
+    w2, h2 = w // 2 + 7, h // 2 + 3
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    view2, proj2 = ortho.matrix_world.inverted(), ortho.calc_matrix_camera(depsgraph, x=w2, y=h2)
+    a1 = viewport.composite(scene, layer, view, proj, w, h)
+    b1 = viewport.composite(scene, layer, view2, proj2, w2, h2)
+    assert viewport.composite(scene, layer, view, proj, w, h) is a1  # cached per view
+    assert b1.overlay.shape == (h2, w2, 4) and b1.stencil.any()
+    reference = viewport.composite(scene, layer, view2, proj2, w2, h2, executor="REFERENCE")
+    assert np.mean(b1.stencil == reference.stencil) > 0.999
+    assert np.mean(np.abs(b1.overlay - reference.overlay).max(axis=2) <= 2 / 255) > 0.995
+    # A resized region.
+    wide = viewport.composite(scene, layer, view, proj, w + 10, h)
+    assert wide.overlay.shape == (h, w + 10, 4)
+    assert np.mean(wide.stencil == viewport.composite(scene, layer, view, proj, w + 10, h,
+                                                       executor="REFERENCE").stencil) > 0.999
+    # Playback: an animated source moves its reflection from frame to frame.
+    cube = bpy.data.objects["Cube"]
+    cube.keyframe_insert("location", frame=1)
+    cube.location.z += 0.8
+    cube.keyframe_insert("location", frame=2)
+    scene.frame_set(1)
+    first = viewport.composite(scene, layer, view, proj, w, h)
+    scene.frame_set(2)
+    second = viewport.composite(scene, layer, view, proj, w, h)
+    assert np.abs(second.overlay - first.overlay).max() > 0.05
+    scene.frame_set(1)
+    again = viewport.composite(scene, layer, view, proj, w, h)
+    assert np.mean(np.abs(again.overlay - first.overlay).max(axis=2) < 1e-5) > 0.999
