@@ -160,6 +160,7 @@ def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list
     their bounding box is read back, the rest of ``color`` is zero (the composite)."""
     settings = getattr(scene, "stencil_passes", None)
     depth_format = settings.depth_format if settings is not None else "D24_UNORM_S8_UINT"
+    color_format = str(getattr(settings, "color_format", "R32G32B32A32_FLOAT"))
     if executor == "GPU":
         from . import runtime
 
@@ -167,9 +168,9 @@ def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list
         # The sequence's first pass clears everything anyway: skip the device's own clear.
         whole_clear = (isinstance(first, ClearPass) and first.color is not None and first.depth
                        and first.stencil and first.rects is None)
-        device = runtime.gpu_device(width, height, depth_format, clear=not whole_clear)
+        device = runtime.gpu_device(width, height, depth_format, clear=not whole_clear, color_format=color_format)
     else:
-        device = ReferenceDevice(width, height, depth_format)
+        device = ReferenceDevice(width, height, depth_format, color_format)
     lights = [light.name for light in extracted.scene.lights]
     light_bit = {name: i for i, name in enumerate(lights) if i < 32}
     mirror_mask = np.zeros((height, width), dtype=np.uint32)

@@ -159,6 +159,19 @@ class StencilPassesSceneSettings(bpy.types.PropertyGroup):
         ),
         default="GPU",
     )
+    color_format: EnumProperty(  # type: ignore[valid-type]
+        name="Render Target", description="The D3D12 format of the colour target the passes draw into (blending "
+        "sees what it stores)",
+        items=(
+            ("R32G32B32A32_FLOAT", "RGBA 32F", "32-bit float per channel: nothing is rounded"),
+            ("R16G16B16A16_FLOAT", "RGBA 16F", "Half floats: every write rounded to half precision"),
+            ("R8G8B8A8_UNORM", "RGBA 8 UNORM", "8 bits per channel, as the book's back buffer: every blend "
+             "rounds to 1/255 and clamps to [0, 1]"),
+            ("R8G8B8A8_UNORM_SRGB", "RGBA 8 sRGB", "8 bits per channel sRGB-encoded: blending in linear, "
+             "stored through the sRGB curve"),
+        ),
+        default="R32G32B32A32_FLOAT",
+    )
     depth_format: EnumProperty(  # type: ignore[valid-type]
         name="Depth Format", description="The D3D12 depth/stencil format the passes run in",
         items=(

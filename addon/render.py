@@ -87,11 +87,14 @@ def render_frame(
     height: int | None = None,
     executor: str | None = None,
     depth_format: str | None = None,
+    color_format: str | None = None,
     options: SequenceOptions | None = None,
     snapshot_passes: tuple[int, ...] = (),
 ) -> RenderResult:
     """Render the current frame of ``scene`` through the mirror and shadow passes.
 
+    ``color_format``: the render target's D3D12 format (``core.raster.COLOR_FORMATS``;
+    default the scene setting, R32G32B32A32_FLOAT; the book's is R8G8B8A8_UNORM).
     Size defaults to the scene's render resolution (with its percentage); ``executor``
     is "GPU" or "REFERENCE" (default: the scene setting). Any scene and any of its view
     layers (default: the first). What is drawn is what a render engine draws
@@ -106,6 +109,7 @@ def render_frame(
     h = int(height or max(1, round(scene.render.resolution_y * pct)))
     executor = (executor or (settings.executor if settings else "GPU")).upper()
     depth_format = depth_format or (settings.depth_format if settings else "D24_UNORM_S8_UINT")
+    color_format = color_format or str(getattr(settings, "color_format", "R32G32B32A32_FLOAT"))
     if executor not in ("GPU", "REFERENCE"):
         raise ValueError(f"executor must be 'GPU' or 'REFERENCE', got {executor!r}")
     options = options or sequence_options(scene)
@@ -127,9 +131,9 @@ def render_frame(
         first = passes[0]
         whole_clear = (isinstance(first, ClearPass) and first.color is not None and first.depth
                        and first.stencil and first.rects is None)
-        device = runtime.gpu_device(w, h, depth_format, clear=not whole_clear)
+        device = runtime.gpu_device(w, h, depth_format, clear=not whole_clear, color_format=color_format)
     else:
-        device = ReferenceDevice(w, h, depth_format)
+        device = ReferenceDevice(w, h, depth_format, color_format)
     snapshots: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def keep(index: int, _pass: Pass, dev: object) -> None:

@@ -16,7 +16,7 @@ from typing import Any, TypeVar
 
 T = TypeVar("T")
 
-_DEVICES: dict[tuple[int, int, str], Any] = {}
+_DEVICES: dict[tuple[int, int, str] | tuple[int, int, str, str], Any] = {}
 _MESHES: dict[str, tuple[Hashable, Any]] = {}
 _OBJECT_STAMPS: dict[str, int] = {}
 _READ_AT: dict[str, tuple[int, float]] = {}  # the frame meshes were last read at, per scene
@@ -34,19 +34,21 @@ mesh_cache_moves = 0  # cached meshes moved to a new transform instead of read a
 MAX_DEVICES = 3  # a 1080p device holds ~75 MB: keep the latest few sizes
 
 
-def gpu_device(width: int, height: int, depth_format: str, clear: bool = True) -> Any:
+def gpu_device(width: int, height: int, depth_format: str, clear: bool = True,
+               color_format: str = "R32G32B32A32_FLOAT") -> Any:
     """A ``GPUDevice`` of that size (reused between renders of one size), its counters
     reset; its buffers cleared too unless ``clear`` is False (the caller's first pass
     clears them anyway: a 1080p clear costs milliseconds on a software rasterizer).
     At most ``MAX_DEVICES`` are kept, the least recently used freed first."""
     from .gpu.executor import GPUDevice
 
-    key = (width, height, depth_format)
+    key = (width, height, depth_format) if color_format == "R32G32B32A32_FLOAT" else (
+        width, height, depth_format, color_format)
     device = _DEVICES.pop(key, None)
     if device is None:
         while len(_DEVICES) >= MAX_DEVICES:
             _DEVICES.pop(next(iter(_DEVICES))).free()
-        device = GPUDevice(width, height, depth_format)
+        device = GPUDevice(width, height, depth_format, color_format)
     else:
         device.reset(clear=clear)
     _DEVICES[key] = device  # most recently used last

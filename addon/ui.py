@@ -85,6 +85,7 @@ class VIEW3D_PT_stencil_passes(bpy.types.Panel):
         col = layout.column()
         col.prop(settings, "executor")
         col.prop(settings, "depth_format")
+        col.prop(settings, "color_format")
         col.prop(settings, "mirror_depth")
         col.prop(settings, "no_anti_shadows")
         col.prop(settings, "shadows_in_mirrors")

@@ -366,3 +366,68 @@ def test_depth_bias_d24_d32_slope_and_clamp(make_device):
     assert not np.any(dev.color[..., 1] == 1.0)
     dev.draw(flat, PipelineState(rasterizer=RasterizerDesc(CullMode.NONE, depth_bias=-2)), color=(0, 0, 1, 1))
     assert np.all(dev.color[..., 2] == 1.0)
+
+
+# -- render-target formats ------------------------------------------------------------------
+
+def _srgb(x):
+    x = np.clip(x, 0.0, 1.0)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055)
+
+
+def _linear(c):
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+@pytest.mark.parametrize("fmt", ["R32G32B32A32_FLOAT", "R16G16B16A16_FLOAT", "R8G8B8A8_UNORM", "R8G8B8A8_UNORM_SRGB"])
+def test_render_target_formats_store_and_blend_as_d3d12(make_device, fmt):
+    """Eight 50 % layers of a colour over a clear colour, each blended against what the
+    target stores: UNORM rounds to 8 bits after every write (so the result differs from
+    the float one), SRGB blends in linear and stores sRGB-encoded codes, FLOAT16 rounds
+    to half precision. Expected numbers are computed here, layer by layer."""
+    dev = make_device(8, 4, color_format=fmt)
+    clear = np.array([0.9, 0.05, 0.3, 1.0])
+    src = np.array([0.1, 0.7, 0.55, 0.5])
+    dev.clear_render_target(clear)
+    blend = BlendDesc.alpha_blend()
+
+    def store(c):
+        if fmt == "R16G16B16A16_FLOAT":
+            return c.astype(np.float32).astype(np.float16).astype(np.float64)
+        if fmt == "R8G8B8A8_UNORM":
+            return np.rint(np.clip(c, 0, 1) * 255) / 255
+        if fmt == "R8G8B8A8_UNORM_SRGB":
+            out = c.copy()
+            out[:3] = _linear(np.rint(_srgb(c[:3]) * 255) / 255)
+            out[3] = np.rint(np.clip(c[3], 0, 1) * 255) / 255
+            return out
+        return c.astype(np.float32).astype(np.float64)
+
+    expected = store(clear)
+    for _ in range(8):
+        dev.draw(quad_tris(0, 0, 8, 4, 8, 4), stencil_pso(depth=False, blend=blend), color=src)
+        rgb = src[:3] * src[3] + expected[:3] * (1 - src[3])
+        alpha = src[3] + expected[3] * (1 - src[3])
+        expected = store(np.array([*rgb, alpha]))
+    got = dev.color.astype(np.float64)
+    tol = 1e-6 if fmt != "R8G8B8A8_UNORM_SRGB" else 2e-6
+    assert np.abs(got - expected).max() <= tol, (fmt, got[0, 0], expected)
+    if fmt == "R8G8B8A8_UNORM":
+        codes = got * 255
+        assert np.abs(codes - np.rint(codes)).max() < 1e-3  # whole 8-bit codes
+    if fmt != "R32G32B32A32_FLOAT":  # the rounding after each layer shows
+        exact = clear.copy()
+        for _ in range(8):
+            exact = np.array([*(src[:3] * src[3] + exact[:3] * (1 - src[3])), src[3] + exact[3] * (1 - src[3])])
+        assert np.abs(got[0, 0] - exact).max() > 1e-7
+
+
+def test_unorm_clamps_the_blend_inputs_and_formats_are_checked(make_device):
+    dev = make_device(4, 4, color_format="R8G8B8A8_UNORM")
+    dev.clear_render_target((0.2, 0.2, 0.2, 1.0))
+    add = BlendDesc(True, Blend.ONE, Blend.ONE, BlendOp.ADD, 0xF, Blend.ONE, Blend.ZERO, BlendOp.ADD)
+    dev.draw(quad_tris(0, 0, 4, 4, 4, 4), stencil_pso(depth=False, blend=add), color=(3.0, -1.0, 0.5, 1.0))
+    # src clamped to (1, 0, 0.5) before the add: (1, 0.2, 0.7) stored as 8-bit codes.
+    assert np.allclose(dev.color[0, 0], (1.0, 51 / 255, 178 / 255, 1.0), atol=1e-6)
+    with pytest.raises(ValueError, match="color_format"):
+        make_device(4, 4, color_format="B5G6R5")

@@ -675,3 +675,24 @@ def test_material_alpha_blends_over_what_is_behind(fresh, gpu_ready):
         assert shows(image, 1.7, 1.7, both)
         assert shows(image, -2, -2, (0, 0, 1))
         assert image[pixel(1.7, 1.7)][3] == pytest.approx(1.0)
+
+
+def test_the_scene_render_target_format_reaches_both_devices(fresh, gpu_ready):
+    """A see-through layer over a floor in an 8-bit target: every pixel is a whole
+    8-bit code, the same on both devices, and differs from the float target's."""
+    bpy = fresh
+    scene = top_view(bpy, 32)
+    square(bpy, "Floor", 0, 0, size=8, rgb=(0.3, 0.6, 0.9))
+    glass = square(bpy, "Glass", 0, 0, size=4, z=1.0, rgb=(0.8, 0.1, 0.2))
+    glass.data.materials[0].node_tree.nodes["Principled BSDF"].inputs["Alpha"].default_value = 0.37
+    render = ext("addon.render")
+    floating = render.render_frame(scene, executor="REFERENCE").color
+    scene.stencil_passes.color_format = "R8G8B8A8_UNORM"
+    ref, gpu = render_both(bpy)
+    for image in (ref.color, gpu.color):
+        codes = image * 255
+        assert np.abs(codes - np.rint(codes)).max() < 1e-3
+    # Float32 shading on the GPU may land on the other side of a rounding tie
+    # (0.3 · 255 = 76.5): at most one code apart.
+    assert np.abs(gpu.color - ref.color).max() <= 1 / 255 + 1e-6
+    assert np.abs(floating - ref.color).max() > 1e-4

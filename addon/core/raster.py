@@ -34,6 +34,7 @@ from .depth_stencil import (
 from .errors import D3D12_MAX_TEXTURE_DIMENSION, TargetSizeError
 
 __all__ = [
+    "COLOR_FORMATS",
     "DEPTH_FORMATS",
     "Blend",
     "BlendDesc",
@@ -43,6 +44,9 @@ __all__ = [
     "RasterizerDesc",
     "ReferenceDevice",
     "quantize_depth",
+    "srgb_decode",
+    "srgb_encode",
+    "store_color",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -369,6 +373,62 @@ def blend_colors(
     return np.asarray(result, dtype=np.float32)
 
 
+COLOR_FORMATS = ("R32G32B32A32_FLOAT", "R16G16B16A16_FLOAT", "R8G8B8A8_UNORM", "R8G8B8A8_UNORM_SRGB")
+
+
+def srgb_encode(linear: npt.ArrayLike) -> FloatArray:
+    """The sRGB transfer function (IEC 61966-2-1), linear [0, 1] -> encoded [0, 1]."""
+    x = np.clip(np.asarray(linear, dtype=np.float64), 0.0, 1.0)
+    return np.asarray(np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055))
+
+
+def srgb_decode(encoded: npt.ArrayLike) -> FloatArray:
+    """The inverse of ``srgb_encode``."""
+    c = np.asarray(encoded, dtype=np.float64)
+    return np.asarray(np.where(c <= 0.04045, c / 12.92, np.power((c + 0.055) / 1.055, 2.4)))
+
+
+def _unorm8(x: npt.ArrayLike) -> FloatArray:
+    """D3D's FLOAT -> UNORM8 conversion (NaN -> 0, clamp, x · 255 rounded to nearest,
+    ties to even), as the stored code / 255."""
+    x = np.nan_to_num(np.asarray(x, dtype=np.float64), nan=0.0)
+    return np.asarray(np.rint(np.clip(x, 0.0, 1.0) * 255.0) / 255.0)
+
+
+# The 256 values an sRGB 8-bit code reads back as (D3D decodes on every read and blend).
+_SRGB_TABLE = srgb_decode(np.arange(256) / 255.0).astype(np.float32)
+
+
+def store_color(rgba: npt.ArrayLike, color_format: str) -> npt.NDArray[np.float32]:
+    """What a render target of ``color_format`` holds after a write of ``rgba`` (..., 4),
+    as the value a later read or blend sees: R32G32B32A32_FLOAT as is; R16G16B16A16_FLOAT
+    rounded to half precision (nearest even); R8G8B8A8_UNORM clamped and quantised to 8
+    bits per channel; R8G8B8A8_UNORM_SRGB with RGB encoded by the sRGB curve before the 8
+    bits and decoded again on read (alpha is plain UNORM)."""
+    c = np.asarray(rgba, dtype=np.float32)
+    if color_format == "R32G32B32A32_FLOAT":
+        return c
+    if color_format == "R16G16B16A16_FLOAT":
+        return c.astype(np.float16).astype(np.float32)
+    if color_format == "R8G8B8A8_UNORM":
+        return _unorm8(c).astype(np.float32)
+    if color_format == "R8G8B8A8_UNORM_SRGB":
+        out = np.empty(c.shape, dtype=np.float32)
+        codes = np.rint(srgb_encode(np.nan_to_num(c[..., :3], nan=0.0)) * 255.0).astype(np.int64)
+        out[..., :3] = _SRGB_TABLE[codes]
+        out[..., 3] = _unorm8(c[..., 3])
+        return out
+    raise ValueError(f"color_format must be one of {COLOR_FORMATS}, got {color_format!r}")
+
+
+def clamp_blend_inputs(src: npt.NDArray[np.float32], color_format: str) -> npt.NDArray[np.float32]:
+    """The pixel shader's colour as the blender takes it for ``color_format``: clamped to
+    [0, 1] for the UNORM formats (D3D clamps blend inputs to the target's range)."""
+    if color_format.startswith("R8G8B8A8_UNORM"):
+        return np.clip(np.nan_to_num(src, nan=0.0), 0.0, 1.0).astype(np.float32)
+    return src
+
+
 def _stencil_after(
     ops: npt.NDArray[np.int64], old: npt.NDArray[np.int32], ref: int, write_mask: int
 ) -> npt.NDArray[np.uint8]:
@@ -443,11 +503,15 @@ class ReferenceDevice:
     output merger (covered, not clipped, not culled).
     """
 
-    def __init__(self, width: int, height: int, depth_format: str = "D24_UNORM_S8_UINT"):
+    def __init__(self, width: int, height: int, depth_format: str = "D24_UNORM_S8_UINT",
+                 color_format: str = "R32G32B32A32_FLOAT"):
         check_target_size(width, height, depth_format, "the reference device")
+        if color_format not in COLOR_FORMATS:
+            raise ValueError(f"color_format must be one of {COLOR_FORMATS}, got {color_format!r}")
         self.width = int(width)
         self.height = int(height)
         self.depth_format = depth_format
+        self.color_format = color_format
         try:
             self.color = np.zeros((self.height, self.width, 4), dtype=np.float32)
             self._depth = quantize_depth(np.ones((self.height, self.width)), depth_format)
@@ -475,7 +539,7 @@ class ReferenceDevice:
     def clear_render_target(
         self, rgba: Sequence[float], rects: Sequence[Rect] | None = None
     ) -> None:
-        value = validate_clear_color(rgba)
+        value = store_color(validate_clear_color(rgba), self.color_format)
         for left, top, right, bottom in clip_rects(rects, self.width, self.height):
             self.color[top:bottom, left:right] = value
 
@@ -679,7 +743,7 @@ class ReferenceDevice:
         by_layer = order[np.argsort(rank, kind="stable")]
         layer_sizes = np.bincount(rank)
         depth_codes = quantize_depth(z, self.depth_format)
-        color32 = frag_color.astype(np.float32)
+        color32 = clamp_blend_inputs(frag_color.astype(np.float32), self.color_format)
         flat_color = self.color.reshape(-1, 4)
         flat_depth = self._depth.reshape(-1)
         flat_stencil = self.stencil.reshape(-1)
@@ -708,7 +772,9 @@ class ReferenceDevice:
             if ds.writes_depth:
                 flat_depth[wpix] = depth_codes[f[passed]]
             if pso.blend.render_target_write_mask:
-                flat_color[wpix] = blend_colors(pso.blend, color32[f[passed]], flat_color[wpix])
+                # Blended against what the target holds, stored as its format stores.
+                flat_color[wpix] = store_color(blend_colors(pso.blend, color32[f[passed]], flat_color[wpix]),
+                                               self.color_format)
 
     @staticmethod
     def _stencil_pass(

@@ -49,6 +49,7 @@ from ..core.errors import StencilPassesError, TargetSizeError
 from ..core.execution import mesh_pso, normal_matrix, pass_lights
 from ..core.passes import FULLSCREEN, DrawPass
 from ..core.raster import (
+    COLOR_FORMATS,
     Blend,
     BlendDesc,
     BlendOp,
@@ -59,6 +60,7 @@ from ..core.raster import (
     depth_bias,
     quantize_depth,
     scissor_rect,
+    store_color,
     validate_clear_color,
     validate_clear_depth_stencil,
     validate_draw,
@@ -209,8 +211,14 @@ class GPUDevice:
     ``ordered_iterations`` the merge passes the ordered path needed.
     """
 
-    def __init__(self, width: int, height: int, depth_format: str = "D24_UNORM_S8_UINT"):
+    def __init__(self, width: int, height: int, depth_format: str = "D24_UNORM_S8_UINT",
+                 color_format: str = "R32G32B32A32_FLOAT"):
         check_target_size(width, height, depth_format, "the GPU executor")
+        if color_format not in COLOR_FORMATS:
+            raise ValueError(f"color_format must be one of {COLOR_FORMATS}, got {color_format!r}")
+        # Stored as decoded float32 (as the reference device does); the shaders round
+        # every colour write to the format (``shaders.color_defines``).
+        self.color_format = color_format
         ensure_gpu()
         limit = int(gpu.capabilities.max_texture_size_get())
         if int(width) > limit or int(height) > limit:
@@ -350,7 +358,7 @@ class GPUDevice:
         gpu.state.scissor_test_set(False)
 
     def clear_render_target(self, rgba: Sequence[float], rects: Sequence[Rect] | None = None) -> None:
-        value = validate_clear_color(rgba)
+        value = store_color(validate_clear_color(rgba), self.color_format)
         self._clear(tuple(float(v) for v in value), None, None, rects)
 
     def clear_depth_stencil(self, depth: bool = True, stencil: bool = True, depth_value: float = 1.0,
@@ -394,7 +402,7 @@ class GPUDevice:
         batch = self._batch(tris, colors, clips, bias)
         uniform = bool(np.all(colors == colors[0, 0]))
         self._dispatch(batch, pso, ref, clip_count, uniform, lambda: _intersection(self._screen_rect(tris), scissor),
-                       self._shaders.paths.__getitem__, None)
+                       lambda path: self._shaders.generic(path, self.color_format), None)
 
     def _dispatch(
         self,
@@ -424,6 +432,8 @@ class GPUDevice:
         constants["rs_misc"] = (rs[0], rs[1], 0, clip_count)
         blend_mode = hardware_blend_mode(pso.blend)
         depth_func = ds.depth_func if ds.depth_enable else ComparisonFunc.ALWAYS
+        if self.color_format != "R32G32B32A32_FLOAT" and pso.blend.render_target_write_mask:
+            blend_mode = None  # the format rounds each write: only the ordered path blends so
         if not ds.writes_stencil and blend_mode is not None and depth_func in _DEPTH_TESTS:
             self.path_counts["hardware"] += 1
             self._draw_hardware(batch, pso, constants, blend_mode, shader("hardware"), extra, rect)
@@ -504,7 +514,7 @@ class GPUDevice:
         clips = len(draw.clip_planes)
 
         ds = draw.pso.depth_stencil
-        state = (ds.stencil_enable, ds.front_face == ds.back_face, self._d24)
+        state = (ds.stencil_enable, ds.front_face == ds.back_face, self._d24, self.color_format)
 
         attenuate = draw.attenuate and draw.color is not None and bool(lights) and lights[0].kind == "SPOT"
 

@@ -88,6 +88,36 @@ bool is_front() {
 }
 """
 _TWO_SIDED = "(is_front() ? st_front : st_back)"
+
+# What a render target of each format holds after a write (``core.raster.store_color``)
+# and how the blender takes the shader's colour (``clamp_blend_inputs``), for the path
+# that blends in the shader (ordered): the other paths never write colour for them.
+_COLOR_STORES = {
+    "R32G32B32A32_FLOAT": "#define STORE_COLOR(c) (c)\n#define BLEND_INPUT(c) (c)\n",
+    "R16G16B16A16_FLOAT": ("#define STORE_COLOR(c) vec4(unpackHalf2x16(packHalf2x16((c).xy)), "
+                           "unpackHalf2x16(packHalf2x16((c).zw)))\n#define BLEND_INPUT(c) (c)\n"),
+    "R8G8B8A8_UNORM": ("#define STORE_COLOR(c) (roundEven(clamp((c), 0.0, 1.0) * 255.0) / 255.0)\n"
+                       "#define BLEND_INPUT(c) clamp((c), 0.0, 1.0)\n"),
+    "R8G8B8A8_UNORM_SRGB": """
+vec3 srgb_encode(vec3 x) {
+  x = clamp(x, 0.0, 1.0);
+  return mix(1.055 * pow(x, vec3(1.0 / 2.4)) - 0.055, 12.92 * x, lessThanEqual(x, vec3(0.0031308)));
+}
+vec3 srgb_decode(vec3 c) {
+  return mix(pow((c + 0.055) / 1.055, vec3(2.4)), c / 12.92, lessThanEqual(c, vec3(0.04045)));
+}
+#define STORE_COLOR(c) vec4(srgb_decode(roundEven(srgb_encode((c).rgb) * 255.0) / 255.0), \\
+                            roundEven(clamp((c).a, 0.0, 1.0) * 255.0) / 255.0)
+#define BLEND_INPUT(c) clamp((c), 0.0, 1.0)
+""",
+}
+
+
+def color_defines(color_format: str) -> str:
+    """``STORE_COLOR`` / ``BLEND_INPUT`` for a render-target format."""
+    return _COLOR_STORES[color_format]
+
+
 # Generic state switches; the scene shaders compile them in (``state_defines``).
 GENERIC_STATE = f"""
 #define STENCIL_ON (st_misc.w != 0)
@@ -96,12 +126,12 @@ GENERIC_STATE = f"""
 """
 
 
-def state_defines(stencil: bool, one_sided: bool, d24: bool) -> str:
+def state_defines(stencil: bool, one_sided: bool, d24: bool, color_format: str = "R32G32B32A32_FLOAT") -> str:
     """The state switches as constants: software rasterizers run both sides of every
     branch, so a disabled stencil test or an unused back face still cost time."""
     face = "st_front" if one_sided else _TWO_SIDED
     return (f"#define STENCIL_ON {'true' if stencil else 'false'}\n#define D24_ON {int(d24)}\n"
-            f"#define FACE_DESC {face}\n")
+            f"#define FACE_DESC {face}\n" + color_defines(color_format))
 
 BLEND = """
 vec4 blend_factor(int f, vec4 s, vec4 d) {
@@ -386,7 +416,7 @@ void main() {
   if (spass && dpass) {
     if (ds_misc.x != 0 && ds_misc.z != 0) { imageStore(depth_img, p, vec4(z)); }
     if (bl_alpha.w != 0) {
-      imageStore(color_img, p, blend_apply(color_in, imageLoad(color_img, p)));
+      imageStore(color_img, p, STORE_COLOR(blend_apply(BLEND_INPUT(color_in), imageLoad(color_img, p))));
     }
   }
   imageStore(done_img, p, uvec4(key));
@@ -441,7 +471,7 @@ _CONSTANTS = ("st_front", "st_back", "st_misc", "ds_misc", "rs_misc", "bl_rgb", 
 
 def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
                    samplers: tuple[tuple[int, str], ...] = (), blend: bool = False,
-                   scene: str | None = None, state: str = GENERIC_STATE,
+                   scene: str | None = None, state: str = GENERIC_STATE + _COLOR_STORES["R32G32B32A32_FLOAT"],
                    attenuate: bool = False, lit: str | None = None,
                    textured: bool = False) -> gpu.types.GPUShaderCreateInfo:
     """Triangles given in clip space (``scene=None``: the device's ``draw``) or as
@@ -533,7 +563,9 @@ class Shaders:
         }
         self._fragments = {"hardware": FRAGMENT_HARDWARE, "atomic": FRAGMENT_ATOMIC, "ordered": FRAGMENT_ORDERED}
         # paths[path]: the shaders of clip-space triangles; scene variants on demand.
-        self.paths = {path: self._compile(path, None) for path in self._fragments}
+        self.paths = {path: self._compile(path, None, GENERIC_STATE + color_defines("R32G32B32A32_FLOAT"))
+                      for path in self._fragments}
+        self._generic: dict[tuple[str, str], gpu.types.GPUShader] = {}
         self._scene: dict[tuple[str, tuple[str, ...] | None, int, str], gpu.types.GPUShader] = {}
         self.clear = gpu.shader.create_from_info(_fullscreen_info(FRAGMENT_CLEAR, (stencil,), clear=True))
         # An empty compute shader: gpu.compute.dispatch is the one call of the Python
@@ -547,15 +579,26 @@ class Shaders:
         ))
 
 
-    def _compile(self, path: str, vertex: str | None, state: str = GENERIC_STATE,
+    def _compile(self, path: str, vertex: str | None, state: str = GENERIC_STATE + _COLOR_STORES["R32G32B32A32_FLOAT"],
                  attenuate: bool = False, lit: str | None = None, textured: bool = False) -> gpu.types.GPUShader:
         images, samplers, blend = self._images[path]
         return gpu.shader.create_from_info(
             _geometry_info(self._fragments[path], images, samplers, blend=blend, scene=vertex, state=state,
                            attenuate=attenuate, lit=lit, textured=textured))
 
+    def generic(self, path: str, color_format: str) -> gpu.types.GPUShader:
+        """The clip-space ``path`` shader for a render target of ``color_format``."""
+        if color_format == "R32G32B32A32_FLOAT":
+            return self.paths[path]
+        shader = self._generic.get((path, color_format))
+        if shader is None:
+            shader = self._generic[(path, color_format)] = self._compile(
+                path, None, GENERIC_STATE + color_defines(color_format))
+        return shader
+
     def scene(self, path: str, lights: tuple[str, ...] | None, clip_count: int,
-              state: tuple[bool, bool, bool], attenuate: bool = False, textured: bool = False) -> gpu.types.GPUShader:
+              state: tuple[bool, bool, bool] | tuple[bool, bool, bool, str], attenuate: bool = False,
+              textured: bool = False) -> gpu.types.GPUShader:
         """The ``path`` shader for scene meshes shaded per fragment by lights of these
         kinds (None: unlit, one override colour) with ``clip_count`` clip planes and
         ``state`` = (stencil test on, one stencil desc for both faces, D24) compiled in;
