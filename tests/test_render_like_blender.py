@@ -91,7 +91,10 @@ def render_both(bpy, scene=None, **kwargs):
     scene = scene or bpy.context.scene
     ref = render.render_frame(scene, executor="REFERENCE", **kwargs)
     gpu = render.render_frame(scene, executor="GPU", **kwargs)
-    assert np.mean(np.abs(ref.color - gpu.color).max(axis=2) <= 2 / 255) > 0.995
+    differ = np.abs(ref.color - gpu.color).max(axis=2) > 2 / 255
+    rows, cols = np.nonzero(differ)
+    assert differ.mean() < 0.005, (f"GPU and reference differ on {differ.sum()} pixels, rows {rows.min()}-{rows.max()}, "
+                                   f"columns {cols.min()}-{cols.max()}")
     return ref, gpu
 
 
