@@ -304,3 +304,38 @@ def test_screen_footprint_is_none_behind_the_eye_and_empty_for_no_mesh():
     assert scissor_pixels(None, W, H) is None
     assert scissor_pixels((0.0, 0.0, 1.0, 1.0), W, H) == (0, 0, W, H)
     assert scissor_pixels((0.5, 0.25, 0.5, 0.25), W, H) == (W // 2 - 1, H // 4 - 1, W // 2 + 1, H // 4 + 1)
+
+
+def test_two_sided_closed_meshes_are_culled_only_where_no_pixel_changes():
+    """A two-sided material draws both sides, except a closed outward mesh seen from
+    outside its box in an unclipped pass: there culling its back faces is proved not to
+    change a pixel (checked here against drawing both sides), and it is skipped when the
+    eye is inside or the winding is inward."""
+    from dataclasses import replace as dc_replace
+
+    from addon.core.passes import mesh_pso, opaque_pass, perspective_projection, look_at
+    from addon.core.raster import CullMode
+
+    two_sided = Material((0.6, 0.3, 0.2, 1.0), 0.0, 8.0, cull_backfaces=False)
+    cube = MeshData("cube", box((0, 0, 0.5), (1, 1, 1)), material=two_sided, closed=True)
+    inward = MeshData("inward", box((0, 0, 0.5), (1, 1, 1))[:, ::-1], material=two_sided, closed=True)
+    lights = [Light("sun", "SUN", (0.3, -0.4, 0.87, 0.0))]
+
+    def scene_from(eye, meshes):
+        cam = Camera(look_at(eye, (0, 0, 0.5)), perspective_projection(1.0, 1.0, 0.05, 50.0))
+        return SceneData({m.name: m for m in meshes}, lights, cam, (0.1, 0.1, 0.1))
+
+    outside = scene_from((2.5, -3.0, 2.0), [cube])
+    opaque = opaque_pass("opaque", ("cube",), cull=CullMode.BACK)
+    assert mesh_pso(opaque, cube, outside).rasterizer.cull_mode == CullMode.BACK
+    culled = run_passes(ReferenceDevice(48, 48), outside, [opaque])
+    both = run_passes(ReferenceDevice(48, 48), outside,
+                      [dc_replace(opaque, pso=dc_replace(opaque.pso, rasterizer=dc_replace(
+                          opaque.pso.rasterizer, cull_mode=CullMode.NONE)))])
+    assert np.array_equal(culled.color, both.color) and np.array_equal(culled.depth, both.depth)
+    assert (culled.depth < 1).sum() > 150  # the cube covers ~180 pixels
+    inside = scene_from((0.1, 0.1, 0.5), [cube])
+    assert mesh_pso(opaque, cube, inside).rasterizer.cull_mode == CullMode.NONE
+    assert (run_passes(ReferenceDevice(48, 48), inside, [opaque]).depth < 1).all()  # the walls around
+    flipped = scene_from((2.5, -3.0, 2.0), [inward])
+    assert mesh_pso(opaque_pass("opaque", ("inward",)), inward, flipped).rasterizer.cull_mode == CullMode.NONE

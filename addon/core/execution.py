@@ -73,14 +73,52 @@ TWO_SIDED_KINDS = frozenset({PassKind.OPAQUE, PassKind.REFLECT, PassKind.SHADOW_
                              PassKind.TRANSPARENT})
 
 
-def mesh_pso(draw: DrawPass, mesh: MeshData) -> PipelineState:
+def mesh_pso(draw: DrawPass, mesh: MeshData, scene: SceneData | None = None) -> PipelineState:
     """The pipeline state ``draw`` uses for ``mesh``: its own, or without culling for a
-    two-sided mesh in a pass of ``TWO_SIDED_KINDS``."""
+    two-sided mesh in a pass of ``TWO_SIDED_KINDS``.
+
+    Except where culling is proved to change no pixel: a closed, outward-wound mesh that
+    the pass's clip planes do not cut, seen by a perspective camera from outside its
+    bounding box (in the pass's space: a reflection's eye is the reflected one). Along every ray from such an eye
+    the mesh's nearest face is a front face, so each back-face fragment lies behind a
+    front-face fragment of the same pixel and never shows (the depth test removes it in
+    any order); culling it saves its shading. ``scene`` gives the eye (None: no culling).
+    """
     pso = draw.pso
     if (draw.kind in TWO_SIDED_KINDS and not mesh.material.cull_backfaces
             and pso.rasterizer.cull_mode != CullMode.NONE):
+        if (scene is not None and mesh.closed and _unclipped(draw, mesh) and _outside(scene, draw, mesh)
+                and mesh.closed_outward):
+            return pso
         return replace(pso, rasterizer=replace(pso.rasterizer, cull_mode=CullMode.NONE))
     return pso
+
+
+def _unclipped(draw: DrawPass, mesh: MeshData) -> bool:
+    """Whether the pass's clip planes (on source positions) keep the whole mesh: every
+    corner of its bounding box on the kept side, so clipping cuts nothing open."""
+    if not draw.clip_planes:
+        return True
+    corners = mesh.bounding_corners
+    return all(bool(np.all(corners @ np.asarray(plane, dtype=np.float64) >= 0.0)) for plane in draw.clip_planes)
+
+
+def _outside(scene: SceneData, draw: DrawPass, mesh: MeshData) -> bool:
+    """Whether the camera (perspective) is outside the mesh's bounding box in the mesh's
+    own space of ``draw`` (before the pass's matrix), with a margin."""
+    projection = np.asarray(scene.camera.projection, dtype=np.float64)
+    if projection[3, 3] != 0.0 and projection[3, 2] == 0.0:
+        return False  # orthographic: rays start on the near plane, not at one point
+    eye = np.array([*scene.camera.position, 1.0])
+    if draw.matrix is not None:
+        eye = np.linalg.solve(np.asarray(draw.matrix, dtype=np.float64), eye)
+        if abs(eye[3]) < 1e-12:
+            return False
+        eye = eye / eye[3]
+    corners = mesh.bounding_corners[:, :3]
+    lo, hi = corners.min(axis=0), corners.max(axis=0)
+    margin = 1e-6 * max(float(np.abs(corners).max()), 1.0)
+    return bool(np.any(eye[:3] < lo - margin) or np.any(eye[:3] > hi + margin))
 
 
 def pass_lights(scene: SceneData, draw: DrawPass) -> list[Light]:
@@ -157,7 +195,7 @@ def draw_calls(scene: SceneData, draw: DrawPass) -> list[DrawCall]:
         world = np.einsum("tvj,ij->tvi", homog, m)
         clip = np.einsum("tvj,ij->tvi", world, scene.camera.view_projection)
         distance = np.einsum("tvj,jk->tvk", homog, planes) if planes is not None else None
-        pso = mesh_pso(draw, mesh)
+        pso = mesh_pso(draw, mesh, scene)
         if draw.color is None:
             nrm = mesh.corner_normals() @ normal_matrix(m).T
             uvs = mesh.uvs if mesh.uvs is not None else np.zeros(t.shape[:2] + (2,))

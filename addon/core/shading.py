@@ -84,6 +84,26 @@ class IndexedMesh:
         """As ``MeshData.bounding_corners``."""
         return _box_corners(self.vertices)
 
+    @cached_property
+    def closed_outward(self) -> bool:
+        """Whether these triangles alone form closed surfaces (``is_closed``, on shared
+        positions) enclosing a positive volume: counter-clockwise seen from outside. A
+        rigid move keeps it (``placed``)."""
+        if self.placed is not None:
+            return self.placed[0].closed_outward
+        v = self.vertices
+        i = self.indices
+        # Corners split by normals or UVs still share positions: close over positions.
+        _, position_id = np.unique(v, axis=0, return_inverse=True)
+        if not is_closed(position_id.ravel()[i]):
+            return False
+        return _signed_volume(v[i[:, 0]], v[i[:, 1]], v[i[:, 2]]) > 0.0
+
+
+def _signed_volume(a: FloatArray, b: FloatArray, c: FloatArray) -> float:
+    """Six times the signed volume the triangles (a, b, c) enclose with the origin."""
+    return float(np.einsum("ij,ij->", a, np.cross(b, c)))
+
 
 def _box_corners(points: FloatArray) -> FloatArray:
     lo, hi = points.min(axis=0), points.max(axis=0)
@@ -141,6 +161,14 @@ class MeshData:
         if self.indexed is not None:
             return self.indexed.bounding_corners  # kept across frames with the mesh cache
         return _box_corners(self.triangles.reshape(-1, 3))
+
+    @cached_property
+    def closed_outward(self) -> bool:
+        """Closed (``closed``, or these triangles themselves) and outward-wound."""
+        if self.indexed is not None:
+            return self.indexed.closed_outward
+        t = self.triangles
+        return self.closed and _signed_volume(t[:, 0], t[:, 1], t[:, 2]) > 0.0
 
     def corner_normals(self) -> FloatArray:
         if self.normals is not None:

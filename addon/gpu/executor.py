@@ -536,7 +536,7 @@ class GPUDevice:
                 owner = mesh.indexed if mesh.indexed is not None else mesh
                 mesh_block = block
                 placement = None
-            pso = mesh_pso(draw, mesh)
+            pso = mesh_pso(draw, mesh, scene)
             texture = self._texture(mesh) if kinds is not None else None
 
             def shader(path: str, textured: bool = texture is not None) -> gpu.types.GPUShader:
