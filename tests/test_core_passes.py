@@ -313,7 +313,7 @@ def test_two_sided_closed_meshes_are_culled_only_where_no_pixel_changes():
     eye is inside or the winding is inward."""
     from dataclasses import replace as dc_replace
 
-    from addon.core.passes import mesh_pso, opaque_pass, perspective_projection, look_at
+    from addon.core.passes import look_at, mesh_pso, opaque_pass, perspective_projection
     from addon.core.raster import CullMode
 
     two_sided = Material((0.6, 0.3, 0.2, 1.0), 0.0, 8.0, cull_backfaces=False)
