@@ -322,7 +322,6 @@ def lit_fragment_input(lights: tuple[str, ...], textured: bool) -> str:
 
 
 MAX_LIGHTS = 16
-BASE_TEXTURE_SLOT = 2  # after the depth texture of the atomic path
 # The scene pass's data as one std140 uniform block: every member is a vec4, ivec4 or
 # mat4 (column-major), so the layout is plain 16-byte rows; ``scene_pass_block`` in the
 # executor packs it in this order.
@@ -517,7 +516,8 @@ def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
     for slot, name in samplers:
         info.sampler(slot, "FLOAT_2D", name)
     if textured:
-        info.sampler(BASE_TEXTURE_SLOT, "FLOAT_2D", "base_tex")
+        # The next free sampler slot (Blender 4.5 binds only contiguous slots).
+        info.sampler(len(samplers), "FLOAT_2D", "base_tex")
     info.fragment_out(0, "VEC4", "frag_color")
     info.vertex_source(scene if scene is not None else VERTEX)
     # The triangle's index in its draw: an attribute for clip-space triangles, the
