@@ -80,3 +80,6 @@ def gpu_state_guard() -> Iterator[None]:
         gpu.state.face_culling_set("NONE")
         gpu.state.color_mask_set(True, True, True, True)
         gpu.state.clip_distances_set(0)
+        # Leave no shader of ours bound: a freed shader whose address a new one reuses
+        # would otherwise look "already bound" to Blender, and its stale program draw.
+        gpu.shader.unbind()

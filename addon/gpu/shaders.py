@@ -634,5 +634,7 @@ def shaders() -> Shaders:
 
 
 def free_shaders() -> None:
+    """Drop the compiled shaders (unbound first: see ``context.gpu_state_guard``)."""
     global _SHADERS
+    gpu.shader.unbind()
     _SHADERS = None
