@@ -595,7 +595,10 @@ def render_evaluation(view_layer: bpy.types.ViewLayer, depsgraph: bpy.types.Deps
     undo: list[Callable[[], None]] = []
 
     def restore_later(owner: object, name: str) -> None:
-        setattr(owner, name, False)
+        try:
+            setattr(owner, name, False)
+        except (AttributeError, RuntimeError, TypeError):
+            return  # linked from a library (read-only): left as it is, drawn as evaluated
         undo.append(lambda: setattr(owner, name, True))
 
     def walk(layer: bpy.types.LayerCollection) -> bool:
@@ -617,7 +620,10 @@ def render_evaluation(view_layer: bpy.types.ViewLayer, depsgraph: bpy.types.Deps
         if obj.hide_viewport:
             restore_later(obj, "hide_viewport")
         if obj.hide_get(view_layer=view_layer):
-            obj.hide_set(False, view_layer=view_layer)
+            try:
+                obj.hide_set(False, view_layer=view_layer)
+            except (AttributeError, RuntimeError):
+                continue
             undo.append(lambda obj=obj: obj.hide_set(True, view_layer=view_layer))
     walk(view_layer.layer_collection)
     if undo:

@@ -699,3 +699,23 @@ def test_the_scene_render_target_format_reaches_both_devices(fresh, gpu_ready):
     # (0.3 · 255 = 76.5): at most one code apart.
     assert np.abs(gpu.color - ref.color).max() <= 1 / 255 + 1e-6
     assert np.abs(floating - ref.color).max() > 1e-4
+
+
+def test_a_library_object_disabled_in_the_viewport_renders(fresh, gpu_ready, tmp_path):
+    """A linked object disabled in the viewport (its flag saved in the library) is drawn
+    in the render like a local one, and its flag is as it was afterwards."""
+    bpy = fresh
+    top_view(bpy)
+    tile = square(bpy, "LibTile", 2, 2, rgb=(0, 1, 0))
+    tile.hide_viewport = True
+    library = str(tmp_path / "library.blend")
+    bpy.data.libraries.write(library, {tile})
+    scene = top_view(bpy)
+    square(bpy, "Here", -2, -2, rgb=(1, 0, 0))
+    with bpy.data.libraries.load(library, link=True) as (data_from, data_to):
+        data_to.objects = ["LibTile"]
+    linked = data_to.objects[0]
+    scene.collection.objects.link(linked)
+    result = ext("addon.render").render_frame(scene, executor="REFERENCE").color
+    assert shows(result, -2, -2, (1, 0, 0)) and shows(result, 2, 2, (0, 1, 0))
+    assert linked.hide_viewport  # as it was
