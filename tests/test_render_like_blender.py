@@ -712,7 +712,7 @@ def test_a_library_object_disabled_in_the_viewport_renders(fresh, gpu_ready, tmp
     bpy.data.libraries.write(library, {tile})
     scene = top_view(bpy)
     square(bpy, "Here", -2, -2, rgb=(1, 0, 0))
-    with bpy.data.libraries.load(library, link=True) as (data_from, data_to):
+    with bpy.data.libraries.load(library, link=True) as (_, data_to):
         data_to.objects = ["LibTile"]
     linked = data_to.objects[0]
     scene.collection.objects.link(linked)
