@@ -35,7 +35,6 @@ from .blender_scene import ExtractedScene, SceneError, extract_scene
 from .core.passes import (
     LEVEL_MASK,
     SHADOWED_BIT,
-    ClearPass,
     DrawPass,
     Pass,
     PassKind,
@@ -44,7 +43,6 @@ from .core.passes import (
     screen_footprint,
     stencil_passes,
 )
-from .core.raster import ReferenceDevice
 
 __all__ = ["BACKGROUND_Z", "BakeResult", "bake_frame", "blender_z", "frame_path", "pass_layer_name",
            "update_images", "write_exr"]
@@ -161,16 +159,9 @@ def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list
     settings = getattr(scene, "stencil_passes", None)
     depth_format = settings.depth_format if settings is not None else "D24_UNORM_S8_UINT"
     color_format = str(getattr(settings, "color_format", "R32G32B32A32_FLOAT"))
-    if executor == "GPU":
-        from . import runtime
+    from . import runtime
 
-        first = passes[0] if passes else None
-        # The sequence's first pass clears everything anyway: skip the device's own clear.
-        whole_clear = (isinstance(first, ClearPass) and first.color is not None and first.depth
-                       and first.stencil and first.rects is None)
-        device = runtime.gpu_device(width, height, depth_format, clear=not whole_clear, color_format=color_format)
-    else:
-        device = ReferenceDevice(width, height, depth_format, color_format)
+    device = runtime.sequence_device(executor, passes, width, height, depth_format, color_format)
     lights = [light.name for light in extracted.scene.lights]
     light_bit = {name: i for i, name in enumerate(lights) if i < 32}
     mirror_mask = np.zeros((height, width), dtype=np.uint32)

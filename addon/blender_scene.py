@@ -20,6 +20,7 @@ from . import runtime
 from .core.errors import StencilPassesError
 from .core.matrices import NonPlanarError, fit_plane, reflection_matrix
 from .core.passes import MirrorSpec, ReceiverSpec, d3d_from_gl_projection
+from .core.raster import srgb_decode
 from .core.shading import Camera, IndexedMesh, Light, Material, MeshData, SceneData, Texture, is_closed
 
 FloatArray = npt.NDArray[np.float64]
@@ -329,8 +330,7 @@ def image_texture(image: bpy.types.Image) -> Texture | None:
     image.pixels.foreach_get(texels)
     texels = texels.reshape(h, w, 4)
     if space == "sRGB" and not image.is_float:
-        rgb = texels[..., :3]
-        texels[..., :3] = np.where(rgb <= 0.04045, rgb / 12.92, ((rgb + 0.055) / 1.055) ** 2.4)
+        texels[..., :3] = srgb_decode(texels[..., :3])
     if len(_TEXTURES) > 32:
         _TEXTURES.clear()
     texture = _TEXTURES[key] = Texture(np.ascontiguousarray(texels))
@@ -582,9 +582,10 @@ def render_visible_objects(view_layer: bpy.types.ViewLayer) -> set[int]:
 
 
 @contextmanager
-def render_evaluation(view_layer: bpy.types.ViewLayer, depsgraph: bpy.types.Depsgraph) -> Iterator[None]:
-    """While inside, every object a render shows is evaluated and listed by
-    ``depsgraph.object_instances`` like a visible one.
+def render_evaluation(view_layer: bpy.types.ViewLayer, depsgraph: bpy.types.Depsgraph) -> Iterator[set[int]]:
+    """While inside, every object a render shows (the pointers yielded:
+    ``render_visible_objects``) is evaluated and listed by ``depsgraph.object_instances``
+    like a visible one.
 
     The viewport depsgraph leaves out what is hidden in the viewport (hidden objects
     are not instanced, disabled ones not even evaluated), and Python cannot make a
@@ -629,7 +630,7 @@ def render_evaluation(view_layer: bpy.types.ViewLayer, depsgraph: bpy.types.Deps
     if undo:
         depsgraph.update()
     try:
-        yield
+        yield wanted
     finally:
         for step in reversed(undo):
             step()
@@ -648,19 +649,11 @@ class _Entry:
 
 
 def _drawn_entries(view_layer: bpy.types.ViewLayer, depsgraph: bpy.types.Depsgraph,
-                   viewport: bpy.types.SpaceView3D | None) -> list[_Entry]:
-    """Every object and instance ``depsgraph`` draws that a render (``viewport=None``:
-    see ``render_visible_objects``) or that 3D view shows, lights included, with unique
-    part names (an object's own name when it is free, else one made unique)."""
-    if viewport is None:
-        wanted = render_visible_objects(view_layer)
-
-        def shown(obj: bpy.types.Object) -> bool:
-            return obj.as_pointer() in wanted
-    else:
-        def shown(obj: bpy.types.Object) -> bool:
-            return bool(obj.visible_get(view_layer=view_layer, viewport=viewport))
-
+                   shown: Callable[[bpy.types.Object], bool], render: bool) -> list[_Entry]:
+    """Every object and instance ``depsgraph`` draws whose (original) object is
+    ``shown``, lights included, with unique part names (an object's own name when it is
+    free, else one made unique); ``render``: objects hidden for render are left out of
+    instances too."""
     taken = {o.name for o in view_layer.objects}
     entries: list[_Entry] = []
     used: set[str] = set()
@@ -678,7 +671,7 @@ def _drawn_entries(view_layer: bpy.types.ViewLayer, depsgraph: bpy.types.Depsgra
         parent = inst.parent.original if inst.parent is not None else None
         if parent is not None and not shown(parent):
             continue
-        if viewport is None and original.hide_render:
+        if render and original.hide_render:
             continue
         if parent is not None and original == parent and original.type != "MESH":
             continue  # a text's or curve's own mesh, which its object entry reads
@@ -725,13 +718,16 @@ def extract_scene(
     instances too, also what is hidden in the viewport (``render_evaluation``).
     """
     if viewport is None:
-        with render_evaluation(view_layer, depsgraph):
-            return _extract(scene, view_layer, depsgraph, width, height, camera, None, skip_bad)
-    return _extract(scene, view_layer, depsgraph, width, height, camera, viewport, skip_bad)
+        with render_evaluation(view_layer, depsgraph) as wanted:
+            entries = _drawn_entries(view_layer, depsgraph, lambda obj: obj.as_pointer() in wanted, True)
+            return _extract(scene, view_layer, depsgraph, width, height, camera, entries, skip_bad)
+    entries = _drawn_entries(view_layer, depsgraph,
+                             lambda obj: bool(obj.visible_get(view_layer=view_layer, viewport=viewport)), False)
+    return _extract(scene, view_layer, depsgraph, width, height, camera, entries, skip_bad)
 
 
 def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph: bpy.types.Depsgraph,
-             width: int, height: int, camera: Camera | None, viewport: bpy.types.SpaceView3D | None,
+             width: int, height: int, camera: Camera | None, entries: list[_Entry],
              skip_bad: bool) -> ExtractedScene:
     meshes: dict[str, MeshData] = {}
     objects: dict[str, tuple[str, ...]] = {}
@@ -751,7 +747,6 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
     rigged_receivers: dict[str, tuple[float, float, float, float]] = {}  # receiver -> shadow RGBA
     rig_lifts: dict[str, float] = {}
     runtime.note_meshes_read(scene.name, (scene.frame_current, scene.frame_subframe))
-    entries = _drawn_entries(view_layer, depsgraph, viewport)
     taken = {e.base for e in entries}
     # Objects are known by pointer; names are only what the parts are called.
     base_of = {e.original.as_pointer(): e.base for e in entries if e.original is not None}

@@ -22,8 +22,7 @@ import numpy.typing as npt
 from .blender_scene import ExtractedScene, SceneError, extract_scene
 from .core.errors import StencilPassesError
 from .core.output_paths import frame_path
-from .core.passes import ClearPass, Pass, SequenceOptions, run_passes, stencil_passes
-from .core.raster import ReferenceDevice
+from .core.passes import Pass, SequenceOptions, run_passes, stencil_passes
 
 __all__ = [
     "RENDER_IMAGE",
@@ -125,15 +124,9 @@ def render_frame(
         extracted.receivers, options,
     )
     start = time.perf_counter()
-    if executor == "GPU":
-        from . import runtime
+    from . import runtime
 
-        first = passes[0]
-        whole_clear = (isinstance(first, ClearPass) and first.color is not None and first.depth
-                       and first.stencil and first.rects is None)
-        device = runtime.gpu_device(w, h, depth_format, clear=not whole_clear, color_format=color_format)
-    else:
-        device = ReferenceDevice(w, h, depth_format, color_format)
+    device = runtime.sequence_device(executor, passes, w, h, depth_format, color_format)
     snapshots: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def keep(index: int, _pass: Pass, dev: object) -> None:

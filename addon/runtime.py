@@ -11,7 +11,7 @@ No Blender ID is held here: objects are known by name.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Hashable
+from collections.abc import Callable, Hashable, Sequence
 from typing import Any, TypeVar
 
 T = TypeVar("T")
@@ -53,6 +53,23 @@ def gpu_device(width: int, height: int, depth_format: str, clear: bool = True,
         device.reset(clear=clear)
     _DEVICES[key] = device  # most recently used last
     return device
+
+
+def sequence_device(executor: str, passes: Sequence[Any], width: int, height: int, depth_format: str,
+                    color_format: str = "R32G32B32A32_FLOAT") -> Any:
+    """The device a pass sequence runs on: a pooled ``GPUDevice`` (not cleared when the
+    sequence's first pass clears every buffer anyway: a 1080p clear costs milliseconds on
+    a software rasterizer) or a new ``ReferenceDevice``."""
+    if executor != "GPU":
+        from .core.raster import ReferenceDevice
+
+        return ReferenceDevice(width, height, depth_format, color_format)
+    from .core.passes import ClearPass
+
+    first = passes[0] if passes else None
+    whole_clear = (isinstance(first, ClearPass) and first.color is not None and first.depth
+                   and first.stencil and first.rects is None)
+    return gpu_device(width, height, depth_format, clear=not whole_clear, color_format=color_format)
 
 
 def note_object_changed(name: str, geometry: bool = True) -> None:

@@ -137,15 +137,18 @@ def composite(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view_matr
             right, bottom = max(r[2] for r in rects), max(r[3] for r in rects)
             generated_px[top:bottom, left:right] = (read_stencil(dev, (left, top, right, bottom)) & GENERATED_BIT) != 0
 
+    covered_now: list[npt.NDArray[np.bool_]] = []
+
     def covered_pixels(mirror_mask: npt.NDArray[np.uint32], shadow_mask: npt.NDArray[np.uint32]
                        ) -> npt.NDArray[np.bool_]:
-        return (mirror_mask > 0) | (shadow_mask > 0) | generated_px
+        covered_now.append((mirror_mask > 0) | (shadow_mask > 0) | generated_px)
+        return covered_now[-1]
 
     # Only the covered pixels' colour is read back (their bounding box).
     result = run_sequence(scene, extracted, passes, width, height, executor=executor, after_pass=after, depth=False,
                           color_where=covered_pixels)
     stencil = np.minimum(result.mirror_mask, 255).astype(np.uint8)
-    covered = covered_pixels(result.mirror_mask, result.shadow_mask)
+    covered = covered_now[-1]
     # Opaque where covered (premultiplied colour = colour), all zero elsewhere.
     overlay = result.color  # zero outside the covered pixels' box already
     rows, cols = np.flatnonzero(covered.any(axis=1)), np.flatnonzero(covered.any(axis=0))
