@@ -17,6 +17,9 @@ Buffers:
   darkened the pixel, seen directly or in a mirror (the stencil change of each shadow
   pass: every darkened pixel is darkened exactly once);
 - ``per_pass``: with ``per_pass=True``, (colour, depth, raw stencil) after every pass.
+
+With MSAA (the scene's Sidebar › MSAA, ``sample_count``), ``color`` is the resolve (the
+mean of the samples); ``depth``, both masks and the raw stencil are sample 0's.
 """
 
 from __future__ import annotations
@@ -160,8 +163,11 @@ def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list
     depth_format = settings.depth_format if settings is not None else "D24_UNORM_S8_UINT"
     color_format = str(getattr(settings, "color_format", "R32G32B32A32_FLOAT"))
     from . import runtime
+    from .render import scene_sample_count
 
-    device = runtime.sequence_device(executor, passes, width, height, depth_format, color_format)
+    # With MSAA, colour is the resolve; depth, stencil and so both masks are sample 0's.
+    device = runtime.sequence_device(executor, passes, width, height, depth_format, color_format,
+                                     scene_sample_count(scene))
     lights = [light.name for light in extracted.scene.lights]
     light_bit = {name: i for i, name in enumerate(lights) if i < 32}
     mirror_mask = np.zeros((height, width), dtype=np.uint32)

@@ -172,6 +172,18 @@ class StencilPassesSceneSettings(bpy.types.PropertyGroup):
         ),
         default="R32G32B32A32_FLOAT",
     )
+    sample_count: EnumProperty(  # type: ignore[valid-type]
+        name="MSAA", description="Samples per pixel (D3D12 MSAA at the standard sample positions): coverage, depth "
+        "and stencil per sample, colour shaded once per pixel and resolved to the mean; bakes' masks, stencil and "
+        "Z are sample 0's",
+        items=(
+            ("1", "Off", "One sample per pixel, at its centre"),
+            ("2", "2×", "Two samples per pixel"),
+            ("4", "4×", "Four samples per pixel"),
+            ("8", "8×", "Eight samples per pixel"),
+        ),
+        default="1",
+    )
     depth_format: EnumProperty(  # type: ignore[valid-type]
         name="Depth Format", description="The D3D12 depth/stencil format the passes run in",
         items=(

@@ -56,6 +56,12 @@ class RenderResult:
     snapshots: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
 
 
+def scene_sample_count(scene: bpy.types.Scene) -> int:
+    """The scene's MSAA samples per pixel (1 without the extension's settings)."""
+    s = getattr(scene, "stencil_passes", None)
+    return int(getattr(s, "sample_count", "1")) if s is not None else 1
+
+
 def sequence_options(scene: bpy.types.Scene) -> SequenceOptions:
     """The scene's Stencil Passes settings as ``SequenceOptions`` (defaults without them)."""
     s = getattr(scene, "stencil_passes", None)
@@ -87,6 +93,7 @@ def render_frame(
     executor: str | None = None,
     depth_format: str | None = None,
     color_format: str | None = None,
+    sample_count: int | None = None,
     options: SequenceOptions | None = None,
     snapshot_passes: tuple[int, ...] = (),
 ) -> RenderResult:
@@ -94,6 +101,9 @@ def render_frame(
 
     ``color_format``: the render target's D3D12 format (``core.raster.COLOR_FORMATS``;
     default the scene setting, R32G32B32A32_FLOAT; the book's is R8G8B8A8_UNORM).
+    ``sample_count``: MSAA samples per pixel, 1, 2, 4 or 8 (default the scene setting):
+    coverage, depth and stencil per sample at D3D12's standard positions, colour shaded
+    once per pixel, the result resolved (the mean of the samples).
     Size defaults to the scene's render resolution (with its percentage); ``executor``
     is "GPU" or "REFERENCE" (default: the scene setting). Any scene and any of its view
     layers (default: the first). What is drawn is what a render engine draws
@@ -109,6 +119,7 @@ def render_frame(
     executor = (executor or (settings.executor if settings else "GPU")).upper()
     depth_format = depth_format or (settings.depth_format if settings else "D24_UNORM_S8_UINT")
     color_format = color_format or str(getattr(settings, "color_format", "R32G32B32A32_FLOAT"))
+    sample_count = int(sample_count or scene_sample_count(scene))
     if executor not in ("GPU", "REFERENCE"):
         raise ValueError(f"executor must be 'GPU' or 'REFERENCE', got {executor!r}")
     options = options or sequence_options(scene)
@@ -126,7 +137,7 @@ def render_frame(
     start = time.perf_counter()
     from . import runtime
 
-    device = runtime.sequence_device(executor, passes, w, h, depth_format, color_format)
+    device = runtime.sequence_device(executor, passes, w, h, depth_format, color_format, sample_count)
     snapshots: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def keep(index: int, _pass: Pass, dev: object) -> None:

@@ -34,21 +34,26 @@ mesh_cache_moves = 0  # cached meshes moved to a new transform instead of read a
 MAX_DEVICES = 3  # a 1080p device holds ~75 MB: keep the latest few sizes
 
 
+def pooled_device(width: int, height: int, depth_format: str = "D24_UNORM_S8_UINT",
+                  color_format: str = "R32G32B32A32_FLOAT", sample_count: int = 1) -> Any:
+    """The pooled ``GPUDevice`` of these settings as the last render left it, or None."""
+    return _DEVICES.get((width, height, depth_format, color_format, sample_count))
+
+
 def gpu_device(width: int, height: int, depth_format: str, clear: bool = True,
-               color_format: str = "R32G32B32A32_FLOAT") -> Any:
+               color_format: str = "R32G32B32A32_FLOAT", sample_count: int = 1) -> Any:
     """A ``GPUDevice`` of that size (reused between renders of one size), its counters
     reset; its buffers cleared too unless ``clear`` is False (the caller's first pass
     clears them anyway: a 1080p clear costs milliseconds on a software rasterizer).
     At most ``MAX_DEVICES`` are kept, the least recently used freed first."""
     from .gpu.executor import GPUDevice
 
-    key = (width, height, depth_format) if color_format == "R32G32B32A32_FLOAT" else (
-        width, height, depth_format, color_format)
+    key = (width, height, depth_format, color_format, sample_count)
     device = _DEVICES.pop(key, None)
     if device is None:
         while len(_DEVICES) >= MAX_DEVICES:
             _DEVICES.pop(next(iter(_DEVICES))).free()
-        device = GPUDevice(width, height, depth_format, color_format)
+        device = GPUDevice(width, height, depth_format, color_format, sample_count)
     else:
         device.reset(clear=clear)
     _DEVICES[key] = device  # most recently used last
@@ -56,20 +61,22 @@ def gpu_device(width: int, height: int, depth_format: str, clear: bool = True,
 
 
 def sequence_device(executor: str, passes: Sequence[Any], width: int, height: int, depth_format: str,
-                    color_format: str = "R32G32B32A32_FLOAT") -> Any:
+                    color_format: str = "R32G32B32A32_FLOAT", sample_count: int = 1) -> Any:
     """The device a pass sequence runs on: a pooled ``GPUDevice`` (not cleared when the
     sequence's first pass clears every buffer anyway: a 1080p clear costs milliseconds on
-    a software rasterizer) or a new ``ReferenceDevice``."""
+    a software rasterizer) or a new ``ReferenceDevice``; ``sample_count`` samples per
+    pixel (MSAA)."""
     if executor != "GPU":
         from .core.raster import ReferenceDevice
 
-        return ReferenceDevice(width, height, depth_format, color_format)
+        return ReferenceDevice(width, height, depth_format, color_format, sample_count)
     from .core.passes import ClearPass
 
     first = passes[0] if passes else None
     whole_clear = (isinstance(first, ClearPass) and first.color is not None and first.depth
                    and first.stencil and first.rects is None)
-    return gpu_device(width, height, depth_format, clear=not whole_clear, color_format=color_format)
+    return gpu_device(width, height, depth_format, clear=not whole_clear, color_format=color_format,
+                      sample_count=sample_count)
 
 
 def note_object_changed(name: str, geometry: bool = True) -> None:

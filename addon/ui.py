@@ -86,6 +86,7 @@ class VIEW3D_PT_stencil_passes(bpy.types.Panel):
         col.prop(settings, "executor")
         col.prop(settings, "depth_format")
         col.prop(settings, "color_format")
+        col.prop(settings, "sample_count")
         col.prop(settings, "mirror_depth")
         col.prop(settings, "no_anti_shadows")
         col.prop(settings, "shadows_in_mirrors")

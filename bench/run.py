@@ -6,6 +6,8 @@ ratio against a baseline measured in the same process, next to the raw seconds.
 2. GPU executor, the same sequence for a ~100k-triangle scene at 1920x1080, against a
    Workbench render (anti-aliasing off) of the same scene at the same size: the issue's
    target is a ratio of at most 0.5.
+3. MSAA: the GPU executor at 8 samples against Workbench with 8 anti-aliasing samples,
+   and against itself at one sample.
 """
 
 from __future__ import annotations
@@ -61,9 +63,28 @@ def bench_reference() -> None:
           f"{fragments[-1] / t / 1e6:.2f} M fragments/s, {t / base:.2f}x one opaque pass ({base:.3f} s)")
 
 
+def _dense_classic_scene(bpy, w: int, h: int):  # type: ignore[no-untyped-def]
+    """The sample scene with a dense sphere: ~100k triangles in the whole scene."""
+    import classic_scene
+
+    scene = classic_scene.build(bpy.context.scene, w, h)
+    sphere = scene.objects["Sphere"]
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=256, ring_count=196, radius=0.5, location=(0.3, 0.0, 1.1))
+    dense = bpy.context.active_object
+    dense.data.materials.append(sphere.data.materials[0])
+    bpy.ops.object.shade_smooth()
+    old = sphere.data
+    sphere.data = dense.data
+    bpy.data.objects.remove(dense)
+    bpy.data.meshes.remove(old)
+    bpy.context.view_layer.update()
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    tris = sum(len(o.evaluated_get(depsgraph).data.loop_triangles) for o in scene.objects if o.type == "MESH")
+    return scene, tris
+
+
 def bench_gpu() -> None:
     import bpy
-    import classic_scene
 
     from addon import handlers, properties, render
 
@@ -72,20 +93,7 @@ def bench_gpu() -> None:
     properties.register()
     handlers.register()  # the change tracker: unchanged meshes are not read again
     try:
-        scene = classic_scene.build(bpy.context.scene, w, h)
-        # A dense sphere: 256 x 196 segments, ~100k triangles in the whole scene.
-        sphere = scene.objects["Sphere"]
-        bpy.ops.mesh.primitive_uv_sphere_add(segments=256, ring_count=196, radius=0.5, location=(0.3, 0.0, 1.1))
-        dense = bpy.context.active_object
-        dense.data.materials.append(sphere.data.materials[0])
-        bpy.ops.object.shade_smooth()
-        old = sphere.data
-        sphere.data = dense.data
-        bpy.data.objects.remove(dense)
-        bpy.data.meshes.remove(old)
-        bpy.context.view_layer.update()
-        depsgraph = bpy.context.evaluated_depsgraph_get()
-        tris = sum(len(o.evaluated_get(depsgraph).data.loop_triangles) for o in scene.objects if o.type == "MESH")
+        scene, tris = _dense_classic_scene(bpy, w, h)
         render.render_frame(scene, executor="GPU")  # warm-up: shaders, GPU start
         scene.render.engine = "BLENDER_WORKBENCH"
         scene.display.render_aa = "OFF"
@@ -107,6 +115,44 @@ def bench_gpu() -> None:
         print(f"GPU executor, {len(result[-1].passes)} passes, {tris} triangles, {w}x{h}: {gp:.3f} s "
               f"(median {gp_med:.3f} s); Workbench AA off: {wb:.3f} s (median {wb_med:.3f} s); "
               f"ratio {gp / wb:.2f} (of medians {gp_med / wb_med:.2f}; target <= 0.5); draw paths {counts}")
+    finally:
+        handlers.unregister()
+        properties.unregister()
+
+
+def bench_msaa() -> None:
+    """The GPU executor with 8× MSAA against Workbench with 8 anti-aliasing samples, and
+    against itself at one sample, same scene and size, interleaved."""
+    import bpy
+
+    from addon import handlers, properties, render
+
+    w, h = 1920, 1080
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    properties.register()
+    handlers.register()
+    try:
+        scene, tris = _dense_classic_scene(bpy, w, h)
+        for count in (1, 8):
+            render.render_frame(scene, executor="GPU", sample_count=count)  # warm-up
+        scene.render.engine = "BLENDER_WORKBENCH"
+        scene.display.render_aa = "8"
+        scene.render.filepath = os.path.join(tempfile.gettempdir(), "stencil_passes_bench_wb8.png")
+        times: dict[str, list[float]] = {"wb8": [], "1": [], "8": []}
+        for _ in range(REPEAT):
+            start = time.perf_counter()
+            bpy.ops.render.render(write_still=False)
+            times["wb8"].append(time.perf_counter() - start)
+            for count in (1, 8):
+                start = time.perf_counter()
+                render.render_frame(scene, executor="GPU", sample_count=count)
+                times[str(count)].append(time.perf_counter() - start)
+        best = {k: min(v) for k, v in times.items()}
+        med = {k: statistics.median(v) for k, v in times.items()}
+        print(f"GPU executor 8x MSAA, {tris} triangles, {w}x{h}: {best['8']:.3f} s (median {med['8']:.3f} s); "
+              f"Workbench 8 AA samples {best['wb8']:.3f} s (median {med['wb8']:.3f} s): ratio "
+              f"{best['8'] / best['wb8']:.2f} (of medians {med['8'] / med['wb8']:.2f}); "
+              f"vs one sample {best['8'] / best['1']:.2f}x ({best['1']:.3f} s)")
     finally:
         handlers.unregister()
         properties.unregister()
@@ -393,6 +439,8 @@ if __name__ == "__main__":
         bench_reference()
     if not only or "gpu" in only:
         bench_gpu()
+    if not only or "msaa" in only:
+        bench_msaa()
     if not only or "shadow" in only:
         bench_shadow_update()
     if not only or "composite" in only:

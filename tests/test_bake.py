@@ -389,3 +389,33 @@ def test_dropping_surely_culled_shadow_triangles_changes_no_pixel(wall_room):
         assert np.array_equal(x, y)
     ref = passes_mod.run_passes(ext("addon.core.raster").ReferenceDevice(160, 120), extracted.scene, seq)
     assert np.mean(ref.stencil == a[2]) > 0.999
+
+
+@pytest.mark.parametrize("executor", ["REFERENCE", "GPU"])
+def test_msaa_bakes_report_sample_zero(wall_room, executor):
+    """With MSAA the bake's masks (and stencil, Z) are sample 0's, the stated rule: a 4×
+    bake's mirror mask equals a one-sample bake through a camera shifted by sample 0's
+    offset (−2/16, −6/16 px: Blender's shift is in units of the larger side, y up), while
+    its colour is the resolve (the mirror's rim mixes mirror and wall)."""
+    bpy = wall_room
+    scene = bpy.context.scene
+    add_mirror(bpy, "Mirror", "Suzanne", "Cube")
+    bake = ext("addon.bake")
+    plain = bake.bake_frame(scene, executor=executor)
+    scene.stencil_passes.sample_count = "4"
+    msaa = bake.bake_frame(scene, executor=executor)
+    scene.stencil_passes.sample_count = "1"
+    scene.camera.data.shift_x = -2 / 16 / 160
+    scene.camera.data.shift_y = 6 / 16 / 160
+    shifted = bake.bake_frame(scene, executor=executor)
+    same = np.mean(msaa.mirror_mask == shifted.mirror_mask)
+    assert same >= 0.999, same
+    assert np.any(plain.mirror_mask != msaa.mirror_mask)  # the shift mattered
+    # The rim: pixels neither wall nor mirror colour in the resolve, none in the plain bake.
+    wall = colour_pixels(plain.color, (0.5, 0.5, 0.0))
+    rim = np.zeros_like(wall)
+    for axis in (0, 1):
+        for step in (1, -1):
+            rim |= np.roll(plain.mirror_mask != 0, step, axis) & wall
+    mixed = rim & ~colour_pixels(msaa.color, (0.5, 0.5, 0.0), 1e-3)
+    assert mixed.sum() > 20, mixed.sum()

@@ -332,7 +332,7 @@ def test_frame_changes_reread_only_what_moves_and_renders_follow(room, gpu_ready
     cube = objs["Cube"]
     scene.frame_set(1)
     first = bake.bake_frame(scene)
-    device = runtime._DEVICES[(160, 120, "D24_UNORM_S8_UINT")]
+    device = runtime.pooled_device(160, 120)
     misses, uploads = runtime.mesh_cache_misses, device.mesh_uploads
     # A static scene: a frame change re-reads and re-uploads nothing.
     scene.frame_set(2)

@@ -212,7 +212,7 @@ def test_mesh_cache_follows_edits(classic):
     misses = runtime.mesh_cache_misses
     # The GPU keeps the unchanged meshes' vertex buffers from one frame to the next.
     render.render_frame(scene, executor="GPU", width=96, height=54)
-    device = runtime._DEVICES[(96, 54, "D24_UNORM_S8_UINT")]
+    device = runtime.pooled_device(96, 54)
     uploads = device.mesh_uploads
     render.render_frame(scene, executor="GPU", width=96, height=54)
     assert device.mesh_uploads == uploads
@@ -282,7 +282,7 @@ def test_stencil_bounds_scissor_changes_no_pixel(classic):
     _, scene = classic
     render, runtime = ext("addon.render"), ext("addon.runtime")
     bounded = render.render_frame(scene, executor="GPU")
-    device = runtime._DEVICES[(W, H, "D24_UNORM_S8_UINT")]  # the one that just rendered
+    device = runtime.pooled_device(W, H)  # the one that just rendered
     assert device.bounded_draws >= 4  # depth reset, reflection, shadow in the mirror...
     device.stencil_bounds = False
     try:

@@ -98,11 +98,11 @@ def render_both(bpy, scene=None, **kwargs):
     return ref, gpu
 
 
-def cycles(bpy, scene, tmp_path, name="cycles"):
+def cycles(bpy, scene, tmp_path, name="cycles", samples=1):
     """Cycles' render of ``scene``, scene-linear RGBA (row 0 = top), 1 sample at pixel
-    centres, direct light only."""
+    centres (or ``samples``), direct light only."""
     scene.render.engine = "CYCLES"
-    scene.cycles.samples = 1
+    scene.cycles.samples = samples
     scene.cycles.use_denoising = False
     scene.cycles.use_adaptive_sampling = False
     scene.cycles.max_bounces = 0
@@ -719,3 +719,34 @@ def test_a_library_object_disabled_in_the_viewport_renders(fresh, gpu_ready, tmp
     result = ext("addon.render").render_frame(scene, executor="REFERENCE").color
     assert shows(result, -2, -2, (1, 0, 0)) and shows(result, 2, 2, (0, 1, 0))
     assert linked.hide_viewport  # as it was
+
+
+def test_msaa_edges_approach_cycles_area_coverage(fresh, gpu_ready, tmp_path):
+    """A tilted square over a transparent film: the alpha of an edge pixel is the share
+    of the pixel it covers. Cycles with a 1-pixel box filter and 256 samples measures that
+    share; our 8× MSAA resolve comes within a sample's worth of it, and far closer than
+    one sample per pixel does (on both devices). The 8 standard positions take one of 8
+    columns and one of 8 rows each: along a straight edge the estimate is off by at most
+    1/8, 1/16 on average (measured 0.061; one sample: 0.23); Cycles' own noise at 256
+    samples is below 0.03."""
+    bpy = fresh
+    size = 64
+    scene = top_view(bpy, size)
+    scene.render.film_transparent = True
+    obj = square(bpy, "Tilted", 0.3, -0.2, size=6.0, rgb=(0.8, 0.4, 0.2))
+    obj.rotation_euler[2] = math.radians(23)
+    render = ext("addon.render")
+    scene.cycles.pixel_filter_type = "BOX"
+    scene.cycles.filter_width = 1.0
+    theirs = cycles(bpy, scene, tmp_path, samples=256)[..., 3]
+    edge = (theirs > 0.02) & (theirs < 0.98)
+    assert edge.sum() > 80
+    errors = {}
+    for executor in ("REFERENCE", "GPU"):
+        for count in (1, 8):
+            ours = render.render_frame(scene, executor=executor, sample_count=count).color[..., 3]
+            assert np.all(ours[theirs == 0] == 0) and np.all(ours[theirs == 1] == 1)
+            errors[executor, count] = float(np.abs(ours[edge] - theirs[edge]).mean())
+    for executor in ("REFERENCE", "GPU"):
+        assert errors[executor, 8] < 1 / 12, errors
+        assert errors[executor, 8] < 0.4 * errors[executor, 1], errors

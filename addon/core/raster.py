@@ -7,9 +7,16 @@ This is the oracle the GPU executor is held to. Conventions:
 - Viewport: the whole target, depth range [0, 1]. Screen x grows right, y grows down,
   row 0 is the top row. Vertex positions are snapped to 1/256 pixel (D3D's 8 bits of
   sub-pixel precision), so edge functions are evaluated exactly in float64.
-- A pixel is covered when its centre is inside the triangle, or on an edge that is a
-  top or left edge (D3D's top-left rule). Depth is z/w interpolated linearly in screen
-  space; colours are interpolated perspective-correctly.
+- A sample is covered when it is inside the triangle, or on an edge that is a top or
+  left edge (D3D's top-left rule). With one sample per pixel the sample is the pixel
+  centre; with 2, 4 or 8 (MSAA) they sit at D3D12's standard sample positions
+  (``STANDARD_SAMPLE_POSITIONS``). Depth is z/w interpolated linearly in screen space at
+  each sample; depth and stencil are tested and written per sample.
+- The pixel shader runs once per pixel with at least one covered sample, with its
+  attributes interpolated perspective-correctly at the pixel centre (D3D's default
+  ``linear`` interpolation, also when the centre lies outside the triangle); its colour
+  is blended into every covered sample that passes the tests. ``color`` is the resolve
+  (``resolve_samples``), ``depth`` and ``stencil`` are sample 0.
 - Fragments reach the output merger strictly in submission order, also within one draw:
   a later triangle sees the stencil, depth and colour written by an earlier one.
 """
@@ -36,6 +43,8 @@ from .errors import D3D12_MAX_TEXTURE_DIMENSION, TargetSizeError
 __all__ = [
     "COLOR_FORMATS",
     "DEPTH_FORMATS",
+    "SAMPLE_COUNTS",
+    "STANDARD_SAMPLE_POSITIONS",
     "Blend",
     "BlendDesc",
     "BlendOp",
@@ -44,6 +53,8 @@ __all__ = [
     "RasterizerDesc",
     "ReferenceDevice",
     "quantize_depth",
+    "resolve_samples",
+    "sample_offsets",
     "srgb_decode",
     "srgb_encode",
     "store_color",
@@ -373,6 +384,40 @@ def blend_colors(
     return np.asarray(result, dtype=np.float32)
 
 
+SAMPLE_COUNTS = (1, 2, 4, 8)
+# D3D12_STANDARD_MULTISAMPLE_PATTERN: sample i's offset from the pixel centre in 1/16
+# pixel, x right, y down (the same table as Vulkan's standard sample locations).
+STANDARD_SAMPLE_POSITIONS: dict[int, tuple[tuple[int, int], ...]] = {
+    1: ((0, 0),),
+    2: ((4, 4), (-4, -4)),
+    4: ((-2, -6), (6, -2), (-6, 2), (2, 6)),
+    8: ((1, -3), (-1, 3), (5, 1), (-3, -5), (-5, 5), (-7, -1), (3, 7), (7, -7)),
+}
+
+
+def check_sample_count(sample_count: int) -> int:
+    """``sample_count`` as an int, or ``ValueError`` naming the counts D3D12 guarantees."""
+    if isinstance(sample_count, bool) or int(sample_count) != sample_count or int(sample_count) not in SAMPLE_COUNTS:
+        raise ValueError(f"sample_count must be one of {SAMPLE_COUNTS}, got {sample_count!r}")
+    return int(sample_count)
+
+
+def sample_offsets(sample_count: int) -> FloatArray:
+    """(S, 2) offsets of the standard sample positions from the pixel centre, in pixels
+    (x right, y down, multiples of 1/16)."""
+    return np.asarray(STANDARD_SAMPLE_POSITIONS[check_sample_count(sample_count)], dtype=np.float64) / 16.0
+
+
+def resolve_samples(samples: npt.ArrayLike, color_format: str) -> npt.NDArray[np.float32]:
+    """``ResolveSubresource`` of (S, H, W, 4) samples into (H, W, 4) of ``color_format``:
+    the mean of the samples' values as read (so in linear light for the _SRGB format),
+    stored again as the format stores (``store_color``). One sample resolves to itself."""
+    c = np.asarray(samples, dtype=np.float32)
+    if c.shape[0] == 1:
+        return np.array(c[0])
+    return store_color(c.astype(np.float64).mean(axis=0), color_format)
+
+
 COLOR_FORMATS = ("R32G32B32A32_FLOAT", "R16G16B16A16_FLOAT", "R8G8B8A8_UNORM", "R8G8B8A8_UNORM_SRGB")
 
 
@@ -498,50 +543,73 @@ def check_target_size(width: int, height: int, depth_format: str, device: str) -
 class ReferenceDevice:
     """A render target (RGBA float32) and a depth/stencil buffer, driven like D3D12.
 
-    ``color`` (H, W, 4) float32, ``depth`` (H, W) float32 and ``stencil`` (H, W) uint8
-    are the buffers, row 0 = top. ``fragments`` counts fragments that reached the
-    output merger (covered, not clipped, not culled).
+    ``color_samples`` (S, H, W, 4) float32, ``depth_samples`` and ``stencil_samples``
+    (S, H, W) are the buffers, one plane per sample (S = ``sample_count``), row 0 = top.
+    ``color`` (H, W, 4) is their resolve; ``depth`` and ``stencil`` (H, W) are sample 0
+    (the stated per-pixel rule of bakes). With one sample they are views of the buffers.
+    ``fragments`` counts pixel-shader invocations that reached the output merger
+    (pixels with a covered sample, not clipped, not culled).
     """
 
     def __init__(self, width: int, height: int, depth_format: str = "D24_UNORM_S8_UINT",
-                 color_format: str = "R32G32B32A32_FLOAT"):
+                 color_format: str = "R32G32B32A32_FLOAT", sample_count: int = 1):
         check_target_size(width, height, depth_format, "the reference device")
         if color_format not in COLOR_FORMATS:
             raise ValueError(f"color_format must be one of {COLOR_FORMATS}, got {color_format!r}")
+        self.sample_count = check_sample_count(sample_count)
         self.width = int(width)
         self.height = int(height)
         self.depth_format = depth_format
         self.color_format = color_format
+        shape = (self.sample_count, self.height, self.width)
         try:
-            self.color = np.zeros((self.height, self.width, 4), dtype=np.float32)
-            self._depth = quantize_depth(np.ones((self.height, self.width)), depth_format)
-            self.stencil = np.zeros((self.height, self.width), dtype=np.uint8)
+            self.color_samples = np.zeros(shape + (4,), dtype=np.float32)
+            self._depth = quantize_depth(np.ones(shape), depth_format)
+            self.stencil_samples = np.zeros(shape, dtype=np.uint8)
         except MemoryError:
-            need = self.width * self.height * (16 + 8 + 8 + 1) / 2**30
+            need = self.sample_count * self.width * self.height * (16 + 8 + 8 + 1) / 2**30
             raise TargetSizeError(
-                f"The reference device cannot hold {self.width}×{self.height} (about {need:.1f} GiB of buffers): "
-                "lower the resolution, or render with the GPU executor") from None
+                f"The reference device cannot hold {self.width}×{self.height}×{self.sample_count} samples "
+                f"(about {need:.1f} GiB of buffers): lower the resolution or the sample count, or render "
+                "with the GPU executor") from None
         self.fragments = 0
 
     # -- buffers -------------------------------------------------------------------
     @property
-    def depth(self) -> npt.NDArray[np.float32]:
-        """Stored depth as float32 in [0, 1] (D24 codes divided by 2^24 - 1)."""
+    def color(self) -> npt.NDArray[np.float32]:
+        """The resolved colour (H, W, 4) (``resolve_samples``)."""
+        if self.sample_count == 1:
+            return np.asarray(self.color_samples[0])
+        return resolve_samples(self.color_samples, self.color_format)
+
+    @property
+    def stencil(self) -> npt.NDArray[np.uint8]:
+        """Sample 0's stencil (H, W)."""
+        return np.asarray(self.stencil_samples[0])
+
+    @property
+    def depth_samples(self) -> npt.NDArray[np.float32]:
+        """Stored depth per sample (S, H, W) as float32 in [0, 1] (D24 codes / (2^24 - 1))."""
         if self.depth_format == "D24_UNORM_S8_UINT":
             return (self._depth.astype(np.float64) / _D24_MAX).astype(np.float32)
         return self._depth.astype(np.float32, copy=True)
 
     @property
+    def depth(self) -> npt.NDArray[np.float32]:
+        """Sample 0's stored depth as float32 in [0, 1] (D24 codes divided by 2^24 - 1)."""
+        return np.asarray(self.depth_samples[0])
+
+    @property
     def depth_codes(self) -> npt.NDArray[np.generic]:
-        """Depth exactly as stored (uint32 UNORM codes for D24, float32 for D32)."""
-        return self._depth.copy()
+        """Sample 0's depth exactly as stored (uint32 UNORM codes for D24, float32 for D32)."""
+        return np.array(self._depth[0])
 
     def clear_render_target(
         self, rgba: Sequence[float], rects: Sequence[Rect] | None = None
     ) -> None:
         value = store_color(validate_clear_color(rgba), self.color_format)
         for left, top, right, bottom in clip_rects(rects, self.width, self.height):
-            self.color[top:bottom, left:right] = value
+            self.color_samples[:, top:bottom, left:right] = value
 
     def clear_depth_stencil(
         self,
@@ -551,14 +619,15 @@ class ReferenceDevice:
         stencil_value: int = 0,
         rects: Sequence[Rect] | None = None,
     ) -> None:
-        """``ClearDepthStencilView``: flags DEPTH and/or STENCIL, optional D3D12_RECTs."""
+        """``ClearDepthStencilView``: flags DEPTH and/or STENCIL, optional D3D12_RECTs
+        (every sample of a cleared pixel)."""
         s = validate_clear_depth_stencil(depth_value, stencil_value)
         code = quantize_depth(depth_value, self.depth_format)
         for left, top, right, bottom in clip_rects(rects, self.width, self.height):
             if depth:
-                self._depth[top:bottom, left:right] = code
+                self._depth[:, top:bottom, left:right] = code
             if stencil:
-                self.stencil[top:bottom, left:right] = s
+                self.stencil_samples[:, top:bottom, left:right] = s
 
     # -- drawing -------------------------------------------------------------------
     def draw(
@@ -654,19 +723,25 @@ class ReferenceDevice:
         area = np.abs(area[sel])
 
         left, top, right, bottom = scissor
-        x0 = np.clip(np.ceil(sx.min(axis=1) - 0.5), left, self.width).astype(np.int64)
-        x1 = np.clip(np.floor(sx.max(axis=1) - 0.5), -1, right - 1).astype(np.int64)
-        y0 = np.clip(np.ceil(sy.min(axis=1) - 0.5), top, self.height).astype(np.int64)
-        y1 = np.clip(np.floor(sy.max(axis=1) - 0.5), -1, bottom - 1).astype(np.int64)
+        offsets = sample_offsets(self.sample_count)
+        # Pixels whose samples may be covered: a sample sits at centre + offset.
+        ox_lo, oy_lo = offsets.min(axis=0)
+        ox_hi, oy_hi = offsets.max(axis=0)
+        x0 = np.clip(np.ceil(sx.min(axis=1) - 0.5 - ox_hi), left, self.width).astype(np.int64)
+        x1 = np.clip(np.floor(sx.max(axis=1) - 0.5 - ox_lo), -1, right - 1).astype(np.int64)
+        y0 = np.clip(np.ceil(sy.min(axis=1) - 0.5 - oy_hi), top, self.height).astype(np.int64)
+        y1 = np.clip(np.floor(sy.max(axis=1) - 0.5 - oy_lo), -1, bottom - 1).astype(np.int64)
         bw = np.maximum(x1 - x0 + 1, 0)
         bh = np.maximum(y1 - y0 + 1, 0)
         count = bw * bh
         cumulative = np.cumsum(count)
         start = 0
         total_tris = sel.size
+        batch = max(_FRAGMENT_BATCH // self.sample_count, 1)
+        plane = self.width * self.height
         while start < total_tris:
             base = cumulative[start - 1] if start else 0
-            stop = int(np.searchsorted(cumulative, base + _FRAGMENT_BATCH, side="right"))
+            stop = int(np.searchsorted(cumulative, base + batch, side="right"))
             stop = max(stop, start + 1)
             t = np.arange(start, stop)
             t = t[count[t] > 0]
@@ -674,37 +749,44 @@ class ReferenceDevice:
             if t.size == 0:
                 continue
             frag_tri = np.repeat(t, count[t])
-            offsets = np.cumsum(count[t]) - count[t]
-            k = np.arange(frag_tri.size) - np.repeat(offsets, count[t])
+            offs = np.cumsum(count[t]) - count[t]
+            k = np.arange(frag_tri.size) - np.repeat(offs, count[t])
             px = x0[frag_tri] + k % bw[frag_tri]
             py = y0[frag_tri] + k // bw[frag_tri]
             cx = px + 0.5
             cy = py + 0.5
-            covered = np.ones(frag_tri.size, dtype=bool)
-            bary = []
+            # Edge functions at the centre, then at each sample: e is affine, and every
+            # term is a multiple of 1/256 small enough to be exact in float64.
+            edges = []
             for i in range(3):
                 a, b = i, (i + 1) % 3
                 ax, ay = sx[frag_tri, a], sy[frag_tri, a]
                 dx = sx[frag_tri, b] - ax
                 dy = sy[frag_tri, b] - ay
-                e = dx * (cy - ay) - dy * (cx - ax)
                 top_left = (dy < 0) | ((dy == 0) & (dx > 0))
-                covered &= (e > 0) | ((e == 0) & top_left)
-                bary.append(e)
-            idx = np.nonzero(covered)[0]
+                edges.append((dx * (cy - ay) - dy * (cx - ax), dx, dy, top_left))
+            # Per sample: its coverage and its three edge values (the centre's, with one sample).
+            covers: list[npt.NDArray[np.bool_]] = []
+            sample_edges: list[list[FloatArray]] = []
+            for ox, oy in offsets:
+                cover = np.ones(frag_tri.size, dtype=bool)
+                values = []
+                for e_c, dx, dy, top_left in edges:
+                    e = e_c + dx * oy - dy * ox if (ox or oy) else e_c
+                    cover &= (e > 0) | ((e == 0) & top_left)
+                    values.append(e)
+                covers.append(cover)
+                sample_edges.append(values)
+            any_cover = covers[0] if self.sample_count == 1 else np.logical_or.reduce(covers)
+            idx = np.nonzero(any_cover)[0]
             if idx.size == 0:
                 continue
             ft = frag_tri[idx]
-            # Edge i (v_i -> v_i+1) is opposite vertex i+2.
+            # Edge i (v_i -> v_i+1) is opposite vertex i+2. Attributes at the pixel centre.
             a_t = area[ft]
-            b0 = bary[1][idx] / a_t
-            b1 = bary[2][idx] / a_t
-            b2 = bary[0][idx] / a_t
-            # Anchored at vertex 0, so that a constant depth stays exactly constant (at a
-            # D24 rounding tie, b0·z + b1·z + b2·z can round to the next code).
-            z = sz[ft, 0] + b1 * (sz[ft, 1] - sz[ft, 0]) + b2 * (sz[ft, 2] - sz[ft, 0])
-            if tri_bias is not None:
-                z = np.clip(z + tri_bias[ft], 0.0, 1.0)
+            b0 = edges[1][0][idx] / a_t
+            b1 = edges[2][0][idx] / a_t
+            b2 = edges[0][0][idx] / a_t
             p0 = b0 * inv_w[ft, 0]
             p1 = b1 * inv_w[ft, 1]
             p2 = b2 * inv_w[ft, 2]
@@ -715,22 +797,47 @@ class ReferenceDevice:
             fx, fy, front_ft = px[idx], py[idx], front[ft]
             if fragment is not None:
                 frag_color, kept = fragment(frag_color, front_ft)
-                fx, fy, z, frag_color, front_ft = fx[kept], fy[kept], z[kept], frag_color[kept], front_ft[kept]
-            self._merge(fx, fy, z, frag_color, front_ft, pso, ref)
+                fx, fy, frag_color, front_ft = fx[kept], fy[kept], frag_color[kept], front_ft[kept]
+                idx, ft, a_t = idx[kept], ft[kept], a_t[kept]
+            self.fragments += int(fx.size)
+            # One output-merger fragment per covered sample, depth at the sample (anchored
+            # at vertex 0, so that a constant depth stays exactly constant: at a D24
+            # rounding tie, b0·z + b1·z + b2·z can round to the next code).
+            if self.sample_count == 1:
+                e0, e2 = edges[0][0][idx], edges[2][0][idx]
+                z = sz[ft, 0] + e2 / a_t * (sz[ft, 1] - sz[ft, 0]) + e0 / a_t * (sz[ft, 2] - sz[ft, 0])
+                if tri_bias is not None:
+                    z = np.clip(z + tri_bias[ft], 0.0, 1.0)
+                self._merge(fy * self.width + fx, z, frag_color, front_ft, pso, ref)
+                continue
+            # Each sample's list keeps submission order, which is all the merger needs.
+            loc, zs, which = [], [], []
+            for si in range(self.sample_count):
+                m = np.nonzero(covers[si][idx])[0]
+                tm = ft[m]
+                e0, e2 = sample_edges[si][0][idx[m]], sample_edges[si][2][idx[m]]
+                z = sz[tm, 0] + e2 / a_t[m] * (sz[tm, 1] - sz[tm, 0]) + e0 / a_t[m] * (sz[tm, 2] - sz[tm, 0])
+                if tri_bias is not None:
+                    z = np.clip(z + tri_bias[tm], 0.0, 1.0)
+                loc.append(si * plane + fy[m] * self.width + fx[m])
+                zs.append(z)
+                which.append(m)
+            m_all = np.concatenate(which)
+            self._merge(np.concatenate(loc), np.concatenate(zs), frag_color[m_all], front_ft[m_all], pso, ref)
 
     def _merge(
         self,
-        px: npt.NDArray[np.int64],
-        py: npt.NDArray[np.int64],
+        pixel: npt.NDArray[np.int64],
         z: FloatArray,
         frag_color: FloatArray,
         front: npt.NDArray[np.bool_],
         pso: PipelineState,
         ref: int,
     ) -> None:
-        """Output merger for fragments given in submission order (any pixel repeats)."""
-        self.fragments += int(px.size)
-        pixel = py * self.width + px
+        """Output merger for sample fragments given in submission order (any sample
+        repeats); ``pixel`` is the flat index (sample, row, column) into the buffers."""
+        if pixel.size == 0:
+            return
         order = np.argsort(pixel, kind="stable")
         sorted_pixel = pixel[order]
         new_group = np.empty(sorted_pixel.size, dtype=bool)
@@ -738,15 +845,15 @@ class ReferenceDevice:
         new_group[1:] = sorted_pixel[1:] != sorted_pixel[:-1]
         group_start = np.maximum.accumulate(np.where(new_group, np.arange(order.size), 0))
         rank = np.arange(order.size) - group_start
-        # Layer k holds the k-th fragment of every pixel: distinct pixels, so one
+        # Layer k holds the k-th fragment of every sample: distinct samples, so one
         # vectorised step per layer applies them in submission order.
         by_layer = order[np.argsort(rank, kind="stable")]
         layer_sizes = np.bincount(rank)
         depth_codes = quantize_depth(z, self.depth_format)
         color32 = clamp_blend_inputs(frag_color.astype(np.float32), self.color_format)
-        flat_color = self.color.reshape(-1, 4)
+        flat_color = self.color_samples.reshape(-1, 4)
         flat_depth = self._depth.reshape(-1)
-        flat_stencil = self.stencil.reshape(-1)
+        flat_stencil = self.stencil_samples.reshape(-1)
         ds = pso.depth_stencil
         start = 0
         for size in layer_sizes:

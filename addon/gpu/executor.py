@@ -30,6 +30,14 @@ for a draw's state, which bits being 0 prove a pixel unchanged; the draw is then
 scissored to where those bits may be set (the reflection passes to the mirror, for
 example), or skipped when they are 0 everywhere. No pixel differs.
 
+MSAA (``sample_count`` 2, 4 or 8): one colour/depth/stencil plane per sample, each
+rendered as a one-sample target whose geometry is shifted by minus that sample's
+standard position (``ms_shift``), so its pixel centres are exactly the samples
+(positions snap to 1/256 pixel, the offsets are sixteenths). The fragment shader reads
+its varyings at the pixel's own centre (``AT_CENTRE``), so every sample of a pixel gets
+the colour D3D shades once per pixel; depth and stencil are per sample. ``color`` is the
+resolve, ``depth`` and ``stencil`` are sample 0, as on the reference device.
+
 Writes through images are made visible to later draws by an explicit barrier (see
 ``_image_barrier``); llvmpipe, the only driver this was measured on, does not need it.
 """
@@ -37,7 +45,7 @@ Writes through images are made visible to later draws by an explicit barrier (se
 from __future__ import annotations
 
 import weakref
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 
 import gpu
 import numpy as np
@@ -55,10 +63,13 @@ from ..core.raster import (
     BlendOp,
     CullMode,
     PipelineState,
+    check_sample_count,
     check_target_size,
     clip_rects,
     depth_bias,
     quantize_depth,
+    resolve_samples,
+    sample_offsets,
     scissor_rect,
     store_color,
     validate_clear_color,
@@ -212,8 +223,9 @@ class GPUDevice:
     """
 
     def __init__(self, width: int, height: int, depth_format: str = "D24_UNORM_S8_UINT",
-                 color_format: str = "R32G32B32A32_FLOAT"):
+                 color_format: str = "R32G32B32A32_FLOAT", sample_count: int = 1):
         check_target_size(width, height, depth_format, "the GPU executor")
+        self.sample_count = check_sample_count(sample_count)
         if color_format not in COLOR_FORMATS:
             raise ValueError(f"color_format must be one of {COLOR_FORMATS}, got {color_format!r}")
         # Stored as decoded float32 (as the reference device does); the shaders round
@@ -230,12 +242,21 @@ class GPUDevice:
         self.depth_format = depth_format
         self._d24 = depth_format == "D24_UNORM_S8_UINT"
         size = (self.width, self.height)
-        self._color = gpu.types.GPUTexture(size, format="RGBA32F")
-        self._depth = gpu.types.GPUTexture(size, format="DEPTH_COMPONENT32F")
-        self._stencil = gpu.types.GPUTexture(size, format="R32UI")
-        self._fb = gpu.types.GPUFrameBuffer(depth_slot=self._depth, color_slots=(self._color,))
-        self._fb_color = gpu.types.GPUFrameBuffer(color_slots=(self._color,))
-        self._fb_stencil = gpu.types.GPUFrameBuffer(color_slots=(self._stencil,))
+        # Per sample: (colour, depth, stencil, depth+colour fb, colour fb, stencil fb) and
+        # ms_shift; ``_use_sample`` makes one the current target.
+        self._planes: list[tuple[gpu.types.GPUTexture, ...]] = []
+        self._shifts: list[tuple[float, float, float, float]] = []
+        for ox, oy in sample_offsets(self.sample_count):
+            color = gpu.types.GPUTexture(size, format="RGBA32F")
+            depth = gpu.types.GPUTexture(size, format="DEPTH_COMPONENT32F")
+            stencil = gpu.types.GPUTexture(size, format="R32UI")
+            self._planes.append((color, depth, stencil,
+                                 gpu.types.GPUFrameBuffer(depth_slot=depth, color_slots=(color,)),
+                                 gpu.types.GPUFrameBuffer(color_slots=(color,)),
+                                 gpu.types.GPUFrameBuffer(color_slots=(stencil,))))
+            # GL window y = D3D row (the vertex shaders flip y): both axes shift by -offset.
+            self._shifts.append((-2.0 * ox / self.width, -2.0 * oy / self.height, -ox, -oy))
+        self._use_sample(0)
         self._ordered: dict[str, gpu.types.GPUTexture] | None = None
         # Vertex buffers of the meshes being drawn, keyed by their IndexedMesh (reused
         # across frames while the mesh cache keeps it) or MeshData; an entry goes with it.
@@ -281,10 +302,26 @@ class GPUDevice:
             self.clear_render_target((0.0, 0.0, 0.0, 0.0))
             self.clear_depth_stencil()
 
+    def _use_sample(self, index: int) -> None:
+        """Make sample ``index``'s plane the target of clears, draws and reads."""
+        (self._color, self._depth, self._stencil, self._fb, self._fb_color,
+         self._fb_stencil) = self._planes[index]
+        self._ms_shift = self._shifts[index]
+
+    def _each_sample(self) -> Iterator[int]:
+        """The samples, each made the current target in turn (sample 0 again after)."""
+        try:
+            for index in range(self.sample_count):
+                self._use_sample(index)
+                yield index
+        finally:
+            self._use_sample(0)
+
     def free(self) -> None:
         """Drop the GPU resources (textures go with their last reference)."""
         self._color = self._depth = self._stencil = None
         self._fb = self._fb_color = self._fb_stencil = None
+        self._planes = []
         self._ordered = None
         self._meshes.clear()
         self._vertex_buffers.clear()
@@ -303,6 +340,13 @@ class GPUDevice:
                     for bit in range(8):
                         if stencil >> bit & 1:
                             self._bits[bit] = _union(self._bits[bit], _intersection(rect, full))
+        for _ in self._each_sample():
+            self._clear_plane(color, depth, stencil, rects)
+        if stencil is not None and rects is not None:
+            self._image_barrier()
+
+    def _clear_plane(self, color: Sequence[float] | None, depth: float | None, stencil: int | None,
+                     rects: Sequence[Rect] | None) -> None:
         if rects is None:  # whole targets: the GPU's own clears, no shader
             if stencil is not None:
                 self._stencil.clear(format="UINT", value=(int(stencil),))
@@ -343,8 +387,6 @@ class GPUDevice:
             # Scissor state belongs to the framebuffer in Blender: reset it while bound.
             gpu.state.scissor_set(0, 0, self.width, self.height)
             gpu.state.scissor_test_set(False)
-        if stencil is not None:
-            self._image_barrier()
 
     def _image_barrier(self) -> None:
         """Make this draw's image writes visible to later image loads and texture
@@ -402,7 +444,7 @@ class GPUDevice:
         batch = self._batch(tris, colors, clips, bias)
         uniform = bool(np.all(colors == colors[0, 0]))
         self._dispatch(batch, pso, ref, clip_count, uniform, lambda: _intersection(self._screen_rect(tris), scissor),
-                       lambda path: self._shaders.generic(path, self.color_format), None)
+                       lambda path: self._shaders.generic(path, self.color_format, self.sample_count > 1), None)
 
     def _dispatch(
         self,
@@ -435,16 +477,24 @@ class GPUDevice:
         if self.color_format != "R32G32B32A32_FLOAT" and pso.blend.render_target_write_mask:
             blend_mode = None  # the format rounds each write: only the ordered path blends so
         if not ds.writes_stencil and blend_mode is not None and depth_func in _DEPTH_TESTS:
-            self.path_counts["hardware"] += 1
-            self._draw_hardware(batch, pso, constants, blend_mode, shader("hardware"), extra, rect)
+            path = "hardware"
         elif (ds.writes_stencil and not ds.writes_depth and blend_mode is not None
               and (uniform_color or pso.blend.render_target_write_mask == 0)
               and stencil_order_independent(ds, ref, faces)):
-            self.path_counts["atomic"] += 1
-            self._draw_atomic(batch, pso, constants, blend_mode, shader("atomic"), extra, rect)
+            path = "atomic"
         else:
-            self.path_counts["ordered"] += 1
-            self._draw_ordered(batch, constants, rect, shader("ordered"), extra)
+            path = "ordered"
+        self.path_counts[path] += 1
+        sh = shader(path)
+        for _ in self._each_sample():  # MSAA: every sample's plane, the same fragments shifted
+            if path == "hardware":
+                assert blend_mode is not None
+                self._draw_hardware(batch, pso, constants, blend_mode, sh, extra, rect)
+            elif path == "atomic":
+                assert blend_mode is not None
+                self._draw_atomic(batch, pso, constants, blend_mode, sh, extra, rect)
+            else:
+                self._draw_ordered(batch, constants, rect, sh, extra)
         if ds.writes_stencil:
             for bit in range(8):
                 if ds.stencil_write_mask >> bit & 1:
@@ -514,7 +564,8 @@ class GPUDevice:
         clips = len(draw.clip_planes)
 
         ds = draw.pso.depth_stencil
-        state = (ds.stencil_enable, ds.front_face == ds.back_face, self._d24, self.color_format)
+        state = (ds.stencil_enable, ds.front_face == ds.back_face, self._d24, self.color_format,
+                 self.sample_count > 1)
 
         attenuate = draw.attenuate and draw.color is not None and bool(lights) and lights[0].kind == "SPOT"
 
@@ -727,6 +778,7 @@ class GPUDevice:
         """Bind a geometry shader with its state constants, scene uniforms and stencil."""
         sh.bind()
         self._set_constants(sh, constants)
+        sh.uniform_float("ms_shift", self._ms_shift)
         if extra is not None:
             extra(sh)
         sh.image("stencil_img", self._stencil)
@@ -850,14 +902,27 @@ class GPUDevice:
     # -- read-back -------------------------------------------------------------------
     @property
     def color(self) -> npt.NDArray[np.float32]:
-        out = np.empty(self.width * self.height * 4, dtype=np.float32)  # filled whole; faster than zeros
-        with self._fb_color.bind():
-            self._fb_color.read_color(0, 0, self.width, self.height, 4, 0, "FLOAT",
-                                      data=gpu.types.Buffer("FLOAT", out.size, out))
-        return out.reshape(self.height, self.width, 4)
+        """The resolved colour (H, W, 4) (``core.raster.resolve_samples``)."""
+        return self.read_color((0, 0, self.width, self.height))
+
+    @property
+    def color_samples(self) -> npt.NDArray[np.float32]:
+        """Every sample's colour (S, H, W, 4)."""
+        return np.stack([self._read_plane_color((0, 0, self.width, self.height)) for _ in self._each_sample()])
+
+    @property
+    def stencil_samples(self) -> npt.NDArray[np.uint8]:
+        """Every sample's stencil (S, H, W)."""
+        return np.stack([self.read_stencil((0, 0, self.width, self.height)) for _ in self._each_sample()])
+
+    @property
+    def depth_samples(self) -> npt.NDArray[np.float32]:
+        """Every sample's stored depth (S, H, W) as float32 in [0, 1]."""
+        return np.stack([self.depth for _ in self._each_sample()])
 
     @property
     def depth(self) -> npt.NDArray[np.float32]:
+        """Sample 0's depth (the current plane's while ``_each_sample`` runs)."""
         out = np.empty(self.width * self.height, dtype=np.float32)
         with self._fb.bind():
             self._fb.read_depth(0, 0, self.width, self.height, data=gpu.types.Buffer("FLOAT", out.size, out))
@@ -872,8 +937,14 @@ class GPUDevice:
         return d
 
     def read_color(self, rect: Rect) -> npt.NDArray[np.float32]:
-        """The colour inside ``rect`` (left, top, right, bottom; row 0 = top), read back
-        alone (as ``read_stencil``)."""
+        """The resolved colour inside ``rect`` (left, top, right, bottom; row 0 = top),
+        read back alone (as ``read_stencil``)."""
+        if self.sample_count == 1:
+            return self._read_plane_color(rect)
+        return resolve_samples(np.stack([self._read_plane_color(rect) for _ in self._each_sample()]),
+                               self.color_format)
+
+    def _read_plane_color(self, rect: Rect) -> npt.NDArray[np.float32]:
         left, top, right, bottom = rect
         w, h = max(right - left, 0), max(bottom - top, 0)
         out = np.empty(w * h * 4, dtype=np.float32)
@@ -883,8 +954,8 @@ class GPUDevice:
         return out.reshape(h, w, 4)
 
     def read_stencil(self, rect: Rect) -> npt.NDArray[np.uint8]:
-        """The stencil inside ``rect`` (left, top, right, bottom; row 0 = top), read back
-        alone: a mask of a small mirror costs a small read-back."""
+        """Sample 0's stencil inside ``rect`` (left, top, right, bottom; row 0 = top), read
+        back alone: a mask of a small mirror costs a small read-back."""
         left, top, right, bottom = rect
         w, h = max(right - left, 0), max(bottom - top, 0)
         if w == 0 or h == 0:
@@ -896,6 +967,7 @@ class GPUDevice:
 
     @property
     def stencil(self) -> npt.NDArray[np.uint8]:
+        """Sample 0's stencil (H, W)."""
         out = np.empty(self.width * self.height, dtype=np.uint32)
         with self._fb_stencil.bind():
             self._fb_stencil.read_color(0, 0, self.width, self.height, 1, 0, "UINT",

@@ -14,6 +14,9 @@ Push constants (all ``IVEC4``, ``'UINT'`` constants do not work in the Python AP
 ``rs_misc`` = (cull mode (culled by the rasterizer, not here), front counter-clockwise,
 mode, clip distance count),
 ``bl_rgb`` = (enable, src, dest, op), ``bl_alpha`` = (src, dest, op, write mask).
+One ``VEC4``: ``ms_shift`` = (x, y) added to GL NDC per unit w (moves the geometry so
+that the sample being rendered lands on pixel centres), (x, y) from the fragment to its
+pixel's own centre in pixels (``AT_CENTRE``: MSAA shades once, at the centre).
 """
 
 from __future__ import annotations
@@ -126,12 +129,22 @@ GENERIC_STATE = f"""
 """
 
 
-def state_defines(stencil: bool, one_sided: bool, d24: bool, color_format: str = "R32G32B32A32_FLOAT") -> str:
+def centre_define(msaa: bool) -> str:
+    """``AT_CENTRE(v)``: varying ``v`` at the pixel centre (MSAA renders each sample as
+    the centre of a shifted grid; a one-sample target reads ``v`` as it is)."""
+    return "#define AT_CENTRE(v) interpolateAtOffset(v, ms_shift.zw)\n" if msaa else "#define AT_CENTRE(v) (v)\n"
+
+
+def state_defines(stencil: bool, one_sided: bool, d24: bool, color_format: str = "R32G32B32A32_FLOAT",
+                  msaa: bool = False) -> str:
     """The state switches as constants: software rasterizers run both sides of every
     branch, so a disabled stencil test or an unused back face still cost time."""
     face = "st_front" if one_sided else _TWO_SIDED
     return (f"#define STENCIL_ON {'true' if stencil else 'false'}\n#define D24_ON {int(d24)}\n"
-            f"#define FACE_DESC {face}\n" + color_defines(color_format))
+            f"#define FACE_DESC {face}\n" + color_defines(color_format) + centre_define(msaa))
+
+# A float32 target with one sample: the clip-space shaders' state when nothing else is asked.
+DEFAULT_STATE = GENERIC_STATE + _COLOR_STORES["R32G32B32A32_FLOAT"] + centre_define(False)
 
 BLEND = """
 vec4 blend_factor(int f, vec4 s, vec4 d) {
@@ -173,6 +186,7 @@ vec4 blend_apply(vec4 src, vec4 dst) {
 VERTEX = """
 void main() {
   gl_Position = vec4(pos.x, -pos.y, 2.0 * pos.z - pos.w, pos.w);
+  gl_Position.xy += ms_shift.xy * pos.w;
   v_col = col;
   v_tid = tid;
   v_z = zc;
@@ -197,6 +211,7 @@ void main() {
   vec4 src = vec4(pos, 1.0);
   vec4 clip = sp.clip_from_source * src;
   gl_Position = vec4(clip.x, -clip.y, 2.0 * clip.z - clip.w, clip.w);
+  gl_Position.xy += ms_shift.xy * clip.w;
   v_z = vec2(clip.z, clip.w - clip.z);
 CLIP_DISTANCES"""
 VERTEX_SCENE_UNLIT = """
@@ -258,12 +273,13 @@ vec4 base_texture(vec2 uv) {
 """
 LIT_MAIN = """
 vec4 lit_input() {
-  vec3 nn = v_nrm / max(length(v_nrm), 1e-12);
+  vec3 nrm = AT_CENTRE(v_nrm);
+  vec3 nn = nrm / max(length(nrm), 1e-12);
   if (!is_front()) { nn = -nn; }  /* the back of a two-sided face */
   vec4 base4 = BASE_COLOR;
   vec3 base = base4.rgb;
   vec3 rgb = sp.ambient.rgb * base;
-  vec3 p = v_wp;
+  vec3 p = AT_CENTRE(v_wp);
   vec3 to_eye = sp.eye.xyz - p;
   to_eye /= max(length(to_eye), 1e-12);
   vec3 to_light;
@@ -316,7 +332,7 @@ def lit_fragment_input(lights: tuple[str, ...], textured: bool) -> str:
     block order; ``textured``: the base colour is sampled from ``base_tex``."""
     body = "".join(LIGHT_SOURCE[kind].replace("[I]", f"[{i}]").replace("(I,", f"({i},")
                    for i, kind in enumerate(lights))
-    base = "(base_texture(v_uv) * vec4(1.0, 1.0, 1.0, sp.mat_base.a))" if textured else "sp.mat_base"
+    base = "(base_texture(AT_CENTRE(v_uv)) * vec4(1.0, 1.0, 1.0, sp.mat_base.a))" if textured else "sp.mat_base"
     return (SPOT_CONE + LIT_HEAD + (BASE_TEXTURE if textured else "") + LIT_MAIN.replace("BASE_COLOR", base)
             + body + LIT_TAIL)
 
@@ -453,14 +469,15 @@ void main() {
 # times the falloff of the spot in light slot 0 at the fragment's world position, with
 # fragments outside the cone discarded before any stencil or depth work
 # (``core.execution.spot_falloff``, in float32).
-PLAIN_INPUT = "#define FRAG_INPUT v_col\n"
+PLAIN_INPUT = "#define FRAG_INPUT AT_CENTRE(v_col)\n"
 ATTENUATED_INPUT = SPOT_CONE + """
 vec4 attenuated_input() {
-  vec3 to_light = sp.l_vec[0].xyz - v_wp;
+  vec3 to_light = sp.l_vec[0].xyz - AT_CENTRE(v_wp);
   to_light /= max(length(to_light), 1e-12);
   float f = spot_cone(0, to_light);
   if (f <= 0.0) { discard; }
-  return vec4(v_col.rgb, v_col.a * f);
+  vec4 c = AT_CENTRE(v_col);
+  return vec4(c.rgb, c.a * f);
 }
 #define FRAG_INPUT attenuated_input()
 """
@@ -470,7 +487,7 @@ _CONSTANTS = ("st_front", "st_back", "st_misc", "ds_misc", "rs_misc", "bl_rgb", 
 
 def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
                    samplers: tuple[tuple[int, str], ...] = (), blend: bool = False,
-                   scene: str | None = None, state: str = GENERIC_STATE + _COLOR_STORES["R32G32B32A32_FLOAT"],
+                   scene: str | None = None, state: str = DEFAULT_STATE,
                    attenuate: bool = False, lit: str | None = None,
                    textured: bool = False) -> gpu.types.GPUShaderCreateInfo:
     """Triangles given in clip space (``scene=None``: the device's ``draw``) or as
@@ -497,6 +514,7 @@ def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
     info = gpu.types.GPUShaderCreateInfo()
     for name in _CONSTANTS:
         info.push_constant("IVEC4", name)
+    info.push_constant("VEC4", "ms_shift")
     if scene is not None:
         info.typedef_source(SCENE_PASS_STRUCT)
         info.uniform_buf(0, "ScenePass", "sp")
@@ -563,9 +581,8 @@ class Shaders:
         }
         self._fragments = {"hardware": FRAGMENT_HARDWARE, "atomic": FRAGMENT_ATOMIC, "ordered": FRAGMENT_ORDERED}
         # paths[path]: the shaders of clip-space triangles; scene variants on demand.
-        self.paths = {path: self._compile(path, None, GENERIC_STATE + color_defines("R32G32B32A32_FLOAT"))
-                      for path in self._fragments}
-        self._generic: dict[tuple[str, str], gpu.types.GPUShader] = {}
+        self.paths = {path: self._compile(path, None, DEFAULT_STATE) for path in self._fragments}
+        self._generic: dict[tuple[str, str, bool], gpu.types.GPUShader] = {}
         self._scene: dict[tuple[str, tuple[str, ...] | None, int, str], gpu.types.GPUShader] = {}
         self.clear = gpu.shader.create_from_info(_fullscreen_info(FRAGMENT_CLEAR, (stencil,), clear=True))
         # An empty compute shader: gpu.compute.dispatch is the one call of the Python
@@ -579,29 +596,32 @@ class Shaders:
         ))
 
 
-    def _compile(self, path: str, vertex: str | None, state: str = GENERIC_STATE + _COLOR_STORES["R32G32B32A32_FLOAT"],
+    def _compile(self, path: str, vertex: str | None, state: str = DEFAULT_STATE,
                  attenuate: bool = False, lit: str | None = None, textured: bool = False) -> gpu.types.GPUShader:
         images, samplers, blend = self._images[path]
         return gpu.shader.create_from_info(
             _geometry_info(self._fragments[path], images, samplers, blend=blend, scene=vertex, state=state,
                            attenuate=attenuate, lit=lit, textured=textured))
 
-    def generic(self, path: str, color_format: str) -> gpu.types.GPUShader:
-        """The clip-space ``path`` shader for a render target of ``color_format``."""
-        if color_format == "R32G32B32A32_FLOAT":
+    def generic(self, path: str, color_format: str, msaa: bool = False) -> gpu.types.GPUShader:
+        """The clip-space ``path`` shader for a render target of ``color_format``, with
+        more than one sample per pixel if ``msaa``."""
+        if color_format == "R32G32B32A32_FLOAT" and not msaa:
             return self.paths[path]
-        shader = self._generic.get((path, color_format))
+        shader = self._generic.get((path, color_format, msaa))
         if shader is None:
-            shader = self._generic[(path, color_format)] = self._compile(
-                path, None, GENERIC_STATE + color_defines(color_format))
+            shader = self._generic[(path, color_format, msaa)] = self._compile(
+                path, None, GENERIC_STATE + color_defines(color_format) + centre_define(msaa))
         return shader
 
     def scene(self, path: str, lights: tuple[str, ...] | None, clip_count: int,
-              state: tuple[bool, bool, bool] | tuple[bool, bool, bool, str], attenuate: bool = False,
+              state: tuple[bool, bool, bool] | tuple[bool, bool, bool, str] | tuple[bool, bool, bool, str, bool],
+              attenuate: bool = False,
               textured: bool = False) -> gpu.types.GPUShader:
         """The ``path`` shader for scene meshes shaded per fragment by lights of these
         kinds (None: unlit, one override colour) with ``clip_count`` clip planes and
-        ``state`` = (stencil test on, one stencil desc for both faces, D24) compiled in;
+        ``state`` = (stencil test on, one stencil desc for both faces, D24[, colour
+        format[, MSAA]]) compiled in;
         ``attenuate``: an unlit pass whose alpha the spot in light slot 0 fades
         (``ATTENUATED_INPUT``); ``textured``: a lit pass sampling ``base_tex``.
         Compiled on first use."""
