@@ -201,9 +201,11 @@ def _jittered(scene, offset, width, height):
     return SceneData(scene.meshes, scene.lights, camera, scene.ambient, scene.background)
 
 
+@pytest.mark.parametrize("book", [False, True], ids=["recursive", "book"])
 @pytest.mark.parametrize("count", (4, 8))
-def test_the_mirror_and_shadow_sequence_at_any_sample_count(make_device, count):
-    """The whole sequence (mirrors to depth 2, clip planes, shadows, blending), the
+def test_the_mirror_and_shadow_sequence_at_any_sample_count(make_device, count, book):
+    """The whole sequence (mirrors to depth 2, clip planes, shadows, blending; and the
+    book's draw list), the
     stencil compared after every pass: each sample's is the one-sample sequence seen
     through a camera moved by minus its offset; the GPU agrees with the reference on
     >= 99.9 % of samples and its resolved colour within 1/255 on >= 99.5 % of pixels.
@@ -218,7 +220,7 @@ def test_the_mirror_and_shadow_sequence_at_any_sample_count(make_device, count):
 
     width, height = 120, 80
     scene, geo, mirrors, casters, receivers = classic_scene(width, height, 12, 6)
-    options = SequenceOptions(mirror_depth=2)
+    options = SequenceOptions.classic() if book else SequenceOptions(mirror_depth=2)
 
     def sequence(sc):
         return [dataclasses.replace(p, scissor=None) if isinstance(p, DrawPass) else p
@@ -233,7 +235,8 @@ def test_the_mirror_and_shadow_sequence_at_any_sample_count(make_device, count):
 
     dev = make_device(width, height, sample_count=count)
     stencil = run(dev, scene, seq)
-    assert len(np.unique(stencil)) > 2  # marks at two levels, shadow bits
+    # Marks at two levels and shadow bits; the book's stencil holds 0 and 1.
+    assert len(np.unique(stencil)) == 2 if book else len(np.unique(stencil)) > 2
     if not isinstance(dev, ReferenceDevice):
         ref = ReferenceDevice(width, height, sample_count=count)
         ref_stencil = run(ref, scene, seq)

@@ -36,9 +36,12 @@ def rigged(wall_room):
     return bpy
 
 
-def test_composite_view_of_the_camera_equals_the_bake(rigged):
+@pytest.mark.parametrize("samples", ["1", "4"])
+def test_composite_view_of_the_camera_equals_the_bake(rigged, samples):
+    """Also with 4× MSAA: the mask is sample 0's in both, the colour the resolve."""
     bpy = rigged
     scene = bpy.context.scene
+    scene.stencil_passes.sample_count = samples
     viewport, bake = ext("addon.viewport"), ext("addon.bake")
     view, proj, w, h = camera_matrices(bpy, scene)
     overlay, stencil = viewport.composite_view(scene, bpy.context.view_layer, view, proj, w, h)
