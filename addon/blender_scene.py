@@ -163,6 +163,39 @@ def _shared_corners(
     return slot, rep
 
 
+def _split_quads(mesh: bpy.types.Mesh, positions: npt.NDArray[np.float32], corner_vert: npt.NDArray[np.int32]
+                 ) -> tuple[npt.NDArray[np.int32], npt.NDArray[np.int32]] | None:
+    """Triangles (corner indices, face of each) of a mesh of triangles and quads, as
+    Blender splits them: a quad 0 1 2 3 into (0 1 2) (0 2 3), or (0 1 3) (1 2 3) when the
+    0-2 diagonal folds it (``is_quad_flip_v3_first_third_fast``); None with a larger face
+    (Blender's own triangulation is read then). Reading ``loop_triangles`` costs ~20 ms
+    per 100k triangles; this, a few. Only where the fold test sits on a rounding tie
+    (a quad degenerate along a diagonal) could the split differ from Blender's."""
+    n_poly = len(mesh.polygons)
+    sizes = np.empty(n_poly, dtype=np.int32)
+    mesh.polygons.foreach_get("loop_total", sizes)
+    if int(sizes.max()) > 4:
+        return None
+    starts = np.empty(n_poly, dtype=np.int32)
+    mesh.polygons.foreach_get("loop_start", starts)
+    tris = sizes == 3
+    quads = np.nonzero(~tris)[0]
+    q = starts[quads][:, None] + np.arange(4, dtype=np.int32)
+    v1, v2, v3, v4 = (positions[corner_vert[q[:, i]]] for i in range(4))
+    d13 = v3 - v1
+    folded = np.einsum("ij,ij->i", np.cross(v2 - v1, d13), np.cross(v4 - v1, d13)) > 0.0
+    a = np.where(folded[:, None], q[:, [0, 1, 3]], q[:, [0, 1, 2]])
+    b = np.where(folded[:, None], q[:, [1, 2, 3]], q[:, [0, 2, 3]])
+    count = np.where(tris, 1, 2)
+    first = np.cumsum(count) - count  # a face's first triangle, faces in order
+    tri_loop = np.empty((int(count.sum()), 3), dtype=np.int32)
+    t = np.nonzero(tris)[0]
+    tri_loop[first[t]] = starts[t][:, None] + np.arange(3, dtype=np.int32)
+    tri_loop[first[quads]] = a
+    tri_loop[first[quads] + 1] = b
+    return tri_loop.ravel(), np.repeat(np.arange(n_poly, dtype=np.int32), count)
+
+
 def world_triangles(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph,
                     matrix: FloatArray | None = None) -> WorldMesh:
     """The evaluated mesh of ``obj`` (all modifiers applied) as world-space triangles;
@@ -181,37 +214,46 @@ def _evaluated_triangles(evaluated: bpy.types.Object, matrix: FloatArray | None 
         # Every face a triangle (each has >= 3 corners): its corners are its triangle, in
         # order, and the slow triangulation read (~20 ms/100k) is not needed.
         all_triangles = n_loop == 3 * n_poly
-        if not all_triangles:
-            mesh.calc_loop_triangles()
-        n_tri = n_poly if all_triangles else len(mesh.loop_triangles)
-        if n_tri == 0:
+        if n_poly == 0:
             return WorldMesh(None, np.zeros(0, dtype=np.int32))
         pos = np.empty(n_vert * 3, dtype=np.float32)
         mesh.attributes["position"].data.foreach_get("vector", pos)
-        if all_triangles:
-            tri_loop = np.arange(n_loop, dtype=np.int32)
-        else:
-            tri_loop = np.empty(n_tri * 3, dtype=np.int32)
-            mesh.loop_triangles.foreach_get("loops", tri_loop)
-        corner = np.zeros(n_loop * 3, dtype=np.float32)
-        if shading:
-            mesh.corner_normals.foreach_get("vector", corner)
         loop_vert = _int_attribute(mesh, ".corner_vert", n_loop)
         if loop_vert is None:
             loop_vert = np.empty(n_loop, dtype=np.int32)
             mesh.loops.foreach_get("vertex_index", loop_vert)
+        split = None
         if all_triangles:
-            tri_poly = np.arange(n_tri, dtype=np.int32)
+            tri_loop, tri_poly = np.arange(n_loop, dtype=np.int32), np.arange(n_poly, dtype=np.int32)
         else:
+            split = _split_quads(mesh, pos.reshape(-1, 3), loop_vert)
+        if split is not None:
+            tri_loop, tri_poly = split
+        elif not all_triangles:
+            mesh.calc_loop_triangles()
+            n_tri = len(mesh.loop_triangles)
+            tri_loop = np.empty(n_tri * 3, dtype=np.int32)
+            mesh.loop_triangles.foreach_get("loops", tri_loop)
             tri_poly = np.empty(n_tri, dtype=np.int32)
             mesh.loop_triangle_polygons.foreach_get("value", tri_poly)
+        corner = np.empty(n_loop * 3 if shading else 0, dtype=np.float32)
+        if shading:
+            mesh.corner_normals.foreach_get("vector", corner)
         poly_mat = _int_attribute(mesh, "material_index", len(mesh.polygons))
-        mat = np.zeros(n_tri, dtype=np.int32) if poly_mat is None else poly_mat[tri_poly]
+        mat = np.zeros(tri_poly.size, dtype=np.int32) if poly_mat is None else poly_mat[tri_poly]
         uv = _render_uvs(mesh, n_loop) if shading else None
         m = _matrix(evaluated.matrix_world) if matrix is None else np.asarray(matrix, dtype=np.float64)
     finally:
         evaluated.to_mesh_clear()
-    normal_matrix = np.linalg.inv(m[:3, :3]).T if abs(np.linalg.det(m[:3, :3])) > 1e-12 else np.eye(3)
+    det = float(np.linalg.det(m[:3, :3]))
+    tri_vert = loop_vert[tri_loop].reshape(-1, 3)
+    closed = _closed(evaluated, tri_vert)
+    if not shading:
+        # One flat colour: every corner of a vertex shares its slot, normals stay zero.
+        shared_pos = pos.reshape(-1, 3).astype(np.float64) @ m[:3, :3].T + m[:3, 3]
+        indices = np.ascontiguousarray(tri_vert[:, ::-1] if det < 0 else tri_vert, dtype=np.int32)
+        return WorldMesh(IndexedMesh(shared_pos, np.zeros_like(shared_pos), indices, None), mat, closed)
+    normal_matrix = np.linalg.inv(m[:3, :3]).T if abs(det) > 1e-12 else np.eye(3)
     corner_n = corner.reshape(-1, 3).astype(np.float64)
     # Corners share a slot when normal and UV agree (a UV seam splits like a sharp edge).
     features = corner_n if uv is None else np.concatenate([corner_n, uv], axis=1)
@@ -220,14 +262,31 @@ def _evaluated_triangles(evaluated: bpy.types.Object, matrix: FloatArray | None 
     shared_n = corner_n[rep] @ normal_matrix.T
     shared_n /= np.maximum(np.linalg.norm(shared_n, axis=-1, keepdims=True), 1e-12)
     indices = slot[tri_loop.reshape(-1, 3)].astype(np.int32)
-    if np.linalg.det(m[:3, :3]) < 0:
+    if det < 0:
         # A negative scale mirrors the mesh: keep the winding counter-clockwise outside.
         indices = indices[:, ::-1]
     indices = np.ascontiguousarray(indices)
     # Corners sharing a slot have the same position, normal and UV, so this is exact.
-    closed = is_closed(loop_vert[tri_loop].reshape(-1, 3))
     shared_uv = uv[rep] if uv is not None else None
     return WorldMesh(IndexedMesh(shared_pos, shared_n, indices, shared_uv), mat, closed)
+
+
+# Per object name: the last triangles' vertex indices read and whether they were closed.
+# ``is_closed`` sorts every edge; an unchanged topology (a re-evaluated rig shadow, whose
+# geometry nodes only move vertices) compares in a fraction of that.
+_CLOSED: dict[str, tuple[npt.NDArray[np.int32], bool]] = {}
+
+
+def _closed(evaluated: bpy.types.Object, tri_vert: npt.NDArray[np.int32]) -> bool:
+    name = evaluated.original.name if evaluated.original is not None else evaluated.name
+    known = _CLOSED.get(name)
+    if known is not None and np.array_equal(known[0], tri_vert):
+        return known[1]
+    closed = is_closed(tri_vert)
+    _CLOSED[name] = (tri_vert.copy(), closed)
+    if len(_CLOSED) > 256:
+        _CLOSED.pop(next(iter(_CLOSED)))
+    return closed
 
 
 def _render_uvs(mesh: bpy.types.Mesh, n_loop: int) -> FloatArray | None:

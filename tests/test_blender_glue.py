@@ -184,3 +184,45 @@ def test_an_all_triangle_mesh_reads_the_same_without_triangulating(fresh):
     ico.evaluated_get(depsgraph).to_mesh_clear()
     assert data.triangles.shape == expected.shape == (80, 3, 3)
     assert np.abs(data.triangles - expected).max() < 1e-6
+
+
+def test_quads_split_as_blender_splits_them(fresh):
+    """``_split_quads`` gives Blender's own loop triangles (corners and faces, in order)
+    for a mesh of triangles, bent quads and darts (a reflex corner at 1 or at 3 puts
+    the 0-2 diagonal outside: Blender uses 1-3); a pentagon makes it decline."""
+    bpy = fresh
+    glue = ext("addon.blender_scene")
+    rng = np.random.default_rng(3)
+    verts, faces = [], []
+
+    def add(points):
+        faces.append(tuple(range(len(verts), len(verts) + len(points))))
+        verts.extend(points)
+
+    for i in range(40):  # bent quads and triangles
+        base = np.array([(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)], dtype=float) + (2 * i, 0, 0)
+        base += rng.normal(0, 0.2, base.shape)
+        add([tuple(p) for p in (base if i % 3 else base[:3])])
+    dart = [(0, 8, 0), (1, 8.8, 0), (2, 8, 0), (1, 10, 0)]  # B = (1, 8.8) lies inside A C D
+    add(dart)                                                # reflex at 1
+    add([tuple(np.add(p, (4, 0, 0))) for p in dart[2:] + dart[:2]])  # the same dart, reflex at 3
+    mesh = bpy.data.meshes.new("Quads")
+    mesh.from_pydata(verts, [], faces)
+    mesh.calc_loop_triangles()
+    theirs = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
+    mesh.loop_triangles.foreach_get("loops", theirs)
+    faces_of = np.empty(len(mesh.loop_triangles), dtype=np.int32)
+    mesh.loop_triangle_polygons.foreach_get("value", faces_of)
+    pos = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+    mesh.vertices.foreach_get("co", pos)
+    corner_vert = np.empty(len(mesh.loops), dtype=np.int32)
+    mesh.loops.foreach_get("vertex_index", corner_vert)
+    tri_loop, tri_poly = glue._split_quads(mesh, pos.reshape(-1, 3), corner_vert)
+    assert np.array_equal(tri_loop, theirs) and np.array_equal(tri_poly, faces_of)
+    folded = [len(faces) - 2, len(faces) - 1]
+    split = tri_loop.reshape(-1, 3)[np.isin(tri_poly, folded)]
+    starts = [faces[f][0] for f in folded]
+    assert [tuple(t - s) for t, s in zip(split, np.repeat(starts, 2), strict=True)] == [(0, 1, 3), (1, 2, 3)] * 2
+    penta = bpy.data.meshes.new("Pentagon")
+    penta.from_pydata([(0, 0, 0), (1, 0, 0), (1.3, 1, 0), (0.5, 1.6, 0), (-0.3, 1, 0)], [], [(0, 1, 2, 3, 4)])
+    assert glue._split_quads(penta, np.zeros((5, 3), np.float32), np.arange(5, dtype=np.int32)) is None

@@ -273,3 +273,40 @@ def test_stencil_bounds_follow_clears_and_draws(api):
     assert np.array_equal(ref.color[..., 0] == 1, red)
     assert np.array_equal(gpu.color[..., 0] == 1, red) and np.array_equal(gpu.stencil, ref.stencil)
     assert not np.any(gpu.color[..., 1])
+
+
+def test_early_depth_keeps_ties_and_changes_no_pixel(api):
+    """Stencil-writing draws without depth writes run behind the GPU's early depth test
+    (``atomic_early``), moved toward the eye so that it only throws away fragments
+    surely behind: a coplanar redraw with LESS_EQUAL still passes everywhere (ties), a
+    plane behind passes nowhere, a sloped plane crossing the stored depth splits exactly
+    as on the reference device; the early path was taken each time."""
+    R, DS = api.raster, api.ds
+    F, Op = DS.ComparisonFunc, DS.StencilOp
+    w, h = 64, 48
+    ref, gpu = both(api, w, h)
+    write_depth = R.PipelineState(DS.DepthStencilDesc(True, DS.DepthWriteMask.ALL, F.LESS), R.BlendDesc(),
+                                  R.RasterizerDesc(R.CullMode.NONE))
+
+    def mark(func, value):
+        face = DS.DepthStencilOpDesc(Op.KEEP, Op.KEEP, Op.REPLACE, F.ALWAYS)
+        return R.PipelineState(DS.DepthStencilDesc(True, DS.DepthWriteMask.ZERO, func, True, 0xFF, value, face, face),
+                               R.BlendDesc.no_color(), R.RasterizerDesc(R.CullMode.NONE))
+
+    def plane(z_left, z_right):
+        return np.array([[[-1, 1, z_left, 1], [1, 1, z_right, 1], [1, -1, z_right, 1]],
+                         [[-1, 1, z_left, 1], [1, -1, z_right, 1], [-1, -1, z_left, 1]]], dtype=float)
+
+    # Perspective-divided depths 0.3..0.7 with w = 2: float32 rounding in play.
+    base = plane(0.5, 0.5) * 2.0
+    for dev in (ref, gpu):
+        dev.clear_depth_stencil()
+        dev.draw(base, write_depth)
+        dev.draw(base, mark(F.LESS_EQUAL, 0x01), 0x01)             # ties: every pixel
+        dev.draw(plane(0.6, 0.6), mark(F.LESS_EQUAL, 0x02), 0x02)   # behind: none
+        dev.draw(plane(0.3, 0.7) * 1.5, mark(F.LESS, 0x04), 0x04)   # in front on the left half
+    assert gpu.early_draws == 3
+    assert np.all(ref.stencil & 1) and not np.any(ref.stencil & 2)
+    left = (ref.stencil & 4) != 0
+    assert 0.4 < left.mean() < 0.6
+    assert np.array_equal(gpu.stencil, ref.stencil)

@@ -52,7 +52,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ..core.cameras import scissor_pixels
-from ..core.depth_stencil import ComparisonFunc, stencil_order_independent, untouched_where_zero
+from ..core.depth_stencil import ComparisonFunc, StencilOp, stencil_order_independent, untouched_where_zero
 from ..core.errors import StencilPassesError, TargetSizeError
 from ..core.execution import mesh_pso, normal_matrix, pass_lights
 from ..core.passes import FULLSCREEN, DrawPass
@@ -78,7 +78,7 @@ from ..core.raster import (
 )
 from ..core.shading import IndexedMesh, Light, MeshData, SceneData
 from .context import ensure_gpu, gpu_state_guard
-from .shaders import MAX_LIGHTS, shaders
+from .shaders import EARLY_DEPTH_BIAS, MAX_LIGHTS, shaders
 
 Rect = tuple[int, int, int, int]  # (left, top, right, bottom) in pixels, row 0 = top
 
@@ -98,6 +98,17 @@ def _intersection(a: Rect | None, b: Rect | None) -> Rect | None:
 
 def _area(r: Rect | None) -> int:
     return 0 if r is None else (r[2] - r[0]) * (r[3] - r[1])
+
+
+def depth_span(points: npt.NDArray[np.float64]) -> tuple[float, float] | None:
+    """(min, max) of D3D depth z/w over the convex hull of clip-space ``points``
+    (..., 4), None when a point is not in front of the eye (w <= 0). z/w is linear-
+    fractional, so over the hull its extremes are at the points."""
+    w = points[..., 3]
+    if w.size == 0 or not np.all(w > 0):
+        return None
+    d = points[..., 2] / w
+    return float(d.min()), float(d.max())
 
 _DEPTH_TESTS = {
     ComparisonFunc.LESS: "LESS",
@@ -257,6 +268,7 @@ class GPUDevice:
             # GL window y = D3D row (the vertex shaders flip y): both axes shift by -offset.
             self._shifts.append((-2.0 * ox / self.width, -2.0 * oy / self.height, -ox, -oy))
         self._use_sample(0)
+        self._depth_dummy_fbs: dict[int, gpu.types.GPUFrameBuffer] = {}
         self._ordered: dict[str, gpu.types.GPUTexture] | None = None
         # Vertex buffers of the meshes being drawn, keyed by their IndexedMesh (reused
         # across frames while the mesh cache keeps it) or MeshData; an entry goes with it.
@@ -285,6 +297,8 @@ class GPUDevice:
         vbo.attr_fill("pos", quad)
         self._fullscreen = gpu.types.GPUBatch(type="TRIS", buf=vbo)
         self._bits: list[Rect | None] = [None] * 8  # per stencil bit: where it may be 1
+        # Image writes not yet made visible by a barrier: by atomic draws, by plain stores.
+        self._atomics = self._stored = False
         self.reset()
 
     def reset(self, clear: bool = True) -> None:
@@ -298,6 +312,7 @@ class GPUDevice:
         self.bounded_draws = 0  # draws scissored by the stencil bounds
         self.skipped_draws = 0  # draws the stencil bounds proved to change nothing
         self.dropped_triangles = 0  # surely culled triangles never submitted (culled_facing)
+        self.early_draws = 0  # atomic draws with the GPU's early depth test in front
         if clear:
             self.clear_render_target((0.0, 0.0, 0.0, 0.0))
             self.clear_depth_stencil()
@@ -322,6 +337,7 @@ class GPUDevice:
         self._color = self._depth = self._stencil = None
         self._fb = self._fb_color = self._fb_stencil = None
         self._planes = []
+        self._depth_dummy_fbs = {}
         self._ordered = None
         self._meshes.clear()
         self._vertex_buffers.clear()
@@ -340,10 +356,12 @@ class GPUDevice:
                     for bit in range(8):
                         if stencil >> bit & 1:
                             self._bits[bit] = _union(self._bits[bit], _intersection(rect, full))
+        if stencil is not None:
+            self._sync_images()  # after earlier atomics: this clear's writes come last
         for _ in self._each_sample():
             self._clear_plane(color, depth, stencil, rects)
         if stencil is not None and rects is not None:
-            self._image_barrier()
+            self._stored = True
 
     def _clear_plane(self, color: Sequence[float] | None, depth: float | None, stencil: int | None,
                      rects: Sequence[Rect] | None) -> None:
@@ -389,9 +407,18 @@ class GPUDevice:
             gpu.state.scissor_test_set(False)
 
     def _image_barrier(self) -> None:
-        """Make this draw's image writes visible to later image loads and texture
-        fetches. llvmpipe is coherent without it; real GPUs are not."""
+        """Make earlier image writes visible to later image loads, texture fetches and
+        read-backs. llvmpipe is coherent without it; real GPUs are not."""
         gpu.compute.dispatch(self._shaders.barrier, 1, 1, 1)
+        self._atomics = self._stored = False
+
+    def _sync_images(self, atomic: bool = False) -> None:
+        """The barrier, when image writes are pending and the next access needs them.
+        Atomic draws (``atomic``) need none after atomic draws: their compare-and-swap
+        loop retries on any stale load, and atomics on one image are coherent among
+        themselves; any access needs one after plain stores (a clear with rects)."""
+        if self._stored or (self._atomics and not atomic):
+            self._image_barrier()
 
     def _begin_target(self) -> None:
         """Viewport and scissor of the framebuffer just bound (both are per framebuffer)."""
@@ -444,7 +471,8 @@ class GPUDevice:
         batch = self._batch(tris, colors, clips, bias)
         uniform = bool(np.all(colors == colors[0, 0]))
         self._dispatch(batch, pso, ref, clip_count, uniform, lambda: _intersection(self._screen_rect(tris), scissor),
-                       lambda path: self._shaders.generic(path, self.color_format, self.sample_count > 1), None)
+                       lambda path: self._shaders.generic(path, self.color_format, self.sample_count > 1), None,
+                       lambda: depth_span(tris))
 
     def _dispatch(
         self,
@@ -456,11 +484,14 @@ class GPUDevice:
         bounds: Callable[[], Rect | None],
         shader: Callable[[str], gpu.types.GPUShader],
         extra: Callable[[gpu.types.GPUShader], None] | None,
+        span: Callable[[], tuple[float, float] | None] = lambda: None,
     ) -> None:
         """Pick the path for this state (module docstring) and draw ``batch`` with it.
         ``bounds`` gives a pixel rectangle holding every fragment of the draw (None: no
         fragment; the draw's scissor is applied there), ``shader``
-        the shader of a path; ``extra`` sets the scene shaders' uniforms once bound."""
+        the shader of a path; ``extra`` sets the scene shaders' uniforms once bound;
+        ``span`` the draw's depth range (``depth_span``), for the early-depth variant of
+        the atomic path."""
         ds = pso.depth_stencil
         faces = {CullMode.NONE: (True, False), CullMode.BACK: (True,), CullMode.FRONT: (False,)}[
             pso.rasterizer.cull_mode]
@@ -485,14 +516,25 @@ class GPUDevice:
         else:
             path = "ordered"
         self.path_counts[path] += 1
-        sh = shader(path)
+        early = False
+        # Early depth only where a fragment failing the depth test changes nothing (its
+        # depth-fail op keeps the stencil): the GPU then never runs its shader.
+        keeps = all(op == StencilOp.KEEP for op in (ds.front_face.stencil_depth_fail_op,
+                                                    ds.back_face.stencil_depth_fail_op))
+        if (path == "atomic" and ds.depth_enable and ds.depth_func in (ComparisonFunc.LESS, ComparisonFunc.LESS_EQUAL)
+                and (keeps or not ds.writes_stencil)):
+            depths = span()
+            early = depths is not None and depths[0] > 2 * EARLY_DEPTH_BIAS and depths[1] < 1 - 2 * EARLY_DEPTH_BIAS
+        self.early_draws += int(early)
+        sh = shader("atomic_early" if early else path)
+        self._sync_images(atomic=path == "atomic")
         for _ in self._each_sample():  # MSAA: every sample's plane, the same fragments shifted
             if path == "hardware":
                 assert blend_mode is not None
                 self._draw_hardware(batch, pso, constants, blend_mode, sh, extra, rect)
             elif path == "atomic":
                 assert blend_mode is not None
-                self._draw_atomic(batch, pso, constants, blend_mode, sh, extra, rect)
+                self._draw_atomic(batch, pso, constants, blend_mode, sh, extra, rect, early)
             else:
                 self._draw_ordered(batch, constants, rect, sh, extra)
         if ds.writes_stencil:
@@ -613,7 +655,10 @@ class GPUDevice:
             def bounds(c: npt.NDArray[np.float64] = clip_corners) -> Rect | None:
                 return _intersection(self._screen_rect(c), scissor)
 
-            self._dispatch(batch, pso, draw.stencil_ref, clips, draw.color is not None, bounds, shader, extra)
+            def span(c: npt.NDArray[np.float64] = clip_corners) -> tuple[float, float] | None:
+                return depth_span(c)
+
+            self._dispatch(batch, pso, draw.stencil_ref, clips, draw.color is not None, bounds, shader, extra, span)
         return True
 
     def _texture(self, mesh: MeshData) -> gpu.types.GPUTexture | None:
@@ -786,11 +831,14 @@ class GPUDevice:
     def _draw_atomic(self, batch: gpu.types.GPUBatch, pso: PipelineState,
                      constants: dict[str, tuple[int, ...]], blend_mode: str,
                      sh: gpu.types.GPUShader, extra: Callable[[gpu.types.GPUShader], None] | None,
-                     rect: Rect) -> None:
+                     rect: Rect, early: bool = False) -> None:
         # With every colour channel masked llvmpipe skips the fragment shader, image
         # writes included: such draws render into a scratch target instead.
         no_color = pso.blend.render_target_write_mask == 0
-        fb = self._ordered_images()["fb_dummy"] if no_color else self._fb_color
+        if early:  # the depth buffer attached (only read: its writes are off) for the early test
+            fb = self._depth_dummy_fb() if no_color else self._fb
+        else:
+            fb = self._ordered_images()["fb_dummy"] if no_color else self._fb_color
         with gpu_state_guard(), fb.bind():
             self._begin_target()
             self._scissor(rect)
@@ -798,13 +846,21 @@ class GPUDevice:
             gpu.state.blend_set("NONE" if no_color else blend_mode)
             if not no_color:
                 self._color_mask(pso)
-            gpu.state.depth_test_set("NONE")
+            gpu.state.depth_test_set("LESS_EQUAL" if early else "NONE")
             gpu.state.depth_mask_set(False)
             self._bind(sh, constants, extra)
             sh.uniform_sampler("depth_tex", self._depth)
             batch.draw(sh)
             self._begin_target()  # scissor state belongs to the framebuffer: reset it
-        self._image_barrier()
+        self._atomics = True  # made visible when something else needs it (_sync_images)
+
+    def _depth_dummy_fb(self) -> gpu.types.GPUFrameBuffer:
+        """The current sample's depth with the scratch colour target (made once)."""
+        fbs = self._depth_dummy_fbs
+        key = id(self._depth)
+        if key not in fbs:
+            fbs[key] = gpu.types.GPUFrameBuffer(depth_slot=self._depth, color_slots=(self._ordered_images()["dummy"],))
+        return fbs[key]
 
     def _screen_rect(self, tris: npt.NDArray[np.float64]) -> Rect:
         """A pixel rectangle (left, top, right, bottom) holding every fragment of the
@@ -960,6 +1016,7 @@ class GPUDevice:
         w, h = max(right - left, 0), max(bottom - top, 0)
         if w == 0 or h == 0:
             return np.zeros((h, w), dtype=np.uint8)
+        self._sync_images()
         out = np.empty(w * h, dtype=np.uint32)
         with self._fb_stencil.bind():
             self._fb_stencil.read_color(left, top, w, h, 1, 0, "UINT", data=gpu.types.Buffer("UINT", out.size, out))
@@ -968,8 +1025,4 @@ class GPUDevice:
     @property
     def stencil(self) -> npt.NDArray[np.uint8]:
         """Sample 0's stencil (H, W)."""
-        out = np.empty(self.width * self.height, dtype=np.uint32)
-        with self._fb_stencil.bind():
-            self._fb_stencil.read_color(0, 0, self.width, self.height, 1, 0, "UINT",
-                                        data=gpu.types.Buffer("UINT", out.size, out))
-        return out.reshape(self.height, self.width).astype(np.uint8)
+        return self.read_stencil((0, 0, self.width, self.height))

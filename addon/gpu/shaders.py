@@ -482,6 +482,26 @@ vec4 attenuated_input() {
 #define FRAG_INPUT attenuated_input()
 """
 
+# The atomic path's early-depth variant (``atomic_early``): the GPU's own depth test,
+# made before the fragment shader runs, throws away fragments surely behind what the
+# target holds; the exact test stays in the shader. The hardware depth is moved toward
+# the eye by EARLY_DEPTH_BIAS (far more than its float32 error against the exact depth,
+# so no fragment that passes exactly is thrown away); the executor uses it only for
+# LESS / LESS_EQUAL draws whose geometry lies inside [2 bias, 1 - 2 bias] in depth, so
+# the moved clip planes cut nothing D3D keeps.
+EARLY_DEPTH_BIAS = 2.0 ** -14
+EARLY_TESTS = "layout(early_fragment_tests) in;\n"
+
+
+def early_vertex(source: str) -> str:
+    """``source`` (a vertex shader) with its hardware depth moved by -EARLY_DEPTH_BIAS."""
+    for w in ("pos.w", "clip.w"):
+        line = f"  gl_Position.xy += ms_shift.xy * {w};\n"
+        if line in source:
+            return source.replace(line, line + f"  gl_Position.z -= {2.0 * EARLY_DEPTH_BIAS!r} * {w};\n")
+    raise ValueError("not a geometry vertex shader")
+
+
 _CONSTANTS = ("st_front", "st_back", "st_misc", "ds_misc", "rs_misc", "bl_rgb", "bl_alpha")
 
 
@@ -489,12 +509,12 @@ def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
                    samplers: tuple[tuple[int, str], ...] = (), blend: bool = False,
                    scene: str | None = None, state: str = DEFAULT_STATE,
                    attenuate: bool = False, lit: str | None = None,
-                   textured: bool = False) -> gpu.types.GPUShaderCreateInfo:
+                   textured: bool = False, early: bool = False) -> gpu.types.GPUShaderCreateInfo:
     """Triangles given in clip space (``scene=None``: the device's ``draw``) or as
     world-space meshes transformed by the vertex shader ``scene``; ``lit``: the
     per-fragment shading (``lit_fragment_input``) of a lit pass, ``textured`` with the
     ``base_tex`` sampler; ``state`` defines the fragment shader's state switches
-    (``state_defines``)."""
+    (``state_defines``); ``early``: the early-depth variant (``EARLY_DEPTH_BIAS``)."""
     if scene is None:
         iface_name = "stencil_passes_iface"
     elif lit is not None:
@@ -537,12 +557,13 @@ def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
         # The next free sampler slot (Blender 4.5 binds only contiguous slots).
         info.sampler(len(samplers), "FLOAT_2D", "base_tex")
     info.fragment_out(0, "VEC4", "frag_color")
-    info.vertex_source(scene if scene is not None else VERTEX)
+    vertex = scene if scene is not None else VERTEX
+    info.vertex_source(early_vertex(vertex) if early else vertex)
     # The triangle's index in its draw: an attribute for clip-space triangles, the
     # primitive id for (indexed) scene meshes.
     triangle_id = "#define TRIANGLE_ID gl_PrimitiveID\n" if scene is not None else "#define TRIANGLE_ID v_tid\n"
     frag_input = lit if lit is not None else ATTENUATED_INPUT if attenuate else PLAIN_INPUT
-    info.fragment_source(triangle_id + COMMON + state + (BLEND if blend else "") + frag_input + fragment)
+    info.fragment_source((EARLY_TESTS if early else "") + triangle_id + COMMON + state + (BLEND if blend else "") + frag_input + fragment)
     return info
 
 
@@ -580,8 +601,10 @@ class Shaders:
             "ordered": (ordered_images, (), True),
         }
         self._fragments = {"hardware": FRAGMENT_HARDWARE, "atomic": FRAGMENT_ATOMIC, "ordered": FRAGMENT_ORDERED}
+        self._images["atomic_early"] = self._images["atomic"]
         # paths[path]: the shaders of clip-space triangles; scene variants on demand.
         self.paths = {path: self._compile(path, None, DEFAULT_STATE) for path in self._fragments}
+        self._fragments["atomic_early"] = FRAGMENT_ATOMIC  # compiled on first use
         self._generic: dict[tuple[str, str, bool], gpu.types.GPUShader] = {}
         self._scene: dict[tuple[str, tuple[str, ...] | None, int, str], gpu.types.GPUShader] = {}
         self.clear = gpu.shader.create_from_info(_fullscreen_info(FRAGMENT_CLEAR, (stencil,), clear=True))
@@ -601,12 +624,12 @@ class Shaders:
         images, samplers, blend = self._images[path]
         return gpu.shader.create_from_info(
             _geometry_info(self._fragments[path], images, samplers, blend=blend, scene=vertex, state=state,
-                           attenuate=attenuate, lit=lit, textured=textured))
+                           attenuate=attenuate, lit=lit, textured=textured, early=path == "atomic_early"))
 
     def generic(self, path: str, color_format: str, msaa: bool = False) -> gpu.types.GPUShader:
         """The clip-space ``path`` shader for a render target of ``color_format``, with
         more than one sample per pixel if ``msaa``."""
-        if color_format == "R32G32B32A32_FLOAT" and not msaa:
+        if color_format == "R32G32B32A32_FLOAT" and not msaa and path in self.paths:
             return self.paths[path]
         shader = self._generic.get((path, color_format, msaa))
         if shader is None:
