@@ -55,6 +55,8 @@ MASK_IMAGE = "Stencil Mask"
 SHADOW_IMAGE = "Stencil Shadow"
 
 
+Rect = tuple[int, int, int, int]  # (left, top, right, bottom) pixels, row 0 = top
+
 @dataclass
 class BakeResult:
     color: npt.NDArray[np.float32]
@@ -152,13 +154,15 @@ def bake_frame(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer | None = 
 def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list[Pass], width: int, height: int, *,
                  executor: str = "GPU", per_pass: bool = False,
                  after_pass: Callable[[int, Pass, object], None] | None = None, depth: bool = True,
-                 color_where: Callable[[npt.NDArray[np.uint32], npt.NDArray[np.uint32]], npt.NDArray[np.bool_]]
-                 | None = None) -> BakeResult:
+                 color_where: Callable[[npt.NDArray[np.uint32], npt.NDArray[np.uint32], Rect | None],
+                                       tuple[npt.NDArray[np.bool_], Rect | None]] | None = None) -> BakeResult:
     """Execute ``passes`` and collect the bake's buffers: colour, Blender Z, the mirror
     mask (after each level-0 mark), the per-light shadow bits (after each shadow pass);
     ``after_pass`` sees every pass too (the composite's extra masks, the stencil view).
-    ``color_where(mirror_mask, shadow_mask)``: the pixels whose colour is wanted; only
-    their bounding box is read back, the rest of ``color`` is zero (the composite)."""
+    ``color_where(mirror_mask, shadow_mask, box)``: the pixels whose colour is wanted and
+    a box (left, top, right, bottom) holding them, None if none; ``box`` holds every
+    nonzero mask pixel (None: none). Only that box is read back, the rest of ``color``
+    is zero (the composite)."""
     settings = getattr(scene, "stencil_passes", None)
     depth_format = settings.depth_format if settings is not None else "D24_UNORM_S8_UINT"
     color_format = str(getattr(settings, "color_format", "R32G32B32A32_FLOAT"))
@@ -176,6 +180,7 @@ def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list
     projection = extracted.scene.camera.projection
     # Read-backs only where the masks need them (a mark at level 0, a shadow pass).
     needs_stencil = {PassKind.MARK, PassKind.SHADOW}
+    mask_box: list[Rect] = []  # where the masks may be nonzero
 
     def after(index: int, p: Pass, dev: object) -> None:
         if per_pass:
@@ -192,6 +197,7 @@ def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list
             return  # the no-double-blend teaching mode: no stencil record of the shadow
         rect = pass_rect(extracted, p, width, height)
         left, top, right, bottom = rect
+        mask_box.append(rect)
         stencil = read_stencil(dev, rect)
         if is_mark:
             region = mirror_mask[top:bottom, left:right]
@@ -206,10 +212,8 @@ def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list
     run_passes(device, extracted.scene, passes, after)
     if color_where is not None:
         color = np.zeros((height, width, 4), dtype=np.float32)
-        wanted = color_where(mirror_mask, shadow_mask)
-        rows, cols = np.flatnonzero(wanted.any(axis=1)), np.flatnonzero(wanted.any(axis=0))
-        if rows.size:
-            rect = (int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1)
+        _, rect = color_where(mirror_mask, shadow_mask, union_rect(mask_box))
+        if rect is not None:
             left, top, right, bottom = rect
             read = getattr(device, "read_color", None)
             color[top:bottom, left:right] = read(rect) if read is not None else device.color[top:bottom, left:right]
@@ -218,6 +222,23 @@ def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list
     z = blender_z(device.depth, projection) if depth else np.zeros((0, 0), dtype=np.float32)
     return BakeResult(color, z, mirror_mask, shadow_mask, list(extracted.mirror_objects), lights,
                       passes, "ViewLayer", executor, 0.0, snapshots)
+
+
+def union_rect(rects: list[Rect]) -> Rect | None:
+    """The box holding every rect (None for none)."""
+    if not rects:
+        return None
+    return (min(r[0] for r in rects), min(r[1] for r in rects), max(r[2] for r in rects), max(r[3] for r in rects))
+
+
+def nonzero_box(mask: npt.NDArray[np.bool_], within: Rect) -> Rect | None:
+    """The tight box of ``mask``'s True pixels inside ``within`` (None if none)."""
+    left, top, right, bottom = within
+    part = mask[top:bottom, left:right]
+    rows, cols = np.flatnonzero(part.any(axis=1)), np.flatnonzero(part.any(axis=0))
+    if rows.size == 0:
+        return None
+    return (left + int(cols[0]), top + int(rows[0]), left + int(cols[-1]) + 1, top + int(rows[-1]) + 1)
 
 
 def pass_rect(extracted: ExtractedScene, p: DrawPass, width: int, height: int) -> tuple[int, int, int, int]:

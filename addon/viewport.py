@@ -96,7 +96,7 @@ def composite(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view_matr
     """The composite with its parts (colour, masks; ``stencil_after`` = (pass kind,
     level, n-th such pass) also keeps the raw stencil after that pass for the stencil
     view)."""
-    from .bake import pass_rect, read_stencil, run_sequence
+    from .bake import nonzero_box, pass_rect, read_stencil, run_sequence, union_rect
     from .render import sequence_options
 
     view = np.array(view_matrix, dtype=np.float64)
@@ -123,6 +123,7 @@ def composite(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view_matr
     seen: dict[str, int] = {}
     view_stencil: list[npt.NDArray[np.uint8]] = []
     generated_px = np.zeros((height, width), dtype=bool)
+    generated_box: list[tuple[int, int, int, int]] = []
 
     def after(index: int, p: Pass, dev: Any) -> None:
         if stencil_after is not None and _matches(p, stencil_after):
@@ -132,28 +133,38 @@ def composite(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view_matr
                 view_stencil.append(dev.stencil.copy())
         if generated_passes and p is passes[-1]:
             # Read back only where the generated passes drew.
-            rects = [pass_rect(extracted, g, width, height) for g in generated_passes]
-            left, top = min(r[0] for r in rects), min(r[1] for r in rects)
-            right, bottom = max(r[2] for r in rects), max(r[3] for r in rects)
-            generated_px[top:bottom, left:right] = (read_stencil(dev, (left, top, right, bottom)) & GENERATED_BIT) != 0
+            box = union_rect([pass_rect(extracted, g, width, height) for g in generated_passes])
+            assert box is not None
+            left, top, right, bottom = box
+            generated_px[top:bottom, left:right] = (read_stencil(dev, box) & GENERATED_BIT) != 0
+            generated_box.append(box)
 
-    covered_now: list[npt.NDArray[np.bool_]] = []
+    covered = np.zeros((height, width), dtype=bool)
+    covered_box: list[tuple[int, int, int, int] | None] = []
 
-    def covered_pixels(mirror_mask: npt.NDArray[np.uint32], shadow_mask: npt.NDArray[np.uint32]
-                       ) -> npt.NDArray[np.bool_]:
-        covered_now.append((mirror_mask > 0) | (shadow_mask > 0) | generated_px)
-        return covered_now[-1]
+    def covered_pixels(mirror_mask: npt.NDArray[np.uint32], shadow_mask: npt.NDArray[np.uint32],
+                       mask_box: tuple[int, int, int, int] | None
+                       ) -> tuple[npt.NDArray[np.bool_], tuple[int, int, int, int] | None]:
+        # Everything outside the boxes the masks and the generated pass wrote is zero.
+        box = union_rect([b for b in (mask_box, *generated_box) if b is not None])
+        if box is not None:
+            left, top, right, bottom = box
+            region = (slice(top, bottom), slice(left, right))
+            covered[region] = (mirror_mask[region] > 0) | (shadow_mask[region] > 0) | generated_px[region]
+            box = nonzero_box(covered, box)
+        covered_box.append(box)
+        return covered, box
 
     # Only the covered pixels' colour is read back (their bounding box).
     result = run_sequence(scene, extracted, passes, width, height, executor=executor, after_pass=after, depth=False,
                           color_where=covered_pixels)
-    stencil = np.minimum(result.mirror_mask, 255).astype(np.uint8)
-    covered = covered_now[-1]
+    stencil = np.zeros((height, width), dtype=np.uint8)
     # Opaque where covered (premultiplied colour = colour), all zero elsewhere.
     overlay = result.color  # zero outside the covered pixels' box already
-    rows, cols = np.flatnonzero(covered.any(axis=1)), np.flatnonzero(covered.any(axis=0))
-    if rows.size:
-        box = (slice(int(rows[0]), int(rows[-1]) + 1), slice(int(cols[0]), int(cols[-1]) + 1))
+    if covered_box and covered_box[-1] is not None:
+        left, top, right, bottom = covered_box[-1]
+        box = (slice(top, bottom), slice(left, right))
+        stencil[box] = np.minimum(result.mirror_mask[box], 255)  # the mirror mask lies in it
         overlay[box] *= covered[box][..., None]
         overlay[box + (3,)] = covered[box]
     out = CompositeResult(overlay, stencil, result.color, result.shadow_mask, generated_px,

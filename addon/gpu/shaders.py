@@ -360,18 +360,19 @@ struct ScenePass {
 """
 
 # Path A: stencil only read (constant during the draw); hardware depth test and blend.
+# The stencil test comes first: where every fragment of a block fails it (a reflection
+# outside its mirror), llvmpipe skips the shading.
 FRAGMENT_HARDWARE = """
 void main() {
-  vec4 color_in = FRAG_INPUT;
   ivec2 p = ivec2(gl_FragCoord.xy);
-  gl_FragDepth = fragment_depth(v_z, D24_ON);
   if (STENCIL_ON) {
     ivec4 f = FACE_DESC;
     uint s = imageLoad(stencil_img, p).x;
     uint rm = uint(st_misc.y);
     if (!cmp_u(f.x, uint(st_misc.x) & rm, s & rm)) { discard; }
   }
-  frag_color = color_in;
+  gl_FragDepth = fragment_depth(v_z, D24_ON);
+  frag_color = FRAG_INPUT;
 }
 """
 
