@@ -154,15 +154,15 @@ def bake_frame(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer | None = 
 def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list[Pass], width: int, height: int, *,
                  executor: str = "GPU", per_pass: bool = False,
                  after_pass: Callable[[int, Pass, object], None] | None = None, depth: bool = True,
-                 color_where: Callable[[npt.NDArray[np.uint32], npt.NDArray[np.uint32], Rect | None],
-                                       tuple[npt.NDArray[np.bool_], Rect | None]] | None = None) -> BakeResult:
+                 color_box: Callable[[npt.NDArray[np.uint32], npt.NDArray[np.uint32], Rect | None], Rect | None]
+                 | None = None) -> BakeResult:
     """Execute ``passes`` and collect the bake's buffers: colour, Blender Z, the mirror
     mask (after each level-0 mark), the per-light shadow bits (after each shadow pass);
     ``after_pass`` sees every pass too (the composite's extra masks, the stencil view).
-    ``color_where(mirror_mask, shadow_mask, box)``: the pixels whose colour is wanted and
-    a box (left, top, right, bottom) holding them, None if none; ``box`` holds every
-    nonzero mask pixel (None: none). Only that box is read back, the rest of ``color``
-    is zero (the composite)."""
+    ``color_box(mirror_mask, shadow_mask, box)``: the box (left, top, right, bottom)
+    whose colour is wanted, None for none, given the box that holds every nonzero mask
+    pixel (None: none); only it is read back, the rest of ``color`` is zero (the
+    composite)."""
     settings = getattr(scene, "stencil_passes", None)
     depth_format = settings.depth_format if settings is not None else "D24_UNORM_S8_UINT"
     color_format = str(getattr(settings, "color_format", "R32G32B32A32_FLOAT"))
@@ -210,9 +210,9 @@ def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list
             shadow_mask[top:bottom, left:right][darkened] |= np.uint32(1 << light_bit[p.light])
 
     run_passes(device, extracted.scene, passes, after)
-    if color_where is not None:
+    if color_box is not None:
         color = np.zeros((height, width, 4), dtype=np.float32)
-        _, rect = color_where(mirror_mask, shadow_mask, union_rect(mask_box))
+        rect = color_box(mirror_mask, shadow_mask, union_rect(mask_box))
         if rect is not None:
             left, top, right, bottom = rect
             read = getattr(device, "read_color", None)

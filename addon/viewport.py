@@ -96,7 +96,7 @@ def composite(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view_matr
     """The composite with its parts (colour, masks; ``stencil_after`` = (pass kind,
     level, n-th such pass) also keeps the raw stencil after that pass for the stencil
     view)."""
-    from .bake import nonzero_box, pass_rect, read_stencil, run_sequence, union_rect
+    from .bake import Rect, nonzero_box, pass_rect, read_stencil, run_sequence, union_rect
     from .render import sequence_options
 
     view = np.array(view_matrix, dtype=np.float64)
@@ -123,7 +123,7 @@ def composite(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view_matr
     seen: dict[str, int] = {}
     view_stencil: list[npt.NDArray[np.uint8]] = []
     generated_px = np.zeros((height, width), dtype=bool)
-    generated_box: list[tuple[int, int, int, int]] = []
+    generated_box: list[Rect] = []
 
     def after(index: int, p: Pass, dev: Any) -> None:
         if stencil_after is not None and _matches(p, stencil_after):
@@ -140,11 +140,10 @@ def composite(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view_matr
             generated_box.append(box)
 
     covered = np.zeros((height, width), dtype=bool)
-    covered_box: list[tuple[int, int, int, int] | None] = []
+    covered_box: list[Rect | None] = []
 
     def covered_pixels(mirror_mask: npt.NDArray[np.uint32], shadow_mask: npt.NDArray[np.uint32],
-                       mask_box: tuple[int, int, int, int] | None
-                       ) -> tuple[npt.NDArray[np.bool_], tuple[int, int, int, int] | None]:
+                       mask_box: Rect | None) -> Rect | None:
         # Everything outside the boxes the masks and the generated pass wrote is zero.
         box = union_rect([b for b in (mask_box, *generated_box) if b is not None])
         if box is not None:
@@ -153,11 +152,11 @@ def composite(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view_matr
             covered[region] = (mirror_mask[region] > 0) | (shadow_mask[region] > 0) | generated_px[region]
             box = nonzero_box(covered, box)
         covered_box.append(box)
-        return covered, box
+        return box
 
     # Only the covered pixels' colour is read back (their bounding box).
     result = run_sequence(scene, extracted, passes, width, height, executor=executor, after_pass=after, depth=False,
-                          color_where=covered_pixels)
+                          color_box=covered_pixels)
     stencil = np.zeros((height, width), dtype=np.uint8)
     # Opaque where covered (premultiplied colour = colour), all zero elsewhere.
     overlay = result.color  # zero outside the covered pixels' box already

@@ -310,3 +310,13 @@ def test_early_depth_keeps_ties_and_changes_no_pixel(api):
     left = (ref.stencil & 4) != 0
     assert 0.4 < left.mean() < 0.6
     assert np.array_equal(gpu.stencil, ref.stencil)
+    # A fragment behind that also fails its stencil test gets the stencil-fail op (D3D
+    # tests both): not for the early path.
+    face = DS.DepthStencilOpDesc(Op.INCR, Op.KEEP, Op.KEEP, F.EQUAL)
+    fails_both = R.PipelineState(DS.DepthStencilDesc(True, DS.DepthWriteMask.ZERO, F.LESS, True, 0xFF, 0xFF, face, face),
+                                 R.BlendDesc.no_color(), R.RasterizerDesc(R.CullMode.NONE))
+    for dev in (ref, gpu):
+        dev.draw(plane(0.6, 0.6), fails_both, 0x80)
+    assert gpu.early_draws == 3
+    assert np.array_equal(gpu.stencil, ref.stencil)
+    assert np.all(ref.stencil[left] == 1 + 4 + 1) and np.all(ref.stencil[~left] == 1 + 1)

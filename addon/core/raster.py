@@ -739,6 +739,14 @@ class ReferenceDevice:
         total_tris = sel.size
         batch = max(_FRAGMENT_BATCH // self.sample_count, 1)
         plane = self.width * self.height
+
+        def depth_at(e0: FloatArray, e2: FloatArray, t: npt.NDArray[np.int64], a: FloatArray) -> FloatArray:
+            """z/w where triangles ``t`` have edge values e0, e2 (area ``a``), anchored at
+            vertex 0 so that a constant depth stays exactly constant (at a D24 rounding
+            tie, b0·z + b1·z + b2·z can round to the next code); biased and clamped."""
+            z = sz[t, 0] + e2 / a * (sz[t, 1] - sz[t, 0]) + e0 / a * (sz[t, 2] - sz[t, 0])
+            return np.asarray(np.clip(z + tri_bias[t], 0.0, 1.0) if tri_bias is not None else z)
+
         while start < total_tris:
             base = cumulative[start - 1] if start else 0
             stop = int(np.searchsorted(cumulative, base + batch, side="right"))
@@ -800,27 +808,17 @@ class ReferenceDevice:
                 fx, fy, frag_color, front_ft = fx[kept], fy[kept], frag_color[kept], front_ft[kept]
                 idx, ft, a_t = idx[kept], ft[kept], a_t[kept]
             self.fragments += int(fx.size)
-            # One output-merger fragment per covered sample, depth at the sample (anchored
-            # at vertex 0, so that a constant depth stays exactly constant: at a D24
-            # rounding tie, b0·z + b1·z + b2·z can round to the next code).
+            # One output-merger fragment per covered sample, depth at the sample.
             if self.sample_count == 1:
-                e0, e2 = edges[0][0][idx], edges[2][0][idx]
-                z = sz[ft, 0] + e2 / a_t * (sz[ft, 1] - sz[ft, 0]) + e0 / a_t * (sz[ft, 2] - sz[ft, 0])
-                if tri_bias is not None:
-                    z = np.clip(z + tri_bias[ft], 0.0, 1.0)
+                z = depth_at(edges[0][0][idx], edges[2][0][idx], ft, a_t)
                 self._merge(fy * self.width + fx, z, frag_color, front_ft, pso, ref)
                 continue
             # Each sample's list keeps submission order, which is all the merger needs.
             loc, zs, which = [], [], []
             for si in range(self.sample_count):
                 m = np.nonzero(covers[si][idx])[0]
-                tm = ft[m]
-                e0, e2 = sample_edges[si][0][idx[m]], sample_edges[si][2][idx[m]]
-                z = sz[tm, 0] + e2 / a_t[m] * (sz[tm, 1] - sz[tm, 0]) + e0 / a_t[m] * (sz[tm, 2] - sz[tm, 0])
-                if tri_bias is not None:
-                    z = np.clip(z + tri_bias[tm], 0.0, 1.0)
+                zs.append(depth_at(sample_edges[si][0][idx[m]], sample_edges[si][2][idx[m]], ft[m], a_t[m]))
                 loc.append(si * plane + fy[m] * self.width + fx[m])
-                zs.append(z)
                 which.append(m)
             m_all = np.concatenate(which)
             self._merge(np.concatenate(loc), np.concatenate(zs), frag_color[m_all], front_ft[m_all], pso, ref)

@@ -517,12 +517,12 @@ class GPUDevice:
             path = "ordered"
         self.path_counts[path] += 1
         early = False
-        # Early depth only where a fragment failing the depth test changes nothing (its
-        # depth-fail op keeps the stencil): the GPU then never runs its shader.
-        keeps = all(op == StencilOp.KEEP for op in (ds.front_face.stencil_depth_fail_op,
-                                                    ds.back_face.stencil_depth_fail_op))
-        if (path == "atomic" and ds.depth_enable and ds.depth_func in (ComparisonFunc.LESS, ComparisonFunc.LESS_EQUAL)
-                and (keeps or not ds.writes_stencil)):
+        # Early depth only where a fragment failing the depth test changes nothing: its
+        # depth-fail op, and its stencil-fail op (it may fail both), keep the stencil.
+        keeps = all(op == StencilOp.KEEP for face in (ds.front_face, ds.back_face)
+                    for op in (face.stencil_depth_fail_op, face.stencil_fail_op))
+        if (path == "atomic" and keeps and ds.depth_enable
+                and ds.depth_func in (ComparisonFunc.LESS, ComparisonFunc.LESS_EQUAL)):
             depths = span()
             early = depths is not None and depths[0] > 2 * EARLY_DEPTH_BIAS and depths[1] < 1 - 2 * EARLY_DEPTH_BIAS
         self.early_draws += int(early)
