@@ -408,14 +408,21 @@ def sample_offsets(sample_count: int) -> FloatArray:
     return np.asarray(STANDARD_SAMPLE_POSITIONS[check_sample_count(sample_count)], dtype=np.float64) / 16.0
 
 
-def resolve_samples(samples: npt.ArrayLike, color_format: str) -> npt.NDArray[np.float32]:
-    """``ResolveSubresource`` of (S, H, W, 4) samples into (H, W, 4) of ``color_format``:
-    the mean of the samples' values as read (so in linear light for the _SRGB format),
-    stored again as the format stores (``store_color``). One sample resolves to itself."""
-    c = np.asarray(samples, dtype=np.float32)
-    if c.shape[0] == 1:
-        return np.array(c[0])
-    return store_color(c.astype(np.float64).mean(axis=0), color_format)
+def resolve_samples(samples: npt.ArrayLike | Sequence[npt.NDArray[np.float32]],
+                    color_format: str) -> npt.NDArray[np.float32]:
+    """``ResolveSubresource`` of S sample planes ((S, H, W, 4), or a sequence of S
+    (H, W, 4) planes) into (H, W, 4) of ``color_format``: the mean of the samples' values
+    as read (so in linear light for the _SRGB format), stored again as the format stores
+    (``store_color``). One sample resolves to itself. Summed plane by plane in float64
+    (S is a power of two: dividing by it is exact)."""
+    planes = samples if isinstance(samples, (list, tuple)) else list(np.asarray(samples, dtype=np.float32))
+    if len(planes) == 1:
+        return np.array(planes[0], dtype=np.float32)
+    total = np.array(planes[0], dtype=np.float64)
+    for plane in planes[1:]:
+        total += plane
+    total *= 1.0 / len(planes)
+    return store_color(total, color_format)
 
 
 COLOR_FORMATS = ("R32G32B32A32_FLOAT", "R16G16B16A16_FLOAT", "R8G8B8A8_UNORM", "R8G8B8A8_UNORM_SRGB")

@@ -997,8 +997,7 @@ class GPUDevice:
         read back alone (as ``read_stencil``)."""
         if self.sample_count == 1:
             return self._read_plane_color(rect)
-        return resolve_samples(np.stack([self._read_plane_color(rect) for _ in self._each_sample()]),
-                               self.color_format)
+        return resolve_samples([self._read_plane_color(rect) for _ in self._each_sample()], self.color_format)
 
     def _read_plane_color(self, rect: Rect) -> npt.NDArray[np.float32]:
         left, top, right, bottom = rect
