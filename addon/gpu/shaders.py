@@ -503,6 +503,14 @@ def early_vertex(source: str) -> str:
     raise ValueError("not a geometry vertex shader")
 
 
+def writes_depth(info: gpu.types.GPUShaderCreateInfo) -> None:
+    """Declare that the fragment shader writes ``gl_FragDepth`` with any value. Blender
+    4.5+ declares ``depth_unchanged`` unless told, which lets a GPU test the interpolated
+    depth instead of the exact one written (undefined results); 4.2 declares nothing."""
+    if hasattr(info, "depth_write"):
+        info.depth_write("ANY")
+
+
 _CONSTANTS = ("st_front", "st_back", "st_misc", "ds_misc", "rs_misc", "bl_rgb", "bl_alpha")
 
 
@@ -558,6 +566,8 @@ def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
         # The next free sampler slot (Blender 4.5 binds only contiguous slots).
         info.sampler(len(samplers), "FLOAT_2D", "base_tex")
     info.fragment_out(0, "VEC4", "frag_color")
+    if "gl_FragDepth" in fragment:
+        writes_depth(info)
     vertex = scene if scene is not None else VERTEX
     info.vertex_source(early_vertex(vertex) if early else vertex)
     # The triangle's index in its draw: an attribute for clip-space triangles, the
@@ -581,6 +591,8 @@ def _fullscreen_info(fragment: str, images: tuple[tuple[int, str, str, str], ...
     for slot, name in samplers:
         info.sampler(slot, "FLOAT_2D", name)
     info.fragment_out(0, "VEC4", "frag_color")
+    if "gl_FragDepth" in fragment:
+        writes_depth(info)
     info.vertex_source(FULLSCREEN_VERTEX)
     info.fragment_source(fragment)
     return info
