@@ -118,8 +118,9 @@ def _check_gpu_size(width: int, height: int) -> None:
 
 
 def bake_frame(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer | None = None, *,
-               per_pass: bool = False, executor: str = "GPU") -> BakeResult:
-    """Bake the current frame of ``scene`` (see the module docstring for the buffers).
+               per_pass: bool = False, executor: str = "GPU", sample_count: int | None = None) -> BakeResult:
+    """Bake the current frame of ``scene`` (see the module docstring for the buffers);
+    ``sample_count``: MSAA samples per pixel (default the scene's MSAA setting).
 
     Raises ``SceneError`` (a message naming the object or setting and the fix) for a
     scene without camera or rig, or a resolution the GPU cannot hold.
@@ -145,7 +146,8 @@ def bake_frame(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer | None = 
                          "(select a mirror and the objects it reflects, then Add Mirror)")
     passes = stencil_passes(extracted.scene, extracted.geometry, extracted.mirrors, extracted.casters,
                             extracted.receivers, sequence_options(scene))
-    result = run_sequence(scene, extracted, passes, width, height, executor=executor, per_pass=per_pass)
+    result = run_sequence(scene, extracted, passes, width, height, executor=executor, per_pass=per_pass,
+                          sample_count=sample_count)
     result.layer = view_layer.name
     result.seconds = time.perf_counter() - started
     return result
@@ -155,14 +157,14 @@ def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list
                  executor: str = "GPU", per_pass: bool = False,
                  after_pass: Callable[[int, Pass, object], None] | None = None, depth: bool = True,
                  color_box: Callable[[npt.NDArray[np.uint32], npt.NDArray[np.uint32], Rect | None], Rect | None]
-                 | None = None) -> BakeResult:
+                 | None = None, sample_count: int | None = None) -> BakeResult:
     """Execute ``passes`` and collect the bake's buffers: colour, Blender Z, the mirror
     mask (after each level-0 mark), the per-light shadow bits (after each shadow pass);
     ``after_pass`` sees every pass too (the composite's extra masks, the stencil view).
     ``color_box(mirror_mask, shadow_mask, box)``: the box (left, top, right, bottom)
     whose colour is wanted, None for none, given the box that holds every nonzero mask
     pixel (None: none); only it is read back, the rest of ``color`` is zero (the
-    composite)."""
+    composite). ``sample_count``: MSAA samples (default the scene's render setting)."""
     settings = getattr(scene, "stencil_passes", None)
     depth_format = settings.depth_format if settings is not None else "D24_UNORM_S8_UINT"
     color_format = str(getattr(settings, "color_format", "R32G32B32A32_FLOAT"))
@@ -171,7 +173,7 @@ def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list
 
     # With MSAA, colour is the resolve; depth, stencil and so both masks are sample 0's.
     device = runtime.sequence_device(executor, passes, width, height, depth_format, color_format,
-                                     scene_sample_count(scene))
+                                     sample_count or scene_sample_count(scene))
     lights = [light.name for light in extracted.scene.lights]
     light_bit = {name: i for i, name in enumerate(lights) if i < 32}
     mirror_mask = np.zeros((height, width), dtype=np.uint32)

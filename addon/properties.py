@@ -125,6 +125,14 @@ STENCIL_VIEW_PASSES = (
 )
 
 
+_SAMPLE_COUNTS = (
+    ("1", "Off", "One sample per pixel, at its centre"),
+    ("2", "2×", "Two samples per pixel"),
+    ("4", "4×", "Four samples per pixel"),
+    ("8", "8×", "Eight samples per pixel"),
+)
+
+
 class StencilPassesSceneSettings(bpy.types.PropertyGroup):
     active_rig_index: IntProperty(  # type: ignore[valid-type]
         name="Active Rig", description="The rig selected in the sidebar's list", default=0, min=0,
@@ -173,16 +181,15 @@ class StencilPassesSceneSettings(bpy.types.PropertyGroup):
         default="R32G32B32A32_FLOAT",
     )
     sample_count: EnumProperty(  # type: ignore[valid-type]
-        name="MSAA", description="Samples per pixel (D3D12 MSAA at the standard sample positions): coverage, depth "
-        "and stencil per sample, colour shaded once per pixel and resolved to the mean; bakes' masks, stencil and "
-        "Z are sample 0's",
-        items=(
-            ("1", "Off", "One sample per pixel, at its centre"),
-            ("2", "2×", "Two samples per pixel"),
-            ("4", "4×", "Four samples per pixel"),
-            ("8", "8×", "Eight samples per pixel"),
-        ),
-        default="1",
+        name="MSAA", description="Samples per pixel of renders and bakes (D3D12 MSAA at the standard sample "
+        "positions): coverage, depth and stencil per sample, colour shaded once per pixel and resolved to the "
+        "mean; bakes' masks, stencil and Z are sample 0's. Each sample costs about one more render",
+        items=_SAMPLE_COUNTS, default="1",
+    )
+    viewport_sample_count: EnumProperty(  # type: ignore[valid-type]
+        name="Viewport MSAA", description="Samples per pixel of the viewport composite (as MSAA; each sample "
+        "costs about one more composite after a change)",
+        items=_SAMPLE_COUNTS, default="1", update=_redraw_views,
     )
     depth_format: EnumProperty(  # type: ignore[valid-type]
         name="Depth Format", description="The D3D12 depth/stencil format the passes run in",

@@ -56,10 +56,12 @@ class RenderResult:
     snapshots: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
 
 
-def scene_sample_count(scene: bpy.types.Scene) -> int:
-    """The scene's MSAA samples per pixel (1 without the extension's settings)."""
+def scene_sample_count(scene: bpy.types.Scene, viewport: bool = False) -> int:
+    """The scene's MSAA samples per pixel for renders and bakes (or the viewport
+    composite's), 1 without the extension's settings."""
     s = getattr(scene, "stencil_passes", None)
-    return int(getattr(s, "sample_count", "1")) if s is not None else 1
+    name = "viewport_sample_count" if viewport else "sample_count"
+    return int(getattr(s, name, "1")) if s is not None else 1
 
 
 def sequence_options(scene: bpy.types.Scene) -> SequenceOptions:

@@ -68,6 +68,9 @@ class VIEW3D_PT_stencil_passes(bpy.types.Panel):
         sub = col.row(align=True)
         sub.active = settings.viewport_composite
         sub.prop(settings, "stencil_view")
+        sub = col.row(align=True)
+        sub.active = settings.viewport_composite
+        sub.prop(settings, "viewport_sample_count")
         if settings.stencil_view:
             box = layout.box()
             box.active = settings.viewport_composite

@@ -97,13 +97,14 @@ def composite(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view_matr
     level, n-th such pass) also keeps the raw stencil after that pass for the stencil
     view)."""
     from .bake import Rect, nonzero_box, pass_rect, read_stencil, run_sequence, union_rect
-    from .render import sequence_options
+    from .render import scene_sample_count, sequence_options
 
     view = np.array(view_matrix, dtype=np.float64)
     proj = np.array(projection_matrix, dtype=np.float64)
     options = sequence_options(scene)
+    samples = scene_sample_count(scene, viewport=True)
     key = (scene.name, view_layer.name, view.tobytes(), proj.tobytes(), int(width), int(height), executor,
-           stencil_after, repr(options), viewport.as_pointer() if viewport is not None else 0)
+           stencil_after, repr(options), samples, viewport.as_pointer() if viewport is not None else 0)
     cached = _CACHE.get(key)
     if cached is not None and cached[0] == runtime.revision_key(scene):
         return cached[1]
@@ -156,7 +157,7 @@ def composite(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view_matr
 
     # Only the covered pixels' colour is read back (their bounding box).
     result = run_sequence(scene, extracted, passes, width, height, executor=executor, after_pass=after, depth=False,
-                          color_box=covered_pixels)
+                          color_box=covered_pixels, sample_count=samples)
     stencil = np.zeros((height, width), dtype=np.uint8)
     # Opaque where covered (premultiplied colour = colour), all zero elsewhere.
     overlay = result.color  # zero outside the covered pixels' box already

@@ -38,10 +38,17 @@ def rigged(wall_room):
 
 @pytest.mark.parametrize("samples", ["1", "4"])
 def test_composite_view_of_the_camera_equals_the_bake(rigged, samples):
-    """Also with 4× MSAA: the mask is sample 0's in both, the colour the resolve."""
+    """Also with 4× MSAA: the mask is sample 0's in both, the colour the resolve. The
+    composite has its own setting (Viewport MSAA): the render's alone changes nothing."""
     bpy = rigged
     scene = bpy.context.scene
     scene.stencil_passes.sample_count = samples
+    if samples != "1":
+        viewport = ext("addon.viewport")
+        view, proj, w, h = camera_matrices(bpy, scene)
+        one = viewport.composite_view(scene, bpy.context.view_layer, view, proj, w, h)[1]
+        assert np.array_equal(one, ext("addon.bake").bake_frame(scene, sample_count=1).mirror_mask)
+        scene.stencil_passes.viewport_sample_count = samples
     viewport, bake = ext("addon.viewport"), ext("addon.bake")
     view, proj, w, h = camera_matrices(bpy, scene)
     overlay, stencil = viewport.composite_view(scene, bpy.context.view_layer, view, proj, w, h)
