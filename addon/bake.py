@@ -70,6 +70,7 @@ class BakeResult:
     executor: str
     seconds: float
     per_pass: list[tuple[int, Pass, np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=list)
+    sample_count: int = 1  # MSAA: color is the resolve, depth and the masks sample 0's
 
 
 def blender_z(depth: npt.ArrayLike, projection: npt.ArrayLike) -> npt.NDArray[np.float32]:
@@ -172,8 +173,8 @@ def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list
     from .render import scene_sample_count
 
     # With MSAA, colour is the resolve; depth, stencil and so both masks are sample 0's.
-    device = runtime.sequence_device(executor, passes, width, height, depth_format, color_format,
-                                     sample_count or scene_sample_count(scene))
+    sample_count = sample_count or scene_sample_count(scene)
+    device = runtime.sequence_device(executor, passes, width, height, depth_format, color_format, sample_count)
     lights = [light.name for light in extracted.scene.lights]
     light_bit = {name: i for i, name in enumerate(lights) if i < 32}
     mirror_mask = np.zeros((height, width), dtype=np.uint32)
@@ -223,7 +224,7 @@ def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list
         color = device.color if executor == "GPU" else device.color.copy()  # the GPU's is a fresh read-back
     z = blender_z(device.depth, projection) if depth else np.zeros((0, 0), dtype=np.float32)
     return BakeResult(color, z, mirror_mask, shadow_mask, list(extracted.mirror_objects), lights,
-                      passes, "ViewLayer", executor, 0.0, snapshots)
+                      passes, "ViewLayer", executor, 0.0, snapshots, sample_count)
 
 
 def union_rect(rects: list[Rect]) -> Rect | None:
@@ -283,8 +284,12 @@ def write_exr(result: BakeResult, filepath: str) -> str:
     channels[f"{result.layer}.Shadow.X"] = np.ascontiguousarray(result.shadow_mask, dtype=np.uint32)
     for index, p, color, depth, stencil in result.per_pass:
         layer(pass_layer_name(index, p), color, depth, stencil)
+    # How to read the file without this code: the MSAA count and the per-pixel rule.
+    attributes = {"stencilPasses/sampleCount": str(result.sample_count),
+                  "stencilPasses/perPixel": "Combined: the resolve (mean of the samples); Depth, Stencil, Shadow: "
+                                            "sample 0"}
     try:
-        exr.write_channels(path, channels)
+        exr.write_channels(path, channels, attributes)
     except OSError as exc:
         raise SceneError(f"Cannot write the bake to '{path}': {exc.strerror or exc}: choose a folder "
                          "you can write to") from None

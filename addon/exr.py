@@ -76,11 +76,12 @@ def write_frame(
     write_channels(path, channels)
 
 
-def write_channels(path: str, channels: dict[str, np.ndarray]) -> None:
+def write_channels(path: str, channels: dict[str, np.ndarray], attributes: dict[str, str] | None = None) -> None:
     """Write named channels (float16 → HALF, float32 → FLOAT, uint32 → UINT; all one
     shape, row 0 = top) as one scanline EXR, ZIP compressed, atomically: the file is
     written beside its final name and renamed over it, so a reader never sees half a
-    file and a failed write leaves the old file. Folders are created."""
+    file and a failed write leaves the old file. Folders are created. ``attributes``:
+    string header attributes (e.g. how the bake was made)."""
     OpenEXR = _openexr()
     shapes = {a.shape for a in channels.values()}
     if len(shapes) != 1:
@@ -89,7 +90,8 @@ def write_channels(path: str, channels: dict[str, np.ndarray]) -> None:
         if array.dtype not in (np.float16, np.float32, np.uint32):
             raise ValueError(f"channel {name}: dtype {array.dtype} is not float16, float32 or uint32")
     contiguous = {name: np.ascontiguousarray(a) for name, a in channels.items()}  # strided views write wrong
-    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    header: dict[str, object] = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    header.update(attributes or {})
     final = os.path.abspath(path)
     directory = os.path.dirname(final)
     os.makedirs(directory, exist_ok=True)
@@ -118,6 +120,20 @@ def read_channels(path: str) -> dict[str, np.ndarray]:
     except (RuntimeError, ValueError, OSError) as exc:
         if isinstance(exc, ExrError):
             raise
+        raise ExrError(f"'{path}' is not a readable OpenEXR file: {exc}") from exc
+
+
+def read_attributes(path: str) -> dict[str, str]:
+    """The string header attributes of an EXR file's first part (e.g. a bake's
+    ``stencilPasses/sampleCount``)."""
+    OpenEXR = _openexr()
+    if not os.path.isfile(path):
+        raise ExrError(f"'{path}' does not exist")
+    try:
+        with OpenEXR.File(path, separate_channels=True) as f:
+            header = f.parts[0].header if f.parts else {}
+            return {str(k): v for k, v in header.items() if isinstance(v, str)}
+    except (RuntimeError, ValueError, OSError) as exc:
         raise ExrError(f"'{path}' is not a readable OpenEXR file: {exc}") from exc
 
 

@@ -392,7 +392,7 @@ def test_dropping_surely_culled_shadow_triangles_changes_no_pixel(wall_room):
 
 
 @pytest.mark.parametrize("executor", ["REFERENCE", "GPU"])
-def test_msaa_bakes_report_sample_zero(wall_room, executor):
+def test_msaa_bakes_report_sample_zero(wall_room, executor, tmp_path):
     """With MSAA the bake's masks (and stencil, Z) are sample 0's, the stated rule: a 4×
     bake's mirror mask equals a one-sample bake through a camera shifted by sample 0's
     offset (−2/16, −6/16 px: Blender's shift is in units of the larger side, y up), while
@@ -419,3 +419,7 @@ def test_msaa_bakes_report_sample_zero(wall_room, executor):
             rim |= np.roll(plain.mirror_mask != 0, step, axis) & wall
     mixed = rim & ~colour_pixels(msaa.color, (0.5, 0.5, 0.0), 1e-3)
     assert mixed.sum() > 20, mixed.sum()
+    # The EXR says so, for readers without this code.
+    header = ext("addon.exr").read_attributes(bake.write_exr(msaa, str(tmp_path / "msaa.exr")))
+    assert header["stencilPasses/sampleCount"] == "4"
+    assert "sample 0" in header["stencilPasses/perPixel"]
