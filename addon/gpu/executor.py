@@ -269,6 +269,10 @@ class GPUDevice:
             self._shifts.append((-2.0 * ox / self.width, -2.0 * oy / self.height, -ox, -oy))
         self._use_sample(0)
         self._depth_dummy_fbs: dict[int, gpu.types.GPUFrameBuffer] = {}
+        # The early-depth variant samples the depth texture while it is attached (writes
+        # off) right after draws that wrote it: coherent on llvmpipe (tested), but a GPU
+        # with depth caches would need a texture barrier the Python API does not offer.
+        self.early_depth = "llvmpipe" in str(gpu.platform.renderer_get()).lower()
         self._ordered: dict[str, gpu.types.GPUTexture] | None = None
         # Vertex buffers of the meshes being drawn, keyed by their IndexedMesh (reused
         # across frames while the mesh cache keeps it) or MeshData; an entry goes with it.
@@ -521,7 +525,7 @@ class GPUDevice:
         # depth-fail op, and its stencil-fail op (it may fail both), keep the stencil.
         keeps = all(op == StencilOp.KEEP for face in (ds.front_face, ds.back_face)
                     for op in (face.stencil_depth_fail_op, face.stencil_fail_op))
-        if (path == "atomic" and keeps and ds.depth_enable
+        if (path == "atomic" and keeps and self.early_depth and ds.depth_enable
                 and ds.depth_func in (ComparisonFunc.LESS, ComparisonFunc.LESS_EQUAL)):
             depths = span()
             early = depths is not None and depths[0] > 2 * EARLY_DEPTH_BIAS and depths[1] < 1 - 2 * EARLY_DEPTH_BIAS

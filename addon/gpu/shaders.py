@@ -489,7 +489,8 @@ vec4 attenuated_input() {
 # the eye by EARLY_DEPTH_BIAS (far more than its float32 error against the exact depth,
 # so no fragment that passes exactly is thrown away); the executor uses it only for
 # LESS / LESS_EQUAL draws whose geometry lies inside [2 bias, 1 - 2 bias] in depth, so
-# the moved clip planes cut nothing D3D keeps.
+# the moved clip planes cut nothing D3D keeps, and on llvmpipe only
+# (``GPUDevice.early_depth``: the shader samples the depth it has attached).
 EARLY_DEPTH_BIAS = 2.0 ** -14
 EARLY_TESTS = "layout(early_fragment_tests) in;\n"
 
