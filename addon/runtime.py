@@ -32,6 +32,7 @@ mesh_cache_moves = 0  # cached meshes moved to a new transform instead of read a
 
 
 MAX_DEVICES = 3  # a 1080p device holds ~75 MB: keep the latest few sizes
+MAX_PLANES = 8  # and at most this many sample planes in all (an 8x MSAA device is 8)
 
 
 def pooled_device(width: int, height: int, depth_format: str = "D24_UNORM_S8_UINT",
@@ -45,13 +46,15 @@ def gpu_device(width: int, height: int, depth_format: str, clear: bool = True,
     """A ``GPUDevice`` of that size (reused between renders of one size), its counters
     reset; its buffers cleared too unless ``clear`` is False (the caller's first pass
     clears them anyway: a 1080p clear costs milliseconds on a software rasterizer).
-    At most ``MAX_DEVICES`` are kept, the least recently used freed first."""
+    At most ``MAX_DEVICES`` are kept, holding at most ``MAX_PLANES`` sample planes in
+    all (MSAA devices hold one per sample), the least recently used freed first."""
     from .gpu.executor import GPUDevice
 
     key = (width, height, depth_format, color_format, sample_count)
     device = _DEVICES.pop(key, None)
     if device is None:
-        while len(_DEVICES) >= MAX_DEVICES:
+        while _DEVICES and (len(_DEVICES) >= MAX_DEVICES
+                            or sum(d.sample_count for d in _DEVICES.values()) + sample_count > MAX_PLANES):
             _DEVICES.pop(next(iter(_DEVICES))).free()
         device = GPUDevice(width, height, depth_format, color_format, sample_count)
     else:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import ext
 from test_core_raster import px_to_clip, quad_tris, stencil_pso
 
 from addon.core.depth_stencil import ComparisonFunc as F
@@ -255,3 +256,19 @@ def test_the_mirror_and_shadow_sequence_at_any_sample_count(make_device, count, 
     # Anti-aliasing: where a pixel's samples differ, the resolve mixes them.
     mixed = np.any(stencil[:, 1:] != stencil[:, :1], axis=(0, 1))
     assert 0.005 < mixed.mean() < 0.3, mixed.mean()
+
+
+def test_the_device_pool_counts_sample_planes(gpu_ready):
+    """The pool of GPU devices keeps at most MAX_DEVICES and at most MAX_PLANES sample
+    planes in all: an 8x device pushes every other out, and a one-sample one it."""
+    runtime = ext("addon.runtime")
+    for size in (40, 48):
+        runtime.gpu_device(size, size, "D24_UNORM_S8_UINT")
+    assert runtime.pooled_device(40, 40) is not None and runtime.pooled_device(48, 48) is not None
+    runtime.gpu_device(40, 40, "D24_UNORM_S8_UINT", sample_count=8)
+    assert runtime.pooled_device(40, 40, sample_count=8) is not None
+    assert runtime.pooled_device(40, 40) is None and runtime.pooled_device(48, 48) is None
+    runtime.gpu_device(48, 48, "D24_UNORM_S8_UINT")
+    assert runtime.pooled_device(40, 40, sample_count=8) is None
+    planes = sum(d.sample_count for d in runtime._DEVICES.values())
+    assert planes <= runtime.MAX_PLANES and len(runtime._DEVICES) <= runtime.MAX_DEVICES
