@@ -6,6 +6,7 @@ once, no Python reference to an ID is kept.
 
 from __future__ import annotations
 
+import hashlib
 import math
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -196,6 +197,17 @@ def _split_quads(mesh: bpy.types.Mesh, positions: npt.NDArray[np.float32], corne
     return tri_loop.ravel(), np.repeat(np.arange(n_poly, dtype=np.int32), count)
 
 
+def _loop_triangles(mesh: bpy.types.Mesh) -> tuple[npt.NDArray[np.int32], npt.NDArray[np.int32]]:
+    """Blender's own triangulation: triangles' corner indices and the face of each."""
+    mesh.calc_loop_triangles()
+    n_tri = len(mesh.loop_triangles)
+    tri_loop = np.empty(n_tri * 3, dtype=np.int32)
+    mesh.loop_triangles.foreach_get("loops", tri_loop)
+    tri_poly = np.empty(n_tri, dtype=np.int32)
+    mesh.loop_triangle_polygons.foreach_get("value", tri_poly)
+    return tri_loop, tri_poly
+
+
 def world_triangles(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph,
                     matrix: FloatArray | None = None) -> WorldMesh:
     """The evaluated mesh of ``obj`` (all modifiers applied) as world-space triangles;
@@ -222,20 +234,10 @@ def _evaluated_triangles(evaluated: bpy.types.Object, matrix: FloatArray | None 
         if loop_vert is None:
             loop_vert = np.empty(n_loop, dtype=np.int32)
             mesh.loops.foreach_get("vertex_index", loop_vert)
-        split = None
         if all_triangles:
             tri_loop, tri_poly = np.arange(n_loop, dtype=np.int32), np.arange(n_poly, dtype=np.int32)
         else:
-            split = _split_quads(mesh, pos.reshape(-1, 3), loop_vert)
-        if split is not None:
-            tri_loop, tri_poly = split
-        elif not all_triangles:
-            mesh.calc_loop_triangles()
-            n_tri = len(mesh.loop_triangles)
-            tri_loop = np.empty(n_tri * 3, dtype=np.int32)
-            mesh.loop_triangles.foreach_get("loops", tri_loop)
-            tri_poly = np.empty(n_tri, dtype=np.int32)
-            mesh.loop_triangle_polygons.foreach_get("value", tri_poly)
+            tri_loop, tri_poly = _split_quads(mesh, pos.reshape(-1, 3), loop_vert) or _loop_triangles(mesh)
         corner = np.empty(n_loop * 3 if shading else 0, dtype=np.float32)
         if shading:
             mesh.corner_normals.foreach_get("vector", corner)
@@ -271,19 +273,21 @@ def _evaluated_triangles(evaluated: bpy.types.Object, matrix: FloatArray | None 
     return WorldMesh(IndexedMesh(shared_pos, shared_n, indices, shared_uv), mat, closed)
 
 
-# Per object name: the last triangles' vertex indices read and whether they were closed.
-# ``is_closed`` sorts every edge; an unchanged topology (a re-evaluated rig shadow, whose
-# geometry nodes only move vertices) compares in a fraction of that.
-_CLOSED: dict[str, tuple[npt.NDArray[np.int32], bool]] = {}
+# Per object name: a digest of the last triangles' vertex indices read, and whether they
+# were closed. ``is_closed`` sorts every edge; an unchanged topology (a re-evaluated rig
+# shadow, whose geometry nodes only move vertices) hashes in a fraction of that, and the
+# digest keeps no copy of the indices.
+_CLOSED: dict[str, tuple[bytes, bool]] = {}
 
 
 def _closed(evaluated: bpy.types.Object, tri_vert: npt.NDArray[np.int32]) -> bool:
     name = evaluated.original.name if evaluated.original is not None else evaluated.name
+    digest = hashlib.blake2b(np.ascontiguousarray(tri_vert, dtype=np.int32).data, digest_size=16).digest()
     known = _CLOSED.get(name)
-    if known is not None and np.array_equal(known[0], tri_vert):
+    if known is not None and known[0] == digest:
         return known[1]
     closed = is_closed(tri_vert)
-    _CLOSED[name] = (tri_vert.copy(), closed)
+    _CLOSED[name] = (digest, closed)
     if len(_CLOSED) > 256:
         _CLOSED.pop(next(iter(_CLOSED)))
     return closed

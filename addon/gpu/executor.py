@@ -523,10 +523,10 @@ class GPUDevice:
         early = False
         # Early depth only where a fragment failing the depth test changes nothing: its
         # depth-fail op, and its stencil-fail op (it may fail both), keep the stencil.
-        keeps = all(op == StencilOp.KEEP for face in (ds.front_face, ds.back_face)
-                    for op in (face.stencil_depth_fail_op, face.stencil_fail_op))
-        if (path == "atomic" and keeps and self.early_depth and ds.depth_enable
-                and ds.depth_func in (ComparisonFunc.LESS, ComparisonFunc.LESS_EQUAL)):
+        if (path == "atomic" and self.early_depth and ds.depth_enable
+                and ds.depth_func in (ComparisonFunc.LESS, ComparisonFunc.LESS_EQUAL)
+                and all(op == StencilOp.KEEP for face in (ds.front_face, ds.back_face)
+                        for op in (face.stencil_depth_fail_op, face.stencil_fail_op))):
             depths = span()
             early = depths is not None and depths[0] > 2 * EARLY_DEPTH_BIAS and depths[1] < 1 - 2 * EARLY_DEPTH_BIAS
         self.early_draws += int(early)

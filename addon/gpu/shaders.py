@@ -615,10 +615,8 @@ class Shaders:
             "ordered": (ordered_images, (), True),
         }
         self._fragments = {"hardware": FRAGMENT_HARDWARE, "atomic": FRAGMENT_ATOMIC, "ordered": FRAGMENT_ORDERED}
-        self._images["atomic_early"] = self._images["atomic"]
         # paths[path]: the shaders of clip-space triangles; scene variants on demand.
         self.paths = {path: self._compile(path, None, DEFAULT_STATE) for path in self._fragments}
-        self._fragments["atomic_early"] = FRAGMENT_ATOMIC  # compiled on first use
         self._generic: dict[tuple[str, str, bool], gpu.types.GPUShader] = {}
         self._scene: dict[tuple[str, tuple[str, ...] | None, int, str], gpu.types.GPUShader] = {}
         self.clear = gpu.shader.create_from_info(_fullscreen_info(FRAGMENT_CLEAR, (stencil,), clear=True))
@@ -635,10 +633,12 @@ class Shaders:
 
     def _compile(self, path: str, vertex: str | None, state: str = DEFAULT_STATE,
                  attenuate: bool = False, lit: str | None = None, textured: bool = False) -> gpu.types.GPUShader:
-        images, samplers, blend = self._images[path]
+        # "atomic_early": the atomic path's shader behind the early depth test.
+        base = path.removesuffix("_early")
+        images, samplers, blend = self._images[base]
         return gpu.shader.create_from_info(
-            _geometry_info(self._fragments[path], images, samplers, blend=blend, scene=vertex, state=state,
-                           attenuate=attenuate, lit=lit, textured=textured, early=path == "atomic_early"))
+            _geometry_info(self._fragments[base], images, samplers, blend=blend, scene=vertex, state=state,
+                           attenuate=attenuate, lit=lit, textured=textured, early=path != base))
 
     def generic(self, path: str, color_format: str, msaa: bool = False) -> gpu.types.GPUShader:
         """The clip-space ``path`` shader for a render target of ``color_format``, with
