@@ -10,9 +10,10 @@ from __future__ import annotations
 
 def register() -> None:
     from . import operators
-    from .addon import handlers, properties, ui
+    from .addon import engine, handlers, properties, ui
 
     properties.register()
+    engine.register()
     operators.register()
     ui.register()
     handlers.register()
@@ -20,9 +21,10 @@ def register() -> None:
 
 def unregister() -> None:
     from . import operators
-    from .addon import handlers, properties, ui
+    from .addon import engine, handlers, properties, ui
 
     handlers.unregister()
     ui.unregister()
     operators.unregister()
+    engine.unregister()
     properties.unregister()

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import hashlib
 import math
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 
@@ -471,9 +471,44 @@ def _fingerprint(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> tuple
     evaluated = obj.evaluated_get(depsgraph)
     mesh = evaluated.data
     matrix = tuple(float(v) for row in evaluated.matrix_world for v in row)
+    if depsgraph.mode == "RENDER":
+        # A render depsgraph is new for every render: its meshes are new objects, and a
+        # render-only setting (a modifier's render level or toggle) changes them without
+        # any viewport update. Its content says whether a cached reading still holds.
+        return _content_key(obj, evaluated), matrix
     if not isinstance(mesh, bpy.types.Mesh):  # a curve, text, metaball: the tracker decides
         return (obj.type, mesh.as_pointer() if mesh is not None else 0), matrix
     return (mesh.as_pointer(), len(mesh.vertices), len(mesh.loops), len(mesh.polygons)), matrix
+
+
+def _content_key(obj: bpy.types.Object, evaluated: bpy.types.Object) -> tuple[object, ...]:
+    """What an evaluated mesh holds, cheaply: its sizes, a checksum of its positions and
+    corner vertices (~10 ms per million vertices), its materials and smooth flags' sum."""
+    mesh = evaluated.data
+    if not isinstance(mesh, bpy.types.Mesh):
+        mesh = evaluated.to_mesh()
+        try:
+            return ("RENDER", obj.type, *_mesh_content(mesh))
+        finally:
+            evaluated.to_mesh_clear()
+    return ("RENDER", *_mesh_content(mesh))
+
+
+def _mesh_content(mesh: bpy.types.Mesh) -> tuple[object, ...]:
+    positions = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+    if positions.size:
+        mesh.attributes["position"].data.foreach_get("vector", positions)
+    corners = _int_attribute(mesh, ".corner_vert", len(mesh.loops))
+    if corners is None:
+        corners = np.empty(len(mesh.loops), dtype=np.int32)
+        mesh.loops.foreach_get("vertex_index", corners)
+    digest = zlib.crc32(corners.tobytes(), zlib.crc32(positions.tobytes()))
+    sharp = mesh.attributes.get("sharp_face")
+    flat = np.zeros(len(sharp.data), dtype=bool) if sharp is not None else None
+    if sharp is not None and flat is not None and flat.size:
+        sharp.data.foreach_get("value", flat)
+    return (len(mesh.vertices), len(mesh.loops), len(mesh.polygons), digest,
+            int(flat.sum()) if flat is not None else -1, tuple(m.name if m else "" for m in mesh.materials))
 
 
 def _moved(value: tuple[WorldMesh, MeshParts], old: tuple[float, ...], new: tuple[float, ...]
@@ -522,8 +557,8 @@ def _reflection_key(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph, finge
     has no plane."""
     settings = obj.stencil_passes
     source, mirror = settings.rig_source, settings.rig_plane
-    if source is None or mirror is None or mirror.type not in MESH_LIKE:
-        return fingerprint, matrix
+    if source is None or mirror is None or mirror.type not in MESH_LIKE or depsgraph.mode == "RENDER":
+        return fingerprint, matrix  # a render's reading is keyed by its content
     mirror_fp, mirror_matrix = _fingerprint(mirror, depsgraph)
     mirror_data, _ = runtime.cached_mesh(mirror.name, mirror_fp, lambda: _read_parts(mirror, depsgraph),
                                          mirror_matrix, _moved)
@@ -550,6 +585,7 @@ class ExtractedScene:
     objects: dict[str, tuple[str, ...]] = field(default_factory=dict)
     mirror_objects: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    holdout: tuple[str, ...] = ()  # parts drawn as transparent holes (Holdout)
 
     def mirror_index(self, mesh: str) -> int:
         """The mask index (1, 2, ...) of the mirror a mesh part belongs to; 0 if none."""
@@ -644,63 +680,6 @@ def render_visible_objects(view_layer: bpy.types.ViewLayer) -> set[int]:
     return visible
 
 
-@contextmanager
-def render_evaluation(view_layer: bpy.types.ViewLayer, depsgraph: bpy.types.Depsgraph) -> Iterator[set[int]]:
-    """While inside, every object a render shows (the pointers yielded:
-    ``render_visible_objects``) is evaluated and listed by ``depsgraph.object_instances``
-    like a visible one.
-
-    The viewport depsgraph leaves out what is hidden in the viewport (hidden objects
-    are not instanced, disabled ones not even evaluated), and Python cannot make a
-    render depsgraph; so the viewport flags of those objects, their collections and
-    layer collections are cleared for the extraction and set back exactly afterwards
-    (nothing is saved or drawn in between; undo does not see it)."""
-    wanted = render_visible_objects(view_layer)
-    undo: list[Callable[[], None]] = []
-
-    def restore_later(owner: object, name: str) -> None:
-        try:
-            setattr(owner, name, False)
-        except (AttributeError, RuntimeError, TypeError):
-            return  # linked from a library (read-only): left as it is, drawn as evaluated
-        undo.append(lambda: setattr(owner, name, True))
-
-    def walk(layer: bpy.types.LayerCollection) -> bool:
-        """Clear the viewport flags above render-visible objects; True if any below."""
-        if layer.exclude:
-            return False
-        below = any(o.as_pointer() in wanted for o in layer.collection.objects)
-        for child in layer.children:
-            below = walk(child) or below
-        if below and layer.hide_viewport:
-            restore_later(layer, "hide_viewport")
-        if below and getattr(layer.collection, "hide_viewport", False):
-            restore_later(layer.collection, "hide_viewport")
-        return below
-
-    for obj in view_layer.objects:
-        if obj.as_pointer() not in wanted:
-            continue
-        if obj.hide_viewport:
-            restore_later(obj, "hide_viewport")
-        if obj.hide_get(view_layer=view_layer):
-            try:
-                obj.hide_set(False, view_layer=view_layer)
-            except (AttributeError, RuntimeError):
-                continue
-            undo.append(lambda obj=obj: obj.hide_set(True, view_layer=view_layer))
-    walk(view_layer.layer_collection)
-    if undo:
-        depsgraph.update()
-    try:
-        yield wanted
-    finally:
-        for step in reversed(undo):
-            step()
-        if undo:
-            depsgraph.update()
-
-
 @dataclass
 class _Entry:
     """One thing the depsgraph draws: an object, or an instance of one."""
@@ -709,6 +688,40 @@ class _Entry:
     original: bpy.types.Object | None  # the object itself; None for an instance
     matrix: tuple[float, ...]
     base: str  # the unique name its mesh parts are named after
+    holdout: bool = False  # a transparent hole (alpha 0) where it is the nearest surface
+    camera: bool = True  # seen by camera rays (off: camera visibility off, Indirect Only)
+
+
+def layer_collection_flags(view_layer: bpy.types.ViewLayer) -> tuple[set[int], set[int]]:
+    """Pointers of the objects in a Holdout and in an Indirect Only layer collection
+    of ``view_layer`` (the flags hold for everything below such a collection)."""
+    holdout: set[int] = set()
+    indirect: set[int] = set()
+
+    def walk(layer: bpy.types.LayerCollection, hold: bool, ind: bool) -> None:
+        if layer.exclude:
+            return
+        hold = hold or bool(getattr(layer, "holdout", False))
+        ind = ind or bool(getattr(layer, "indirect_only", False))
+        pointers = [o.as_pointer() for o in layer.collection.objects] if hold or ind else []
+        if hold:
+            holdout.update(pointers)
+        if ind:
+            indirect.update(pointers)
+        for child in layer.children:
+            walk(child, hold, ind)
+
+    walk(view_layer.layer_collection, False, False)
+    return holdout, indirect
+
+
+def _ray_flags(obj: bpy.types.Object, holdout: set[int], indirect: set[int], render: bool) -> dict[str, bool]:
+    """An entry's Holdout and camera visibility (render only: the viewport draws both)."""
+    if not render:
+        return {}
+    pointer = obj.as_pointer()
+    return {"holdout": bool(getattr(obj, "is_holdout", False)) or pointer in holdout,
+            "camera": bool(getattr(obj, "visible_camera", True)) and pointer not in indirect}
 
 
 def _drawn_entries(view_layer: bpy.types.ViewLayer, depsgraph: bpy.types.Depsgraph,
@@ -718,6 +731,7 @@ def _drawn_entries(view_layer: bpy.types.ViewLayer, depsgraph: bpy.types.Depsgra
     free, else one made unique); ``render``: objects hidden for render are left out of
     instances too."""
     taken = {o.name for o in view_layer.objects}
+    holdout, indirect = layer_collection_flags(view_layer) if render else (set(), set())
     entries: list[_Entry] = []
     used: set[str] = set()
     counts: dict[str, int] = {}
@@ -728,7 +742,8 @@ def _drawn_entries(view_layer: bpy.types.ViewLayer, depsgraph: bpy.types.Depsgra
             if not shown(original):
                 continue
             base = original.name if original.name not in used else f"{original.name}@{original.as_pointer():x}"
-            entries.append(_Entry(ob, original, tuple(float(v) for row in inst.matrix_world for v in row), base))
+            entries.append(_Entry(ob, original, tuple(float(v) for row in inst.matrix_world for v in row), base,
+                                  **_ray_flags(original, holdout, indirect, render)))
             used.add(base)
             continue
         parent = inst.parent.original if inst.parent is not None else None
@@ -745,7 +760,11 @@ def _drawn_entries(view_layer: bpy.types.ViewLayer, depsgraph: bpy.types.Depsgra
         while base in used or base in taken:
             base += "'"
         used.add(base)
-        entries.append(_Entry(ob, None, tuple(float(v) for row in inst.matrix_world for v in row), base))
+        flags = _ray_flags(original, holdout, indirect, render)
+        if parent is not None and render:  # the instancer's collections decide too
+            outer = _ray_flags(parent, holdout, indirect, render)
+            flags = {"holdout": flags["holdout"] or outer["holdout"], "camera": flags["camera"] and outer["camera"]}
+        entries.append(_Entry(ob, None, tuple(float(v) for row in inst.matrix_world for v in row), base, **flags))
     return entries
 
 
@@ -777,16 +796,29 @@ def extract_scene(
     real world, and REFLECTED_LIGHT objects are not real lights (the sequence reflects
     the lights itself, level by level).
 
-    Without ``viewport``, everything a render shows is read (``render_visible_objects``),
-    instances too, also what is hidden in the viewport (``render_evaluation``).
+    Without ``viewport``, ``depsgraph`` should be a render one (mode ``RENDER``, as a
+    render engine receives it: render levels, render visibility, instances); everything
+    it lists is read. With a viewport depsgraph and no 3D view (a script), the objects a
+    render would show among those it evaluated are read (``render_visible_objects``).
+    No setting is changed to get there.
     """
-    if viewport is None:
-        with render_evaluation(view_layer, depsgraph) as wanted:
-            entries = _drawn_entries(view_layer, depsgraph, lambda obj: obj.as_pointer() in wanted, True)
-            return _extract(scene, view_layer, depsgraph, width, height, camera, entries, skip_bad)
-    entries = _drawn_entries(view_layer, depsgraph,
-                             lambda obj: bool(obj.visible_get(view_layer=view_layer, viewport=viewport)), False)
+    if viewport is not None:
+        entries = _drawn_entries(view_layer, depsgraph,
+                                 lambda obj: bool(obj.visible_get(view_layer=view_layer, viewport=viewport)), False)
+    elif depsgraph.mode == "RENDER":
+        entries = _drawn_entries(view_layer, depsgraph, lambda obj: True, True)
+    else:
+        wanted = render_visible_objects(view_layer)
+        entries = _drawn_entries(view_layer, depsgraph, lambda obj: obj.as_pointer() in wanted, True)
     return _extract(scene, view_layer, depsgraph, width, height, camera, entries, skip_bad)
+
+
+def _seen(entry: _Entry, names: list[str], geometry: list[str], holdout: list[str]) -> None:
+    """Add a drawn entry's parts to what the camera sees (and to the holdouts)."""
+    if entry.camera:
+        geometry.extend(names)
+        if entry.holdout:
+            holdout.extend(names)
 
 
 def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph: bpy.types.Depsgraph,
@@ -796,6 +828,7 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
     objects: dict[str, tuple[str, ...]] = {}
     geometry: list[str] = []
     casters: list[str] = []
+    holdout: list[str] = []
     mirror_objs: list[tuple[bpy.types.Object, str, WorldMesh, tuple[str, ...]]] = []
     receivers: list[ReceiverSpec] = []
     lights: list[Light] = []
@@ -837,7 +870,7 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
             shading = kind != "SHADOW"  # a rig's shadow is drawn in one colour, unlit
             data, parts = runtime.cached_mesh(obj.name, fingerprint,
                                               lambda obj=obj, shading=shading: _read_parts(obj, depsgraph, shading),
-                                              matrix, _moved)
+                                              matrix, _moved, render=depsgraph.mode == "RENDER")
             slots = _slot_materials(obj, depsgraph)
         role = settings.role if settings is not None else "NONE"
         names = []
@@ -856,7 +889,7 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
         if not names:
             continue
         if obj is None:
-            geometry.extend(names)
+            _seen(entry, names, geometry, holdout)
             if bool(getattr(source, "visible_shadow", True)):
                 casters.extend(names)
             continue
@@ -876,7 +909,7 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
         if role == "MIRROR":
             mirror_objs.append((obj, entry.base, data, tuple(names)))
             continue
-        geometry.extend(names)
+        _seen(entry, names, geometry, holdout)
         if role == "RECEIVER":
             tol = float(settings.planarity_tolerance)
             try:
@@ -945,4 +978,5 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
     camera = camera if camera is not None else camera_data(scene, depsgraph, width, height)
     background = (*world_background(world, ambient), 1.0)  # type: ignore[arg-type]
     pure = SceneData(meshes, lights, camera, ambient, background)  # type: ignore[arg-type]
-    return ExtractedScene(pure, tuple(geometry), mirrors, tuple(casters), receivers, objects, mirror_names, warnings)
+    return ExtractedScene(pure, tuple(geometry), mirrors, tuple(casters), receivers, objects, mirror_names, warnings,
+                          tuple(holdout))

@@ -76,6 +76,13 @@ def write_frame(
     write_channels(path, channels)
 
 
+def current_umask() -> int:
+    """The process's umask (read by setting it and setting it back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def write_channels(path: str, channels: dict[str, np.ndarray], attributes: dict[str, str] | None = None) -> None:
     """Write named channels (float16 → HALF, float32 → FLOAT, uint32 → UINT; all one
     shape, row 0 = top) as one scanline EXR, ZIP compressed, atomically: the file is
@@ -99,6 +106,7 @@ def write_channels(path: str, channels: dict[str, np.ndarray], attributes: dict[
     os.close(fd)
     try:
         OpenEXR.File(header, contiguous).write(temporary)
+        os.chmod(temporary, 0o666 & ~current_umask())  # mkstemp makes 0600: other machines could not read it
         os.replace(temporary, final)
     except BaseException:
         with contextlib.suppress(OSError):

@@ -54,6 +54,8 @@ def rigid_rig_updates(changes: list[tuple[str, bool]]) -> list[tuple[str, bool]]
 
 @bpy.app.handlers.persistent
 def _track_updates(_scene: object, depsgraph: bpy.types.Depsgraph) -> None:
+    if depsgraph.mode == "RENDER":
+        return  # a render's own depsgraph reports everything as new; its readings are keyed by content
     runtime.note_any_change()  # a setting, a material, a selection: redraw the composite
     changes = [(update.id.original.name, update.is_updated_geometry) for update in depsgraph.updates
                if isinstance(update.id, bpy.types.Object) and (update.is_updated_geometry or update.is_updated_transform)]

@@ -239,7 +239,18 @@ class StencilPassesSceneSettings(bpy.types.PropertyGroup):
     )
 
 
-classes = (StencilPassesObjectSettings, StencilPassesSceneSettings)
+class StencilPassesViewLayerSettings(bpy.types.PropertyGroup):
+    """Render passes of the Stencil Passes engine that a view layer opts into."""
+
+    per_pass_snapshots: BoolProperty(  # type: ignore[valid-type]
+        name="Per-Pass Snapshots",
+        description="Also write the colour and raw stencil after every pass as render passes "
+        "(PassNN_<label>, PassNN_<label>_Stencil): costs a read-back per pass",
+        default=False,
+    )
+
+
+classes = (StencilPassesObjectSettings, StencilPassesSceneSettings, StencilPassesViewLayerSettings)
 
 
 def register() -> None:
@@ -247,9 +258,11 @@ def register() -> None:
         bpy.utils.register_class(cls)
     bpy.types.Object.stencil_passes = PointerProperty(type=StencilPassesObjectSettings)
     bpy.types.Scene.stencil_passes = PointerProperty(type=StencilPassesSceneSettings)
+    bpy.types.ViewLayer.stencil_passes = PointerProperty(type=StencilPassesViewLayerSettings)
 
 
 def unregister() -> None:
+    del bpy.types.ViewLayer.stencil_passes
     del bpy.types.Scene.stencil_passes
     del bpy.types.Object.stencil_passes
     for cls in reversed(classes):

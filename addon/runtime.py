@@ -16,8 +16,8 @@ from typing import Any, TypeVar
 
 T = TypeVar("T")
 
-_DEVICES: dict[tuple[int, int, str] | tuple[int, int, str, str], Any] = {}
-_MESHES: dict[str, tuple[Hashable, Any]] = {}
+_DEVICES: dict[tuple[int, int, str, str, int, str], Any] = {}
+_MESHES: dict[tuple[str, bool], tuple[Hashable, Any]] = {}  # (object name, render evaluation)
 _OBJECT_STAMPS: dict[str, int] = {}
 _READ_AT: dict[str, tuple[int, float]] = {}  # the frame meshes were last read at, per scene
 _generation = 0
@@ -31,6 +31,11 @@ mesh_cache_misses = 0
 mesh_cache_moves = 0  # cached meshes moved to a new transform instead of read again
 
 
+# Which GPU context devices are made in: a render engine's own ("render") or the one
+# drawing windows and offscreens ("draw"). Framebuffers and vertex arrays belong to the
+# context they were made in, so each keeps its own devices.
+gpu_context = "draw"
+
 MAX_DEVICES = 3  # a 1080p device holds ~75 MB: keep the latest few sizes
 MAX_PLANES = 8  # and at most this many sample planes in all (an 8x MSAA device is 8)
 
@@ -38,7 +43,7 @@ MAX_PLANES = 8  # and at most this many sample planes in all (an 8x MSAA device 
 def pooled_device(width: int, height: int, depth_format: str = "D24_UNORM_S8_UINT",
                   color_format: str = "R32G32B32A32_FLOAT", sample_count: int = 1) -> Any:
     """The pooled ``GPUDevice`` of these settings as the last render left it, or None."""
-    return _DEVICES.get((width, height, depth_format, color_format, sample_count))
+    return _DEVICES.get((width, height, depth_format, color_format, sample_count, gpu_context))
 
 
 def gpu_device(width: int, height: int, depth_format: str, clear: bool = True,
@@ -50,7 +55,7 @@ def gpu_device(width: int, height: int, depth_format: str, clear: bool = True,
     all (MSAA devices hold one per sample), the least recently used freed first."""
     from .gpu.executor import GPUDevice
 
-    key = (width, height, depth_format, color_format, sample_count)
+    key = (width, height, depth_format, color_format, sample_count, gpu_context)
     device = _DEVICES.pop(key, None)
     if device is None:
         while _DEVICES and (len(_DEVICES) >= MAX_DEVICES
@@ -59,6 +64,7 @@ def gpu_device(width: int, height: int, depth_format: str, clear: bool = True,
         device = GPUDevice(width, height, depth_format, color_format, sample_count)
     else:
         device.reset(clear=clear)
+    device.content_key = None  # what a caller left in it (the Rendered view's frame) is gone
     _DEVICES[key] = device  # most recently used last
     return device
 
@@ -132,15 +138,18 @@ def note_meshes_read(scene: str, frame: tuple[int, float]) -> None:
 
 
 def cached_mesh(name: str, fingerprint: Hashable, build: Callable[[], T], matrix: Hashable = None,
-                move: Callable[[T, Any, Any], T] | None = None) -> T:
+                move: Callable[[T, Any, Any], T] | None = None, render: bool = False) -> T:
     """``build()``, or its earlier result for object ``name`` when its geometry did not
     change: as it was when ``matrix`` (the object's world matrix) is the same too, else
-    ``move(value, old matrix, new matrix)`` (a moved object is not read again)."""
+    ``move(value, old matrix, new matrix)`` (a moved object is not read again).
+    ``render``: read from a render depsgraph (render levels), kept apart from the
+    viewport's reading of the same object."""
     global mesh_cache_hits, mesh_cache_misses, mesh_cache_moves
     if not tracking:
         return build()
     key = (fingerprint, _generation, _OBJECT_STAMPS.get(name, 0))
-    hit = _MESHES.get(name)
+    slot = (name, render)
+    hit = _MESHES.get(slot)
     if hit is not None and hit[0][0] == key:
         if hit[0][1] == matrix:
             mesh_cache_hits += 1
@@ -148,19 +157,19 @@ def cached_mesh(name: str, fingerprint: Hashable, build: Callable[[], T], matrix
         if move is not None:
             mesh_cache_moves += 1
             value = move(hit[1], hit[0][1], matrix)
-            _MESHES[name] = ((key, matrix), value)
+            _MESHES[slot] = ((key, matrix), value)
             return value
     mesh_cache_misses += 1
     value = build()
-    _MESHES[name] = ((key, matrix), value)
+    _MESHES[slot] = ((key, matrix), value)
     return value
 
 
 def evict_missing(existing: set[str]) -> None:
     """Forget cached meshes of objects that no longer exist (deleted, renamed)."""
-    for name in [n for n in _MESHES if n not in existing]:
-        del _MESHES[name]
-        _OBJECT_STAMPS.pop(name, None)
+    for slot in [k for k in _MESHES if k[0] not in existing]:
+        del _MESHES[slot]
+        _OBJECT_STAMPS.pop(slot[0], None)
 
 
 def free_meshes() -> None:

@@ -23,9 +23,9 @@ import numpy as np
 import numpy.typing as npt
 
 from . import runtime
-from .blender_scene import SceneError, extract_scene
+from .blender_scene import SceneError
 from .core.depth_stencil import ComparisonFunc, DepthStencilDesc, DepthStencilOpDesc, DepthWriteMask, StencilOp
-from .core.passes import DrawPass, Pass, PassKind, camera_facing, d3d_from_gl_projection, stencil_passes
+from .core.passes import DrawPass, Pass, PassKind, camera_facing, d3d_from_gl_projection
 from .core.raster import BlendDesc, CullMode, PipelineState, RasterizerDesc
 from .core.shading import Camera, SceneData
 
@@ -96,31 +96,29 @@ def composite(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view_matr
     """The composite with its parts (colour, masks; ``stencil_after`` = (pass kind,
     level, n-th such pass) also keeps the raw stencil after that pass for the stencil
     view)."""
-    from .bake import Rect, nonzero_box, pass_rect, read_stencil, run_sequence, union_rect
-    from .render import scene_sample_count, sequence_options
+    from .frame import Rect, frame_settings, nonzero_box, pass_rect, read_stencil, run_frame, union_rect
 
     view = np.array(view_matrix, dtype=np.float64)
     proj = np.array(projection_matrix, dtype=np.float64)
-    options = sequence_options(scene)
-    samples = scene_sample_count(scene, viewport=True)
+    settings = frame_settings(scene, viewport=True, executor=executor)
     key = (scene.name, view_layer.name, view.tobytes(), proj.tobytes(), int(width), int(height), executor,
-           stencil_after, repr(options), samples, viewport.as_pointer() if viewport is not None else 0)
+           stencil_after, repr(settings), viewport.as_pointer() if viewport is not None else 0)
     cached = _CACHE.get(key)
     if cached is not None and cached[0] == runtime.revision_key(scene):
         return cached[1]
     with bpy.context.temp_override(scene=scene, view_layer=view_layer):
         depsgraph = bpy.context.evaluated_depsgraph_get()
     camera = Camera(view, d3d_from_gl_projection(proj))
-    extracted = extract_scene(scene, view_layer, depsgraph, width, height, camera=camera, viewport=viewport,
-                              skip_bad=True)
-    runtime.last_viewport_error = "; ".join(extracted.warnings)  # the sidebar shows it
-    passes = stencil_passes(extracted.scene, extracted.geometry, extracted.mirrors, extracted.casters,
-                            extracted.receivers, options)
-    generated = tuple(m for spec in extracted.mirrors for m in spec.reflected) + tuple(
-        m for r in extracted.receivers if r.shadows for parts in r.shadows.values() for m in parts)
-    generated = tuple(dict.fromkeys(generated))
-    generated_passes = _generated_passes(extracted.scene, generated)
-    passes += generated_passes
+    generated_passes: list[DrawPass] = []
+    extracted_of: list[Any] = []
+
+    def extend(extracted: Any, _passes: list[Pass]) -> list[Pass]:
+        extracted_of.append(extracted)
+        generated = tuple(m for spec in extracted.mirrors for m in spec.reflected) + tuple(
+            m for r in extracted.receivers if r.shadows for parts in r.shadows.values() for m in parts)
+        generated_passes.extend(_generated_passes(extracted.scene, tuple(dict.fromkeys(generated))))
+        return list(generated_passes)
+
     seen: dict[str, int] = {}
     view_stencil: list[npt.NDArray[np.uint8]] = []
     generated_px = np.zeros((height, width), dtype=bool)
@@ -132,9 +130,9 @@ def composite(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view_matr
             seen[str(p.kind)] = count + 1
             if count == stencil_after[2]:
                 view_stencil.append(dev.stencil.copy())
-        if generated_passes and p is passes[-1]:
+        if generated_passes and p is generated_passes[-1]:
             # Read back only where the generated passes drew.
-            box = union_rect([pass_rect(extracted, g, width, height) for g in generated_passes])
+            box = union_rect([pass_rect(extracted_of[0], g, width, height) for g in generated_passes])
             assert box is not None
             left, top, right, bottom = box
             generated_px[top:bottom, left:right] = (read_stencil(dev, box) & GENERATED_BIT) != 0
@@ -156,8 +154,9 @@ def composite(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view_matr
         return box
 
     # Only the covered pixels' colour is read back (their bounding box).
-    result = run_sequence(scene, extracted, passes, width, height, executor=executor, after_pass=after, depth=False,
-                          color_box=covered_pixels, sample_count=samples)
+    result = run_frame(scene, view_layer, depsgraph, width, height, settings, camera=camera, viewport=viewport,
+                       skip_bad=True, extend=extend, after_pass=after, depth=False, color_box=covered_pixels)
+    runtime.last_viewport_error = "; ".join(result.warnings)  # the sidebar shows it
     stencil = np.zeros((height, width), dtype=np.uint8)
     # Opaque where covered (premultiplied colour = colour), all zero elsewhere.
     overlay = result.color  # zero outside the covered pixels' box already
@@ -294,5 +293,70 @@ def draw_callback() -> None:
 def free() -> None:
     global _SHADER, _BATCH
     _TEXTURES.clear()
+    _RENDERED.clear()
     _SHADER = _BATCH = None
     clear_cache()
+
+
+# -- Rendered shading (the engine's view_update / view_draw) ----------------------------
+
+_RENDERED: dict[int, tuple[Any, Any]] = {}  # region pointer -> (what it shows, image or texture)
+
+
+def rendered_update(engine: Any, context: bpy.types.Context, depsgraph: bpy.types.Depsgraph) -> None:
+    """A change in a view in Rendered shading: the change tracker (``addon.handlers``)
+    has seen it; the next ``rendered_draw`` renders anew."""
+    runtime.note_any_change()
+
+
+def rendered_draw(engine: Any, context: bpy.types.Context, depsgraph: bpy.types.Depsgraph) -> None:
+    """Rendered shading: the stencil render of this view (the frame pipeline on the
+    viewport depsgraph, the view's own matrices), drawn from the device's colour
+    texture through the scene's view transform (no read-back); re-rendered only when
+    the view, the size, a setting or the scene changed. Never raises into Blender's
+    drawing: a bad rig is reported in the sidebar."""
+    import gpu
+    from gpu_extras.presets import draw_texture_2d
+
+    from .frame import frame_settings, run_frame
+
+    region, r3d, space = context.region, context.region_data, context.space_data
+    if region is None or r3d is None or region.width < 2 or region.height < 2:
+        return
+    scene, view_layer = depsgraph.scene, depsgraph.view_layer
+    width, height = region.width, region.height
+    settings = frame_settings(scene, viewport=True)
+    view, proj = np.array(r3d.view_matrix, dtype=np.float64), np.array(r3d.window_matrix, dtype=np.float64)
+    key = (runtime.revision_key(scene), view.tobytes(), proj.tobytes(), width, height, repr(settings))
+    known = _RENDERED.get(region.as_pointer())
+    texture = None
+    if known is not None and known[0] == key:
+        texture = known[1] if getattr(known[1], "content_key", key) == key else None
+        texture = getattr(texture, "color_texture", texture)
+    if texture is None:
+        device_texture = settings.executor == "GPU" and settings.sample_count == 1
+        try:
+            result = run_frame(scene, view_layer, depsgraph, width, height, settings,
+                               camera=Camera(view, d3d_from_gl_projection(proj)), viewport=space, skip_bad=True,
+                               depth=False, color_box=(lambda *_: None) if device_texture else None)
+        except (SceneError, ValueError, RuntimeError) as exc:
+            runtime.last_viewport_error = str(exc)
+            return
+        runtime.last_viewport_error = "; ".join(result.warnings)
+        if device_texture:
+            result.device.content_key = key  # type: ignore[attr-defined]
+            holder: Any = result.device
+            texture = holder.color_texture
+        else:
+            flipped = np.ascontiguousarray(result.color)  # row 0 = top, as the device's texture
+            texture = gpu.types.GPUTexture((width, height), format="RGBA32F",
+                                           data=gpu.types.Buffer("FLOAT", flipped.size, flipped.ravel()))
+            holder = texture
+        _RENDERED[region.as_pointer()] = (key, holder)
+        if len(_RENDERED) > 8:
+            _RENDERED.pop(next(iter(_RENDERED)))
+    gpu.state.blend_set("ALPHA_PREMULT")
+    engine.bind_display_space_shader(scene)
+    draw_texture_2d(texture, (0, height), width, -height)  # the texture's row 0 is the top row
+    engine.unbind_display_space_shader()
+    gpu.state.blend_set("NONE")

@@ -1,37 +1,36 @@
-"""Render the current frame through the stencil passes: the "Stencil Render" image, and
-PNG and/or OpenEXR files."""
+"""Render the current frame with Stencil Passes through Blender's render pipeline:
+the Render Result shows it, Output Properties decide the file (``write_still``)."""
 
 from __future__ import annotations
 
-import time
-
 import bpy
 
-from .output_options import RenderOutputOptions
+from .output_options import camera_poll
 
 
-class STENCIL_PASSES_OT_render_frame(RenderOutputOptions, bpy.types.Operator):
-    """Render the current frame with stencil mirrors and planar shadows, show it in the "Stencil Render" image and write it to disk"""
+class STENCIL_PASSES_OT_render_frame(bpy.types.Operator):
+    """Render the current frame with stencil mirrors and planar shadows (Blender's render, written to the Output Properties path)"""
 
     bl_idname = "stencil_passes.render_frame"
     bl_label = "Render Stencil Frame"
     bl_options = {"REGISTER"}
 
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        return camera_poll(cls, context)
+
     def execute(self, context: bpy.types.Context) -> set[str]:
+        return self._render(context, invoke=False)
+
+    def invoke(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
+        return self._render(context, invoke=not bpy.app.background)
+
+    def _render(self, context: bpy.types.Context, invoke: bool) -> set[str]:
         from ..addon import render
 
-        started = time.perf_counter()
-        if not self.outputs_chosen():
-            return {"CANCELLED"}
-        scene = context.scene
-        outputs = render.frame_outputs(scene, scene.frame_current, self.output_path(), self.write_png, self.write_exr)
         try:
-            result = render.render_frame(scene, context.view_layer)
-            render.show_result(result)
-            written = render.write_outputs(result, png=outputs.png, exr=outputs.exr, scene=scene)
-        except render.StencilPassesError as exc:
-            self.report({"ERROR"}, str(exc))
+            outcome = render.render_with_engine(context.scene, invoke=invoke)
+        except RuntimeError as exc:  # Blender's render reported the frame's error
+            self.report({"ERROR"}, str(exc).removeprefix("Error: ").strip())
             return {"CANCELLED"}
-        seconds = time.perf_counter() - started  # the whole operator, files included
-        self.report({"INFO"}, f"Rendered {len(result.passes)} passes in {seconds:.2f} s: " + ", ".join(written))
-        return {"FINISHED"}
+        return {"FINISHED"} if outcome & {"FINISHED", "RUNNING_MODAL"} else {"CANCELLED"}

@@ -61,6 +61,7 @@ __all__ = [
     "run_passes",
     "scissor_pixels",
     "screen_footprint",
+    "holdout_pass",
     "shadow_sequence",
     "spot_falloff",
     "stencil_mark_pass",
@@ -94,6 +95,7 @@ class PassKind(StrEnum):
     SHADOW_UNMARK = "shadow_unmark"  # the receiver and shadow bits cleared again
     UNLIGHT = "unlight"              # a shadowed receiver without the light (light removed)
     TRANSPARENT = "transparent"      # meshes with alpha < 1, blended last, back to front
+    HOLDOUT = "holdout"              # Holdout objects: a transparent hole where they are nearest
     CUSTOM = "custom"                # a pass a caller composed
 
 
@@ -815,11 +817,14 @@ def stencil_passes(
     casters: tuple[str, ...] = (),
     receivers: Sequence[ReceiverSpec] = (),
     options: SequenceOptions = SequenceOptions(),
+    holdout: tuple[str, ...] = (),
 ) -> list[Pass]:
     """The full composite: clear, opaque scene, shadows, then mirrors (with their content);
-    with ``options.book`` the book's draw list instead (``book_sequence``)."""
+    with ``options.book`` the book's draw list instead (``book_sequence``). ``holdout``:
+    meshes of ``geometry`` that become transparent holes (``holdout_pass``)."""
     if options.book:
-        return book_sequence(scene, geometry, mirrors, casters, receivers, options)
+        passes = book_sequence(scene, geometry, mirrors, casters, receivers, options)
+        return passes + [holdout_pass(holdout)] if holdout else passes
     see_through = transparent_meshes(scene, geometry)
     opaque = opaque_pass("opaque", tuple(g for g in geometry if g not in see_through), cull=options.cull)
     passes: list[Pass] = [
@@ -830,9 +835,21 @@ def stencil_passes(
         passes += shadow_sequence(scene, casters, receivers, options)
     if mirrors:
         passes += mirror_sequence(scene, geometry, mirrors, options, casters, receivers)
+    if holdout:
+        passes.append(holdout_pass(holdout))
     if see_through:
         passes.append(transparent_pass(scene, see_through, options.cull))
     return passes
+
+
+def holdout_pass(meshes: tuple[str, ...]) -> DrawPass:
+    """Holdout (Object or Collection › Holdout): where one of ``meshes`` is the nearest
+    surface, colour and alpha become 0, a hole to what is composited behind, as in
+    Cycles. The meshes were drawn normally (so they hide what is behind them); this pass
+    draws them again with depth LESS_EQUAL against the final depth, no depth write and
+    the colour (0, 0, 0, 0) written without blending, from both sides."""
+    return DrawPass("holdout", meshes, _pso(depth_write=False, depth_func=ComparisonFunc.LESS_EQUAL,
+                                            cull=CullMode.NONE), color=(0.0, 0.0, 0.0, 0.0), kind=PassKind.HOLDOUT)
 
 
 def transparent_meshes(scene: SceneData, geometry: tuple[str, ...]) -> tuple[str, ...]:

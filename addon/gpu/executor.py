@@ -961,6 +961,12 @@ class GPUDevice:
 
     # -- read-back -------------------------------------------------------------------
     @property
+    def color_texture(self) -> gpu.types.GPUTexture | None:
+        """The one-sample colour target as a texture (GL row 0 = the image's top row),
+        for drawing it without a read-back; None with MSAA (its colour is a resolve)."""
+        return self._planes[0][0] if self.sample_count == 1 else None
+
+    @property
     def color(self) -> npt.NDArray[np.float32]:
         """The resolved colour (H, W, 4) (``core.raster.resolve_samples``)."""
         return self.read_color((0, 0, self.width, self.height))

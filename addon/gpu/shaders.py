@@ -680,18 +680,21 @@ def _barrier_info() -> gpu.types.GPUShaderCreateInfo:
     return info
 
 
-_SHADERS: Shaders | None = None
+_SHADERS: dict[str, Shaders] = {}  # per GPU context (``runtime.gpu_context``)
 
 
 def shaders() -> Shaders:
-    global _SHADERS
-    if _SHADERS is None:
-        _SHADERS = Shaders()
-    return _SHADERS
+    """The compiled shaders of the current GPU context (a render engine's, or the one
+    drawing windows): each context compiles its own."""
+    from .. import runtime
+
+    found = _SHADERS.get(runtime.gpu_context)
+    if found is None:
+        found = _SHADERS[runtime.gpu_context] = Shaders()
+    return found
 
 
 def free_shaders() -> None:
     """Drop the compiled shaders (unbound first: see ``context.gpu_state_guard``)."""
-    global _SHADERS
     gpu.shader.unbind()
-    _SHADERS = None
+    _SHADERS.clear()
