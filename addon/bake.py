@@ -52,6 +52,7 @@ __all__ = ["BACKGROUND_Z", "BakeResult", "Rect", "bake_frame", "blender_z", "fra
 MASK_IMAGE = "Stencil Mask"
 SHADOW_IMAGE = "Stencil Shadow"
 BakeResult = FrameResult  # the bake's buffers are the frame pipeline's
+OTHER_IMAGE_EXTENSIONS = frozenset({".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".tga", ".hdr", ".webp", ".jp2"})
 
 
 def pass_layer_name(index: int, p: Pass) -> str:
@@ -161,6 +162,9 @@ def frame_path(filepath: str, scene: bpy.types.Scene) -> str:
     appended once. "" → ``stencil_mask_####.exr`` in the scene's output folder."""
     import os
 
+    extension = os.path.splitext(filepath)[1].lower()
+    if extension in OTHER_IMAGE_EXTENSIONS:
+        raise SceneError(f"Bake path '{filepath}' does not end in .exr: the bake is an OpenEXR file")
     if not filepath:
         base = bpy.path.abspath(scene.render.filepath)
         folder = base if base.endswith(("/", "\\")) or os.path.isdir(base) else os.path.dirname(base)

@@ -10,6 +10,7 @@ import hashlib
 import math
 import zlib
 from collections.abc import Callable
+from typing import Any
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 
@@ -483,14 +484,11 @@ def _fingerprint(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> tuple
 
 def _content_key(obj: bpy.types.Object, evaluated: bpy.types.Object) -> tuple[object, ...]:
     """What an evaluated mesh holds, cheaply: its sizes, a checksum of its positions and
-    corner vertices (~10 ms per million vertices), its materials and smooth flags' sum."""
+    corner vertices (~10 ms per million vertices), its materials and smooth flags' sum.
+    Other object types get a key that matches nothing (they are read again)."""
     mesh = evaluated.data
-    if not isinstance(mesh, bpy.types.Mesh):
-        mesh = evaluated.to_mesh()
-        try:
-            return ("RENDER", obj.type, *_mesh_content(mesh))
-        finally:
-            evaluated.to_mesh_clear()
+    if not isinstance(mesh, bpy.types.Mesh):  # a curve, text, metaball: read every render
+        return ("RENDER", obj.type, id(object()))
     return ("RENDER", *_mesh_content(mesh))
 
 
@@ -557,16 +555,25 @@ def _reflection_key(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph, finge
     has no plane."""
     settings = obj.stencil_passes
     source, mirror = settings.rig_source, settings.rig_plane
-    if source is None or mirror is None or mirror.type not in MESH_LIKE or depsgraph.mode == "RENDER":
-        return fingerprint, matrix  # a render's reading is keyed by its content
+    if source is None or mirror is None or mirror.type not in MESH_LIKE:
+        return fingerprint, matrix
+    render = depsgraph.mode == "RENDER"
     mirror_fp, mirror_matrix = _fingerprint(mirror, depsgraph)
     mirror_data, _ = runtime.cached_mesh(mirror.name, mirror_fp, lambda: _read_parts(mirror, depsgraph),
-                                         mirror_matrix, _moved)
+                                         mirror_matrix, _moved, render=render)
     try:
         plane = world_plane(mirror.name, mirror_data, float(mirror.stencil_passes.planarity_tolerance), "Mirror")
     except SceneError:
         return fingerprint, matrix
-    m = reflection_matrix(plane) @ _matrix(source.evaluated_get(depsgraph).matrix_world)
+    evaluated_source = source.evaluated_get(depsgraph)
+    m = reflection_matrix(plane) @ _matrix(evaluated_source.matrix_world)
+    if render:
+        # A render's reflection is keyed by what it is made of: the source's content
+        # (the reflection's own positions change with every move of the source).
+        if source.type not in MESH_LIKE:
+            return fingerprint, matrix
+        return ("REFLECTION", _content_key(source, evaluated_source), fingerprint[1:4]), tuple(
+            float(v) for v in m.ravel())
     return fingerprint[1:], tuple(float(v) for v in m.ravel())
 
 
@@ -690,6 +697,31 @@ class _Entry:
     base: str  # the unique name its mesh parts are named after
     holdout: bool = False  # a transparent hole (alpha 0) where it is the nearest surface
     camera: bool = True  # seen by camera rays (off: camera visibility off, Indirect Only)
+    # An instance's evaluated object lives only while the depsgraph iterates: what is
+    # needed of it is read then (its light, or its mesh parts and slot materials).
+    instance: tuple[Any, ...] | None = None
+
+    @property
+    def type(self) -> str:
+        return self.instance[0] if self.instance is not None else str(self.evaluated.type)
+
+    @property
+    def source(self) -> bpy.types.Object:
+        """The original object (an instance's instanced object)."""
+        return self.instance[1] if self.instance is not None else self.evaluated.original
+
+
+def _read_instance(ob: bpy.types.Object, matrix: tuple[float, ...]) -> tuple[Any, ...]:
+    """(type, original object, light or (mesh, parts), slot materials) of an instance,
+    read while its evaluated object exists."""
+    m = np.array(matrix).reshape(4, 4)
+    original = ob.original
+    if ob.type == "LIGHT":
+        return ("LIGHT", original, light_data(ob, m), [])
+    settings = getattr(original, "stencil_passes", None)
+    if settings is not None and settings.rig_kind != "NONE":
+        return (str(ob.type), original, None, [])  # an instanced copy of a generated object: skipped
+    return (str(ob.type), original, _split_parts(_evaluated_triangles(ob, m)), _instance_materials(ob))
 
 
 def layer_collection_flags(view_layer: bpy.types.ViewLayer) -> tuple[set[int], set[int]]:
@@ -764,7 +796,8 @@ def _drawn_entries(view_layer: bpy.types.ViewLayer, depsgraph: bpy.types.Depsgra
         if parent is not None and render:  # the instancer's collections decide too
             outer = _ray_flags(parent, holdout, indirect, render)
             flags = {"holdout": flags["holdout"] or outer["holdout"], "camera": flags["camera"] and outer["camera"]}
-        entries.append(_Entry(ob, None, tuple(float(v) for row in inst.matrix_world for v in row), base, **flags))
+        matrix = tuple(float(v) for row in inst.matrix_world for v in row)
+        entries.append(_Entry(ob, None, matrix, base, **flags, instance=_read_instance(ob, matrix)))
     return entries
 
 
@@ -848,21 +881,23 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
     base_of = {e.original.as_pointer(): e.base for e in entries if e.original is not None}
     for entry in entries:
         obj = entry.original
-        source = entry.evaluated.original  # an instance's object (its settings say if it is generated)
+        source = entry.source  # an instance's object (its settings say if it is generated)
         settings = getattr(source, "stencil_passes", None)
         kind = settings.rig_kind if settings is not None else "NONE"
-        if entry.evaluated.type == "LIGHT":
+        if entry.type == "LIGHT":
             if kind == "NONE":
-                lights.append(replace(light_data(entry.evaluated, np.array(entry.matrix).reshape(4, 4)), name=entry.base))
+                light = entry.instance[2] if entry.instance is not None else light_data(entry.evaluated)
+                lights.append(replace(light, name=entry.base))
             continue
-        if entry.evaluated.type not in MESH_LIKE or kind in ("FRAME", "REFLECTED_LIGHT"):
+        if entry.type not in MESH_LIKE or kind in ("FRAME", "REFLECTED_LIGHT"):
             continue
         if obj is None:
             if kind != "NONE":
                 continue  # an instanced copy of a generated object: the rigs draw theirs
             settings = None
-            data, parts = _split_parts(_evaluated_triangles(entry.evaluated, np.array(entry.matrix).reshape(4, 4)))
-            slots = _instance_materials(entry.evaluated)
+            assert entry.instance is not None
+            data, parts = entry.instance[2]
+            slots = entry.instance[3]
         else:
             fingerprint, matrix = _fingerprint(obj, depsgraph)
             if kind == "REFLECTION":

@@ -41,9 +41,15 @@ MAX_PLANES = 8  # and at most this many sample planes in all (an 8x MSAA device 
 
 
 def pooled_device(width: int, height: int, depth_format: str = "D24_UNORM_S8_UINT",
-                  color_format: str = "R32G32B32A32_FLOAT", sample_count: int = 1) -> Any:
-    """The pooled ``GPUDevice`` of these settings as the last render left it, or None."""
-    return _DEVICES.get((width, height, depth_format, color_format, sample_count, gpu_context))
+                  color_format: str = "R32G32B32A32_FLOAT", sample_count: int = 1,
+                  context: str | None = None) -> Any:
+    """The pooled ``GPUDevice`` of these settings as the last render left it, or None;
+    ``context``: of that GPU context only (default: a render's first, then the draw one)."""
+    for tag in (context,) if context else ("render", "draw"):
+        found = _DEVICES.get((width, height, depth_format, color_format, sample_count, tag))
+        if found is not None:
+            return found
+    return None
 
 
 def gpu_device(width: int, height: int, depth_format: str, clear: bool = True,
@@ -147,7 +153,9 @@ def cached_mesh(name: str, fingerprint: Hashable, build: Callable[[], T], matrix
     global mesh_cache_hits, mesh_cache_misses, mesh_cache_moves
     if not tracking:
         return build()
-    key = (fingerprint, _generation, _OBJECT_STAMPS.get(name, 0))
+    # A render's reading is keyed by its content (``blender_scene._content_key``), which
+    # no frame change or edit can leave stale; a viewport reading by the change tracker.
+    key = (fingerprint, 0, 0) if render else (fingerprint, _generation, _OBJECT_STAMPS.get(name, 0))
     slot = (name, render)
     hit = _MESHES.get(slot)
     if hit is not None and hit[0][0] == key:

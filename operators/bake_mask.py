@@ -44,9 +44,10 @@ class STENCIL_PASSES_OT_bake_mask(bpy.types.Operator):
 
         started = time.perf_counter()
         scene = context.scene
-        path = bake.frame_path(self.filepath, scene)
-        if not path.lower().endswith(".exr"):
-            self.report({"ERROR"}, f"Bake path '{path}' does not end in .exr: the bake is an OpenEXR file")
+        try:
+            path = bake.frame_path(self.filepath, scene)
+        except SceneError as exc:
+            self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         wm = context.window_manager
         wm.progress_begin(0, 2)

@@ -86,3 +86,23 @@ def make_device(request):
         return ReferenceDevice
     request.getfixturevalue("gpu_ready")
     return ext("addon.gpu.executor").GPUDevice
+
+
+class reported:  # noqa: N801 - used like pytest.raises
+    """``with reported(match=...)``: the operator inside must refuse through
+    ``self.report({'ERROR'}, ...)`` with a message matching ``match``. Blender raises
+    RuntimeError for both a report and a Python exception escaping the operator; only
+    the latter carries a traceback, and that fails here."""
+
+    def __init__(self, match: str):
+        self._raises = pytest.raises(RuntimeError, match=match)
+
+    def __enter__(self):
+        self._info = self._raises.__enter__()
+        return self._info
+
+    def __exit__(self, *exc):
+        handled = self._raises.__exit__(*exc)
+        message = str(self._info.value)
+        assert "Traceback" not in message and "Python:" not in message, f"a traceback, not a report: {message}"
+        return handled

@@ -9,7 +9,7 @@ import os
 
 import numpy as np
 import pytest
-from conftest import ext
+from conftest import ext, reported
 from test_mirror_rigs import plane_object, select
 
 
@@ -281,7 +281,7 @@ def test_shadow_bits_per_light(wall_room):
 def test_id_mask_isolates_mirror_one_in_a_workbench_render(wall_room, tmp_path):
     bpy = wall_room
     add_mirror(bpy, "Mirror", "Suzanne")
-    bpy.ops.stencil_passes.bake_mask(filepath=str(tmp_path / "mask.exr"))
+    bpy.ops.stencil_passes.bake_mask(filepath=str(tmp_path / "mask_####.exr"))
     scene = bpy.context.scene
     scene.render.engine = "BLENDER_WORKBENCH"
     scene.display.shading.light = "FLAT"
@@ -318,7 +318,7 @@ def test_id_mask_isolates_mirror_one_in_a_workbench_render(wall_room, tmp_path):
     bpy.ops.render.render(write_still=True)
     channels = ext("addon.exr").read_channels(str(tmp_path / "comp.exr"))
     alpha = next(v for k, v in channels.items() if k.endswith("A"))
-    baked = ext("addon.exr").read_channels(str(tmp_path / "mask.exr"))
+    baked = ext("addon.exr").read_channels(str(tmp_path / "mask_0001.exr"))
     mask = baked[f"{bpy.context.view_layer.name}.Stencil.X"] == 1
     assert mask.sum() > 1000
     assert np.array_equal(alpha > 0.5, mask)
@@ -331,14 +331,14 @@ def test_bake_refuses_bad_input_with_the_fix(wall_room, tmp_path):
     bpy = wall_room
     bake = ext("addon.bake")
     scene = bpy.context.scene
-    with pytest.raises(RuntimeError, match=r"Nothing to bake in scene .* no mirror and no shadow receiver"):
+    with reported(match=r"Nothing to bake in scene .* no mirror and no shadow receiver"):
         bpy.ops.stencil_passes.bake_mask(filepath=str(tmp_path / "a.exr"))
     add_mirror(bpy, "Mirror", "Suzanne")
-    with pytest.raises(RuntimeError, match=r"does not end in \.exr"):
+    with reported(match=r"does not end in \.exr"):
         bpy.ops.stencil_passes.bake_mask(filepath=str(tmp_path / "a.png"))
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
-    with pytest.raises(RuntimeError, match=r"Cannot write the bake to .*: choose a folder"):
+    with reported(match=r"Cannot write the bake to .*: choose a folder"):
         bpy.ops.stencil_passes.bake_mask(filepath=str(blocker / "a.exr"))
     import gpu
 
@@ -349,7 +349,7 @@ def test_bake_refuses_bad_input_with_the_fix(wall_room, tmp_path):
     scene.render.resolution_x = 160
     camera = scene.camera
     scene.camera = None
-    with pytest.raises(RuntimeError, match="needs an active camera: the bake renders from it"):
+    with reported(match="needs an active camera: the bake renders from it"):
         bpy.ops.stencil_passes.bake_mask(filepath=str(tmp_path / "a.exr"))  # the poll says why
     with pytest.raises(bake.SceneError, match="has no camera: add one and make it active"):
         bake.bake_frame(scene)

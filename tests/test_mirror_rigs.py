@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import PACKAGE, ext
+from conftest import PACKAGE, ext, reported
 
 
 def select(bpy, active, *others):
@@ -253,7 +253,7 @@ def test_remove_rig_deletes_generated_objects_only(room):
     assert not any(c.name.startswith(("Mirror Mirror", "Stencil Passes")) for c in bpy.data.collections)
     assert objs["Mirror"].stencil_passes.role == "NONE"
     select(bpy, objs["Suzanne"])
-    with pytest.raises(RuntimeError, match="No rig selected"):
+    with reported(match="No rig selected"):
         bpy.ops.stencil_passes.remove_rig()
 
 
@@ -266,7 +266,7 @@ def snapshot(bpy):
 def refused(bpy, match, active, *others):
     before = snapshot(bpy)
     select(bpy, active, *others)
-    with pytest.raises(RuntimeError, match=match):
+    with reported(match=match):
         bpy.ops.stencil_passes.add_mirror()
     assert snapshot(bpy) == before  # nothing created, nothing changed
 

@@ -9,7 +9,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import ROOT, ext
+from conftest import ROOT, ext, reported
 
 sys.path.insert(0, os.path.join(ROOT, "samples"))
 W, H = 320, 180
@@ -124,7 +124,7 @@ def test_non_planar_mirror_is_reported_not_raised(classic):
     render = ext("addon.render")
     with pytest.raises(render.SceneError, match="Mirror 'Mirror' is not planar"):
         render.render_frame(scene, executor="REFERENCE")
-    with pytest.raises(RuntimeError, match="Mirror 'Mirror' is not planar"):
+    with reported(match="Mirror 'Mirror' is not planar"):
         bpy.ops.stencil_passes.render_frame(filepath=os.path.join(ROOT, "out", "never"))
     assert not os.path.exists(os.path.join(ROOT, "out", "never.png"))
 
@@ -153,7 +153,7 @@ def test_set_role_operator_is_idempotent_and_never_half_applied(classic):
     # A sphere is no mirror: nothing changes on any selected object.
     sphere.select_set(True)
     wall.stencil_passes.role = "NONE"
-    with pytest.raises(RuntimeError, match="Mirror 'Sphere'"):
+    with reported(match="Mirror 'Sphere'"):
         bpy.ops.stencil_passes.set_role(role="MIRROR")
     assert wall.stencil_passes.role == "NONE" and sphere.stencil_passes.role == "NONE"
 
@@ -253,7 +253,7 @@ def test_render_animation_operator(classic, tmp_path):
         assert _png_size(str(tmp_path / f"anim_{frame:04d}.png"))[:2] == (W // 4, H // 4)
         assert (tmp_path / f"anim_{frame:04d}.exr").stat().st_size > 500
     assert scene.frame_current == 7  # the user's frame is restored
-    with pytest.raises(RuntimeError, match="Nothing to write"):
+    with reported(match="Nothing to write"):
         bpy.ops.stencil_passes.render_animation(filepath=str(tmp_path / "x"), write_png=False, write_exr=False)
 
 
@@ -266,13 +266,13 @@ def test_bad_input_is_reported_with_the_fix(classic, tmp_path):
     scene.camera = None
     with pytest.raises(render.SceneError, match="has no camera: add one and make it active"):
         render.render_frame(scene, executor="REFERENCE")
-    with pytest.raises(RuntimeError, match="poll"):
+    with reported(match="poll"):
         bpy.ops.stencil_passes.render_frame(filepath=str(tmp_path / "x"))
     scene.camera = camera
     # An output folder that cannot be created is reported, not raised as a traceback.
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
-    with pytest.raises(RuntimeError, match="Error"):
+    with reported(match="Error"):
         bpy.ops.stencil_passes.render_frame(filepath=str(blocker / "sub" / "shot"))
 
 

@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 import pytest
-from conftest import ext
+from conftest import ext, reported
 
 SIZE = 100
 
@@ -654,7 +654,7 @@ def test_user_fixable_errors_share_one_base_and_name_the_limit(fresh, gpu_ready,
     for executor in ("GPU", "REFERENCE"):
         with pytest.raises(errors.StencilPassesError, match="16384"):
             render.render_frame(scene, executor=executor)
-    with pytest.raises(RuntimeError, match="16384"):
+    with reported(match="16384"):
         bpy.ops.stencil_passes.render_frame(filepath=str(tmp_path / "x"))
     assert not os.listdir(tmp_path)
     raster = ext("addon.core.raster")

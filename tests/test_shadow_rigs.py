@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import PACKAGE, ext
+from conftest import PACKAGE, ext, reported
 from test_mirror_rigs import plane_object, select, snapshot, world_vertices
 
 
@@ -277,7 +277,7 @@ def test_bad_receivers_and_lights_are_refused(yard, tmp_path):
     def refused(match, receiver, *others):
         before = snapshot(bpy)
         select(bpy, objs[receiver], *(objs[o] for o in others))
-        with pytest.raises(RuntimeError, match=match):
+        with reported(match=match):
             bpy.ops.stencil_passes.add_planar_shadow()
         assert snapshot(bpy) == before
 
