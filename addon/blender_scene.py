@@ -356,6 +356,7 @@ def camera_data(scene: bpy.types.Scene, depsgraph: bpy.types.Depsgraph, width: i
     if cam is None:
         raise SceneError(f"Scene '{scene.name}' has no camera: add one and make it active")
     render = scene.render
+    cam = cam.evaluated_get(depsgraph)  # animated, constrained, parented: as this depsgraph has it
     gl = cam.calc_matrix_camera(
         depsgraph, x=width, y=height, scale_x=render.pixel_aspect_x, scale_y=render.pixel_aspect_y
     )

@@ -162,7 +162,11 @@ def read_frame(path: str, layer: str | None = None) -> ExrFrame:
     depth = get("Depth.Z")
     stencil = get("Stencil.X")
     if stencil is not None and stencil.dtype != np.uint32:
-        raise ExrError(f"'{path}': {layer}.Stencil.X must be UINT, found {stencil.dtype}")
+        # Blender's writer stores a render's Stencil pass as FLOAT holding integers.
+        if stencil.dtype.kind != "f" or not np.array_equal(stencil, np.rint(stencil)) or stencil.min(initial=0) < 0:
+            raise ExrError(f"'{path}': {layer}.Stencil.X must hold integer values (UINT, or FLOAT as Blender "
+                           f"writes it), found {stencil.dtype}")
+        stencil = stencil.astype(np.uint32)
     if color is None and depth is None and stencil is None:
         raise ExrError(f"'{path}' has no Combined, Depth or Stencil pass in layer '{layer}'")
     return ExrFrame(color, None if depth is None else depth.astype(np.float32), stencil, layer)

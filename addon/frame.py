@@ -169,6 +169,8 @@ def run_frame(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph
         check_gpu_size(width, height)
     extracted = extract_scene(scene, view_layer, depsgraph, width, height, camera=camera, viewport=viewport,
                               skip_bad=skip_bad)
+    if camera is None and scene.render.film_transparent:
+        extracted.scene.background = (0.0, 0.0, 0.0, 0.0)  # Film › Transparent, as Blender's engines
     if require_rig and not extracted.mirrors and not extracted.receivers:
         raise SceneError(f"Nothing to bake in scene '{scene.name}': it has no mirror and no shadow receiver "
                          "(select a mirror and the objects it reflects, then Add Mirror)")

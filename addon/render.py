@@ -77,8 +77,10 @@ def render_frame(
     Raises ``StencilPassesError`` (e.g. ``SceneError``) naming the object and the fix.
     """
     from .engine import Capture, render_captured
+    from .frame import check_camera
 
     view_layer = view_layer or scene.view_layers[0]
+    check_camera(scene)
     settings = frame_settings(scene, executor=executor, depth_format=depth_format, color_format=color_format,
                               sample_count=sample_count, options=options)
     size = None

@@ -103,6 +103,8 @@ class reported:  # noqa: N801 - used like pytest.raises
 
     def __exit__(self, *exc):
         handled = self._raises.__exit__(*exc)
+        if not handled:
+            return handled
         message = str(self._info.value)
         assert "Traceback" not in message and "Python:" not in message, f"a traceback, not a report: {message}"
         return handled

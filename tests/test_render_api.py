@@ -1,5 +1,5 @@
-"""The scripted-render API on the classic sample scene: both executors, PNG and EXR
-output (names and types Blender expects), validation of what is read, operators."""
+"""The scripted-render API and the engine on the classic sample scene: both executors,
+Blender's own output (names and types it writes), validation of what is read, operators."""
 
 from __future__ import annotations
 
@@ -66,29 +66,38 @@ def _png_size(path):
     return w, h, data
 
 
-def test_outputs_png_and_multilayer_exr(classic, tmp_path):
-    bpy, scene = classic
-    render = ext("addon.render")
-    exr = ext("addon.exr")
-    result = render.render_frame(scene, executor="GPU")
-    png_path, exr_path = str(tmp_path / "f.png"), str(tmp_path / "f.exr")
-    render.write_outputs(result, png=png_path, exr=exr_path)
-    assert _png_size(png_path)[:2] == (W, H)
-    import OpenEXR
+def _engine_output(bpy, scene, path, media="MULTI_LAYER_IMAGE"):
+    scene.render.engine = "STENCIL_PASSES"
+    scene.render.filepath = path
+    settings = scene.render.image_settings
+    if hasattr(settings, "media_type"):  # Blender 5.0+
+        settings.media_type = media
+    settings.file_format = "OPEN_EXR_MULTILAYER" if media == "MULTI_LAYER_IMAGE" else "PNG"
 
-    with OpenEXR.File(exr_path, separate_channels=True) as f:
-        channels = f.channels()
-        names = sorted(channels)
-        assert names == sorted([f"ViewLayer.Combined.{c}" for c in "RGBA"] + ["ViewLayer.Depth.Z", "ViewLayer.Stencil.X"])
-        assert channels["ViewLayer.Combined.R"].pixels.dtype == np.float32
-        assert channels["ViewLayer.Depth.Z"].pixels.dtype == np.float32
-        assert channels["ViewLayer.Stencil.X"].pixels.dtype == np.uint32
-    back = exr.read_frame(exr_path)
-    assert np.array_equal(back.color, result.color)
-    assert np.array_equal(back.depth, result.depth)
-    assert np.array_equal(back.stencil, result.stencil.astype(np.uint32))
-    # Blender itself opens it as a multilayer image.
-    img = bpy.data.images.load(exr_path)
+
+def test_f12_writes_blenders_multilayer_exr_with_the_bakes_passes(classic, tmp_path):
+    """F12 through the engine: Blender's writer makes the multilayer EXR; its Stencil
+    is the mirror mask (not the cleared final stencil), its Depth Blender's Z, both
+    equal to the bake of the same frame; Shadow holds the light bits."""
+    bpy, scene = classic
+    scene.view_layers[0].use_pass_z = True
+    _engine_output(bpy, scene, str(tmp_path / "f_####"))
+    assert bpy.ops.render.render(write_still=True) == {"FINISHED"}
+    (path,) = (str(p) for p in tmp_path.glob("f_*.exr"))  # named by Blender's rules for stills
+    channels = ext("addon.exr").read_channels(path)
+    layer = scene.view_layers[0].name
+    for name in ["Combined.R", "Combined.G", "Combined.B", "Combined.A", "Depth.Z", "Stencil.X", "Shadow.X"]:
+        assert f"{layer}.{name}" in channels, name
+    baked = ext("addon.bake").bake_frame(scene)
+    stencil = channels[f"{layer}.Stencil.X"]
+    assert stencil.shape == (H, W) and stencil.max() == 1 and (stencil == 1).sum() > 1000
+    assert np.array_equal(stencil, baked.mirror_mask.astype(np.float32))
+    assert np.array_equal(channels[f"{layer}.Shadow.X"], baked.shadow_mask.astype(np.float32))
+    assert (baked.shadow_mask > 0).sum() > 200  # the sun's shadow of the sphere
+    assert np.array_equal(channels[f"{layer}.Depth.Z"], baked.depth)
+    assert np.abs(channels[f"{layer}.Combined.R"] - baked.color[..., 0]).max() < 1e-6
+    # Blender opens it as a multilayer image.
+    img = bpy.data.images.load(path)
     img.size[:]
     assert img.type == "MULTILAYER"
 
@@ -116,7 +125,7 @@ def test_exr_reader_rejects_bad_files(fresh, tmp_path):
         exr.read_frame(str(plain))
 
 
-def test_non_planar_mirror_is_reported_not_raised(classic):
+def test_non_planar_mirror_is_reported_not_raised(classic, tmp_path):
     bpy, scene = classic
     mirror = scene.objects["Mirror"]
     mirror.data.vertices[2].co.y += 0.0032  # 3.2 mm bump
@@ -124,18 +133,25 @@ def test_non_planar_mirror_is_reported_not_raised(classic):
     render = ext("addon.render")
     with pytest.raises(render.SceneError, match="Mirror 'Mirror' is not planar"):
         render.render_frame(scene, executor="REFERENCE")
+    scene.render.filepath = str(tmp_path / "never_")
     with reported(match="Mirror 'Mirror' is not planar"):
-        bpy.ops.stencil_passes.render_frame(filepath=os.path.join(ROOT, "out", "never"))
-    assert not os.path.exists(os.path.join(ROOT, "out", "never.png"))
+        bpy.ops.stencil_passes.render_frame()
+    scene.render.engine = "STENCIL_PASSES"
+    with reported(match="Mirror 'Mirror' is not planar"):
+        bpy.ops.render.render(write_still=True)  # Blender's own render reports it too
+    assert not os.listdir(tmp_path)  # and writes nothing
 
 
-def test_render_frame_operator_writes_files(classic, tmp_path):
+def test_render_frame_operator_writes_output_properties(classic, tmp_path):
     bpy, scene = classic
-    base = str(tmp_path / "shot_####")
-    assert bpy.ops.stencil_passes.render_frame(filepath=base) == {"FINISHED"}
-    frame = f"{scene.frame_current:04d}"
-    assert _png_size(str(tmp_path / f"shot_{frame}.png"))[:2] == (W, H)
-    assert os.path.getsize(str(tmp_path / f"shot_{frame}.exr")) > 1000
+    scene.render.filepath = str(tmp_path / "shot_####")
+    scene.render.image_settings.file_format = "PNG"
+    engine = scene.render.engine
+    assert bpy.ops.stencil_passes.render_frame() == {"FINISHED"}
+    assert scene.render.engine == engine  # rendered through Stencil Passes, the setting kept
+    (written,) = os.listdir(tmp_path)  # one file, named by Blender's rules for stills
+    assert written.startswith("shot_") and written.endswith(".png")
+    assert _png_size(str(tmp_path / written))[:2] == (W, H)
 
 
 def test_set_role_operator_is_idempotent_and_never_half_applied(classic):
@@ -158,21 +174,21 @@ def test_set_role_operator_is_idempotent_and_never_half_applied(classic):
     assert wall.stencil_passes.role == "NONE" and sphere.stencil_passes.role == "NONE"
 
 
-def test_render_frames_follows_animation_with_progress(classic, tmp_path, capsys):
-    _, scene = classic
+def test_animation_through_the_engine_follows_the_animation(classic, tmp_path, capfd):
+    bpy, scene = classic
     sphere = scene.objects["Sphere"]
     sphere.location = (0.3, 0.0, 1.1)
     sphere.keyframe_insert("location", frame=1)
     sphere.location = (-1.0, 0.0, 1.1)
     sphere.keyframe_insert("location", frame=2)
-    render = ext("addon.render")
-    written = render.render_frames(scene, range(1, 3), exr_pattern=str(tmp_path / "a_%04d.exr"),
-                                   executor="REFERENCE", width=96, height=54)
-    assert len(written) == 2
+    scene.frame_start, scene.frame_end, scene.frame_current = 1, 2, 1
+    _engine_output(bpy, scene, str(tmp_path / "a_####"))
+    assert bpy.ops.render.render(animation=True) == {"FINISHED"}
     exr = ext("addon.exr")
-    a, b = (exr.read_frame(p).color for p in written)
+    a, b = (exr.read_frame(str(tmp_path / f"a_{f:04d}.exr")).color for f in (1, 2))
     assert np.abs(a - b).max() > 0.1  # the sphere moved
-    assert "frame 2 (2/2)" in capsys.readouterr().out
+    out = capfd.readouterr().out
+    assert out.count("Saved: '") == 2  # Blender's own lines, one per frame
 
 
 def test_mesh_cache_follows_edits(classic):
@@ -248,13 +264,19 @@ def test_render_animation_operator(classic, tmp_path):
     bpy, scene = classic
     scene.frame_start, scene.frame_end, scene.frame_current = 3, 4, 7
     scene.render.resolution_percentage = 25
-    assert bpy.ops.stencil_passes.render_animation(filepath=str(tmp_path / "anim_####")) == {"FINISHED"}
+    scene.render.filepath = str(tmp_path / "anim_####")
+    scene.render.image_settings.file_format = "PNG"
+    assert bpy.ops.stencil_passes.render_animation() == {"FINISHED"}
     for frame in (3, 4):
         assert _png_size(str(tmp_path / f"anim_{frame:04d}.png"))[:2] == (W // 4, H // 4)
-        assert (tmp_path / f"anim_{frame:04d}.exr").stat().st_size > 500
     assert scene.frame_current == 7  # the user's frame is restored
-    with reported(match="Nothing to write"):
-        bpy.ops.stencil_passes.render_animation(filepath=str(tmp_path / "x"), write_png=False, write_exr=False)
+    # A farm chunk: another range, the scene's own range kept.
+    assert bpy.ops.stencil_passes.render_animation(use_scene_range=False, frame_start=9, frame_end=13,
+                                                   frame_step=2) == {"FINISHED"}
+    assert sorted(os.listdir(tmp_path)) == [f"anim_{f:04d}.png" for f in (3, 4, 9, 11, 13)]
+    assert (scene.frame_start, scene.frame_end, scene.frame_step) == (3, 4, 1)
+    with reported(match="End frame 2 is before start frame 5"):
+        bpy.ops.stencil_passes.render_animation(use_scene_range=False, frame_start=5, frame_end=2)
 
 
 def test_bad_input_is_reported_with_the_fix(classic, tmp_path):
@@ -266,14 +288,16 @@ def test_bad_input_is_reported_with_the_fix(classic, tmp_path):
     scene.camera = None
     with pytest.raises(render.SceneError, match="has no camera: add one and make it active"):
         render.render_frame(scene, executor="REFERENCE")
-    with reported(match="poll"):
-        bpy.ops.stencil_passes.render_frame(filepath=str(tmp_path / "x"))
+    with reported(match="needs an active camera"):
+        bpy.ops.stencil_passes.render_frame()  # the poll says why
     scene.camera = camera
-    # An output folder that cannot be created is reported, not raised as a traceback.
-    blocker = tmp_path / "file"
-    blocker.write_text("not a folder")
-    with reported(match="Error"):
-        bpy.ops.stencil_passes.render_frame(filepath=str(blocker / "sub" / "shot"))
+    camera.data.type = "PANO"
+    scene.render.filepath = str(tmp_path / "pano_")
+    with pytest.raises(render.SceneError, match="Camera 'Camera' is panoramic: .* Perspective or Orthographic"):
+        render.render_frame(scene, executor="REFERENCE")
+    with reported(match="is panoramic"):
+        bpy.ops.stencil_passes.render_frame()
+    assert not os.listdir(tmp_path)
 
 
 def test_stencil_bounds_scissor_changes_no_pixel(classic):
