@@ -195,8 +195,9 @@ def _write_result(engine: bpy.types.RenderEngine, scene: bpy.types.Scene, view_l
         name = pass_layer_name(index, p)
         engine.add_pass(name, 4, "RGBA", layer=view_layer.name)
         engine.add_pass(f"{name}_Stencil", 1, "X", layer=view_layer.name)
-    x, y, w, h = region
-    render_result = engine.begin_result(x, y, w, h, layer=view_layer.name)
+    # The whole frame is asked for: Blender answers with the Render Region (cropped or
+    # not), whose pixels ``region`` locates in our frame.
+    render_result = engine.begin_result(0, 0, width, height, layer=view_layer.name)
     try:
         layer = render_result.layers[0]
         buffers: dict[str, npt.NDArray[Any]] = {
@@ -208,8 +209,16 @@ def _write_result(engine: bpy.types.RenderEngine, scene: bpy.types.Scene, view_l
             buffers[f"{name}_Stencil"] = stencil.astype(np.float32)
         for render_pass in layer.passes:
             data = buffers.get(render_pass.name)
-            if data is not None and data.size:
-                render_pass.rect.foreach_set(_rows(data, region))
+            if data is None or not data.size:
+                continue
+            rows = _rows(data, region)
+            # foreach_set does not check the length of a pass's pixels: a mismatch would
+            # write past them.
+            if rows.size != len(render_pass.rect) * render_pass.channels:
+                raise StencilPassesError(
+                    f"Render Region {region[2]}×{region[3]} does not match Blender's result "
+                    f"({len(render_pass.rect)} pixels of pass {render_pass.name}): please report this")
+            render_pass.rect.foreach_set(rows)
     except BaseException:
         engine.end_result(render_result, cancel=True)
         raise

@@ -516,53 +516,31 @@ def _png_pixels(bpy, path):
     return out
 
 
-def test_png_goes_through_the_scenes_colour_management(fresh, tmp_path):
-    bpy = fresh
-    scene = bpy.context.scene
-    render = ext("addon.render")
-    linear = np.zeros((4, 4, 4), dtype=np.float32)
-    linear[..., :3] = np.linspace(0.02, 0.45, 16, dtype=np.float32).reshape(4, 4, 1)
-    linear[..., 3] = 1.0
-    scene.view_settings.view_transform = "Standard"
-    scene.view_settings.look = "None"
-    scene.view_settings.exposure = 1.0
-    scene.view_settings.gamma = 1.0
-    path = str(tmp_path / "standard.png")
-    render.write_png(path, linear, scene)
-    x = np.minimum(linear[..., 0] * 2.0, 1.0)  # exposure +1: × 2, then the sRGB curve
-    srgb = np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055)
-    assert np.abs(_png_pixels(bpy, path)[..., 0] - np.round(srgb * 255)).max() <= 1
-
-
-def test_png_matches_what_blender_saves_of_its_own_render(fresh, gpu_ready, tmp_path):
-    """AgX with a look: a Cycles render of flat emission colours saved by Blender, and
-    the same linear values saved by us through the same scene, agree to 1/255."""
+def test_png_through_the_engine_is_colour_managed_as_cycles_png(fresh, gpu_ready, tmp_path):
+    """AgX with a look, exposure and an 8-bit PNG: the background (the World colour × 2)
+    written by Blender from our render and from Cycles' agrees within 1/255 (Blender's
+    colour management, not ours)."""
     bpy = fresh
     scene = top_view(bpy, 16)
-    colours = [(0.05, 0.1, 0.6), (0.9, 0.4, 0.02), (3.0, 2.0, 0.5), (0.18, 0.18, 0.18)]
-    for i, rgb in enumerate(colours):
-        tile = square(bpy, f"E{i}", -3.75 + 2.5 * i, 0, size=2.5, rgb=(0, 0, 0))
-        mat = bpy.data.materials.new(f"Emit{i}")
-        if bpy.app.version < (5, 0, 0):
-            mat.use_nodes = True
-        tree = mat.node_tree
-        tree.nodes.remove(tree.nodes["Principled BSDF"])
-        emit = tree.nodes.new("ShaderNodeEmission")
-        emit.inputs["Color"].default_value = (*rgb, 1.0)
-        tree.links.new(emit.outputs[0], tree.nodes["Material Output"].inputs["Surface"])
-        tile.data.materials[0] = mat
-    linear = cycles(bpy, scene, tmp_path)
+    background(bpy, scene.world, (0.9, 0.4, 0.02), 2.0)
     scene.view_settings.view_transform = "AgX"
-    scene.view_settings.look = "AgX - Punchy" if "AgX - Punchy" in [
-        i.name for i in type(scene.view_settings).bl_rna.properties["look"].enum_items_static] else "None"
+    looks = [i.name for i in type(scene.view_settings).bl_rna.properties["look"].enum_items_static]
+    scene.view_settings.look = "AgX - Punchy" if "AgX - Punchy" in looks else "None"
+    scene.view_settings.exposure = 0.5
     scene.render.image_settings.file_format = "PNG"
-    scene.render.image_settings.color_mode = "RGBA"
-    scene.render.filepath = str(tmp_path / "blender.png")
-    bpy.ops.render.render(write_still=True)
-    ours = str(tmp_path / "ours.png")
-    ext("addon.render").write_png(ours, linear.astype(np.float32), scene)
-    theirs = _png_pixels(bpy, str(tmp_path / "blender.png"))
-    assert np.abs(_png_pixels(bpy, ours) - theirs).max() <= 1
+    scene.render.image_settings.color_mode = "RGB"
+    pixels = {}
+    for engine in ("CYCLES", "STENCIL_PASSES"):
+        scene.render.engine = engine
+        if engine == "CYCLES":
+            scene.cycles.samples = 1
+            scene.cycles.use_denoising = False
+        scene.render.filepath = str(tmp_path / f"{engine}_")
+        bpy.ops.render.render(write_still=True)
+        (path,) = tmp_path.glob(f"{engine}_*.png")
+        pixels[engine] = _png_pixels(bpy, str(path))
+    assert pixels["CYCLES"].std(axis=(0, 1)).max() < 0.6 and pixels["CYCLES"][0, 0, 0] > 100  # one flat colour
+    assert np.abs(pixels["CYCLES"] - pixels["STENCIL_PASSES"]).max() <= 1
 
 
 # -- 10-13. where the result goes ----------------------------------------------------------------
@@ -586,61 +564,92 @@ def test_frame_paths_follow_blenders_rules(fresh):
     assert paths.frame_path("/tmp/f_###", -3) == "/tmp/f_-03"
 
 
-def test_render_frame_operator_defaults_to_output_properties_and_shows_the_image(fresh, gpu_ready, tmp_path):
+def test_f12_honours_output_properties_as_workbench_does(fresh, gpu_ready, tmp_path):
+    """Resolution %, Render Region with and without Crop, colour depth and mode, file
+    format: the files Blender writes of our render have exactly the size and kind of
+    the files it writes of a Workbench render of the same settings."""
     bpy = fresh
     scene = top_view(bpy, 32)
     square(bpy, "Tile", 0, 0, rgb=(1, 0, 0))
-    scene.render.filepath = str(tmp_path / "shot_##.png")
-    scene.frame_current = 4
-    assert bpy.ops.stencil_passes.render_frame() == {"FINISHED"}
-    assert (tmp_path / "shot_04.png").stat().st_size > 0 and (tmp_path / "shot_04.exr").stat().st_size > 0
-    assert not (tmp_path / "shot_04.png.png").exists()
-    image = bpy.data.images[ext("addon.render").RENDER_IMAGE]
-    assert tuple(image.size) == (32, 32)
-    px = np.empty(32 * 32 * 4, dtype=np.float32)
-    image.pixels.foreach_get(px)
-    shown = px.reshape(32, 32, 4)[::-1]
-    expected = ext("addon.render").render_frame(scene).color
-    assert np.abs(shown - expected).max() < 1e-6
+    r = scene.render
+    r.resolution_x, r.resolution_y, r.resolution_percentage = 161, 91, 50
+    r.border_min_x, r.border_max_x, r.border_min_y, r.border_max_y = 0.25, 0.75, 0.1, 0.6
+    settings = r.image_settings
+    cases = [(False, False, "PNG", "RGBA", "16"), (True, False, "PNG", "RGB", "8"), (True, True, "JPEG", "RGB", "8"),
+             (True, True, "OPEN_EXR", "RGBA", "16"), (False, False, "TIFF", "RGBA", "16")]
+    for i, (border, crop, fmt, mode, depth) in enumerate(cases):
+        r.use_border, r.use_crop_to_border = border, crop
+        settings.file_format = fmt
+        settings.color_mode = mode
+        settings.color_depth = depth
+        loaded = {}
+        for engine in ("BLENDER_WORKBENCH", "STENCIL_PASSES"):
+            r.engine = engine
+            r.filepath = str(tmp_path / f"{i}_{engine}_")
+            assert bpy.ops.render.render(write_still=True) == {"FINISHED"}
+            (path,) = tmp_path.glob(f"{i}_{engine}_*")
+            image = bpy.data.images.load(str(path))
+            loaded[engine] = (path.suffix, tuple(image.size), image.depth, image.is_float, image.channels)
+            if engine == "STENCIL_PASSES" and fmt == "PNG" and border and not crop:
+                px = np.empty(image.size[0] * image.size[1] * 4, dtype=np.float32)
+                image.pixels.foreach_get(px)
+                px = px.reshape(image.size[1], image.size[0], 4)
+                # Outside the region Blender leaves the frame black; inside it is ours.
+                assert px[0, 0, :3].max() == 0 and px[45 * 6 // 10 - 2, 80 // 2, :3].max() > 0
+            bpy.data.images.remove(image)
+        assert loaded["STENCIL_PASSES"] == loaded["BLENDER_WORKBENCH"], cases[i]
+        assert loaded["STENCIL_PASSES"][1] == ((40, 23) if crop else (80, 45))
+    # File permissions as Blender creates them (the umask), not 0600.
+    mode = os.stat(next(tmp_path.glob("0_STENCIL_PASSES_*"))).st_mode & 0o777
+    assert mode == os.stat(next(tmp_path.glob("0_BLENDER_WORKBENCH_*"))).st_mode & 0o777
 
 
-def test_overwrite_placeholders_and_both_files_or_neither(fresh, gpu_ready, tmp_path):
+def test_region_pixels_are_where_blender_puts_them(fresh, gpu_ready, tmp_path):
+    """A cropped Render Region of our render equals the same rectangle of the full
+    frame, pixel for pixel (Blender's rounding of the region)."""
+    bpy = fresh
+    scene = top_view(bpy, 64)
+    square(bpy, "Tile", 0.7, -1.3, size=3.1, rgb=(1, 0.5, 0))
+    r = scene.render
+    r.engine = "STENCIL_PASSES"
+    r.image_settings.file_format = "OPEN_EXR"
+    r.image_settings.color_depth = "32"
+    exr = ext("addon.exr")
+    r.filepath = str(tmp_path / "full_")
+    bpy.ops.render.render(write_still=True)
+    full = exr.read_channels(str(next(tmp_path.glob("full_*"))))
+    r.use_border, r.use_crop_to_border = True, True
+    r.border_min_x, r.border_max_x, r.border_min_y, r.border_max_y = 0.13, 0.71, 0.27, 0.9
+    r.filepath = str(tmp_path / "crop_")
+    bpy.ops.render.render(write_still=True)
+    crop = exr.read_channels(str(next(tmp_path.glob("crop_*"))))
+    x0, x1 = int(np.float32(0.13) * np.float32(64)), int(np.float32(0.71) * np.float32(64))
+    y0, y1 = int(np.float32(0.27) * np.float32(64)), int(np.float32(0.9) * np.float32(64))
+    name = next(k for k in full if k.endswith("R"))
+    assert crop[name].shape == (y1 - y0, x1 - x0)
+    assert np.array_equal(crop[name], full[name][64 - y1:64 - y0, x0:x1])
+    assert crop[name].max() > 0.1 and crop[name].min() < crop[name].max()
+
+
+def test_overwrite_and_placeholders_are_blenders(fresh, gpu_ready, tmp_path):
+    """Two machines sharing a folder: without Overwrite a frame whose file exists is
+    skipped (Blender's animation loop decides, as for any engine)."""
     bpy = fresh
     scene = top_view(bpy, 16)
     square(bpy, "Tile", 0, 0, rgb=(1, 0, 0))
-    render = ext("addon.render")
-    scene.render.filepath = str(tmp_path / "f_###")
-    # Another machine claimed frame 1 (its placeholders); without Overwrite we skip it.
-    claimed = render.frame_outputs(scene, 1)
-    assert render.claim_frame(claimed, overwrite=True, placeholder=True)
-    assert os.path.getsize(claimed.png) == 0 and os.path.getsize(claimed.exr) == 0
-    scene.render.use_overwrite = False
-    written = render.render_frames(scene, range(1, 4))
-    assert sorted(os.path.basename(p) for p in written) == ["f_002.exr", "f_002.png", "f_003.exr", "f_003.png"]
-    assert os.path.getsize(claimed.png) == 0  # left to the machine rendering it
-    scene.render.use_overwrite = True
-    assert len(render.render_frames(scene, range(1, 2))) == 2 and os.path.getsize(claimed.png) > 0
-    # An EXR that cannot be written takes its PNG with it.
-    os.makedirs(tmp_path / "g_0001.exr")
-    result = render.render_frame(scene)
-    with pytest.raises(render.StencilPassesError, match="folder of that name"):
-        render.write_outputs(result, png=str(tmp_path / "g_0001.png"), exr=str(tmp_path / "g_0001.exr"))
-    assert not (tmp_path / "g_0001.png").exists()
-    assert not [p for p in os.listdir(tmp_path) if p.startswith(".stencil_")]  # no temporary left
-
-
-def test_render_animation_renders_a_chunk_with_one_line_per_frame(fresh, gpu_ready, tmp_path, capfd):
-    bpy = fresh
-    scene = top_view(bpy, 16)
-    square(bpy, "Tile", 0, 0, rgb=(1, 0, 0))
-    scene.frame_start, scene.frame_end = 1, 20
-    result = bpy.ops.stencil_passes.render_animation(
-        filepath=str(tmp_path / "c_####"), use_scene_range=False, frame_start=3, frame_end=9, frame_step=3,
-        write_exr=False)
-    assert result == {"FINISHED"}
-    assert sorted(os.listdir(tmp_path)) == ["c_0003.png", "c_0006.png", "c_0009.png"]
-    lines = [line for line in capfd.readouterr().out.splitlines() if line.startswith("Stencil Passes: frame")]
-    assert len(lines) == 3 and "frame 9 (3/3)" in lines[-1]
+    r = scene.render
+    r.engine = "STENCIL_PASSES"
+    r.image_settings.file_format = "PNG"
+    r.filepath = str(tmp_path / "f_###")
+    scene.frame_start, scene.frame_end = 1, 3
+    (tmp_path / "f_002.png").write_bytes(b"")  # another machine's placeholder
+    r.use_overwrite, r.use_placeholder = False, True
+    bpy.ops.render.render(animation=True)
+    assert sorted(os.listdir(tmp_path)) == ["f_001.png", "f_002.png", "f_003.png"]
+    assert os.path.getsize(tmp_path / "f_002.png") == 0 and os.path.getsize(tmp_path / "f_003.png") > 0
+    r.use_overwrite = True
+    bpy.ops.render.render(animation=True)
+    assert os.path.getsize(tmp_path / "f_002.png") > 0
 
 
 def test_user_fixable_errors_share_one_base_and_name_the_limit(fresh, gpu_ready, tmp_path):
@@ -654,8 +663,9 @@ def test_user_fixable_errors_share_one_base_and_name_the_limit(fresh, gpu_ready,
     for executor in ("GPU", "REFERENCE"):
         with pytest.raises(errors.StencilPassesError, match="16384"):
             render.render_frame(scene, executor=executor)
+    scene.render.filepath = str(tmp_path / "x")
     with reported(match="16384"):
-        bpy.ops.stencil_passes.render_frame(filepath=str(tmp_path / "x"))
+        bpy.ops.stencil_passes.render_frame()
     assert not os.listdir(tmp_path)
     raster = ext("addon.core.raster")
     with pytest.raises(errors.TargetSizeError):
