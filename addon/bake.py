@@ -128,8 +128,12 @@ def _image(name: str, width: int, height: int) -> bpy.types.Image:
         image = None
     if image is None:
         image = bpy.data.images.new(name, width, height, alpha=True, float_buffer=True)
-    elif tuple(image.size) != (width, height):
-        image.scale(width, height)
+    elif tuple(image.size) != (width, height) or len(image.pixels) != width * height * 4:
+        # A generated image takes its size from its generator settings (``scale`` may
+        # leave the pixel buffer at the old size until the image is reloaded).
+        image.generated_width, image.generated_height = width, height
+        if len(image.pixels) != width * height * 4:
+            image.scale(width, height)
     image.colorspace_settings.name = "Non-Color"  # values, not colours: never transformed
     return image
 

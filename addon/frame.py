@@ -12,7 +12,7 @@ depth and raw stencil, and anything an ``after_pass`` callback takes.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import bpy
 import numpy as np
@@ -21,6 +21,7 @@ import numpy.typing as npt
 from .blender_scene import ExtractedScene, SceneError, extract_scene
 from .core.passes import (
     LEVEL_MASK,
+    ClearPass,
     SHADOWED_BIT,
     DrawPass,
     Pass,
@@ -169,13 +170,15 @@ def run_frame(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph
         check_gpu_size(width, height)
     extracted = extract_scene(scene, view_layer, depsgraph, width, height, camera=camera, viewport=viewport,
                               skip_bad=skip_bad)
-    if camera is None and scene.render.film_transparent:
-        extracted.scene.background = (0.0, 0.0, 0.0, 0.0)  # Film › Transparent, as Blender's engines
     if require_rig and not extracted.mirrors and not extracted.receivers:
         raise SceneError(f"Nothing to bake in scene '{scene.name}': it has no mirror and no shadow receiver "
                          "(select a mirror and the objects it reflects, then Add Mirror)")
     passes = stencil_passes(extracted.scene, extracted.geometry, extracted.mirrors, extracted.casters,
                             extracted.receivers, settings.options, holdout=extracted.holdout)
+    if camera is None and scene.render.film_transparent and passes and isinstance(passes[0], ClearPass):
+        # Film › Transparent: the background seen by the camera is (0, 0, 0, 0), as in
+        # Blender's engines; the world seen in a mirror stays opaque (as Cycles' alpha).
+        passes[0] = replace(passes[0], color=(0.0, 0.0, 0.0, 0.0))
     if extend is not None:
         passes += extend(extracted, passes)
     hook = after_pass

@@ -310,53 +310,65 @@ def rendered_update(engine: Any, context: bpy.types.Context, depsgraph: bpy.type
 
 
 def rendered_draw(engine: Any, context: bpy.types.Context, depsgraph: bpy.types.Depsgraph) -> None:
-    """Rendered shading: the stencil render of this view (the frame pipeline on the
-    viewport depsgraph, the view's own matrices), drawn from the device's colour
-    texture through the scene's view transform (no read-back); re-rendered only when
-    the view, the size, a setting or the scene changed. Never raises into Blender's
-    drawing: a bad rig is reported in the sidebar."""
+    """Rendered shading: ``rendered_texture`` of this view drawn over the region through
+    the scene's view transform (``bind_display_space_shader``). Never raises into
+    Blender's drawing: a bad rig is reported in the sidebar."""
     import gpu
     from gpu_extras.presets import draw_texture_2d
-
-    from .frame import frame_settings, run_frame
 
     region, r3d, space = context.region, context.region_data, context.space_data
     if region is None or r3d is None or region.width < 2 or region.height < 2:
         return
-    scene, view_layer = depsgraph.scene, depsgraph.view_layer
-    width, height = region.width, region.height
-    settings = frame_settings(scene, viewport=True)
-    view, proj = np.array(r3d.view_matrix, dtype=np.float64), np.array(r3d.window_matrix, dtype=np.float64)
-    key = (runtime.revision_key(scene), view.tobytes(), proj.tobytes(), width, height, repr(settings))
-    known = _RENDERED.get(region.as_pointer())
-    texture = None
-    if known is not None and known[0] == key:
-        texture = known[1] if getattr(known[1], "content_key", key) == key else None
-        texture = getattr(texture, "color_texture", texture)
+    texture = rendered_texture(depsgraph, r3d.view_matrix, r3d.window_matrix, region.width, region.height,
+                               space, region.as_pointer())
     if texture is None:
-        device_texture = settings.executor == "GPU" and settings.sample_count == 1
-        try:
-            result = run_frame(scene, view_layer, depsgraph, width, height, settings,
-                               camera=Camera(view, d3d_from_gl_projection(proj)), viewport=space, skip_bad=True,
-                               depth=False, color_box=(lambda *_: None) if device_texture else None)
-        except (SceneError, ValueError, RuntimeError) as exc:
-            runtime.last_viewport_error = str(exc)
-            return
-        runtime.last_viewport_error = "; ".join(result.warnings)
-        if device_texture:
-            result.device.content_key = key  # type: ignore[attr-defined]
-            holder: Any = result.device
-            texture = holder.color_texture
-        else:
-            flipped = np.ascontiguousarray(result.color)  # row 0 = top, as the device's texture
-            texture = gpu.types.GPUTexture((width, height), format="RGBA32F",
-                                           data=gpu.types.Buffer("FLOAT", flipped.size, flipped.ravel()))
-            holder = texture
-        _RENDERED[region.as_pointer()] = (key, holder)
-        if len(_RENDERED) > 8:
-            _RENDERED.pop(next(iter(_RENDERED)))
+        return
     gpu.state.blend_set("ALPHA_PREMULT")
-    engine.bind_display_space_shader(scene)
-    draw_texture_2d(texture, (0, height), width, -height)  # the texture's row 0 is the top row
+    engine.bind_display_space_shader(depsgraph.scene)
+    draw_texture_2d(texture, (0, region.height), region.width, -region.height)  # its row 0 is the top row
     engine.unbind_display_space_shader()
     gpu.state.blend_set("NONE")
+
+
+def rendered_texture(depsgraph: bpy.types.Depsgraph, view_matrix: Any, window_matrix: Any, width: int, height: int,
+                     space: bpy.types.SpaceView3D | None = None, slot: int = 0) -> Any:
+    """The stencil render of a view (the frame pipeline on the viewport ``depsgraph``,
+    Blender's view and window matrices) as a GPU texture of scene-linear RGBA whose row
+    0 is the image's top row: the GPU device's own colour target (no read-back), or an
+    upload of the reference device's (or an MSAA resolve's) colour. Rendered again
+    only when the view, size, a setting or the scene changed (``runtime.revision``);
+    ``slot`` keeps one per region. None when the frame cannot be made (the reason in
+    ``runtime.last_viewport_error``)."""
+    import gpu
+
+    from .frame import frame_settings, run_frame
+
+    scene, view_layer = depsgraph.scene, depsgraph.view_layer
+    settings = frame_settings(scene, viewport=True)
+    view, proj = np.array(view_matrix, dtype=np.float64), np.array(window_matrix, dtype=np.float64)
+    key = (runtime.revision_key(scene), view.tobytes(), proj.tobytes(), width, height, repr(settings))
+    known = _RENDERED.get(slot)
+    if known is not None and known[0] == key:
+        holder = known[1]
+        if getattr(holder, "content_key", key) == key:  # a pooled device may hold another frame now
+            return getattr(holder, "color_texture", holder)
+    device_texture = settings.executor == "GPU" and settings.sample_count == 1
+    try:
+        result = run_frame(scene, view_layer, depsgraph, width, height, settings,
+                           camera=Camera(view, d3d_from_gl_projection(proj)), viewport=space, skip_bad=True,
+                           depth=False, color_box=(lambda *_: None) if device_texture else None)
+    except (SceneError, ValueError, RuntimeError) as exc:
+        runtime.last_viewport_error = str(exc)
+        return None
+    runtime.last_viewport_error = "; ".join(result.warnings)
+    if device_texture:
+        holder = result.device
+        holder.content_key = key
+    else:
+        color = np.ascontiguousarray(result.color)
+        holder = gpu.types.GPUTexture((width, height), format="RGBA32F",
+                                      data=gpu.types.Buffer("FLOAT", color.size, color.ravel()))
+    _RENDERED[slot] = (key, holder)
+    if len(_RENDERED) > 8:
+        _RENDERED.pop(next(iter(_RENDERED)))
+    return getattr(holder, "color_texture", holder)
