@@ -10,9 +10,9 @@ import hashlib
 import math
 import zlib
 from collections.abc import Callable
-from typing import Any
 from dataclasses import dataclass, field, replace
 from functools import cached_property
+from typing import Any
 
 import bpy
 import numpy as np

@@ -165,7 +165,7 @@ def final_render(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph)
         result = run_frame(scene, view_layer, depsgraph, width, height, settings, per_pass=per_pass,
                            after_pass=keep, progress=progress,
                            require_rig=capture.require_rig if capture is not None else False,
-                           raw=capture is not None)
+                           raw=capture is not None, depth=capture is not None or view_layer.use_pass_z)
     except RenderCancelled:
         return
     except StencilPassesError as exc:
@@ -200,9 +200,11 @@ def _write_result(engine: bpy.types.RenderEngine, scene: bpy.types.Scene, view_l
     render_result = engine.begin_result(0, 0, width, height, layer=view_layer.name)
     try:
         layer = render_result.layers[0]
-        buffers: dict[str, npt.NDArray[Any]] = {
-            "Combined": result.color, "Depth": result.depth,
-            "Stencil": result.mirror_mask.astype(np.float32), "Shadow": result.shadow_mask.astype(np.float32)}
+        # A new result's passes are zero: an empty mask is not written.
+        buffers: dict[str, npt.NDArray[Any]] = {"Combined": result.color, "Depth": result.depth}
+        for name, mask in (("Stencil", result.mirror_mask), ("Shadow", result.shadow_mask)):
+            if mask.any():
+                buffers[name] = mask.astype(np.float32)
         for index, p, color, _depth, stencil in result.per_pass:
             name = pass_layer_name(index, p)
             buffers[name] = color

@@ -21,8 +21,8 @@ import numpy.typing as npt
 from .blender_scene import ExtractedScene, SceneError, extract_scene
 from .core.passes import (
     LEVEL_MASK,
-    ClearPass,
     SHADOWED_BIT,
+    ClearPass,
     DrawPass,
     Pass,
     PassKind,

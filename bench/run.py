@@ -86,12 +86,12 @@ def _dense_classic_scene(bpy, w: int, h: int):  # type: ignore[no-untyped-def]
 def bench_gpu() -> None:
     import bpy
 
-    from addon import handlers, properties, render
-
+    extension = load_extension()
+    render = importlib.import_module("stencil_passes.addon.render")
+    runtime = importlib.import_module("stencil_passes.addon.runtime")
     w, h = 1920, 1080
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    properties.register()
-    handlers.register()  # the change tracker: unchanged meshes are not read again
+    extension.register()  # the engine, and the change tracker: unchanged meshes are not read again
     try:
         scene, tris = _dense_classic_scene(bpy, w, h)
         render.render_frame(scene, executor="GPU")  # warm-up: shaders, GPU start
@@ -109,15 +109,12 @@ def bench_gpu() -> None:
             gpu_times.append(time.perf_counter() - start)
         wb, wb_med = min(wb_times), statistics.median(wb_times)
         gp, gp_med = min(gpu_times), statistics.median(gpu_times)
-        from addon import runtime
-
         counts = next(iter(runtime._DEVICES.values())).path_counts
         print(f"GPU executor, {len(result[-1].passes)} passes, {tris} triangles, {w}x{h}: {gp:.3f} s "
               f"(median {gp_med:.3f} s); Workbench AA off: {wb:.3f} s (median {wb_med:.3f} s); "
               f"ratio {gp / wb:.2f} (of medians {gp_med / wb_med:.2f}; target <= 0.5); draw paths {counts}")
     finally:
-        handlers.unregister()
-        properties.unregister()
+        extension.unregister()
 
 
 def bench_msaa() -> None:
@@ -125,12 +122,11 @@ def bench_msaa() -> None:
     against itself at one sample, same scene and size, interleaved."""
     import bpy
 
-    from addon import handlers, properties, render
-
+    extension = load_extension()
+    render = importlib.import_module("stencil_passes.addon.render")
     w, h = 1920, 1080
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    properties.register()
-    handlers.register()
+    extension.register()
     try:
         scene, tris = _dense_classic_scene(bpy, w, h)
         for count in (1, 8):
@@ -154,8 +150,7 @@ def bench_msaa() -> None:
               f"{best['8'] / best['wb8']:.2f} (of medians {med['8'] / med['wb8']:.2f}); "
               f"vs one sample {best['8'] / best['1']:.2f}x ({best['1']:.3f} s)")
     finally:
-        handlers.unregister()
-        properties.unregister()
+        extension.unregister()
 
 
 def load_extension():  # type: ignore[no-untyped-def]
@@ -237,11 +232,12 @@ def rig_scene(bpy, classic_scene, w: int, h: int, rings: int, segments: int,  # 
 
 
 def bench_rig(target_triangles: int) -> None:
-    """The mirror + shadow *rig* (made with the operators: the mirror reflects the
+    """The mirror + shadow *rigs* (made with the operators: the mirror reflects the
     sphere, floor and pedestal through generated reflections; the floor receives the
-    sun's shadow), baked at 1920x1080 against a Workbench render (AA off) of the same
-    scene, interleaved in one process. Also: a frame change in the static scene must
-    re-read and re-upload no mesh."""
+    sun's shadow through a shadow rig), rendered with F12 through the Stencil Passes
+    engine at 1920x1080 against Workbench's F12 (AA off) of the same scene, interleaved
+    in one process. Also: a frame change in the static scene must re-read and
+    re-upload no mesh (the bake, on the same pipeline)."""
     import bpy
     import classic_scene
 
@@ -255,7 +251,7 @@ def bench_rig(target_triangles: int) -> None:
     try:
         rings = max(8, int((target_triangles / 2) ** 0.5 / 1.4))
         scene, _ = rig_scene(bpy, classic_scene, w, h, rings, max(8, int(target_triangles / (2 * rings))),
-                             shadow_rig=False)
+                             shadow_rig=True)
         depsgraph = bpy.context.evaluated_depsgraph_get()
         tris = sum(len(o.evaluated_get(depsgraph).data.loop_triangles) for o in scene.objects
                    if o.type == "MESH" and o.stencil_passes.rig_kind == "NONE")
@@ -271,20 +267,23 @@ def bench_rig(target_triangles: int) -> None:
         bake.bake_frame(scene)
         frame_change = time.perf_counter() - start
         reread = runtime.mesh_cache_misses - misses, device.mesh_uploads - uploads
-        scene.render.engine = "BLENDER_WORKBENCH"
         scene.display.render_aa = "OFF"
-        bpy.ops.render.render(write_still=False)  # warm-up
+        for engine in ("BLENDER_WORKBENCH", "STENCIL_PASSES"):
+            scene.render.engine = engine
+            bpy.ops.render.render(write_still=False)  # warm-up
         wb_times, gpu_times = [], []
         for _ in range(REPEAT):
+            scene.render.engine = "BLENDER_WORKBENCH"
             start = time.perf_counter()
             bpy.ops.render.render(write_still=False)
             wb_times.append(time.perf_counter() - start)
+            scene.render.engine = "STENCIL_PASSES"
             start = time.perf_counter()
-            bake.bake_frame(scene)
+            bpy.ops.render.render(write_still=False)
             gpu_times.append(time.perf_counter() - start)
         wb, wb_med = min(wb_times), statistics.median(wb_times)
         gp, gp_med = min(gpu_times), statistics.median(gpu_times)
-        print(f"rig bake (GPU), {len(first.passes)} passes, {tris} source triangles (+ their reflections), "
+        print(f"rig F12 (Stencil Passes engine, GPU), {len(first.passes)} passes, {tris} source triangles (+ their reflections), "
               f"{w}x{h}: {gp:.3f} s (median {gp_med:.3f} s); Workbench AA off: {wb:.3f} s (median {wb_med:.3f} s); "
               f"ratio {gp / wb:.2f} (of medians {gp_med / wb_med:.2f}; target <= 0.5); first bake "
               f"{first_time:.2f} s; after a frame change {frame_change:.3f} s, re-read {reread[0]} meshes, "

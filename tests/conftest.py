@@ -88,7 +88,7 @@ def make_device(request):
     return ext("addon.gpu.executor").GPUDevice
 
 
-class reported:  # noqa: N801 - used like pytest.raises
+class reported:
     """``with reported(match=...)``: the operator inside must refuse through
     ``self.report({'ERROR'}, ...)`` with a message matching ``match``. Blender raises
     RuntimeError for both a report and a Python exception escaping the operator; only

@@ -31,10 +31,13 @@ def give(bpy, obj, rgb):
 
 @pytest.fixture
 def wall_room(fresh, gpu_ready):
+    return build_wall_room(fresh)
+
+
+def build_wall_room(bpy):
     """A mirror on a wall (y = 2, both facing −y), a floor, a red Suzanne and a green cube
     in front, a blue cone behind the wall; no lights and a white world, so every
     surface shows exactly its base colour (ambient 1)."""
-    bpy = fresh
     scene = bpy.context.scene
     scene.world = bpy.data.worlds.new("World")
     scene.world.color = (1.0, 1.0, 1.0)

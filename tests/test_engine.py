@@ -11,9 +11,14 @@ import os
 import numpy as np
 import pytest
 from conftest import ext, reported
-from test_bake import add_mirror, give, wall_room  # noqa: F401 - the fixture
+from test_bake import add_mirror, build_wall_room
 
 BACKGROUND = 1.0e9
+
+
+@pytest.fixture
+def room(fresh, gpu_ready):
+    return build_wall_room(fresh)
 
 
 def cycles_passes(bpy, scene, tmp_path, name="cycles"):
@@ -82,7 +87,7 @@ def test_the_bake_is_evaluated_as_f12_against_cycles(fresh, gpu_ready, tmp_path)
     land on Cycles' Object Index of the same frame pixel for pixel (edges aside); the
     viewport's evaluation (levels 0, no Array) would be ~1000 px off."""
     bpy = fresh
-    scene, cube, mirror = subdivided_cube_scene(bpy)
+    scene, cube, _mirror = subdivided_cube_scene(bpy)
     for obj in bpy.data.objects:  # Cycles must not show the rig's reflections beside the mirror
         if obj.stencil_passes.rig_kind == "REFLECTION":
             obj.visible_camera = False
@@ -112,7 +117,7 @@ def test_holdout_and_camera_visibility_as_cycles(fresh, gpu_ready, tmp_path):
     behind it; camera visibility off and Indirect Only are not seen by the camera:
     alpha equals Cycles' on 99.5 % of the pixels."""
     bpy = fresh
-    scene, cube, mirror = subdivided_cube_scene(bpy)
+    scene, _cube, _mirror = subdivided_cube_scene(bpy)
     bpy.ops.mesh.primitive_uv_sphere_add(radius=0.5, location=(-0.4, -1.0, 1.0))
     hole = bpy.context.active_object
     hole.is_holdout = True
@@ -155,7 +160,7 @@ def test_stencil_socket_id_mask_isolates_one_mirror_of_the_same_render(fresh, gp
     """The engine's Stencil pass is a Render Layers socket: an ID Mask of index 2 on it
     keeps exactly mirror 2's pixels of the same F12 render."""
     bpy = fresh
-    scene, cube, mirror = subdivided_cube_scene(bpy)
+    scene, _cube, _mirror = subdivided_cube_scene(bpy)
     bpy.ops.mesh.primitive_plane_add(size=1.0, location=(-1.6, 1.5, 1.6), rotation=(math.radians(90), 0, 0))
     second = bpy.context.active_object
     second.name = "Second"
@@ -198,7 +203,7 @@ def test_stencil_socket_id_mask_isolates_one_mirror_of_the_same_render(fresh, gp
 
 def test_per_pass_snapshots_are_an_opt_in_of_the_view_layer(fresh, gpu_ready, tmp_path):
     bpy = fresh
-    scene, cube, mirror = subdivided_cube_scene(bpy)
+    scene, _cube, _mirror = subdivided_cube_scene(bpy)
     scene.render.engine = "STENCIL_PASSES"
     settings = scene.render.image_settings
     if hasattr(settings, "media_type"):
@@ -216,18 +221,18 @@ def test_per_pass_snapshots_are_an_opt_in_of_the_view_layer(fresh, gpu_ready, tm
     layer = scene.view_layers[0].name
     names = [ext("addon.bake").pass_layer_name(i, p) for i, p, *_ in baked.per_pass]
     assert len(names) == len(baked.passes) >= 6
-    for (i, p, color, _depth, stencil), name in zip(baked.per_pass, names, strict=True):
+    for (_i, _p, color, _depth, stencil), name in zip(baked.per_pass, names, strict=True):
         assert np.array_equal(snap[f"{layer}.{name}.R"], color[..., 0]), name
         assert np.array_equal(snap[f"{layer}.{name}_Stencil.X"], stencil.astype(np.float32)), name
     mark = next(n for (i, p, *_), n in zip(baked.per_pass, names, strict=True) if str(p.kind) == "mark")
     assert snap[f"{layer}.{mark}_Stencil.X"].max() >= 1  # the mirror's marked pixels
 
 
-def test_no_user_setting_changes_during_a_render(wall_room):
+def test_no_user_setting_changes_during_a_render(room):
     """Objects hidden in the viewport (eye, monitor, a disabled collection) render; the
     render reads them from its own depsgraph: no flag is flipped and set back (no
     viewport update at all during the bake)."""
-    bpy = wall_room
+    bpy = room
     add_mirror(bpy, "Mirror", "Suzanne", "Cube")
     objs = bpy.data.objects
     objs["Suzanne"].hide_set(True)
@@ -251,8 +256,8 @@ def test_no_user_setting_changes_during_a_render(wall_room):
     assert red.sum() > 200 and red[baked.mirror_mask == 1].sum() > 20  # Suzanne, and in the mirror
 
 
-def test_a_bake_in_a_cycles_scene_renders_through_the_engine_and_keeps_the_setting(wall_room, tmp_path):
-    bpy = wall_room
+def test_a_bake_in_a_cycles_scene_renders_through_the_engine_and_keeps_the_setting(room, tmp_path):
+    bpy = room
     add_mirror(bpy, "Mirror", "Suzanne")
     scene = bpy.context.scene
     scene.render.engine = "CYCLES"
@@ -276,19 +281,19 @@ def test_a_bake_in_a_cycles_scene_renders_through_the_engine_and_keeps_the_setti
     bake = ext("addon.bake")
     assert bake.frame_path(str(tmp_path / "a_##_b_###.exr"), scene) == str(tmp_path / "a_##_b_007.exr")
     assert bake.frame_path("~/m_#.exr", scene) == os.path.expanduser("~/m_7.exr")
-    with pytest.raises(bake.SceneError, match="does not end in .exr"):
+    with pytest.raises(bake.SceneError, match=r"does not end in \.exr"):
         bake.frame_path(str(tmp_path / "m.png"), scene)
 
 
-def test_f12_errors_go_through_blenders_render_error_path(wall_room, tmp_path):
-    bpy = wall_room
+def test_f12_errors_go_through_blenders_render_error_path(room, tmp_path):
+    bpy = room
     add_mirror(bpy, "Mirror", "Suzanne")
     scene = bpy.context.scene
     scene.render.engine = "STENCIL_PASSES"
     scene.render.filepath = str(tmp_path / "f_")
     mirror = bpy.data.objects["Mirror"]
     mirror.data.vertices[0].co.z += 0.01
-    with reported(match="Mirror 'Mirror' is not planar: .* mm off"):
+    with reported(match=r"Mirror 'Mirror' is not planar: .* mm off"):
         bpy.ops.render.render(write_still=True)
     assert not os.listdir(tmp_path)
     mirror.data.vertices[0].co.z -= 0.01
@@ -298,11 +303,11 @@ def test_f12_errors_go_through_blenders_render_error_path(wall_room, tmp_path):
     assert not os.listdir(tmp_path)
 
 
-def test_rendered_shading_texture_is_the_frame_without_a_read_back(wall_room):
+def test_rendered_shading_texture_is_the_frame_without_a_read_back(room):
     """Rendered shading (view_draw) draws the device's own colour target: for the
     camera's matrices it holds the bake's colour; a redraw with nothing changed renders
     nothing (the same texture, no pass run)."""
-    bpy = wall_room
+    bpy = room
     add_mirror(bpy, "Mirror", "Suzanne", "Cube")
     scene = bpy.context.scene
     viewport, runtime = ext("addon.viewport"), ext("addon.runtime")

@@ -293,7 +293,7 @@ def test_bad_input_is_reported_with_the_fix(classic, tmp_path):
     scene.camera = camera
     camera.data.type = "PANO"
     scene.render.filepath = str(tmp_path / "pano_")
-    with pytest.raises(render.SceneError, match="Camera 'Camera' is panoramic: .* Perspective or Orthographic"):
+    with pytest.raises(render.SceneError, match=r"Camera 'Camera' is panoramic: .* Perspective or Orthographic"):
         render.render_frame(scene, executor="REFERENCE")
     with reported(match="is panoramic"):
         bpy.ops.stencil_passes.render_frame()
