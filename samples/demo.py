@@ -1,8 +1,10 @@
 """The main job (``make demo``): build the book's StencilDemo in Blender from rigs
-(``samples/stencil_demo.py``), bake 5 frames of its animation headless with the GPU
-executor at 1280x720 into ``out/`` (display-ready PNG and multilayer EXR with the §5
-layers: Combined, Depth, Stencil = the mirror mask, Shadow = the key light's shadow),
-check the GPU against the reference device on one frame, and save the .blend."""
+(``samples/stencil_demo.py``), render its 5 frames headless with the Stencil Passes
+engine (GPU executor) at 1280x720 into ``out/`` as any Blender render is made (Blender's
+animation loop writes the PNGs of Output Properties), bake each frame's masks as the
+multilayer EXR of the §5 layers (Combined, Depth, Stencil = the mirror mask, Shadow =
+the key light's shadow), check the GPU against the reference device on one frame, and
+save the .blend."""
 
 from __future__ import annotations
 
@@ -29,24 +31,32 @@ def main() -> int:
     import importlib
 
     bake = importlib.import_module("stencil_passes.addon.bake")
-    image_io = importlib.import_module("stencil_passes.addon.core.image_io")
     try:
         scene = stencil_demo.build(bpy.context.scene, width, height)
+        scene.render.engine = "STENCIL_PASSES"
+        scene.render.filepath = os.path.join(out, "stencil_demo_####")
+        scene.render.image_settings.file_format = "PNG"
+        scene.render.image_settings.color_mode = "RGBA"
         blend = os.path.join(out, "stencil_demo.blend")
         bpy.ops.wm.save_as_mainfile(filepath=blend)
         print(f"wrote {blend}")
+        start = time.perf_counter()
+        bpy.ops.render.render(animation=True)  # F12's animation: Blender writes the PNGs
+        print(f"rendered frames {stencil_demo.FRAMES} in {time.perf_counter() - start:.2f} s")
+        if (width, height) == (1280, 720):  # the README's picture
+            import shutil
+
+            shutil.copyfile(os.path.join(out, "stencil_demo_0001.png"), os.path.join(ROOT, "docs", "stencil_demo.png"))
         for frame in stencil_demo.FRAMES:
             scene.frame_set(frame)
             start = time.perf_counter()
             result = bake.bake_frame(scene)
             seconds = time.perf_counter() - start
-            png = os.path.join(out, f"stencil_demo_{frame:04d}.png")
             exr = os.path.join(out, f"stencil_demo_{frame:04d}.exr")
-            image_io.write_png(png, result.color)
             bake.write_exr(result, exr)
             print(f"frame {frame}: {len(result.passes)} passes in {seconds:.2f} s; mirror on "
                   f"{int((result.mirror_mask > 0).sum())} px, shadow on {int((result.shadow_mask > 0).sum())} px"
-                  f" -> {png}, {exr}")
+                  f" -> {exr}")
         check = stencil_demo.FRAMES[2]  # the skull partly behind the mirror plane
         scene.frame_set(check)
         gpu = bake.bake_frame(scene)

@@ -143,6 +143,9 @@ def main() -> int:
         # Already display-encoded: write the values as they are.
         importlib.import_module("stencil_passes.addon.core.image_io").write_png(path, rgba, srgb=False)
         print(f"wrote {path} ({len(MODES)} modes, {len(strip.per_pass)} passes)")
+        import shutil
+
+        shutil.copyfile(path, os.path.join(ROOT, "docs", "gallery.png"))  # the README's picture
         return 0
     finally:
         sys.modules["stencil_passes"].unregister()

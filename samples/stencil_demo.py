@@ -147,6 +147,7 @@ def build(scene: bpy.types.Scene | None = None, width: int = 1280, height: int =
     world.node_tree.nodes["Background"].inputs["Strength"].default_value = 1.0
     scene.render.resolution_x, scene.render.resolution_y = width, height
     scene.render.resolution_percentage = 100
+    scene.view_settings.view_transform = "Standard"  # the book shows its colours through sRGB, no tone curve
     scene.frame_start, scene.frame_end, scene.frame_step = FRAMES[0], FRAMES[-1], 2
     scene.frame_set(FRAMES[0])
     bpy.context.view_layer.update()
