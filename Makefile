@@ -38,7 +38,7 @@ bench: $(VENV)/.stamp system-deps
 lint: $(VENV)/.stamp
 	$(PY) -m pip install -q -r requirements-dev.txt
 	$(PY) -m ruff check addon operators tests bench samples __init__.py
-	$(PY) -m mypy --follow-imports=silent addon/core addon/gpu
+	$(PY) -m mypy --follow-imports=silent addon operators
 
 $(VENV)/.stamp: requirements.txt
 	@command -v $(PYTHON) >/dev/null 2>&1 || { \

@@ -26,9 +26,11 @@ from __future__ import annotations
 
 import re
 import sys
+from typing import Any
 
 import bpy
 import numpy as np
+import numpy.typing as npt
 
 from .blender_scene import SceneError
 from .core.output_paths import frame_path as output_frame_path
@@ -45,6 +47,8 @@ from .frame import (
     run_sequence,
     union_rect,
 )
+
+Array = npt.NDArray[Any]  # an array of any dtype
 
 __all__ = ["BACKGROUND_Z", "BakeResult", "Rect", "bake_frame", "blender_z", "frame_path", "nonzero_box",
            "pass_layer_name", "pass_rect", "read_stencil", "run_sequence", "union_rect", "update_images", "write_exr"]
@@ -95,9 +99,9 @@ def write_exr(result: BakeResult, filepath: str) -> str:
     path = bpy.path.abspath(filepath) if filepath.startswith("//") else filepath
     if not path.lower().endswith(".exr"):
         raise SceneError(f"Bake path '{filepath}' does not end in .exr: the bake is an OpenEXR file")
-    channels: dict[str, np.ndarray] = {}
+    channels: dict[str, Array] = {}
 
-    def layer(name: str, color: np.ndarray | None, depth: np.ndarray, stencil: np.ndarray,
+    def layer(name: str, color: Array | None, depth: Array, stencil: Array,
               stencil_pass: str = "Stencil") -> None:
         if color is not None:
             for i, c in enumerate("RGBA"):

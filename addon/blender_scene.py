@@ -537,8 +537,8 @@ def _moved(value: tuple[WorldMesh, MeshParts], old: tuple[float, ...], new: tupl
         if flip:
             return None
         if old.placed is not None:
-            return old.placed[0], t @ old.placed[1]
-        return old, t
+            return old.placed[0], np.asarray(t @ old.placed[1], dtype=np.float64)
+        return old, np.asarray(t, dtype=np.float64)
 
     moved_parts: MeshParts = {
         key: IndexedMesh(vertices, normals, wound(part.indices), ix.uvs, placed(part)) for key, part in parts.items()}
@@ -748,13 +748,13 @@ def layer_collection_flags(view_layer: bpy.types.ViewLayer) -> tuple[set[int], s
     return holdout, indirect
 
 
-def _ray_flags(obj: bpy.types.Object, holdout: set[int], indirect: set[int], render: bool) -> dict[str, bool]:
-    """An entry's Holdout and camera visibility (render only: the viewport draws both)."""
+def _ray_flags(obj: bpy.types.Object, holdout: set[int], indirect: set[int], render: bool) -> tuple[bool, bool]:
+    """An entry's (Holdout, seen by the camera) (render only: the viewport draws both)."""
     if not render:
-        return {}
+        return False, True
     pointer = obj.as_pointer()
-    return {"holdout": bool(getattr(obj, "is_holdout", False)) or pointer in holdout,
-            "camera": bool(getattr(obj, "visible_camera", True)) and pointer not in indirect}
+    return (bool(getattr(obj, "is_holdout", False)) or pointer in holdout,
+            bool(getattr(obj, "visible_camera", True)) and pointer not in indirect)
 
 
 def _drawn_entries(view_layer: bpy.types.ViewLayer, depsgraph: bpy.types.Depsgraph,
@@ -775,8 +775,9 @@ def _drawn_entries(view_layer: bpy.types.ViewLayer, depsgraph: bpy.types.Depsgra
             if not shown(original):
                 continue
             base = original.name if original.name not in used else f"{original.name}@{original.as_pointer():x}"
+            hold, seen = _ray_flags(original, holdout, indirect, render)
             entries.append(_Entry(ob, original, tuple(float(v) for row in inst.matrix_world for v in row), base,
-                                  **_ray_flags(original, holdout, indirect, render)))
+                                  holdout=hold, camera=seen))
             used.add(base)
             continue
         parent = inst.parent.original if inst.parent is not None else None
@@ -793,12 +794,13 @@ def _drawn_entries(view_layer: bpy.types.ViewLayer, depsgraph: bpy.types.Depsgra
         while base in used or base in taken:
             base += "'"
         used.add(base)
-        flags = _ray_flags(original, holdout, indirect, render)
+        hold, seen = _ray_flags(original, holdout, indirect, render)
         if parent is not None and render:  # the instancer's collections decide too
-            outer = _ray_flags(parent, holdout, indirect, render)
-            flags = {"holdout": flags["holdout"] or outer["holdout"], "camera": flags["camera"] and outer["camera"]}
+            outer_hold, outer_seen = _ray_flags(parent, holdout, indirect, render)
+            hold, seen = hold or outer_hold, seen and outer_seen
         matrix = tuple(float(v) for row in inst.matrix_world for v in row)
-        entries.append(_Entry(ob, None, matrix, base, **flags, instance=_read_instance(ob, matrix)))
+        entries.append(_Entry(ob, None, matrix, base, holdout=hold, camera=seen,
+                              instance=_read_instance(ob, matrix)))
     return entries
 
 
@@ -883,7 +885,7 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
     for entry in entries:
         obj = entry.original
         source = entry.source  # an instance's object (its settings say if it is generated)
-        settings = getattr(source, "stencil_passes", None)
+        settings: Any = getattr(source, "stencil_passes", None)
         kind = settings.rig_kind if settings is not None else "NONE"
         if entry.type == "LIGHT":
             if kind == "NONE":
@@ -904,9 +906,12 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
             if kind == "REFLECTION":
                 fingerprint, matrix = _reflection_key(obj, depsgraph, fingerprint, matrix)
             shading = kind != "SHADOW"  # a rig's shadow is drawn in one colour, unlit
-            data, parts = runtime.cached_mesh(obj.name, fingerprint,
-                                              lambda obj=obj, shading=shading: _read_parts(obj, depsgraph, shading),
-                                              matrix, _moved, render=depsgraph.mode == "RENDER")
+
+            def read(obj: bpy.types.Object = obj, shading: bool = shading) -> tuple[WorldMesh, MeshParts]:
+                return _read_parts(obj, depsgraph, shading)
+
+            data, parts = runtime.cached_mesh(obj.name, fingerprint, read, matrix, _moved,
+                                              render=depsgraph.mode == "RENDER")
             slots = _slot_materials(obj, depsgraph)
         role = settings.role if settings is not None else "NONE"
         names = []
@@ -985,7 +990,7 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
                 reflected_receivers.setdefault(mirror_ptr, {})[source_part] = part
     mirrors: list[MirrorSpec] = []
     mirror_names: list[str] = []
-    for obj, base, data, names in sorted(mirror_objs, key=lambda item: _mirror_order(item[0])):
+    for obj, base, data, part_names in sorted(mirror_objs, key=lambda item: _mirror_order(item[0])):
         settings = obj.stencil_passes
         try:
             plane = world_plane(base, data, float(settings.planarity_tolerance), "Mirror")
@@ -996,7 +1001,7 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
             continue
         rigged = getattr(settings, "rig_collection", None) is not None
         two_sided = bool(getattr(settings, "mirror_two_sided", False))
-        for n in names:
+        for n in part_names:
             if rigged:
                 mirrors.append(MirrorSpec(n, plane, float(settings.mirror_alpha), sources=(),
                                           reflected=tuple(reflected.get(obj.as_pointer(), ())),
@@ -1012,7 +1017,7 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
     ambient = tuple(float(c) for c in world.color) if world is not None else (0.05, 0.05, 0.05)
     runtime.evict_missing({o.name for o in bpy.data.objects})
     camera = camera if camera is not None else camera_data(scene, depsgraph, width, height)
-    background = (*world_background(world, ambient), 1.0)  # type: ignore[arg-type]
+    background = (*world_background(world, ambient), 1.0)
     pure = SceneData(meshes, lights, camera, ambient, background)  # type: ignore[arg-type]
     return ExtractedScene(pure, tuple(geometry), mirrors, tuple(casters), receivers, objects, mirror_names, warnings,
                           tuple(holdout))

@@ -33,6 +33,8 @@ from . import runtime
 from .core.errors import StencilPassesError
 from .frame import FrameResult, FrameSettings, frame_settings, run_frame
 
+Array = npt.NDArray[Any]  # an array of any dtype
+
 ENGINE_ID = "STENCIL_PASSES"
 ENGINE_LABEL = "Stencil Passes"
 PASSES = (("Stencil", 1, "X", "VALUE"), ("Shadow", 1, "X", "VALUE"))
@@ -59,7 +61,7 @@ class Capture:
     result: FrameResult | None = None
     error: BaseException | None = None
     snapshot_passes: tuple[int, ...] = ()
-    snapshots: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
+    snapshots: dict[int, tuple[Array, Array, Array]] = field(default_factory=dict)
 
 
 _CAPTURES: list[Capture] = []
@@ -281,10 +283,10 @@ class StencilPassesRenderEngine(bpy.types.RenderEngine):
 # Blender's own property panels show for the engines listed in their COMPAT_ENGINES:
 # Output Properties (format, frame range, output), Render (colour management, film).
 _COMPAT_WITH = "BLENDER_WORKBENCH"
-_panels: list[type] = []
+_panels: list[Any] = []
 
 
-def _compatible_panels() -> list[type]:
+def _compatible_panels() -> list[Any]:
     found = []
     for name in dir(bpy.types):
         panel = getattr(bpy.types, name, None)

@@ -12,11 +12,14 @@ import contextlib
 import os
 import tempfile
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from .core.errors import StencilPassesError
+
+Array = npt.NDArray[Any]  # an array of any dtype
 
 
 class ExrError(StencilPassesError, ValueError):
@@ -31,7 +34,7 @@ class ExrFrame:
     layer: str
 
 
-def _openexr():  # type: ignore[no-untyped-def]
+def _openexr() -> Any:
     try:
         import OpenEXR
     except ImportError as exc:  # pragma: no cover - the wheel ships with the extension
@@ -49,7 +52,7 @@ def write_frame(
 ) -> None:
     """Write the given buffers as one multilayer EXR (ZIP compression, atomically)."""
     _openexr()
-    channels: dict[str, np.ndarray] = {}
+    channels: dict[str, Array] = {}
     shape = None
     if color is not None:
         c = np.asarray(color, dtype=np.float32)
@@ -83,7 +86,7 @@ def current_umask() -> int:
     return mask
 
 
-def write_channels(path: str, channels: dict[str, np.ndarray], attributes: dict[str, str] | None = None) -> None:
+def write_channels(path: str, channels: dict[str, Array], attributes: dict[str, str] | None = None) -> None:
     """Write named channels (float16 → HALF, float32 → FLOAT, uint32 → UINT; all one
     shape, row 0 = top) as one scanline EXR, ZIP compressed, atomically: the file is
     written beside its final name and renamed over it, so a reader never sees half a
@@ -114,7 +117,7 @@ def write_channels(path: str, channels: dict[str, np.ndarray], attributes: dict[
         raise
 
 
-def read_channels(path: str) -> dict[str, np.ndarray]:
+def read_channels(path: str) -> dict[str, Array]:
     """Every channel of an EXR file by its full name, from every part (Blender 5 writes
     one part per pass), validated: a truncated or foreign file raises ``ExrError``."""
     OpenEXR = _openexr()
@@ -154,11 +157,11 @@ def read_frame(path: str, layer: str | None = None) -> ExrFrame:
             raise ExrError(f"'{path}' has no multilayer channels (<layer>.<pass>.<channel>)")
         layer = layers[0]
 
-    def get(name: str) -> np.ndarray | None:
+    def get(name: str) -> Array | None:
         return channels.get(f"{layer}.{name}")
 
-    rgba = [get(f"Combined.{c}") for c in "RGBA"]
-    color = np.stack(rgba, axis=-1).astype(np.float32) if all(x is not None for x in rgba) else None
+    rgba = [c for c in (get(f"Combined.{c}") for c in "RGBA") if c is not None]
+    color = np.stack(rgba, axis=-1).astype(np.float32) if len(rgba) == 4 else None
     depth = get("Depth.Z")
     stencil = get("Stencil.X")
     if stencil is not None and stencil.dtype != np.uint32:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import bpy
 import numpy as np
@@ -34,6 +35,8 @@ from .core.passes import (
 )
 from .core.shading import Camera
 
+Array = npt.NDArray[Any]  # an array of any dtype
+
 __all__ = ["BACKGROUND_Z", "FrameResult", "FrameSettings", "Rect", "blender_z", "frame_settings", "run_frame",
            "run_sequence"]
 
@@ -54,7 +57,7 @@ class FrameResult:
     layer: str
     executor: str
     seconds: float
-    per_pass: list[tuple[int, Pass, np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=list)
+    per_pass: list[tuple[int, Pass, Array, Array, Array]] = field(default_factory=list)
     sample_count: int = 1  # MSAA: color is the resolve, depth and the masks sample 0's
     receivers: int = 0  # shadow receivers in the frame
     warnings: list[str] = field(default_factory=list)
@@ -89,9 +92,8 @@ def sequence_options(scene: bpy.types.Scene) -> SequenceOptions:
         return SequenceOptions()
     if getattr(s, "book_sequence", False):
         return SequenceOptions.classic()
-    teaching = {name: bool(getattr(s, name)) for name in ("use_stencil", "flip_winding", "shadow_lift",
-                                                           "prevent_double_blend", "two_sided_mirrors")
-                if hasattr(s, name)}
+    teaching: dict[str, Any] = {name: bool(getattr(s, name)) for name in (
+        "use_stencil", "flip_winding", "shadow_lift", "prevent_double_blend", "two_sided_mirrors") if hasattr(s, name)}
     return SequenceOptions(
         **teaching,
         clip_at_mirror=s.clip_at_mirror,
@@ -247,7 +249,7 @@ def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list
     light_bit = {name: i for i, name in enumerate(lights) if i < 32}
     mirror_mask = np.zeros((height, width), dtype=np.uint32)
     shadow_mask = np.zeros((height, width), dtype=np.uint32)
-    snapshots: list[tuple[int, Pass, np.ndarray, np.ndarray, np.ndarray]] = []
+    snapshots: list[tuple[int, Pass, Array, Array, Array]] = []
     projection = extracted.scene.camera.projection
     # Read-backs only where the masks need them (a mark at level 0, a shadow pass).
     needs_stencil = {PassKind.MARK, PassKind.SHADOW}
@@ -278,7 +280,7 @@ def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list
                 darkened = (stencil & SHADOWED_BIT) != 0
             else:  # the textbook pass: EQUAL 0 / INCR over the whole stencil, level 0
                 darkened = stencil != 0
-            shadow_mask[top:bottom, left:right][darkened] |= np.uint32(1 << light_bit[p.light])
+            shadow_mask[top:bottom, left:right][darkened] |= np.uint32(1 << light_bit[str(p.light)])
 
     run_passes(device, extracted.scene, passes, after)
     if color_box is not None:
@@ -290,7 +292,7 @@ def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list
             color[top:bottom, left:right] = read(rect) if read is not None else device.color[top:bottom, left:right]
     else:
         color = device.color if executor == "GPU" else device.color.copy()  # the GPU's is a fresh read-back
-    device_depth = device.depth if depth or raw else None
+    device_depth = device.depth if depth or raw else np.zeros((0, 0), dtype=np.float32)
     z = blender_z(device_depth, projection) if depth else np.zeros((0, 0), dtype=np.float32)
     result = FrameResult(color, z, mirror_mask, shadow_mask, list(extracted.mirror_objects), lights,
                          passes, "ViewLayer", executor, 0.0, snapshots, sample_count)

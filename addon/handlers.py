@@ -16,7 +16,7 @@ import bpy
 from . import runtime
 
 # (space type, handle, region type) of every draw handler added through add_draw_handler.
-_DRAW_HANDLERS: list[tuple[Any, Any]] = []
+_DRAW_HANDLERS: list[tuple[Any, Any, str]] = []
 # The owner object of every msgbus subscription made through subscribe.
 _MSGBUS_OWNER = object()
 _MSGBUS_KEYS: list[Any] = []

@@ -48,13 +48,13 @@ class Expr:
     def __neg__(self) -> Expr:
         return self.b.arith("MULTIPLY", self, -1.0)
 
-    def __lt__(self, other: Operand) -> Expr:  # type: ignore[override]
+    def __lt__(self, other: Operand) -> Expr:
         return self.b.compare("LESS_THAN", self, other)
 
-    def __ge__(self, other: Operand) -> Expr:  # type: ignore[override]
+    def __ge__(self, other: Operand) -> Expr:
         return self.b.compare("GREATER_EQUAL", self, other)
 
-    def __gt__(self, other: Operand) -> Expr:  # type: ignore[override]
+    def __gt__(self, other: Operand) -> Expr:
         return self.b.compare("GREATER_THAN", self, other)
 
     def __and__(self, other: Expr) -> Expr:

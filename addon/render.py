@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from typing import Any
 
 import bpy
 import numpy as np
@@ -25,6 +26,8 @@ from .blender_scene import SceneError
 from .core.errors import StencilPassesError
 from .core.passes import Pass, SequenceOptions
 from .frame import frame_settings, scene_sample_count, sequence_options
+
+Array = npt.NDArray[Any]  # an array of any dtype
 
 __all__ = [
     "RenderResult",
@@ -49,7 +52,7 @@ class RenderResult:
     executor: str
     seconds: float
     layer: str = "ViewLayer"
-    snapshots: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
+    snapshots: dict[int, tuple[Array, Array, Array]] = field(default_factory=dict)
 
 
 def render_frame(

@@ -27,13 +27,17 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import bpy
 import numpy as np
+import numpy.typing as npt
 from mathutils import Matrix, Vector
 
 from .blender_scene import MESH_LIKE, SceneError, mesh_world_plane
 from .gn_inputs import set_input
+
+Array = npt.NDArray[Any]  # an array of any dtype
 
 __all__ = [
     "MESH_LIKE",
@@ -105,7 +109,7 @@ def _editable(obj: bpy.types.Object, what: str) -> None:
 
 
 def default_sources(view_layer: bpy.types.ViewLayer, mirror: bpy.types.Object,
-                    plane: np.ndarray) -> list[bpy.types.Object]:
+                    plane: Array) -> list[bpy.types.Object]:
     """Every visible renderable object with a point of its bounding box on the
     mirror's front side: what a mirror reflects when no source is selected. Other
     mirrors and generated objects are left out (mirrors see each other through the
@@ -198,7 +202,7 @@ def reflection_node_group() -> bpy.types.NodeTree:
 
 
 def _group_input(group: bpy.types.NodeTree, name: str) -> str:
-    return next(item.identifier for item in group.interface.items_tree
+    return next(str(item.identifier) for item in group.interface.items_tree
                 if getattr(item, "in_out", None) == "INPUT" and item.name == name)
 
 
@@ -236,7 +240,7 @@ def _mark(obj: bpy.types.Object, kind: str, source: bpy.types.Object | None, mir
     obj.hide_select = True  # generated: not selectable by default (the outliner can change it)
 
 
-def plane_frame(plane: np.ndarray, near: np.ndarray) -> Matrix:
+def plane_frame(plane: Array, near: Array) -> Matrix:
     """A rigid frame whose XY plane is ``plane`` and whose Z is its normal, with its
     origin at the point of the plane nearest to ``near``."""
     n = plane[:3] / np.linalg.norm(plane[:3])
@@ -250,8 +254,8 @@ def plane_frame(plane: np.ndarray, near: np.ndarray) -> Matrix:
     return Matrix(m.tolist())
 
 
-def _frames(coll: bpy.types.Collection, mirror: bpy.types.Object, plane: np.ndarray,
-            centre: np.ndarray) -> tuple[bpy.types.Object, bpy.types.Object]:
+def _frames(coll: bpy.types.Collection, mirror: bpy.types.Object, plane: Array,
+            centre: Array) -> tuple[bpy.types.Object, bpy.types.Object]:
     """The mirror's frame ``F`` (parented to the mirror) and its flip ``Fs``, made or updated."""
     frames = {o.get(GROUP_TAG): o for o in rig_objects(mirror, ("FRAME",))}
     frame = frames.get("FRAME")
@@ -427,7 +431,7 @@ def rig_owner(obj: bpy.types.Object) -> bpy.types.Object | None:
     """The mirror or receiver whose rig ``obj`` belongs to, or ``obj`` itself if it is
     a mirror or a rigged receiver."""
     if rig_kind(obj) != "NONE":
-        return obj.stencil_passes.rig_plane  # type: ignore[no-any-return]
+        return obj.stencil_passes.rig_plane
     s = _settings(obj)
     if s is not None and (s.role == "MIRROR" or (s.role == "RECEIVER" and s.rig_collection is not None)):
         return obj

@@ -17,7 +17,8 @@ from typing import Any, TypeVar
 T = TypeVar("T")
 
 _DEVICES: dict[tuple[int, int, str, str, int, str], Any] = {}
-_MESHES: dict[tuple[str, bool], tuple[Hashable, Any]] = {}  # (object name, render evaluation)
+# (object name, render evaluation) -> ((key, matrix), reading)
+_MESHES: dict[tuple[str, bool], tuple[tuple[Hashable, Hashable], Any]] = {}
 _OBJECT_STAMPS: dict[str, int] = {}
 _READ_AT: dict[str, tuple[int, float]] = {}  # the frame meshes were last read at, per scene
 _generation = 0

@@ -20,9 +20,11 @@ EQUAL / INVERT per light: each pixel darkened once), confined to the receiver.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import bpy
 import numpy as np
+import numpy.typing as npt
 from mathutils import Vector
 
 from .blender_scene import MESH_LIKE, SceneError, light_vector, mesh_world_plane, world_triangles
@@ -30,7 +32,10 @@ from .gn_inputs import driver_path, set_input
 from .rigs import GROUP_TAG, RigReport, _editable, _mark, _rig_collection, rig_kind, rig_objects
 from .shadow_nodes import SHADOW_GROUP_VERSION, shadow_node_group
 
-__all__ = ["build_shadow_rig", "default_lights", "refresh_offsets", "shadow_material", "update_material"]
+Array = npt.NDArray[Any]  # an array of any dtype
+
+__all__ = ["build_shadow_rig", "default_lights", "refresh_offsets", "rig_objects", "shadow_material",
+           "update_material"]
 
 
 def _inputs(group: bpy.types.NodeTree) -> dict[str, str]:
@@ -220,7 +225,7 @@ def _add_shadow(coll: bpy.types.Collection, caster: bpy.types.Object, receiver: 
     return obj
 
 
-def _check_light(light: bpy.types.Object, receiver: bpy.types.Object, plane: np.ndarray) -> None:
+def _check_light(light: bpy.types.Object, receiver: bpy.types.Object, plane: Array) -> None:
     lv = light_vector(light)
     side = float(plane[:3] @ lv[:3] + plane[3] * lv[3])
     if light.data.type == "SUN":

@@ -20,18 +20,18 @@ class STENCIL_PASSES_UL_rigs(bpy.types.UIList):
         from . import rigs
 
         obj = item
-        role = _rig_role(obj)  # type: ignore[arg-type]
+        role = _rig_role(obj)
         row = layout.row(align=True)
         if role == "MIRROR":
             mirrors = rigs.mirror_objects(context.scene)
             mask = mirrors.index(obj) + 1 if obj in mirrors else 0
-            sources = len(rigs.rig_objects(obj, ("REFLECTION",)))  # type: ignore[arg-type]
-            lights = len(rigs.rig_objects(obj, ("REFLECTED_LIGHT",)))  # type: ignore[arg-type]
+            sources = len(rigs.rig_objects(obj, ("REFLECTION",)))
+            lights = len(rigs.rig_objects(obj, ("REFLECTED_LIGHT",)))
             row.label(text=obj.name, icon="MOD_MIRROR")  # type: ignore[attr-defined]
             rigged = obj.stencil_passes.rig_collection is not None  # type: ignore[attr-defined]
             row.label(text=f"mask {mask} · {sources} src · {lights} lights" if rigged else f"mask {mask} · all")
         else:
-            shadows = rigs.rig_objects(obj, ("SHADOW",))  # type: ignore[arg-type]
+            shadows = rigs.rig_objects(obj, ("SHADOW",))
             casters = len({o.stencil_passes.rig_source for o in shadows})
             lights = len({o.stencil_passes.rig_light for o in shadows})
             row.label(text=obj.name, icon="LIGHT_SUN")  # type: ignore[attr-defined]

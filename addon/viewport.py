@@ -206,7 +206,8 @@ def stencil_legend(stencil: npt.ArrayLike) -> list[tuple[int, tuple[float, float
     """(value, colour, pixel count) of every value present, for the viewport legend."""
     values, counts = np.unique(np.asarray(stencil, dtype=np.uint8), return_counts=True)
     colours = false_colour(values)
-    return [(int(v), tuple(float(x) for x in colours[i]), int(counts[i])) for i, v in enumerate(values)]
+    return [(int(v), (float(colours[i][0]), float(colours[i][1]), float(colours[i][2])), int(counts[i]))
+            for i, v in enumerate(values)]
 
 
 # -- the draw handler -------------------------------------------------------------------
@@ -348,6 +349,7 @@ def rendered_texture(depsgraph: bpy.types.Depsgraph, view_matrix: Any, window_ma
     view, proj = np.array(view_matrix, dtype=np.float64), np.array(window_matrix, dtype=np.float64)
     key = (runtime.revision_key(scene), view.tobytes(), proj.tobytes(), width, height, repr(settings))
     known = _RENDERED.get(slot)
+    holder: Any
     if known is not None and known[0] == key:
         holder = known[1]
         if getattr(holder, "content_key", key) == key:  # a pooled device may hold another frame now

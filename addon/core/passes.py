@@ -823,8 +823,8 @@ def stencil_passes(
     with ``options.book`` the book's draw list instead (``book_sequence``). ``holdout``:
     meshes of ``geometry`` that become transparent holes (``holdout_pass``)."""
     if options.book:
-        passes = book_sequence(scene, geometry, mirrors, casters, receivers, options)
-        return passes + [holdout_pass(holdout)] if holdout else passes
+        book = book_sequence(scene, geometry, mirrors, casters, receivers, options)
+        return [*book, holdout_pass(holdout)] if holdout else book
     see_through = transparent_meshes(scene, geometry)
     opaque = opaque_pass("opaque", tuple(g for g in geometry if g not in see_through), cull=options.cull)
     passes: list[Pass] = [
