@@ -51,6 +51,19 @@ class CompositeResult:
     generated: npt.NDArray[np.bool_]
     view_stencil: npt.NDArray[np.uint8] | None = None  # the raw stencil after the chosen pass
     view_image: npt.NDArray[np.float32] | None = None  # its false colours (``stencil_view_image``)
+    # With ``gpu_colour``: the colour stayed on the GPU (``overlay`` and ``color`` are
+    # zero); ``covered`` says where the overlay is opaque and ``device`` holds the colour
+    # while its ``content_key`` is ``content_key``.
+    covered: npt.NDArray[np.bool_] | None = None
+    device: Any = None
+    content_key: Any = None
+
+    def colour_texture(self) -> Any:
+        """The device's colour target holding this composite's colour, or None (another
+        frame has been drawn into the device since, or the colour was read back)."""
+        if self.device is None or getattr(self.device, "content_key", None) is not self.content_key:
+            return None
+        return self.device.color_texture
 
 
 def _generated_passes(scene: SceneData, meshes: tuple[str, ...]) -> list[DrawPass]:
@@ -92,17 +105,19 @@ def composite_view(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view
 
 def composite(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view_matrix: Any, projection_matrix: Any,
               width: int, height: int, *, viewport: bpy.types.SpaceView3D | None = None, executor: str = "GPU",
-              stencil_after: tuple[str, int, int] | None = None) -> CompositeResult:
+              stencil_after: tuple[str, int, int] | None = None, gpu_colour: bool = False) -> CompositeResult:
     """The composite with its parts (colour, masks; ``stencil_after`` = (pass kind,
     level, n-th such pass) also keeps the raw stencil after that pass for the stencil
-    view)."""
+    view). ``gpu_colour``: leave the colour in the GPU device (the draw handler masks
+    its texture on the GPU: no read-back, no upload), when the device can (one sample)."""
     from .frame import Rect, frame_settings, nonzero_box, pass_rect, read_stencil, run_frame, union_rect
 
     view = np.array(view_matrix, dtype=np.float64)
     proj = np.array(projection_matrix, dtype=np.float64)
     settings = frame_settings(scene, viewport=True, executor=executor)
+    gpu_colour = gpu_colour and settings.executor == "GPU" and settings.sample_count == 1
     key = (scene.name, view_layer.name, view.tobytes(), proj.tobytes(), int(width), int(height), executor,
-           stencil_after, repr(settings), viewport.as_pointer() if viewport is not None else 0)
+           stencil_after, repr(settings), viewport.as_pointer() if viewport is not None else 0, gpu_colour)
     cached = _CACHE.get(key)
     if cached is not None and cached[0] == runtime.revision_key(scene):
         return cached[1]
@@ -151,7 +166,7 @@ def composite(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view_matr
             covered[region] = (mirror_mask[region] > 0) | (shadow_mask[region] > 0) | generated_px[region]
             box = nonzero_box(covered, box)
         covered_box.append(box)
-        return box
+        return None if gpu_colour else box
 
     # Only the covered pixels' colour is read back (their bounding box).
     result = run_frame(scene, view_layer, depsgraph, width, height, settings, camera=camera, viewport=viewport,
@@ -164,10 +179,14 @@ def composite(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, view_matr
         left, top, right, bottom = covered_box[-1]
         box = (slice(top, bottom), slice(left, right))
         stencil[box] = np.minimum(result.mirror_mask[box], 255)  # the mirror mask lies in it
-        overlay[box] *= covered[box][..., None]
-        overlay[box + (3,)] = covered[box]
+        if not gpu_colour:  # (else the colour and the mask meet on the GPU: ``draw_masked``)
+            overlay[box] *= covered[box][..., None]
+            overlay[box + (3,)] = covered[box]
     out = CompositeResult(overlay, stencil, result.color, result.shadow_mask, generated_px,
                           view_stencil[0] if view_stencil else None)
+    if gpu_colour:
+        out.covered, out.device, out.content_key = covered, result.device, object()
+        result.device.content_key = out.content_key  # type: ignore[attr-defined]
     if len(_CACHE) >= _CACHE_SIZE:
         _CACHE.pop(next(iter(_CACHE)))
     _CACHE[key] = (runtime.revision_key(scene), out)
@@ -274,12 +293,22 @@ def draw_callback() -> None:
         selector = ((settings.stencil_view_pass, int(settings.stencil_view_level),
                      int(settings.stencil_view_occurrence)) if settings.stencil_view else None)
         result = composite(scene, context.view_layer, r3d.view_matrix, r3d.window_matrix, region.width,
-                           region.height, viewport=space, stencil_after=selector)
+                           region.height, viewport=space, stencil_after=selector, gpu_colour=selector is None)
     except (SceneError, ValueError, RuntimeError) as exc:
         runtime.last_viewport_error = str(exc)
         return
-    image = stencil_view_image(result, selector) if selector is not None else result.overlay
     key = region.as_pointer()
+    if selector is None and result.device is not None:  # the colour stayed on the GPU
+        texture = result.colour_texture()
+        if texture is None:  # the pooled device has drawn another frame since: again
+            clear_cache()
+            result = composite(scene, context.view_layer, r3d.view_matrix, r3d.window_matrix, region.width,
+                               region.height, viewport=space, gpu_colour=True)
+            texture = result.colour_texture()
+        if texture is not None:
+            draw_masked(texture, _mask_texture(key, result))
+            return
+    image = stencil_view_image(result, selector) if selector is not None else result.overlay
     known = _TEXTURES.get(key)
     if known is None or known[0] is not image:
         flipped = np.ascontiguousarray(image[::-1])  # textures: row 0 = bottom
@@ -291,11 +320,73 @@ def draw_callback() -> None:
     _draw_overlay(_TEXTURES[key][1])
 
 
+def _mask_texture(key: int, result: CompositeResult) -> Any:
+    """The composite's covered pixels as an R8 texture (row 0 = the top row, as the
+    device's colour target), made once per composite."""
+    import gpu
+
+    known = _TEXTURES.get(key)
+    if known is not None and known[0] is result:
+        return known[1]
+    assert result.covered is not None
+    height, width = result.covered.shape
+    values = np.ascontiguousarray(result.covered, dtype=np.float32)
+    texture = gpu.types.GPUTexture((width, height), format="R8",
+                                   data=gpu.types.Buffer("FLOAT", values.size, values.ravel()))
+    _TEXTURES[key] = (result, texture)
+    if len(_TEXTURES) > 8:
+        _TEXTURES.pop(next(iter(_TEXTURES)))
+    return texture
+
+
+_MASKED: Any = None
+
+
+def draw_masked(colour: Any, mask: Any) -> None:
+    """Blend the device's colour target over the current framebuffer where ``mask`` is
+    set (premultiplied, opaque there), transparent elsewhere: the overlay drawn from the
+    GPU's own colour (both textures have the image's top row first)."""
+    import gpu
+    from gpu_extras.batch import batch_for_shader
+    from mathutils import Matrix
+
+    global _MASKED
+    if _MASKED is None:
+        info = gpu.types.GPUShaderCreateInfo()
+        iface = gpu.types.GPUStageInterfaceInfo("stencil_passes_masked")
+        iface.smooth("VEC2", "uv")
+        info.vertex_in(0, "VEC2", "pos")
+        info.vertex_out(iface)
+        info.sampler(0, "FLOAT_2D", "colour")
+        info.sampler(1, "FLOAT_2D", "mask")
+        info.fragment_out(0, "VEC4", "frag")
+        info.vertex_source("void main() { uv = vec2(pos.x * 0.5 + 0.5, 0.5 - pos.y * 0.5); "
+                           "gl_Position = vec4(pos, 0.0, 1.0); }")
+        info.fragment_source("void main() { bool on = texture(mask, uv).r > 0.5; "
+                             "frag = on ? vec4(texture(colour, uv).rgb, 1.0) : vec4(0.0); }")
+        shader = gpu.shader.create_from_info(info)
+        batch = batch_for_shader(shader, "TRIS", {"pos": ((-1, -1), (1, -1), (1, 1), (-1, -1), (1, 1), (-1, 1))})
+        _MASKED = (shader, batch)
+    shader, batch = _MASKED
+    with gpu.matrix.push_pop():
+        gpu.matrix.load_identity()
+        with gpu.matrix.push_pop_projection():
+            gpu.matrix.load_projection_matrix(Matrix.Identity(4))
+            gpu.state.blend_set("ALPHA_PREMULT")
+            gpu.state.depth_test_set("NONE")
+            shader.bind()
+            shader.uniform_sampler("colour", colour)
+            shader.uniform_sampler("mask", mask)
+            batch.draw(shader)
+            gpu.state.blend_set("NONE")
+    gpu.shader.unbind()
+
+
 def free() -> None:
-    global _SHADER, _BATCH
+    global _SHADER, _BATCH, _MASKED
     _TEXTURES.clear()
     _RENDERED.clear()
-    _SHADER = _BATCH = None
+    _SHADER = _BATCH = _MASKED = None
     clear_cache()
 
 

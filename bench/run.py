@@ -401,8 +401,35 @@ def bench_composite() -> None:
             sphere.location.x += 1e-4
             bpy.context.view_layer.update()
 
+        target = gpu.types.GPUOffScreen(w, h)
+
+        def handler(view_matrix: object) -> None:
+            """What the draw handler does: the composite with its colour left on the GPU,
+            masked and blended over the view (here an offscreen)."""
+            result = viewport.composite(scene, bpy.context.view_layer, view_matrix, proj, w, h, viewport=space,
+                                        gpu_colour=True)
+            with target.bind():
+                viewport.draw_masked(result.colour_texture(), viewport._mask_texture(0, result))
+
         def composite() -> None:
-            viewport.composite_view(scene, bpy.context.view_layer, view, proj, w, h, viewport=space)
+            handler(view)
+
+        # Orbiting: a new view matrix every redraw (turned about the world Z axis through
+        # the camera's target), the composite against draw_view3d of the same views.
+        from mathutils import Matrix
+
+        step = [0]
+
+        def orbit_view() -> object:
+            step[0] += 1
+            return view @ Matrix.Rotation(0.002 * step[0], 4, "Z")
+
+        def blender_orbit() -> None:
+            offscreen.draw_view3d(scene, bpy.context.view_layer, space, region, orbit_view(), proj,
+                                  do_color_management=False)
+
+        def composite_orbit() -> None:
+            handler(orbit_view())
 
         blender_view()
         change()
@@ -420,11 +447,26 @@ def bench_composite() -> None:
             start = time.perf_counter()
             composite()
             repeated.append(time.perf_counter() - start)
+        orbit_wb, orbit_ours = [], []
+        composite_orbit()
+        for _ in range(REPEAT):
+            start = time.perf_counter()
+            blender_orbit()
+            orbit_wb.append(time.perf_counter() - start)
+            start = time.perf_counter()
+            composite_orbit()
+            orbit_ours.append(time.perf_counter() - start)
         base, base_med = min(wb_times), statistics.median(wb_times)
         ch, ch_med = min(after_change), statistics.median(after_change)
         rep = min(repeated)
+        ob, ob_med = min(orbit_wb), statistics.median(orbit_wb)
+        oc, oc_med = min(orbit_ours), statistics.median(orbit_ours)
+        print(f"viewport composite orbiting (a new view every redraw): {oc:.3f} s (median {oc_med:.3f} s); "
+              f"draw_view3d of the same views {ob:.3f} s (median {ob_med:.3f} s); ratio {oc / ob:.2f} (of medians "
+              f"{oc_med / ob_med:.2f}; target <= 0.5)")
         offscreen.free()
-        print(f"viewport composite, {tris} source triangles, {w}x{h}: after a change {ch:.3f} s (median "
+        target.free()
+        print(f"viewport composite (the draw handler's work), {tris} source triangles, {w}x{h}: after a change {ch:.3f} s (median "
               f"{ch_med:.3f} s), repeated {rep * 1000:.2f} ms; draw_view3d (AA off) {base:.3f} s (median "
               f"{base_med:.3f} s); ratios {ch / base:.2f} (of medians {ch_med / base_med:.2f}; target <= 0.5) "
               f"and {rep / base:.4f} (target <= 0.1)")

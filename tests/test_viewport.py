@@ -314,3 +314,38 @@ def test_several_views_sizes_projections_and_playback(rigged):
     scene.frame_set(1)
     again = viewport.composite(scene, layer, view, proj, w, h)
     assert np.mean(np.abs(again.overlay - first.overlay).max(axis=2) < 1e-5) > 0.999
+
+
+def test_the_draw_handler_masks_the_devices_colour_on_the_gpu(rigged):
+    """The Solid-mode overlay is drawn from the GPU device's own colour target masked by
+    the covered pixels (no colour read-back, no RGBA upload): drawn into an offscreen, it
+    equals the overlay composite_view computes, and a composite that left the colour on
+    the GPU read none of it back."""
+    import gpu
+
+    bpy = rigged
+    scene = bpy.context.scene
+    viewport = ext("addon.viewport")
+    view, proj, w, h = camera_matrices(bpy, scene)
+    expected, _ = viewport.composite_view(scene, bpy.context.view_layer, view, proj, w, h)
+    assert expected[..., 3].sum() > 500
+    result = viewport.composite(scene, bpy.context.view_layer, view, proj, w, h, gpu_colour=True)
+    assert not result.color.any() and result.covered is not None  # nothing read back
+    texture = result.colour_texture()
+    assert texture is not None
+    offscreen = gpu.types.GPUOffScreen(w, h, format="RGBA32F")
+    try:
+        with offscreen.bind():
+            fb = gpu.state.active_framebuffer_get()
+            fb.clear(color=(0.0, 0.0, 0.0, 0.0))
+            gpu.state.viewport_set(0, 0, w, h)
+            viewport.draw_masked(texture, viewport._mask_texture(-1, result))
+            pixels = np.array(fb.read_color(0, 0, w, h, 4, 0, "FLOAT").to_list(), dtype=np.float32)
+    finally:
+        offscreen.free()
+    drawn = pixels.reshape(h, w, 4)[::-1]  # framebuffer row 0 is the bottom
+    assert np.array_equal(drawn[..., 3] > 0.5, expected[..., 3] > 0.5)
+    assert np.abs(drawn - expected).max() < 1e-4  # float32 texture sampling and blending
+    # Another frame drawn into the pooled device: the composite knows its colour is gone.
+    other = viewport.composite(scene, bpy.context.view_layer, view, proj * 1.0001, w, h, gpu_colour=True)
+    assert other.colour_texture() is not None and result.colour_texture() is None

@@ -16,12 +16,19 @@ import gpu
 _INIT_SCENE = "stencil_passes.gpu_init"
 
 
+_ready = False  # once drawing worked in this process, it keeps working
+
+
 def gpu_ready() -> bool:
     """True when ``gpu`` drawing works in this process now."""
+    global _ready
+    if _ready:
+        return True
     try:
         gpu.types.GPUTexture((1, 1), format="R8")
     except SystemError:
         return False
+    _ready = True
     return True
 
 
