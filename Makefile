@@ -10,7 +10,7 @@ OPENEXR := 3.5.3
 WHEEL_PLATFORMS := manylinux_2_28_x86_64 win_amd64 macosx_11_0_arm64 macosx_10_15_x86_64
 WHEEL_PYTHONS := 311 313
 WHEELS := $(foreach p,$(WHEEL_PYTHONS),$(foreach plat,$(WHEEL_PLATFORMS),wheels/openexr-$(OPENEXR)-cp$(p)-cp$(p)-$(plat).whl))
-SOURCES := $(shell find __init__.py blender_manifest.toml addon operators -name '*.py' -o -name '*.toml' 2>/dev/null)
+SOURCES := $(shell find __init__.py blender_manifest.toml addon operators farm -name "*.py" -o -name "*.toml" -o -name "*.js" 2>/dev/null)
 # Newest 4.2 LTS, 4.5 LTS, 5.2 LTS and 5.3 modules, for `make test-matrix`. Blender 5.1+
 # runs Python 3.13: found on the PATH, or installed by pyenv, or given as PYTHON313=...
 BPY_42 ?= 4.2.23

@@ -141,7 +141,9 @@ def final_render(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph)
                                                                                  engine.resolution_y)
     if settings.executor == "GPU" and not _gpu_available():
         if not _warned_reference:
-            engine.report({"WARNING"}, "Stencil Passes: no GPU context here, rendering on the reference device (slow)")
+            message = ("Stencil Passes: no GPU here (EGL/OpenGL could not start): rendering on the reference "
+                       "device, exact but slower")
+            engine.report({"WARNING"}, message)  # (printed in background mode too)
             _warned_reference = True
         settings = FrameSettings("REFERENCE", settings.depth_format, settings.color_format, settings.sample_count,
                                  settings.options)
@@ -235,11 +237,9 @@ def _snapshots_wanted(view_layer: bpy.types.ViewLayer) -> bool:
 
 
 def _gpu_available() -> bool:
-    try:
-        from .gpu.context import gpu_ready
-    except ImportError:
-        return False
-    return gpu_ready()
+    from . import gpu_probe
+
+    return gpu_probe.gpu_available()
 
 
 def register_passes(engine: bpy.types.RenderEngine, scene: bpy.types.Scene,
@@ -297,6 +297,11 @@ def _compatible_panels() -> list[Any]:
 
 
 def register() -> None:
+    from . import gpu_probe
+
+    # A render engine with a GPU context aborts Blender where EGL cannot initialise (a
+    # farm node without a GPU): decided beforehand, without touching the GPU here.
+    StencilPassesRenderEngine.bl_use_gpu_context = gpu_probe.gpu_available()
     bpy.utils.register_class(StencilPassesRenderEngine)
     for panel in _compatible_panels():
         if ENGINE_ID not in panel.COMPAT_ENGINES:

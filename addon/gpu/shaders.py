@@ -695,6 +695,9 @@ def shaders() -> Shaders:
 
 
 def free_shaders() -> None:
-    """Drop the compiled shaders (unbound first: see ``context.gpu_state_guard``)."""
+    """Drop the compiled shaders (unbound first: see ``context.gpu_state_guard``). With
+    none compiled nothing touches the GPU (a machine without one must not)."""
+    if not _SHADERS:
+        return
     gpu.shader.unbind()
     _SHADERS.clear()
