@@ -173,7 +173,7 @@ def test_a_machine_without_a_gpu_renders_and_bakes_without_touching_it(fresh, gp
     """Bake Stencil Mask (GPU or reference) and F12 through the engine, in a process whose
     EGL cannot start: no abort, the masks written."""
     bpy = fresh
-    scene, blend = shot(bpy, tmp_path)
+    _scene, blend = shot(bpy, tmp_path)
     code = ("import bpy\n"
             f"bpy.ops.stencil_passes.bake_mask(filepath={str(tmp_path / 'gpu_####.exr')!r})\n"
             f"bpy.ops.stencil_passes.bake_mask(filepath={str(tmp_path / 'ref_####.exr')!r}, use_reference=True)\n"
