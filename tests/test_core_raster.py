@@ -330,8 +330,8 @@ def test_a_constant_depth_stays_constant_at_a_d24_rounding_tie(make_device):
 
 
 def test_depth_bias_d24_d32_slope_and_clamp(make_device):
-    """D3D12's depth bias: r = 2^-24 (D24), r = 2^(e - 23) (FLOAT, e the exponent of the
-    triangle's largest depth), the slope term in pixels, the clamp."""
+    """D3D12's depth bias: r = float32(1 / (2^24 - 1)) (D24), r = 2^(e - 23) (FLOAT, e the
+    exponent of the triangle's largest depth), the slope term in pixels, the clamp."""
     from addon.core.raster import depth_bias
 
     w, h = 16, 8
@@ -342,8 +342,8 @@ def test_depth_bias_d24_d32_slope_and_clamp(make_device):
         dev.draw(flat, PipelineState(rasterizer=raster), color=(1, 0, 0, 1))
         # 0.5 has exponent -1: in FLOAT r = 2^(-1-23) = 2^-24 as well.
         expected = np.float32(0.5 + 10 * 2.0 ** -24) if fmt != "D24_UNORM_S8_UINT" else None
-        if expected is None:  # 8388617: 0.5 is a D24 tie (8388607.5), + 10 · (2^24 - 1) / 2^24
-            assert np.all(dev.depth_codes == np.rint((0.5 + 10 * 2.0 ** -24) * (2**24 - 1))), fmt
+        if expected is None:  # 0.5 is a D24 tie (8388607.5), + 10 · r · (2^24 - 1) = 10.0000006
+            assert np.all(dev.depth_codes == 8388618), fmt
         else:
             assert np.all(dev.depth == expected), fmt
     # The slope term: a plane tilted in x, depth 0.2 → 0.6 across 16 px: ∂z/∂x = 0.025.
@@ -366,6 +366,20 @@ def test_depth_bias_d24_d32_slope_and_clamp(make_device):
     assert not np.any(dev.color[..., 1] == 1.0)
     dev.draw(flat, PipelineState(rasterizer=RasterizerDesc(CullMode.NONE, depth_bias=-2)), color=(0, 0, 1, 1))
     assert np.all(dev.color[..., 2] == 1.0)
+
+
+@pytest.mark.parametrize(("z", "bias", "code"), [(0.5, 1, 8388609), (0.3, -1, 5033163), (0.7, -1, 11744049),
+                                                  (0.5, 0, 8388608), (0.5, -1, 8388606)])
+def test_d24_depth_bias_unit_is_float32_of_one_over_2_24_minus_1(make_device, z, bias, code):
+    """D3D12: a UNORM depth bias unit is "the minimum representable value > 0 in the
+    depth-buffer format converted to float32": float32(1 / (2^24 - 1)) = 2^-24·(1 + 2^-23).
+    It differs from 2^-24 only at rounding ties, where it moves the code (z = 0.5, bias
+    +1: 8388609, where 2^-24 gives 8388608); elsewhere both agree (0.3, 0.7 with -1)."""
+    w, h = 8, 4
+    dev = make_device(w, h, "D24_UNORM_S8_UINT")
+    flat = quad_tris(0, 0, w, h, w, h, z=z)
+    dev.draw(flat, PipelineState(rasterizer=RasterizerDesc(CullMode.NONE, depth_bias=bias)), color=(1, 0, 0, 1))
+    assert np.all(dev.depth_codes == code)
 
 
 # -- render-target formats ------------------------------------------------------------------

@@ -147,7 +147,7 @@ class RasterizerDesc:
 
     Depth bias (D3D12's rules, added to each fragment's depth before the depth test,
     then clamped to [0, 1]): ``depth_bias · r + slope_scaled_depth_bias · MaxDepthSlope``
-    with r = 2^-24 for D24 UNORM and r = 2^(e − 23) for FLOAT, e the exponent of the
+    with r = float32(1 / (2^24 - 1)) for D24 UNORM and r = 2^(e − 23) for FLOAT, e the exponent of the
     largest depth of the triangle's vertices; MaxDepthSlope = max(|∂z/∂x|, |∂z/∂y|) in
     pixels; a ``depth_bias_clamp`` > 0 caps the bias, < 0 floors it, 0 leaves it.
     """
@@ -190,7 +190,10 @@ def depth_bias(triangles: npt.ArrayLike, rasterizer: RasterizerDesc, depth_forma
         coef[ok] = np.linalg.solve(m[ok], t[ok][:, :, 2:3])[:, :, 0]
     slope = np.maximum(np.abs(coef[:, 0]) * 2.0 / width, np.abs(coef[:, 1]) * 2.0 / height)
     if depth_format == "D24_UNORM_S8_UINT":
-        unit = np.full(n, 2.0 ** -24)
+        # "The minimum representable value > 0 in the depth-buffer format converted to
+        # float32": float32(1 / (2^24 - 1)) = 2^-24 · (1 + 2^-23), not 2^-24 (they differ
+        # at rounding ties: z = 0.5 with DepthBias 1 is code 8388609).
+        unit = np.full(n, float(np.float32(1.0 / _D24_MAX)))
     else:
         w = t[:, :, 3]
         z = np.where(w > 0, np.clip(t[:, :, 2] / np.where(w > 0, w, 1.0), 0.0, 1.0), 0.0)

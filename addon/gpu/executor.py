@@ -768,7 +768,8 @@ class GPUDevice:
         fmt.attr_add(id="clip_a", comp_type="F32", len=4, fetch_mode="FLOAT")
         fmt.attr_add(id="clip_b", comp_type="F32", len=4, fetch_mode="FLOAT")
         fmt.attr_add(id="tid", comp_type="I32", len=1, fetch_mode="INT")
-        fmt.attr_add(id="zc", comp_type="F32", len=2, fetch_mode="FLOAT")
+        fmt.attr_add(id="zc", comp_type="F32", len=4, fetch_mode="FLOAT")
+        fmt.attr_add(id="zlow", comp_type="F32", len=2, fetch_mode="FLOAT")
         vbo = gpu.types.GPUVertBuf(fmt, n * 3)
         vbo.attr_fill("pos", np.ascontiguousarray(tris.reshape(-1, 4), dtype=np.float32))
         vbo.attr_fill("col", np.ascontiguousarray(colors.reshape(-1, 4), dtype=np.float32))
@@ -779,14 +780,23 @@ class GPUDevice:
         vbo.attr_fill("clip_b", clip_b)
         vbo.attr_fill("tid", np.repeat(np.arange(n, dtype=np.int32), 3))
         flat = tris.reshape(-1, 4)
-        # (z, w - z) in float64: w - z of a far vertex keeps its digits this way. A depth
-        # bias b, constant over a triangle, enters as z + b·w: still linear in clip space,
-        # so the interpolated z/w is the fragment's depth plus b (clipping stays unbiased).
+        # (z, w - z) in float64: w - z of a far vertex keeps its digits this way. A D32
+        # depth bias b, constant over a triangle, enters as z + b·w: still linear in clip
+        # space, so the interpolated z/w is the fragment's depth plus b (clipping stays
+        # unbiased). A D24 bias goes in code units, b·(2^24 - 1), flat (``fragment_depth``).
         z = flat[:, 2].copy()
-        if bias is not None:
+        whole = rest = np.zeros(z.shape)
+        if bias is not None and self._d24:
+            codes = np.repeat(bias, 3) * float(2**24 - 1)
+            whole = np.rint(codes)
+            rest = codes - whole  # small: float32 keeps its digits
+        elif bias is not None:
             z += np.repeat(bias, 3) * flat[:, 3]
-        zc = np.stack([z, flat[:, 3] - z], axis=1)
-        vbo.attr_fill("zc", np.ascontiguousarray(zc, dtype=np.float32))
+        zc = np.stack([z, flat[:, 3] - z, whole, rest], axis=1)
+        stored = zc.astype(np.float32)
+        vbo.attr_fill("zc", stored)
+        # What float32 drops of z and w - z: the D24 rounding sees it (``fragment_depth``).
+        vbo.attr_fill("zlow", np.ascontiguousarray(zc[:, :2] - stored[:, :2], dtype=np.float32))
         return gpu.types.GPUBatch(type="TRIS", buf=vbo)
 
     @staticmethod

@@ -61,8 +61,12 @@ uint stencil_apply(int op, uint v, uint ref, uint wm) {
  * their perspective-correct interpolation times gl_FragCoord.w (= 1/w) gives z/w and
  * 1 - z/w. Near 1 the complement keeps the precision float32 lacks. Clamped to the viewport range, then the format's
  * code (D24: round-to-nearest-even UNORM, kept as the float32 nearest to
- * code / (2^24 - 1)). */
-float fragment_depth(vec2 zc_clip, int d24) {
+ * code / (2^24 - 1)). ``bias_codes``: a D24 depth bias in code units, bias · (2^24 - 1),
+ * flat over the triangle, as (whole codes, the rest): added to z · (2^24 - 1) exactly
+ * before the rounding. At a rounding tie a bias of r = float32(1 / (2^24 - 1)) =
+ * 1.0000000596 codes moves the code, which no single float32 could carry. (A D32 bias is
+ * already in zc.) */
+float fragment_depth(vec2 zc_clip, int d24, vec2 bias_codes, vec2 zc_low_clip) {
   vec2 zc = zc_clip * gl_FragCoord.w;
   bool use_c = zc.x >= 0.5;
   float z = clamp(zc.x, 0.0, 1.0);
@@ -75,14 +79,17 @@ float fragment_depth(vec2 zc_clip, int d24) {
     float fl = floor(r);
     float frac = r - fl;
     float base = fa + fl;               /* x * (2^24 - 1) = base + frac, frac in [0, 1) */
-    float code;
-    if (!use_c) {                       /* rint(base + frac), ties to even */
-      code = base + ((frac > 0.5 || (frac == 0.5 && mod(base, 2.0) == 1.0)) ? 1.0 : 0.0);
-    } else {                            /* z * M = k - frac with k = M - base */
-      float k = 16777215.0 - base;
-      code = k - ((frac > 0.5 || (frac == 0.5 && mod(k, 2.0) == 1.0)) ? 1.0 : 0.0);
-    }
-    return code / 16777215.0;
+    /* What float32 dropped of the CPU's float64 z (or w - z): its codes join frac. */
+    vec2 low = zc_low_clip * gl_FragCoord.w;
+    frac += (x > 0.0 && x < 1.0) ? (use_c ? low.y : low.x) * 16777215.0 : 0.0;
+    /* z * M + bias = whole + part, part in [0, 1): with the complement, z * M = k - frac
+     * with k = M - base. */
+    float t = use_c ? bias_codes.y - frac : frac + bias_codes.y;
+    float ft = floor(t);
+    float whole = (use_c ? 16777215.0 - base : base) + bias_codes.x + ft;  /* integers: exact */
+    float part = t - ft;
+    float code = whole + ((part > 0.5 || (part == 0.5 && mod(whole, 2.0) == 1.0)) ? 1.0 : 0.0);
+    return clamp(code, 0.0, 16777215.0) / 16777215.0;  /* (z + bias clamped to [0, 1]) */
   }
   return use_c ? 1.0 - c : z;
 }
@@ -189,7 +196,9 @@ void main() {
   gl_Position.xy += ms_shift.xy * pos.w;
   v_col = col;
   v_tid = tid;
-  v_z = zc;
+  v_z = zc.xy;
+  v_zbias = zc.zw;
+  v_zlow = zlow;
   int n = rs_misc.w;
   gl_ClipDistance[0] = (n > 0) ? clip_a.x : 1.0;
   gl_ClipDistance[1] = (n > 1) ? clip_a.y : 1.0;
@@ -371,7 +380,7 @@ void main() {
     uint rm = uint(st_misc.y);
     if (!cmp_u(f.x, uint(st_misc.x) & rm, s & rm)) { discard; }
   }
-  gl_FragDepth = fragment_depth(v_z, D24_ON);
+  gl_FragDepth = fragment_depth(v_z, D24_ON, DEPTH_BIAS_CODES, DEPTH_LOW);
   frag_color = FRAG_INPUT;
 }
 """
@@ -382,7 +391,7 @@ FRAGMENT_ATOMIC = """
 void main() {
   vec4 color_in = FRAG_INPUT;
   ivec2 p = ivec2(gl_FragCoord.xy);
-  float z = fragment_depth(v_z, D24_ON);
+  float z = fragment_depth(v_z, D24_ON, DEPTH_BIAS_CODES, DEPTH_LOW);
   bool dpass = (ds_misc.x == 0) || cmp_f(ds_misc.y, z, texelFetch(depth_tex, p, 0).r);
   ivec4 f = FACE_DESC;
   uint ref = uint(st_misc.x), rm = uint(st_misc.y), wm = uint(st_misc.z);
@@ -419,7 +428,7 @@ void main() {
     return;
   }
   if (key != imageLoad(next_img, p).x) { return; }
-  float z = fragment_depth(v_z, D24_ON);
+  float z = fragment_depth(v_z, D24_ON, DEPTH_BIAS_CODES, DEPTH_LOW);
   bool dpass = (ds_misc.x == 0) || cmp_f(ds_misc.y, z, imageLoad(depth_img, p).x);
   ivec4 f = FACE_DESC;
   uint ref = uint(st_misc.x), rm = uint(st_misc.y), wm = uint(st_misc.z);
@@ -540,6 +549,8 @@ def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
         iface.smooth("VEC2", "v_uv")
     if scene is None:
         iface.flat("INT", "v_tid")
+        iface.flat("VEC2", "v_zbias")  # a D24 depth bias in code units (``fragment_depth``)
+        iface.smooth("VEC2", "v_zlow")  # what float32 dropped of z and w - z
     iface.smooth("VEC2", "v_z")
     info = gpu.types.GPUShaderCreateInfo()
     for name in _CONSTANTS:
@@ -557,7 +568,8 @@ def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
         info.vertex_in(2, "VEC4", "clip_a")
         info.vertex_in(3, "VEC4", "clip_b")
         info.vertex_in(4, "INT", "tid")
-        info.vertex_in(5, "VEC2", "zc")
+        info.vertex_in(5, "VEC4", "zc")
+        info.vertex_in(6, "VEC2", "zlow")
     info.vertex_out(iface)
     for slot, fmt, kind, name in images:
         info.image(slot, fmt, kind, name, qualifiers={"READ", "WRITE"})
@@ -573,7 +585,9 @@ def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
     info.vertex_source(early_vertex(vertex) if early else vertex)
     # The triangle's index in its draw: an attribute for clip-space triangles, the
     # primitive id for (indexed) scene meshes.
-    triangle_id = "#define TRIANGLE_ID gl_PrimitiveID\n" if scene is not None else "#define TRIANGLE_ID v_tid\n"
+    triangle_id = ("#define TRIANGLE_ID gl_PrimitiveID\n#define DEPTH_BIAS_CODES vec2(0.0)\n"
+                   "#define DEPTH_LOW vec2(0.0)\n" if scene is not None
+                   else "#define TRIANGLE_ID v_tid\n#define DEPTH_BIAS_CODES v_zbias\n#define DEPTH_LOW v_zlow\n")
     frag_input = lit if lit is not None else ATTENUATED_INPUT if attenuate else PLAIN_INPUT
     info.fragment_source((EARLY_TESTS if early else "") + triangle_id + COMMON + state + (BLEND if blend else "") + frag_input + fragment)
     return info
