@@ -16,7 +16,8 @@ from typing import Any, TypeVar
 
 T = TypeVar("T")
 
-_DEVICES: dict[tuple[int, int, str, str, int, str], Any] = {}
+# (width, height, depth format, colour format, samples, GPU context, DriverCaps choices)
+_DEVICES: dict[tuple[Any, ...], Any] = {}
 # (object name, render evaluation) -> ((key, matrix), reading)
 _MESHES: dict[tuple[str, bool], tuple[tuple[Hashable, Hashable], Any]] = {}
 _OBJECT_STAMPS: dict[str, int] = {}
@@ -47,9 +48,9 @@ def pooled_device(width: int, height: int, depth_format: str = "D24_UNORM_S8_UIN
     """The pooled ``GPUDevice`` of these settings as the last render left it, or None;
     ``context``: of that GPU context only (default: a render's first, then the draw one)."""
     for tag in (context,) if context else ("render", "draw"):
-        found = _DEVICES.get((width, height, depth_format, color_format, sample_count, tag))
-        if found is not None:
-            return found
+        for key in reversed(_DEVICES):  # the most recently used first
+            if key[:6] == (width, height, depth_format, color_format, sample_count, tag):
+                return _DEVICES[key]
     return None
 
 
@@ -60,15 +61,18 @@ def gpu_device(width: int, height: int, depth_format: str, clear: bool = True,
     clears them anyway: a 1080p clear costs milliseconds on a software rasterizer).
     At most ``MAX_DEVICES`` are kept, holding at most ``MAX_PLANES`` sample planes in
     all (MSAA devices hold one per sample), the least recently used freed first."""
+    from .gpu.caps import current
     from .gpu.executor import GPUDevice
 
-    key = (width, height, depth_format, color_format, sample_count, gpu_context)
+    caps = current()
+    key = (width, height, depth_format, color_format, sample_count, gpu_context, caps.choices)
     device = _DEVICES.pop(key, None)
     if device is None:
+        planes = min(MAX_PLANES, caps.max_sample_planes)
         while _DEVICES and (len(_DEVICES) >= MAX_DEVICES
-                            or sum(d.sample_count for d in _DEVICES.values()) + sample_count > MAX_PLANES):
+                            or sum(d.sample_count for d in _DEVICES.values()) + sample_count > planes):
             _DEVICES.pop(next(iter(_DEVICES))).free()
-        device = GPUDevice(width, height, depth_format, color_format, sample_count)
+        device = GPUDevice(width, height, depth_format, color_format, sample_count, caps)
     else:
         device.reset(clear=clear)
     device.content_key = None  # what a caller left in it (the Rendered view's frame) is gone

@@ -320,3 +320,29 @@ def test_early_depth_keeps_ties_and_changes_no_pixel(api):
     assert gpu.early_draws == 3
     assert np.array_equal(gpu.stencil, ref.stencil)
     assert np.all(ref.stencil[left] == 1 + 4 + 1) and np.all(ref.stencil[~left] == 1 + 1)
+
+
+@pytest.mark.parametrize("color_format", ["R8G8B8A8_UNORM", "R32G32B32A32_FLOAT"])
+def test_ordered_path_keeps_fragments_of_tiles_a_later_triangle_covers(api, color_format):
+    """Opaque layers in one draw on the ordered path (every draw of an 8-bit target is):
+    a later triangle covering a whole 64x64 tile made llvmpipe drop the tile's earlier
+    fragments, image writes and all, because the shader could not discard (found by the
+    self-test's ordered-only configuration; the near quad showed the far colour there)."""
+    caps = ext("addon.gpu.caps")
+    R = api.raster
+    quad = lambda x0, y0, x1, y1, z: np.array([
+        [[x0, y0, z, 1], [x1, y0, z, 1], [x1, y1, z, 1]], [[x0, y0, z, 1], [x1, y1, z, 1], [x0, y1, z, 1]]], float)
+    tris = np.concatenate([quad(-0.5, 0.5, 0.5, -0.5, 0.3), quad(-1, 1, 1, -1, 0.6)])
+    colors = np.array([[1, 0, 0, 1], [1, 0, 0, 1], [0, 1, 0, 1], [0, 1, 0, 1]], float)
+    pso = R.PipelineState(rasterizer=R.RasterizerDesc(R.CullMode.NONE))
+    ordered = caps.probed().with_(paths=frozenset({"ordered"}), early_depth=False)
+    for w, h in ((256, 144), (200, 120)):
+        ref = R.ReferenceDevice(w, h, color_format=color_format)
+        gpu = api.GPUDevice(w, h, color_format=color_format, caps=ordered)
+        for dev in (ref, gpu):
+            dev.clear_render_target((0.8, 0.7, 0.6, 1.0))
+            dev.clear_depth_stencil(depth_value=0.9)
+            dev.draw(tris, pso, 0, colors)
+        assert gpu.path_counts["ordered"] == 1
+        assert np.abs(ref.color - gpu.color).max() <= 1 / 255, (w, h)
+        assert np.array_equal(ref.depth_codes, gpu.depth_codes)

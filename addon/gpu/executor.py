@@ -77,6 +77,8 @@ from ..core.raster import (
     validate_draw,
 )
 from ..core.shading import IndexedMesh, Light, MeshData, SceneData
+from .caps import DriverCaps
+from .caps import current as current_caps
 from .context import ensure_gpu, gpu_state_guard
 from .shaders import EARLY_DEPTH_BIAS, MAX_LIGHTS, shaders
 
@@ -234,7 +236,8 @@ class GPUDevice:
     """
 
     def __init__(self, width: int, height: int, depth_format: str = "D24_UNORM_S8_UINT",
-                 color_format: str = "R32G32B32A32_FLOAT", sample_count: int = 1):
+                 color_format: str = "R32G32B32A32_FLOAT", sample_count: int = 1,
+                 caps: DriverCaps | None = None):
         check_target_size(width, height, depth_format, "the GPU executor")
         self.sample_count = check_sample_count(sample_count)
         if color_format not in COLOR_FORMATS:
@@ -243,6 +246,9 @@ class GPUDevice:
         # every colour write to the format (``shaders.color_defines``).
         self.color_format = color_format
         ensure_gpu()
+        # Every path choice below comes from here (``caps``): probed, trimmed by the
+        # self-test, or forced by a test.
+        self.caps = caps if caps is not None else current_caps()
         limit = int(gpu.capabilities.max_texture_size_get())
         if int(width) > limit or int(height) > limit:
             raise TargetSizeError(
@@ -269,10 +275,7 @@ class GPUDevice:
             self._shifts.append((-2.0 * ox / self.width, -2.0 * oy / self.height, -ox, -oy))
         self._use_sample(0)
         self._depth_dummy_fbs: dict[int, gpu.types.GPUFrameBuffer] = {}
-        # The early-depth variant samples the depth texture while it is attached (writes
-        # off) right after draws that wrote it: coherent on llvmpipe (tested), but a GPU
-        # with depth caches would need a texture barrier the Python API does not offer.
-        self.early_depth = "llvmpipe" in str(gpu.platform.renderer_get()).lower()
+        self.early_depth = self.caps.early_depth  # (``DriverCaps.early_depth``)
         self._ordered: dict[str, gpu.types.GPUTexture] | None = None
         # Vertex buffers of the meshes being drawn, keyed by their IndexedMesh (reused
         # across frames while the mesh cache keeps it) or MeshData; an entry goes with it.
@@ -293,7 +296,7 @@ class GPUDevice:
         self._drawn_before: weakref.WeakSet[object] = weakref.WeakSet()
         # Scissor draws to where the stencil can let them change anything (module docstring).
         self.stencil_bounds = True
-        self._shaders = shaders()
+        self._shaders = shaders(self.caps.depth_write_declared)
         quad = np.array([[-1, -1], [3, -1], [-1, 3]], dtype=np.float32)
         fmt = gpu.types.GPUVertFormat()
         fmt.attr_add(id="pos", comp_type="F32", len=2, fetch_mode="FLOAT")
@@ -412,8 +415,10 @@ class GPUDevice:
 
     def _image_barrier(self) -> None:
         """Make earlier image writes visible to later image loads, texture fetches and
-        read-backs. llvmpipe is coherent without it; real GPUs are not."""
-        gpu.compute.dispatch(self._shaders.barrier, 1, 1, 1)
+        read-backs, as ``DriverCaps.barrier`` says: an empty compute dispatch, or nothing
+        on a driver coherent without one."""
+        if self.caps.barrier == "compute":
+            gpu.compute.dispatch(self._shaders.barrier, 1, 1, 1)
         self._atomics = self._stored = False
 
     def _sync_images(self, atomic: bool = False) -> None:
@@ -519,6 +524,8 @@ class GPUDevice:
             path = "atomic"
         else:
             path = "ordered"
+        if not self.caps.allows(path):
+            path = "ordered"  # the exact fallback of every draw (``DriverCaps.paths``)
         self.path_counts[path] += 1
         early = False
         # Early depth only where a fragment failing the depth test changes nothing: its
@@ -847,8 +854,9 @@ class GPUDevice:
                      sh: gpu.types.GPUShader, extra: Callable[[gpu.types.GPUShader], None] | None,
                      rect: Rect, early: bool = False) -> None:
         # With every colour channel masked llvmpipe skips the fragment shader, image
-        # writes included: such draws render into a scratch target instead.
-        no_color = pso.blend.render_target_write_mask == 0
+        # writes included: such draws render into a scratch target instead
+        # (``DriverCaps.scratch_target``).
+        no_color = pso.blend.render_target_write_mask == 0 and self.caps.scratch_target
         if early:  # the depth buffer attached (only read: its writes are off) for the early test
             fb = self._depth_dummy_fb() if no_color else self._fb
         else:

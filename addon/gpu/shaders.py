@@ -416,6 +416,10 @@ void main() {
 # images). Repeated until no fragment is left.
 FRAGMENT_ORDERED = """
 void main() {
+  /* Never taken (the mode is 0 or 1), but a shader that may discard is not "opaque" to
+   * llvmpipe, which otherwise drops the earlier fragments of a tile that one triangle
+   * covers whole (their image writes with them): found by the self-test. */
+  if (rs_misc.z < 0) { discard; }
   vec4 color_in = FRAG_INPUT;
   frag_color = vec4(0.0);
   ivec2 p = ivec2(gl_FragCoord.xy);
@@ -455,6 +459,7 @@ void main() { gl_Position = vec4(pos.xy, 0.0, 1.0); }
 FRAGMENT_CLEAR = """
 void main() {
   ivec2 p = ivec2(gl_FragCoord.xy);
+  if (p.x < 0) { discard; }  /* never: keeps image writes from llvmpipe's "opaque" tile skip */
   gl_FragDepth = clear_depth;
   if (clear_flags.z != 0) { imageStore(stencil_img, p, uvec4(uint(clear_flags.w))); }
   frag_color = clear_color;
@@ -463,6 +468,7 @@ void main() {
 FRAGMENT_DEPTH_TO_IMAGE = """
 void main() {
   ivec2 p = ivec2(gl_FragCoord.xy);
+  if (p.x < 0) { discard; }  /* never: keeps image writes from llvmpipe's "opaque" tile skip */
   imageStore(depth_img, p, vec4(texelFetch(depth_tex, p, 0).r));
   frag_color = vec4(0.0);
 }
@@ -513,11 +519,12 @@ def early_vertex(source: str) -> str:
     raise ValueError("not a geometry vertex shader")
 
 
-def writes_depth(info: gpu.types.GPUShaderCreateInfo) -> None:
-    """Declare that the fragment shader writes ``gl_FragDepth`` with any value. Blender
-    4.5+ declares ``depth_unchanged`` unless told, which lets a GPU test the interpolated
-    depth instead of the exact one written (undefined results); 4.2 declares nothing."""
-    if hasattr(info, "depth_write"):
+def writes_depth(info: gpu.types.GPUShaderCreateInfo, declare: bool = True) -> None:
+    """Declare that the fragment shader writes ``gl_FragDepth`` with any value
+    (``DriverCaps.depth_write_declared``). Blender 4.5+ declares ``depth_unchanged``
+    unless told, which lets a GPU test the interpolated depth instead of the exact one
+    written (undefined results); 4.2 has no such declaration."""
+    if declare and hasattr(info, "depth_write"):
         info.depth_write("ANY")
 
 
@@ -528,7 +535,8 @@ def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
                    samplers: tuple[tuple[int, str], ...] = (), blend: bool = False,
                    scene: str | None = None, state: str = DEFAULT_STATE,
                    attenuate: bool = False, lit: str | None = None,
-                   textured: bool = False, early: bool = False) -> gpu.types.GPUShaderCreateInfo:
+                   textured: bool = False, early: bool = False,
+                   declare_depth: bool = True) -> gpu.types.GPUShaderCreateInfo:
     """Triangles given in clip space (``scene=None``: the device's ``draw``) or as
     world-space meshes transformed by the vertex shader ``scene``; ``lit``: the
     per-fragment shading (``lit_fragment_input``) of a lit pass, ``textured`` with the
@@ -580,7 +588,7 @@ def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
         info.sampler(len(samplers), "FLOAT_2D", "base_tex")
     info.fragment_out(0, "VEC4", "frag_color")
     if "gl_FragDepth" in fragment:
-        writes_depth(info)
+        writes_depth(info, declare_depth)
     vertex = scene if scene is not None else VERTEX
     info.vertex_source(early_vertex(vertex) if early else vertex)
     # The triangle's index in its draw: an attribute for clip-space triangles, the
@@ -594,7 +602,8 @@ def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
 
 
 def _fullscreen_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
-                     samplers: tuple[tuple[int, str], ...] = (), clear: bool = False) -> gpu.types.GPUShaderCreateInfo:
+                     samplers: tuple[tuple[int, str], ...] = (), clear: bool = False,
+                     declare_depth: bool = True) -> gpu.types.GPUShaderCreateInfo:
     info = gpu.types.GPUShaderCreateInfo()
     if clear:
         info.push_constant("VEC4", "clear_color")
@@ -607,16 +616,18 @@ def _fullscreen_info(fragment: str, images: tuple[tuple[int, str, str, str], ...
         info.sampler(slot, "FLOAT_2D", name)
     info.fragment_out(0, "VEC4", "frag_color")
     if "gl_FragDepth" in fragment:
-        writes_depth(info)
+        writes_depth(info, declare_depth)
     info.vertex_source(FULLSCREEN_VERTEX)
     info.fragment_source(fragment)
     return info
 
 
 class Shaders:
-    """The compiled shaders; create once per process after ``ensure_gpu()``."""
+    """The compiled shaders of one GPU context and one ``DriverCaps.depth_write_declared``;
+    made by ``shaders()`` after ``ensure_gpu()``."""
 
-    def __init__(self) -> None:
+    def __init__(self, declare_depth: bool = True) -> None:
+        self.declare_depth = declare_depth
         stencil = (0, "R32UI", "UINT_2D", "stencil_img")
         ordered_images = (
             stencil, (1, "R32F", "FLOAT_2D", "depth_img"), (2, "RGBA32F", "FLOAT_2D", "color_img"),
@@ -633,7 +644,8 @@ class Shaders:
         self.paths = {path: self._compile(path, None, DEFAULT_STATE) for path in self._fragments}
         self._generic: dict[tuple[str, str, bool], gpu.types.GPUShader] = {}
         self._scene: dict[tuple[str, tuple[str, ...] | None, int, str], gpu.types.GPUShader] = {}
-        self.clear = gpu.shader.create_from_info(_fullscreen_info(FRAGMENT_CLEAR, (stencil,), clear=True))
+        self.clear = gpu.shader.create_from_info(_fullscreen_info(FRAGMENT_CLEAR, (stencil,), clear=True,
+                                                                  declare_depth=declare_depth))
         # An empty compute shader: gpu.compute.dispatch is the one call of the Python
         # API that issues a memory barrier (texture fetch + shader image access).
         self.barrier = gpu.shader.create_from_info(_barrier_info())
@@ -641,7 +653,7 @@ class Shaders:
             FRAGMENT_DEPTH_TO_IMAGE, ((0, "R32F", "FLOAT_2D", "depth_img"),), ((0, "depth_tex"),)
         ))
         self.image_to_depth = gpu.shader.create_from_info(_fullscreen_info(
-            FRAGMENT_IMAGE_TO_DEPTH, ((0, "R32F", "FLOAT_2D", "depth_img"),)
+            FRAGMENT_IMAGE_TO_DEPTH, ((0, "R32F", "FLOAT_2D", "depth_img"),), declare_depth=declare_depth
         ))
 
 
@@ -652,7 +664,8 @@ class Shaders:
         images, samplers, blend = self._images[base]
         return gpu.shader.create_from_info(
             _geometry_info(self._fragments[base], images, samplers, blend=blend, scene=vertex, state=state,
-                           attenuate=attenuate, lit=lit, textured=textured, early=path != base))
+                           attenuate=attenuate, lit=lit, textured=textured, early=path != base,
+                           declare_depth=self.declare_depth))
 
     def generic(self, path: str, color_format: str, msaa: bool = False) -> gpu.types.GPUShader:
         """The clip-space ``path`` shader for a render target of ``color_format``, with
@@ -694,17 +707,19 @@ def _barrier_info() -> gpu.types.GPUShaderCreateInfo:
     return info
 
 
-_SHADERS: dict[str, Shaders] = {}  # per GPU context (``runtime.gpu_context``)
+_SHADERS: dict[tuple[str, bool], Shaders] = {}  # per GPU context (``runtime.gpu_context``) and declaration
 
 
-def shaders() -> Shaders:
+def shaders(declare_depth: bool = True) -> Shaders:
     """The compiled shaders of the current GPU context (a render engine's, or the one
-    drawing windows): each context compiles its own."""
+    drawing windows): each context compiles its own; ``declare_depth``:
+    ``DriverCaps.depth_write_declared``."""
     from .. import runtime
 
-    found = _SHADERS.get(runtime.gpu_context)
+    key = (runtime.gpu_context, bool(declare_depth))
+    found = _SHADERS.get(key)
     if found is None:
-        found = _SHADERS[runtime.gpu_context] = Shaders()
+        found = _SHADERS[key] = Shaders(bool(declare_depth))
     return found
 
 
