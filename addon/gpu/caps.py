@@ -18,8 +18,9 @@ The choices:
   but a GPU with depth caches needs a texture barrier the Python API does not offer.
 - ``barrier``: how image writes are made visible to later image loads, fetches and
   read-backs: "compute" (an empty compute dispatch, after which Blender issues
-  ``GPU_memory_barrier(TEXTURE_FETCH | SHADER_IMAGE_ACCESS)``), or "none" where the
-  driver is coherent without one (llvmpipe executes draws in order on the CPU).
+  ``GPU_memory_barrier(TEXTURE_FETCH | SHADER_IMAGE_ACCESS)``), or "none". The probe
+  always chooses "compute": without it llvmpipe gave the same pixels but a later
+  Workbench render in the same process crashed, so "none" is only a forced test setting.
 - ``scratch_target``: colour-masked atomic draws render into a scratch colour target,
   because llvmpipe skips the fragment shader (image writes included) when every colour
   channel is masked; harmless elsewhere, so every driver uses it.
@@ -97,7 +98,7 @@ def probe() -> DriverCaps:
         blender_version=tuple(bpy.app.version),  # type: ignore[arg-type]
         max_texture_size=int(gpu.capabilities.max_texture_size_get()),
         early_depth=software,
-        barrier="none" if software else "compute",
+        barrier="compute",  # (see the module docstring: "none" crashed a later Workbench render)
         depth_write_declared=hasattr(gpu.types.GPUShaderCreateInfo, "depth_write"),
     )
 
