@@ -65,7 +65,6 @@ class Capture:
 
 
 _CAPTURES: list[Capture] = []
-_warned_reference = False
 
 
 @contextlib.contextmanager
@@ -133,20 +132,11 @@ def _rows(image: npt.NDArray[Any], region: tuple[int, int, int, int]) -> npt.NDA
 
 def final_render(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph) -> None:
     """One frame of ``depsgraph``'s view layer into Blender's render result."""
-    global _warned_reference
     scene, view_layer = depsgraph.scene, depsgraph.view_layer
     capture = _capture_for(scene, view_layer.name)
     settings = capture.settings if capture is not None else frame_settings(scene)
     width, height = capture.size if capture is not None and capture.size else (engine.resolution_x,
                                                                                  engine.resolution_y)
-    if settings.executor == "GPU" and not _gpu_available():
-        if not _warned_reference:
-            message = ("Stencil Passes: no GPU here (EGL/OpenGL could not start): rendering on the reference "
-                       "device, exact but slower")
-            engine.report({"WARNING"}, message)  # (printed in background mode too)
-            _warned_reference = True
-        settings = FrameSettings("REFERENCE", settings.depth_format, settings.color_format, settings.sample_count,
-                                 settings.options)
     per_pass = bool(capture.per_pass) if capture is not None else _snapshots_wanted(view_layer)
 
     def progress(done: int, total: int, p: object) -> None:
@@ -234,12 +224,6 @@ def _write_result(engine: bpy.types.RenderEngine, scene: bpy.types.Scene, view_l
 def _snapshots_wanted(view_layer: bpy.types.ViewLayer) -> bool:
     settings = getattr(view_layer, "stencil_passes", None)
     return bool(getattr(settings, "per_pass_snapshots", False))
-
-
-def _gpu_available() -> bool:
-    from . import gpu_probe
-
-    return gpu_probe.gpu_available()
 
 
 def register_passes(engine: bpy.types.RenderEngine, scene: bpy.types.Scene,

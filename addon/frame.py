@@ -150,6 +150,32 @@ def check_gpu_size(width: int, height: int) -> None:
                          "lower the resolution (or its %) in Output Properties, or use the reference device")
 
 
+_WARNED: set[str] = set()  # fallback reasons already said in this process
+
+
+def trusted_settings(settings: FrameSettings) -> tuple[FrameSettings, str]:
+    """``settings`` with the reference device instead of the GPU where the GPU must not
+    be used, and why: no GPU here (decided without touching it: ``gpu_probe``), or the
+    self-test failed every path configuration on this GPU and driver. The self-test
+    runs here once per new GPU and driver, quietly. The reason is given once."""
+    if settings.executor != "GPU":
+        return settings, ""
+    from . import gpu_probe
+
+    if not gpu_probe.gpu_available():
+        reason = "no GPU here (EGL/OpenGL could not start)"
+    else:
+        from .gpu import caps, selftest
+
+        selftest.ensure_tested()
+        if caps.trusted():
+            return settings, ""
+        reason = f"the GPU self-test failed every path on {caps.probed().renderer} (see {selftest.report_path()})"
+    message = "" if reason in _WARNED else f"Stencil Passes: {reason}: rendering on the reference device, exact but slower"
+    _WARNED.add(reason)
+    return replace(settings, executor="REFERENCE"), message
+
+
 def run_frame(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph: bpy.types.Depsgraph,
               width: int, height: int, settings: FrameSettings, *, camera: Camera | None = None,
               viewport: bpy.types.SpaceView3D | None = None, skip_bad: bool = False,
@@ -168,6 +194,7 @@ def run_frame(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph
     started = time.perf_counter()
     if camera is None:
         check_camera(scene)
+    settings, fallback = trusted_settings(settings)
     if settings.executor == "GPU":
         check_gpu_size(width, height)
     extracted = extract_scene(scene, view_layer, depsgraph, width, height, camera=camera, viewport=viewport,
@@ -196,7 +223,7 @@ def run_frame(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph
                           after_pass=hook, depth=depth, color_box=color_box, raw=raw)
     result.layer = view_layer.name
     result.receivers = len(extracted.receivers)
-    result.warnings = list(extracted.warnings)
+    result.warnings = list(extracted.warnings) + ([fallback] if fallback else [])
     result.seconds = time.perf_counter() - started
     return result
 

@@ -121,9 +121,38 @@ class VIEW3D_PT_stencil_passes(bpy.types.Panel):
                 if s.role != "NONE":
                     box.prop(s, "planarity_tolerance")
                 box.prop(s, "cast_shadow")
+        self.draw_self_test(layout)
         layout.operator("stencil_passes.bake_mask", icon="IMAGE_RGB_ALPHA")
         layout.operator("stencil_passes.render_frame", icon="RENDER_STILL")
         layout.operator("stencil_passes.render_animation", icon="RENDER_ANIMATION")
+
+    @staticmethod
+    def draw_self_test(layout: bpy.types.UILayout) -> None:
+        """The GPU self-test's last outcome on this GPU (without probing anything) and
+        its button."""
+        from . import gpu_probe
+        from .gpu import caps, selftest
+
+        box = layout.box()
+        row = box.row()
+        row.label(text="GPU Self-Test", icon="CHECKMARK")
+        row.operator("stencil_passes.self_test", text="Run")
+        probed = caps.known()
+        if not gpu_probe.gpu_available():
+            box.label(text="No GPU here: renders use the reference device", icon="ERROR")
+        elif probed is None:
+            box.label(text="Not run yet (it runs once on first GPU use)")
+        else:
+            last = selftest.last_result(probed.gpu_key)
+            if not last:
+                box.label(text=f"Not run yet on {probed.renderer}")
+            else:
+                usable = last.get("usable")
+                box.label(text=f"{probed.renderer}: " + (f"paths '{usable}'" if usable else "no path passed"),
+                          icon="INFO" if usable == "default" else "ERROR")
+                for name, outcome in last.get("outcome", {}).items():
+                    box.label(text=f"{'pass' if outcome['passed'] else 'FAIL'}  {name}  "
+                                   f"{outcome['agreement'] * 100:.2f} %")
 
 
 class VIEW3D_MT_stencil_passes(bpy.types.Menu):
@@ -139,6 +168,7 @@ class VIEW3D_MT_stencil_passes(bpy.types.Menu):
         layout.operator("stencil_passes.remove_rig", icon="REMOVE")
         layout.separator()
         layout.operator("stencil_passes.bake_mask", icon="IMAGE_RGB_ALPHA")
+        layout.operator("stencil_passes.self_test", icon="CHECKMARK")
         layout.operator("stencil_passes.render_frame", icon="RENDER_STILL")
         layout.operator("stencil_passes.render_animation", icon="RENDER_ANIMATION")
 

@@ -10,6 +10,7 @@ from .bake_mask import STENCIL_PASSES_OT_bake_mask
 from .remove_rig import STENCIL_PASSES_OT_remove_rig
 from .render_animation import STENCIL_PASSES_OT_render_animation
 from .render_frame import STENCIL_PASSES_OT_render_frame
+from .self_test import STENCIL_PASSES_OT_self_test
 from .set_role import STENCIL_PASSES_OT_set_role
 
 classes = (
@@ -20,6 +21,7 @@ classes = (
     STENCIL_PASSES_OT_bake_mask,
     STENCIL_PASSES_OT_render_frame,
     STENCIL_PASSES_OT_render_animation,
+    STENCIL_PASSES_OT_self_test,
 )
 
 

@@ -15,6 +15,9 @@ sys.path.insert(0, ROOT)
 # Before bpy is imported anywhere: keep Blender's user files out of ~/.config.
 USER_RESOURCES = tempfile.mkdtemp(prefix="stencil_passes_tests_")
 os.environ["BLENDER_USER_RESOURCES"] = USER_RESOURCES
+# The GPU self-test runs by itself on a new GPU; here it is run by the tests that check it
+# (test_gpu_trust), not by whichever test renders first.
+os.environ["STENCIL_PASSES_SELF_TEST"] = "0"
 EXTENSION_ID = "stencil_passes"
 PACKAGE = f"bl_ext.user_default.{EXTENSION_ID}"
 

@@ -180,7 +180,11 @@ def test_a_machine_without_a_gpu_renders_and_bakes_without_touching_it(fresh, gp
             "s = bpy.context.scene\n"
             "s.render.engine = 'STENCIL_PASSES'\n"
             f"s.render.filepath = {str(tmp_path / 'f12_')!r}\n"
-            "bpy.ops.render.render(write_still=True)\n")
+            "bpy.ops.render.render(write_still=True)\n"
+            "try:\n"
+            "    bpy.ops.stencil_passes.self_test()\n"
+            "except RuntimeError as exc:\n"
+            "    print('SELF-TEST:', exc)\n")
     empty = tmp_path / "no_drivers"
     empty.mkdir()
     done = run_task([sys.executable, LAUNCHER, "-b", blend, "--addons", "bl_ext.user_default.stencil_passes",
@@ -189,6 +193,7 @@ def test_a_machine_without_a_gpu_renders_and_bakes_without_touching_it(fresh, gp
     for name in ("gpu_0001.exr", "ref_0001.exr"):
         assert (channels(str(tmp_path / name))["ViewLayer.Stencil.X"] > 0).sum() > 1000, name
     assert list(tmp_path.glob("f12_*.png"))
+    assert "SELF-TEST: Error: No GPU here (EGL/OpenGL could not start): the self-test needs one" in done.stdout
 
 
 def test_blenders_frame_options_render_through_the_engine(fresh, gpu_ready, tmp_path):

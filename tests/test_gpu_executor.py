@@ -14,6 +14,35 @@ import pytest
 from conftest import ext
 
 STENCIL_OK, COLOR_OK = 0.999, 0.995
+# Every path configuration a capability set can select (``caps.path_variants``, and the
+# undeclared depth write of Blender 4.2), forced here on llvmpipe: the paths a real GPU
+# takes are tested on every commit. Random scenes: all 60 seeds by default, every 4th else.
+VARIANTS = ("default", "no early depth", "atomic + ordered", "ordered only", "undeclared depth write")
+
+
+def pytest_generate_tests(metafunc):
+    if "seed" in metafunc.fixturenames:
+        combos = [(v, seed) for v in VARIANTS for seed in range(60) if v == "default" or seed % 4 == 0]
+        metafunc.parametrize(("path_config", "seed"), combos, indirect=["path_config"],
+                             ids=[f"{v}-{seed}" for v, seed in combos])
+    elif "path_config" in metafunc.fixturenames:
+        metafunc.parametrize("path_config", VARIANTS, indirect=True)
+
+
+@pytest.fixture
+def path_config(request, gpu_ready):
+    caps = ext("addon.gpu.caps")
+    probed = caps.probed()
+    variants = dict(caps.path_variants(probed.with_(early_depth=True)))  # llvmpipe's choices, whatever ran before
+    variants["undeclared depth write"] = probed.with_(depth_write_declared=False)
+    return variants[request.param]
+
+
+@pytest.fixture(autouse=True)
+def forced_paths(path_config):
+    """Each test of this module runs once per path configuration (``VARIANTS``)."""
+    with ext("addon.gpu.caps").forced(path_config):
+        yield path_config
 
 
 @pytest.fixture(scope="module")
@@ -26,6 +55,11 @@ def api(gpu_ready):
         GPUDevice = ext("addon.gpu.executor").GPUDevice
 
     return Api
+
+
+def all_paths(gpu):
+    """Whether the device may take every path (the path counts mean something then)."""
+    return len(gpu.caps.paths) == 3
 
 
 def agreement(ref, gpu):
@@ -99,7 +133,7 @@ def test_classic_sequence_pass_by_pass(api, fmt):
         assert np.mean(rs == gs) >= STENCIL_OK, p.label
         assert np.mean(np.abs(rc - gc).max(axis=2) <= 1 / 255) >= COLOR_OK, p.label
         assert np.mean(np.abs(rd - gd) <= 1e-6) >= STENCIL_OK, p.label  # a few D24 codes at most
-    assert gpu.path_counts["hardware"] >= 2 and gpu.path_counts["atomic"] >= 2
+    assert not all_paths(gpu) or (gpu.path_counts["hardware"] >= 2 and gpu.path_counts["atomic"] >= 2)
     assert np.any(snaps[len(seq) - 1][0][0] != snaps[1][0][0])  # the sequence did change the image
 
 
@@ -121,7 +155,7 @@ def test_two_sided_stencil_on_scene_passes(api):
     P.run_passes(ref, scene, seq)
     P.run_passes(gpu, scene, seq)
     assert len(set(np.unique(ref.stencil).tolist()) - {0}) >= 2  # front, back and both faces seen
-    assert gpu.path_counts["ordered"] == 1  # INCR_SAT and INVERT do not commute: strict order
+    assert not all_paths(gpu) or gpu.path_counts["ordered"] == 1  # INCR_SAT and INVERT do not commute: strict order
     assert np.mean(ref.stencil == gpu.stencil) >= STENCIL_OK
 
 
@@ -159,7 +193,6 @@ def random_triangles(rng, n):
     return np.stack([x, y, z, w], axis=-1)
 
 
-@pytest.mark.parametrize("seed", range(60))
 def test_random_scenes(api, seed):
     rng = np.random.default_rng(seed)
     fmt = api.raster.DEPTH_FORMATS[seed % 2]
@@ -249,7 +282,7 @@ def test_scene_passes_with_every_light_kind_and_recursive_mirrors(api):
     P.run_passes(gpu, scene, seq)
     s, c = agreement(ref, gpu)
     assert s >= STENCIL_OK and c >= COLOR_OK, (s, c)
-    assert gpu.path_counts["ordered"] == 0  # every built-in pass runs on a fast path
+    assert not all_paths(gpu) or gpu.path_counts["ordered"] == 0  # every built-in pass runs on a fast path
 
 
 def test_stencil_bounds_follow_clears_and_draws(api):
@@ -305,7 +338,7 @@ def test_early_depth_keeps_ties_and_changes_no_pixel(api):
         dev.draw(base, mark(F.LESS_EQUAL, 0x01), 0x01)             # ties: every pixel
         dev.draw(plane(0.6, 0.6), mark(F.LESS_EQUAL, 0x02), 0x02)   # behind: none
         dev.draw(plane(0.3, 0.7) * 1.5, mark(F.LESS, 0x04), 0x04)   # in front on the left half
-    assert gpu.early_draws == 3
+    assert gpu.early_draws == (3 if gpu.caps.early_depth else 0)
     assert np.all(ref.stencil & 1) and not np.any(ref.stencil & 2)
     left = (ref.stencil & 4) != 0
     assert 0.4 < left.mean() < 0.6
@@ -317,7 +350,7 @@ def test_early_depth_keeps_ties_and_changes_no_pixel(api):
                                  R.BlendDesc.no_color(), R.RasterizerDesc(R.CullMode.NONE))
     for dev in (ref, gpu):
         dev.draw(plane(0.6, 0.6), fails_both, 0x80)
-    assert gpu.early_draws == 3
+    assert gpu.early_draws == (3 if gpu.caps.early_depth else 0)
     assert np.array_equal(gpu.stencil, ref.stencil)
     assert np.all(ref.stencil[left] == 1 + 4 + 1) and np.all(ref.stencil[~left] == 1 + 1)
 

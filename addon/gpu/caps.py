@@ -35,6 +35,7 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 __all__ = ["PATHS", "DriverCaps", "current", "effective", "forced", "path_variants", "probe"]
 
@@ -77,8 +78,8 @@ class DriverCaps:
     def allows(self, path: str) -> bool:
         return path in self.paths
 
-    def with_(self, **changes: object) -> DriverCaps:
-        return replace(self, **changes)  # type: ignore[arg-type]
+    def with_(self, **changes: Any) -> DriverCaps:
+        return replace(self, **changes)
 
 
 def probe() -> DriverCaps:
@@ -95,7 +96,7 @@ def probe() -> DriverCaps:
         vendor=str(gpu.platform.vendor_get()),
         renderer=renderer,
         driver_version=str(gpu.platform.version_get()),
-        blender_version=tuple(bpy.app.version),  # type: ignore[arg-type]
+        blender_version=(int(bpy.app.version[0]), int(bpy.app.version[1]), int(bpy.app.version[2])),
         max_texture_size=int(gpu.capabilities.max_texture_size_get()),
         early_depth=software,
         barrier="compute",  # (see the module docstring: "none" crashed a later Workbench render)
@@ -128,6 +129,14 @@ def current() -> DriverCaps:
     if _FORCED:
         return _FORCED[-1]
     return effective()
+
+
+def known() -> DriverCaps | None:
+    """The probed capabilities of the current GPU context if probed already (None:
+    nothing is probed for asking: the sidebar)."""
+    from .. import runtime
+
+    return _PROBED.get(runtime.gpu_context) or next(iter(_PROBED.values()), None)
 
 
 def probed() -> DriverCaps:
@@ -174,6 +183,10 @@ def forced(caps: DriverCaps) -> Iterator[DriverCaps]:
         yield caps
     finally:
         _FORCED.remove(caps)
+
+
+def is_forced() -> bool:
+    return bool(_FORCED)
 
 
 def forget() -> None:

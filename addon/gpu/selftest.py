@@ -32,7 +32,14 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ..core.depth_stencil import ComparisonFunc, DepthStencilDesc, DepthStencilOpDesc, StencilOp, apply_stencil_op
+from ..core.depth_stencil import (
+    ComparisonFunc,
+    DepthStencilDesc,
+    DepthStencilOpDesc,
+    DepthWriteMask,
+    StencilOp,
+    apply_stencil_op,
+)
 from ..core.depth_stencil import stencil_test as stencil_rule
 from ..core.passes import SequenceOptions, run_passes, stencil_passes
 from ..core.primitives import classic_scene
@@ -68,16 +75,16 @@ def _fixed(device: Device) -> None:
     shadow = DepthStencilOpDesc(Op.KEEP, Op.KEEP, Op.INCR, F.EQUAL)
     draws = [
         (np.concatenate([_quad(-1, 1, 0.3, -0.4, 0.5), _quad(-0.3, 0.4, 1, -1, 0.5)]),
-         PipelineState(DepthStencilDesc(False, 0, F.LESS, True, 0xFF, 0xFF, shadow, shadow),
+         PipelineState(DepthStencilDesc(False, DepthWriteMask.ZERO, F.LESS, True, 0xFF, 0xFF, shadow, shadow),
                        BlendDesc.alpha_blend(), _NO_CULL), 0, (0, 0, 0, 0.5)),
         (np.concatenate([_quad(-0.5, 0.5, 0.5, -0.5, 0.3), _quad(-1, 1, 1, -1, 0.6)]),
          PipelineState(rasterizer=_NO_CULL), 0, (0.2, 0.9, 0.4, 1.0)),
         (_quad(-1, 1, 1, -1, 0.45)[:, ::-1],
-         PipelineState(DepthStencilDesc(True, 1, F.LESS, True, 0xFF, 0x0F, DepthStencilOpDesc(),
+         PipelineState(DepthStencilDesc(True, DepthWriteMask.ALL, F.LESS, True, 0xFF, 0x0F, DepthStencilOpDesc(),
                                         DepthStencilOpDesc(Op.KEEP, Op.KEEP, Op.INVERT, F.ALWAYS)),
                        BlendDesc(), RasterizerDesc(CullMode.FRONT)), 0, (1, 1, 1, 1)),
         (_quad(-1, 1, 1, -1, 0.45),
-         PipelineState(DepthStencilDesc(True, 1, F.NOT_EQUAL),
+         PipelineState(DepthStencilDesc(True, DepthWriteMask.ALL, F.NOT_EQUAL),
                        BlendDesc(True, Blend.DEST_COLOR, Blend.ZERO, BlendOp.ADD, 0xF), _NO_CULL),
          0, (0.5, 0.5, 0.5, 1)),
     ]
@@ -101,10 +108,11 @@ def _random(seed: int) -> Callable[[Device], None]:
                              rng.uniform(-0.1, 1.05, (n, 3)) * w, w], axis=-1)
 
             def face() -> DepthStencilOpDesc:
-                return DepthStencilOpDesc(*(faces[1][int(rng.integers(8))] for _ in range(3)),
-                                          faces[0][int(rng.integers(8))])
+                ops = [faces[1][int(rng.integers(8))] for _ in range(3)]
+                return DepthStencilOpDesc(ops[0], ops[1], ops[2], faces[0][int(rng.integers(8))])
 
-            ds = DepthStencilDesc(bool(rng.random() < 0.8), int(rng.random() < 0.7), faces[0][int(rng.integers(8))],
+            write = DepthWriteMask.ALL if rng.random() < 0.7 else DepthWriteMask.ZERO
+            ds = DepthStencilDesc(bool(rng.random() < 0.8), write, faces[0][int(rng.integers(8))],
                                   bool(rng.random() < 0.8), int(rng.integers(0, 256)), int(rng.integers(0, 256)),
                                   face(), face())
             blend = (BlendDesc(), BlendDesc.alpha_blend(), BlendDesc.no_color())[int(rng.integers(3))]
@@ -129,7 +137,7 @@ def _table(device: Device) -> None:
         ops = {"fail": Op.KEEP, "depth_fail": Op.KEEP, "pass": Op.KEEP, slot: op}
         face = DepthStencilOpDesc(ops["fail"], ops["depth_fail"], ops["pass"], func)
         other = DepthStencilOpDesc(Op.ZERO, Op.ZERO, Op.ZERO, F.ALWAYS)  # must not be used
-        pso = PipelineState(DepthStencilDesc(True, 0, F.LESS, True, read, write, face if front else other,
+        pso = PipelineState(DepthStencilDesc(True, DepthWriteMask.ZERO, F.LESS, True, read, write, face if front else other,
                                              other if front else face),
                             BlendDesc.no_color(), RasterizerDesc(CullMode.NONE, False))
         z = 0.25 if slot != "depth_fail" else 0.75
@@ -163,7 +171,7 @@ def _fill_rule(device: Device) -> None:
     tris = np.array([[[cx, cy, 0.5, 1], [*rim[i], 0.5, 1], [*rim[i + 1], 0.5, 1]] for i in range(12)])
     incr = DepthStencilOpDesc(Op.KEEP, Op.KEEP, Op.INCR, F.ALWAYS)
     device.clear_depth_stencil()
-    device.draw(tris, PipelineState(DepthStencilDesc(False, 0, F.LESS, True, 0xFF, 0xFF, incr, incr),
+    device.draw(tris, PipelineState(DepthStencilDesc(False, DepthWriteMask.ZERO, F.LESS, True, 0xFF, 0xFF, incr, incr),
                                     BlendDesc.no_color(), _NO_CULL))
 
 
@@ -351,6 +359,17 @@ def _store(result: SelfTestResult) -> None:
             json.dump(outcomes, f, indent=1)
         with open(report_path(), "w", encoding="utf-8") as f:
             f.write(result.report)
+
+
+def ensure_tested() -> None:
+    """The self-test, quietly, the first time the GPU executor is used on a GPU and
+    driver without a stored outcome (``STENCIL_PASSES_SELF_TEST=0`` skips it)."""
+    from . import caps as caps_mod
+
+    if caps_mod.is_forced() or os.environ.get("STENCIL_PASSES_SELF_TEST") == "0":
+        return
+    if not stored_outcome(caps_mod.probed().gpu_key):
+        run()
 
 
 def forget() -> None:
