@@ -23,15 +23,37 @@ import numpy.typing as npt
 
 from .cameras import d3d_from_gl_projection, look_at, perspective_projection, scissor_pixels, screen_footprint
 from .depth_stencil import (
-    ComparisonFunc,
-    DepthStencilDesc,
-    DepthStencilOpDesc,
-    DepthWriteMask,
     StencilOp,
 )
 from .matrices import normalize_plane, reflection_matrix, shadow_matrix
-from .raster import Blend, BlendDesc, BlendOp, CullMode, PipelineState, RasterizerDesc
+from .raster import BlendDesc, CullMode, PipelineState
 from .shading import SceneData
+from .states import (
+    BOOK_DRAW_STENCIL_REFLECTIONS,
+    BOOK_MARK_STENCIL_MIRRORS,
+    BOOK_SHADOW,
+    BOOK_TRANSPARENT,
+    HOLDOUT,
+    LEVEL_MASK,
+    MARK_MIRROR,
+    MARK_STENCIL,
+    MIRROR_BACK,
+    MIRROR_SURFACE,
+    MIRROR_UNWIND,
+    OPAQUE,
+    RECEIVER_BIT,
+    REFLECT,
+    RESET_MIRROR_DEPTH,
+    SHADOW_EQUAL0_INCR,
+    SHADOW_MARK_RECEIVER,
+    SHADOW_ONCE,
+    SHADOW_REMOVE_LIGHT,
+    SHADOW_UNMARK,
+    SHADOWED_BIT,
+    TRANSPARENT,
+    oriented,
+    with_stencil,
+)
 
 __all__ = [
     "FULLSCREEN",
@@ -70,9 +92,6 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 FULLSCREEN = "@fullscreen"
-LEVEL_MASK = 0x0F
-RECEIVER_BIT = 0x40
-SHADOWED_BIT = 0x80
 MAX_MIRROR_DEPTH = 3
 # CLASSIC: the shadow colour blended once over the receiver; LIGHT_REMOVED: a shadowed
 # receiver pixel is shaded without that light (its contribution subtracted once).
@@ -176,42 +195,6 @@ Pass = ClearPass | DrawPass
 # -- states -----------------------------------------------------------------------------
 
 
-def _ops(func: ComparisonFunc, pass_op: StencilOp = StencilOp.KEEP) -> DepthStencilOpDesc:
-    return DepthStencilOpDesc(StencilOp.KEEP, StencilOp.KEEP, pass_op, func)
-
-
-def _pso(
-    *,
-    depth_enable: bool = True,
-    depth_write: bool = True,
-    depth_func: ComparisonFunc = ComparisonFunc.LESS,
-    stencil: DepthStencilOpDesc | None = None,
-    read_mask: int = 0xFF,
-    write_mask: int = 0xFF,
-    blend: BlendDesc | None = None,
-    reflected: bool = False,
-    cull: CullMode = CullMode.BACK,
-    bias: tuple[int, float, float] | None = None,
-) -> PipelineState:
-    face = stencil or DepthStencilOpDesc()
-    return PipelineState(
-        DepthStencilDesc(
-            depth_enable,
-            DepthWriteMask.ALL if depth_write else DepthWriteMask.ZERO,
-            depth_func,
-            stencil is not None,
-            read_mask,
-            write_mask,
-            face,
-            face,
-        ),
-        blend or BlendDesc(),
-        # Blender meshes are counter-clockwise front-facing; a reflection flips that.
-        RasterizerDesc(cull, front_counter_clockwise=not reflected, depth_bias=bias[0] if bias else 0,
-                       depth_bias_clamp=bias[1] if bias else 0.0, slope_scaled_depth_bias=bias[2] if bias else 0.0),
-    )
-
-
 def camera_facing(scene: SceneData, matrix: FloatArray | None,
                   cull: CullMode) -> tuple[float, float, float, float, float] | None:
     """``DrawPass.culled_facing`` of a pass that culls ``cull`` faces of meshes drawn with
@@ -235,21 +218,12 @@ def camera_facing(scene: SceneData, matrix: FloatArray | None,
 
 def opaque_pass(label: str, geometry: tuple[str, ...], cull: CullMode = CullMode.BACK) -> DrawPass:
     """Step 1 of the mirror demo: draw normally, stencil untouched."""
-    return DrawPass(label, geometry, _pso(cull=cull), kind=PassKind.OPAQUE)
+    return DrawPass(label, geometry, oriented(OPAQUE, cull=cull), kind=PassKind.OPAQUE)
 
 
 def stencil_mark_pass(label: str, geometry: tuple[str, ...], ref: int) -> DrawPass:
     """Step 3: the visible pixels of ``geometry`` get stencil ``ref``; no colour, no depth."""
-    return DrawPass(
-        label,
-        geometry,
-        _pso(
-            depth_write=False,
-            stencil=_ops(ComparisonFunc.ALWAYS, StencilOp.REPLACE),
-            blend=BlendDesc.no_color(),
-        ),
-        stencil_ref=ref,
-    )
+    return DrawPass(label, geometry, MARK_STENCIL, stencil_ref=ref)
 
 
 # -- specs ------------------------------------------------------------------------------
@@ -367,7 +341,6 @@ class SequenceOptions:
 # -- sequences --------------------------------------------------------------------------
 
 # The light-removed model's redraw: RGB dst − src (REV_SUBTRACT, ONE/ONE), alpha kept.
-SUBTRACT_LIGHT = BlendDesc(True, Blend.ONE, Blend.ONE, BlendOp.REV_SUBTRACT, 0xF, Blend.ZERO, Blend.ONE, BlendOp.ADD)
 
 
 def _oriented(plane: FloatArray, eye: FloatArray) -> FloatArray | None:
@@ -404,7 +377,6 @@ def shadow_sequence(
     passes: list[Pass] = []
     base = np.eye(4) if matrix is None else np.asarray(matrix, dtype=np.float64)
     reflected = bool(np.linalg.det(base[:3, :3]) < 0)
-    level_test = _ops(ComparisonFunc.EQUAL, StencilOp.REPLACE)
     for light in scene.lights:
         if not light.casts_shadow:
             continue
@@ -465,10 +437,7 @@ def shadow_sequence(
             if confine:
                 passes.append(DrawPass(
                     f"shadow mark receiver {tag}", (recv_mesh,),
-                    _pso(depth_write=False, depth_func=ComparisonFunc.LESS_EQUAL,
-                         stencil=level_test, read_mask=LEVEL_MASK,
-                         write_mask=RECEIVER_BIT | SHADOWED_BIT,
-                         blend=BlendDesc.no_color(), reflected=recv_reflected, cull=options.cull),
+                    oriented(SHADOW_MARK_RECEIVER, reflected=recv_reflected, cull=options.cull),
                     stencil_ref=RECEIVER_BIT | level, matrix=recv_matrix, clip_planes=recv_clips,
                     scissor=scissor, kind=PassKind.SHADOW_MARK, **ident,  # type: ignore[arg-type]
                 ))
@@ -507,12 +476,13 @@ def shadow_sequence(
             # A spot darkens only inside its cone, faded like its own light (classic; the
             # light-removed model subtracts the spot's own, already faded, light).
             spot = light.kind == "SPOT" and not removed
+            shadow_state = with_stencil(SHADOW_EQUAL0_INCR if textbook else SHADOW_ONCE, read_mask=read,
+                                        write_mask=write, pass_op=op)
+            if removed:  # the light is taken away instead (``SHADOW_REMOVE_LIGHT``)
+                shadow_state = replace(shadow_state, blend=BlendDesc.no_color())
             passes.append(DrawPass(
                 f"shadow {tag}", casters_here,
-                _pso(depth_write=False, stencil=_ops(ComparisonFunc.EQUAL, op),
-                     read_mask=read, write_mask=write,
-                     blend=BlendDesc.no_color() if removed else BlendDesc.alpha_blend(),
-                     reflected=reflected, cull=cull, bias=options.shadow_depth_bias),
+                oriented(shadow_state, reflected=reflected, cull=cull, bias=options.shadow_depth_bias),
                 stencil_ref=ref, matrix=flatten, color=shadow_color,
                 clip_planes=tuple(shadow_clips), scissor=scissor, culled_facing=culled_facing,
                 lights=(light.name,) if spot else None, light_matrix=matrix if spot else None,
@@ -524,9 +494,7 @@ def shadow_sequence(
                 # alone (its diffuse and highlight, no ambient), subtracted (dst − src).
                 passes.append(DrawPass(
                     f"shadow remove light {tag}", (recv_mesh,),
-                    _pso(depth_write=False, depth_func=ComparisonFunc.LESS_EQUAL,
-                         stencil=_ops(ComparisonFunc.EQUAL), read_mask=RECEIVER_BIT | SHADOWED_BIT | LEVEL_MASK,
-                         blend=SUBTRACT_LIGHT, reflected=recv_reflected, cull=options.cull),
+                    oriented(SHADOW_REMOVE_LIGHT, reflected=recv_reflected, cull=options.cull),
                     stencil_ref=RECEIVER_BIT | SHADOWED_BIT | level, matrix=recv_matrix,
                     light_matrix=matrix, clip_planes=recv_clips, scissor=scissor,
                     lights=(light.name,), ambient=False, kind=PassKind.UNLIGHT,
@@ -534,10 +502,7 @@ def shadow_sequence(
                 ))
             # Clear both bits again where they can be set: over the receiver when the
             # shadow is confined to it, over the flattened casters otherwise.
-            unmark = _pso(depth_enable=False, depth_write=False,
-                          stencil=_ops(ComparisonFunc.ALWAYS, StencilOp.ZERO),
-                          write_mask=0xFF if textbook else RECEIVER_BIT | SHADOWED_BIT,
-                          blend=BlendDesc.no_color(), cull=CullMode.NONE)
+            unmark = with_stencil(SHADOW_UNMARK, write_mask=0xFF) if textbook else SHADOW_UNMARK
             if confine:
                 passes.append(DrawPass(f"shadow unmark {tag}", (recv_mesh,), unmark,
                                        matrix=recv_matrix, clip_planes=recv_clips, scissor=scissor,
@@ -566,17 +531,12 @@ def _mirror_surface(
     ident = {"chain": chain, "level": level}
     return [
         DrawPass(
-            f"mirror surface {tag}", (mirror.mesh,),
-            _pso(depth_func=ComparisonFunc.ALWAYS, stencil=_ops(ComparisonFunc.EQUAL), read_mask=LEVEL_MASK,
-                 blend=BlendDesc.alpha_blend(), cull=CullMode.NONE),
+            f"mirror surface {tag}", (mirror.mesh,), MIRROR_SURFACE,
             stencil_ref=level, matrix=matrix, light_matrix=matrix, alpha=mirror.alpha, clip_planes=clips,
             kind=PassKind.SURFACE, **ident,  # type: ignore[arg-type]
         ),
         DrawPass(
-            f"mirror unwind {tag}", (mirror.mesh,),
-            _pso(depth_enable=False, depth_write=False, stencil=_ops(ComparisonFunc.EQUAL, StencilOp.DECR),
-                 read_mask=LEVEL_MASK, write_mask=LEVEL_MASK, blend=BlendDesc.no_color(),
-                 cull=CullMode.NONE),
+            f"mirror unwind {tag}", (mirror.mesh,), MIRROR_UNWIND,
             stencil_ref=level, matrix=matrix, clip_planes=clips, kind=PassKind.UNWIND,
             **ident,  # type: ignore[arg-type]
         ),
@@ -621,8 +581,7 @@ def _mirror_level(
         if side < 0 and not two_sided:
             # Its back: an opaque surface of the mirror's material, tested like any other.
             passes.append(DrawPass(
-                f"mirror back {tag}", (mirror.mesh,),
-                _pso(stencil=_ops(ComparisonFunc.EQUAL), read_mask=LEVEL_MASK, cull=CullMode.NONE),
+                f"mirror back {tag}", (mirror.mesh,), MIRROR_BACK,
                 stencil_ref=level, matrix=at_level, light_matrix=at_level, alpha=1.0, clip_planes=clips,
                 kind=PassKind.SURFACE, **ident,  # type: ignore[arg-type]
             ))
@@ -633,9 +592,7 @@ def _mirror_level(
         # one-sided mirror culls its back faces, as the book's mirror does.
         passes.append(DrawPass(
             f"mirror mark {tag}", (mirror.mesh,),
-            _pso(depth_write=False, stencil=_ops(ComparisonFunc.EQUAL, StencilOp.INCR),
-                 read_mask=LEVEL_MASK, write_mask=LEVEL_MASK, blend=BlendDesc.no_color(),
-                 reflected=outer_reflected, cull=CullMode.NONE if two_sided else CullMode.BACK),
+            oriented(MARK_MIRROR, reflected=outer_reflected, cull=CullMode.NONE if two_sided else CullMode.BACK),
             stencil_ref=level, matrix=at_level, clip_planes=clips, kind=PassKind.MARK,
             **ident,  # type: ignore[arg-type]
         ))
@@ -644,9 +601,7 @@ def _mirror_level(
             # object behind a free-standing mirror) must not show through it, and its
             # depth would hide the reflection. Clear colour and far depth where marked.
             passes.append(DrawPass(
-                f"mirror reset depth {tag}", (FULLSCREEN,),
-                _pso(depth_func=ComparisonFunc.ALWAYS, stencil=_ops(ComparisonFunc.EQUAL),
-                     read_mask=LEVEL_MASK, cull=CullMode.NONE),
+                f"mirror reset depth {tag}", (FULLSCREEN,), RESET_MIRROR_DEPTH,
                 stencil_ref=new_level, color=scene.background, kind=PassKind.RESET,
                 chain=names, level=new_level,
             ))
@@ -664,12 +619,10 @@ def _mirror_level(
             rig_clips = tuple(real_r.T @ c for c in inner_clips)
             # Teaching modes: without the stencil test the reflection spills past the
             # mirror; without the winding flip its front faces are culled (inside out).
-            level_test = _ops(ComparisonFunc.EQUAL) if options.use_stencil else None
+            tested = REFLECT if options.use_stencil else with_stencil(REFLECT, enable=False)
             flip = options.flip_winding
-            reflect = _pso(stencil=level_test, read_mask=LEVEL_MASK,
-                           reflected=(new_level % 2 == 1) == flip, cull=options.cull)
-            reflect_rig = _pso(stencil=level_test, read_mask=LEVEL_MASK,
-                               reflected=outer_reflected == flip, cull=options.cull)
+            reflect = oriented(tested, reflected=(new_level % 2 == 1) == flip, cull=options.cull)
+            reflect_rig = oriented(tested, reflected=outer_reflected == flip, cull=options.cull)
             computed = mirror.computed_sources(geometry)
             inner_ident = {"chain": names, "level": new_level}
             if computed:
@@ -747,9 +700,6 @@ def book_sequence(
     The final stencil is what the book leaves: 1 on the mirror and on the shadow. (With
     several mirrors each is marked with 1 too, as the book's method knows one mirror.)
     """
-    level_one = _ops(ComparisonFunc.EQUAL)
-    book_blend = BlendDesc(True, Blend.SRC_ALPHA, Blend.INV_SRC_ALPHA, BlendOp.ADD, 0xF,
-                           Blend.ONE, Blend.ZERO, BlendOp.ADD)
     passes: list[Pass] = [
         ClearPass("clear", color=scene.background, kind=PassKind.CLEAR),
         opaque_pass("opaque", geometry, cull=CullMode.BACK),
@@ -758,26 +708,23 @@ def book_sequence(
         names = (mirror.mesh,)
         r = reflection_matrix(mirror.plane)
         passes.append(DrawPass(
-            f"mirror mark {mirror.mesh}", names,
-            _pso(depth_write=False, stencil=_ops(ComparisonFunc.ALWAYS, StencilOp.REPLACE),
-                 blend=BlendDesc.no_color(), cull=CullMode.BACK),
+            f"mirror mark {mirror.mesh}", names, BOOK_MARK_STENCIL_MIRRORS,
             stencil_ref=1, kind=PassKind.MARK, chain=names,
         ))
         sources = mirror.computed_sources(geometry)
         if sources:
             passes.append(DrawPass(
-                f"reflect {mirror.mesh}", sources,
-                _pso(stencil=level_one, reflected=True, cull=CullMode.BACK),
+                f"reflect {mirror.mesh}", sources, BOOK_DRAW_STENCIL_REFLECTIONS,
                 stencil_ref=1, matrix=r, light_matrix=r, kind=PassKind.REFLECT, chain=names, level=1,
             ))
         if mirror.reflected:
             passes.append(DrawPass(
                 f"reflect {mirror.mesh}" + (" (rig)" if sources else ""), mirror.reflected,
-                _pso(stencil=level_one, cull=CullMode.BACK),
+                oriented(BOOK_DRAW_STENCIL_REFLECTIONS, reflected=False),  # (a rig's: reflected already)
                 stencil_ref=1, light_matrix=r, kind=PassKind.REFLECT, chain=names, level=1,
             ))
         passes.append(DrawPass(
-            f"mirror surface {mirror.mesh}", names, _pso(blend=book_blend, cull=CullMode.BACK),
+            f"mirror surface {mirror.mesh}", names, BOOK_TRANSPARENT,
             alpha=mirror.alpha, kind=PassKind.SURFACE, chain=names,
         ))
     for light in scene.lights:
@@ -802,7 +749,7 @@ def book_sequence(
                 continue
             passes.append(DrawPass(
                 f"shadow {light.name}/{recv.mesh}", shadow_casters,
-                _pso(stencil=_ops(ComparisonFunc.EQUAL, StencilOp.INCR), blend=book_blend, cull=CullMode.BACK),
+                BOOK_SHADOW,
                 stencil_ref=0, matrix=flatten,
                 color=recv.color if recv.color is not None else options.shadow_color, kind=PassKind.SHADOW,
                 light=light.name, receiver=recv.mesh,
@@ -848,8 +795,7 @@ def holdout_pass(meshes: tuple[str, ...]) -> DrawPass:
     Cycles. The meshes were drawn normally (so they hide what is behind them); this pass
     draws them again with depth LESS_EQUAL against the final depth, no depth write and
     the colour (0, 0, 0, 0) written without blending, from both sides."""
-    return DrawPass("holdout", meshes, _pso(depth_write=False, depth_func=ComparisonFunc.LESS_EQUAL,
-                                            cull=CullMode.NONE), color=(0.0, 0.0, 0.0, 0.0), kind=PassKind.HOLDOUT)
+    return DrawPass("holdout", meshes, HOLDOUT, color=(0.0, 0.0, 0.0, 0.0), kind=PassKind.HOLDOUT)
 
 
 def transparent_meshes(scene: SceneData, geometry: tuple[str, ...]) -> tuple[str, ...]:
@@ -870,9 +816,7 @@ def transparent_pass(scene: SceneData, meshes: tuple[str, ...], cull: CullMode =
         return float(np.linalg.norm(corners[:, :3].mean(axis=0) - eye))
 
     order = tuple(sorted(meshes, key=distance, reverse=True))
-    return DrawPass("transparent", order, _pso(depth_write=False, depth_func=ComparisonFunc.LESS_EQUAL,
-                                              blend=BlendDesc.alpha_blend(), cull=cull),
-                    kind=PassKind.TRANSPARENT)
+    return DrawPass("transparent", order, oriented(TRANSPARENT, cull=cull), kind=PassKind.TRANSPARENT)
 
 
 # Execution and the camera helpers live in their own modules; these names stay
