@@ -118,3 +118,44 @@ def test_a_self_test_that_cannot_run_says_why(room, monkeypatch):
     monkeypatch.setattr(probe, "_answer", False)  # as on a machine whose EGL cannot start
     with reported(match="No GPU here .* the self-test needs one"):
         room.ops.stencil_passes.self_test()
+
+
+def test_the_uniform_block_layout_is_generated_from_one_field_list(room):
+    """The GLSL struct and the rows the executor packs come from SCENE_PASS_FIELDS: a
+    shader reading fields back from a packed block gets exactly what was packed there."""
+    import gpu
+    from gpu_extras.batch import batch_for_shader
+
+    shaders = ext("addon.gpu.shaders")
+    rows_of, total = shaders.SCENE_PASS_ROWS, shaders.SCENE_PASS_ROW_COUNT
+    for name, kind, _count in shaders.SCENE_PASS_FIELDS:
+        assert f"{kind} {name}" in shaders.SCENE_PASS_STRUCT
+    block = np.zeros((total, 4), dtype=np.float32)
+    probes = {"eye": 0, "ambient": 0, "mat_params": 0, "l_vec": 2, "l_spot": 15, "clip_planes": 5}
+    for k, (name, index) in enumerate(probes.items()):
+        block[rows_of[name] + index] = (k + 0.25, k + 0.5, k + 0.75, 1.0)
+    info = gpu.types.GPUShaderCreateInfo()
+    info.typedef_source(shaders.SCENE_PASS_STRUCT)
+    info.uniform_buf(0, "ScenePass", "sp")
+    info.push_constant("INT", "which")
+    info.vertex_in(0, "VEC2", "pos")
+    info.fragment_out(0, "VEC4", "frag")
+    info.vertex_source("void main() { gl_Position = vec4(pos, 0.0, 1.0); }")
+    reads = ["sp.eye", "sp.ambient", "sp.mat_params", "sp.l_vec[2]", "sp.l_spot[15]", "sp.clip_planes[5]"]
+    info.fragment_source("void main() { frag = " + " : ".join(
+        f"which == {i} ? {r}" for i, r in enumerate(reads)) + " : vec4(-1.0); }")
+    shader = gpu.shader.create_from_info(info)
+    batch = batch_for_shader(shader, "TRIS", {"pos": ((-1, -1), (3, -1), (-1, 3))})
+    ubo = gpu.types.GPUUniformBuf(gpu.types.Buffer("FLOAT", block.size, block.ravel()))
+    offscreen = gpu.types.GPUOffScreen(4, 4, format="RGBA32F")
+    try:
+        for k in range(len(reads)):
+            with offscreen.bind():
+                shader.bind()
+                shader.uniform_block("sp", ubo)
+                shader.uniform_int("which", k)
+                batch.draw(shader)
+                got = np.array(gpu.state.active_framebuffer_get().read_color(1, 1, 1, 1, 4, 0, "FLOAT").to_list())
+            assert np.allclose(got.ravel(), (k + 0.25, k + 0.5, k + 0.75, 1.0)), reads[k]
+    finally:
+        offscreen.free()

@@ -80,7 +80,7 @@ from ..core.shading import IndexedMesh, Light, MeshData, SceneData
 from .caps import DriverCaps
 from .caps import current as current_caps
 from .context import ensure_gpu, gpu_state_guard
-from .shaders import EARLY_DEPTH_BIAS, MAX_LIGHTS, shaders
+from .shaders import EARLY_DEPTH_BIAS, MAX_LIGHTS, SCENE_PASS_ROW_COUNT, SCENE_PASS_ROWS, shaders
 
 Rect = tuple[int, int, int, int]  # (left, top, right, bottom) in pixels, row 0 = top
 
@@ -140,41 +140,38 @@ def hardware_blend_mode(desc: BlendDesc) -> str | None:
     return None
 
 
-_MATERIAL_ROW = 16 * 3 // 4 + 6  # row of mat_base in the block
-
-
 def scene_pass_block(scene: SceneData, draw: DrawPass, m: npt.NDArray[np.float64],
                      lights: list[Light], placement: npt.NDArray[np.float64] | None = None) -> npt.NDArray[np.float32]:
-    """The ``ScenePass`` uniform block (shaders.SCENE_PASS_STRUCT) of one pass, as std140
-    float32 rows: matrices column-major, one 16-byte row per vec4. The material rows
-    are left for ``with_material`` (one copy of the block per mesh). ``placement``: the
-    vertex buffer holds the mesh before this motion (``IndexedMesh.placed``): it joins
-    the matrices, and the clip planes (on source positions) are carried back by it."""
+    """The ``ScenePass`` uniform block of one pass (``shaders.SCENE_PASS_FIELDS``), as
+    std140 float32 rows: matrices column-major, one 16-byte row per vec4, each field at
+    its row of ``SCENE_PASS_ROWS``. The material rows are left for ``with_material`` (one
+    copy of the block per mesh). ``placement``: the vertex buffer holds the mesh before
+    this motion (``IndexedMesh.placed``): it joins the matrices, and the clip planes (on
+    source positions) are carried back by it."""
     if placement is not None:
         m = m @ placement
-    block = np.zeros(16 * 3 + 4 * (6 + 5 + 4 * MAX_LIGHTS), dtype=np.float32)
+    block = np.zeros(4 * SCENE_PASS_ROW_COUNT, dtype=np.float32)
     rows = block.reshape(-1, 4)
+    row = SCENE_PASS_ROWS
     normal = np.eye(4)
     normal[:3, :3] = normal_matrix(m)
-    for i, matrix in enumerate((scene.camera.view_projection @ m, m, normal)):
-        rows[4 * i : 4 * i + 4] = np.asarray(matrix).T  # column-major
-    at = 12
+    for name, matrix in (("clip_from_source", scene.camera.view_projection @ m), ("world_from_source", m),
+                         ("normal_matrix", normal)):
+        rows[row[name]:row[name] + 4] = np.asarray(matrix).T  # column-major
     for i, plane in enumerate(draw.clip_planes):
-        rows[at + i] = plane if placement is None else np.asarray(plane) @ placement
-    at += 6  # then mat_base and mat_params (with_material)
-    rows[at + 2] = draw.color if draw.color is not None else (0.0, 0.0, 0.0, 0.0)
-    rows[at + 3] = (*scene.camera.position, 1.0)
-    rows[at + 4] = (*(scene.ambient if draw.ambient else (0.0, 0.0, 0.0)), 1.0)
-    at += 5
+        rows[row["clip_planes"] + i] = plane if placement is None else np.asarray(plane) @ placement
+    rows[row["override_color"]] = draw.color if draw.color is not None else (0.0, 0.0, 0.0, 0.0)
+    rows[row["eye"]] = (*scene.camera.position, 1.0)
+    rows[row["ambient"]] = (*(scene.ambient if draw.ambient else (0.0, 0.0, 0.0)), 1.0)
     # Whether a pass is lit and the lights' kinds are compiled into its shader.
     for i, light in enumerate(lights):
         axis = np.asarray(light.direction, dtype=np.float64)
         axis = axis / (np.linalg.norm(axis) or 1.0)
-        rows[at + i] = light.vector
-        rows[at + MAX_LIGHTS + i] = (*(np.asarray(light.color) * light.intensity), 0.0)
+        rows[row["l_vec"] + i] = light.vector
+        rows[row["l_col"] + i] = (*(np.asarray(light.color) * light.intensity), 0.0)
         outer = np.cos(light.spot_size / 2)
-        rows[at + 2 * MAX_LIGHTS + i] = (*axis, outer)
-        rows[at + 3 * MAX_LIGHTS + i, 0] = (1.0 - outer) * light.spot_blend  # shading.spot_cone
+        rows[row["l_dir"] + i] = (*axis, outer)
+        rows[row["l_spot"] + i, 0] = (1.0 - outer) * light.spot_blend  # shading.spot_cone
     return block
 
 
@@ -183,8 +180,9 @@ def with_material(block: npt.NDArray[np.float32], mesh: MeshData, draw: DrawPass
     out = block.copy()
     rows = out.reshape(-1, 4)
     mat = mesh.material
-    rows[_MATERIAL_ROW] = mat.base_color
-    rows[_MATERIAL_ROW + 1] = (mat.specular, mat.shininess, -1.0 if draw.alpha is None else draw.alpha, 0.0)
+    rows[SCENE_PASS_ROWS["mat_base"]] = mat.base_color
+    rows[SCENE_PASS_ROWS["mat_params"]] = (mat.specular, mat.shininess, -1.0 if draw.alpha is None else draw.alpha,
+                                           0.0)
     return out
 
 
@@ -209,16 +207,16 @@ def _face_constants(pso: PipelineState, stencil_ref: int) -> dict[str, tuple[int
     ds = pso.depth_stencil
     bl = pso.blend
     faces = {}
-    for name, face in (("st_front", ds.front_face), ("st_back", ds.back_face)):
+    for name, face in (("stencil_front", ds.front_face), ("stencil_back", ds.back_face)):
         faces[name] = (int(face.stencil_func), int(face.stencil_fail_op),
                        int(face.stencil_depth_fail_op), int(face.stencil_pass_op))
     return {
         **faces,
-        "st_misc": (stencil_ref, ds.stencil_read_mask, ds.stencil_write_mask, int(ds.stencil_enable)),
-        "ds_misc": (int(ds.depth_enable), int(ds.depth_func), int(ds.writes_depth), 0),
-        "rs_misc": (int(pso.rasterizer.cull_mode), int(pso.rasterizer.front_counter_clockwise), 0, 0),
-        "bl_rgb": (int(bl.blend_enable), int(bl.src_blend), int(bl.dest_blend), int(bl.blend_op)),
-        "bl_alpha": (int(bl.src_blend_alpha), int(bl.dest_blend_alpha), int(bl.blend_op_alpha),
+        "stencil_ref_masks": (stencil_ref, ds.stencil_read_mask, ds.stencil_write_mask, int(ds.stencil_enable)),
+        "depth_state": (int(ds.depth_enable), int(ds.depth_func), int(ds.writes_depth), 0),
+        "raster_state": (int(pso.rasterizer.cull_mode), int(pso.rasterizer.front_counter_clockwise), 0, 0),
+        "blend_rgb": (int(bl.blend_enable), int(bl.src_blend), int(bl.dest_blend), int(bl.blend_op)),
+        "blend_alpha": (int(bl.src_blend_alpha), int(bl.dest_blend_alpha), int(bl.blend_op_alpha),
                      int(bl.render_target_write_mask)),
     }
 
@@ -509,9 +507,9 @@ class GPUDevice:
             self.skipped_draws += 1
             return
         constants = _face_constants(pso, ref)
-        constants["ds_misc"] = (*constants["ds_misc"][:3], int(self._d24))
-        rs = constants["rs_misc"]
-        constants["rs_misc"] = (rs[0], rs[1], 0, clip_count)
+        constants["depth_state"] = (*constants["depth_state"][:3], int(self._d24))
+        rs = constants["raster_state"]
+        constants["raster_state"] = (rs[0], rs[1], 0, clip_count)
         blend_mode = hardware_blend_mode(pso.blend)
         depth_func = ds.depth_func if ds.depth_enable else ComparisonFunc.ALWAYS
         if self.color_format != "R32G32B32A32_FLOAT" and pso.blend.render_target_write_mask:
@@ -581,8 +579,8 @@ class GPUDevice:
 
     @staticmethod
     def _raster_state(constants: dict[str, tuple[int, ...]]) -> None:
-        """Clip planes in use, winding and face culling of a geometry draw (``rs_misc``)."""
-        cull, front_ccw, _mode, clip_count = constants["rs_misc"]
+        """Clip planes in use, winding and face culling of a geometry draw (``raster_state``)."""
+        cull, front_ccw, _mode, clip_count = constants["raster_state"]
         gpu.state.clip_distances_set(clip_count)  # only the planes in use
         gpu.state.front_facing_set(False)
         gpu.state.face_culling_set(hardware_cull_mode(CullMode(cull), bool(front_ccw)))
@@ -941,14 +939,14 @@ class GPUDevice:
                 self._fullscreen.draw(copy)
             self._image_barrier()
             self._raster_state(constants)
-            rs = constants["rs_misc"]
+            rs = constants["raster_state"]
             while True:
                 img["next_img"].clear(format="UINT", value=(0x7FFFFFFF,))  # > any key
                 img["count_img"].clear(format="UINT", value=(0,))
                 for mode in (0, 1):
                     with img["fb_dummy"].bind():
                         begin()
-                        self._bind(sh, {**constants, "rs_misc": (rs[0], rs[1], mode, rs[3])}, extra)
+                        self._bind(sh, {**constants, "raster_state": (rs[0], rs[1], mode, rs[3])}, extra)
                         sh.image("depth_img", img["depth_img"])
                         sh.image("color_img", self._color)
                         sh.image("next_img", img["next_img"])

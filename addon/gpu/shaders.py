@@ -8,12 +8,12 @@ coordinates (row 0 = top) and read-backs need no flip; GL clip z = 2 z - w maps 
 then true for triangles that are clockwise on screen.
 
 Push constants (all ``IVEC4``, ``'UINT'`` constants do not work in the Python API):
-``st_front``/``st_back`` = (func, fail op, depth-fail op, pass op) of each face,
-``st_misc`` = (ref, read mask, write mask, stencil enable),
-``ds_misc`` = (depth enable, depth func, depth write, D24),
-``rs_misc`` = (cull mode (culled by the rasterizer, not here), front counter-clockwise,
+``stencil_front``/``stencil_back`` = (func, fail op, depth-fail op, pass op) of each face,
+``stencil_ref_masks`` = (ref, read mask, write mask, stencil enable),
+``depth_state`` = (depth enable, depth func, depth write, D24),
+``raster_state`` = (cull mode (culled by the rasterizer, not here), front counter-clockwise,
 mode, clip distance count),
-``bl_rgb`` = (enable, src, dest, op), ``bl_alpha`` = (src, dest, op, write mask).
+``blend_rgb`` = (enable, src, dest, op), ``blend_alpha`` = (src, dest, op, write mask).
 One ``VEC4``: ``ms_shift`` = (x, y) added to GL NDC per unit w (moves the geometry so
 that the sample being rendered lands on pixel centres), (x, y) from the fragment to its
 pixel's own centre in pixels (``AT_CENTRE``: MSAA shades once, at the centre).
@@ -94,10 +94,10 @@ float fragment_depth(vec2 zc_clip, int d24, vec2 bias_codes, vec2 zc_low_clip) {
   return use_c ? 1.0 - c : z;
 }
 bool is_front() {
-  return (rs_misc.y != 0) ? !gl_FrontFacing : gl_FrontFacing;
+  return (raster_state.y != 0) ? !gl_FrontFacing : gl_FrontFacing;
 }
 """
-_TWO_SIDED = "(is_front() ? st_front : st_back)"
+_TWO_SIDED = "(is_front() ? stencil_front : stencil_back)"
 
 # What a render target of each format holds after a write (``core.raster.store_color``)
 # and how the blender takes the shader's colour (``clamp_blend_inputs``), for the path
@@ -130,8 +130,8 @@ def color_defines(color_format: str) -> str:
 
 # Generic state switches; the scene shaders compile them in (``state_defines``).
 GENERIC_STATE = f"""
-#define STENCIL_ON (st_misc.w != 0)
-#define D24_ON ds_misc.w
+#define STENCIL_ON (stencil_ref_masks.w != 0)
+#define D24_ON depth_state.w
 #define FACE_DESC {_TWO_SIDED}
 """
 
@@ -146,7 +146,7 @@ def state_defines(stencil: bool, one_sided: bool, d24: bool, color_format: str =
                   msaa: bool = False) -> str:
     """The state switches as constants: software rasterizers run both sides of every
     branch, so a disabled stencil test or an unused back face still cost time."""
-    face = "st_front" if one_sided else _TWO_SIDED
+    face = "stencil_front" if one_sided else _TWO_SIDED
     return (f"#define STENCIL_ON {'true' if stencil else 'false'}\n#define D24_ON {int(d24)}\n"
             f"#define FACE_DESC {face}\n" + color_defines(color_format) + centre_define(msaa))
 
@@ -177,14 +177,14 @@ vec4 blend_op(int op, vec4 s, vec4 d, vec4 src, vec4 dst) {
 }
 vec4 blend_apply(vec4 src, vec4 dst) {
   vec4 res = src;
-  if (bl_rgb.x != 0) {
-    vec4 c = blend_op(bl_rgb.w, src * blend_factor(bl_rgb.y, src, dst),
-                      dst * blend_factor(bl_rgb.z, src, dst), src, dst);
-    vec4 a = blend_op(bl_alpha.z, src * blend_factor(bl_alpha.x, src, dst),
-                      dst * blend_factor(bl_alpha.y, src, dst), src, dst);
+  if (blend_rgb.x != 0) {
+    vec4 c = blend_op(blend_rgb.w, src * blend_factor(blend_rgb.y, src, dst),
+                      dst * blend_factor(blend_rgb.z, src, dst), src, dst);
+    vec4 a = blend_op(blend_alpha.z, src * blend_factor(blend_alpha.x, src, dst),
+                      dst * blend_factor(blend_alpha.y, src, dst), src, dst);
     res = vec4(c.rgb, a.a);
   }
-  int m = bl_alpha.w;
+  int m = blend_alpha.w;
   return vec4(((m & 1) != 0) ? res.r : dst.r, ((m & 2) != 0) ? res.g : dst.g,
               ((m & 4) != 0) ? res.b : dst.b, ((m & 8) != 0) ? res.a : dst.a);
 }
@@ -196,10 +196,11 @@ void main() {
   gl_Position.xy += ms_shift.xy * pos.w;
   v_col = col;
   v_tid = tid;
+  EARLY_DEPTH_SHIFT(pos.w);
   v_z = zc.xy;
   v_zbias = zc.zw;
   v_zlow = zlow;
-  int n = rs_misc.w;
+  int n = raster_state.w;
   gl_ClipDistance[0] = (n > 0) ? clip_a.x : 1.0;
   gl_ClipDistance[1] = (n > 1) ? clip_a.y : 1.0;
   gl_ClipDistance[2] = (n > 2) ? clip_a.z : 1.0;
@@ -222,7 +223,9 @@ void main() {
   gl_Position = vec4(clip.x, -clip.y, 2.0 * clip.z - clip.w, clip.w);
   gl_Position.xy += ms_shift.xy * clip.w;
   v_z = vec2(clip.z, clip.w - clip.z);
-CLIP_DISTANCES"""
+  EARLY_DEPTH_SHIFT(clip.w);
+  WRITE_CLIP_DISTANCES;
+"""
 VERTEX_SCENE_UNLIT = """
   v_col = sp.override_color;
 }
@@ -291,31 +294,33 @@ vec4 lit_input() {
   vec3 p = AT_CENTRE(v_wp);
   vec3 to_eye = sp.eye.xyz - p;
   to_eye /= max(length(to_eye), 1e-12);
-  vec3 to_light;
-  float d2;
+  LIGHT_CALLS
 """
-LIGHT_SOURCE = {
-    "SUN": """
-  rgb += blinn_phong(nn, to_eye, normalize(sp.l_vec[I].xyz), base, sp.l_col[I].rgb);
-""",
-    "POINT": """
-  to_light = sp.l_vec[I].xyz - p;
-  d2 = max(dot(to_light, to_light), 1e-12);
-  rgb += blinn_phong(nn, to_eye, to_light / sqrt(d2), base, sp.l_col[I].rgb) / d2;
-""",
-    "SPOT": """
-  to_light = sp.l_vec[I].xyz - p;
-  d2 = max(dot(to_light, to_light), 1e-12);
-  to_light /= sqrt(d2);
-  rgb += blinn_phong(nn, to_eye, to_light, base, sp.l_col[I].rgb) * (spot_cone(I, to_light) / d2);
-""",
-    "AREA": """
-  to_light = sp.l_vec[I].xyz - p;
-  d2 = max(dot(to_light, to_light), 1e-12);
-  to_light /= sqrt(d2);
-  rgb += blinn_phong(nn, to_eye, to_light, base, sp.l_col[I].rgb) * (max(-dot(to_light, sp.l_dir[I].xyz), 0.0) / d2);
-""",
+# One function per light kind, called with the light's slot as a constant (the calls are
+# generated per pass: ``lit_fragment_input``), so each is inlined for its kind.
+LIGHT_FUNCTIONS = """
+vec3 light_sun(int i, vec3 nn, vec3 to_eye, vec3 p, vec3 base) {
+  return blinn_phong(nn, to_eye, normalize(sp.l_vec[i].xyz), base, sp.l_col[i].rgb);
 }
+vec3 light_point(int i, vec3 nn, vec3 to_eye, vec3 p, vec3 base) {
+  vec3 to_light = sp.l_vec[i].xyz - p;
+  float d2 = max(dot(to_light, to_light), 1e-12);
+  return blinn_phong(nn, to_eye, to_light / sqrt(d2), base, sp.l_col[i].rgb) / d2;
+}
+vec3 light_spot(int i, vec3 nn, vec3 to_eye, vec3 p, vec3 base) {
+  vec3 to_light = sp.l_vec[i].xyz - p;
+  float d2 = max(dot(to_light, to_light), 1e-12);
+  to_light /= sqrt(d2);
+  return blinn_phong(nn, to_eye, to_light, base, sp.l_col[i].rgb) * (spot_cone(i, to_light) / d2);
+}
+vec3 light_area(int i, vec3 nn, vec3 to_eye, vec3 p, vec3 base) {
+  vec3 to_light = sp.l_vec[i].xyz - p;
+  float d2 = max(dot(to_light, to_light), 1e-12);
+  to_light /= sqrt(d2);
+  return blinn_phong(nn, to_eye, to_light, base, sp.l_col[i].rgb) * (max(-dot(to_light, sp.l_dir[i].xyz), 0.0) / d2);
+}
+"""
+LIGHT_KINDS = ("SUN", "POINT", "SPOT", "AREA")
 LIT_TAIL = """
   return vec4(rgb, sp.mat_params.z >= 0.0 ? sp.mat_params.z : base4.a);
 }
@@ -327,46 +332,62 @@ def scene_vertex_source(lights: tuple[str, ...] | None, clip_count: int, attenua
     """The scene vertex shader of a lit pass (``lights`` not None) or an unlit one, with
     ``clip_count`` user clip planes (only those are written: unused clip distances cost
     vertex output too)."""
-    clips = "".join(f"  gl_ClipDistance[{i}] = dot(sp.clip_planes[{i}], src);\n" for i in range(int(clip_count)))
+    clips = " ".join(f"gl_ClipDistance[{i}] = dot(sp.clip_planes[{i}], src);" for i in range(int(clip_count)))
     # Blender may leave clipping on after clip_distances_set(0): write plane 0.
-    clips = clips or "  gl_ClipDistance[0] = 1.0;\n"
-    head = VERTEX_SCENE_HEAD.replace("CLIP_DISTANCES", clips)
+    defines = f"#define WRITE_CLIP_DISTANCES {clips or 'gl_ClipDistance[0] = 1.0'}\n"
     if lights is None:
-        return head + (VERTEX_SCENE_UNLIT_WORLD if attenuate else VERTEX_SCENE_UNLIT)
-    return head + VERTEX_SCENE_LIT
+        return defines + VERTEX_SCENE_HEAD + (VERTEX_SCENE_UNLIT_WORLD if attenuate else VERTEX_SCENE_UNLIT)
+    return defines + VERTEX_SCENE_HEAD + VERTEX_SCENE_LIT
 
 
 def lit_fragment_input(lights: tuple[str, ...], textured: bool) -> str:
     """``FRAG_INPUT`` of a lit pass: per-fragment shading by lights of these kinds, in
     block order; ``textured``: the base colour is sampled from ``base_tex``."""
-    body = "".join(LIGHT_SOURCE[kind].replace("[I]", f"[{i}]").replace("(I,", f"({i},")
-                   for i, kind in enumerate(lights))
+    for kind in lights:
+        if kind not in LIGHT_KINDS:
+            raise ValueError(f"light kind must be one of {LIGHT_KINDS}, got {kind!r}")
+    calls = " ".join(f"rgb += light_{kind.lower()}({i}, nn, to_eye, p, base);" for i, kind in enumerate(lights))
     base = "(base_texture(AT_CENTRE(v_uv)) * vec4(1.0, 1.0, 1.0, sp.mat_base.a))" if textured else "sp.mat_base"
-    return (SPOT_CONE + LIT_HEAD + (BASE_TEXTURE if textured else "") + LIT_MAIN.replace("BASE_COLOR", base)
-            + body + LIT_TAIL)
+    defines = f"#define BASE_COLOR {base}\n#define LIGHT_CALLS {calls}\n"
+    return (defines + SPOT_CONE + LIT_HEAD + LIGHT_FUNCTIONS + (BASE_TEXTURE if textured else "") + LIT_MAIN
+            + LIT_TAIL)
 
 
 MAX_LIGHTS = 16
-# The scene pass's data as one std140 uniform block: every member is a vec4, ivec4 or
-# mat4 (column-major), so the layout is plain 16-byte rows; ``scene_pass_block`` in the
-# executor packs it in this order.
-SCENE_PASS_STRUCT = """
-struct ScenePass {
-  mat4 clip_from_source;
-  mat4 world_from_source;
-  mat4 normal_matrix;
-  vec4 clip_planes[6];
-  vec4 mat_base;
-  vec4 mat_params;
-  vec4 override_color;
-  vec4 eye;
-  vec4 ambient;
-  vec4 l_vec[16];
-  vec4 l_col[16];
-  vec4 l_dir[16];
-  vec4 l_spot[16];
-};
-"""
+# The scene pass's data as one std140 uniform block, from this one field list: (name,
+# GLSL type, count). Every member is a vec4 or a mat4 (column-major), so the layout is
+# plain 16-byte rows; the GLSL struct and the rows ``scene_pass_block`` packs are both
+# made from it (``SCENE_PASS_ROWS``: name -> first row).
+SCENE_PASS_FIELDS: tuple[tuple[str, str, int], ...] = (
+    ("clip_from_source", "mat4", 1),
+    ("world_from_source", "mat4", 1),
+    ("normal_matrix", "mat4", 1),
+    ("clip_planes", "vec4", 6),      # user clip planes on source positions
+    ("mat_base", "vec4", 1),         # base colour RGBA
+    ("mat_params", "vec4", 1),       # specular weight, Blinn-Phong exponent, alpha override (< 0: none)
+    ("override_color", "vec4", 1),   # one colour for the whole pass (shadows), unlit
+    ("eye", "vec4", 1),              # camera position, 1
+    ("ambient", "vec4", 1),          # ambient RGB (0 without), 1
+    ("l_vec", "vec4", MAX_LIGHTS),   # lights as shadow_matrix vectors: (dir, 0) or (pos, 1)
+    ("l_col", "vec4", MAX_LIGHTS),   # colour × intensity
+    ("l_dir", "vec4", MAX_LIGHTS),   # spot axis, cos(size / 2)
+    ("l_spot", "vec4", MAX_LIGHTS),  # x: (1 - cos(size / 2)) · blend
+)
+_ROWS_OF = {"mat4": 4, "vec4": 1}
+
+
+def _layout(fields: tuple[tuple[str, str, int], ...]) -> tuple[dict[str, int], int]:
+    rows: dict[str, int] = {}
+    at = 0
+    for name, kind, count in fields:
+        rows[name] = at
+        at += _ROWS_OF[kind] * count
+    return rows, at
+
+
+SCENE_PASS_ROWS, SCENE_PASS_ROW_COUNT = _layout(SCENE_PASS_FIELDS)
+SCENE_PASS_STRUCT = "\nstruct ScenePass {\n" + "".join(
+    f"  {kind} {name}{f'[{count}]' if count > 1 else ''};\n" for name, kind, count in SCENE_PASS_FIELDS) + "};\n"
 
 # Path A: stencil only read (constant during the draw); hardware depth test and blend.
 # The stencil test comes first: where every fragment of a block fails it (a reflection
@@ -377,8 +398,8 @@ void main() {
   if (STENCIL_ON) {
     ivec4 f = FACE_DESC;
     uint s = imageLoad(stencil_img, p).x;
-    uint rm = uint(st_misc.y);
-    if (!cmp_u(f.x, uint(st_misc.x) & rm, s & rm)) { discard; }
+    uint rm = uint(stencil_ref_masks.y);
+    if (!cmp_u(f.x, uint(stencil_ref_masks.x) & rm, s & rm)) { discard; }
   }
   gl_FragDepth = fragment_depth(v_z, D24_ON, DEPTH_BIAS_CODES, DEPTH_LOW);
   frag_color = FRAG_INPUT;
@@ -392,9 +413,9 @@ void main() {
   vec4 color_in = FRAG_INPUT;
   ivec2 p = ivec2(gl_FragCoord.xy);
   float z = fragment_depth(v_z, D24_ON, DEPTH_BIAS_CODES, DEPTH_LOW);
-  bool dpass = (ds_misc.x == 0) || cmp_f(ds_misc.y, z, texelFetch(depth_tex, p, 0).r);
+  bool dpass = (depth_state.x == 0) || cmp_f(depth_state.y, z, texelFetch(depth_tex, p, 0).r);
   ivec4 f = FACE_DESC;
-  uint ref = uint(st_misc.x), rm = uint(st_misc.y), wm = uint(st_misc.z);
+  uint ref = uint(stencil_ref_masks.x), rm = uint(stencil_ref_masks.y), wm = uint(stencil_ref_masks.z);
   uint old = imageLoad(stencil_img, p).x;
   bool spass = true;
   for (int i = 0; i < 4096; i++) {
@@ -419,12 +440,12 @@ void main() {
   /* Never taken (the mode is 0 or 1), but a shader that may discard is not "opaque" to
    * llvmpipe, which otherwise drops the earlier fragments of a tile that one triangle
    * covers whole (their image writes with them): found by the self-test. */
-  if (rs_misc.z < 0) { discard; }
+  if (raster_state.z < 0) { discard; }
   vec4 color_in = FRAG_INPUT;
   frag_color = vec4(0.0);
   ivec2 p = ivec2(gl_FragCoord.xy);
   uint key = uint(TRIANGLE_ID) + 1u;
-  if (rs_misc.z == 0) {
+  if (raster_state.z == 0) {
     if (key > imageLoad(done_img, p).x) {
       imageAtomicMin(next_img, p, key);
       imageAtomicAdd(count_img, ivec2(0, 0), 1u);
@@ -433,9 +454,9 @@ void main() {
   }
   if (key != imageLoad(next_img, p).x) { return; }
   float z = fragment_depth(v_z, D24_ON, DEPTH_BIAS_CODES, DEPTH_LOW);
-  bool dpass = (ds_misc.x == 0) || cmp_f(ds_misc.y, z, imageLoad(depth_img, p).x);
+  bool dpass = (depth_state.x == 0) || cmp_f(depth_state.y, z, imageLoad(depth_img, p).x);
   ivec4 f = FACE_DESC;
-  uint ref = uint(st_misc.x), rm = uint(st_misc.y), wm = uint(st_misc.z);
+  uint ref = uint(stencil_ref_masks.x), rm = uint(stencil_ref_masks.y), wm = uint(stencil_ref_masks.z);
   uint s = imageLoad(stencil_img, p).x;
   bool spass = !(STENCIL_ON) || cmp_u(f.x, ref & rm, s & rm);
   if (STENCIL_ON) {
@@ -443,8 +464,8 @@ void main() {
     imageStore(stencil_img, p, uvec4(stencil_apply(op, s, ref, wm)));
   }
   if (spass && dpass) {
-    if (ds_misc.x != 0 && ds_misc.z != 0) { imageStore(depth_img, p, vec4(z)); }
-    if (bl_alpha.w != 0) {
+    if (depth_state.x != 0 && depth_state.z != 0) { imageStore(depth_img, p, vec4(z)); }
+    if (blend_alpha.w != 0) {
       imageStore(color_img, p, STORE_COLOR(blend_apply(BLEND_INPUT(color_in), imageLoad(color_img, p))));
     }
   }
@@ -510,13 +531,11 @@ EARLY_DEPTH_BIAS = 2.0 ** -14
 EARLY_TESTS = "layout(early_fragment_tests) in;\n"
 
 
-def early_vertex(source: str) -> str:
-    """``source`` (a vertex shader) with its hardware depth moved by -EARLY_DEPTH_BIAS."""
-    for w in ("pos.w", "clip.w"):
-        line = f"  gl_Position.xy += ms_shift.xy * {w};\n"
-        if line in source:
-            return source.replace(line, line + f"  gl_Position.z -= {2.0 * EARLY_DEPTH_BIAS!r} * {w};\n")
-    raise ValueError("not a geometry vertex shader")
+def early_defines(early: bool) -> str:
+    """``EARLY_DEPTH_SHIFT(w)`` of the vertex shaders: the hardware depth moved by
+    -EARLY_DEPTH_BIAS for the early-depth variant, nothing otherwise."""
+    shift = f"gl_Position.z -= {2.0 * EARLY_DEPTH_BIAS!r} * (w)" if early else ""
+    return f"#define EARLY_DEPTH_SHIFT(w) {shift}\n"
 
 
 def writes_depth(info: gpu.types.GPUShaderCreateInfo, declare: bool = True) -> None:
@@ -528,7 +547,7 @@ def writes_depth(info: gpu.types.GPUShaderCreateInfo, declare: bool = True) -> N
         info.depth_write("ANY")
 
 
-_CONSTANTS = ("st_front", "st_back", "st_misc", "ds_misc", "rs_misc", "bl_rgb", "bl_alpha")
+_CONSTANTS = ("stencil_front", "stencil_back", "stencil_ref_masks", "depth_state", "raster_state", "blend_rgb", "blend_alpha")
 
 
 def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
@@ -590,7 +609,7 @@ def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
     if "gl_FragDepth" in fragment:
         writes_depth(info, declare_depth)
     vertex = scene if scene is not None else VERTEX
-    info.vertex_source(early_vertex(vertex) if early else vertex)
+    info.vertex_source(early_defines(early) + vertex)
     # The triangle's index in its draw: an attribute for clip-space triangles, the
     # primitive id for (indexed) scene meshes.
     triangle_id = ("#define TRIANGLE_ID gl_PrimitiveID\n#define DEPTH_BIAS_CODES vec2(0.0)\n"
