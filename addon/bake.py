@@ -86,7 +86,7 @@ def bake_frame(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer | None = 
     check_camera(scene)
     settings = frame_settings(scene, executor=executor, sample_count=sample_count)
     return render_captured(scene, view_layer, Capture(scene.name, view_layer.name, settings, per_pass=per_pass,
-                                                      require_rig=True))
+                                                      require_rig=True, write_result=False))
 
 
 def write_exr(result: BakeResult, filepath: str) -> str:

@@ -62,6 +62,7 @@ class Capture:
     error: BaseException | None = None
     snapshot_passes: tuple[int, ...] = ()
     snapshots: dict[int, tuple[Array, Array, Array]] = field(default_factory=dict)
+    write_result: bool = True  # fill Blender's Render Result too (a bake needs only its arrays)
 
 
 _CAPTURES: list[Capture] = []
@@ -174,8 +175,9 @@ def final_render(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph)
         engine.report({"WARNING"}, warning)
     if capture is not None:
         capture.result = result
-        if capture.size and capture.size != (engine.resolution_x, engine.resolution_y):
-            return  # a script's own size: its arrays only
+        if not capture.write_result or (capture.size and capture.size != (engine.resolution_x,
+                                                                          engine.resolution_y)):
+            return  # a script's own size, or a bake: its arrays only
     _write_result(engine, scene, view_layer, result)
 
 

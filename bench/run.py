@@ -8,6 +8,11 @@ ratio against a baseline measured in the same process, next to the raw seconds.
    target is a ratio of at most 0.5.
 3. MSAA: the GPU executor at 8 samples against Workbench with 8 anti-aliasing samples,
    and against itself at one sample.
+4. The shadow rig's update after a light move against a numpy round trip.
+5. The viewport composite (the draw handler's work) after a change, repeated and
+   orbiting, against draw_view3d of the same views.
+6. F12 through the engine with mirror and shadow rigs against Workbench's F12.
+7. The GPU self-test's time (budget 15 s).
 """
 
 from __future__ import annotations
@@ -474,8 +479,34 @@ def bench_composite() -> None:
         extension.unregister()
 
 
+def bench_self_test() -> None:
+    """The GPU self-test (every path configuration against the reference device): its
+    time against the 15 s budget, and against one 1080p mirror + shadow bake (the
+    reference device's share printed apart)."""
+    import bpy
+
+    extension = load_extension()
+    selftest = importlib.import_module("stencil_passes.addon.gpu.selftest")
+    context_mod = importlib.import_module("stencil_passes.addon.gpu.context")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    extension.register()
+    try:
+        context_mod.ensure_gpu()
+        marks: list[tuple[float, str]] = []
+        start = time.perf_counter()
+        result = selftest.run(lambda done, what: marks.append((time.perf_counter() - start, what)))
+        reference = next(t for t, what in marks if what == "reference: " + selftest.CASES[-1].name)
+        print(f"GPU self-test: {result.seconds:.1f} s for {len(result.outcome)} path configurations x "
+              f"{len(selftest.CASES)} cases (reference device {reference:.1f} s of it; budget 15 s); "
+              + ", ".join(f"{name} {'pass' if o['passed'] else 'FAIL'}" for name, o in result.outcome.items()))
+    finally:
+        extension.unregister()
+
+
 if __name__ == "__main__":
     only = sys.argv[1:]
+    if not only or "selftest" in only:
+        bench_self_test()
     if not only or "reference" in only:
         bench_reference()
     if not only or "gpu" in only:
