@@ -239,7 +239,6 @@ _TEXTURES: dict[int, tuple[Any, Any]] = {}  # region pointer -> (result identity
 def _draw_overlay(texture: Any) -> None:
     import gpu
     from gpu_extras.batch import batch_for_shader
-    from mathutils import Matrix
 
     global _SHADER, _BATCH
     if _SHADER is None:
@@ -247,15 +246,25 @@ def _draw_overlay(texture: Any) -> None:
         _BATCH = batch_for_shader(_SHADER, "TRIS", {
             "pos": ((-1, -1), (1, -1), (1, 1), (-1, -1), (1, 1), (-1, 1)),
             "texCoord": ((0, 0), (1, 0), (1, 1), (0, 0), (1, 1), (0, 1))})
+    _blend_fullscreen(_SHADER, _BATCH, {"image": texture})
+
+
+def _blend_fullscreen(shader: Any, batch: Any, samplers: dict[str, Any]) -> None:
+    """Draw ``batch`` (a quad over the whole region) with ``shader`` and its textures,
+    blended premultiplied over what is there, no depth test."""
+    import gpu
+    from mathutils import Matrix
+
     with gpu.matrix.push_pop():
         gpu.matrix.load_identity()
         with gpu.matrix.push_pop_projection():
             gpu.matrix.load_projection_matrix(Matrix.Identity(4))
             gpu.state.blend_set("ALPHA_PREMULT")
             gpu.state.depth_test_set("NONE")
-            _SHADER.bind()
-            _SHADER.uniform_sampler("image", texture)
-            _BATCH.draw(_SHADER)
+            shader.bind()
+            for name, texture in samplers.items():
+                shader.uniform_sampler(name, texture)
+            batch.draw(shader)
             gpu.state.blend_set("NONE")
 
 
@@ -348,7 +357,6 @@ def draw_masked(colour: Any, mask: Any) -> None:
     GPU's own colour (both textures have the image's top row first)."""
     import gpu
     from gpu_extras.batch import batch_for_shader
-    from mathutils import Matrix
 
     global _MASKED
     if _MASKED is None:
@@ -368,17 +376,7 @@ def draw_masked(colour: Any, mask: Any) -> None:
         batch = batch_for_shader(shader, "TRIS", {"pos": ((-1, -1), (1, -1), (1, 1), (-1, -1), (1, 1), (-1, 1))})
         _MASKED = (shader, batch)
     shader, batch = _MASKED
-    with gpu.matrix.push_pop():
-        gpu.matrix.load_identity()
-        with gpu.matrix.push_pop_projection():
-            gpu.matrix.load_projection_matrix(Matrix.Identity(4))
-            gpu.state.blend_set("ALPHA_PREMULT")
-            gpu.state.depth_test_set("NONE")
-            shader.bind()
-            shader.uniform_sampler("colour", colour)
-            shader.uniform_sampler("mask", mask)
-            batch.draw(shader)
-            gpu.state.blend_set("NONE")
+    _blend_fullscreen(shader, batch, {"colour": colour, "mask": mask})
     gpu.shader.unbind()
 
 
