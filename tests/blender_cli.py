@@ -5,8 +5,9 @@ render farms and pipelines use, processed in order as Blender does:
 ``-b`` (background; the module always is), ``-y`` (trust scripts), a ``.blend`` file
 (opened), ``--scene NAME`` / ``-S``, ``--addons A,B`` (enabled), ``--python-exit-code N``
 (the exit code of a failing Python expression; Blender's default, 0, without it),
-``--python-expr CODE``, ``-s`` / ``-e`` / ``-j`` (frame start, end, step), ``-f N`` (render
-frame N and write it, as ``blender -f``), ``-a`` (render the animation); everything after
+``--python-expr CODE``, ``-s`` / ``-e`` / ``-j`` (frame start, end, step), ``-o`` /
+``--render-output``, ``-f N`` (render frames ``N``, ``a..b`` or ``a,b`` and write them, as
+``blender -f``), ``-a`` (render the animation); everything after
 ``--`` is left to the scripts in ``sys.argv``, as Blender leaves it.
 """
 
@@ -61,11 +62,15 @@ def main(argv: list[str]) -> int:
             bpy.context.scene.frame_end = int(value())
         elif arg in ("-j", "--frame-jump"):
             bpy.context.scene.frame_step = int(value())
+        elif arg in ("-o", "--render-output"):
+            bpy.context.scene.render.filepath = value()
         elif arg in ("-f", "--render-frame"):
-            frame = int(value())
             scene = bpy.context.scene
-            scene.frame_start = scene.frame_end = frame  # (Blender renders the one frame as an animation)
-            bpy.ops.render.render(animation=True)
+            for item in value().split(","):  # "7", "1..4", "5,6"
+                first, _, last = item.partition("..")
+                # (Blender renders each as an animation of those frames)
+                scene.frame_start, scene.frame_end = int(first), int(last or first)
+                bpy.ops.render.render(animation=True)
         elif arg in ("-a", "--render-anim"):
             bpy.ops.render.render(animation=True)
         else:

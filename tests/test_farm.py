@@ -27,7 +27,7 @@ needs_node = pytest.mark.skipif(NODE is None, reason="Node.js is not installed (
 def test_the_job_type_under_nodes_test_runner():
     done = subprocess.run([NODE, "--test", os.path.join(ROOT, "tests", "flamenco")], capture_output=True, text=True)
     assert done.returncode == 0, done.stdout + done.stderr
-    assert "# pass 4" in done.stdout and "# fail 0" in done.stdout
+    assert "# pass 5" in done.stdout and "# fail 0" in done.stdout
 
 
 def shot(bpy, tmp_path, rigged=True):
@@ -46,13 +46,15 @@ def shot(bpy, tmp_path, rigged=True):
     return scene, path
 
 
-def compile_job(tmp_path, blend, frames="1-6", chunk=4, output=None):
+def compile_job(tmp_path, blend, frames="1-6", chunk=4, output=None, job_type=JOB_TYPE):
     settings = {"frames": frames, "chunk_size": chunk, "mask_output_root": str(tmp_path / "farm"),
                 "add_path_components": 0, "blendfile": blend, "scene": "Scene",
                 "mask_output_path": output or str(tmp_path / "farm" / "shot" / "{timestamp}" / "masks"
-                                                  / "stencil_######.exr")}
+                                                  / "stencil_######.exr"),
+                "render_output_root": str(tmp_path / "farm"),
+                "render_output_path": str(tmp_path / "farm" / "render" / "{timestamp}" / "f_######")}
     variables = {"blender": f"{sys.executable} {LAUNCHER}", "blenderArgs": "-b -y"}
-    done = subprocess.run([NODE, os.path.join(ROOT, "tests", "flamenco", "compile.js"), JOB_TYPE,
+    done = subprocess.run([NODE, os.path.join(ROOT, "tests", "flamenco", "compile.js"), job_type,
                            json.dumps(settings), json.dumps(variables)], capture_output=True, text=True, check=True)
     return json.loads(done.stdout)
 
@@ -213,3 +215,28 @@ def test_blenders_frame_options_render_through_the_engine(fresh, gpu_ready, tmp_
     done = run_task([sys.executable, LAUNCHER, "-b", blend, "--addons", "bl_ext.user_default.stencil_passes",
                      "-f", "3"])
     assert done.returncode == 0 and (tmp_path / "render" / "f_003.png").exists()
+
+
+@needs_node
+def test_the_engine_render_job_writes_blenders_multilayer_exr_with_the_masks(fresh, gpu_ready, tmp_path):
+    """The second job type renders through the engine (the blend file is set to Workbench)
+    with Blender's own --render-output/--render-frame: multilayer EXRs whose Stencil is
+    the bake's mirror mask, exactly the chunk's frames."""
+    bpy = fresh
+    scene, blend = shot(bpy, tmp_path)
+    scene.render.engine = "BLENDER_WORKBENCH"
+    bpy.ops.wm.save_mainfile()
+    job = compile_job(tmp_path, blend, frames="2-4", chunk=2,
+                      job_type=os.path.join(ROOT, "farm", "flamenco", "stencil_passes_render.js"))
+    assert [t["name"] for t in job["tasks"]] == ["render-2,3", "render-4"]
+    for task in job["tasks"]:
+        done = run_task(task["lines"][0])
+        assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    folder = os.path.dirname(job["settings"]["render_output_path"])
+    assert sorted(os.listdir(folder)) == [f"f_{f:06d}.exr" for f in (2, 3, 4)]
+    bake = ext("addon.bake")
+    for frame in (2, 3, 4):
+        scene.frame_set(frame)
+        local = bake.bake_frame(scene)
+        worker = channels(os.path.join(folder, f"f_{frame:06d}.exr"))
+        assert np.array_equal(worker["ViewLayer.Stencil.X"], local.mirror_mask.astype(np.float32)), frame

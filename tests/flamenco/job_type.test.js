@@ -74,3 +74,23 @@ test("a job without an output path is refused at compile time", () => {
   const jobType = loadJobType(FILE);
   assert.throws(() => jobType.compile({ ...SETTINGS, mask_output_path: "" }), /mask_output_path/);
 });
+
+test("the engine-render job type: Blender's own render options after the fixed engine switch", () => {
+  const file = path.join(__dirname, "..", "..", "farm", "flamenco", "stencil_passes_render.js");
+  const jobType = loadJobType(file);
+  const job = jobType.compile({ ...SETTINGS, frames: "1-6", render_output_root: "/farm/out",
+    render_output_path: "/farm/out/shot/{timestamp}/######" });
+  assert.deepEqual(job.tasks.map((t) => t.name), ["render-1-4", "render-5,6"]);
+  const args = job.tasks[1].commands[0].parameters.args;
+  assert.deepEqual(args.slice(0, 6), ["--scene", "Scene", "--addons", "bl_ext.user_default.stencil_passes",
+    "--python-exit-code", "1"]);
+  assert.equal(args[6], "--python-expr");
+  assert.match(args[7], /s\.render\.engine = 'STENCIL_PASSES'/);
+  assert.deepEqual(args.slice(8), ["--render-output", "/farm/out/shot/2026-12-18_093000/######",
+    "--render-frame", "5,6"]);
+  assert.equal(job.tasks[0].commands[0].parameters.args.at(-1), "1..4");
+  for (const s of jobType.JOB_TYPE.settings) {
+    if (s.required) assert.ok(s.default !== undefined || s.eval !== undefined || s.subtype === "dir_path" ||
+      s.key === "blendfile", s.key);
+  }
+});
