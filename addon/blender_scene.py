@@ -309,13 +309,18 @@ def _render_uvs(mesh: bpy.types.Mesh, n_loop: int) -> FloatArray | None:
     return out.reshape(-1, 2).astype(np.float64)
 
 
+def article(word: str) -> str:
+    """``word`` with its indefinite article: "an empty", "a mesh"."""
+    return ("an " if word[:1] in "aeiou" else "a ") + word
+
+
 def mesh_world_plane(
     obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph, tolerance: float = 1e-3, role: str = "Mirror"
 ) -> FloatArray:
     """The world-space plane of a flat mesh (evaluated, all modifiers applied), its normal
     on the side the faces point to. ``SceneError`` names the object and the fix."""
     if obj.type not in MESH_LIKE:
-        raise SceneError(f"{role} '{obj.name}' is a {obj.type.lower()}, not a surface: use a flat mesh "
+        raise SceneError(f"{role} '{obj.name}' is {article(obj.type.lower())}, not a surface: use a flat mesh "
                          "(a plane), or a filled curve or text")
     return world_plane(obj.name, world_triangles(obj, depsgraph), tolerance, role)
 
@@ -337,6 +342,12 @@ def world_plane(name: str, data: WorldMesh, tolerance: float, role: str) -> Floa
                          "give it faces that span a plane")
     up = area_normals.sum(axis=0)
     if np.linalg.norm(up) < 1e-9 * 2 * area:
+        try:  # a closed solid (a cube, a sphere) is not planar: say so, with its deviation
+            fit_plane(t.reshape(-1, 3), tolerance=tolerance)
+        except NonPlanarError as exc:
+            raise SceneError(
+                f"{role} '{name}' is not planar: {exc.deviation * 1000:.1f} mm off its best-fit "
+                f"plane (tolerance {tolerance * 1000:.1f} mm): use a flat mesh (a plane)") from None
         raise SceneError(f"{role} '{name}' has faces pointing both ways: recalculate its normals "
                          "(Mesh › Normals › Recalculate Outside) so they all face its front")
     try:

@@ -34,7 +34,7 @@ import numpy as np
 import numpy.typing as npt
 from mathutils import Matrix, Vector
 
-from .blender_scene import MESH_LIKE, SceneError, mesh_world_plane
+from .blender_scene import MESH_LIKE, SceneError, article, mesh_world_plane
 from .gn_inputs import set_input
 
 Array = npt.NDArray[Any]  # an array of any dtype
@@ -63,6 +63,9 @@ class RigReport:
     created: list[str] = field(default_factory=list)
     kept: list[str] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
+    repaired: list[str] = field(default_factory=list)  # what a hand edit broke and this put right
+    removed: list[str] = field(default_factory=list)  # generated objects whose input is gone
+    notes: list[str] = field(default_factory=list)  # made, but worth knowing
 
     kind: str = "Mirror"
 
@@ -70,9 +73,12 @@ class RigReport:
         parts = [f"{self.kind} '{self.mirror}':"]
         parts.append(f"{len(self.created)} created" + (f" ({', '.join(self.created)})" if self.created else ""))
         parts.append(f"{len(self.kept)} kept")
-        if self.skipped:
-            parts.append("skipped " + "; ".join(self.skipped))
-        return " ".join(parts)
+        for label, items in (("repaired", self.repaired), ("removed", self.removed), ("skipped", self.skipped)):
+            if items:
+                parts.append(f"; {label}: " + "; ".join(items))
+        if self.notes:
+            parts.append("; note: " + "; ".join(self.notes))
+        return " ".join(parts).replace(" ;", ";")
 
 
 # -- lookup -----------------------------------------------------------------------------
@@ -209,17 +215,58 @@ def _group_input(group: bpy.types.NodeTree, name: str) -> str:
 # -- building ---------------------------------------------------------------------------
 
 
-def _rig_collection(scene: bpy.types.Scene, mirror: bpy.types.Object, prefix: str = "Mirror") -> bpy.types.Collection:
+def _rig_collection(scene: bpy.types.Scene, mirror: bpy.types.Object, prefix: str = "Mirror",
+                    report: RigReport | None = None) -> bpy.types.Collection:
+    """The rig's collection in ``scene`` (made, or linked back under ``Stencil Passes``),
+    with every generated object of the rig linked in it again: a collection deleted or
+    unlinked by hand, or an object moved out of it, is repaired (and said in ``report``)."""
     settings = mirror.stencil_passes
-    if settings.rig_collection is not None:
-        coll = settings.rig_collection
-        if coll not in scene.collection.children_recursive:
-            _root(scene).children.link(coll)
-        return coll
-    coll = bpy.data.collections.new(f"{prefix} {mirror.name}")
-    _root(scene).children.link(coll)
-    settings.rig_collection = coll
+    coll = settings.rig_collection
+    if coll is None:
+        coll = bpy.data.collections.new(f"{prefix} {mirror.name}")
+        settings.rig_collection = coll
+    if coll not in scene.collection.children_recursive:
+        _root(scene).children.link(coll)
+        if report is not None and rig_objects(mirror):
+            report.repaired.append(f"the rig collection '{coll.name}' linked into scene '{scene.name}'")
+    for obj in rig_objects(mirror):
+        if coll not in obj.users_collection:
+            coll.objects.link(obj)
+            if report is not None:
+                report.repaired.append(f"'{obj.name}' linked back into '{coll.name}'")
     return coll
+
+
+def orphans() -> list[bpy.types.Object]:
+    """Generated objects whose rig is gone: the mirror or receiver deleted (its pointer
+    cleared), or no longer a mirror or receiver, or the object it was made from deleted."""
+    out = []
+    for obj in bpy.data.objects:
+        kind = rig_kind(obj)
+        if kind == "NONE":
+            continue
+        s = obj.stencil_passes
+        owner = s.rig_plane
+        gone = owner is None or _settings(owner) is None or owner.stencil_passes.role == "NONE"
+        if kind in ("REFLECTION", "REFLECTED_LIGHT", "SHADOW") and s.rig_source is None:
+            gone = True
+        if kind == "SHADOW" and s.rig_light is None:
+            gone = True
+        if gone:
+            out.append(obj)
+    return out
+
+
+def remove_objects(objects: Iterable[bpy.types.Object]) -> list[str]:
+    """Delete generated objects (and their meshes when nothing else uses them)."""
+    removed = []
+    for obj in list(objects):
+        mesh = obj.data if obj.type == "MESH" else None
+        removed.append(obj.name)
+        bpy.data.objects.remove(obj)
+        if mesh is not None and mesh.users == 0:
+            bpy.data.meshes.remove(mesh)
+    return removed
 
 
 def _root(scene: bpy.types.Scene) -> bpy.types.Collection:
@@ -355,9 +402,12 @@ def build_mirror_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, mi
     """
     report = RigReport(mirror.name)
     if mirror.type not in MESH_LIKE:
-        raise SceneError(f"Mirror '{mirror.name}' is a {mirror.type.lower()}, not a surface: make the "
+        raise SceneError(f"Mirror '{mirror.name}' is {article(mirror.type.lower())}, not a surface: make the "
                          "mirror the active object (a flat mesh, or a filled curve or text)")
     _editable(mirror, "Mirror")
+    if mirror.stencil_passes.role == "RECEIVER":
+        raise SceneError(f"'{mirror.name}' is a shadow receiver: it cannot also be a mirror (Remove Rig on it "
+                         "first, or make another object the mirror)")
     depsgraph = bpy.context.evaluated_depsgraph_get()
     settings = mirror.stencil_passes
     plane = mesh_world_plane(mirror, depsgraph, float(settings.planarity_tolerance), "Mirror")
@@ -373,7 +423,10 @@ def build_mirror_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, mi
             report.skipped.append(f"'{src.name}' (a mirror: mirrors see each other through Mirror Recursion)")
     lights = [o for o in view_layer.objects if o.type == "LIGHT" and rig_kind(o) == "NONE"]
     # -- from here on, changes --
-    coll = _rig_collection(scene, mirror)
+    # What has no input any more goes: reflections of deleted sources.
+    gone = [o for o in rig_objects(mirror, ("REFLECTION", "REFLECTED_LIGHT")) if o.stencil_passes.rig_source is None]
+    report.removed += [f"'{name}' (its source was deleted)" for name in remove_objects(gone)]
+    coll = _rig_collection(scene, mirror, report=report)
     if settings.rig_order == 0:
         settings.rig_order = 1 + max((o.stencil_passes.rig_order for o in bpy.data.objects
                                       if _settings(o) is not None), default=0)
@@ -404,12 +457,7 @@ def remove_rigs(mirrors: Iterable[bpy.types.Object]) -> list[str]:
     removed: list[str] = []
     for mirror in list(mirrors):
         coll = mirror.stencil_passes.rig_collection
-        for obj in rig_objects(mirror):
-            mesh = obj.data if obj.type == "MESH" else None
-            removed.append(obj.name)
-            bpy.data.objects.remove(obj)
-            if mesh is not None and mesh.users == 0:
-                bpy.data.meshes.remove(mesh)
+        removed += remove_objects(rig_objects(mirror))
         if coll is not None and not coll.all_objects:
             bpy.data.collections.remove(coll)
         mirror.stencil_passes.rig_collection = None

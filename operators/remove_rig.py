@@ -31,10 +31,18 @@ class STENCIL_PASSES_OT_remove_rig(bpy.types.Operator):
             owner = rigs.rig_owner(obj)
             if owner is not None and owner not in owners:
                 owners.append(owner)
-        if not owners:
+        # Generated objects whose rig is gone (their mirror or source deleted) go too,
+        # selected or not: nothing else could clean them up.
+        stray = [o for o in rigs.orphans() if rigs.rig_owner(o) not in owners]
+        if not owners and not stray:
             self.report({"ERROR"}, "No rig selected: select a mirror (or one of its generated objects)")
             return {"CANCELLED"}
         names = [o.name for o in owners]
         removed = rigs.remove_rigs(owners)
-        self.report({"INFO"}, f"Removed {len(removed)} generated objects of {', '.join(repr(n) for n in names)}")
+        orphaned = rigs.remove_objects(stray)
+        rigs.remove_rigs(())  # the emptied collections, node groups and materials of the rigs
+        parts = [f"Removed {len(removed)} generated objects of {', '.join(repr(n) for n in names)}"] if owners else []
+        if orphaned:
+            parts.append(f"{len(orphaned)} whose rig was gone ({', '.join(repr(n) for n in orphaned)})")
+        self.report({"INFO"}, ("; " if owners else "Removed ").join(parts))
         return {"FINISHED"}

@@ -1,0 +1,94 @@
+"""Rigs after hand edits (part of issue 21): a deleted rig collection re-linked by the
+next Add Mirror, orphans of a deleted mirror or source removed, roles that do not
+collide, and refusals that say what is wrong. Each checked through the operators."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import ext, reported
+from test_bake import build_wall_room
+from test_mirror_rigs import select
+
+
+@pytest.fixture
+def room(fresh, gpu_ready):
+    bpy = build_wall_room(fresh)
+    objs = bpy.data.objects
+    select(bpy, objs["Mirror"], objs["Suzanne"], objs["Cube"])
+    assert bpy.ops.stencil_passes.add_mirror() == {"FINISHED"}
+    return bpy
+
+
+def generated(bpy, kind="REFLECTION"):
+    return sorted(o.name for o in bpy.data.objects if o.stencil_passes.rig_kind == kind)
+
+
+def red_in_mirror(bpy):
+    baked = ext("addon.bake").bake_frame(bpy.context.scene)
+    red = np.all(np.abs(baked.color[..., :3] - (1, 0, 0)) < 1e-3, axis=2)
+    return int(red[baked.mirror_mask == 1].sum())
+
+
+def test_a_rig_collection_deleted_by_hand_is_linked_again(room, tmp_path, capsys):
+    bpy = room
+    mirror = bpy.data.objects["Mirror"]
+    before = red_in_mirror(bpy)
+    assert before > 20
+    bpy.data.collections.remove(mirror.stencil_passes.rig_collection)
+    bpy.context.view_layer.update()
+    assert all(not bpy.data.objects[n].users_collection for n in generated(bpy))  # 0 users: lost on save
+    select(bpy, mirror, bpy.data.objects["Suzanne"])
+    assert bpy.ops.stencil_passes.add_mirror() == {"FINISHED"}
+    out = capsys.readouterr().out
+    assert "repaired: " in out and "linked back into 'Mirror Mirror'" in out
+    assert all(bpy.data.objects[n].users_collection for n in generated(bpy))
+    assert red_in_mirror(bpy) == before
+    path = str(tmp_path / "repaired.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    assert len(generated(bpy)) == 2 and red_in_mirror(bpy) == before
+
+
+def test_reflections_of_a_deleted_mirror_or_source_are_removed(room, capsys):
+    bpy = room
+    objs = bpy.data.objects
+    cube = objs["Cube"]
+    bpy.data.objects.remove(cube)  # a source deleted by hand
+    select(bpy, objs["Mirror"], objs["Suzanne"])
+    assert bpy.ops.stencil_passes.add_mirror() == {"FINISHED"}
+    assert "removed: 'Cube (reflected in Mirror)' (its source was deleted)" in capsys.readouterr().out
+    assert generated(bpy) == ["Suzanne (reflected in Mirror)"]
+    bpy.data.objects.remove(objs["Mirror"])  # the mirror deleted by hand
+    leftovers = generated(bpy) + generated(bpy, "REFLECTED_LIGHT") + generated(bpy, "FRAME")
+    assert leftovers
+    select(bpy, objs["Suzanne (reflected in Mirror)"])
+    assert bpy.ops.stencil_passes.remove_rig() == {"FINISHED"}
+    assert "whose rig was gone" in capsys.readouterr().out
+    assert generated(bpy) == generated(bpy, "REFLECTED_LIGHT") == generated(bpy, "FRAME") == []
+    assert "Suzanne" in objs and "Wall" in objs  # the user's objects stay
+
+
+def test_a_receiver_cannot_also_be_a_mirror(room):
+    bpy = room
+    objs = bpy.data.objects
+    floor = objs["Floor"]
+    floor.stencil_passes.role = "RECEIVER"
+    before = sorted(o.name for o in objs)
+    select(bpy, floor, objs["Cube"])
+    with reported(match="'Floor' is a shadow receiver: it cannot also be a mirror"):
+        bpy.ops.stencil_passes.add_mirror()
+    assert sorted(o.name for o in objs) == before and floor.stencil_passes.role == "RECEIVER"
+
+
+def test_a_solid_given_the_mirror_role_is_said_not_planar_in_mm(fresh, gpu_ready):
+    bpy = fresh
+    bpy.ops.mesh.primitive_cube_add(size=1.0)
+    cube = bpy.context.active_object
+    with reported(match=r"Mirror 'Cube' is not planar: 707\.1 mm off its best-fit plane .*: use a flat mesh"):
+        bpy.ops.stencil_passes.add_mirror()
+    empty = bpy.data.objects.new("Empty", None)
+    bpy.context.scene.collection.objects.link(empty)
+    select(bpy, empty, cube)
+    with reported(match="Mirror 'Empty' is an empty, not a surface"):
+        bpy.ops.stencil_passes.add_mirror()
