@@ -7,6 +7,7 @@ once, no Python reference to an ID is kept.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import math
 import zlib
 from collections.abc import Callable
@@ -494,13 +495,16 @@ def _fingerprint(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> tuple
     return (mesh.as_pointer(), len(mesh.vertices), len(mesh.loops), len(mesh.polygons)), matrix
 
 
+_NEVER_AGAIN = itertools.count()  # keys that match no earlier reading
+
+
 def _content_key(obj: bpy.types.Object, evaluated: bpy.types.Object) -> tuple[object, ...]:
     """What an evaluated mesh holds, cheaply: its sizes, a checksum of its positions and
     corner vertices (~10 ms per million vertices), its materials and smooth flags' sum.
     Other object types get a key that matches nothing (they are read again)."""
     mesh = evaluated.data
     if not isinstance(mesh, bpy.types.Mesh):  # a curve, text, metaball: read every render
-        return ("RENDER", obj.type, id(object()))
+        return ("RENDER", obj.type, next(_NEVER_AGAIN))
     return ("RENDER", *_mesh_content(mesh))
 
 

@@ -69,7 +69,7 @@ _CAPTURES: list[Capture] = []
 
 
 @contextlib.contextmanager
-def _engine_of(scene: bpy.types.Scene) -> Iterator[None]:
+def engine_of(scene: bpy.types.Scene) -> Iterator[None]:
     """The scene renders through this engine while inside (its own setting restored)."""
     previous = scene.render.engine
     if previous != ENGINE_ID:
@@ -88,7 +88,7 @@ def render_captured(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, cap
     Raises the frame's ``StencilPassesError`` (a message naming the object and fix)."""
     _CAPTURES.append(capture)
     try:
-        with _engine_of(scene):
+        with engine_of(scene):
             try:
                 bpy.ops.render.render(write_still=False, layer=view_layer.name, scene=scene.name)
             except RuntimeError:

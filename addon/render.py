@@ -124,9 +124,9 @@ def render_with_engine(scene: bpy.types.Scene, *, animation: bool = False, frame
     another range than the scene's (likewise restored). ``invoke``: in the UI, Blender's
     render job (progress in the status bar, Esc), possible only when the scene already
     renders with this engine and no range is given."""
-    from .engine import ENGINE_ID, _engine_of
+    from .engine import ENGINE_ID, engine_of
 
     if invoke and scene.render.engine == ENGINE_ID and frames is None:
         return set(bpy.ops.render.render("INVOKE_DEFAULT", animation=animation, write_still=not animation))
-    with _engine_of(scene), _frame_range(scene, frames):
+    with engine_of(scene), _frame_range(scene, frames):
         return set(bpy.ops.render.render(animation=animation, write_still=not animation, scene=scene.name))
