@@ -249,9 +249,10 @@ def _draw_overlay(texture: Any) -> None:
     _blend_fullscreen(_SHADER, _BATCH, {"image": texture})
 
 
-def _blend_fullscreen(shader: Any, batch: Any, samplers: dict[str, Any]) -> None:
-    """Draw ``batch`` (a quad over the whole region) with ``shader`` and its textures,
-    blended premultiplied over what is there, no depth test."""
+def _blend_fullscreen(shader: Any, batch: Any, samplers: dict[str, Any], images: dict[str, Any] | None = None
+                      ) -> None:
+    """Draw ``batch`` (a quad over the whole region) with ``shader`` and its textures
+    (``samplers``) and images, blended premultiplied over what is there, no depth test."""
     import gpu
     from mathutils import Matrix
 
@@ -264,6 +265,8 @@ def _blend_fullscreen(shader: Any, batch: Any, samplers: dict[str, Any]) -> None
             shader.bind()
             for name, texture in samplers.items():
                 shader.uniform_sampler(name, texture)
+            for name, texture in (images or {}).items():
+                shader.image(name, texture)
             batch.draw(shader)
             gpu.state.blend_set("NONE")
 
@@ -330,8 +333,8 @@ def draw_callback() -> None:
 
 
 def _mask_texture(key: int, result: CompositeResult) -> Any:
-    """The composite's covered pixels as an R8 texture (row 0 = the top row, as the
-    device's colour target), made once per composite."""
+    """The composite's covered pixels as an R32F texture read as an image (row 0 = the
+    top row, as the device's colour target), made once per composite."""
     import gpu
 
     known = _TEXTURES.get(key)
@@ -340,7 +343,7 @@ def _mask_texture(key: int, result: CompositeResult) -> Any:
     assert result.covered is not None
     height, width = result.covered.shape
     values = np.ascontiguousarray(result.covered, dtype=np.float32)
-    texture = gpu.types.GPUTexture((width, height), format="R8",
+    texture = gpu.types.GPUTexture((width, height), format="R32F",
                                    data=gpu.types.Buffer("FLOAT", values.size, values.ravel()))
     _TEXTURES[key] = (result, texture)
     if len(_TEXTURES) > 8:
@@ -365,18 +368,24 @@ def draw_masked(colour: Any, mask: Any) -> None:
         iface.smooth("VEC2", "uv")
         info.vertex_in(0, "VEC2", "pos")
         info.vertex_out(iface)
-        info.sampler(0, "FLOAT_2D", "colour")
-        info.sampler(1, "FLOAT_2D", "mask")
+        info.sampler(0, "FLOAT_2D", "overlay_colour")
+        # The mask as an image, not a second sampler: Blender 5.3 bound both samplers of a
+        # Python shader to one texture (the mask showed as the colour).
+        info.image(0, "R32F", "FLOAT_2D", "overlay_mask", qualifiers={"READ"})
         info.fragment_out(0, "VEC4", "frag")
         info.vertex_source("void main() { uv = vec2(pos.x * 0.5 + 0.5, 0.5 - pos.y * 0.5); "
                            "gl_Position = vec4(pos, 0.0, 1.0); }")
-        info.fragment_source("void main() { bool on = texture(mask, uv).r > 0.5; "
-                             "frag = on ? vec4(texture(colour, uv).rgb, 1.0) : vec4(0.0); }")
+        # Texel for pixel (both the size of the region): no filtering, no mip level to
+        # pick (Blender 5.3 sampled a stale level of the device's target otherwise).
+        info.fragment_source("void main() { ivec2 size = textureSize(overlay_colour, 0); "
+                             "ivec2 p = ivec2(int(gl_FragCoord.x), size.y - 1 - int(gl_FragCoord.y)); "
+                             "bool on = imageLoad(overlay_mask, p).r > 0.5; "
+                             "frag = on ? vec4(texelFetch(overlay_colour, p, 0).rgb, 1.0) : vec4(0.0); }")
         shader = gpu.shader.create_from_info(info)
         batch = batch_for_shader(shader, "TRIS", {"pos": ((-1, -1), (1, -1), (1, 1), (-1, -1), (1, 1), (-1, 1))})
         _MASKED = (shader, batch)
     shader, batch = _MASKED
-    _blend_fullscreen(shader, batch, {"colour": colour, "mask": mask})
+    _blend_fullscreen(shader, batch, {"overlay_colour": colour}, {"overlay_mask": mask})
     gpu.shader.unbind()
 
 

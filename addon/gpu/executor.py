@@ -979,8 +979,12 @@ class GPUDevice:
     @property
     def color_texture(self) -> gpu.types.GPUTexture | None:
         """The one-sample colour target as a texture (GL row 0 = the image's top row),
-        for drawing it without a read-back; None with MSAA (its colour is a resolve)."""
-        return self._planes[0][0] if self.sample_count == 1 else None
+        for drawing it without a read-back; None with MSAA (its colour is a resolve).
+        Image writes still pending are made visible to texture fetches first."""
+        if self.sample_count != 1:
+            return None
+        self._sync_images()
+        return self._planes[0][0]
 
     @property
     def color(self) -> npt.NDArray[np.float32]:
