@@ -103,17 +103,20 @@ def shadow_material(receiver: bpy.types.Object, light: bpy.types.Object | None =
     one layer (the light-facing faces cover the whole shadow)."""
     spot = light if light is not None and light.data.type == "SPOT" else None
     spot_name = spot.name if spot is not None else ""
+    # Owned by pointer (ID custom properties), never found by name: a receiver renamed,
+    # and another given its old name, each keep their own material.
     for mat in bpy.data.materials:
-        if (mat.get(GROUP_TAG) == "SHADOW_MATERIAL" and mat.get("stencil_passes_receiver") == receiver.name
-                and mat.get("stencil_passes_spot", "") == spot_name
+        if (mat.get(GROUP_TAG) == "SHADOW_MATERIAL" and mat.get("stencil_passes_receiver") == receiver
+                and mat.get("stencil_passes_spot") == spot
                 and bool(mat.get("stencil_passes_closed", False)) == closed):
             break
     else:
         suffix = (f", {spot_name}" if spot is not None else "") + (", closed" if closed else "")
         mat = bpy.data.materials.new(f"Stencil Shadow ({receiver.name}{suffix})")
         mat[GROUP_TAG] = "SHADOW_MATERIAL"
-        mat["stencil_passes_receiver"] = receiver.name
-        mat["stencil_passes_spot"] = spot_name
+        mat["stencil_passes_receiver"] = receiver
+        if spot is not None:  # (an ID property cannot hold None: absent means no spot)
+            mat["stencil_passes_spot"] = spot
         mat["stencil_passes_closed"] = closed
         if bpy.app.version < (5, 0, 0):
             mat.use_nodes = True

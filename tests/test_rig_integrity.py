@@ -92,3 +92,31 @@ def test_a_solid_given_the_mirror_role_is_said_not_planar_in_mm(fresh, gpu_ready
     select(bpy, empty, cube)
     with reported(match="Mirror 'Empty' is an empty, not a surface"):
         bpy.ops.stencil_passes.add_mirror()
+
+
+def test_shadow_materials_are_owned_by_pointer_not_by_name(fresh, gpu_ready):
+    """A receiver renamed and a new receiver given its old name: each keeps its own
+    shadow material (found by pointer), so one's shadow colour leaves the other's."""
+    bpy = fresh
+    build_wall_room(bpy)
+    objs = bpy.data.objects
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    bpy.context.scene.collection.objects.link(sun)
+    select(bpy, objs["Floor"], objs["Cube"], sun)
+    assert bpy.ops.stencil_passes.add_planar_shadow() == {"FINISHED"}
+    objs["Floor"].name = "Old Floor"
+    bpy.ops.mesh.primitive_plane_add(size=3.0, location=(3.0, -2.0, 0.0))
+    new = bpy.context.active_object
+    new.name = "Floor"
+    select(bpy, new, objs["Suzanne"], sun)
+    assert bpy.ops.stencil_passes.add_planar_shadow() == {"FINISHED"}
+
+    def materials(receiver):
+        return {o.material_slots[0].material for o in bpy.data.objects
+                if o.stencil_passes.rig_kind == "SHADOW" and o.stencil_passes.rig_plane == receiver}
+
+    old, fresh_mats = materials(objs["Old Floor"]), materials(new)
+    assert old and fresh_mats and not old & fresh_mats
+    new.stencil_passes.shadow_color = (1.0, 0.0, 0.0)
+    assert all(tuple(m.node_tree.nodes["Shadow Colour"].inputs[0].default_value)[:3] != (1.0, 0.0, 0.0)
+               for m in old)
