@@ -241,14 +241,16 @@ def _check_light(light: bpy.types.Object, receiver: bpy.types.Object, plane: Arr
 
 
 def _notes(casters: Sequence[bpy.types.Object], lights: Sequence[bpy.types.Object],
-           depsgraph: bpy.types.Depsgraph, caster_closed: dict[str, bool]) -> tuple[list[bpy.types.Object], list[str]]:
-    kept, notes = [], []
+           depsgraph: bpy.types.Depsgraph, caster_closed: dict[str, bool]
+           ) -> tuple[list[bpy.types.Object], list[str], list[str]]:
+    """(the casters kept, what is skipped and why, notes on what is made)."""
+    kept, skipped, notes = [], [], []
     for caster in casters:
         data = world_triangles(caster, depsgraph)
         faces = data.triangle_count
         caster_closed[caster.name] = data.closed
         if faces == 0:
-            notes.append(f"'{caster.name}' (no faces: nothing to cast)")
+            skipped.append(f"'{caster.name}' (no faces: nothing to cast)")
             continue
         kept.append(caster)
         if np.linalg.det(np.array(caster.matrix_world)[:3, :3]) < 0:
@@ -256,13 +258,14 @@ def _notes(casters: Sequence[bpy.types.Object], lights: Sequence[bpy.types.Objec
         corners = np.array([caster.matrix_world @ Vector(c) for c in caster.bound_box])
         lo, hi = corners.min(axis=0), corners.max(axis=0)
         for light in lights:
-            if light.data.type != "SUN" and np.all(lo <= light.location) and np.all(np.array(light.location) <= hi):
+            at = np.array(light.matrix_world.translation)  # where it is, parented or not
+            if light.data.type != "SUN" and np.all(lo <= at) and np.all(at <= hi):
                 notes.append(f"light '{light.name}' is inside '{caster.name}''s bounds: only what lies "
                              "between the light and the receiver casts")
     for light in lights:
         if float(light.data.energy) <= 0.0:
             notes.append(f"light '{light.name}' has energy 0: its shadows appear when it rises")
-    return kept, notes
+    return kept, skipped, notes
 
 
 def build_shadow_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, receiver: bpy.types.Object,
@@ -300,8 +303,12 @@ def build_shadow_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, re
     for light in chosen_lights:
         _check_light(light, receiver, plane)
     closed: dict[str, bool] = {}
-    meshes, notes = _notes(meshes, chosen_lights, depsgraph, closed)
-    report.skipped += notes
+    meshes, skipped, notes = _notes(meshes, chosen_lights, depsgraph, closed)
+    report.skipped += skipped
+    report.notes += notes
+    if not meshes:  # nothing would be made: refuse before anything is
+        raise SceneError(f"No caster of receiver '{receiver.name}' has faces ({'; '.join(skipped)}): select "
+                         "meshes with faces as casters")
     # -- from here on, changes --
     coll = _rig_collection(scene, receiver, "Shadows")
     settings.role = "RECEIVER"

@@ -120,3 +120,28 @@ def test_shadow_materials_are_owned_by_pointer_not_by_name(fresh, gpu_ready):
     new.stencil_passes.shadow_color = (1.0, 0.0, 0.0)
     assert all(tuple(m.node_tree.nodes["Shadow Colour"].inputs[0].default_value)[:3] != (1.0, 0.0, 0.0)
                for m in old)
+
+
+def test_shadow_rig_notes_a_parented_light_inside_and_refuses_faceless_casters(fresh, gpu_ready):
+    bpy = fresh
+    build_wall_room(bpy)
+    objs = bpy.data.objects
+    bulb = bpy.data.objects.new("Bulb", bpy.data.lights.new("Bulb", "POINT"))
+    bpy.context.scene.collection.objects.link(bulb)
+    bulb.parent = objs["Cube"]  # at the cube's centre in the world, (0, 0, 0) as its location
+    bulb.matrix_parent_inverse.identity()
+    bpy.context.view_layer.update()
+    select(bpy, objs["Floor"], objs["Cube"], bulb)
+    bpy.ops.stencil_passes.add_planar_shadow()
+    report = ext("addon.shadow_rigs").build_shadow_rig(bpy.context.scene, bpy.context.view_layer, objs["Floor"],
+                                                       [objs["Cube"]], [bulb])
+    assert "note: light 'Bulb' is inside 'Cube''s bounds" in report.message()
+    hollow = bpy.data.objects.new("Hollow", bpy.data.meshes.new("Hollow"))
+    bpy.context.scene.collection.objects.link(hollow)
+    before = (sorted(o.name for o in objs), sorted(c.name for c in bpy.data.collections),
+              sorted(g.name for g in bpy.data.node_groups))
+    select(bpy, objs["Wall"], hollow, bulb)
+    with reported(match="No caster of receiver 'Wall' has faces .'Hollow' .no faces: nothing to cast..: select"):
+        bpy.ops.stencil_passes.add_planar_shadow()
+    assert (sorted(o.name for o in objs), sorted(c.name for c in bpy.data.collections),
+            sorted(g.name for g in bpy.data.node_groups)) == before  # nothing left behind

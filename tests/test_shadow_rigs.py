@@ -321,6 +321,10 @@ def test_allowed_with_a_note(yard):
     text = report.message()
     assert "'Hollow' (no faces" in text and "negative scale" in text
     assert "light 'Bulb' is inside 'Cube'" in text and "light 'Sun' has energy 0" in text
+    # What was made with a caveat is a note; only what was left out is skipped.
+    skipped, _, notes = text.partition("; note: ")
+    assert "skipped: 'Hollow' (no faces: nothing to cast)" in skipped and "energy 0" not in skipped
+    assert "light 'Sun' has energy 0: its shadows appear when it rises" in notes and "Hollow" not in notes
     assert set(shadows(bpy)) == {("Cube", "Sun"), ("Cube", "Bulb"), ("Ball", "Sun"), ("Ball", "Bulb")}
     # The negative-scale ball's shadow is no anti-shadow and keeps its winding: as drawn
     # with back faces culled, GPU and reference agree with a computed shadow of it.
