@@ -257,6 +257,44 @@ def orphans() -> list[bpy.types.Object]:
     return out
 
 
+def problems(scene: bpy.types.Scene) -> list[tuple[str, str]]:
+    """What hand edits broke in ``scene``'s rigs, as (rig or object, what is wrong): a
+    rig collection missing from the scene, generated objects outside their collection,
+    generated objects whose mirror, receiver, source or light is gone."""
+    found: list[tuple[str, str]] = []
+    owners = [o for o in scene.objects if (s := _settings(o)) is not None and s.rig_kind == "NONE"
+              and s.rig_collection is not None]
+    for owner in owners:
+        coll = owner.stencil_passes.rig_collection
+        if coll not in scene.collection.children_recursive:
+            found.append((owner.name, f"its rig collection '{coll.name}' is not in this scene"))
+        stray = [o.name for o in rig_objects(owner) if coll not in o.users_collection]
+        if stray:
+            found.append((owner.name, f"{len(stray)} generated object(s) outside '{coll.name}': "
+                                      + ", ".join(f"'{n}'" for n in stray)))
+    in_scene = set(scene.objects)
+    for obj in orphans():
+        owner = obj.stencil_passes.rig_plane
+        if obj in in_scene or not obj.users_collection or (owner is not None and owner in in_scene):
+            found.append((obj.name, "its mirror, receiver, source or light is gone"))
+    return found
+
+
+def repair(scene: bpy.types.Scene) -> RigReport:
+    """Put right what ``problems`` finds: rig collections and objects linked back,
+    generated objects without their inputs removed. The user's objects are untouched."""
+    report = RigReport(scene.name, kind="Scene")
+    for owner in [o for o in scene.objects if (s := _settings(o)) is not None and s.rig_kind == "NONE"
+                  and s.rig_collection is not None]:
+        prefix = "Shadows" if owner.stencil_passes.role == "RECEIVER" else "Mirror"
+        _rig_collection(scene, owner, prefix, report)
+    stray = orphans()
+    report.removed += [f"'{name}' (its rig's input is gone)" for name in remove_objects(stray)]
+    if stray:
+        remove_rigs(())  # the emptied collections, node groups and materials
+    return report
+
+
 def remove_objects(objects: Iterable[bpy.types.Object]) -> list[str]:
     """Delete generated objects (and their meshes when nothing else uses them)."""
     removed = []

@@ -61,6 +61,13 @@ class VIEW3D_PT_stencil_passes(bpy.types.Panel):
         row.operator("stencil_passes.add_mirror", icon="ADD", text="Mirror")
         row.operator("stencil_passes.add_planar_shadow", icon="LIGHT_SUN", text="Shadow")
         row.operator("stencil_passes.remove_rig", icon="REMOVE", text="Remove")
+        broken = rigs.problems(scene)
+        if broken:
+            box = layout.box()
+            box.label(text="Broken rigs", icon="ERROR")
+            for name, what in broken[:8]:
+                box.label(text=f"{name}: {what}")
+            box.operator("stencil_passes.repair_rigs", icon="TOOL_SETTINGS", text="Repair")
         if runtime.last_viewport_error:
             layout.label(text=runtime.last_viewport_error, icon="ERROR")
         col = layout.column(heading="Viewport")

@@ -8,6 +8,7 @@ from .add_mirror import STENCIL_PASSES_OT_add_mirror
 from .add_planar_shadow import STENCIL_PASSES_OT_add_planar_shadow
 from .bake_mask import STENCIL_PASSES_OT_bake_mask
 from .remove_rig import STENCIL_PASSES_OT_remove_rig
+from .repair_rigs import STENCIL_PASSES_OT_repair_rigs
 from .render_animation import STENCIL_PASSES_OT_render_animation
 from .render_frame import STENCIL_PASSES_OT_render_frame
 from .self_test import STENCIL_PASSES_OT_self_test
@@ -18,6 +19,7 @@ classes = (
     STENCIL_PASSES_OT_add_mirror,
     STENCIL_PASSES_OT_add_planar_shadow,
     STENCIL_PASSES_OT_remove_rig,
+    STENCIL_PASSES_OT_repair_rigs,
     STENCIL_PASSES_OT_bake_mask,
     STENCIL_PASSES_OT_render_frame,
     STENCIL_PASSES_OT_render_animation,

@@ -145,3 +145,33 @@ def test_shadow_rig_notes_a_parented_light_inside_and_refuses_faceless_casters(f
         bpy.ops.stencil_passes.add_planar_shadow()
     assert (sorted(o.name for o in objs), sorted(c.name for c in bpy.data.collections),
             sorted(g.name for g in bpy.data.node_groups)) == before  # nothing left behind
+
+
+def test_broken_rigs_are_listed_and_repaired_with_one_button(room, capsys):
+    bpy = room
+    rigs = ext("addon.rigs")
+    scene = bpy.context.scene
+    assert rigs.problems(scene) == []
+    assert bpy.ops.stencil_passes.repair_rigs() == {"CANCELLED"}  # "every rig is whole, nothing to repair"
+    assert "every rig is whole, nothing to repair" in capsys.readouterr().out
+    mirror = bpy.data.objects["Mirror"]
+    coll = mirror.stencil_passes.rig_collection
+    for parent in [c for c in bpy.data.collections if coll.name in c.children]:
+        parent.children.unlink(coll)  # the rig collection unlinked by hand
+    refl = bpy.data.objects["Suzanne (reflected in Mirror)"]
+    other = bpy.data.collections.new("Elsewhere")
+    scene.collection.children.link(other)
+    other.objects.link(refl)
+    coll.objects.unlink(refl)  # a generated object moved out of its collection
+    bpy.data.objects.remove(bpy.data.objects["Cube"])  # a source deleted
+    found = rigs.problems(scene)
+    assert ("Mirror", "its rig collection 'Mirror Mirror' is not in this scene") in found
+    assert ("Mirror", "1 generated object(s) outside 'Mirror Mirror': 'Suzanne (reflected in Mirror)'") in found
+    assert ("Cube (reflected in Mirror)", "its mirror, receiver, source or light is gone") in found
+    assert bpy.ops.stencil_passes.repair_rigs() == {"FINISHED"}
+    out = capsys.readouterr().out
+    assert "repaired: the rig collection 'Mirror Mirror' linked into scene 'Scene'" in out
+    assert "'Suzanne (reflected in Mirror)' linked back into 'Mirror Mirror'" in out
+    assert "removed: 'Cube (reflected in Mirror)' (its rig's input is gone)" in out
+    assert rigs.problems(scene) == []
+    assert red_in_mirror(bpy) > 20
