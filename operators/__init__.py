@@ -8,9 +8,9 @@ from .add_mirror import STENCIL_PASSES_OT_add_mirror
 from .add_planar_shadow import STENCIL_PASSES_OT_add_planar_shadow
 from .bake_mask import STENCIL_PASSES_OT_bake_mask
 from .remove_rig import STENCIL_PASSES_OT_remove_rig
-from .repair_rigs import STENCIL_PASSES_OT_repair_rigs
 from .render_animation import STENCIL_PASSES_OT_render_animation
 from .render_frame import STENCIL_PASSES_OT_render_frame
+from .repair_rigs import STENCIL_PASSES_OT_repair_rigs
 from .self_test import STENCIL_PASSES_OT_self_test
 from .set_role import STENCIL_PASSES_OT_set_role
 
