@@ -423,9 +423,17 @@ def _validate_sources(mirror: bpy.types.Object, sources: Sequence[bpy.types.Obje
                              f"'{owner.name if owner else '?'}'s rig, not a source: select the object it was made from")
         _editable(src, "Source")
     for src in sources:
-        if src.type not in MESH_LIKE and src.type != "LIGHT":
-            notes.append(f"'{src.name}' ({src.type.lower()}: nothing to reflect)")
+        if src.type not in MESH_LIKE and src.type != "LIGHT" and not is_instancer(src):
+            notes.append(f"'{src.name}' ({article(src.type.lower())} without instances: nothing to reflect)")
     return notes
+
+
+def is_instancer(obj: bpy.types.Object) -> bool:
+    """An Empty instancing a collection: its rig reflects (or casts) what it instances
+    (the rig's Object Info realizes the instances; geometry-nodes instancers are meshes
+    and work as they are)."""
+    return (obj.type == "EMPTY" and obj.instance_type == "COLLECTION"
+            and obj.instance_collection is not None)
 
 
 def build_mirror_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, mirror: bpy.types.Object,
@@ -453,7 +461,7 @@ def build_mirror_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, mi
         chosen = default_sources(view_layer, mirror, plane)
     else:
         report.skipped += _validate_sources(mirror, sources)
-        chosen = [s for s in sources if s.type in MESH_LIKE]
+        chosen = [s for s in sources if s.type in MESH_LIKE or is_instancer(s)]
     for src in sources or ():
         s = _settings(src)
         if s is not None and s.role == "MIRROR" and src in chosen:

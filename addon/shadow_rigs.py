@@ -29,7 +29,7 @@ from mathutils import Vector
 
 from .blender_scene import MESH_LIKE, SceneError, light_vector, mesh_world_plane, world_triangles
 from .gn_inputs import driver_path, set_input
-from .rigs import GROUP_TAG, RigReport, _editable, _mark, _rig_collection, rig_kind, rig_objects
+from .rigs import GROUP_TAG, RigReport, _editable, _mark, _rig_collection, is_instancer, rig_kind, rig_objects
 from .shadow_nodes import SHADOW_GROUP_VERSION, shadow_node_group
 
 Array = npt.NDArray[Any]  # an array of any dtype
@@ -246,6 +246,14 @@ def _notes(casters: Sequence[bpy.types.Object], lights: Sequence[bpy.types.Objec
     """(the casters kept, what is skipped and why, notes on what is made)."""
     kept, skipped, notes = [], [], []
     for caster in casters:
+        if is_instancer(caster):  # what it instances casts (open: no culling assumed)
+            caster_closed[caster.name] = False
+            if any(o.type in MESH_LIKE and (o.type != "MESH" or len(o.data.polygons))
+                   for o in caster.instance_collection.all_objects):
+                kept.append(caster)
+            else:
+                skipped.append(f"'{caster.name}' (its collection has no faces: nothing to cast)")
+            continue
         data = world_triangles(caster, depsgraph)
         faces = data.triangle_count
         caster_closed[caster.name] = data.closed
@@ -290,9 +298,9 @@ def build_shadow_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, re
                              "caster (the active object receives, the other selected meshes cast)")
         if rig_kind(caster) != "NONE":
             raise SceneError(f"'{caster.name}' is a generated object, not a caster: select the object it was made from")
-    meshes = [c for c in casters if c.type in MESH_LIKE]
+    meshes = [c for c in casters if c.type in MESH_LIKE or is_instancer(c)]
     report.skipped += [f"'{c.name}' ({c.type.lower()}: casts nothing)" for c in casters
-                       if c.type not in MESH_LIKE and c.type != "LIGHT"]
+                       if c.type not in MESH_LIKE and c.type != "LIGHT" and not is_instancer(c)]
     if not meshes:
         raise SceneError(f"No caster selected for receiver '{receiver.name}': select the meshes that cast, "
                          "then the receiver last (active)")

@@ -175,3 +175,38 @@ def test_broken_rigs_are_listed_and_repaired_with_one_button(room, capsys):
     assert "removed: 'Cube (reflected in Mirror)' (its rig's input is gone)" in out
     assert rigs.problems(scene) == []
     assert red_in_mirror(bpy) > 20
+
+
+def test_a_collection_instance_reflects_and_casts_like_what_it_instances(fresh, gpu_ready):
+    """An Empty instancing a collection as a rig source and as a caster: its reflection
+    and its shadow are real geometry, and the bake shows them, as a role mirror shows the
+    instance itself."""
+    bpy = fresh
+    build_wall_room(bpy)
+    objs = bpy.data.objects
+    props = bpy.data.collections.new("Props")
+    cube = objs["Cube"]
+    for c in list(cube.users_collection):
+        c.objects.unlink(cube)
+    props.objects.link(cube)  # the cube lives only inside the instanced collection
+    inst = bpy.data.objects.new("Instance", None)
+    inst.instance_type, inst.instance_collection = "COLLECTION", props
+    inst.location = (0.6, 0.1, 0.3)
+    bpy.context.scene.collection.objects.link(inst)
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    sun.rotation_euler = (0.4, -0.3, 0.0)
+    bpy.context.scene.collection.objects.link(sun)
+    bpy.context.view_layer.update()
+    select(bpy, objs["Mirror"], inst)
+    assert bpy.ops.stencil_passes.add_mirror() == {"FINISHED"}
+    select(bpy, objs["Floor"], inst, sun)
+    assert bpy.ops.stencil_passes.add_planar_shadow() == {"FINISHED"}
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    reflection = objs["Instance (reflected in Mirror)"]
+    shadow = next(o for o in objs if o.stencil_passes.rig_kind == "SHADOW")
+    assert len(reflection.evaluated_get(depsgraph).data.vertices) == 8
+    assert len(shadow.evaluated_get(depsgraph).data.vertices) > 0
+    baked = ext("addon.bake").bake_frame(bpy.context.scene)
+    green = np.all(np.abs(baked.color[..., :3] - (0, 1, 0)) < 1e-3, axis=2)
+    assert green[baked.mirror_mask == 1].sum() > 20  # the instanced cube, in the mirror
+    assert (baked.shadow_mask > 0).sum() > 50
