@@ -52,7 +52,8 @@ __all__ = [
 
 ROOT_COLLECTION = "Stencil Passes"
 GROUP_TAG = "stencil_passes_group"
-REFLECTION_GROUP_VERSION = "REFLECTION_1"
+REFLECTION_GROUP_VERSION = "REFLECTION_2"  # 2: nothing without the mirror's faces
+OLD_GROUP_VERSIONS = ("REFLECTION_1",)
 
 
 @dataclass
@@ -201,7 +202,24 @@ def reflection_node_group() -> bpy.types.NodeTree:
     # A reflection turns a surface inside out: flip the faces back so they face outward.
     flip = nodes.new("GeometryNodeFlipFaces")
     links.new(set_position.outputs["Geometry"], flip.inputs["Mesh"])
-    links.new(flip.outputs["Mesh"], group_out.inputs["Geometry"])
+    # No mirror (deleted by hand, or without faces): nothing, rather than the source
+    # turned inside out in place, visible to the camera.
+    faces = nodes.new("GeometryNodeAttributeDomainSize")
+    faces.component = "MESH"
+    links.new(mirror, faces.inputs["Geometry"])
+    has_mirror = nodes.new("FunctionNodeCompare")
+    has_mirror.data_type = "INT"
+    has_mirror.operation = "GREATER_THAN"
+    # The INT sockets by name and type (4.x lists every type's A and B; 5.3 only one pair).
+    a_in, b_in = (next(sock for sock in has_mirror.inputs if sock.name == name and sock.type == "INT")
+                  for name in ("A", "B"))
+    links.new(faces.outputs["Face Count"], a_in)
+    b_in.default_value = 0
+    switch = nodes.new("GeometryNodeSwitch")
+    switch.input_type = "GEOMETRY"
+    links.new(has_mirror.outputs["Result"], switch.inputs[0])
+    links.new(flip.outputs["Mesh"], switch.inputs[2])  # True: the reflection (False: nothing)
+    links.new(switch.outputs[0], group_out.inputs["Geometry"])
     for i, node in enumerate(nodes):
         node.location = (200 * (i % 8), -200 * (i // 8))
     return ng
@@ -481,6 +499,13 @@ def build_mirror_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, mi
     frame, flip = _frames(coll, mirror, plane, corners.mean(axis=0))
     group = reflection_node_group()
     have = {o.stencil_passes.rig_source: o for o in rig_objects(mirror, ("REFLECTION",))}
+    for reflection in have.values():  # a rig made by an older version: today's group
+        mod = reflection.modifiers.get("Stencil Reflection")
+        if mod is not None and mod.node_group is not None and mod.node_group.get(GROUP_TAG) in OLD_GROUP_VERSIONS:
+            mod.node_group = group
+            set_input(mod, _group_input(group, "Source"), reflection.stencil_passes.rig_source)
+            set_input(mod, _group_input(group, "Mirror"), mirror)
+            report.repaired.append(f"'{reflection.name}' updated to the current reflection nodes")
     for src in chosen:
         if src in have:
             report.kept.append(src.name)
@@ -513,7 +538,8 @@ def remove_rigs(mirrors: Iterable[bpy.types.Object]) -> list[str]:
         if coll.get(GROUP_TAG) == "ROOT" and not coll.children and not coll.objects:
             bpy.data.collections.remove(coll)
     for group in list(bpy.data.node_groups):
-        if group.get(GROUP_TAG) in (REFLECTION_GROUP_VERSION, "SHADOW_1", "SHADOW_2", "SHADOW_3") and group.users == 0:
+        if (group.get(GROUP_TAG) in (REFLECTION_GROUP_VERSION, *OLD_GROUP_VERSIONS, "SHADOW_1", "SHADOW_2",
+                                      "SHADOW_3") and group.users == 0):
             bpy.data.node_groups.remove(group)
     for material in list(bpy.data.materials):
         if material.get(GROUP_TAG) == "SHADOW_MATERIAL" and material.users == 0:

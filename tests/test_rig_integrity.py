@@ -62,6 +62,9 @@ def test_reflections_of_a_deleted_mirror_or_source_are_removed(room, capsys):
     bpy.data.objects.remove(objs["Mirror"])  # the mirror deleted by hand
     leftovers = generated(bpy) + generated(bpy, "REFLECTED_LIGHT") + generated(bpy, "FRAME")
     assert leftovers
+    # Until it is cleaned up, the reflection shows nothing (not its source inside out).
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    assert len(objs["Suzanne (reflected in Mirror)"].evaluated_get(depsgraph).data.vertices) == 0
     select(bpy, objs["Suzanne (reflected in Mirror)"])
     assert bpy.ops.stencil_passes.remove_rig() == {"FINISHED"}
     assert "whose rig was gone" in capsys.readouterr().out
