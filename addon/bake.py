@@ -35,23 +35,14 @@ import numpy.typing as npt
 from .blender_scene import SceneError
 from .core.output_paths import frame_path as output_frame_path
 from .core.passes import Pass
-from .frame import (
-    BACKGROUND_Z,
-    FrameResult,
-    Rect,
-    blender_z,
-    frame_settings,
-    nonzero_box,
-    pass_rect,
-    read_stencil,
-    run_sequence,
-    union_rect,
-)
+from .frame import BACKGROUND_Z, FrameResult, blender_z, frame_settings
 
 Array = npt.NDArray[Any]  # an array of any dtype
 
-__all__ = ["BACKGROUND_Z", "BakeResult", "Rect", "bake_frame", "blender_z", "frame_path", "nonzero_box",
-           "pass_layer_name", "pass_rect", "read_stencil", "run_sequence", "union_rect", "update_images", "write_exr"]
+# The frame pipeline's helpers (run_sequence, pass_rect, ...) live in ``addon.frame``;
+# the bake keeps its public names (``BACKGROUND_Z``, ``blender_z``) from there.
+__all__ = ["BACKGROUND_Z", "BakeResult", "bake_frame", "blender_z", "frame_path", "pass_layer_name",
+           "update_images", "write_exr"]
 
 MASK_IMAGE = "Stencil Mask"
 SHADOW_IMAGE = "Stencil Shadow"
