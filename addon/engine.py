@@ -122,13 +122,29 @@ def border_region(render: bpy.types.RenderSettings, width: int, height: int) -> 
     return x0, y0, max(0, x1 - x0), max(0, y1 - y0)
 
 
+# Buffers reused frame after frame (a render's colour read-back, the rows handed to
+# Blender): a fresh 1080p RGBA float array is 33 MB of new pages, whose faults cost more
+# than the copy into them. Dropped on unregister.
+_STAGING: dict[str, npt.NDArray[Any]] = {}
+
+
+def _staging(name: str, shape: tuple[int, ...], dtype: Any = np.float32) -> npt.NDArray[Any]:
+    found = _STAGING.get(name)
+    if found is None or found.shape != shape or found.dtype != dtype:
+        found = _STAGING[name] = np.empty(shape, dtype=dtype)
+    return found
+
+
 def _rows(image: npt.NDArray[Any], region: tuple[int, int, int, int]) -> npt.NDArray[np.float32]:
     """``image`` (row 0 = top) cut to ``region`` and flattened bottom row first, as a
-    RenderPass ``rect`` holds it."""
+    RenderPass ``rect`` holds it (float32, in a reused buffer: valid until the next call
+    for as many channels)."""
     x, y, w, h = region
     height = image.shape[0]
     part = image[height - y - h:height - y, x:x + w][::-1]
-    return np.ascontiguousarray(part, dtype=np.float32).reshape(-1)
+    out = _staging(f"rows{part.shape[2:]}", part.shape)
+    np.copyto(out, part, casting="unsafe")  # the flip and the cast to float32 in one pass
+    return out.reshape(-1)
 
 
 def final_render(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph) -> None:
@@ -160,7 +176,10 @@ def final_render(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph)
         result = run_frame(scene, view_layer, depsgraph, width, height, settings, per_pass=per_pass,
                            after_pass=keep, progress=progress,
                            require_rig=capture.require_rig if capture is not None else False,
-                           raw=capture is not None, depth=capture is not None or view_layer.use_pass_z)
+                           raw=capture is not None, depth=capture is not None or view_layer.use_pass_z,
+                           # F12 hands the colour to Blender at once: read into a reused
+                           # buffer (a script's capture keeps its own arrays).
+                           color_out=None if capture is not None else _staging("color", (height, width, 4)))
     except RenderCancelled:
         return
     except StencilPassesError as exc:
@@ -200,11 +219,11 @@ def _write_result(engine: bpy.types.RenderEngine, scene: bpy.types.Scene, view_l
         buffers: dict[str, npt.NDArray[Any]] = {"Combined": result.color, "Depth": result.depth}
         for name, mask in (("Stencil", result.mirror_mask), ("Shadow", result.shadow_mask)):
             if mask.any():
-                buffers[name] = mask.astype(np.float32)
+                buffers[name] = mask
         for index, p, color, _depth, stencil in result.per_pass:
             name = pass_layer_name(index, p)
             buffers[name] = color
-            buffers[f"{name}_Stencil"] = stencil.astype(np.float32)
+            buffers[f"{name}_Stencil"] = stencil
         for render_pass in layer.passes:
             data = buffers.get(render_pass.name)
             if data is None or not data.size:
@@ -296,6 +315,7 @@ def register() -> None:
 
 
 def unregister() -> None:
+    _STAGING.clear()
     for panel in _panels:
         panel.COMPAT_ENGINES.discard(ENGINE_ID)
     _panels.clear()

@@ -182,13 +182,15 @@ def run_frame(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph
               extend: Callable[[ExtractedScene, list[Pass]], list[Pass]] | None = None,
               per_pass: bool = False, after_pass: Callable[[int, Pass, object], None] | None = None,
               depth: bool = True, color_box: ColorBox | None = None, progress: Progress | None = None,
-              require_rig: bool = False, raw: bool = False) -> FrameResult:
+              require_rig: bool = False, raw: bool = False, color_out: Array | None = None) -> FrameResult:
     """One frame of ``scene``'s ``view_layer`` as ``depsgraph`` evaluates it (a render
     depsgraph for renders and bakes, the viewport's for the composite), from the scene
     camera or ``camera``. ``extend(extracted, passes)``: passes appended to the
     sequence (the composite's masks). ``progress(done, total, pass)`` after every pass
     (raise to stop). ``require_rig``: refuse a scene without mirror and receiver (the
-    bake). Raises ``SceneError`` naming the object or setting and the fix."""
+    bake). ``color_out``: a (height, width, 4) float32 array the colour is read into (a
+    renderer's buffer reused frame after frame: a fresh 1080p array costs page faults).
+    Raises ``SceneError`` naming the object or setting and the fix."""
     import time
 
     started = time.perf_counter()
@@ -220,7 +222,7 @@ def run_frame(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph
             progress(index + 1, total, p)
 
     result = run_sequence(scene, extracted, passes, width, height, settings=settings, per_pass=per_pass,
-                          after_pass=hook, depth=depth, color_box=color_box, raw=raw)
+                          after_pass=hook, depth=depth, color_box=color_box, raw=raw, color_out=color_out)
     result.layer = view_layer.name
     result.receivers = len(extracted.receivers)
     result.warnings = list(extracted.warnings) + ([fallback] if fallback else [])
@@ -255,7 +257,8 @@ def blender_z(depth: npt.ArrayLike, projection: npt.ArrayLike) -> npt.NDArray[np
 def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list[Pass], width: int, height: int, *,
                  settings: FrameSettings | None = None, per_pass: bool = False,
                  after_pass: Callable[[int, Pass, object], None] | None = None, depth: bool = True,
-                 color_box: ColorBox | None = None, raw: bool = False) -> FrameResult:
+                 color_box: ColorBox | None = None, raw: bool = False,
+                 color_out: Array | None = None) -> FrameResult:
     """Execute ``passes`` and collect the frame's buffers: colour, Blender Z, the mirror
     mask (after each level-0 mark), the per-light shadow bits (after each shadow pass);
     ``after_pass`` sees every pass too (the composite's extra masks, the stencil view).
@@ -263,7 +266,8 @@ def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list
     whose colour is wanted, None for none, given the box that holds every nonzero mask
     pixel (None: none); only it is read back, the rest of ``color`` is zero (the
     composite). ``settings``: the executor and formats (default the scene's); ``raw``:
-    also the device's final depth ([0, 1]) and stencil (sample 0's)."""
+    also the device's final depth ([0, 1]) and stencil (sample 0's); ``color_out``: the
+    array the colour is read into (``run_frame``)."""
     from . import runtime
 
     settings = settings or frame_settings(scene)
@@ -317,6 +321,12 @@ def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list
             left, top, right, bottom = rect
             read = getattr(device, "read_color", None)
             color[top:bottom, left:right] = read(rect) if read is not None else device.color[top:bottom, left:right]
+    elif color_out is not None:
+        if executor == "GPU":
+            color = device.read_color((0, 0, width, height), out=color_out)
+        else:
+            np.copyto(color_out, device.color)
+            color = color_out
     else:
         color = device.color if executor == "GPU" else device.color.copy()  # the GPU's is a fresh read-back
     device_depth = device.depth if depth or raw else np.zeros((0, 0), dtype=np.float32)

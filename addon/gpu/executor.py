@@ -1022,17 +1022,25 @@ class GPUDevice:
             return np.asarray(np.rint(d.astype(np.float64) * float(2**24 - 1)), dtype=np.uint32)
         return d
 
-    def read_color(self, rect: Rect) -> npt.NDArray[np.float32]:
+    def read_color(self, rect: Rect, out: npt.NDArray[np.float32] | None = None) -> npt.NDArray[np.float32]:
         """The resolved colour inside ``rect`` (left, top, right, bottom; row 0 = top),
-        read back alone (as ``read_stencil``)."""
+        read back alone (as ``read_stencil``); into ``out`` (a C-contiguous float32 array
+        of the rect's size, reused by a caller rendering frame after frame) if given."""
         if self.sample_count == 1:
-            return self._read_plane_color(rect)
-        return resolve_samples([self._read_plane_color(rect) for _ in self._each_sample()], self.color_format)
+            return self._read_plane_color(rect, out)
+        resolved = resolve_samples([self._read_plane_color(rect) for _ in self._each_sample()], self.color_format)
+        if out is None:
+            return resolved
+        np.copyto(out, resolved)
+        return out
 
-    def _read_plane_color(self, rect: Rect) -> npt.NDArray[np.float32]:
+    def _read_plane_color(self, rect: Rect, into: npt.NDArray[np.float32] | None = None) -> npt.NDArray[np.float32]:
         left, top, right, bottom = rect
         w, h = max(right - left, 0), max(bottom - top, 0)
-        out = np.empty(w * h * 4, dtype=np.float32)
+        if into is not None and (into.shape != (h, w, 4) or into.dtype != np.float32
+                                 or not into.flags.c_contiguous):
+            raise ValueError(f"a colour read of {w}x{h} pixels needs a C-contiguous float32 ({h}, {w}, 4) array")
+        out = into.reshape(-1) if into is not None else np.empty(w * h * 4, dtype=np.float32)
         if w and h:
             with self._fb_color.bind():
                 self._fb_color.read_color(left, top, w, h, 4, 0, "FLOAT", data=gpu.types.Buffer("FLOAT", out.size, out))
