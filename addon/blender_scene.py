@@ -310,6 +310,21 @@ def _render_uvs(mesh: bpy.types.Mesh, n_loop: int) -> FloatArray | None:
     return out.reshape(-1, 2).astype(np.float64)
 
 
+def relief_eye(scene: bpy.types.Scene, depsgraph: bpy.types.Depsgraph) -> tuple[float, float, float, float] | None:
+    """Where a shadow rig's relief points (``shadow_nodes.RELIEF``): the scene camera's
+    position as ``depsgraph`` evaluates it, or for an orthographic camera its axis
+    toward the viewer; None without a camera."""
+    cam = scene.camera
+    if cam is None:
+        return None
+    m = cam.evaluated_get(depsgraph).matrix_world
+    if getattr(cam.data, "type", "PERSP") == "ORTHO":
+        z = m.to_3x3().col[2].normalized()
+        return (float(z.x), float(z.y), float(z.z), 0.0)
+    t = m.translation
+    return (float(t.x), float(t.y), float(t.z), 1.0)
+
+
 def article(word: str) -> str:
     """``word`` with its indefinite article: "an empty", "a mesh"."""
     return ("an " if word[:1] in "aeiou" else "a ") + word
@@ -988,9 +1003,10 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
     owner = {n: name for name, parts in objects.items() for n in parts}
     shadows_of = {base_of[r]: {base_of[light]: parts for light, parts in by_light.items() if light in base_of}
                   for r, by_light in rig_shadows.items() if r in base_of}
+    eye = relief_eye(scene, depsgraph)
     receivers = [
         replace(r, shadows={light: tuple(parts) for light, parts in shadows_of.get(owner[r.mesh], {}).items()},
-                color=rigged_receivers[owner[r.mesh]], lift=rig_lifts[owner[r.mesh]])
+                color=rigged_receivers[owner[r.mesh]], lift=rig_lifts[owner[r.mesh]], relief_eye=eye)
         if owner.get(r.mesh) in rigged_receivers else r
         for r in receivers
     ]

@@ -539,7 +539,7 @@ def remove_rigs(mirrors: Iterable[bpy.types.Object]) -> list[str]:
             bpy.data.collections.remove(coll)
     for group in list(bpy.data.node_groups):
         if (group.get(GROUP_TAG) in (REFLECTION_GROUP_VERSION, *OLD_GROUP_VERSIONS, "SHADOW_1", "SHADOW_2",
-                                      "SHADOW_3") and group.users == 0):
+                                      "SHADOW_3", "SHADOW_4") and group.users == 0):
             bpy.data.node_groups.remove(group)
     for material in list(bpy.data.materials):
         if material.get(GROUP_TAG) == "SHADOW_MATERIAL" and material.users == 0:

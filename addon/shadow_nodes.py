@@ -26,7 +26,13 @@ from .nodes import Builder, Expr
 __all__ = ["SHADOW_GROUP_VERSION", "shadow_node_group"]
 
 GROUP_TAG = "stencil_passes_group"
-SHADOW_GROUP_VERSION = "SHADOW_3"
+SHADOW_GROUP_VERSION = "SHADOW_4"
+# Each flattened point moves toward the scene camera by RELIEF × its caster point's
+# height above the receiver: overlapping layers of one shadow (a caster's parts that
+# interpenetrate, a surface through itself) no longer share a depth, so EEVEE's
+# front-most-layer-only draw keeps one of them, while the camera sees every point
+# exactly where the flat shadow has it (moved along its own camera ray).
+RELIEF = 0.01
 INPUTS = (
     ("Caster", "NodeSocketObject"),
     ("Receiver", "NodeSocketObject"),
@@ -37,6 +43,7 @@ INPUTS = (
     ("Light Casts Shadow", "NodeSocketBool"),
     ("Caster Casts Shadow", "NodeSocketBool"),
     ("Material", "NodeSocketMaterial"),
+    ("Orthographic", "NodeSocketBool"),  # the scene camera's (a driver): relief along its axis
 )
 
 
@@ -197,6 +204,16 @@ def shadow_node_group() -> bpy.types.NodeTree:
     p = b.position()
     dist = b.dot(n, p) + d
     projected = (p * pl - l_xyz * dist) / (pl - dist * l_w) + n * b.expr(group_in.outputs["Offset"])
+    # The relief toward the scene camera (see RELIEF): its position, or for an
+    # orthographic camera its axis (local +Z, toward the viewer).
+    camera = b.node("GeometryNodeObjectInfo", transform_space="RELATIVE")
+    b.link(b.node("GeometryNodeInputActiveCamera").outputs[0], camera.inputs["Object"])
+    axis = b.node("ShaderNodeVectorRotate", rotation_type="EULER_XYZ")
+    axis.inputs["Vector"].default_value = (0.0, 0.0, 1.0)
+    b.link(camera.outputs["Rotation"], axis.inputs["Rotation"])
+    toward = b.select(b.expr(group_in.outputs["Orthographic"]), b.normalize(b.expr(axis.outputs["Vector"])),
+                      b.normalize(b.expr(camera.outputs["Location"]) - projected))
+    projected = projected + toward * (dist * RELIEF)
     set_position = b.node("GeometryNodeSetPosition")
     b.link(toward_light, set_position.inputs["Geometry"])
     b.link(projected.socket, set_position.inputs["Position"])

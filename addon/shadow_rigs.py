@@ -190,7 +190,8 @@ def _drive(owner: bpy.types.ID, path: str, id_type: str, target: bpy.types.ID, p
 
 
 def _configure(obj: bpy.types.Object, caster: bpy.types.Object, receiver: bpy.types.Object,
-               light: bpy.types.Object, group: bpy.types.NodeTree, material: bpy.types.Material) -> None:
+               light: bpy.types.Object, group: bpy.types.NodeTree, material: bpy.types.Material,
+               scene: bpy.types.Scene) -> None:
     ids = _inputs(group)
     mod = obj.modifiers.get("Stencil Shadow") or obj.modifiers.new("Stencil Shadow", "NODES")
     mod.node_group = group
@@ -204,12 +205,14 @@ def _configure(obj: bpy.types.Object, caster: bpy.types.Object, receiver: bpy.ty
     _drive(obj, driver_path(mod, ids["Energy"]), "LIGHT", light.data, "energy")
     _drive(obj, driver_path(mod, ids["Light Casts Shadow"]), "LIGHT", light.data, "use_shadow")
     _drive(obj, driver_path(mod, ids["Caster Casts Shadow"]), "OBJECT", caster, "visible_shadow")
+    _drive(obj, driver_path(mod, ids["Orthographic"]), "SCENE", scene, "camera.data.type")  # PERSP 0, ORTHO 1
     mod.node_group = mod.node_group  # relations are rebuilt on a re-assignment (a Blender behaviour: see rigs.py)
     obj.update_tag()
 
 
 def _add_shadow(coll: bpy.types.Collection, caster: bpy.types.Object, receiver: bpy.types.Object,
-                light: bpy.types.Object, group: bpy.types.NodeTree, material: bpy.types.Material) -> bpy.types.Object:
+                light: bpy.types.Object, group: bpy.types.NodeTree, material: bpy.types.Material,
+                scene: bpy.types.Scene) -> bpy.types.Object:
     mesh = bpy.data.meshes.new(f"{caster.name} Shadow")
     obj = bpy.data.objects.new(f"{caster.name} shadow of {light.name} on {receiver.name}", mesh)
     coll.objects.link(obj)
@@ -220,7 +223,7 @@ def _add_shadow(coll: bpy.types.Collection, caster: bpy.types.Object, receiver: 
         if hasattr(obj, attr):
             setattr(obj, attr, False)
     obj.lock_location = obj.lock_rotation = obj.lock_scale = (True, True, True)
-    _configure(obj, caster, receiver, light, group, material)
+    _configure(obj, caster, receiver, light, group, material, scene)
     # An object-linked slot: the caster's own materials are not the shadow's.
     mesh.materials.append(None)
     obj.material_slots[0].link = "OBJECT"
@@ -327,12 +330,12 @@ def build_shadow_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, re
             existing = have.get((caster, light))
             if existing is not None:
                 material = shadow_material(receiver, light, closed[caster.name])
-                _configure(existing, caster, receiver, light, group, material)  # the light may have changed
+                _configure(existing, caster, receiver, light, group, material, scene)  # the light may have changed
                 existing.material_slots[0].material = material
                 report.kept.append(existing.name)
                 continue
             report.created.append(_add_shadow(coll, caster, receiver, light, group,
-                                              shadow_material(receiver, light, closed[caster.name])).name)
+                                              shadow_material(receiver, light, closed[caster.name]), scene).name)
     view_layer.update()
     return report
 

@@ -61,6 +61,28 @@ def expected_shadow(bpy, caster, light, offset=0.001, receiver="Floor"):
     return h[:, :3] / h[:, 3:] + plane[:3] * offset
 
 
+def unrelief(bpy, points, receiver="Floor"):
+    """Rig shadow points moved back along their rays from the scene camera onto the
+    receiver's lifted plane (the rig moves them toward the camera: a depth relief for
+    EEVEE that the camera cannot see). Numpy line-plane intersections."""
+    plane = ext("addon.blender_scene").mesh_world_plane(bpy.data.objects[receiver],
+                                                        bpy.context.evaluated_depsgraph_get())
+    n = plane[:3] / np.linalg.norm(plane[:3])
+    obj = bpy.data.objects[receiver]
+    settings = getattr(obj, "stencil_passes", None)  # (the extension may be disabled: the stored value)
+    offset = settings.shadow_offset if settings is not None else 0.001  # (the default: the stored one is unreadable)
+    d = plane[3] / np.linalg.norm(plane[:3]) - offset
+    eye = np.array(bpy.context.scene.camera.matrix_world.translation)
+    ray = points - eye
+    t = -(eye @ n + d) / (ray @ n)
+    return eye + ray * t[..., None]
+
+
+def shadow_vertices(bpy, obj, receiver="Floor"):
+    points, normals = world_vertices(bpy, obj)
+    return unrelief(bpy, points, receiver), normals
+
+
 def assert_projects(got, expected, atol=2e-5):
     """The shadow's vertices are the projections of the caster's (matched as sets: the
     geometry nodes may order them their way)."""
@@ -76,7 +98,7 @@ def test_add_planar_shadow_builds_one_shadow_per_caster_and_light(yard):
     assert set(found) == {("Cube", "Sun"), ("Cube", "Bulb"), ("Ball", "Sun"), ("Ball", "Bulb")}
     for (caster, light), obj in found.items():
         assert obj.stencil_passes.rig_plane == bpy.data.objects["Floor"] and obj.hide_select
-        got, _ = world_vertices(bpy, obj)
+        got, _ = shadow_vertices(bpy, obj)
         assert_projects(got, expected_shadow(bpy, caster, light))
     assert bpy.data.objects["Floor"].stencil_passes.role == "RECEIVER"
     # Selected lights only; again: nothing duplicated; a new caster is added once.
@@ -100,7 +122,7 @@ def test_add_planar_shadow_builds_one_shadow_per_caster_and_light(yard):
     floor.stencil_passes.shadow_offset = 0.5
     assert floor.stencil_passes.shadow_offset == pytest.approx(0.01)
     floor.stencil_passes.shadow_offset = 0.004
-    got, _ = world_vertices(bpy, shadows(bpy)[("Cube", "Sun")])
+    got, _ = shadow_vertices(bpy, shadows(bpy)[("Cube", "Sun")])
     assert_projects(got, expected_shadow(bpy, "Cube", "Sun", 0.004))
     # remove_rig: the generated objects go, nothing else.
     select(bpy, floor)
@@ -126,14 +148,14 @@ def test_shadows_follow_lights_casters_receiver_and_animation_without_python(yar
         objs["Floor"].rotation_euler = (0.1, 0.0, 0.0)
         objs["Floor"].location.z = 0.1
         for light in ("Sun", "Bulb"):
-            got, _ = world_vertices(bpy, shadows(bpy)[("Cube", light)])
+            got, _ = shadow_vertices(bpy, shadows(bpy)[("Cube", light)])
             assert_projects(got, expected_shadow(bpy, "Cube", light), 5e-5)
         objs["Cube"].keyframe_insert("location", frame=1)
         objs["Cube"].location.x += 1.0
         objs["Cube"].keyframe_insert("location", frame=5)
         for frame in (1, 3, 5):
             bpy.context.scene.frame_set(frame)
-            got, _ = world_vertices(bpy, shadows(bpy)[("Cube", "Sun")])
+            got, _ = shadow_vertices(bpy, shadows(bpy)[("Cube", "Sun")])
             assert_projects(got, expected_shadow(bpy, "Cube", "Sun"), 5e-5)
     finally:
         handlers.register()
@@ -150,11 +172,11 @@ def test_shadows_follow_lights_casters_receiver_and_animation_without_python(yar
         assert len(world_vertices(bpy, shadow)[0]) == 0
         objs["Sun"].data.energy = 2.0
         bpy.context.view_layer.update()
-        got, _ = world_vertices(bpy, shadow)
+        got, _ = shadow_vertices(bpy, shadow)
         assert len(got) > 0
     finally:
         addon_utils.enable(PACKAGE, default_set=True)
-    got, _ = world_vertices(bpy, next(o for o in bpy.data.objects if o.name.startswith("Cube shadow of Sun")))
+    got, _ = shadow_vertices(bpy, next(o for o in bpy.data.objects if o.name.startswith("Cube shadow of Sun")))
     assert_projects(got, expected_shadow(bpy, "Cube", "Sun"), 5e-5)
 
 
@@ -196,7 +218,32 @@ def shadow_area(bpy, obj):
     t = glue.world_triangles(obj, bpy.context.evaluated_depsgraph_get()).triangles
     if len(t) == 0:
         return 0.0, 0.0
+    t = unrelief(bpy, np.asarray(t, dtype=np.float64))
     return float(np.abs(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])[:, 2]).sum() / 2), float(np.abs(t[..., 2] - 0.001).max())
+
+
+def test_the_relief_lies_along_camera_rays(yard):
+    """#21 point 7: a rig's shadow points are moved toward the scene camera by RELIEF ×
+    their caster point's height, along their own camera rays: the camera sees the flat
+    shadow, while the overlapping layers of one shadow get different depths."""
+    bpy = yard
+    relief = ext("addon.shadow_nodes").RELIEF
+    add_shadow(bpy, "Floor", "Cube", "Sun")
+    raw, _ = world_vertices(bpy, shadows(bpy)[("Cube", "Sun")])
+    flat = unrelief(bpy, raw)
+    assert_projects(flat, expected_shadow(bpy, "Cube", "Sun"))
+    eye = np.array(bpy.context.scene.camera.matrix_world.translation)
+    moved = raw - flat
+    toward = (eye - flat) / np.linalg.norm(eye - flat, axis=1)[:, None]
+    along = np.einsum("ij,ij->i", moved, toward)
+    assert np.linalg.norm(moved - along[:, None] * toward, axis=1).max() < 1e-5  # on the ray
+    caster, _ = world_vertices(bpy, bpy.data.objects["Cube"])
+    heights = caster[:, 2]  # the floor is z = 0
+    # Each flat point's relief is RELIEF × the height of the caster point it came from.
+    expected = expected_shadow(bpy, "Cube", "Sun")
+    match = np.linalg.norm(flat[:, None, :] - expected[None, :, :], axis=2).argmin(axis=1)
+    assert np.abs(along - relief * heights[match]).max() < 1e-5
+    assert along.max() > relief * 0.5  # the cube's top is above 0.5 m
 
 
 def test_no_anti_shadows_exactly(yard, gpu_ready):
@@ -330,7 +377,7 @@ def test_allowed_with_a_note(yard):
     # with back faces culled, GPU and reference agree with a computed shadow of it.
     objs["Sun"].data.energy = 1.0
     bpy.context.view_layer.update()
-    got, _ = world_vertices(bpy, shadows(bpy)[("Ball", "Sun")])
+    got, _ = shadow_vertices(bpy, shadows(bpy)[("Ball", "Sun")])
     assert_projects(got, expected_shadow(bpy, "Ball", "Sun"))
 
 
@@ -489,3 +536,121 @@ def test_a_spot_shadow_lies_in_its_cone_in_the_bake_and_in_cycles(overlap_stage,
     assert np.all(r[strip & (f == 0)] > 0.98)                  # outside the cone: no shadow
     lit = strip & (f > 0.05)
     assert np.abs(r[lit] - (1 - 0.5 * f[lit])).max() < 0.05      # faded like the light
+
+
+def _joined_cubes(bpy):
+    """Two closed cubes interpenetrating in one mesh (one object)."""
+    import bmesh
+
+    mesh = bpy.data.meshes.new("Joined")
+    bm = bmesh.new()
+    bmesh.ops.create_cube(bm, size=1.0)
+    second = bmesh.ops.create_cube(bm, size=0.8)
+    bmesh.ops.translate(bm, verts=second["verts"], vec=(0.45, 0.3, 0.35))
+    bm.to_mesh(mesh)
+    bm.free()
+    obj = bpy.data.objects.new("Joined", mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    obj.location = (0.2, 0.1, 1.0)
+    obj.rotation_euler = (0.3, 0.2, 0.4)
+    return obj
+
+
+def _spindle_torus(bpy):
+    """A torus whose tube is wider than its ring: one closed surface through itself."""
+    rings, sides, major, minor = 24, 12, 0.35, 0.5
+    u = np.repeat(np.linspace(0, 2 * np.pi, rings, endpoint=False), sides)
+    v = np.tile(np.linspace(0, 2 * np.pi, sides, endpoint=False), rings)
+    points = np.stack([(major + minor * np.cos(v)) * np.cos(u), (major + minor * np.cos(v)) * np.sin(u),
+                       minor * np.sin(v)], axis=1)
+    faces = [(i * sides + j, i * sides + (j + 1) % sides, ((i + 1) % rings) * sides + (j + 1) % sides,
+              ((i + 1) % rings) * sides + j) for i in range(rings) for j in range(sides)]
+    mesh = bpy.data.meshes.new("Spindle")
+    mesh.from_pydata(points.tolist(), [], faces)
+    obj = bpy.data.objects.new("Spindle", mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    obj.location, obj.rotation_euler = (0.2, 0.1, 1.1), (0.9, 0.3, 0.0)
+    return obj
+
+
+@pytest.mark.parametrize("caster", ["joined", "spindle"])
+@pytest.mark.parametrize("engine", ["CYCLES", "EEVEE"])
+def test_every_caster_darkens_once_in_blenders_renders(overlap_stage, tmp_path, engine, caster):
+    """#21 point 7: a caster of two interpenetrating closed parts in one mesh, and a
+    self-intersecting one, hidden from the camera over a white emissive floor: every
+    pixel of the shadow is darkened once (1 - 0.5), in EEVEE as in Cycles; EEVEE gave
+    0.25 where the flattened parts overlap (coplanar layers pass its depth test
+    together)."""
+    bpy = overlap_stage
+    objs = bpy.data.objects
+    for obj in [o for o in objs if o.stencil_passes.rig_kind == "SHADOW"]:
+        bpy.data.objects.remove(obj)
+    objs["Cube"].stencil_passes.role = "NONE"
+    bpy.data.objects.remove(objs["Cube"])
+    bpy.context.view_layer.update()
+    obj = _joined_cubes(bpy) if caster == "joined" else _spindle_torus(bpy)
+    obj.name = "Caster"
+    obj.visible_camera = False
+    scene = bpy.context.scene
+    scene.render.resolution_x, scene.render.resolution_y = 240, 180
+    add_shadow(bpy, "Floor", "Caster", "Sun")
+    if engine == "CYCLES":
+        scene.render.engine = "CYCLES"
+        scene.cycles.samples = 1
+        scene.cycles.min_transparent_bounces = 16  # no Russian roulette: 1 sample shows the expected value
+        scene.cycles.use_denoising = False
+        scene.cycles.use_adaptive_sampling = False
+        scene.cycles.transparent_max_bounces = 16
+        scene.cycles.filter_width = 0.01  # pixel centres
+    else:
+        items = {i.identifier for i in scene.render.bl_rna.properties["engine"].enum_items}
+        scene.render.engine = "BLENDER_EEVEE_NEXT" if "BLENDER_EEVEE_NEXT" in items else "BLENDER_EEVEE"
+        scene.eevee.taa_render_samples = 1
+        if hasattr(scene.render, "filter_size"):
+            scene.render.filter_size = 0.01
+    r = render_linear(bpy, scene, tmp_path / f"{engine}.exr")
+    floor = r > 0.05
+    shadow = floor & (r < 0.9)
+    assert shadow.sum() > 1000, (engine, shadow.sum())
+    twice = floor & (r < 0.4)
+    # Where the surfaces cross, both layers hold the same point (the same depth): EEVEE
+    # 4.2 darkens 1-2 pixels of that curve twice (without the relief: 117 of the joined
+    # cubes'), 4.5 and later none, Cycles none.
+    assert twice.sum() <= (3 if engine == "EEVEE" else 0), (engine, caster, int(twice.sum()), int(shadow.sum()))
+    once = shadow & (np.abs(r - 0.5) < 0.03)
+    assert once.sum() >= 0.97 * shadow.sum(), (engine, caster, int(once.sum()), int(shadow.sum()))
+
+
+@pytest.mark.parametrize("view", ["scene camera", "another view"])
+def test_the_relief_is_invisible_to_the_stencil_passes(yard, gpu_ready, view):
+    """The rig's shadows with their relief give the stencil passes the same shadow mask
+    as the receiver's role-based shadows (the casters flattened by the shadow matrix),
+    from the scene camera (F12, the bake) and from a view that is not the camera the
+    relief points to (the viewport composite): the passes project the relief back."""
+    bpy = yard
+    objs = bpy.data.objects
+    viewport = ext("addon.viewport")
+    objs["Bulb"].data.use_shadow = False
+    objs["Cube"].location.z, objs["Cube"].scale = 2.5, (1.5, 1.5, 1.5)  # a relief of up to 3.5 cm
+    scene = bpy.context.scene
+    scene.render.resolution_x, scene.render.resolution_y = 1280, 960
+    other = bpy.data.objects.new("Other view", bpy.data.cameras.new("Other view"))
+    scene.collection.objects.link(other)
+    other.location, other.rotation_euler = (5.0, -4.0, 0.8), (math.radians(84), 0, math.radians(52))  # grazing
+
+    def mask() -> np.ndarray:
+        cam = scene.camera if view == "scene camera" else other
+        w, h = scene.render.resolution_x, scene.render.resolution_y
+        proj = cam.calc_matrix_camera(bpy.context.evaluated_depsgraph_get(), x=w, y=h, scale_x=1.0, scale_y=1.0)
+        return viewport.composite(scene, bpy.context.view_layer, cam.matrix_world.inverted(), proj, w, h).shadow_mask
+
+    add_shadow(bpy, "Floor", "Cube", "Ball", "Sun")
+    assert max(abs(o.evaluated_get(bpy.context.evaluated_depsgraph_get()).bound_box[0][2]) for o in shadows(bpy).values())
+    rigged = mask()
+    select(bpy, objs["Floor"])
+    assert bpy.ops.stencil_passes.remove_rig() == {"FINISHED"}
+    objs["Floor"].stencil_passes.role = "RECEIVER"
+    bpy.context.view_layer.update()
+    role = mask()
+    assert (role > 0).sum() > 200
+    assert np.mean(rigged == role) > 0.999, (int((rigged != role).sum()), int((role > 0).sum()))

@@ -195,6 +195,29 @@ Pass = ClearPass | DrawPass
 # -- states -----------------------------------------------------------------------------
 
 
+def relief_undo(recv: ReceiverSpec) -> FloatArray:
+    """The projection from ``recv.relief_eye`` onto the receiver's lifted plane: a rig's
+    shadow points, moved toward that eye along their rays, back where they lay."""
+    assert recv.relief_eye is not None
+    plane = normalize_plane(recv.plane)
+    lifted = np.array([plane[0], plane[1], plane[2], plane[3] - recv.lift])
+    try:
+        return shadow_matrix(lifted, recv.relief_eye)
+    except ValueError:  # the eye in the plane: nothing of it is seen anyway
+        return np.eye(4)
+
+
+def same_eye(a: Sequence[float], b: Sequence[float]) -> bool:
+    """Two eyes (x, y, z, w): the same point, or directions the same way (w = 0)."""
+    u, v = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if (u[3] == 0.0) != (v[3] == 0.0):
+        return False
+    if u[3] != 0.0:
+        return bool(np.allclose(u[:3] / u[3], v[:3] / v[3], rtol=1e-9, atol=1e-9))
+    nu, nv = np.linalg.norm(u[:3]), np.linalg.norm(v[:3])
+    return bool(nu > 0 and nv > 0 and np.allclose(u[:3] / nu, v[:3] / nv, rtol=1e-9, atol=1e-9))
+
+
 def camera_facing(scene: SceneData, matrix: FloatArray | None,
                   cull: CullMode) -> tuple[float, float, float, float, float] | None:
     """``DrawPass.culled_facing`` of a pass that culls ``cull`` faces of meshes drawn with
@@ -281,6 +304,10 @@ class ReceiverSpec:
     color: tuple[float, float, float, float] | None = None
     model: str = "CLASSIC"
     lift: float = 0.0  # the lift already in the rig's shadows (undone by the no-lift teaching mode)
+    # The point (x, y, z, 1) or direction (x, y, z, 0) the rig's shadow points were moved
+    # toward along their rays (the scene camera: a relief that only separates depths for
+    # Blender's engines): projected back from it onto the lifted plane, exactly.
+    relief_eye: tuple[float, float, float, float] | None = None
     # Both sides receive (a two-sided surface): a light on the plane's negative side casts
     # onto that side, as if the normal were flipped (a floor whose normals point down).
     two_sided: bool = False
@@ -424,6 +451,8 @@ def shadow_sequence(
                     down = np.eye(4)
                     down[:3, 3] = -plane[:3] * recv.lift
                     flatten = base @ down
+                if recv.relief_eye is not None:
+                    flatten = flatten @ relief_undo(recv)
                 shadow_clips = list(clip_planes)
             else:
                 casters_here = tuple(c for c in casters if c != recv.mesh and c not in recv.exclude)
@@ -467,6 +496,11 @@ def shadow_sequence(
             culled_facing: tuple[float, float, float, float, float] | None = None
             if recv.shadows is not None:
                 culled_facing = camera_facing(scene, base, cull)
+                if culled_facing is not None and recv.relief_eye is not None and not same_eye(
+                        culled_facing, recv.relief_eye):
+                    # The relief's triangles face this eye as their flat ones do only
+                    # when it is the eye they were moved toward: the rasterizer decides.
+                    culled_facing = None
             elif cull == CullMode.BACK:
                 eye_here = np.linalg.inv(base) @ np.array([*scene.camera.position, 1.0])
                 side = float(plane[:3] @ (eye_here[:3] / eye_here[3]) + plane[3] - options.shadow_offset)
@@ -742,7 +776,7 @@ def book_sequence(
             flatten: FloatArray | None = lift @ s
             if recv.shadows is not None:  # a rig's shadows, projected already
                 shadow_casters = tuple(m for m in recv.shadows.get(light.name, ()) if m in scene.meshes)
-                flatten = None
+                flatten = relief_undo(recv) if recv.relief_eye is not None else None
             else:
                 shadow_casters = tuple(c for c in casters if c != recv.mesh and c not in recv.exclude)
             if not shadow_casters:
