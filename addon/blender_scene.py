@@ -599,6 +599,11 @@ def _reflection_key(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph, finge
     evaluated_source = source.evaluated_get(depsgraph)
     m = reflection_matrix(plane) @ _matrix(evaluated_source.matrix_world)
     if render:
+        portal = obj.modifiers.get("Stencil Portal")
+        if portal is not None and portal.show_render:
+            # Cut to what the camera sees through the mirror (``portal_nodes``): its own
+            # content says what it is, whatever moved (the camera included).
+            return fingerprint, matrix
         # A render's reflection is keyed by what it is made of: the source's content
         # (the reflection's own positions change with every move of the source).
         if source.type not in MESH_LIKE:
@@ -902,6 +907,8 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
     # Keyed by object pointer: a mirror's rig reflections, and receiver part -> reflected part.
     reflected: dict[int, list[str]] = {}
     reflected_receivers: dict[int, dict[str, str]] = {}
+    reflected_sources: dict[int, dict[str, str]] = {}  # a rig's reflection part -> its source's
+    cut_sources: dict[int, list[str]] = {}  # sources of reflections a render's portal cut whole
     reflection_sources: list[tuple[int, int, str]] = []  # (mirror, source, reflection's name)
     part_slot: dict[str, int] = {}  # mesh part -> its material slot
     warnings: list[str] = []
@@ -958,6 +965,13 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
             names.append(name)
         objects[entry.base] = tuple(names)
         if not names:
+            if kind == "REFLECTION" and settings is not None and settings.rig_plane is not None \
+                    and settings.rig_source is not None:
+                # All of it cut by a render's portal (seen through the mirror from the
+                # camera, nothing of it is): its source still counts where the whole
+                # reflected world is drawn (MirrorSpec.reflected_sources).
+                reflection_sources.append((settings.rig_plane.as_pointer(), settings.rig_source.as_pointer(),
+                                           entry.base))
             continue
         if obj is None:
             _seen(entry, names, geometry, holdout)
@@ -1016,8 +1030,13 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
         if source_name is None:
             continue
         # Part k of a reflection is part k of its source (the same material slots).
+        if not objects[reflection_name]:
+            cut_sources.setdefault(mirror_ptr, []).extend(objects.get(source_name, ()))
         for part, source_part in zip(objects[reflection_name], objects.get(source_name, ()), strict=False):
-            if source_part in receiver_parts and part_slot[part] == part_slot[source_part]:
+            if part_slot[part] != part_slot[source_part]:
+                continue
+            reflected_sources.setdefault(mirror_ptr, {})[part] = source_part
+            if source_part in receiver_parts:
                 reflected_receivers.setdefault(mirror_ptr, {})[source_part] = part
     mirrors: list[MirrorSpec] = []
     mirror_names: list[str] = []
@@ -1037,6 +1056,8 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
                 mirrors.append(MirrorSpec(n, plane, float(settings.mirror_alpha), sources=(),
                                           reflected=tuple(reflected.get(obj.as_pointer(), ())),
                                           reflected_receivers=reflected_receivers.get(obj.as_pointer(), {}),
+                                          reflected_sources=reflected_sources.get(obj.as_pointer(), {}),
+                                          cut_sources=tuple(cut_sources.get(obj.as_pointer(), ())),
                                           two_sided=two_sided))
             else:
                 mirrors.append(MirrorSpec(n, plane, float(settings.mirror_alpha), two_sided=two_sided))

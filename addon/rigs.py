@@ -35,7 +35,7 @@ import numpy.typing as npt
 from mathutils import Matrix, Vector
 
 from .blender_scene import MESH_LIKE, SceneError, article, mesh_world_plane
-from .gn_inputs import set_input
+from .gn_inputs import drive_orthographic, driver_path, set_input
 
 Array = npt.NDArray[Any]  # an array of any dtype
 
@@ -386,8 +386,29 @@ def _frames(coll: bpy.types.Collection, mirror: bpy.types.Object, plane: Array,
     return frame, flip
 
 
+def _portal(reflection: bpy.types.Object, mirror: bpy.types.Object, scene: bpy.types.Scene) -> bool:
+    """Give ``reflection`` the render-only portal (``portal_nodes``), after its
+    reflection modifier: seen only through ``mirror`` from ``scene``'s camera in
+    Blender's renders. True if it had none (a rig of an older version)."""
+    from .portal_nodes import PORTAL_MODIFIER, portal_node_group
+
+    group = portal_node_group()
+    mod = reflection.modifiers.get(PORTAL_MODIFIER)
+    added = mod is None
+    if mod is None:
+        mod = reflection.modifiers.new(PORTAL_MODIFIER, "NODES")
+    mod.node_group = group
+    mod.show_viewport = False  # the composite draws from any view: the whole reflection
+    mod.show_render = True
+    mod.show_in_editmode = False
+    set_input(mod, _group_input(group, "Mirror"), mirror)
+    drive_orthographic(reflection, driver_path(mod, _group_input(group, "Orthographic")), scene)
+    mod.node_group = mod.node_group  # relations are rebuilt on a re-assignment
+    return added
+
+
 def _add_reflection(coll: bpy.types.Collection, source: bpy.types.Object, mirror: bpy.types.Object,
-                    group: bpy.types.NodeTree) -> bpy.types.Object:
+                    group: bpy.types.NodeTree, scene: bpy.types.Scene) -> bpy.types.Object:
     mesh = bpy.data.meshes.new(f"{source.name} Reflection")
     obj = bpy.data.objects.new(f"{source.name} (reflected in {mirror.name})", mesh)
     coll.objects.link(obj)
@@ -398,6 +419,7 @@ def _add_reflection(coll: bpy.types.Collection, source: bpy.types.Object, mirror
     set_input(mod, _group_input(group, "Mirror"), mirror)
     # Blender rebuilds depsgraph relations of a modifier only when its group is assigned again.
     mod.node_group = mod.node_group
+    _portal(obj, mirror, scene)
     # The geometry lives in the virtual world behind the mirror: keep it out of the
     # real scene's lighting in EEVEE and Cycles (camera rays only).
     for attr in ("visible_diffuse", "visible_glossy", "visible_transmission",
@@ -506,11 +528,13 @@ def build_mirror_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, mi
             set_input(mod, _group_input(group, "Source"), reflection.stencil_passes.rig_source)
             set_input(mod, _group_input(group, "Mirror"), mirror)
             report.repaired.append(f"'{reflection.name}' updated to the current reflection nodes")
+        if _portal(reflection, mirror, scene):
+            report.repaired.append(f"'{reflection.name}' given its portal: seen only through the mirror in renders")
     for src in chosen:
         if src in have:
             report.kept.append(src.name)
             continue
-        report.created.append(_add_reflection(coll, src, mirror, group).name)
+        report.created.append(_add_reflection(coll, src, mirror, group, scene).name)
     have_lights = {o.stencil_passes.rig_source for o in rig_objects(mirror, ("REFLECTED_LIGHT",))}
     for light in lights:
         if light in have_lights:
@@ -539,7 +563,7 @@ def remove_rigs(mirrors: Iterable[bpy.types.Object]) -> list[str]:
             bpy.data.collections.remove(coll)
     for group in list(bpy.data.node_groups):
         if (group.get(GROUP_TAG) in (REFLECTION_GROUP_VERSION, *OLD_GROUP_VERSIONS, "SHADOW_1", "SHADOW_2",
-                                      "SHADOW_3", "SHADOW_4") and group.users == 0):
+                                      "SHADOW_3", "SHADOW_4", "PORTAL_1") and group.users == 0):
             bpy.data.node_groups.remove(group)
     for material in list(bpy.data.materials):
         if material.get(GROUP_TAG) == "SHADOW_MATERIAL" and material.users == 0:

@@ -28,7 +28,7 @@ import numpy.typing as npt
 from mathutils import Vector
 
 from .blender_scene import MESH_LIKE, SceneError, light_vector, mesh_world_plane, world_triangles
-from .gn_inputs import driver_path, set_input
+from .gn_inputs import drive, drive_orthographic, driver_path, set_input
 from .rigs import GROUP_TAG, RigReport, _editable, _mark, _rig_collection, is_instancer, rig_kind, rig_objects
 from .shadow_nodes import SHADOW_GROUP_VERSION, shadow_node_group
 
@@ -70,7 +70,7 @@ def _spot_fade(mat: bpy.types.Material, light: bpy.types.Object) -> bpy.types.No
     def driven(name: str, prop: str) -> bpy.types.NodeSocket:
         node = nodes.new("ShaderNodeValue")
         node.name = name
-        _drive(tree, f'nodes["{name}"].outputs[0].default_value', "LIGHT", light.data, prop)
+        drive(tree, f'nodes["{name}"].outputs[0].default_value', "LIGHT", light.data, prop)
         return node.outputs[0]
 
     coords = nodes.new("ShaderNodeTexCoord")
@@ -175,20 +175,6 @@ def update_material(mat: bpy.types.Material, receiver: bpy.types.Object) -> None
     mat.diffuse_color = (*rgb, float(settings.shadow_opacity))  # Workbench and the viewport
 
 
-def _drive(owner: bpy.types.ID, path: str, id_type: str, target: bpy.types.ID, prop: str) -> None:
-    """``owner.path`` := ``target.prop``: a driver that reads one property, no expression."""
-    owner.driver_remove(path)
-    fcurve = owner.driver_add(path)
-    driver = fcurve.driver
-    driver.type = "AVERAGE"
-    var = driver.variables.new()
-    var.name = "value"
-    var.type = "SINGLE_PROP"
-    var.targets[0].id_type = id_type
-    var.targets[0].id = target
-    var.targets[0].data_path = prop
-
-
 def _configure(obj: bpy.types.Object, caster: bpy.types.Object, receiver: bpy.types.Object,
                light: bpy.types.Object, group: bpy.types.NodeTree, material: bpy.types.Material,
                scene: bpy.types.Scene) -> None:
@@ -202,10 +188,10 @@ def _configure(obj: bpy.types.Object, caster: bpy.types.Object, receiver: bpy.ty
                         ("Caster Casts Shadow", bool(getattr(caster, "visible_shadow", True))),
                         ("Material", material)):
         set_input(mod, ids[name], value)
-    _drive(obj, driver_path(mod, ids["Energy"]), "LIGHT", light.data, "energy")
-    _drive(obj, driver_path(mod, ids["Light Casts Shadow"]), "LIGHT", light.data, "use_shadow")
-    _drive(obj, driver_path(mod, ids["Caster Casts Shadow"]), "OBJECT", caster, "visible_shadow")
-    _drive(obj, driver_path(mod, ids["Orthographic"]), "SCENE", scene, "camera.data.type")  # PERSP 0, ORTHO 1
+    drive(obj, driver_path(mod, ids["Energy"]), "LIGHT", light.data, "energy")
+    drive(obj, driver_path(mod, ids["Light Casts Shadow"]), "LIGHT", light.data, "use_shadow")
+    drive(obj, driver_path(mod, ids["Caster Casts Shadow"]), "OBJECT", caster, "visible_shadow")
+    drive_orthographic(obj, driver_path(mod, ids["Orthographic"]), scene)
     mod.node_group = mod.node_group  # relations are rebuilt on a re-assignment (a Blender behaviour: see rigs.py)
     obj.update_tag()
 

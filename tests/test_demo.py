@@ -70,7 +70,7 @@ def test_each_teaching_mode_shows_its_artifact(fresh, gpu_ready):
 
     base = {frame: bake_with(frame) for frame in (1, 5, 7)}
     mirror = {f: r.mirror_mask > 0 for f, r in base.items()}
-    floor = {f: next(s for i, p, c, d, s in r.per_pass if p.kind == "shadow_mark" and p.level == 0) & 0x40 != 0
+    floor = {f: (next(s for i, p, c, d, s in r.per_pass if p.kind == "shadow_mark" and p.level == 0) & 0x40) != 0
              for f, r in base.items()}
     shadow = {f: r.shadow_mask > 0 for f, r in base.items()}
     # No stencil: the reflected skull spills past the mirror.

@@ -239,10 +239,17 @@ def test_no_user_setting_changes_during_a_render(room):
     objs["Cube"].hide_viewport = True
     seen = []
 
+    generated = {o.name for o in objs if o.stencil_passes.rig_kind != "NONE"} | {
+        c.name for c in bpy.data.collections if c.get("stencil_passes_group")} | {"Mirror Mirror"}
+
     def watch(_scene, depsgraph):
-        if depsgraph.mode == "VIEWPORT":  # (the scene's engine setting is switched for the bake)
+        # (The bake switches the scene's render engine: Blender then re-evaluates what
+        # follows the scene's active camera, the reflections' render-only portal. Those
+        # are the rig's own objects; no object of the user's may be touched.)
+        if depsgraph.mode == "VIEWPORT":
             seen.extend(u.id.name for u in depsgraph.updates if isinstance(u.id, (bpy.types.Object,
-                                                                                 bpy.types.Collection)))
+                                                                                 bpy.types.Collection))
+                        and u.id.name not in generated)
 
     bpy.context.view_layer.update()
     bpy.app.handlers.depsgraph_update_post.append(watch)

@@ -350,9 +350,10 @@ def test_frame_changes_reread_only_what_moves_and_renders_follow(room, gpu_ready
     misses, moves = runtime.mesh_cache_misses, runtime.mesh_cache_moves
     scene.frame_set(2)
     moved = bake.bake_frame(scene)
-    # The cube's mesh is moved (its transform is animated), and so is its reflection
-    # (R · the moved cube): nothing is read again, and the result is what a fresh read gives.
-    assert runtime.mesh_cache_misses - misses == 0 and runtime.mesh_cache_moves - moves == 2
+    # The cube's mesh is moved (its transform is animated); its reflection is read again:
+    # in a render it is cut to what the camera sees through the mirror (the portal), which
+    # a move changes. The result is what a fresh read gives.
+    assert runtime.mesh_cache_misses - misses == 1 and runtime.mesh_cache_moves - moves == 1
     runtime.free_meshes()
     fresh_read = bake.bake_frame(scene)
     assert np.mean(np.abs(fresh_read.color - moved.color).max(axis=2) < 1e-4) > 0.999

@@ -91,7 +91,11 @@ def test_generated_objects_blender_would_show_are_masked(wall_room):
     assert not np.any(np.all(np.abs(colours - (1, 0, 0)) < 1e-4, axis=1))
     assert np.all(result.overlay[outside][:, 3] == 1.0)
     # Where Blender itself shows them: a Workbench render, objects in flat object
-    # colours, the reflections in pure magenta.
+    # colours, the reflections in pure magenta; with the reflections' render-only portal
+    # off, so the render draws them whole, as the viewport does.
+    for o in bpy.data.objects:
+        if "Stencil Portal" in o.modifiers:
+            o.modifiers["Stencil Portal"].show_render = False
     for o in bpy.data.objects:
         if o.type == "MESH":
             o.color = (1.0, 0.0, 1.0, 1.0) if o.stencil_passes.rig_kind == "REFLECTION" else (0.2, 0.2, 0.2, 1.0)

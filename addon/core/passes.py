@@ -275,6 +275,12 @@ class MirrorSpec:
     reflected: tuple[str, ...] = ()
     reflected_receivers: Mapping[str, str] = field(default_factory=dict)
     two_sided: bool = False
+    # Each reflected mesh's source mesh, where the source is in the scene: drawn with R
+    # instead where the rig's geometry may be cut to what the scene camera sees through
+    # this mirror (Blender's renders clip it so: ``portal_nodes``), i.e. inside another
+    # mirror and in the teaching modes that show what lies outside the mirror.
+    reflected_sources: Mapping[str, str] = field(default_factory=dict)
+    cut_sources: tuple[str, ...] = ()  # sources whose rig reflection is there but cut whole (drawn as above)
 
     def computed_sources(self, geometry: tuple[str, ...]) -> tuple[str, ...]:
         """The meshes this mirror reflects with R (the rest of what it shows is ``reflected``)."""
@@ -658,6 +664,14 @@ def _mirror_level(
             reflect = oriented(tested, reflected=(new_level % 2 == 1) == flip, cull=options.cull)
             reflect_rig = oriented(tested, reflected=outer_reflected == flip, cull=options.cull)
             computed = mirror.computed_sources(geometry)
+            rig_meshes, receivers_drawn = mirror.reflected, dict(mirror.reflected_receivers)
+            if level or not options.use_stencil or not options.clip_at_mirror:
+                # The whole reflected world: the sources with R (see MirrorSpec).
+                via = tuple(dict.fromkeys([*(mirror.reflected_sources[m] for m in rig_meshes
+                                             if m in mirror.reflected_sources), *mirror.cut_sources]))
+                computed = tuple(dict.fromkeys((*computed, *via)))
+                rig_meshes = tuple(m for m in rig_meshes if m not in mirror.reflected_sources)
+                receivers_drawn = {}
             inner_ident = {"chain": names, "level": new_level}
             if computed:
                 passes.append(DrawPass(
@@ -666,9 +680,9 @@ def _mirror_level(
                     culled_facing=camera_facing(scene, inner, options.cull), kind=PassKind.REFLECT,
                     **inner_ident,  # type: ignore[arg-type]
                 ))
-            if mirror.reflected:
+            if rig_meshes:
                 passes.append(DrawPass(
-                    f"reflect {tag}" + (" (rig)" if computed else ""), mirror.reflected, reflect_rig,
+                    f"reflect {tag}" + (" (rig)" if computed else ""), rig_meshes, reflect_rig,
                     stencil_ref=new_level, matrix=at_level, light_matrix=inner, clip_planes=rig_clips,
                     culled_facing=camera_facing(scene, at_level, options.cull),
                     kind=PassKind.REFLECT, **inner_ident,  # type: ignore[arg-type]
@@ -677,8 +691,8 @@ def _mirror_level(
                 # The receivers this mirror shows, drawn as its reflect pass drew them.
                 draws: dict[str, tuple[str, FloatArray | None, tuple[FloatArray, ...]]] = {}
                 for recv in receivers:
-                    if recv.mesh in mirror.reflected_receivers:
-                        draws[recv.mesh] = (mirror.reflected_receivers[recv.mesh], at_level, rig_clips)
+                    if recv.mesh in receivers_drawn:
+                        draws[recv.mesh] = (receivers_drawn[recv.mesh], at_level, rig_clips)
                     elif recv.mesh in computed:
                         draws[recv.mesh] = (recv.mesh, inner, inner_clips)
                 passes += shadow_sequence(scene, casters, receivers, options, new_level, inner, inner_clips,
