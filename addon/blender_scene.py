@@ -310,6 +310,24 @@ def _render_uvs(mesh: bpy.types.Mesh, n_loop: int) -> FloatArray | None:
     return out.reshape(-1, 2).astype(np.float64)
 
 
+def rig_collection_of(owner: bpy.types.Object, scene: bpy.types.Scene) -> bpy.types.Collection | None:
+    """The collection of ``owner``'s rig (a mirror's or a receiver's) in ``scene``, found by
+    its pointers: each scene has its own (Linked Copy scenes share the owner, not the rig).
+    A rig of an older version, whose collection names no scene, counts for every scene."""
+    for coll in bpy.data.collections:
+        if (coll.get(RIG_TAG) == "RIG" and coll.get("stencil_passes_owner") == owner
+                and coll.get("stencil_passes_scene") == scene):
+            return coll
+    settings = getattr(owner, "stencil_passes", None)
+    legacy = getattr(settings, "rig_collection", None)
+    if legacy is not None and legacy.get("stencil_passes_scene") is None:
+        return legacy
+    return None
+
+
+RIG_TAG = "stencil_passes_group"
+
+
 def relief_eye(scene: bpy.types.Scene, depsgraph: bpy.types.Depsgraph) -> tuple[float, float, float, float] | None:
     """Where a shadow rig's relief points (``shadow_nodes.RELIEF``): the scene camera's
     position as ``depsgraph`` evaluates it, or for an orthographic camera its axis
@@ -1007,7 +1025,7 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
             model = str(getattr(settings, "shadow_model", "CLASSIC"))
             two_sided = not any(meshes[n].material.cull_backfaces for n in names)
             receivers.extend(ReceiverSpec(n, plane, tuple(names), model=model, two_sided=two_sided) for n in names)
-            if getattr(settings, "rig_collection", None) is not None:
+            if rig_collection_of(obj, scene) is not None:
                 rigged_receivers[entry.base] = (*(float(c) for c in settings.shadow_color),
                                                 float(settings.shadow_opacity))  # type: ignore[assignment]
                 rig_lifts[entry.base] = float(settings.shadow_offset)
@@ -1049,7 +1067,7 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
                 raise
             warnings.append(str(exc))
             continue
-        rigged = getattr(settings, "rig_collection", None) is not None
+        rigged = rig_collection_of(obj, scene) is not None
         two_sided = bool(getattr(settings, "mirror_two_sided", False))
         for n in part_names:
             if rigged:

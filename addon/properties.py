@@ -53,8 +53,13 @@ class StencilPassesObjectSettings(bpy.types.PropertyGroup):
         name="Light", description="The light of a generated shadow", type=bpy.types.Object,
     )
     rig_collection: PointerProperty(  # type: ignore[valid-type]
-        name="Rig Collection", description="The collection holding this mirror's generated objects",
+        name="Rig Collection", description="The collection holding this mirror's generated objects (in the "
+        "scene its rig was last made in: each scene has its own, see rig_scene)",
         type=bpy.types.Collection,
+    )
+    rig_scene: PointerProperty(  # type: ignore[valid-type]
+        name="Rig Scene", description="The scene whose rig this generated object belongs to (scenes that "
+        "share objects through Linked Copy each have their own rigs)", type=bpy.types.Scene,
     )
     rig_order: IntProperty(  # type: ignore[valid-type]
         name="Rig Order", description="Position of this mirror in the sidebar's list; its index in the "

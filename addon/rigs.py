@@ -34,7 +34,7 @@ import numpy as np
 import numpy.typing as npt
 from mathutils import Matrix, Vector
 
-from .blender_scene import MESH_LIKE, SceneError, article, mesh_world_plane
+from .blender_scene import MESH_LIKE, SceneError, article, mesh_world_plane, rig_collection_of
 from .gn_inputs import drive_orthographic, driver_path, set_input
 
 Array = npt.NDArray[Any]  # an array of any dtype
@@ -47,6 +47,7 @@ __all__ = [
     "mirror_objects",
     "reflection_node_group",
     "remove_rigs",
+    "rig_collection_of",
     "rig_objects",
 ]
 
@@ -94,11 +95,15 @@ def rig_kind(obj: bpy.types.Object) -> str:
     return str(s.rig_kind) if s is not None else "NONE"
 
 
-def rig_objects(mirror: bpy.types.Object, kinds: Iterable[str] | None = None) -> list[bpy.types.Object]:
-    """Generated objects whose ``rig_plane`` is ``mirror`` (or receiver), in every scene."""
+def rig_objects(mirror: bpy.types.Object, kinds: Iterable[str] | None = None,
+                scene: bpy.types.Scene | None = None) -> list[bpy.types.Object]:
+    """Generated objects whose ``rig_plane`` is ``mirror`` (or receiver): of its rig in
+    ``scene`` (those of an older version, which name no scene, count for every scene),
+    or in every scene."""
     wanted = set(kinds) if kinds is not None else {"REFLECTION", "REFLECTED_LIGHT", "FRAME", "SHADOW"}
     return [o for o in bpy.data.objects
-            if rig_kind(o) in wanted and o.stencil_passes.rig_plane == mirror]
+            if rig_kind(o) in wanted and o.stencil_passes.rig_plane == mirror
+            and (scene is None or o.stencil_passes.rig_scene in (None, scene))]
 
 
 def mirror_objects(scene: bpy.types.Scene) -> list[bpy.types.Object]:
@@ -235,24 +240,38 @@ def _group_input(group: bpy.types.NodeTree, name: str) -> str:
 
 def _rig_collection(scene: bpy.types.Scene, mirror: bpy.types.Object, prefix: str = "Mirror",
                     report: RigReport | None = None) -> bpy.types.Collection:
-    """The rig's collection in ``scene`` (made, or linked back under ``Stencil Passes``),
-    with every generated object of the rig linked in it again: a collection deleted or
-    unlinked by hand, or an object moved out of it, is repaired (and said in ``report``)."""
+    """The rig's collection in ``scene`` (made, or linked back under the scene's own
+    ``Stencil Passes``), with every generated object of the rig linked in it again: a
+    collection deleted or unlinked by hand, or an object moved out of it, is repaired
+    (and said in ``report``). Each scene has its own: a mirror shared by Linked Copy
+    scenes gets one rig per scene."""
     settings = mirror.stencil_passes
-    coll = settings.rig_collection
+    coll = rig_collection_of(mirror, scene)
     if coll is None:
         coll = bpy.data.collections.new(f"{prefix} {mirror.name}")
-        settings.rig_collection = coll
+    coll[GROUP_TAG] = "RIG"
+    coll["stencil_passes_owner"] = mirror
+    coll["stencil_passes_scene"] = scene  # (a rig of an older version is adopted here)
+    settings.rig_collection = coll
+    root = _root(scene, report)
     if coll not in scene.collection.children_recursive:
-        _root(scene).children.link(coll)
-        if report is not None and rig_objects(mirror):
+        root.children.link(coll)
+        if report is not None and rig_objects(mirror, scene=scene):
             report.repaired.append(f"the rig collection '{coll.name}' linked into scene '{scene.name}'")
-    for obj in rig_objects(mirror):
+    for obj in rig_objects(mirror, scene=scene):
+        obj.stencil_passes.rig_scene = scene
         if coll not in obj.users_collection:
             coll.objects.link(obj)
             if report is not None:
                 report.repaired.append(f"'{obj.name}' linked back into '{coll.name}'")
     return coll
+
+
+def foreign_roots(scene: bpy.types.Scene) -> list[bpy.types.Collection]:
+    """Other scenes' ``Stencil Passes`` collections linked into ``scene`` (a Linked Copy
+    links every collection of the scene it copies): their rigs would show here."""
+    return [c for c in scene.collection.children if c.get(GROUP_TAG) == "ROOT"
+            and c.get("stencil_passes_scene") not in (None, scene)]
 
 
 def orphans() -> list[bpy.types.Object]:
@@ -275,18 +294,28 @@ def orphans() -> list[bpy.types.Object]:
     return out
 
 
+def _owners(scene: bpy.types.Scene) -> list[bpy.types.Object]:
+    """The scene's mirrors and receivers that have a rig in it."""
+    return [o for o in scene.objects if (s := _settings(o)) is not None and s.rig_kind == "NONE"
+            and s.rig_collection is not None and rig_collection_of(o, scene) is not None]
+
+
 def problems(scene: bpy.types.Scene) -> list[tuple[str, str]]:
     """What hand edits broke in ``scene``'s rigs, as (rig or object, what is wrong): a
     rig collection missing from the scene, generated objects outside their collection,
-    generated objects whose mirror, receiver, source or light is gone."""
+    generated objects whose mirror, receiver, source or light is gone, another scene's
+    rigs linked into this one (by a Linked Copy)."""
     found: list[tuple[str, str]] = []
-    owners = [o for o in scene.objects if (s := _settings(o)) is not None and s.rig_kind == "NONE"
-              and s.rig_collection is not None]
-    for owner in owners:
-        coll = owner.stencil_passes.rig_collection
+    for root in foreign_roots(scene):
+        found.append((root.name, f"the rigs of scene '{root['stencil_passes_scene'].name}' show in this scene "
+                                 "(a Linked Copy links them): Repair unlinks them, Add Mirror here makes this "
+                                 "scene's own"))
+    for owner in _owners(scene):
+        coll = rig_collection_of(owner, scene)
+        assert coll is not None
         if coll not in scene.collection.children_recursive:
             found.append((owner.name, f"its rig collection '{coll.name}' is not in this scene"))
-        stray = [o.name for o in rig_objects(owner) if coll not in o.users_collection]
+        stray = [o.name for o in rig_objects(owner, scene=scene) if coll not in o.users_collection]
         if stray:
             found.append((owner.name, f"{len(stray)} generated object(s) outside '{coll.name}': "
                                       + ", ".join(f"'{n}'" for n in stray)))
@@ -300,10 +329,12 @@ def problems(scene: bpy.types.Scene) -> list[tuple[str, str]]:
 
 def repair(scene: bpy.types.Scene) -> RigReport:
     """Put right what ``problems`` finds: rig collections and objects linked back,
-    generated objects without their inputs removed. The user's objects are untouched."""
+    generated objects without their inputs removed, other scenes' rigs unlinked from
+    this one. The user's objects are untouched."""
     report = RigReport(scene.name, kind="Scene")
-    for owner in [o for o in scene.objects if (s := _settings(o)) is not None and s.rig_kind == "NONE"
-                  and s.rig_collection is not None]:
+    if foreign_roots(scene):
+        _root(scene, report)
+    for owner in _owners(scene):
         prefix = "Shadows" if owner.stencil_passes.role == "RECEIVER" else "Mirror"
         _rig_collection(scene, owner, prefix, report)
     stray = orphans()
@@ -325,18 +356,31 @@ def remove_objects(objects: Iterable[bpy.types.Object]) -> list[str]:
     return removed
 
 
-def _root(scene: bpy.types.Scene) -> bpy.types.Collection:
+def _root(scene: bpy.types.Scene, report: RigReport | None = None) -> bpy.types.Collection:
+    """The scene's own ``Stencil Passes`` collection (made if missing). Another scene's,
+    linked here by a Linked Copy, is unlinked from this scene (its rigs are that scene's);
+    one of an older version, which names no scene, becomes this scene's."""
+    for coll in foreign_roots(scene):
+        scene.collection.children.unlink(coll)
+        if report is not None:
+            report.repaired.append(f"the rigs of scene '{coll['stencil_passes_scene'].name}' no longer show in "
+                                   f"scene '{scene.name}'")
     for coll in scene.collection.children:
         if coll.get(GROUP_TAG) == "ROOT":
+            if coll.get("stencil_passes_scene") is None:
+                coll["stencil_passes_scene"] = scene
             return coll
     root = bpy.data.collections.new(ROOT_COLLECTION)
     root[GROUP_TAG] = "ROOT"
+    root["stencil_passes_scene"] = scene
     scene.collection.children.link(root)
     return root
 
 
-def _mark(obj: bpy.types.Object, kind: str, source: bpy.types.Object | None, mirror: bpy.types.Object) -> None:
+def _mark(obj: bpy.types.Object, kind: str, source: bpy.types.Object | None, mirror: bpy.types.Object,
+          scene: bpy.types.Scene) -> None:
     s = obj.stencil_passes
+    s.rig_scene = scene
     s.rig_kind = kind
     s.rig_source = source
     s.rig_plane = mirror
@@ -358,23 +402,23 @@ def plane_frame(plane: Array, near: Array) -> Matrix:
 
 
 def _frames(coll: bpy.types.Collection, mirror: bpy.types.Object, plane: Array,
-            centre: Array) -> tuple[bpy.types.Object, bpy.types.Object]:
+            centre: Array, scene: bpy.types.Scene) -> tuple[bpy.types.Object, bpy.types.Object]:
     """The mirror's frame ``F`` (parented to the mirror) and its flip ``Fs``, made or updated."""
-    frames = {o.get(GROUP_TAG): o for o in rig_objects(mirror, ("FRAME",))}
+    frames = {o.get(GROUP_TAG): o for o in rig_objects(mirror, ("FRAME",), scene)}
     frame = frames.get("FRAME")
     if frame is None:
         frame = bpy.data.objects.new(f"{mirror.name} Frame", None)
         frame.empty_display_type = "SINGLE_ARROW"  # shows the mirror's front
         frame[GROUP_TAG] = "FRAME"
         coll.objects.link(frame)
-        _mark(frame, "FRAME", mirror, mirror)
+        _mark(frame, "FRAME", mirror, mirror, scene)
     flip = frames.get("FLIP")
     if flip is None:
         flip = bpy.data.objects.new(f"{mirror.name} Frame Flip", None)
         flip.empty_display_size = 0.01
         flip[GROUP_TAG] = "FLIP"
         coll.objects.link(flip)
-        _mark(flip, "FRAME", mirror, mirror)
+        _mark(flip, "FRAME", mirror, mirror, scene)
     size = float(np.ptp(np.array([mirror.matrix_world @ Vector(c) for c in mirror.bound_box]), axis=0).max())
     frame.empty_display_size = max(size * 0.25, 0.01)
     frame.parent = mirror
@@ -412,7 +456,7 @@ def _add_reflection(coll: bpy.types.Collection, source: bpy.types.Object, mirror
     mesh = bpy.data.meshes.new(f"{source.name} Reflection")
     obj = bpy.data.objects.new(f"{source.name} (reflected in {mirror.name})", mesh)
     coll.objects.link(obj)
-    _mark(obj, "REFLECTION", source, mirror)
+    _mark(obj, "REFLECTION", source, mirror, scene)
     mod = obj.modifiers.new("Stencil Reflection", "NODES")
     mod.node_group = group
     set_input(mod, _group_input(group, "Source"), source)
@@ -432,10 +476,10 @@ def _add_reflection(coll: bpy.types.Collection, source: bpy.types.Object, mirror
 
 
 def _add_reflected_light(coll: bpy.types.Collection, light: bpy.types.Object, mirror: bpy.types.Object,
-                         frame: bpy.types.Object, flip: bpy.types.Object) -> bpy.types.Object:
+                         frame: bpy.types.Object, flip: bpy.types.Object, scene: bpy.types.Scene) -> bpy.types.Object:
     obj = bpy.data.objects.new(f"{light.name} (reflected in {mirror.name})", light.data)
     coll.objects.link(obj)
-    _mark(obj, "REFLECTED_LIGHT", light, mirror)
+    _mark(obj, "REFLECTED_LIGHT", light, mirror, scene)
     obj.parent = flip
     con = obj.constraints.new("COPY_TRANSFORMS")
     con.name = "Stencil Reflect"
@@ -510,7 +554,8 @@ def build_mirror_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, mi
     lights = [o for o in view_layer.objects if o.type == "LIGHT" and rig_kind(o) == "NONE"]
     # -- from here on, changes --
     # What has no input any more goes: reflections of deleted sources.
-    gone = [o for o in rig_objects(mirror, ("REFLECTION", "REFLECTED_LIGHT")) if o.stencil_passes.rig_source is None]
+    gone = [o for o in rig_objects(mirror, ("REFLECTION", "REFLECTED_LIGHT"), scene)
+            if o.stencil_passes.rig_source is None]
     report.removed += [f"'{name}' (its source was deleted)" for name in remove_objects(gone)]
     coll = _rig_collection(scene, mirror, report=report)
     if settings.rig_order == 0:
@@ -518,9 +563,9 @@ def build_mirror_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, mi
                                       if _settings(o) is not None), default=0)
     settings.role = "MIRROR"
     corners = np.array([mirror.matrix_world @ Vector(c) for c in mirror.bound_box], dtype=np.float64)
-    frame, flip = _frames(coll, mirror, plane, corners.mean(axis=0))
+    frame, flip = _frames(coll, mirror, plane, corners.mean(axis=0), scene)
     group = reflection_node_group()
-    have = {o.stencil_passes.rig_source: o for o in rig_objects(mirror, ("REFLECTION",))}
+    have = {o.stencil_passes.rig_source: o for o in rig_objects(mirror, ("REFLECTION",), scene)}
     for reflection in have.values():  # a rig made by an older version: today's group
         mod = reflection.modifiers.get("Stencil Reflection")
         if mod is not None and mod.node_group is not None and mod.node_group.get(GROUP_TAG) in OLD_GROUP_VERSIONS:
@@ -535,26 +580,34 @@ def build_mirror_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, mi
             report.kept.append(src.name)
             continue
         report.created.append(_add_reflection(coll, src, mirror, group, scene).name)
-    have_lights = {o.stencil_passes.rig_source for o in rig_objects(mirror, ("REFLECTED_LIGHT",))}
+    have_lights = {o.stencil_passes.rig_source for o in rig_objects(mirror, ("REFLECTED_LIGHT",), scene)}
     for light in lights:
         if light in have_lights:
             report.kept.append(light.name)
             continue
-        report.created.append(_add_reflected_light(coll, light, mirror, frame, flip).name)
+        report.created.append(_add_reflected_light(coll, light, mirror, frame, flip, scene).name)
     view_layer.update()
     return report
 
 
-def remove_rigs(mirrors: Iterable[bpy.types.Object]) -> list[str]:
-    """Delete the generated objects of each mirror's rig (and the rig's collection and
-    meshes when nothing else uses them), and make the mirror a regular object again.
-    Nothing of the user's is removed. Returns the names of the deleted objects."""
+def remove_rigs(mirrors: Iterable[bpy.types.Object], scene: bpy.types.Scene | None = None) -> list[str]:
+    """Delete the generated objects of each mirror's (or receiver's) rig in ``scene``
+    (None: in every scene), and the rig's collection and meshes when nothing else uses
+    them; a mirror with no rig left in any scene is a regular object again. Nothing of
+    the user's is removed. Returns the names of the deleted objects."""
     removed: list[str] = []
     for mirror in list(mirrors):
-        coll = mirror.stencil_passes.rig_collection
-        removed += remove_objects(rig_objects(mirror))
-        if coll is not None and not coll.all_objects:
-            bpy.data.collections.remove(coll)
+        scenes = [scene] if scene is not None else list(bpy.data.scenes)
+        for here in scenes:
+            coll = rig_collection_of(mirror, here)
+            removed += remove_objects(rig_objects(mirror, scene=here))
+            if coll is not None and not coll.all_objects:
+                bpy.data.collections.remove(coll)
+        left = [c for c in bpy.data.collections if c.get(GROUP_TAG) == "RIG"
+                and c.get("stencil_passes_owner") == mirror]
+        if left and rig_objects(mirror):
+            mirror.stencil_passes.rig_collection = left[0]  # another scene's rig stays
+            continue
         mirror.stencil_passes.rig_collection = None
         mirror.stencil_passes.rig_order = 0
         mirror.stencil_passes.role = "NONE"

@@ -202,7 +202,7 @@ def _add_shadow(coll: bpy.types.Collection, caster: bpy.types.Object, receiver: 
     mesh = bpy.data.meshes.new(f"{caster.name} Shadow")
     obj = bpy.data.objects.new(f"{caster.name} shadow of {light.name} on {receiver.name}", mesh)
     coll.objects.link(obj)
-    _mark(obj, "SHADOW", caster, receiver)
+    _mark(obj, "SHADOW", caster, receiver, scene)
     obj.stencil_passes.rig_light = light
     # A shadow must not cast shadows itself nor light anything; mirrors may see it.
     for attr in ("visible_diffuse", "visible_shadow", "visible_transmission", "visible_volume_scatter"):
@@ -307,10 +307,11 @@ def build_shadow_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, re
         raise SceneError(f"No caster of receiver '{receiver.name}' has faces ({'; '.join(skipped)}): select "
                          "meshes with faces as casters")
     # -- from here on, changes --
-    coll = _rig_collection(scene, receiver, "Shadows")
+    coll = _rig_collection(scene, receiver, "Shadows", report)
     settings.role = "RECEIVER"
     group = shadow_node_group()
-    have = {(o.stencil_passes.rig_source, o.stencil_passes.rig_light): o for o in rig_objects(receiver, ("SHADOW",))}
+    have = {(o.stencil_passes.rig_source, o.stencil_passes.rig_light): o
+            for o in rig_objects(receiver, ("SHADOW",), scene)}
     for caster in meshes:
         for light in chosen_lights:
             existing = have.get((caster, light))

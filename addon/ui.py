@@ -25,13 +25,13 @@ class STENCIL_PASSES_UL_rigs(bpy.types.UIList):
         if role == "MIRROR":
             mirrors = rigs.mirror_objects(context.scene)
             mask = mirrors.index(obj) + 1 if obj in mirrors else 0
-            sources = len(rigs.rig_objects(obj, ("REFLECTION",)))
-            lights = len(rigs.rig_objects(obj, ("REFLECTED_LIGHT",)))
+            sources = len(rigs.rig_objects(obj, ("REFLECTION",), context.scene))
+            lights = len(rigs.rig_objects(obj, ("REFLECTED_LIGHT",), context.scene))
             row.label(text=obj.name, icon="MOD_MIRROR")  # type: ignore[attr-defined]
-            rigged = obj.stencil_passes.rig_collection is not None  # type: ignore[attr-defined]
+            rigged = rigs.rig_collection_of(obj, context.scene) is not None
             row.label(text=f"mask {mask} · {sources} src · {lights} lights" if rigged else f"mask {mask} · all")
         else:
-            shadows = rigs.rig_objects(obj, ("SHADOW",))
+            shadows = rigs.rig_objects(obj, ("SHADOW",), context.scene)
             casters = len({o.stencil_passes.rig_source for o in shadows})
             lights = len({o.stencil_passes.rig_light for o in shadows})
             row.label(text=obj.name, icon="LIGHT_SUN")  # type: ignore[attr-defined]

@@ -38,7 +38,7 @@ class STENCIL_PASSES_OT_remove_rig(bpy.types.Operator):
             self.report({"ERROR"}, "No rig selected: select a mirror (or one of its generated objects)")
             return {"CANCELLED"}
         names = [o.name for o in owners]
-        removed = rigs.remove_rigs(owners)
+        removed = rigs.remove_rigs(owners, context.scene)
         orphaned = rigs.remove_objects(stray)
         rigs.remove_rigs(())  # the emptied collections, node groups and materials of the rigs
         parts = [f"Removed {len(removed)} generated objects of {', '.join(repr(n) for n in names)}"] if owners else []

@@ -213,3 +213,70 @@ def test_a_collection_instance_reflects_and_casts_like_what_it_instances(fresh, 
     green = np.all(np.abs(baked.color[..., :3] - (0, 1, 0)) < 1e-3, axis=2)
     assert green[baked.mirror_mask == 1].sum() > 20  # the instanced cube, in the mirror
     assert (baked.shadow_mask > 0).sum() > 50
+
+
+def workbench(bpy, scene, path):
+    """A Workbench F12 of ``scene`` (flat object colours, AA off) as its red channel."""
+    scene.render.engine = "BLENDER_WORKBENCH"
+    scene.display.render_aa = "OFF"
+    scene.display.shading.light = "FLAT"
+    scene.display.shading.color_type = "MATERIAL"
+    scene.view_settings.view_transform = "Standard"
+    scene.render.image_settings.file_format = "OPEN_EXR"
+    scene.render.filepath = str(path)
+    bpy.ops.render.render(write_still=True, scene=scene.name)
+    channels = ext("addon.exr").read_channels(str(path))
+    return np.stack([next(v for k, v in channels.items() if k.endswith(c)) for c in "RGB"], axis=-1)
+
+
+def test_linked_copy_scenes_each_get_their_own_rig(room, tmp_path, capsys):
+    """#21 point 2: a Linked Copy shares the mirror and the first scene's collections.
+    A rig made in the copy for an object only the copy has goes into the copy's own
+    ``Stencil Passes`` (the first scene's is unlinked from the copy, and said), so the
+    first scene's renders are unchanged; each scene has its own rig collection of the
+    shared mirror, both work after save and reopen, and Remove Rig in one keeps the
+    other's."""
+    bpy = room
+    first = bpy.context.scene
+    objs = bpy.data.objects
+    before = workbench(bpy, first, tmp_path / "a.exr")
+    baked_a = ext("addon.bake").bake_frame(first)
+    bpy.ops.scene.new(type="LINK_COPY")
+    copy = bpy.context.scene
+    assert copy != first and objs["Mirror"] in set(copy.objects)
+    assert [p for p in ext("addon.rigs").problems(copy) if "show in this scene" in p[1]]
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=0.35, location=(0.8, 0.2, 1.1))
+    ball = bpy.context.view_layer.objects.active
+    ball.name = "Ball"
+    assert ball.name not in first.objects
+    select(bpy, objs["Mirror"], ball)
+    capsys.readouterr()
+    assert bpy.ops.stencil_passes.add_mirror() == {"FINISHED"}
+    report = capsys.readouterr().out
+    assert f"the rigs of scene '{first.name}' no longer show in scene '{copy.name}'" in report
+    rigs_of = {scene.name: {o.name for o in scene.objects if o.stencil_passes.rig_kind != "NONE"}
+               for scene in (first, copy)}
+    assert "Ball (reflected in Mirror)" in rigs_of[copy.name]
+    assert not rigs_of[first.name] & rigs_of[copy.name]  # no generated object in both
+    colls = {c["stencil_passes_scene"].name: c for c in bpy.data.collections if c.get("stencil_passes_group") == "RIG"}
+    assert set(colls) == {first.name, copy.name} and colls[first.name] != colls[copy.name]
+    # The first scene renders as before: nothing of the copy's rig shows in it.
+    after = workbench(bpy, first, tmp_path / "a2.exr")
+    assert np.abs(after - before).max() < 1e-6
+    assert np.array_equal(ext("addon.bake").bake_frame(first).mirror_mask, baked_a.mirror_mask)
+    baked_b = ext("addon.bake").bake_frame(copy)
+    assert (baked_b.mirror_mask == 1).sum() > 1000 and not ext("addon.rigs").problems(copy)
+    path = str(tmp_path / "two_scenes.blend")
+    names = first.name, copy.name
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    first, copy = bpy.data.scenes[names[0]], bpy.data.scenes[names[1]]
+    assert np.array_equal(ext("addon.bake").bake_frame(first).mirror_mask, baked_a.mirror_mask)
+    assert np.array_equal(ext("addon.bake").bake_frame(copy).mirror_mask, baked_b.mirror_mask)
+    # Remove Rig in the copy: its rig goes, the first scene's stays (the mirror too).
+    with bpy.context.temp_override(scene=copy, view_layer=copy.view_layers[0]):
+        select(bpy, bpy.data.objects["Mirror"])
+        assert bpy.ops.stencil_passes.remove_rig() == {"FINISHED"}
+    assert not [o for o in copy.objects if o.stencil_passes.rig_kind != "NONE"]
+    assert bpy.data.objects["Mirror"].stencil_passes.role == "MIRROR"
+    assert np.array_equal(ext("addon.bake").bake_frame(first).mirror_mask, baked_a.mirror_mask)
