@@ -295,9 +295,11 @@ def orphans() -> list[bpy.types.Object]:
 
 
 def _owners(scene: bpy.types.Scene) -> list[bpy.types.Object]:
-    """The scene's mirrors and receivers that have a rig in it."""
+    """The scene's mirrors and receivers that have a rig in it: a rig collection, or
+    generated objects (whose collection may have been deleted by hand)."""
     return [o for o in scene.objects if (s := _settings(o)) is not None and s.rig_kind == "NONE"
-            and s.rig_collection is not None and rig_collection_of(o, scene) is not None]
+            and s.role in ("MIRROR", "RECEIVER")
+            and (rig_collection_of(o, scene) is not None or rig_objects(o, scene=scene))]
 
 
 def problems(scene: bpy.types.Scene) -> list[tuple[str, str]]:
@@ -312,7 +314,11 @@ def problems(scene: bpy.types.Scene) -> list[tuple[str, str]]:
                                  "scene's own"))
     for owner in _owners(scene):
         coll = rig_collection_of(owner, scene)
-        assert coll is not None
+        if coll is None:
+            lost = [o.name for o in rig_objects(owner, scene=scene) if not o.users_collection]
+            found.append((owner.name, f"its rig collection was deleted: {len(lost)} generated object(s) in no "
+                                      "collection (lost on save)"))
+            continue
         if coll not in scene.collection.children_recursive:
             found.append((owner.name, f"its rig collection '{coll.name}' is not in this scene"))
         stray = [o.name for o in rig_objects(owner, scene=scene) if coll not in o.users_collection]
@@ -508,7 +514,8 @@ def _validate_sources(mirror: bpy.types.Object, sources: Sequence[bpy.types.Obje
         _editable(src, "Source")
     for src in sources:
         if src.type not in MESH_LIKE and src.type != "LIGHT" and not is_instancer(src):
-            notes.append(f"'{src.name}' ({article(src.type.lower())} without instances: nothing to reflect)")
+            what = "an empty instancing nothing" if src.type == "EMPTY" else article(src.type.lower())
+            notes.append(f"'{src.name}' ({what}: nothing to reflect)")
     return notes
 
 
@@ -518,6 +525,31 @@ def is_instancer(obj: bpy.types.Object) -> bool:
     and work as they are)."""
     return (obj.type == "EMPTY" and obj.instance_type == "COLLECTION"
             and obj.instance_collection is not None)
+
+
+def _facing_notes(scene: bpy.types.Scene, mirror: bpy.types.Object, plane: Array,
+                  sources: Sequence[bpy.types.Object]) -> list[str]:
+    """Notes for a rig that will show nothing: the mirror seen from behind by the scene
+    camera, a source wholly behind the mirror plane (its reflection is in front of the
+    mirror, never seen in it)."""
+    notes = []
+    cam = scene.camera
+    two_sided = bool(getattr(mirror.stencil_passes, "mirror_two_sided", False))
+    if cam is not None and not two_sided:
+        if cam.type == "CAMERA" and cam.data.type == "ORTHO":
+            toward = np.array(cam.matrix_world.to_3x3().col[2], dtype=np.float64)  # toward the viewer
+            side = float(plane[:3] @ toward)
+        else:
+            side = float(plane[:3] @ np.array(cam.matrix_world.translation, dtype=np.float64) + plane[3])
+        if side < 0:
+            notes.append(f"mirror '{mirror.name}' faces away from camera '{cam.name}', which sees its back and no "
+                         "reflection: turn the mirror, flip its normals or make it Two-Sided")
+    for src in sources:
+        corners = np.array([src.matrix_world @ Vector(c) for c in src.bound_box], dtype=np.float64)
+        if np.all(corners @ plane[:3] + plane[3] <= 1e-6):
+            notes.append(f"'{src.name}' lies behind the plane of mirror '{mirror.name}': its reflection is in "
+                         "front of the mirror and never seen in it")
+    return notes
 
 
 def build_mirror_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, mirror: bpy.types.Object,
@@ -552,6 +584,7 @@ def build_mirror_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, mi
             chosen.remove(src)
             report.skipped.append(f"'{src.name}' (a mirror: mirrors see each other through Mirror Recursion)")
     lights = [o for o in view_layer.objects if o.type == "LIGHT" and rig_kind(o) == "NONE"]
+    report.notes += _facing_notes(scene, mirror, plane, chosen)
     # -- from here on, changes --
     # What has no input any more goes: reflections of deleted sources.
     gone = [o for o in rig_objects(mirror, ("REFLECTION", "REFLECTED_LIGHT"), scene)

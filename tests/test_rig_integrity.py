@@ -280,3 +280,57 @@ def test_linked_copy_scenes_each_get_their_own_rig(room, tmp_path, capsys):
     assert not [o for o in copy.objects if o.stencil_passes.rig_kind != "NONE"]
     assert bpy.data.objects["Mirror"].stencil_passes.role == "MIRROR"
     assert np.array_equal(ext("addon.bake").bake_frame(first).mirror_mask, baked_a.mirror_mask)
+
+
+def _break(bpy, how):
+    objs = bpy.data.objects
+    mirror = objs["Mirror"]
+    if how == "collection deleted":
+        bpy.data.collections.remove(mirror.stencil_passes.rig_collection)
+    elif how == "object moved out":
+        reflection = objs["Cube (reflected in Mirror)"]
+        mirror.stencil_passes.rig_collection.objects.unlink(reflection)
+        bpy.context.scene.collection.objects.link(reflection)
+    elif how == "source deleted":
+        bpy.data.objects.remove(objs["Cube"])
+    elif how == "linked copy":
+        bpy.ops.scene.new(type="LINK_COPY")
+    bpy.context.view_layer.update()
+
+
+@pytest.mark.parametrize("how", ["collection deleted", "object moved out", "source deleted", "linked copy"])
+def test_each_repaired_state_survives_save_and_reopen(room, tmp_path, how):
+    """#21 point 9: after a hand edit and Repair, the file saved and reopened with the
+    extension enabled has no problem and bakes the same; reopened with it disabled it
+    loads with every generated object and modifier intact, and enabled again it still
+    has no problem."""
+    import addon_utils
+    from conftest import PACKAGE
+
+    bpy = room
+    _break(bpy, how)
+    scene_name = bpy.context.scene.name
+    rigs = ext("addon.rigs")
+    assert rigs.problems(bpy.context.scene), how
+    assert bpy.ops.stencil_passes.repair_rigs() == {"FINISHED"}
+    assert not rigs.problems(bpy.context.scene), how
+    baked = ext("addon.bake").bake_frame(bpy.context.scene)
+    generated = sorted((o.name, tuple(m.name for m in o.modifiers)) for o in bpy.data.objects
+                       if o.stencil_passes.rig_kind != "NONE" and o.users_collection)
+    path = str(tmp_path / "repaired.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    scene = bpy.data.scenes[scene_name]
+    assert not ext("addon.rigs").problems(scene), how
+    assert np.array_equal(ext("addon.bake").bake_frame(scene).mirror_mask, baked.mirror_mask)
+    addon_utils.disable(PACKAGE, default_set=True)
+    try:
+        bpy.ops.wm.open_mainfile(filepath=path)
+        names = dict(generated)
+        kept = sorted((o.name, tuple(m.name for m in o.modifiers)) for o in bpy.data.objects
+                      if o.name in names and o.users_collection)
+        assert [g for g in generated if g not in kept] == [], how
+    finally:
+        addon_utils.enable(PACKAGE, default_set=True)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    assert not ext("addon.rigs").problems(bpy.data.scenes[scene_name]), how
