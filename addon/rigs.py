@@ -268,10 +268,29 @@ def _rig_collection(scene: bpy.types.Scene, mirror: bpy.types.Object, prefix: st
 
 
 def foreign_roots(scene: bpy.types.Scene) -> list[bpy.types.Collection]:
-    """Other scenes' ``Stencil Passes`` collections linked into ``scene`` (a Linked Copy
-    links every collection of the scene it copies): their rigs would show here."""
-    return [c for c in scene.collection.children if c.get(GROUP_TAG) == "ROOT"
-            and c.get("stencil_passes_scene") not in (None, scene)]
+    """Other scenes' ``Stencil Passes`` or rig collections linked into ``scene`` (a Linked
+    Copy links every collection of the scene it copies; a rig collection may be linked
+    by hand): their generated objects would show here."""
+    foreign: list[bpy.types.Collection] = []
+    for coll in scene.collection.children_recursive:
+        if (coll.get(GROUP_TAG) in ("ROOT", "RIG") and coll.get("stencil_passes_scene") not in (None, scene)
+                and coll not in foreign):
+            foreign.append(coll)
+    # A rig collection inside a foreign root goes with it.
+    return [c for c in foreign if not any(c in other.children_recursive for other in foreign if other != c)]
+
+
+def _unlink_foreign(scene: bpy.types.Scene, report: RigReport | None) -> None:
+    foreign = foreign_roots(scene)
+    for parent in [scene.collection, *scene.collection.children_recursive]:
+        for child in list(parent.children):
+            if child in foreign:
+                parent.children.unlink(child)
+                if report is not None:
+                    what, verb = (("rigs", "show") if child.get(GROUP_TAG) == "ROOT"
+                                  else (f"rig '{child.name}'", "shows"))
+                    report.repaired.append(f"the {what} of scene '{child['stencil_passes_scene'].name}' no "
+                                           f"longer {verb} in scene '{scene.name}'")
 
 
 def orphans() -> list[bpy.types.Object]:
@@ -309,9 +328,11 @@ def problems(scene: bpy.types.Scene) -> list[tuple[str, str]]:
     rigs linked into this one (by a Linked Copy)."""
     found: list[tuple[str, str]] = []
     for root in foreign_roots(scene):
-        found.append((root.name, f"the rigs of scene '{root['stencil_passes_scene'].name}' show in this scene "
-                                 "(a Linked Copy links them): Repair unlinks them, Add Mirror here makes this "
-                                 "scene's own"))
+        what = "rigs" if root.get(GROUP_TAG) == "ROOT" else f"rig '{root.name}'"
+        verb = "show" if root.get(GROUP_TAG) == "ROOT" else "shows"
+        found.append((root.name, f"the {what} of scene '{root['stencil_passes_scene'].name}' {verb} in this scene "
+                                 "(linked here, by a Linked Copy or by hand): Repair unlinks them, Add Mirror here "
+                                 "makes this scene's own"))
     for owner in _owners(scene):
         coll = rig_collection_of(owner, scene)
         if coll is None:
@@ -366,11 +387,7 @@ def _root(scene: bpy.types.Scene, report: RigReport | None = None) -> bpy.types.
     """The scene's own ``Stencil Passes`` collection (made if missing). Another scene's,
     linked here by a Linked Copy, is unlinked from this scene (its rigs are that scene's);
     one of an older version, which names no scene, becomes this scene's."""
-    for coll in foreign_roots(scene):
-        scene.collection.children.unlink(coll)
-        if report is not None:
-            report.repaired.append(f"the rigs of scene '{coll['stencil_passes_scene'].name}' no longer show in "
-                                   f"scene '{scene.name}'")
+    _unlink_foreign(scene, report)
     for coll in scene.collection.children:
         if coll.get(GROUP_TAG) == "ROOT":
             if coll.get("stencil_passes_scene") is None:

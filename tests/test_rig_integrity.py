@@ -244,7 +244,7 @@ def test_linked_copy_scenes_each_get_their_own_rig(room, tmp_path, capsys):
     bpy.ops.scene.new(type="LINK_COPY")
     copy = bpy.context.scene
     assert copy != first and objs["Mirror"] in set(copy.objects)
-    assert [p for p in ext("addon.rigs").problems(copy) if "show in this scene" in p[1]]
+    assert [p for p in ext("addon.rigs").problems(copy) if f"the rigs of scene '{first.name}' show in this scene" in p[1]]
     bpy.ops.mesh.primitive_uv_sphere_add(radius=0.35, location=(0.8, 0.2, 1.1))
     ball = bpy.context.view_layer.objects.active
     ball.name = "Ball"
@@ -334,3 +334,48 @@ def test_each_repaired_state_survives_save_and_reopen(room, tmp_path, how):
         addon_utils.enable(PACKAGE, default_set=True)
     bpy.ops.wm.open_mainfile(filepath=path)
     assert not ext("addon.rigs").problems(bpy.data.scenes[scene_name]), how
+
+
+def test_a_rig_collection_linked_into_another_scene_by_hand_is_unlinked(room, capsys):
+    """#21 point 1: a rig linked by hand into another scene is listed there as a problem
+    and Repair unlinks it; the other scene's own objects are untouched."""
+    bpy = room
+    first = bpy.context.scene
+    other = bpy.data.scenes.new("Other")
+    other.collection.objects.link(bpy.data.objects["Suzanne"])
+    coll = bpy.data.objects["Mirror"].stencil_passes.rig_collection
+    other.collection.children.link(coll)
+    rigs = ext("addon.rigs")
+    assert [p for p in rigs.problems(other) if p[0] == coll.name]
+    with bpy.context.temp_override(scene=other, view_layer=other.view_layers[0]):
+        capsys.readouterr()
+        assert bpy.ops.stencil_passes.repair_rigs() == {"FINISHED"}
+    assert (f"repaired: the rig '{coll.name}' of scene '{first.name}' no longer shows in scene 'Other'"
+            in capsys.readouterr().out)
+    assert coll not in other.collection.children_recursive and coll in first.collection.children_recursive
+    assert not [o for o in other.objects if o.stencil_passes.rig_kind != "NONE"]
+    assert "Suzanne" in other.objects and not rigs.problems(other) and not rigs.problems(first)
+
+
+def test_shadows_of_a_deleted_receiver_show_nothing_and_go(fresh, gpu_ready, capsys):
+    bpy = build_wall_room(fresh)
+    objs = bpy.data.objects
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    sun.rotation_euler = (-0.7, 0.4, 0.0)
+    bpy.context.scene.collection.objects.link(sun)
+    bpy.context.view_layer.update()
+    select(bpy, objs["Floor"], objs["Cube"], sun)
+    assert bpy.ops.stencil_passes.add_planar_shadow() == {"FINISHED"}
+    shadow = objs["Cube shadow of Sun on Floor"]
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    assert len(shadow.evaluated_get(depsgraph).data.polygons) > 0
+    bpy.data.objects.remove(objs["Floor"])  # the receiver deleted by hand
+    bpy.context.view_layer.update()
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    assert len(shadow.evaluated_get(depsgraph).data.vertices) == 0  # nothing left to see
+    rigs = ext("addon.rigs")
+    assert [p for p in rigs.problems(bpy.context.scene) if p[0] == "Cube shadow of Sun on Floor"]
+    capsys.readouterr()
+    assert bpy.ops.stencil_passes.repair_rigs() == {"FINISHED"}
+    assert "removed: 'Cube shadow of Sun on Floor' (its rig's input is gone)" in capsys.readouterr().out
+    assert "Cube shadow of Sun on Floor" not in objs and not rigs.problems(bpy.context.scene)
