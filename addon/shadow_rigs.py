@@ -188,7 +188,9 @@ def _configure(obj: bpy.types.Object, caster: bpy.types.Object, receiver: bpy.ty
                         ("Caster Casts Shadow", bool(getattr(caster, "visible_shadow", True))),
                         ("Material", material)):
         set_input(mod, ids[name], value)
-    drive(obj, driver_path(mod, ids["Energy"]), "LIGHT", light.data, "energy")
+    # Read through the light object: with the light deleted by hand the driver has no
+    # target and gives 0, so the shadow of a light that is gone shows nothing.
+    drive(obj, driver_path(mod, ids["Energy"]), "OBJECT", light, "data.energy")
     drive(obj, driver_path(mod, ids["Light Casts Shadow"]), "LIGHT", light.data, "use_shadow")
     drive(obj, driver_path(mod, ids["Caster Casts Shadow"]), "OBJECT", caster, "visible_shadow")
     drive_orthographic(obj, driver_path(mod, ids["Orthographic"]), scene)

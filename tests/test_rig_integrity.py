@@ -357,7 +357,8 @@ def test_a_rig_collection_linked_into_another_scene_by_hand_is_unlinked(room, ca
     assert "Suzanne" in other.objects and not rigs.problems(other) and not rigs.problems(first)
 
 
-def test_shadows_of_a_deleted_receiver_show_nothing_and_go(fresh, gpu_ready, capsys):
+@pytest.mark.parametrize("deleted", ["Floor", "Sun", "Cube"])
+def test_shadows_of_a_deleted_receiver_light_or_caster_show_nothing_and_go(fresh, gpu_ready, capsys, deleted):
     bpy = build_wall_room(fresh)
     objs = bpy.data.objects
     sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
@@ -369,7 +370,7 @@ def test_shadows_of_a_deleted_receiver_show_nothing_and_go(fresh, gpu_ready, cap
     shadow = objs["Cube shadow of Sun on Floor"]
     depsgraph = bpy.context.evaluated_depsgraph_get()
     assert len(shadow.evaluated_get(depsgraph).data.polygons) > 0
-    bpy.data.objects.remove(objs["Floor"])  # the receiver deleted by hand
+    bpy.data.objects.remove(objs[deleted])  # the receiver, the light or the caster deleted by hand
     bpy.context.view_layer.update()
     depsgraph = bpy.context.evaluated_depsgraph_get()
     assert len(shadow.evaluated_get(depsgraph).data.vertices) == 0  # nothing left to see
