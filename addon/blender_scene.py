@@ -462,6 +462,21 @@ def _material(mat: bpy.types.Material | None, alpha: float | None = None) -> Mat
     uses_nodes = bpy.app.version >= (5, 0, 0) or mat.use_nodes
     tree = mat.node_tree if uses_nodes else None
     bsdf = _surface_node(tree) if tree else None
+    emission = (0.0, 0.0, 0.0)
+    if bsdf is not None and bsdf.type == "EMISSION":
+        # Emitted light only: colour × strength, as Cycles shows it (no base, no highlight).
+        glow, k = _constant(bsdf.inputs.get("Color")), _constant(bsdf.inputs.get("Strength"))
+        if isinstance(glow, tuple) and isinstance(k, float):
+            emission = (glow[0] * k, glow[1] * k, glow[2] * k)
+        else:
+            emission = tuple(float(c) for c in mat.diffuse_color[:3])  # type: ignore[assignment]
+        return Material((0.0, 0.0, 0.0, 1.0 if alpha is None else alpha), 0.0, 1.0, None,
+                        bool(getattr(mat, "use_backface_culling", False)), emission)
+    if bsdf is not None and bsdf.type == "BSDF_PRINCIPLED":
+        glow = _constant(bsdf.inputs.get("Emission Color") or bsdf.inputs.get("Emission"))
+        k = _constant(bsdf.inputs.get("Emission Strength"))
+        if isinstance(glow, tuple) and isinstance(k, float):
+            emission = (glow[0] * k, glow[1] * k, glow[2] * k)
     if bsdf is not None and bsdf.type in ("BSDF_PRINCIPLED", "BSDF_DIFFUSE"):
         base = bsdf.inputs.get("Base Color") or bsdf.inputs.get("Color")
         if base is not None and not base.is_linked:
@@ -485,7 +500,33 @@ def _material(mat: bpy.types.Material | None, alpha: float | None = None) -> Mat
         color[3] = alpha
     shininess = float(np.clip(2.0 / max(roughness, 0.05) ** 4 - 2.0, 1.0, 512.0))
     return Material(tuple(float(c) for c in color), specular * (1.0 - roughness), shininess,  # type: ignore[arg-type]
-                    texture, bool(getattr(mat, "use_backface_culling", False)))
+                    texture, bool(getattr(mat, "use_backface_culling", False)), emission)
+
+
+def _constant(socket: bpy.types.NodeSocket | None) -> tuple[float, float, float] | float | None:
+    """A node input's value when it is a constant: its own value, or an RGB or Value
+    node's feeding it (through reroutes); a colour as linear RGB. None when something
+    else feeds it (a texture, a chain of nodes) or there is no such input."""
+    if socket is None:
+        return None
+    while socket.is_linked:
+        node = socket.links[0].from_node
+        if node.type == "REROUTE":
+            socket = node.inputs[0]
+            continue
+        if node.type in ("RGB", "VALUE"):
+            value = node.outputs[0].default_value
+            break
+        return None
+    else:
+        value = socket.default_value
+    if isinstance(value, float):
+        return float(value)
+    try:
+        items = tuple(float(v) for v in value)
+    except TypeError:
+        return float(value)
+    return (items[0], items[1], items[2]) if len(items) >= 3 else None
 
 
 MeshParts = dict[int, IndexedMesh]  # material slot -> its triangles (sharing the mesh's corners)
@@ -685,9 +726,10 @@ def _instance_materials(evaluated: bpy.types.Object) -> list[bpy.types.Material 
 
 
 def world_background(world: bpy.types.World | None, fallback: tuple[float, ...]) -> tuple[float, float, float]:
-    """The clear colour: the World's Background node (colour × strength) when the world
-    is a node world whose output is fed by one, as Blender's renders show it; else
-    ``fallback`` (the world colour, which is also the ambient light)."""
+    """The clear colour: the World's Background node (colour × strength, each its own
+    value or an RGB / Value node's) when the world is a node world whose output is fed by
+    one, as Blender's renders show it; else ``fallback`` (the world colour, which is also
+    the ambient light)."""
     tree = getattr(world, "node_tree", None) if world is not None else None
     uses_nodes = world is not None and (bpy.app.version >= (5, 0, 0) or world.use_nodes)
     if tree is not None and uses_nodes:
@@ -695,11 +737,9 @@ def world_background(world: bpy.types.World | None, fallback: tuple[float, ...])
         link = output.inputs["Surface"].links[0] if output is not None and output.inputs["Surface"].is_linked else None
         node = link.from_node if link is not None else None
         if node is not None and node.type == "BACKGROUND":
-            colour, strength = node.inputs["Color"], node.inputs["Strength"]
-            if not colour.is_linked and not strength.is_linked:
-                k = float(strength.default_value)
-                return (float(colour.default_value[0]) * k, float(colour.default_value[1]) * k,
-                        float(colour.default_value[2]) * k)
+            colour, strength = _constant(node.inputs["Color"]), _constant(node.inputs["Strength"])
+            if isinstance(colour, tuple) and isinstance(strength, float):
+                return (colour[0] * strength, colour[1] * strength, colour[2] * strength)
     return (float(fallback[0]), float(fallback[1]), float(fallback[2]))
 
 
@@ -1084,7 +1124,8 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
     # The ambient light is a setting of its own: the World's Viewport Display colour
     # (world.color), added as ambient · base colour (no occlusion); the background is
     # what Blender's renders show, the Background node's colour × strength.
-    ambient = tuple(float(c) for c in world.color) if world is not None else (0.05, 0.05, 0.05)
+    # No world: black, and no ambient light (as Cycles: nothing lights the scene but its lights).
+    ambient = tuple(float(c) for c in world.color) if world is not None else (0.0, 0.0, 0.0)
     runtime.evict_missing({o.name for o in bpy.data.objects})
     camera = camera if camera is not None else camera_data(scene, depsgraph, width, height)
     background = (*world_background(world, ambient), 1.0)

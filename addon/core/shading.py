@@ -55,13 +55,15 @@ class Material:
     """Linear RGBA base colour, a specular weight 0..1 and a Blinn-Phong exponent;
     ``texture`` (optional) replaces the base colour by its samples at the mesh's UVs
     (times ``base_color``'s alpha); ``cull_backfaces``: Blender's Backface Culling
-    (off: both sides of a face show, lit from the side they face)."""
+    (off: both sides of a face show, lit from the side they face); ``emission``: light
+    the surface emits (linear RGB, colour × strength), added unlit."""
 
     base_color: tuple[float, float, float, float] = (0.8, 0.8, 0.8, 1.0)
     specular: float = 0.25
     shininess: float = 32.0
     texture: Texture | None = None
     cull_backfaces: bool = True
+    emission: tuple[float, float, float] = (0.0, 0.0, 0.0)  # emitted linear RGB (colour × strength), unlit
 
 
 @dataclass(eq=False)
@@ -331,7 +333,7 @@ def shade(
     """Colour (linear RGBA) at ``positions`` (..., 3) with ``normals`` (normalised here).
 
     ambient·base + Σ lights (base·max(n·l, 0) + specular·max(n·h, 0)^shininess) · colour
-    · intensity · falloff; alpha is the material's. ``base`` is the texture's sample at
+    · intensity · falloff + emission; alpha is the material's. ``base`` is the texture's sample at
     ``uvs`` when the material has a texture and the mesh UVs. ``front`` False flips the
     normal (the back of a two-sided face is lit from the side it faces, as in Blender).
     """
@@ -383,4 +385,5 @@ def shade(
         colour = np.asarray(light.color)
         rgb[:, :3] += colour * (strength * diffuse)[:, None] * base
         rgb[:, :3] += colour * (strength * spec)[:, None]
+    rgb[:, :3] += np.asarray(material.emission, dtype=np.float64)
     return rgb.reshape(*shape[:-1], 4)

@@ -176,11 +176,12 @@ def scene_pass_block(scene: SceneData, draw: DrawPass, m: npt.NDArray[np.float64
 
 
 def with_material(block: npt.NDArray[np.float32], mesh: MeshData, draw: DrawPass) -> npt.NDArray[np.float32]:
-    """A copy of a pass's block with ``mesh``'s material (mat_base, mat_params)."""
+    """A copy of a pass's block with ``mesh``'s material (mat_base, mat_emission, mat_params)."""
     out = block.copy()
     rows = out.reshape(-1, 4)
     mat = mesh.material
     rows[SCENE_PASS_ROWS["mat_base"]] = mat.base_color
+    rows[SCENE_PASS_ROWS["mat_emission"]] = (*mat.emission, 0.0)
     rows[SCENE_PASS_ROWS["mat_params"]] = (mat.specular, mat.shininess, -1.0 if draw.alpha is None else draw.alpha,
                                            0.0)
     return out

@@ -322,6 +322,7 @@ vec3 light_area(int i, vec3 nn, vec3 to_eye, vec3 p, vec3 base) {
 """
 LIGHT_KINDS = ("SUN", "POINT", "SPOT", "AREA")
 LIT_TAIL = """
+  rgb += sp.mat_emission.rgb;
   return vec4(rgb, sp.mat_params.z >= 0.0 ? sp.mat_params.z : base4.a);
 }
 #define FRAG_INPUT lit_input()
@@ -364,6 +365,7 @@ SCENE_PASS_FIELDS: tuple[tuple[str, str, int], ...] = (
     ("normal_matrix", "mat4", 1),
     ("clip_planes", "vec4", 6),      # user clip planes on source positions
     ("mat_base", "vec4", 1),         # base colour RGBA
+    ("mat_emission", "vec4", 1),     # emitted RGB (colour × strength), added unlit
     ("mat_params", "vec4", 1),       # specular weight, Blinn-Phong exponent, alpha override (< 0: none)
     ("override_color", "vec4", 1),   # one colour for the whole pass (shadows), unlit
     ("eye", "vec4", 1),              # camera position, 1

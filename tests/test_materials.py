@@ -1,0 +1,121 @@
+"""Materials and worlds as Cycles shades them (part of #19): the Emission shader and the
+Principled BSDF's emission, a world-less scene black, a World Background fed by RGB and
+Value nodes. Each compared with a Cycles render of the same scene (1 sample, pixel
+centres, Standard view, scene-linear EXR)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import ext
+from test_mirror_rigs import plane_object
+from test_shadow_rigs import render_linear
+
+
+def node_material(bpy, name, build):
+    mat = bpy.data.materials.new(name)
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    nodes = mat.node_tree.nodes
+    nodes.clear()
+    out = nodes.new("ShaderNodeOutputMaterial")
+    mat.node_tree.links.new(build(mat.node_tree), out.inputs["Surface"])
+    return mat
+
+
+def emission(tree, rgb, strength):
+    node = tree.nodes.new("ShaderNodeEmission")
+    node.inputs["Color"].default_value = (*rgb, 1.0)
+    node.inputs["Strength"].default_value = strength
+    return node.outputs[0]
+
+
+def principled_glow(tree, rgb, strength):
+    node = tree.nodes.new("ShaderNodeBsdfPrincipled")
+    node.inputs["Base Color"].default_value = (0.0, 0.0, 0.0, 1.0)
+    (node.inputs.get("Emission Color") or node.inputs["Emission"]).default_value = (*rgb, 1.0)
+    node.inputs["Emission Strength"].default_value = strength
+    return node.outputs[0]
+
+
+@pytest.fixture
+def stage(fresh, gpu_ready):
+    """Two planes seen from straight above, no light, no world."""
+    bpy = fresh
+    scene = bpy.context.scene
+    scene.world = None
+    left = plane_object(bpy, "Glow", 1.2, (-0.9, 0.0, 0.0))
+    left.data.materials.append(node_material(bpy, "Emission", lambda t: emission(t, (0.2, 0.5, 1.0), 2.0)))
+    right = plane_object(bpy, "Principled glow", 1.2, (0.9, 0.0, 0.0))
+    right.data.materials.append(node_material(bpy, "Principled", lambda t: principled_glow(t, (1.0, 0.3, 0.1), 1.5)))
+    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    scene.collection.objects.link(cam)
+    cam.location = (0.0, 0.0, 5.0)
+    scene.camera = cam
+    scene.render.resolution_x, scene.render.resolution_y = 96, 48
+    scene.render.resolution_percentage = 100
+    bpy.context.view_layer.update()
+    return bpy
+
+
+def rgb_of(bpy, scene, path):
+    render_linear(bpy, scene, path)
+    channels = ext("addon.exr").read_channels(str(path))
+    return np.stack([next(v for k, v in channels.items() if k.endswith(f".{c}") or k == c) for c in "RGB"], axis=-1)
+
+
+def both(bpy, tmp_path):
+    scene = bpy.context.scene
+    scene.render.engine = "CYCLES"
+    scene.cycles.samples = 1
+    scene.cycles.use_denoising = False
+    scene.cycles.use_adaptive_sampling = False
+    scene.cycles.filter_width = 0.01
+    cycles = rgb_of(bpy, scene, tmp_path / "cycles.exr")
+    scene.render.engine = "STENCIL_PASSES"
+    ours = rgb_of(bpy, scene, tmp_path / "ours.exr")
+    return cycles, ours
+
+
+def test_emission_and_no_world_as_cycles(stage, tmp_path):
+    bpy = stage
+    cycles, ours = both(bpy, tmp_path)
+    glow = cycles.max(axis=2) > 0.05
+    assert glow.sum() > 700
+    # The Emission shader (0.2, 0.5, 1) × 2 is (0.4, 1, 2); the Principled's (1, 0.3, 0.1) × 1.5.
+    left, right = glow.copy(), glow.copy()
+    left[:, 48:] = False
+    right[:, :48] = False
+    assert np.allclose(np.median(cycles[left], axis=0), (0.4, 1.0, 2.0), rtol=0.01)
+    assert np.allclose(np.median(cycles[right], axis=0), (1.5, 0.45, 0.15), rtol=0.01)
+    assert np.abs(ours[glow] - cycles[glow]).max() < 0.01 * 2.0
+    # No world: black around them, as Cycles (it was 0.05 grey).
+    assert np.abs(ours[~glow]).max() < 1e-6 and np.abs(cycles[~glow]).max() < 1e-6
+    # The same on the reference device.
+    scene = bpy.context.scene
+    scene.stencil_passes.executor = "REFERENCE"
+    reference = rgb_of(bpy, scene, tmp_path / "reference.exr")
+    assert np.abs(reference - ours).max() < 1e-5
+
+
+def test_a_node_fed_world_background_as_cycles(stage, tmp_path):
+    bpy = stage
+    scene = bpy.context.scene
+    world = bpy.data.worlds.new("Fed")
+    if bpy.app.version < (5, 0, 0):
+        world.use_nodes = True
+    tree = world.node_tree
+    background = next(n for n in tree.nodes if n.type == "BACKGROUND")
+    rgb = tree.nodes.new("ShaderNodeRGB")
+    rgb.outputs[0].default_value = (0.1, 0.2, 0.3, 1.0)
+    value = tree.nodes.new("ShaderNodeValue")
+    value.outputs[0].default_value = 2.0
+    tree.links.new(rgb.outputs[0], background.inputs["Color"])
+    tree.links.new(value.outputs[0], background.inputs["Strength"])
+    world.color = (0.9, 0.9, 0.9)  # what the fallback would show
+    scene.world = world
+    cycles, ours = both(bpy, tmp_path)
+    sky = np.zeros(cycles.shape[:2], dtype=bool)
+    sky[:, :2] = sky[:, -2:] = True  # beside the planes
+    assert np.allclose(cycles[sky], (0.2, 0.4, 0.6), rtol=0.01)
+    assert np.abs(ours[sky] - cycles[sky]).max() < 0.005
