@@ -98,7 +98,9 @@ def light_data(obj: bpy.types.Object, matrix: FloatArray | None = None) -> Light
         direction=tuple(float(v) for v in shines / norm),  # type: ignore[arg-type]
         spot_size=float(getattr(light, "spot_size", math.pi / 4)),
         spot_blend=float(getattr(light, "spot_blend", 0.15)),
-        casts_shadow=bool(getattr(light, "use_shadow", True)),
+        # A light of energy 0 lights nothing, so nothing is in its shadow (as Cycles,
+        # and as the shadow rigs' drivers have it).
+        casts_shadow=bool(getattr(light, "use_shadow", True)) and float(light.energy) > 0.0,
     )
 
 

@@ -262,7 +262,7 @@ def test_shadow_bits_per_light(wall_room):
     bake = ext("addon.bake")
     for i, rotation in enumerate(((-0.7, 0.4, 0.0), (-0.6, -0.5, 0.0))):
         sun = bpy.data.objects.new(f"Sun{i}", bpy.data.lights.new(f"Sun{i}", "SUN"))
-        sun.data.energy = 0.0  # shading unchanged; shadows still cast
+        sun.data.energy = 1e-6  # shading (nearly) unchanged; shadows cast (energy 0: none)
         sun.rotation_euler = rotation
         bpy.context.scene.collection.objects.link(sun)
     objs["Floor"].stencil_passes.role = "RECEIVER"

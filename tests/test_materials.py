@@ -119,3 +119,19 @@ def test_a_node_fed_world_background_as_cycles(stage, tmp_path):
     sky[:, :2] = sky[:, -2:] = True  # beside the planes
     assert np.allclose(cycles[sky], (0.2, 0.4, 0.6), rtol=0.01)
     assert np.abs(ours[sky] - cycles[sky]).max() < 0.005
+
+
+def test_a_light_of_energy_0_casts_no_shadow_on_a_role_receiver(fresh, gpu_ready):
+    """#19 point 5: as in Cycles (and in the shadow rigs), a light of energy 0 darkens
+    nothing on a receiver given the role (it darkened 1270 px)."""
+    from test_bake import add_sun, build_wall_room
+
+    bpy = build_wall_room(fresh)
+    objs = bpy.data.objects
+    sun = add_sun(bpy, 1.0)
+    objs["Floor"].stencil_passes.role = "RECEIVER"
+    bake = ext("addon.bake")
+    assert (bake.bake_frame(bpy.context.scene).shadow_mask > 0).sum() > 200
+    sun.data.energy = 0.0
+    bpy.context.view_layer.update()
+    assert (bake.bake_frame(bpy.context.scene).shadow_mask > 0).sum() == 0

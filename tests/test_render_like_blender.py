@@ -166,7 +166,7 @@ def test_shadow_ray_visibility_off_casts_no_planar_shadow(fresh, gpu_ready):
     floor.stencil_passes.cast_shadow = False
     caster = square(bpy, "Caster", 2, 2, z=1.0, rgb=(1, 0, 0))
     sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
-    sun.data.energy = 0.0  # shading unchanged: the shadow alone darkens
+    sun.data.energy = 1e-6  # shading (nearly) unchanged: the shadow alone darkens (energy 0: no shadow)
     scene.collection.objects.link(sun)
     scene.stencil_passes.shadow_alpha = 0.5
     sun.rotation_euler = (0.9, 0.0, 0.0)  # tilted: the shadow lands beside the caster
@@ -300,7 +300,7 @@ def test_a_receiver_with_flipped_normals_shows_and_receives_its_shadow(fresh, gp
     floor.stencil_passes.cast_shadow = False
     square(bpy, "Caster", 2, 2, z=1.0, rgb=(1, 0, 0))
     sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
-    sun.data.energy = 0.0
+    sun.data.energy = 1e-6  # (energy 0 casts no shadow)
     sun.rotation_euler = (0.9, 0.0, 0.0)
     scene.collection.objects.link(sun)
     scene.stencil_passes.shadow_alpha = 0.5
