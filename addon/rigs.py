@@ -44,6 +44,7 @@ __all__ = [
     "RigReport",
     "build_mirror_rig",
     "default_sources",
+    "instances_faces",
     "mirror_objects",
     "reflection_node_group",
     "remove_rigs",
@@ -542,6 +543,17 @@ def is_instancer(obj: bpy.types.Object) -> bool:
     and work as they are)."""
     return (obj.type == "EMPTY" and obj.instance_type == "COLLECTION"
             and obj.instance_collection is not None)
+
+
+def instances_faces(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> bool:
+    """Whether ``obj`` instances geometry with faces (a geometry-nodes instancer whose own
+    mesh may have none): what its rig realizes."""
+    for inst in depsgraph.object_instances:
+        parent = inst.parent
+        if (inst.is_instance and parent is not None and parent.original == obj
+                and inst.object.type == "MESH" and len(inst.object.data.polygons)):
+            return True
+    return False
 
 
 def _facing_notes(scene: bpy.types.Scene, mirror: bpy.types.Object, plane: Array,

@@ -29,7 +29,17 @@ from mathutils import Vector
 
 from .blender_scene import MESH_LIKE, SceneError, light_vector, mesh_world_plane, world_triangles
 from .gn_inputs import drive, drive_orthographic, driver_path, set_input
-from .rigs import GROUP_TAG, RigReport, _editable, _mark, _rig_collection, is_instancer, rig_kind, rig_objects
+from .rigs import (
+    GROUP_TAG,
+    RigReport,
+    _editable,
+    _mark,
+    _rig_collection,
+    instances_faces,
+    is_instancer,
+    rig_kind,
+    rig_objects,
+)
 from .shadow_nodes import SHADOW_GROUP_VERSION, shadow_node_group
 
 Array = npt.NDArray[Any]  # an array of any dtype
@@ -248,6 +258,8 @@ def _notes(casters: Sequence[bpy.types.Object], lights: Sequence[bpy.types.Objec
         data = world_triangles(caster, depsgraph)
         faces = data.triangle_count
         caster_closed[caster.name] = data.closed
+        if faces == 0 and instances_faces(caster, depsgraph):
+            faces, caster_closed[caster.name] = 1, False  # a geometry-nodes instancer: its instances cast
         if faces == 0:
             skipped.append(f"'{caster.name}' (no faces: nothing to cast)")
             continue

@@ -380,3 +380,43 @@ def test_shadows_of_a_deleted_receiver_light_or_caster_show_nothing_and_go(fresh
     assert bpy.ops.stencil_passes.repair_rigs() == {"FINISHED"}
     assert "removed: 'Cube shadow of Sun on Floor' (its rig's input is gone)" in capsys.readouterr().out
     assert "Cube shadow of Sun on Floor" not in objs and not rigs.problems(bpy.context.scene)
+
+
+def test_a_geometry_nodes_instancer_reflects_and_casts_like_what_it_instances(fresh, gpu_ready):
+    """#21 point 5: a mesh whose geometry nodes put cubes on its points (instances, not
+    realized) as a mirror source and a caster: its reflection and shadow are real
+    geometry of every instance, and the bake shows them in the mirror."""
+    bpy = fresh
+    build_wall_room(bpy)
+    objs = bpy.data.objects
+    carrier = bpy.data.objects.new("Carrier", bpy.data.meshes.new("Carrier"))
+    carrier.data.from_pydata([(-0.3, 0.0, 0.0), (0.3, 0.0, 0.0), (0.0, 0.0, 0.5)], [], [])
+    carrier.location = (0.9, -0.2, 0.4)
+    bpy.context.scene.collection.objects.link(carrier)
+    tree = bpy.data.node_groups.new("Cubes on points", "GeometryNodeTree")
+    tree.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
+    tree.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+    group_in, group_out = tree.nodes.new("NodeGroupInput"), tree.nodes.new("NodeGroupOutput")
+    cube = tree.nodes.new("GeometryNodeMeshCube")
+    cube.inputs["Size"].default_value = (0.2, 0.2, 0.2)
+    on_points = tree.nodes.new("GeometryNodeInstanceOnPoints")
+    tree.links.new(group_in.outputs[0], on_points.inputs["Points"])
+    tree.links.new(cube.outputs[0], on_points.inputs["Instance"])
+    tree.links.new(on_points.outputs[0], group_out.inputs[0])
+    carrier.modifiers.new("Instances", "NODES").node_group = tree
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    sun.rotation_euler = (0.4, -0.3, 0.0)
+    bpy.context.scene.collection.objects.link(sun)
+    bpy.context.view_layer.update()
+    select(bpy, objs["Mirror"], carrier)
+    assert bpy.ops.stencil_passes.add_mirror() == {"FINISHED"}
+    select(bpy, objs["Floor"], carrier, sun)
+    assert bpy.ops.stencil_passes.add_planar_shadow() == {"FINISHED"}
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    reflection = objs["Carrier (reflected in Mirror)"]
+    shadow = next(o for o in objs if o.stencil_passes.rig_kind == "SHADOW")
+    assert len(reflection.evaluated_get(depsgraph).data.vertices) == 3 * 8  # every instance, realized
+    assert len(shadow.evaluated_get(depsgraph).data.polygons) > 0
+    baked = ext("addon.bake").bake_frame(bpy.context.scene)
+    assert (baked.mirror_mask == 1).sum() > 500
+    assert (baked.shadow_mask > 0).sum() > 5  # three 20 cm cubes' shadows at 160 × 120
