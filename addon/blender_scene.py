@@ -449,60 +449,171 @@ def image_texture(image: bpy.types.Image) -> Texture | None:
     return texture
 
 
-def _material(mat: bpy.types.Material | None, alpha: float | None = None) -> Material:
-    """What the stencil render draws of a Blender material: the base colour (Principled
-    BSDF or Diffuse BSDF feeding the output: its Base Color, or an Image Texture linked
-    to it directly, sampled at the active render UV map), alpha, a highlight from
-    Roughness and Specular IOR Level (0: pure Lambert), Backface Culling. A material
-    without nodes, or with another shader, shows its viewport Display colour."""
+@dataclass
+class _Closure:
+    """A surface shader as the stencil render draws it, linear in its weight so Mix and
+    Add Shader combine closures: ``albedo`` (base colour × opaque diffuse weight),
+    ``specular`` amount and ``roughness`` (weighted), ``emission``, ``opacity`` (1 minus
+    the Transparent share), an image ``texture`` for the base colour."""
+
+    albedo: npt.NDArray[np.float64]
+    specular: float = 0.0
+    roughness: float = 0.5
+    emission: npt.NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    opacity: float = 1.0
+    texture: Texture | None = None
+
+    def scaled(self, k: float) -> _Closure:
+        return _Closure(self.albedo * k, self.specular * k, self.roughness, self.emission * k, self.opacity * k,
+                        self.texture)
+
+    def plus(self, other: _Closure) -> _Closure:
+        weight = self.opacity + other.opacity
+        roughness = ((self.roughness * self.opacity + other.roughness * other.opacity) / weight
+                     if weight > 0 else 0.5)
+        return _Closure(self.albedo + other.albedo, self.specular + other.specular, roughness,
+                        self.emission + other.emission, min(1.0, weight), self.texture or other.texture)
+
+
+MAGENTA = (1.0, 0.0, 1.0)  # what Blender shows for a missing image
+
+
+def _shininess(roughness: float) -> float:
+    """The Blinn-Phong exponent of a roughness (Beckmann's α = roughness²)."""
+    return float(np.clip(2.0 / max(roughness, 0.05) ** 4 - 2.0, 1.0, 512.0))
+
+
+def _base_input(socket: bpy.types.NodeSocket | None, warn: Callable[[str], None]
+                ) -> tuple[npt.NDArray[np.float64] | None, Texture | None]:
+    """A BSDF's colour input: a constant, or an Image Texture linked to it (missing:
+    magenta, as Blender); None when something else feeds it."""
+    if socket is None:
+        return np.array([0.8, 0.8, 0.8]), None
+    value = _constant(socket)
+    if isinstance(value, tuple):
+        return np.array(value, dtype=np.float64), None
+    node = socket.links[0].from_node if socket.is_linked else None
+    if node is not None and node.type == "TEX_IMAGE":
+        image = node.image
+        texture = image_texture(image) if image is not None and image.has_data is not False else None
+        if texture is None and image is not None:
+            try:
+                image.update()  # (an image not loaded yet)
+            except RuntimeError:
+                pass
+            texture = image_texture(image)
+        if texture is None:
+            warn(f"image '{image.name if image is not None else '(none)'}' of node '{node.name}' is missing: "
+                 "shown magenta, as Blender does")
+            return np.array(MAGENTA), None
+        return np.ones(3), texture
+    return None, None
+
+
+def _closure(node: bpy.types.Node, warn: Callable[[str], None], depth: int = 0) -> _Closure | None:
+    """The closure of the shader ``node`` (None: a node this reader does not know, or an
+    input it cannot read as a constant; ``warn`` says which)."""
+    if depth > 32:
+        return None
+    kind = node.type
+    if kind in ("BSDF_PRINCIPLED", "BSDF_DIFFUSE"):
+        base, texture = _base_input(node.inputs.get("Base Color") or node.inputs.get("Color"), warn)
+        if base is None:
+            warn(f"the colour input of '{node.name}' is fed by nodes the stencil render does not read yet")
+            return None
+        a = _constant(node.inputs.get("Alpha")) if kind == "BSDF_PRINCIPLED" else 1.0
+        r = _constant(node.inputs.get("Roughness"))
+        closure = _Closure(base, roughness=float(r) if isinstance(r, float) else 0.5, texture=texture)
+        if kind == "BSDF_PRINCIPLED":
+            s = _constant(node.inputs.get("Specular IOR Level") or node.inputs.get("Specular"))
+            closure.specular = float(s) if isinstance(s, float) else 0.5
+            glow = _constant(node.inputs.get("Emission Color") or node.inputs.get("Emission"))
+            k = _constant(node.inputs.get("Emission Strength"))
+            if isinstance(glow, tuple) and isinstance(k, float):
+                closure.emission = np.array(glow) * k
+        alpha = float(a) if isinstance(a, float) else 1.0
+        if alpha < 1.0:  # the Principled's Alpha: a Transparent share
+            closure = closure.scaled(alpha)
+        return closure
+    if kind == "EMISSION":
+        glow, k = _constant(node.inputs.get("Color")), _constant(node.inputs.get("Strength"))
+        if not (isinstance(glow, tuple) and isinstance(k, float)):
+            warn(f"the colour or strength of '{node.name}' is fed by nodes the stencil render does not read yet")
+            return None
+        return _Closure(np.zeros(3), emission=np.array(glow) * k)
+    if kind == "BSDF_GLOSSY" or kind == "BSDF_ANISOTROPIC":
+        r = _constant(node.inputs.get("Roughness"))
+        return _Closure(np.zeros(3), specular=1.0, roughness=float(r) if isinstance(r, float) else 0.5)
+    if kind == "BSDF_TRANSPARENT":
+        return _Closure(np.zeros(3), opacity=0.0)
+    if kind in ("MIX_SHADER", "ADD_SHADER"):
+        shaders = [s for s in node.inputs if s.type == "SHADER"]
+        parts = []
+        for socket in shaders[:2]:
+            if socket.is_linked:
+                part = _closure(socket.links[0].from_node, warn, depth + 1)
+                if part is None:
+                    return None
+            else:
+                part = _Closure(np.zeros(3), opacity=0.0)  # an empty shader socket: nothing (transparent)
+            parts.append(part)
+        if kind == "ADD_SHADER":
+            return parts[0].plus(parts[1])
+        fac = _constant(node.inputs[0])
+        if not isinstance(fac, float):
+            warn(f"the factor of '{node.name}' is fed by nodes the stencil render does not read yet")
+            return None
+        f = min(max(fac, 0.0), 1.0)
+        return parts[0].scaled(1.0 - f).plus(parts[1].scaled(f))
+    if kind == "REROUTE":
+        link = node.inputs[0].links[0] if node.inputs[0].is_linked else None
+        return _closure(link.from_node, warn, depth + 1) if link is not None else None
+    warn(f"node '{node.name}' ({node.bl_label}) is not one the stencil render reads")
+    return None
+
+
+def _material(mat: bpy.types.Material | None, alpha: float | None = None,
+              warnings: list[str] | None = None) -> Material:
+    """What the stencil render draws of a Blender material (README › Materials): the
+    closure of the shader feeding its output, read from Principled BSDF, Diffuse,
+    Emission, Glossy, Transparent, Mix Shader and Add Shader with constant inputs (an
+    RGB or Value node counts as one) and an Image Texture on a base colour (a missing
+    image magenta, as Blender); Backface Culling. A material without nodes, or with a
+    node outside that set, shows its viewport Display colour, and ``warnings`` gets one
+    line naming the material and the node (once per frame)."""
     if mat is None:
         return Material((0.8, 0.8, 0.8, 1.0 if alpha is None else alpha), cull_backfaces=False)
-    color = list(mat.diffuse_color)
-    specular, roughness = 0.5, float(getattr(mat, "roughness", 0.5))
-    texture = None
+    cull = bool(getattr(mat, "use_backface_culling", False))
+    display_roughness = float(getattr(mat, "roughness", 0.5))
+    display = Material((*(float(c) for c in mat.diffuse_color[:3]),
+                        float(mat.diffuse_color[3]) if alpha is None else alpha),  # type: ignore[arg-type]
+                       0.5 * (1.0 - display_roughness), _shininess(display_roughness), None, cull)
     # Blender 5.0 always uses nodes (and deprecates Material.use_nodes).
     uses_nodes = bpy.app.version >= (5, 0, 0) or mat.use_nodes
     tree = mat.node_tree if uses_nodes else None
-    bsdf = _surface_node(tree) if tree else None
-    emission = (0.0, 0.0, 0.0)
-    if bsdf is not None and bsdf.type == "EMISSION":
-        # Emitted light only: colour × strength, as Cycles shows it (no base, no highlight).
-        glow, k = _constant(bsdf.inputs.get("Color")), _constant(bsdf.inputs.get("Strength"))
-        if isinstance(glow, tuple) and isinstance(k, float):
-            emission = (glow[0] * k, glow[1] * k, glow[2] * k)
-        else:
-            emission = tuple(float(c) for c in mat.diffuse_color[:3])  # type: ignore[assignment]
-        return Material((0.0, 0.0, 0.0, 1.0 if alpha is None else alpha), 0.0, 1.0, None,
-                        bool(getattr(mat, "use_backface_culling", False)), emission)
-    if bsdf is not None and bsdf.type == "BSDF_PRINCIPLED":
-        glow = _constant(bsdf.inputs.get("Emission Color") or bsdf.inputs.get("Emission"))
-        k = _constant(bsdf.inputs.get("Emission Strength"))
-        if isinstance(glow, tuple) and isinstance(k, float):
-            emission = (glow[0] * k, glow[1] * k, glow[2] * k)
-    if bsdf is not None and bsdf.type in ("BSDF_PRINCIPLED", "BSDF_DIFFUSE"):
-        base = bsdf.inputs.get("Base Color") or bsdf.inputs.get("Color")
-        if base is not None and not base.is_linked:
-            color[:3] = list(base.default_value)[:3]
-        elif base is not None:
-            node = base.links[0].from_node
-            if node.type == "TEX_IMAGE" and node.image is not None:
-                texture = image_texture(node.image)
-        a = bsdf.inputs.get("Alpha")
-        if a is not None and not a.is_linked:
-            color[3] = float(a.default_value)
-        r = bsdf.inputs.get("Roughness")
-        if r is not None and not r.is_linked:
-            roughness = float(r.default_value)
-        s = bsdf.inputs.get("Specular IOR Level") or bsdf.inputs.get("Specular")
-        if bsdf.type == "BSDF_DIFFUSE":
-            specular = 0.0
-        elif s is not None and not s.is_linked:
-            specular = float(s.default_value)
-    if alpha is not None:
-        color[3] = alpha
-    shininess = float(np.clip(2.0 / max(roughness, 0.05) ** 4 - 2.0, 1.0, 512.0))
-    return Material(tuple(float(c) for c in color), specular * (1.0 - roughness), shininess,  # type: ignore[arg-type]
-                    texture, bool(getattr(mat, "use_backface_culling", False)), emission)
+    node = _surface_node(tree) if tree else None
+    if node is None:
+        return display
+
+    def warn(reason: str) -> None:
+        line = f"Material '{mat.name}': {reason}"
+        if warnings is not None and line not in warnings:  # once per material and reason per frame
+            warnings.append(line)
+
+    closure = _closure(node, warn)
+    if closure is None:
+        return display
+    opacity = closure.opacity
+    base = closure.albedo / opacity if opacity > 1e-6 else np.zeros(3)
+    # The render blends the surface over what is behind with its alpha: the emission and
+    # the highlight are scaled back so that alpha × (them) is the closure's.
+    emission = closure.emission / opacity if opacity > 1e-6 else np.zeros(3)
+    specular = closure.specular / opacity if opacity > 1e-6 else 0.0
+    roughness = closure.roughness
+    shininess = _shininess(roughness)
+    return Material((float(base[0]), float(base[1]), float(base[2]), opacity if alpha is None else alpha),
+                    float(specular * (1.0 - roughness)), shininess, closure.texture, cull,
+                    (float(emission[0]), float(emission[1]), float(emission[2])))
 
 
 def _constant(socket: bpy.types.NodeSocket | None) -> tuple[float, float, float] | float | None:
@@ -1017,7 +1128,7 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
             alpha = float(settings.mirror_alpha) if role == "MIRROR" and settings is not None else None
             name = _part_name(entry.base, index, taken)
             part_slot[name] = index
-            material = _material(mat, alpha)
+            material = _material(mat, alpha, warnings)
             uvs = None
             if material.texture is not None and indexed is not None and indexed.uvs is not None:
                 uvs = indexed.uvs[indexed.indices]

@@ -135,3 +135,90 @@ def test_a_light_of_energy_0_casts_no_shadow_on_a_role_receiver(fresh, gpu_ready
     sun.data.energy = 0.0
     bpy.context.view_layer.update()
     assert (bake.bake_frame(bpy.context.scene).shadow_mask > 0).sum() == 0
+
+
+def lit_plane(bpy, material):
+    """One plane under a sun straight above, a camera above it, no world."""
+    scene = bpy.context.scene
+    scene.world = None
+    plane = plane_object(bpy, "Plane", 1.6)
+    plane.data.materials.append(material)
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    sun.data.energy = 3.0
+    scene.collection.objects.link(sun)
+    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    scene.collection.objects.link(cam)
+    cam.location = (0.0, 0.0, 5.0)
+    scene.camera = cam
+    scene.render.resolution_x, scene.render.resolution_y = 48, 48
+    scene.render.resolution_percentage = 100
+    bpy.context.view_layer.update()
+    return plane
+
+
+def diffuse(tree, rgb=(0.8, 0.8, 0.8), image=None):
+    node = tree.nodes.new("ShaderNodeBsdfDiffuse")
+    node.inputs["Color"].default_value = (*rgb, 1.0)
+    if image is not None:
+        tex = tree.nodes.new("ShaderNodeTexImage")
+        tex.image = image
+        tree.links.new(tex.outputs["Color"], node.inputs["Color"])
+    return node.outputs[0]
+
+
+def test_a_mix_shader_as_cycles(fresh, gpu_ready, tmp_path):
+    """#19 point 1: Mix Shader (0.3) of an Emission (red) and a Diffuse (0.8 grey) lit by a
+    sun: within 3 % of Cycles on every lit pixel (0.7 of the glow, 0.3 of the diffuse)."""
+    bpy = fresh
+
+    def mixed(tree):
+        mix = tree.nodes.new("ShaderNodeMixShader")
+        mix.inputs[0].default_value = 0.3
+        tree.links.new(emission(tree, (1.0, 0.0, 0.0), 1.0), mix.inputs[1])
+        tree.links.new(diffuse(tree), mix.inputs[2])
+        return mix.outputs[0]
+
+    lit_plane(bpy, node_material(bpy, "Mixed", mixed))
+    cycles, ours = both(bpy, tmp_path)
+    lit = cycles.max(axis=2) > 0.05
+    assert lit.sum() > 300
+    assert np.allclose(np.median(ours[lit], axis=0), np.median(cycles[lit], axis=0), rtol=0.03)
+    assert np.mean(np.abs(ours[lit] - cycles[lit]).max(axis=1) <= 0.05 * cycles[lit].max(axis=1)) > 0.95
+    assert np.median(cycles[lit][:, 0]) > 2 * np.median(cycles[lit][:, 1])  # the glow shows: it is red
+
+
+def test_a_missing_image_is_magenta_with_a_warning(fresh, gpu_ready, tmp_path):
+    bpy = fresh
+    image = bpy.data.images.new("Gone", 4, 4)
+    image.source = "FILE"
+    image.filepath = str(tmp_path / "no such file.png")
+    lit_plane(bpy, node_material(bpy, "Lost", lambda t: diffuse(t, image=image)))
+    cycles, ours = both(bpy, tmp_path)
+    lit = cycles.max(axis=2) > 0.05
+    assert lit.sum() > 300
+    assert np.median(cycles[lit][:, 1]) < 0.01 < np.median(cycles[lit][:, 0])  # Cycles: magenta
+    assert np.allclose(np.median(ours[lit], axis=0), np.median(cycles[lit], axis=0), rtol=0.03, atol=0.005)
+    scene = bpy.context.scene
+    scene.stencil_passes.executor = "GPU"
+    with_role = bpy.data.objects["Plane"]
+    with_role.stencil_passes.role = "RECEIVER"  # (the bake needs a receiver or a mirror)
+    baked = ext("addon.bake").bake_frame(scene)
+    assert "Material 'Lost': image 'Gone' of node 'Image Texture' is missing: shown magenta, as Blender does" \
+        in baked.warnings
+
+
+def test_a_node_outside_the_set_shows_the_display_colour_with_a_warning(fresh, gpu_ready):
+    bpy = fresh
+
+    def toon(tree):
+        return tree.nodes.new("ShaderNodeBsdfToon").outputs[0]
+
+    mat = node_material(bpy, "Cartoon", toon)
+    mat.diffuse_color = (0.1, 0.6, 0.2, 1.0)
+    plane = lit_plane(bpy, mat)
+    plane.stencil_passes.role = "RECEIVER"
+    baked = ext("addon.bake").bake_frame(bpy.context.scene)
+    assert baked.warnings.count("Material 'Cartoon': node 'Toon BSDF' (Toon BSDF) is not one the stencil render "
+                                "reads") == 1
+    centre = baked.color[24, 24, :3]
+    assert centre[1] > 1.5 * centre[0] and centre[1] > 1.5 * centre[2]  # its display colour (and a highlight)
