@@ -36,6 +36,8 @@ EXPECTED = {
     "SHADOW_UNMARK": ((False, 0, F.LESS), (True, 0xFF, R | S, Op.KEEP, Op.KEEP, Op.ZERO, F.ALWAYS), NO_COLOR, C.NONE,
                       True),
     "TRANSPARENT": ((True, 0, F.LESS_EQUAL), (False,), ALPHA, C.BACK, True),
+    "TRANSPARENT_IN_MIRROR": ((True, 0, F.LESS_EQUAL), (True, L, 0xFF, Op.KEEP, Op.KEEP, Op.KEEP, F.EQUAL), ALPHA,
+                              C.BACK, True),
     "HOLDOUT": ((True, 0, F.LESS_EQUAL), (False,), OPAQUE, C.NONE, True),
     "MARK_STENCIL": ((True, 0, F.LESS), (True, 0xFF, 0xFF, Op.KEEP, Op.KEEP, Op.REPLACE, F.ALWAYS), NO_COLOR, C.BACK,
                      True),

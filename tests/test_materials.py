@@ -222,3 +222,75 @@ def test_a_node_outside_the_set_shows_the_display_colour_with_a_warning(fresh, g
                                 "reads") == 1
     centre = baked.color[24, 24, :3]
     assert centre[1] > 1.5 * centre[0] and centre[1] > 1.5 * centre[2]  # its display colour (and a highlight)
+
+
+@pytest.mark.parametrize("rigged", [False, True])
+def test_a_glass_pane_in_a_mirror_as_seen_directly(fresh, gpu_ready, tmp_path, rigged):
+    """#19 point 4: a 50 % pane in front of a box, seen in a mirror from camera B, equals
+    the pane seen directly from A, the reflection of B (mirror hidden), flipped left to
+    right: blended over the box (0.5, 0.5, 0), not drawn opaque; within 1/255 on the
+    mirror's pixels, on both devices; a mirror given the role and a mirror rig."""
+    import math
+
+    from test_mirror_rigs import select
+
+    bpy = fresh
+    scene = bpy.context.scene
+    scene.world = bpy.data.worlds.new("White")
+    scene.world.color = (1.0, 1.0, 1.0)  # ambient 1: every surface shows its base colour
+    mirror = plane_object(bpy, "Mirror", 4.0, (0.0, 0.0, 1.0), (math.radians(90), 0, 0))
+    mirror.stencil_passes.role = "MIRROR"
+    mirror.stencil_passes.mirror_alpha = 0.0
+    box = plane_object(bpy, "Box", 1.2, (-2.0, -1.5, 1.0), (math.radians(90), 0, 0))
+    box.data.materials.append(node_material(bpy, "Green", lambda t: diffuse(t, (0.0, 1.0, 0.0))))
+
+    def glass(tree):
+        mix = tree.nodes.new("ShaderNodeMixShader")
+        mix.inputs[0].default_value = 0.5
+        tree.links.new(tree.nodes.new("ShaderNodeBsdfTransparent").outputs[0], mix.inputs[1])
+        tree.links.new(diffuse(tree, (1.0, 0.0, 0.0)), mix.inputs[2])
+        return mix.outputs[0]
+
+    pane = plane_object(bpy, "Pane", 0.8, (-2.0, -0.8, 1.0), (math.radians(90), 0, 0))
+    pane.data.materials.append(node_material(bpy, "Glass", glass))
+    for obj in (box, pane):
+        obj.data.materials[0].use_backface_culling = False
+    cams = {}
+    for name, y, yaw in (("B", -4.0, 31.0), ("A", 4.0, 180.0 - 31.0)):
+        cam = bpy.data.objects.new(name, bpy.data.cameras.new(name))
+        scene.collection.objects.link(cam)
+        cam.location, cam.rotation_euler = (2.0, y, 1.0), (math.radians(90), 0.0, math.radians(yaw))
+        cams[name] = cam
+    scene.render.resolution_x, scene.render.resolution_y = 120, 80
+    scene.render.resolution_percentage = 100
+    bpy.context.view_layer.update()
+    if rigged:
+        select(bpy, mirror, box, pane)
+        assert bpy.ops.stencil_passes.add_mirror() == {"FINISHED"}
+    bake = ext("addon.bake")
+    scene.render.engine = "STENCIL_PASSES"
+    for executor in ("GPU", "REFERENCE"):
+        scene.stencil_passes.executor = executor
+        scene.camera = cams["B"]
+        bpy.context.view_layer.update()
+        inside = bake.bake_frame(scene, executor=executor).mirror_mask > 0
+        through = rgb_of(bpy, scene, tmp_path / f"through_{executor}.exr")
+        scene.camera = cams["A"]
+        mirror.hide_render = True
+        bpy.context.view_layer.update()
+        try:
+            direct = rgb_of(bpy, scene, tmp_path / f"direct_{executor}.exr")
+        finally:
+            mirror.hide_render = False
+        assert inside.sum() > 2000, executor
+        blended = np.all(np.abs(through - (0.5, 0.5, 0.0)) < 1 / 255, axis=2) & inside
+        assert blended.sum() > 100, (executor, int(blended.sum()))
+        flipped = direct[:, ::-1]
+        # Away from silhouettes (a pixel centre on an edge goes to one side by the fill
+        # rule, which a left-right flip does not keep).
+        flat = inside.copy()
+        for axis in (0, 1):
+            for step in (-1, 1):
+                flat &= np.abs(np.roll(flipped, step, axis) - flipped).max(axis=2) < 1e-6
+        close = np.abs(through[flat] - flipped[flat]).max(axis=1) <= 1 / 255
+        assert flat.sum() > 0.8 * inside.sum() and close.mean() > 0.999, (executor, float(close.mean()))

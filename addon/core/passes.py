@@ -51,6 +51,7 @@ from .states import (
     SHADOW_UNMARK,
     SHADOWED_BIT,
     TRANSPARENT,
+    TRANSPARENT_IN_MIRROR,
     oriented,
     with_stencil,
 )
@@ -673,6 +674,12 @@ def _mirror_level(
                 rig_meshes = tuple(m for m in rig_meshes if m not in mirror.reflected_sources)
                 receivers_drawn = {}
             inner_ident = {"chain": names, "level": new_level}
+            # Alpha-blended meshes are drawn after the mirror's opaque world, sorted back to
+            # front, as outside mirrors (``transparent_pass``).
+            see_computed = transparent_meshes(scene, computed)
+            see_rig = transparent_meshes(scene, rig_meshes)
+            computed = tuple(m for m in computed if m not in see_computed)
+            rig_meshes = tuple(m for m in rig_meshes if m not in see_rig)
             if computed:
                 passes.append(DrawPass(
                     f"reflect {tag}", computed, reflect, stencil_ref=new_level, matrix=inner,
@@ -699,6 +706,25 @@ def _mirror_level(
                                           chain=names, receiver_draws=draws)
             passes += _mirror_level(scene, geometry, mirrors, casters, receivers, options,
                                     (*chain, index), inner, inner_clips)
+            if see_computed or see_rig:
+                see_state = TRANSPARENT_IN_MIRROR if options.use_stencil else TRANSPARENT
+                eye_world = np.asarray(scene.camera.position, dtype=np.float64)
+                drawn = [(m, inner, inner_clips, (new_level % 2 == 1) == flip) for m in see_computed] + [
+                    (m, at_level, rig_clips, outer_reflected == flip) for m in see_rig]
+
+                def seen_at(item: tuple[str, FloatArray | None, tuple[FloatArray, ...], bool],
+                            eye_world: FloatArray = eye_world) -> float:
+                    name, m = item[0], item[1]
+                    centre = np.append(scene.meshes[name].bounding_corners[:, :3].mean(axis=0), 1.0)
+                    placed = (np.eye(4) if m is None else np.asarray(m)) @ centre
+                    return float(np.linalg.norm(placed[:3] / placed[3] - eye_world))
+
+                for name, m, clip, mirrored in sorted(drawn, key=seen_at, reverse=True):
+                    passes.append(DrawPass(
+                        f"transparent {tag}", (name,), oriented(see_state, reflected=mirrored, cull=options.cull),
+                        stencil_ref=new_level, matrix=m, light_matrix=inner, clip_planes=clip,
+                        kind=PassKind.TRANSPARENT, **inner_ident,  # type: ignore[arg-type]
+                    ))
         # The surface over its reflection; restores its depth and the level (DECR).
         passes += _mirror_surface(mirror, names, new_level, at_level, clips)
     return passes
@@ -856,7 +882,7 @@ def transparent_pass(scene: SceneData, meshes: tuple[str, ...], cull: CullMode =
     distance of their bounding-box centres from the camera, alpha-blended (SRC_ALPHA,
     INV_SRC_ALPHA), depth tested LESS_EQUAL without depth writes, so each shows what is
     behind it (objects sorted, not triangles: EEVEE's Blended mode does the same). In
-    mirrors they are drawn like opaque meshes."""
+    mirrors the same, after the mirror's opaque world (``_mirror_level``)."""
     eye = scene.camera.position
 
     def distance(name: str) -> float:

@@ -43,6 +43,7 @@ __all__ = [
     "SUBTRACT_LIGHT",
     "TABLE",
     "TRANSPARENT",
+    "TRANSPARENT_IN_MIRROR",
     "oriented",
     "pipeline_state",
     "stencil_ops",
@@ -166,6 +167,9 @@ SHADOW_UNMARK = pipeline_state(depth_enable=False, depth_write=False, stencil=st
                                cull=CullMode.NONE)
 # Alpha < 1, back to front over everything: depth LESS_EQUAL, no depth writes.
 TRANSPARENT = pipeline_state(depth_write=False, depth_func=F.LESS_EQUAL, blend=BlendDesc.alpha_blend())
+# The same inside a mirror: only where the stencil level is the mirror's (EQUAL ref).
+TRANSPARENT_IN_MIRROR = pipeline_state(depth_write=False, depth_func=F.LESS_EQUAL, stencil=stencil_ops(F.EQUAL),
+                                       read_mask=LEVEL_MASK, blend=BlendDesc.alpha_blend())
 # Holdout: colour (0, 0, 0, 0) where the holdout surface is nearest, both sides.
 HOLDOUT = pipeline_state(depth_write=False, depth_func=F.LESS_EQUAL, cull=CullMode.NONE)
 # Visible pixels of some geometry get the stencil ref (ALWAYS / REPLACE), no colour.
