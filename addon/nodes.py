@@ -15,7 +15,25 @@ import bpy
 
 Operand = Union["Expr", float, int, Sequence[float]]
 
-__all__ = ["Builder", "Expr"]
+__all__ = ["Builder", "Expr", "tagged_group"]
+
+GROUP_TAG = "stencil_passes_group"
+
+
+def tagged_group(label: str, version: str, inputs: Sequence[tuple[str, str]]
+                 ) -> tuple[bpy.types.NodeTree, bool]:
+    """The geometry-nodes group tagged ``version`` (found by its tag, so a rename keeps
+    it), or a new one named ``label`` with ``inputs`` (name, socket type) and a Geometry
+    output; True when it is new (its nodes are still to be built)."""
+    for group in bpy.data.node_groups:
+        if group.get(GROUP_TAG) == version:
+            return group, False
+    ng = bpy.data.node_groups.new(label, "GeometryNodeTree")
+    ng[GROUP_TAG] = version
+    for name, socket_type in inputs:
+        ng.interface.new_socket(name, in_out="INPUT", socket_type=socket_type)
+    ng.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+    return ng, True
 
 
 class Expr:
@@ -193,6 +211,16 @@ class Builder:
         self.link(geometry, node.inputs["Geometry"])
         self.link(value.socket, node.inputs["Attribute"])
         return Expr(self, node.outputs[output], value.kind)
+
+    def active_camera(self) -> tuple[Expr, Expr]:
+        """The scene's active camera as (its position, its axis toward the viewer: local
+        +Z), relative to the object the group runs on."""
+        camera = self.node("GeometryNodeObjectInfo", transform_space="RELATIVE")
+        self.link(self.node("GeometryNodeInputActiveCamera").outputs[0], camera.inputs["Object"])
+        rotate = self.node("ShaderNodeVectorRotate", rotation_type="EULER_XYZ")
+        rotate.inputs["Vector"].default_value = (0.0, 0.0, 1.0)
+        self.link(camera.outputs["Rotation"], rotate.inputs["Rotation"])
+        return self.expr(camera.outputs["Location"]), self.normalize(self.expr(rotate.outputs["Vector"]))
 
     def geometry_switch(self, condition: Expr, if_true: bpy.types.NodeSocket,
                         if_false: bpy.types.NodeSocket) -> bpy.types.NodeSocket:

@@ -24,8 +24,8 @@ from __future__ import annotations
 
 import bpy
 
-from .nodes import Builder, Expr
-from .shadow_nodes import GROUP_TAG, _clip, _realized_object
+from .nodes import Builder, Expr, tagged_group
+from .shadow_nodes import _clip, _realized_object
 
 __all__ = ["PORTAL_GROUP_VERSION", "PORTAL_MODIFIER", "portal_node_group"]
 
@@ -48,26 +48,15 @@ def _clip_dropping(b: Builder, geometry: bpy.types.NodeSocket, a: Expr, offset: 
 
 def portal_node_group() -> bpy.types.NodeTree:
     """The shared portal group (found by its tag, so a rename keeps it)."""
-    for group in bpy.data.node_groups:
-        if group.get(GROUP_TAG) == PORTAL_GROUP_VERSION:
-            return group
-    ng = bpy.data.node_groups.new("Stencil Passes Portal", "GeometryNodeTree")
-    ng[GROUP_TAG] = PORTAL_GROUP_VERSION
-    ng.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
-    ng.interface.new_socket("Mirror", in_out="INPUT", socket_type="NodeSocketObject")
-    ng.interface.new_socket("Orthographic", in_out="INPUT", socket_type="NodeSocketBool")
-    ng.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+    ng, new = tagged_group("Stencil Passes Portal", PORTAL_GROUP_VERSION, (
+        ("Geometry", "NodeSocketGeometry"), ("Mirror", "NodeSocketObject"), ("Orthographic", "NodeSocketBool")))
+    if not new:
+        return ng
     b = Builder(ng)
     group_in = b.node("NodeGroupInput")
     group_out = b.node("NodeGroupOutput")
     _, mirror = _realized_object(b, group_in.outputs["Mirror"])
-    camera = b.node("GeometryNodeObjectInfo", transform_space="RELATIVE")
-    b.link(b.node("GeometryNodeInputActiveCamera").outputs[0], camera.inputs["Object"])
-    eye = b.expr(camera.outputs["Location"])
-    rotate = b.node("ShaderNodeVectorRotate", rotation_type="EULER_XYZ")
-    rotate.inputs["Vector"].default_value = (0.0, 0.0, 1.0)
-    b.link(camera.outputs["Rotation"], rotate.inputs["Rotation"])
-    axis = b.normalize(b.expr(rotate.outputs["Vector"]))  # toward the viewer
+    eye, axis = b.active_camera()
     ortho = b.expr(group_in.outputs["Orthographic"])
     centre = b.statistic(mirror, b.position(), "POINT", "Mean")
     normal_node = b.node("GeometryNodeInputNormal")

@@ -21,11 +21,10 @@ from __future__ import annotations
 
 import bpy
 
-from .nodes import Builder, Expr
+from .nodes import Builder, Expr, tagged_group
 
 __all__ = ["SHADOW_GROUP_VERSION", "shadow_node_group"]
 
-GROUP_TAG = "stencil_passes_group"
 SHADOW_GROUP_VERSION = "SHADOW_4"
 # Each flattened point moves toward the scene camera by RELIEF × its caster point's
 # height above the receiver: overlapping layers of one shadow (a caster's parts that
@@ -168,14 +167,9 @@ def _clip(b: Builder, geometry: bpy.types.NodeSocket, a: Expr, offset: Expr) -> 
 
 def shadow_node_group() -> bpy.types.NodeTree:
     """The shared shadow group (found by its tag, so a rename keeps it)."""
-    for group in bpy.data.node_groups:
-        if group.get(GROUP_TAG) == SHADOW_GROUP_VERSION:
-            return group
-    ng = bpy.data.node_groups.new("Stencil Passes Shadow", "GeometryNodeTree")
-    ng[GROUP_TAG] = SHADOW_GROUP_VERSION
-    for name, socket_type in INPUTS:
-        ng.interface.new_socket(name, in_out="INPUT", socket_type=socket_type)
-    ng.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+    ng, new = tagged_group("Stencil Passes Shadow", SHADOW_GROUP_VERSION, INPUTS)
+    if not new:
+        return ng
     b = Builder(ng)
     group_in = b.node("NodeGroupInput")
     group_out = b.node("NodeGroupOutput")
@@ -206,13 +200,8 @@ def shadow_node_group() -> bpy.types.NodeTree:
     projected = (p * pl - l_xyz * dist) / (pl - dist * l_w) + n * b.expr(group_in.outputs["Offset"])
     # The relief toward the scene camera (see RELIEF): its position, or for an
     # orthographic camera its axis (local +Z, toward the viewer).
-    camera = b.node("GeometryNodeObjectInfo", transform_space="RELATIVE")
-    b.link(b.node("GeometryNodeInputActiveCamera").outputs[0], camera.inputs["Object"])
-    axis = b.node("ShaderNodeVectorRotate", rotation_type="EULER_XYZ")
-    axis.inputs["Vector"].default_value = (0.0, 0.0, 1.0)
-    b.link(camera.outputs["Rotation"], axis.inputs["Rotation"])
-    toward = b.select(b.expr(group_in.outputs["Orthographic"]), b.normalize(b.expr(axis.outputs["Vector"])),
-                      b.normalize(b.expr(camera.outputs["Location"]) - projected))
+    eye, axis = b.active_camera()
+    toward = b.select(b.expr(group_in.outputs["Orthographic"]), axis, b.normalize(eye - projected))
     projected = projected + toward * (dist * RELIEF)
     set_position = b.node("GeometryNodeSetPosition")
     b.link(toward_light, set_position.inputs["Geometry"])

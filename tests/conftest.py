@@ -111,3 +111,34 @@ class reported:
         message = str(self._info.value)
         assert "Traceback" not in message and "Python:" not in message, f"a traceback, not a report: {message}"
         return handled
+
+
+def emissive(bpy, name, rgb):
+    """A material emitting ``rgb`` (strength 1): lights do not change it, so it classifies
+    objects in Blender's renders."""
+    mat = bpy.data.materials.new(name)
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    nodes = mat.node_tree.nodes
+    nodes.clear()
+    emit = nodes.new("ShaderNodeEmission")
+    emit.inputs["Color"].default_value = (*rgb, 1.0)
+    out = nodes.new("ShaderNodeOutputMaterial")
+    mat.node_tree.links.new(emit.outputs[0], out.inputs["Surface"])
+    return mat
+
+
+def use_engine(scene, engine):
+    """``scene`` rendered by Cycles or EEVEE at pixel centres: one sample, a tiny filter."""
+    if engine == "CYCLES":
+        scene.render.engine = "CYCLES"
+        scene.cycles.samples = 1
+        scene.cycles.use_denoising = False
+        scene.cycles.use_adaptive_sampling = False
+        scene.cycles.filter_width = 0.01
+    else:
+        items = {i.identifier for i in scene.render.bl_rna.properties["engine"].enum_items}
+        scene.render.engine = "BLENDER_EEVEE_NEXT" if "BLENDER_EEVEE_NEXT" in items else "BLENDER_EEVEE"
+        scene.eevee.taa_render_samples = 1
+        if hasattr(scene.render, "filter_size"):
+            scene.render.filter_size = 0.01

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import PACKAGE, ext, reported
+from conftest import PACKAGE, emissive, ext, reported
 
 
 def select(bpy, active, *others):
@@ -398,16 +398,8 @@ def test_the_mirror_shows_what_a_cycles_mirror_shows(fresh, gpu_ready, tmp_path)
         bpy.ops.mesh.primitive_cube_add(size=0.7, location=places[name], rotation=(0.3, 0.2, 0.5))
         obj = bpy.context.active_object
         obj.name = name
-        mat = bpy.data.materials.new(name)
-        mat.diffuse_color = (*rgb, 1.0)  # what the stencil passes shade (ambient 1, no lights)
-        if bpy.app.version < (5, 0, 0):
-            mat.use_nodes = True
-        nodes = mat.node_tree.nodes
-        nodes.clear()
-        emit = nodes.new("ShaderNodeEmission")
-        emit.inputs["Color"].default_value = (*rgb, 1.0)
-        out = nodes.new("ShaderNodeOutputMaterial")
-        mat.node_tree.links.new(emit.outputs[0], out.inputs["Surface"])
+        mat = emissive(bpy, name, rgb)
+        mat.diffuse_color = (*rgb, 1.0)
         obj.data.materials.append(mat)
     mirror = plane_object(bpy, "Mirror", 3.0, (0.0, 2.0, 1.2), (math.radians(90), 0, 0))
     glossy = bpy.data.materials.new("Glossy")

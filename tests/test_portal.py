@@ -13,22 +13,9 @@ import math
 
 import numpy as np
 import pytest
-from conftest import ext
+from conftest import emissive, ext, use_engine
 from test_mirror_rigs import plane_object, select
 from test_shadow_rigs import render_linear
-
-
-def emissive(bpy, name, rgb):
-    mat = bpy.data.materials.new(name)
-    if bpy.app.version < (5, 0, 0):
-        mat.use_nodes = True
-    nodes = mat.node_tree.nodes
-    nodes.clear()
-    emit = nodes.new("ShaderNodeEmission")
-    emit.inputs["Color"].default_value = (*rgb, 1.0)
-    out = nodes.new("ShaderNodeOutputMaterial")
-    mat.node_tree.links.new(emit.outputs[0], out.inputs["Surface"])
-    return mat
 
 
 @pytest.fixture
@@ -62,21 +49,6 @@ def stage(fresh, gpu_ready):
     return bpy
 
 
-def use_engine(bpy, scene, engine):
-    if engine == "CYCLES":
-        scene.render.engine = "CYCLES"
-        scene.cycles.samples = 1
-        scene.cycles.use_denoising = False
-        scene.cycles.use_adaptive_sampling = False
-        scene.cycles.filter_width = 0.01
-    else:
-        items = {i.identifier for i in scene.render.bl_rna.properties["engine"].enum_items}
-        scene.render.engine = "BLENDER_EEVEE_NEXT" if "BLENDER_EEVEE_NEXT" in items else "BLENDER_EEVEE"
-        scene.eevee.taa_render_samples = 1
-        if hasattr(scene.render, "filter_size"):
-            scene.render.filter_size = 0.01
-
-
 def generated(bpy):
     return [o for o in bpy.data.objects if o.stencil_passes.rig_kind != "NONE"]
 
@@ -93,7 +65,7 @@ def renders(bpy, tmp_path, engine, tag=""):
     mirror's pixels, a 1-pixel band at its edge)."""
     scene = bpy.context.scene
     mask = ext("addon.bake").bake_frame(scene).mirror_mask > 0
-    use_engine(bpy, scene, engine)
+    use_engine(scene, engine)
     with_rig = render_linear(bpy, scene, tmp_path / f"rig{tag}.exr")
     portals(bpy, False)
     try:

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import PACKAGE, ext, reported
+from conftest import PACKAGE, ext, reported, use_engine
 from test_mirror_rigs import plane_object, select, snapshot, world_vertices
 
 
@@ -594,20 +594,10 @@ def test_every_caster_darkens_once_in_blenders_renders(overlap_stage, tmp_path, 
     scene = bpy.context.scene
     scene.render.resolution_x, scene.render.resolution_y = 240, 180
     add_shadow(bpy, "Floor", "Caster", "Sun")
+    use_engine(scene, engine)
     if engine == "CYCLES":
-        scene.render.engine = "CYCLES"
-        scene.cycles.samples = 1
         scene.cycles.min_transparent_bounces = 16  # no Russian roulette: 1 sample shows the expected value
-        scene.cycles.use_denoising = False
-        scene.cycles.use_adaptive_sampling = False
         scene.cycles.transparent_max_bounces = 16
-        scene.cycles.filter_width = 0.01  # pixel centres
-    else:
-        items = {i.identifier for i in scene.render.bl_rna.properties["engine"].enum_items}
-        scene.render.engine = "BLENDER_EEVEE_NEXT" if "BLENDER_EEVEE_NEXT" in items else "BLENDER_EEVEE"
-        scene.eevee.taa_render_samples = 1
-        if hasattr(scene.render, "filter_size"):
-            scene.render.filter_size = 0.01
     r = render_linear(bpy, scene, tmp_path / f"{engine}.exr")
     floor = r > 0.05
     shadow = floor & (r < 0.9)
