@@ -830,6 +830,19 @@ def _slot_materials(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> li
     return slots or [None]
 
 
+def _reflected_slots(reflection: bpy.types.Object, source: bpy.types.Object,
+                     slots: list[bpy.types.Material | None]) -> list[bpy.types.Material | None]:
+    """A rig reflection's slot materials: its geometry carries its source mesh's, so a
+    slot the source links to the object takes the source's material there, slot by slot
+    (unless the reflection's own slot is object-linked: what the user gave it wins)."""
+    out = list(slots)
+    for i, slot in enumerate(source.material_slots):
+        own = reflection.material_slots[i] if i < len(reflection.material_slots) else None
+        if slot.link == "OBJECT" and not (own is not None and own.link == "OBJECT") and i < len(out):
+            out[i] = slot.material
+    return out
+
+
 def _instance_materials(evaluated: bpy.types.Object) -> list[bpy.types.Material | None]:
     """The slot materials of an instance's (evaluated) object."""
     slots = [slot.material for slot in evaluated.material_slots]
@@ -1121,6 +1134,8 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
             data, parts = runtime.cached_mesh(obj.name, fingerprint, read, matrix, _moved,
                                               render=depsgraph.mode == "RENDER")
             slots = _slot_materials(obj, depsgraph)
+            if kind == "REFLECTION" and settings is not None and settings.rig_source is not None:
+                slots = _reflected_slots(obj, settings.rig_source, slots)
         role = settings.role if settings is not None else "NONE"
         names = []
         for index, indexed in parts.items():

@@ -294,3 +294,48 @@ def test_a_glass_pane_in_a_mirror_as_seen_directly(fresh, gpu_ready, tmp_path, r
                 flat &= np.abs(np.roll(flipped, step, axis) - flipped).max(axis=2) < 1e-6
         close = np.abs(through[flat] - flipped[flat]).max(axis=1) <= 1 / 255
         assert flat.sum() > 0.8 * inside.sum() and close.mean() > 0.999, (executor, float(close.mean()))
+
+
+def test_a_reflection_takes_its_sources_object_linked_material(fresh, gpu_ready):
+    """#19 point 5: a source whose slot is linked to the object (red) over its mesh's
+    material (green): its rig reflection shows red in the bake, slot by slot; a material
+    the user links on the reflection itself still wins."""
+    from test_bake import build_wall_room
+    from test_mirror_rigs import select
+
+    bpy = build_wall_room(fresh)
+    objs = bpy.data.objects
+    cube = objs["Cube"]  # green through its mesh
+    red = bpy.data.materials.new("Red")
+    red.diffuse_color = (1.0, 0.0, 0.0, 1.0)
+    if bpy.app.version < (5, 0, 0):
+        red.use_nodes = True
+    red.node_tree.nodes["Principled BSDF"].inputs["Base Color"].default_value = (1.0, 0.0, 0.0, 1.0)
+    red.node_tree.nodes["Principled BSDF"].inputs["Specular IOR Level"].default_value = 0.0
+    cube.material_slots[0].link = "OBJECT"
+    cube.material_slots[0].material = red
+    bpy.data.objects.remove(objs["Suzanne"])  # (red too: only the cube is red now)
+    bpy.context.view_layer.update()
+    select(bpy, objs["Mirror"], cube)
+    assert bpy.ops.stencil_passes.add_mirror() == {"FINISHED"}
+    baked = ext("addon.bake").bake_frame(bpy.context.scene)
+    inside = baked.mirror_mask == 1
+    is_red = np.all(np.abs(baked.color[..., :3] - (1, 0, 0)) < 1e-3, axis=2)
+    is_green = np.all(np.abs(baked.color[..., :3] - (0, 1, 0)) < 1e-3, axis=2)
+    assert (is_red & inside).sum() > 20 and not (is_green & inside).any()
+    assert (is_red & ~inside).sum() > 20  # the cube itself, seen directly
+    reflection = objs["Cube (reflected in Mirror)"]
+    blue = bpy.data.materials.new("Blue")
+    blue.diffuse_color = (0.0, 0.0, 1.0, 1.0)
+    if bpy.app.version < (5, 0, 0):
+        blue.use_nodes = True
+    blue.node_tree.nodes["Principled BSDF"].inputs["Base Color"].default_value = (0.0, 0.0, 1.0, 1.0)
+    blue.node_tree.nodes["Principled BSDF"].inputs["Specular IOR Level"].default_value = 0.0
+    if not reflection.material_slots:
+        reflection.data.materials.append(None)
+    reflection.material_slots[0].link = "OBJECT"
+    reflection.material_slots[0].material = blue
+    bpy.context.view_layer.update()
+    baked = ext("addon.bake").bake_frame(bpy.context.scene)
+    is_blue = np.all(np.abs(baked.color[..., :3] - (0, 0, 1)) < 1e-3, axis=2)
+    assert (is_blue & (baked.mirror_mask == 1)).sum() > 20
