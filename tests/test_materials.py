@@ -306,12 +306,7 @@ def test_a_reflection_takes_its_sources_object_linked_material(fresh, gpu_ready)
     bpy = build_wall_room(fresh)
     objs = bpy.data.objects
     cube = objs["Cube"]  # green through its mesh
-    red = bpy.data.materials.new("Red")
-    red.diffuse_color = (1.0, 0.0, 0.0, 1.0)
-    if bpy.app.version < (5, 0, 0):
-        red.use_nodes = True
-    red.node_tree.nodes["Principled BSDF"].inputs["Base Color"].default_value = (1.0, 0.0, 0.0, 1.0)
-    red.node_tree.nodes["Principled BSDF"].inputs["Specular IOR Level"].default_value = 0.0
+    red = node_material(bpy, "Red", lambda t: diffuse(t, (1.0, 0.0, 0.0)))
     cube.material_slots[0].link = "OBJECT"
     cube.material_slots[0].material = red
     bpy.data.objects.remove(objs["Suzanne"])  # (red too: only the cube is red now)
@@ -325,12 +320,7 @@ def test_a_reflection_takes_its_sources_object_linked_material(fresh, gpu_ready)
     assert (is_red & inside).sum() > 20 and not (is_green & inside).any()
     assert (is_red & ~inside).sum() > 20  # the cube itself, seen directly
     reflection = objs["Cube (reflected in Mirror)"]
-    blue = bpy.data.materials.new("Blue")
-    blue.diffuse_color = (0.0, 0.0, 1.0, 1.0)
-    if bpy.app.version < (5, 0, 0):
-        blue.use_nodes = True
-    blue.node_tree.nodes["Principled BSDF"].inputs["Base Color"].default_value = (0.0, 0.0, 1.0, 1.0)
-    blue.node_tree.nodes["Principled BSDF"].inputs["Specular IOR Level"].default_value = 0.0
+    blue = node_material(bpy, "Blue", lambda t: diffuse(t, (0.0, 0.0, 1.0)))
     if not reflection.material_slots:
         reflection.data.materials.append(None)
     reflection.material_slots[0].link = "OBJECT"
