@@ -330,10 +330,11 @@ def rig_collection_of(owner: bpy.types.Object, scene: bpy.types.Scene) -> bpy.ty
 RIG_TAG = "stencil_passes_group"
 
 
-def relief_eye(scene: bpy.types.Scene, depsgraph: bpy.types.Depsgraph) -> tuple[float, float, float, float] | None:
-    """Where a shadow rig's relief points (``shadow_nodes.RELIEF``): the scene camera's
-    position as ``depsgraph`` evaluates it, or for an orthographic camera its axis
-    toward the viewer; None without a camera."""
+def camera_eye(scene: bpy.types.Scene, depsgraph: bpy.types.Depsgraph) -> tuple[float, float, float, float] | None:
+    """The scene camera as a homogeneous eye: its position (x, y, z, 1) as ``depsgraph``
+    evaluates it, or for an orthographic camera its axis toward the viewer (x, y, z, 0);
+    None without a camera. (A plane (n, d) · eye > 0: the camera is on its front. Where a
+    shadow rig's relief points: ``shadow_nodes.RELIEF``.)"""
     cam = scene.camera
     if cam is None:
         return None
@@ -495,13 +496,7 @@ def _base_input(socket: bpy.types.NodeSocket | None, warn: Callable[[str], None]
     node = socket.links[0].from_node if socket.is_linked else None
     if node is not None and node.type == "TEX_IMAGE":
         image = node.image
-        texture = image_texture(image) if image is not None and image.has_data is not False else None
-        if texture is None and image is not None:
-            try:
-                image.update()  # (an image not loaded yet)
-            except RuntimeError:
-                pass
-            texture = image_texture(image)
+        texture = image_texture(image) if image is not None else None
         if texture is None:
             warn(f"image '{image.name if image is not None else '(none)'}' of node '{node.name}' is missing: "
                  "shown magenta, as Blender does")
@@ -1203,7 +1198,7 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
     owner = {n: name for name, parts in objects.items() for n in parts}
     shadows_of = {base_of[r]: {base_of[light]: parts for light, parts in by_light.items() if light in base_of}
                   for r, by_light in rig_shadows.items() if r in base_of}
-    eye = relief_eye(scene, depsgraph)
+    eye = camera_eye(scene, depsgraph)
     receivers = [
         replace(r, shadows={light: tuple(parts) for light, parts in shadows_of.get(owner[r.mesh], {}).items()},
                 color=rigged_receivers[owner[r.mesh]], lift=rig_lifts[owner[r.mesh]], relief_eye=eye)

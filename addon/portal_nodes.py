@@ -25,7 +25,7 @@ from __future__ import annotations
 import bpy
 
 from .nodes import Builder, Expr, tagged_group
-from .shadow_nodes import _clip, _realized_object
+from .shadow_nodes import clip_at_plane, realized_object
 
 __all__ = ["PORTAL_GROUP_VERSION", "PORTAL_MODIFIER", "portal_node_group"]
 
@@ -43,7 +43,7 @@ def _clip_dropping(b: Builder, geometry: bpy.types.NodeSocket, a: Expr, offset: 
     delete = b.node("GeometryNodeDeleteGeometry", domain="FACE")
     b.link(geometry, delete.inputs["Geometry"])
     b.link((any_inside < 1e-6).socket, delete.inputs["Selection"])
-    return _clip(b, delete.outputs["Geometry"], a, offset)
+    return clip_at_plane(b, delete.outputs["Geometry"], a, offset)
 
 
 def portal_node_group() -> bpy.types.NodeTree:
@@ -55,7 +55,7 @@ def portal_node_group() -> bpy.types.NodeTree:
     b = Builder(ng)
     group_in = b.node("NodeGroupInput")
     group_out = b.node("NodeGroupOutput")
-    _, mirror = _realized_object(b, group_in.outputs["Mirror"])
+    _, mirror = realized_object(b, group_in.outputs["Mirror"])
     eye, axis = b.active_camera()
     ortho = b.expr(group_in.outputs["Orthographic"])
     centre = b.statistic(mirror, b.position(), "POINT", "Mean")

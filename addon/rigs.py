@@ -34,7 +34,7 @@ import numpy as np
 import numpy.typing as npt
 from mathutils import Matrix, Vector
 
-from .blender_scene import MESH_LIKE, SceneError, article, mesh_world_plane, rig_collection_of
+from .blender_scene import MESH_LIKE, SceneError, article, camera_eye, mesh_world_plane, rig_collection_of
 from .gn_inputs import drive_orthographic, driver_path, set_input
 
 Array = npt.NDArray[Any]  # an array of any dtype
@@ -314,12 +314,19 @@ def orphans() -> list[bpy.types.Object]:
     return out
 
 
-def _owners(scene: bpy.types.Scene) -> list[bpy.types.Object]:
-    """The scene's mirrors and receivers that have a rig in it: a rig collection, or
-    generated objects (whose collection may have been deleted by hand)."""
-    return [o for o in scene.objects if (s := _settings(o)) is not None and s.rig_kind == "NONE"
-            and s.role in ("MIRROR", "RECEIVER")
-            and (rig_collection_of(o, scene) is not None or rig_objects(o, scene=scene))]
+def _owners(scene: bpy.types.Scene) -> dict[bpy.types.Object, list[bpy.types.Object]]:
+    """The scene's mirrors and receivers that have a rig in it (a rig collection, or
+    generated objects whose collection may have been deleted by hand), each with its
+    generated objects of this scene: one pass over the file's objects (the sidebar asks
+    at every redraw)."""
+    generated: dict[int, list[bpy.types.Object]] = {}
+    for obj in bpy.data.objects:
+        s = _settings(obj)
+        if s is not None and s.rig_kind != "NONE" and s.rig_plane is not None and s.rig_scene in (None, scene):
+            generated.setdefault(s.rig_plane.as_pointer(), []).append(obj)
+    return {o: generated.get(o.as_pointer(), []) for o in scene.objects
+            if (s := _settings(o)) is not None and s.rig_kind == "NONE" and s.role in ("MIRROR", "RECEIVER")
+            and (o.as_pointer() in generated or rig_collection_of(o, scene) is not None)}
 
 
 def problems(scene: bpy.types.Scene) -> list[tuple[str, str]]:
@@ -334,16 +341,16 @@ def problems(scene: bpy.types.Scene) -> list[tuple[str, str]]:
         found.append((root.name, f"the {what} of scene '{root['stencil_passes_scene'].name}' {verb} in this scene "
                                  "(linked here, by a Linked Copy or by hand): Repair unlinks them, Add Mirror here "
                                  "makes this scene's own"))
-    for owner in _owners(scene):
+    for owner, made in _owners(scene).items():
         coll = rig_collection_of(owner, scene)
         if coll is None:
-            lost = [o.name for o in rig_objects(owner, scene=scene) if not o.users_collection]
+            lost = [o.name for o in made if not o.users_collection]
             found.append((owner.name, f"its rig collection was deleted: {len(lost)} generated object(s) in no "
                                       "collection (lost on save)"))
             continue
         if coll not in scene.collection.children_recursive:
             found.append((owner.name, f"its rig collection '{coll.name}' is not in this scene"))
-        stray = [o.name for o in rig_objects(owner, scene=scene) if coll not in o.users_collection]
+        stray = [o.name for o in made if coll not in o.users_collection]
         if stray:
             found.append((owner.name, f"{len(stray)} generated object(s) outside '{coll.name}': "
                                       + ", ".join(f"'{n}'" for n in stray)))
@@ -556,23 +563,19 @@ def instances_faces(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> bo
     return False
 
 
-def _facing_notes(scene: bpy.types.Scene, mirror: bpy.types.Object, plane: Array,
+def _facing_notes(scene: bpy.types.Scene, depsgraph: bpy.types.Depsgraph, mirror: bpy.types.Object, plane: Array,
                   sources: Sequence[bpy.types.Object]) -> list[str]:
     """Notes for a rig that will show nothing: the mirror seen from behind by the scene
     camera, a source wholly behind the mirror plane (its reflection is in front of the
     mirror, never seen in it)."""
     notes = []
     cam = scene.camera
+    eye = camera_eye(scene, depsgraph)
     two_sided = bool(getattr(mirror.stencil_passes, "mirror_two_sided", False))
-    if cam is not None and not two_sided:
-        if cam.type == "CAMERA" and cam.data.type == "ORTHO":
-            toward = np.array(cam.matrix_world.to_3x3().col[2], dtype=np.float64)  # toward the viewer
-            side = float(plane[:3] @ toward)
-        else:
-            side = float(plane[:3] @ np.array(cam.matrix_world.translation, dtype=np.float64) + plane[3])
-        if side < 0:
-            notes.append(f"mirror '{mirror.name}' faces away from camera '{cam.name}', which sees its back and no "
-                         "reflection: turn the mirror, flip its normals or make it Two-Sided")
+    facing = eye is not None and float(np.asarray(plane, dtype=np.float64) @ np.asarray(eye)) >= 0
+    if cam is not None and eye is not None and not two_sided and not facing:
+        notes.append(f"mirror '{mirror.name}' faces away from camera '{cam.name}', which sees its back and no "
+                     "reflection: turn the mirror, flip its normals or make it Two-Sided")
     for src in sources:
         corners = np.array([src.matrix_world @ Vector(c) for c in src.bound_box], dtype=np.float64)
         if np.all(corners @ plane[:3] + plane[3] <= 1e-6):
@@ -613,7 +616,7 @@ def build_mirror_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, mi
             chosen.remove(src)
             report.skipped.append(f"'{src.name}' (a mirror: mirrors see each other through Mirror Recursion)")
     lights = [o for o in view_layer.objects if o.type == "LIGHT" and rig_kind(o) == "NONE"]
-    report.notes += _facing_notes(scene, mirror, plane, chosen)
+    report.notes += _facing_notes(scene, depsgraph, mirror, plane, chosen)
     # -- from here on, changes --
     # What has no input any more goes: reflections of deleted sources.
     gone = [o for o in rig_objects(mirror, ("REFLECTION", "REFLECTED_LIGHT"), scene)

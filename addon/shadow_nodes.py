@@ -23,7 +23,7 @@ import bpy
 
 from .nodes import Builder, Expr, tagged_group
 
-__all__ = ["SHADOW_GROUP_VERSION", "shadow_node_group"]
+__all__ = ["SHADOW_GROUP_VERSION", "clip_at_plane", "realized_object", "shadow_node_group"]
 
 SHADOW_GROUP_VERSION = "SHADOW_4"
 # Each flattened point moves toward the scene camera by RELIEF × its caster point's
@@ -46,7 +46,7 @@ INPUTS = (
 )
 
 
-def _realized_object(b: Builder, socket: bpy.types.NodeSocket) -> tuple[bpy.types.Node, bpy.types.NodeSocket]:
+def realized_object(b: Builder, socket: bpy.types.NodeSocket) -> tuple[bpy.types.Node, bpy.types.NodeSocket]:
     info = b.node("GeometryNodeObjectInfo", transform_space="RELATIVE")
     b.link(socket, info.inputs["Object"])
     realize = b.node("GeometryNodeRealizeInstances")
@@ -143,7 +143,7 @@ def _clip_faces(b: Builder, geometry: bpy.types.NodeSocket, a: Expr, offset: Exp
     return out
 
 
-def _clip(b: Builder, geometry: bpy.types.NodeSocket, a: Expr, offset: Expr) -> bpy.types.NodeSocket:
+def clip_at_plane(b: Builder, geometry: bpy.types.NodeSocket, a: Expr, offset: Expr) -> bpy.types.NodeSocket:
     """``geometry`` clipped exactly to a·p + offset ≥ 0 (untouched when its bounding
     box is all on the kept side: one min/max pass, no field evaluated per point)."""
     box = b.node("GeometryNodeBoundBox")
@@ -173,9 +173,9 @@ def shadow_node_group() -> bpy.types.NodeTree:
     b = Builder(ng)
     group_in = b.node("NodeGroupInput")
     group_out = b.node("NodeGroupOutput")
-    _, caster = _realized_object(b, group_in.outputs["Caster"])
-    _, receiver = _realized_object(b, group_in.outputs["Receiver"])
-    light_info, _ = _realized_object(b, group_in.outputs["Light"])
+    _, caster = realized_object(b, group_in.outputs["Caster"])
+    _, receiver = realized_object(b, group_in.outputs["Receiver"])
+    light_info, _ = realized_object(b, group_in.outputs["Light"])
     # The receiver plane (n, d) from its evaluated geometry: mean point, mean face normal.
     centre = b.statistic(receiver, b.position(), "POINT", "Mean")
     normal_node = b.node("GeometryNodeInputNormal")
@@ -190,10 +190,10 @@ def shadow_node_group() -> bpy.types.NodeTree:
     l_w = b.select(is_sun, 0.0, 1.0)
     pl = b.dot(n, l_xyz) + d * l_w
     # No anti-shadows: cast only what is above the plane and (point light) below the light.
-    above_plane = _clip(b, caster, n, d)
+    above_plane = clip_at_plane(b, caster, n, d)
     # Below a point light: w' = P·L − (n·p + d) w > 0. Kept from a hair under the light's
     # plane (w' ≥ 1e-4 · P·L): a point on it would cast to infinity. (A sun: w = 0.)
-    below_light = _clip(b, above_plane, n * (-1.0), pl * (1.0 - 1e-4) - d)
+    below_light = clip_at_plane(b, above_plane, n * (-1.0), pl * (1.0 - 1e-4) - d)
     toward_light = b.geometry_switch(is_sun, above_plane, below_light)
     p = b.position()
     dist = b.dot(n, p) + d
