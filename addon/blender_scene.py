@@ -19,12 +19,12 @@ import bpy
 import numpy as np
 import numpy.typing as npt
 
-from . import runtime
+from . import material_reader, runtime
 from .core.errors import StencilPassesError
 from .core.matrices import NonPlanarError, fit_plane, reflection_matrix
 from .core.passes import MirrorSpec, ReceiverSpec, d3d_from_gl_projection
-from .core.raster import srgb_decode
-from .core.shading import Camera, IndexedMesh, Light, Material, MeshData, SceneData, Texture, is_closed
+from .core.shading import Camera, IndexedMesh, Light, Material, MeshData, SceneData, is_closed
+from .material_reader import constant, read_material
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -219,11 +219,66 @@ def world_triangles(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph,
     return _evaluated_triangles(obj.evaluated_get(depsgraph), matrix)
 
 
+def _corner_attribute(mesh: bpy.types.Mesh, name: str, loop_vert: npt.NDArray[np.int32], n_loop: int
+                      ) -> FloatArray | None:
+    """A material graph's per-corner attribute (L, 4) from the mesh (``core.material_graph``
+    names: ``uv:<map>``, ``color:<name>`` ('' the render colour attribute), ``attr:<name>``
+    any attribute or UV map); None when the mesh has no such attribute."""
+    kind, _, key = name.partition(":")
+    if kind == "uv":
+        layer = mesh.uv_layers.get(key) if key else next((u for u in mesh.uv_layers if u.active_render), None)
+        if layer is None:
+            return None
+        key, kind = layer.name, "attr"
+    if kind == "color":
+        colors = mesh.color_attributes
+        if not key:
+            index = int(getattr(colors, "render_color_index", -1))
+            attr = colors[index] if 0 <= index < len(colors) else (colors[0] if len(colors) else None)
+        else:
+            attr = colors.get(key)
+    else:
+        attr = mesh.attributes.get(key)
+    if attr is None:
+        return None
+    widths = {"FLOAT": 1, "INT": 1, "BOOLEAN": 1, "INT8": 1, "FLOAT2": 2, "INT32_2D": 2, "FLOAT_VECTOR": 3,
+              "FLOAT_COLOR": 4, "BYTE_COLOR": 4}
+    width = widths.get(attr.data_type)
+    if width is None or attr.domain not in ("POINT", "CORNER", "FACE"):
+        return None
+    field_name = {1: "value", 2: "vector", 3: "vector", 4: "color"}[width]
+    n = len(attr.data)
+    raw = np.empty(n * width, dtype=np.bool_ if attr.data_type == "BOOLEAN" else
+                   np.int32 if attr.data_type in ("INT", "INT8", "INT32_2D") else np.float32)
+    attr.data.foreach_get(field_name, raw)
+    values = raw.astype(np.float64).reshape(n, width)
+    out = np.zeros((n, 4))
+    out[:, 3] = 1.0
+    if width == 1:
+        out[:, :3] = values
+    else:
+        out[:, :width] = values
+    if attr.domain == "POINT":
+        return out[loop_vert]
+    if attr.domain == "FACE":
+        sizes = np.empty(len(mesh.polygons), dtype=np.int32)
+        mesh.polygons.foreach_get("loop_total", sizes)
+        return out[np.repeat(np.arange(len(sizes)), sizes)]
+    return out if out.shape[0] == n_loop else None
+
+
 def _evaluated_triangles(evaluated: bpy.types.Object, matrix: FloatArray | None = None,
-                         shading: bool = True) -> WorldMesh:
+                         shading: bool = True, names: tuple[str, ...] = (),
+                         object_space: FloatArray | None = None,
+                         texspace: tuple[FloatArray, FloatArray] | None = None) -> WorldMesh:
     """``world_triangles`` of an already evaluated object (e.g. a depsgraph instance).
     ``shading`` False skips normals and UVs (left zero): a mesh only ever drawn in one
-    flat colour (a rig's shadow) reads faster and shares every corner of a vertex."""
+    flat colour (a rig's shadow) reads faster and shares every corner of a vertex.
+    ``names``: the material graphs' attributes to read as ``IndexedMesh.extras``; the
+    object and generated coordinates are the mesh's own positions (carried by
+    ``object_space`` when they are another object's: a rig's reflection shows its
+    source's) and those in the texture space (``texspace``: location and size, else the
+    mesh's)."""
     mesh = evaluated.to_mesh()
     try:
         n_vert, n_loop, n_poly = len(mesh.vertices), len(mesh.loops), len(mesh.polygons)
@@ -249,6 +304,15 @@ def _evaluated_triangles(evaluated: bpy.types.Object, matrix: FloatArray | None 
         mat = np.zeros(tri_poly.size, dtype=np.int32) if poly_mat is None else poly_mat[tri_poly]
         uv = _render_uvs(mesh, n_loop) if shading else None
         m = _matrix(evaluated.matrix_world) if matrix is None else np.asarray(matrix, dtype=np.float64)
+        corner_extras: dict[str, FloatArray] = {}
+        for name in names if shading else ():
+            if name.partition(":")[0] in ("uv", "color", "attr"):
+                value = _corner_attribute(mesh, name, loop_vert, n_loop)
+                if value is not None:
+                    corner_extras[name] = value
+        if texspace is None and ("generated" in names):
+            texspace = (np.array(mesh.texspace_location, dtype=np.float64),
+                        np.array(mesh.texspace_size, dtype=np.float64))
     finally:
         evaluated.to_mesh_clear()
     det = float(np.linalg.det(m[:3, :3]))
@@ -261,8 +325,9 @@ def _evaluated_triangles(evaluated: bpy.types.Object, matrix: FloatArray | None 
         return WorldMesh(IndexedMesh(shared_pos, np.zeros_like(shared_pos), indices, None), mat, closed)
     normal_matrix = np.linalg.inv(m[:3, :3]).T if abs(det) > 1e-12 else np.eye(3)
     corner_n = corner.reshape(-1, 3).astype(np.float64)
-    # Corners share a slot when normal and UV agree (a UV seam splits like a sharp edge).
-    features = corner_n if uv is None else np.concatenate([corner_n, uv], axis=1)
+    # Corners share a slot when normal, UV and every other corner attribute agree (a UV
+    # seam splits like a sharp edge).
+    features = np.concatenate([corner_n, *([uv] if uv is not None else []), *corner_extras.values()], axis=1)
     slot, rep = _shared_corners(loop_vert, features, n_vert)
     shared_pos = pos.reshape(-1, 3).astype(np.float64)[loop_vert[rep]] @ m[:3, :3].T + m[:3, 3]
     shared_n = corner_n[rep] @ normal_matrix.T
@@ -274,7 +339,19 @@ def _evaluated_triangles(evaluated: bpy.types.Object, matrix: FloatArray | None 
     indices = np.ascontiguousarray(indices)
     # Corners sharing a slot have the same position, normal and UV, so this is exact.
     shared_uv = uv[rep] if uv is not None else None
-    return WorldMesh(IndexedMesh(shared_pos, shared_n, indices, shared_uv), mat, closed)
+    extras = {name: value[rep] for name, value in corner_extras.items()}
+    if "object" in names or "generated" in names:
+        local = pos.reshape(-1, 3).astype(np.float64)[loop_vert[rep]]
+        if object_space is not None:
+            local = local @ object_space[:3, :3].T + object_space[:3, 3]
+        ones = np.ones((local.shape[0], 1))
+        if "object" in names:
+            extras["object"] = np.concatenate([local, ones], axis=1)
+        if "generated" in names and texspace is not None:
+            loc, size = texspace
+            size = np.where(size != 0.0, size, 1.0)
+            extras["generated"] = np.concatenate([(local - (loc - size)) / (2.0 * size), ones], axis=1)
+    return WorldMesh(IndexedMesh(shared_pos, shared_n, indices, shared_uv, extras=extras or None), mat, closed)
 
 
 # Per object name: a digest of the last triangles' vertex indices read, and whether they
@@ -412,240 +489,29 @@ def camera_data(scene: bpy.types.Scene, depsgraph: bpy.types.Depsgraph, width: i
     return Camera(view, d3d_from_gl_projection(_matrix(gl)))
 
 
-def _surface_node(tree: bpy.types.NodeTree) -> bpy.types.Node | None:
-    """The shader feeding the active Material Output's Surface (or the first Principled
-    BSDF of a tree without one)."""
-    output = next((n for n in tree.nodes if n.type == "OUTPUT_MATERIAL" and n.is_active_output), None)
-    if output is not None:
-        surface = output.inputs.get("Surface")
-        if surface is not None and surface.is_linked:
-            return surface.links[0].from_node
-        return None
-    return next((n for n in tree.nodes if n.type == "BSDF_PRINCIPLED"), None)
-
-
-_TEXTURES: dict[tuple[object, ...], Texture] = {}
-
-
-def image_texture(image: bpy.types.Image) -> Texture | None:
-    """An Image as a scene-linear ``Texture`` (sRGB images decoded with the sRGB curve,
-    float, Linear and Non-Color ones as they are), kept while the image's pointer, size,
-    colour space and file stay the same; None for an image without pixels."""
-    w, h = (int(v) for v in image.size)
-    if w == 0 or h == 0:
-        return None
-    space = image.colorspace_settings.name
-    key = (image.as_pointer(), w, h, space, image.filepath_raw, image.source, bool(image.is_float))
-    cached = _TEXTURES.get(key)
-    if cached is not None:
-        return cached
-    texels = np.empty(w * h * 4, dtype=np.float32)
-    image.pixels.foreach_get(texels)
-    texels = texels.reshape(h, w, 4)
-    if space == "sRGB" and not image.is_float:
-        texels[..., :3] = srgb_decode(texels[..., :3])
-    if len(_TEXTURES) > 32:
-        _TEXTURES.clear()
-    texture = _TEXTURES[key] = Texture(np.ascontiguousarray(texels))
-    return texture
-
-
-@dataclass
-class _Closure:
-    """A surface shader as the stencil render draws it, linear in its weight so Mix and
-    Add Shader combine closures: ``albedo`` (base colour × opaque diffuse weight),
-    ``specular`` amount and ``roughness`` (weighted), ``emission``, ``opacity`` (1 minus
-    the Transparent share), an image ``texture`` for the base colour."""
-
-    albedo: npt.NDArray[np.float64]
-    specular: float = 0.0
-    roughness: float = 0.5
-    emission: npt.NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
-    opacity: float = 1.0
-    texture: Texture | None = None
-
-    def scaled(self, k: float) -> _Closure:
-        return _Closure(self.albedo * k, self.specular * k, self.roughness, self.emission * k, self.opacity * k,
-                        self.texture)
-
-    def plus(self, other: _Closure) -> _Closure:
-        weight = self.opacity + other.opacity
-        roughness = ((self.roughness * self.opacity + other.roughness * other.opacity) / weight
-                     if weight > 0 else 0.5)
-        return _Closure(self.albedo + other.albedo, self.specular + other.specular, roughness,
-                        self.emission + other.emission, min(1.0, weight), self.texture or other.texture)
-
-
-MAGENTA = (1.0, 0.0, 1.0)  # what Blender shows for a missing image
-
-
-def _shininess(roughness: float) -> float:
-    """The Blinn-Phong exponent of a roughness (Beckmann's α = roughness²)."""
-    return float(np.clip(2.0 / max(roughness, 0.05) ** 4 - 2.0, 1.0, 512.0))
-
-
-def _base_input(socket: bpy.types.NodeSocket | None, warn: Callable[[str], None]
-                ) -> tuple[npt.NDArray[np.float64] | None, Texture | None]:
-    """A BSDF's colour input: a constant, or an Image Texture linked to it (missing:
-    magenta, as Blender); None when something else feeds it."""
-    if socket is None:
-        return np.array([0.8, 0.8, 0.8]), None
-    value = _constant(socket)
-    if isinstance(value, tuple):
-        return np.array(value, dtype=np.float64), None
-    node = socket.links[0].from_node if socket.is_linked else None
-    if node is not None and node.type == "TEX_IMAGE":
-        image = node.image
-        texture = image_texture(image) if image is not None else None
-        if texture is None:
-            warn(f"image '{image.name if image is not None else '(none)'}' of node '{node.name}' is missing: "
-                 "shown magenta, as Blender does")
-            return np.array(MAGENTA), None
-        return np.ones(3), texture
-    return None, None
-
-
-def _closure(node: bpy.types.Node, warn: Callable[[str], None], depth: int = 0) -> _Closure | None:
-    """The closure of the shader ``node`` (None: a node this reader does not know, or an
-    input it cannot read as a constant; ``warn`` says which)."""
-    if depth > 32:
-        return None
-    kind = node.type
-    if kind in ("BSDF_PRINCIPLED", "BSDF_DIFFUSE"):
-        base, texture = _base_input(node.inputs.get("Base Color") or node.inputs.get("Color"), warn)
-        if base is None:
-            warn(f"the colour input of '{node.name}' is fed by nodes the stencil render does not read yet")
-            return None
-        a = _constant(node.inputs.get("Alpha")) if kind == "BSDF_PRINCIPLED" else 1.0
-        r = _constant(node.inputs.get("Roughness"))
-        closure = _Closure(base, roughness=float(r) if isinstance(r, float) else 0.5, texture=texture)
-        if kind == "BSDF_PRINCIPLED":
-            s = _constant(node.inputs.get("Specular IOR Level") or node.inputs.get("Specular"))
-            closure.specular = float(s) if isinstance(s, float) else 0.5
-            glow = _constant(node.inputs.get("Emission Color") or node.inputs.get("Emission"))
-            k = _constant(node.inputs.get("Emission Strength"))
-            if isinstance(glow, tuple) and isinstance(k, float):
-                closure.emission = np.array(glow) * k
-        alpha = float(a) if isinstance(a, float) else 1.0
-        if alpha < 1.0:  # the Principled's Alpha: a Transparent share
-            closure = closure.scaled(alpha)
-        return closure
-    if kind == "EMISSION":
-        glow, k = _constant(node.inputs.get("Color")), _constant(node.inputs.get("Strength"))
-        if not (isinstance(glow, tuple) and isinstance(k, float)):
-            warn(f"the colour or strength of '{node.name}' is fed by nodes the stencil render does not read yet")
-            return None
-        return _Closure(np.zeros(3), emission=np.array(glow) * k)
-    if kind == "BSDF_GLOSSY" or kind == "BSDF_ANISOTROPIC":
-        r = _constant(node.inputs.get("Roughness"))
-        return _Closure(np.zeros(3), specular=1.0, roughness=float(r) if isinstance(r, float) else 0.5)
-    if kind == "BSDF_TRANSPARENT":
-        return _Closure(np.zeros(3), opacity=0.0)
-    if kind in ("MIX_SHADER", "ADD_SHADER"):
-        shaders = [s for s in node.inputs if s.type == "SHADER"]
-        parts = []
-        for socket in shaders[:2]:
-            if socket.is_linked:
-                part = _closure(socket.links[0].from_node, warn, depth + 1)
-                if part is None:
-                    return None
-            else:
-                part = _Closure(np.zeros(3), opacity=0.0)  # an empty shader socket: nothing (transparent)
-            parts.append(part)
-        if kind == "ADD_SHADER":
-            return parts[0].plus(parts[1])
-        fac = _constant(node.inputs[0])
-        if not isinstance(fac, float):
-            warn(f"the factor of '{node.name}' is fed by nodes the stencil render does not read yet")
-            return None
-        f = min(max(fac, 0.0), 1.0)
-        return parts[0].scaled(1.0 - f).plus(parts[1].scaled(f))
-    if kind == "REROUTE":
-        link = node.inputs[0].links[0] if node.inputs[0].is_linked else None
-        return _closure(link.from_node, warn, depth + 1) if link is not None else None
-    warn(f"node '{node.name}' ({node.bl_label}) is not one the stencil render reads")
-    return None
-
-
 def _material(mat: bpy.types.Material | None, alpha: float | None = None,
               warnings: list[str] | None = None) -> Material:
-    """What the stencil render draws of a Blender material (README › Materials): the
-    closure of the shader feeding its output, read from Principled BSDF, Diffuse,
-    Emission, Glossy, Transparent, Mix Shader and Add Shader with constant inputs (an
-    RGB or Value node counts as one) and an Image Texture on a base colour (a missing
-    image magenta, as Blender); Backface Culling. A material without nodes, or with a
-    node outside that set, shows its viewport Display colour, and ``warnings`` gets one
-    line naming the material and the node (once per frame)."""
-    if mat is None:
-        return Material((0.8, 0.8, 0.8, 1.0 if alpha is None else alpha), cull_backfaces=False)
-    cull = bool(getattr(mat, "use_backface_culling", False))
-    display_roughness = float(getattr(mat, "roughness", 0.5))
-    display = Material((*(float(c) for c in mat.diffuse_color[:3]),
-                        float(mat.diffuse_color[3]) if alpha is None else alpha),  # type: ignore[arg-type]
-                       0.5 * (1.0 - display_roughness), _shininess(display_roughness), None, cull)
-    # Blender 5.0 always uses nodes (and deprecates Material.use_nodes).
-    uses_nodes = bpy.app.version >= (5, 0, 0) or mat.use_nodes
-    tree = mat.node_tree if uses_nodes else None
-    node = _surface_node(tree) if tree else None
-    if node is None:
-        return display
-
+    """What the stencil render draws of a Blender material (``material_reader``);
+    ``warnings`` gets each line once per frame, naming the material."""
     def warn(reason: str) -> None:
-        line = f"Material '{mat.name}': {reason}"
+        line = f"Material '{mat.name if mat is not None else ''}': {reason}"
         if warnings is not None and line not in warnings:  # once per material and reason per frame
             warnings.append(line)
 
-    closure = _closure(node, warn)
-    if closure is None:
-        return display
-    opacity = closure.opacity
-    base = closure.albedo / opacity if opacity > 1e-6 else np.zeros(3)
-    # The render blends the surface over what is behind with its alpha: the emission and
-    # the highlight are scaled back so that alpha × (them) is the closure's.
-    emission = closure.emission / opacity if opacity > 1e-6 else np.zeros(3)
-    specular = closure.specular / opacity if opacity > 1e-6 else 0.0
-    roughness = closure.roughness
-    shininess = _shininess(roughness)
-    return Material((float(base[0]), float(base[1]), float(base[2]), opacity if alpha is None else alpha),
-                    float(specular * (1.0 - roughness)), shininess, closure.texture, cull,
-                    (float(emission[0]), float(emission[1]), float(emission[2])))
-
-
-def _constant(socket: bpy.types.NodeSocket | None) -> tuple[float, float, float] | float | None:
-    """A node input's value when it is a constant: its own value, or an RGB or Value
-    node's feeding it (through reroutes); a colour as linear RGB. None when something
-    else feeds it (a texture, a chain of nodes) or there is no such input."""
-    if socket is None:
-        return None
-    while socket.is_linked:
-        node = socket.links[0].from_node
-        if node.type == "REROUTE":
-            socket = node.inputs[0]
-            continue
-        if node.type in ("RGB", "VALUE"):
-            value = node.outputs[0].default_value
-            break
-        return None
-    else:
-        value = socket.default_value
-    if isinstance(value, float):
-        return float(value)
-    try:
-        items = tuple(float(v) for v in value)
-    except TypeError:
-        return float(value)
-    return (items[0], items[1], items[2]) if len(items) >= 3 else None
+    return read_material(mat, alpha, warn)
 
 
 MeshParts = dict[int, IndexedMesh]  # material slot -> its triangles (sharing the mesh's corners)
 # A multi-material object is closed as a whole; its parts are always drawn together.
 
 
-def _read_parts(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph, shading: bool = True
-                ) -> tuple[WorldMesh, MeshParts]:
-    """The evaluated mesh and its triangles split by material slot (``shading``: see
-    ``_evaluated_triangles``)."""
-    return _split_parts(_evaluated_triangles(obj.evaluated_get(depsgraph), None, shading))
+def _read_parts(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph, shading: bool = True,
+                names: tuple[str, ...] = (), object_space: FloatArray | None = None,
+                texspace: tuple[FloatArray, FloatArray] | None = None) -> tuple[WorldMesh, MeshParts]:
+    """The evaluated mesh and its triangles split by material slot (``shading``,
+    ``names``, ``object_space``, ``texspace``: see ``_evaluated_triangles``)."""
+    return _split_parts(_evaluated_triangles(obj.evaluated_get(depsgraph), None, shading, names, object_space,
+                                             texspace))
 
 
 def _split_parts(data: WorldMesh) -> tuple[WorldMesh, MeshParts]:
@@ -657,7 +523,7 @@ def _split_parts(data: WorldMesh) -> tuple[WorldMesh, MeshParts]:
     slots = np.unique(data.material_index)
     for index in slots:
         indices = ix.indices if slots.size == 1 else ix.indices[data.material_index == index]
-        parts[int(index)] = IndexedMesh(ix.vertices, ix.normals, indices, ix.uvs, ix.placed)
+        parts[int(index)] = IndexedMesh(ix.vertices, ix.normals, indices, ix.uvs, ix.placed, ix.extras)
     return data, parts
 
 
@@ -737,10 +603,22 @@ def _moved(value: tuple[WorldMesh, MeshParts], old: tuple[float, ...], new: tupl
             return old.placed[0], np.asarray(t @ old.placed[1], dtype=np.float64)
         return old, np.asarray(t, dtype=np.float64)
 
+    # Object-space attributes (UVs, colours, object and generated coordinates) move with it.
     moved_parts: MeshParts = {
-        key: IndexedMesh(vertices, normals, wound(part.indices), ix.uvs, placed(part)) for key, part in parts.items()}
-    return WorldMesh(IndexedMesh(vertices, normals, wound(ix.indices), ix.uvs, placed(ix)), data.material_index,
-                     data.closed), moved_parts
+        key: IndexedMesh(vertices, normals, wound(part.indices), ix.uvs, placed(part), ix.extras)
+        for key, part in parts.items()}
+    return WorldMesh(IndexedMesh(vertices, normals, wound(ix.indices), ix.uvs, placed(ix), ix.extras),
+                     data.material_index, data.closed), moved_parts
+
+
+def _mirror_reading(mirror: bpy.types.Object, depsgraph: bpy.types.Depsgraph) -> WorldMesh:
+    """A mirror's evaluated mesh, from the mesh cache as ``_extract`` reads it."""
+    fingerprint, matrix = _fingerprint(mirror, depsgraph)
+    names = _graph_attributes(_slot_materials(mirror, depsgraph))
+    data, _ = runtime.cached_mesh(mirror.name, _keyed(fingerprint, names),
+                                  lambda: _read_parts(mirror, depsgraph, True, names),
+                                  matrix, _moved, render=depsgraph.mode == "RENDER")
+    return data
 
 
 def _reflection_key(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph, fingerprint: tuple[object, ...],
@@ -756,9 +634,7 @@ def _reflection_key(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph, finge
     if source is None or mirror is None or mirror.type not in MESH_LIKE:
         return fingerprint, matrix
     render = depsgraph.mode == "RENDER"
-    mirror_fp, mirror_matrix = _fingerprint(mirror, depsgraph)
-    mirror_data, _ = runtime.cached_mesh(mirror.name, mirror_fp, lambda: _read_parts(mirror, depsgraph),
-                                         mirror_matrix, _moved, render=render)
+    mirror_data = _mirror_reading(mirror, depsgraph)
     try:
         plane = world_plane(mirror.name, mirror_data, float(mirror.stencil_passes.planarity_tolerance), "Mirror")
     except SceneError:
@@ -838,6 +714,47 @@ def _reflected_slots(reflection: bpy.types.Object, source: bpy.types.Object,
     return out
 
 
+def _keyed(fingerprint: tuple[object, ...], names: tuple[str, ...]) -> tuple[object, ...]:
+    """A mesh cache key: the object's fingerprint and the attributes read with it."""
+    return (*fingerprint, ("attributes", names)) if names else fingerprint
+
+
+def _graph_attributes(materials: list[bpy.types.Material | None]) -> tuple[str, ...]:
+    """The vertex attributes the material graphs of these materials read."""
+    names: list[str] = []
+    for mat in materials:
+        graph = read_material(mat).graph if mat is not None else None
+        for name in graph.attributes if graph is not None else ():
+            if name not in names:
+                names.append(name)
+    return tuple(names)
+
+
+def _source_space(reflection: bpy.types.Object, depsgraph: bpy.types.Depsgraph
+                  ) -> tuple[FloatArray | None, tuple[FloatArray, FloatArray] | None]:
+    """A rig reflection's object coordinates are its source's: the map from the
+    reflection's mesh to the source's object space (inverse(R · M_source) · M_reflection)
+    and the source's texture space; (None, None) without a mirror plane."""
+    settings = reflection.stencil_passes
+    source, mirror = settings.rig_source, settings.rig_plane
+    if source is None or mirror is None or mirror.type not in MESH_LIKE:
+        return None, None
+    try:
+        mirror_data = _mirror_reading(mirror, depsgraph)
+        plane = world_plane(mirror.name, mirror_data, float(mirror.stencil_passes.planarity_tolerance), "Mirror")
+    except SceneError:
+        return None, None
+    evaluated_source = source.evaluated_get(depsgraph)
+    m = reflection_matrix(plane) @ _matrix(evaluated_source.matrix_world)
+    space = np.linalg.inv(m) @ _matrix(reflection.evaluated_get(depsgraph).matrix_world)
+    data = getattr(evaluated_source, "data", None)
+    texspace = None
+    if data is not None and hasattr(data, "texspace_location"):
+        texspace = (np.array(data.texspace_location, dtype=np.float64), np.array(data.texspace_size,
+                                                                                   dtype=np.float64))
+    return space, texspace
+
+
 def _instance_materials(evaluated: bpy.types.Object) -> list[bpy.types.Material | None]:
     """The slot materials of an instance's (evaluated) object."""
     slots = [slot.material for slot in evaluated.material_slots]
@@ -858,7 +775,7 @@ def world_background(world: bpy.types.World | None, fallback: tuple[float, ...])
         link = output.inputs["Surface"].links[0] if output is not None and output.inputs["Surface"].is_linked else None
         node = link.from_node if link is not None else None
         if node is not None and node.type == "BACKGROUND":
-            colour, strength = _constant(node.inputs["Color"]), _constant(node.inputs["Strength"])
+            colour, strength = constant(node.inputs["Color"]), constant(node.inputs["Strength"])
             if isinstance(colour, tuple) and isinstance(strength, float):
                 return (colour[0] * strength, colour[1] * strength, colour[2] * strength)
     return (float(fallback[0]), float(fallback[1]), float(fallback[2]))
@@ -936,7 +853,9 @@ def _read_instance(ob: bpy.types.Object, matrix: tuple[float, ...]) -> tuple[Any
     settings = getattr(original, "stencil_passes", None)
     if settings is not None and settings.rig_kind != "NONE":
         return (str(ob.type), original, None, [])  # an instanced copy of a generated object: skipped
-    return (str(ob.type), original, _split_parts(_evaluated_triangles(ob, m)), _instance_materials(ob))
+    materials = _instance_materials(ob)
+    names = _graph_attributes(materials)
+    return (str(ob.type), original, _split_parts(_evaluated_triangles(ob, m, True, names)), materials)
 
 
 def layer_collection_flags(view_layer: bpy.types.ViewLayer) -> tuple[set[int], set[int]]:
@@ -1052,6 +971,7 @@ def extract_scene(
     render would show among those it evaluated are read (``render_visible_objects``).
     No setting is changed to get there.
     """
+    material_reader.forget()  # materials are read once per frame
     if viewport is not None:
         entries = _drawn_entries(view_layer, depsgraph,
                                  lambda obj: bool(obj.visible_get(view_layer=view_layer, viewport=viewport)), False)
@@ -1122,15 +1042,19 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
             if kind == "REFLECTION":
                 fingerprint, matrix = _reflection_key(obj, depsgraph, fingerprint, matrix)
             shading = kind != "SHADOW"  # a rig's shadow is drawn in one colour, unlit
-
-            def read(obj: bpy.types.Object = obj, shading: bool = shading) -> tuple[WorldMesh, MeshParts]:
-                return _read_parts(obj, depsgraph, shading)
-
-            data, parts = runtime.cached_mesh(obj.name, fingerprint, read, matrix, _moved,
-                                              render=depsgraph.mode == "RENDER")
             slots = _slot_materials(obj, depsgraph)
             if kind == "REFLECTION" and settings is not None and settings.rig_source is not None:
                 slots = _reflected_slots(obj, settings.rig_source, slots)
+            # The attributes the slots' material graphs read come with the mesh.
+            attribute_names = _graph_attributes(slots) if shading else ()
+            space = _source_space(obj, depsgraph) if kind == "REFLECTION" and attribute_names else (None, None)
+
+            def read(obj: bpy.types.Object = obj, shading: bool = shading, names: tuple[str, ...] = attribute_names,
+                     space: tuple[Any, Any] = space) -> tuple[WorldMesh, MeshParts]:
+                return _read_parts(obj, depsgraph, shading, names, *space)
+
+            data, parts = runtime.cached_mesh(obj.name, _keyed(fingerprint, attribute_names), read, matrix, _moved,
+                                              render=depsgraph.mode == "RENDER")
         role = settings.role if settings is not None else "NONE"
         names = []
         for index, indexed in parts.items():

@@ -14,7 +14,7 @@ import numpy.typing as npt
 from .cameras import scissor_pixels
 from .passes import FULLSCREEN, ClearPass, DrawPass, Pass, PassKind
 from .raster import CullMode, FragmentShader, PipelineState
-from .shading import Light, MeshData, SceneData, shade, spot_cone, transform_light
+from .shading import Light, MeshData, SceneData, corner_attributes, shade, spot_cone, transform_light
 
 __all__ = ["TWO_SIDED_KINDS", "Device", "DrawCall", "draw_calls", "mesh_pso", "normal_matrix", "pass_lights",
            "run_passes", "spot_falloff"]
@@ -158,7 +158,7 @@ def _lit_shader(mesh: MeshData, lights: list[Light], eye: FloatArray, ambient: t
     """Per-pixel shading of ``mesh`` (``shading.shade``); attributes: world position (3),
     normal (3), texture coordinates (2); back faces lit with the flipped normal."""
     def shade_fragments(a: FloatArray, front: npt.NDArray[np.bool_]) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
-        rgba = shade(a[:, 0:3], a[:, 3:6], mesh.material, lights, eye, ambient, a[:, 6:8], front)
+        rgba = shade(a[:, 0:3], a[:, 3:6], mesh.material, lights, eye, ambient, a[:, 6:8], front, a[:, 8:])
         if alpha is not None:
             rgba[:, 3] = alpha
         return rgba, np.ones(a.shape[0], dtype=bool)
@@ -199,7 +199,9 @@ def draw_calls(scene: SceneData, draw: DrawPass) -> list[DrawCall]:
         if draw.color is None:
             nrm = mesh.corner_normals() @ normal_matrix(m).T
             uvs = mesh.uvs if mesh.uvs is not None else np.zeros(t.shape[:2] + (2,))
-            attrs = np.concatenate([world[..., :3] / world[..., 3:4], nrm, uvs], axis=2)
+            graph = mesh.material.graph
+            extra = [corner_attributes(mesh, graph.attributes)] if graph is not None and graph.attributes else []
+            attrs = np.concatenate([world[..., :3] / world[..., 3:4], nrm, uvs, *extra], axis=2)
             calls.append(DrawCall(pso, clip, attrs, distance, _lit_shader(mesh, lights, scene.camera.position,
                                                                           ambient, draw.alpha)))
             continue

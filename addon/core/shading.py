@@ -19,9 +19,11 @@ from functools import cached_property
 import numpy as np
 import numpy.typing as npt
 
+from .material_graph import Graph, evaluate
+
 __all__ = [
-    "Camera", "IndexedMesh", "Light", "Material", "MeshData", "SceneData", "Texture", "is_closed", "shade",
-    "spot_cone", "transform_light",
+    "Camera", "IndexedMesh", "Light", "Material", "MeshData", "SceneData", "Texture", "corner_attributes",
+    "is_closed", "shade", "spot_cone", "transform_light", "vertex_attributes",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -56,7 +58,10 @@ class Material:
     ``texture`` (optional) replaces the base colour by its samples at the mesh's UVs
     (times ``base_color``'s alpha); ``cull_backfaces``: Blender's Backface Culling
     (off: both sides of a face show, lit from the side they face); ``emission``: light
-    the surface emits (linear RGB, colour × strength), added unlit."""
+    the surface emits (linear RGB, colour × strength), added unlit. ``graph``: a node
+    graph evaluated per pixel (``material_graph``) that gives the diffuse colour, alpha,
+    emission and highlight colour instead of ``base_color``, ``emission`` and
+    ``specular`` (the Blinn-Phong exponent stays ``shininess``)."""
 
     base_color: tuple[float, float, float, float] = (0.8, 0.8, 0.8, 1.0)
     specular: float = 0.25
@@ -64,6 +69,7 @@ class Material:
     texture: Texture | None = None
     cull_backfaces: bool = True
     emission: tuple[float, float, float] = (0.0, 0.0, 0.0)  # emitted linear RGB (colour × strength), unlit
+    graph: Graph | None = None
 
 
 @dataclass(eq=False)
@@ -80,6 +86,8 @@ class IndexedMesh:
     # vertices, normals carried by t's normal matrix, the same indices): a device that
     # holds ``base`` may draw it with t instead of taking these arrays anew.
     placed: tuple[IndexedMesh, FloatArray] | None = None
+    # Per-vertex attributes a material graph reads, by name (``material_graph``): (V, 4).
+    extras: dict[str, FloatArray] | None = None
 
     @cached_property
     def bounding_corners(self) -> FloatArray:
@@ -129,6 +137,7 @@ class MeshData:
     indexed: IndexedMesh | None = None
     closed: bool = False  # a watertight, consistently wound surface (see is_closed)
     uvs: FloatArray | None = None  # (T, 3, 2) texture coordinates per corner
+    extras: dict[str, FloatArray] | None = None  # per-corner graph attributes by name: (T, 3, 4)
 
     def __post_init__(self) -> None:
         lazy = self.__dict__.get("_triangles") is None
@@ -206,6 +215,55 @@ def _set_triangles(self: MeshData, value: npt.ArrayLike | None) -> None:
 # ``triangles`` as a property over the dataclass field: None given with ``indexed`` is
 # made on first use (the dataclass __init__ assigns through the setter).
 MeshData.triangles = property(_get_triangles, _set_triangles)  # type: ignore[assignment]
+
+
+def _fallback_attribute(name: str, points: FloatArray, uvs: FloatArray | None) -> FloatArray:
+    """An attribute a mesh does not carry, at ``points`` (..., 3): ``uv`` from the UVs
+    (u, v, 0, 1), ``object`` the positions, ``generated`` the positions in their bounding
+    box (0..1); 0 otherwise."""
+    value = np.zeros(points.shape[:-1] + (4,))
+    value[..., 3] = 1.0
+    if name == "uv" or name.startswith("uv:"):
+        if uvs is not None:
+            value[..., :2] = uvs
+    elif name == "object":
+        value[..., :3] = points
+    elif name == "generated" and points.size:
+        flat = points.reshape(-1, 3)
+        lo, hi = flat.min(axis=0), flat.max(axis=0)
+        value[..., :3] = np.where(hi > lo, (points - lo) / np.where(hi > lo, hi - lo, 1.0), 0.5)
+    else:
+        value[..., 3] = 0.0
+    return value
+
+
+def vertex_attributes(mesh: IndexedMesh, names: tuple[str, ...]) -> FloatArray:
+    """The per-vertex values (V, 4 · len(names)) of the attributes a material graph
+    reads (``IndexedMesh.extras``, else as ``corner_attributes``)."""
+    parts = []
+    for name in names:
+        if mesh.extras is not None and name in mesh.extras:
+            parts.append(np.asarray(mesh.extras[name], dtype=np.float64).reshape(-1, 4))
+        else:
+            parts.append(_fallback_attribute(name, np.asarray(mesh.vertices, dtype=np.float64), mesh.uvs))
+    return np.concatenate(parts, axis=1) if parts else np.zeros((mesh.vertices.shape[0], 0))
+
+
+def corner_attributes(mesh: MeshData, names: tuple[str, ...]) -> FloatArray:
+    """The per-corner values (T, 3, 4 · len(names)) of the attributes a material graph
+    reads: the mesh's own (``extras``, per corner or, indexed, per vertex), else ``uv``
+    from the UVs (u, v, 0, 1), ``object`` from the positions, ``generated`` from the
+    positions in the bounding box (0..1), and 0 for an attribute the mesh lacks."""
+    if mesh.indexed is not None and mesh.extras is None:
+        return np.asarray(vertex_attributes(mesh.indexed, names)[mesh.indexed.indices])
+    t = mesh.triangles
+    parts = []
+    for name in names:
+        if mesh.extras is not None and name in mesh.extras:
+            parts.append(np.asarray(mesh.extras[name], dtype=np.float64).reshape(t.shape[0], 3, 4))
+        else:
+            parts.append(_fallback_attribute(name, t, mesh.uvs))
+    return np.concatenate(parts, axis=2) if parts else np.zeros(t.shape[:2] + (0,))
 
 
 def is_closed(vertex_indices: npt.ArrayLike) -> bool:
@@ -329,6 +387,7 @@ def shade(
     ambient: tuple[float, float, float],
     uvs: FloatArray | None = None,
     front: npt.NDArray[np.bool_] | None = None,
+    attributes: FloatArray | None = None,
 ) -> FloatArray:
     """Colour (linear RGBA) at ``positions`` (..., 3) with ``normals`` (normalised here).
 
@@ -336,6 +395,8 @@ def shade(
     · intensity · falloff + emission; alpha is the material's. ``base`` is the texture's sample at
     ``uvs`` when the material has a texture and the mesh UVs. ``front`` False flips the
     normal (the back of a two-sided face is lit from the side it faces, as in Blender).
+    With a ``material.graph``, base, alpha, emission and the highlight's colour are the
+    graph's at each point (``attributes``: (..., 4 · k) the values of its attributes).
     """
     shape = np.shape(positions)
     p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
@@ -343,7 +404,17 @@ def shade(
     n = n / np.maximum(np.sqrt(np.einsum("ij,ij->i", n, n)), 1e-12)[:, None]
     if front is not None:
         n = np.where(np.asarray(front).reshape(-1, 1), n, -n)
-    if material.texture is not None and uvs is not None:
+    spec_rgb: FloatArray | None = None
+    emission: FloatArray = np.asarray(material.emission, dtype=np.float64)
+    if material.graph is not None:
+        g = material.graph
+        values = np.zeros((p.shape[0], 4 * len(g.attributes))) if attributes is None else (
+            np.asarray(attributes, dtype=np.float64).reshape(p.shape[0], -1))
+        inputs = {f"attr{i}": values[:, 4 * i:4 * i + 4] for i in range(len(g.attributes))}
+        inputs["position"], inputs["normal"] = p, n
+        out = evaluate(g, inputs)
+        base, alpha, emission, spec_rgb = out["diffuse"], out["alpha"], out["emission"], out["specular"]
+    elif material.texture is not None and uvs is not None:
         sampled = material.texture.sample(np.asarray(uvs, dtype=np.float64).reshape(-1, 2))
         base = sampled[:, :3]
         alpha = sampled[:, 3] * material.base_color[3]
@@ -377,13 +448,15 @@ def shade(
         lit = ndotl > 0
         diffuse = np.where(lit, ndotl, 0.0)
         spec = np.zeros_like(diffuse)
-        if material.specular > 0 and np.any(lit):
+        weight = material.specular if spec_rgb is None else 1.0
+        if weight > 0 and np.any(lit):
             h = half[lit]
             ndoth = np.einsum("ij,ij->i", n[lit], h) / np.maximum(np.sqrt(np.einsum("ij,ij->i", h, h)), 1e-12)
-            spec[lit] = np.maximum(ndoth, 0.0) ** material.shininess * material.specular
+            spec[lit] = np.maximum(ndoth, 0.0) ** material.shininess * weight
         strength = light.intensity * falloff * np.ones(p.shape[0])
         colour = np.asarray(light.color)
         rgb[:, :3] += colour * (strength * diffuse)[:, None] * base
-        rgb[:, :3] += colour * (strength * spec)[:, None]
-    rgb[:, :3] += np.asarray(material.emission, dtype=np.float64)
+        highlight = (strength * spec)[:, None]
+        rgb[:, :3] += colour * (highlight if spec_rgb is None else highlight * spec_rgb)
+    rgb[:, :3] += emission
     return rgb.reshape(*shape[:-1], 4)

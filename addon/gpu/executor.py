@@ -55,6 +55,7 @@ from ..core.cameras import scissor_pixels
 from ..core.depth_stencil import ComparisonFunc, StencilOp, stencil_order_independent, untouched_where_zero
 from ..core.errors import StencilPassesError, TargetSizeError
 from ..core.execution import mesh_pso, normal_matrix, pass_lights
+from ..core.material_graph import Graph
 from ..core.passes import FULLSCREEN, DrawPass
 from ..core.raster import (
     COLOR_FORMATS,
@@ -76,7 +77,7 @@ from ..core.raster import (
     validate_clear_depth_stencil,
     validate_draw,
 )
-from ..core.shading import IndexedMesh, Light, MeshData, SceneData
+from ..core.shading import IndexedMesh, Light, MeshData, SceneData, Texture, corner_attributes, vertex_attributes
 from .caps import DriverCaps
 from .caps import current as current_caps
 from .context import ensure_gpu, gpu_state_guard
@@ -291,6 +292,9 @@ class GPUDevice:
             weakref.WeakKeyDictionary())
         self.mesh_uploads = 0  # vertex buffers built (for tests and benchmarks)
         self._textures: weakref.WeakKeyDictionary[object, gpu.types.GPUTexture] = weakref.WeakKeyDictionary()
+        # Per mesh (as ``_meshes``): buffers that also carry material graphs' attributes.
+        self._graph_meshes: weakref.WeakKeyDictionary[object, dict[tuple[str, ...], gpu.types.GPUBatch]] = (
+            weakref.WeakKeyDictionary())
         self._drawn_now: weakref.WeakSet[object] = weakref.WeakSet()
         self._drawn_before: weakref.WeakSet[object] = weakref.WeakSet()
         # Scissor draws to where the stencil can let them change anything (module docstring).
@@ -347,6 +351,7 @@ class GPUDevice:
         self._ordered = None
         self._meshes.clear()
         self._vertex_buffers.clear()
+        self._graph_meshes.clear()
         self._face_normals.clear()
         self._facing.clear()
 
@@ -628,7 +633,14 @@ class GPUDevice:
             if mesh.triangle_count == 0:  # (without making the triangles)
                 continue
             placement = mesh.indexed.placed if mesh.indexed is not None else None
-            if placement is not None and placement[0] in self._meshes:
+            graph = mesh.material.graph if kinds is not None else None
+            if graph is not None and graph.attributes:
+                # A material graph reads vertex attributes: the buffer that carries them.
+                batch = self._graph_batch(mesh, graph.attributes)
+                owner = mesh.indexed if mesh.indexed is not None else mesh
+                mesh_block = block
+                placement = None
+            elif placement is not None and placement[0] in self._meshes:
                 # A moved mesh whose first reading is on the GPU: drawn from that buffer
                 # with the motion in its matrices, nothing uploaded.
                 batch = self._meshes[placement[0]]
@@ -640,13 +652,16 @@ class GPUDevice:
                 mesh_block = block
                 placement = None
             pso = mesh_pso(draw, mesh, scene)
-            texture = self._texture(mesh) if kinds is not None else None
+            texture = self._texture(mesh) if kinds is not None and graph is None else None
+            samplers = [self._upload(t) for t in graph.textures] if graph is not None else []
 
-            def shader(path: str, textured: bool = texture is not None) -> gpu.types.GPUShader:
-                return self._shaders.scene(path, kinds, clips, state, attenuate, textured)
+            def shader(path: str, textured: bool = texture is not None,
+                       graph: Graph | None = graph) -> gpu.types.GPUShader:
+                return self._shaders.scene(path, kinds, clips, state, attenuate, textured, graph)
 
             if (draw.culled_facing is not None and owner in self._drawn_before and placement is None
-                    and pso.rasterizer.cull_mode == draw.pso.rasterizer.cull_mode):
+                    and pso.rasterizer.cull_mode == draw.pso.rasterizer.cull_mode
+                    and not (graph is not None and graph.attributes)):
                 # A mesh kept from an earlier frame: the index buffer without its surely
                 # culled triangles pays off. (A mesh just read draws whole: the rasterizer
                 # culls exactly anyway. Nor a moved one: a new index buffer every frame
@@ -657,10 +672,13 @@ class GPUDevice:
             clip_corners = mesh.bounding_corners @ clip_from_source.T
 
             def extra(sh: gpu.types.GPUShader, ubo: gpu.types.GPUUniformBuf = ubo,
-                      texture: gpu.types.GPUTexture | None = texture) -> None:
+                      texture: gpu.types.GPUTexture | None = texture,
+                      samplers: list[gpu.types.GPUTexture] = samplers) -> None:
                 sh.uniform_block("sp", ubo)
                 if texture is not None:
                     sh.uniform_sampler("base_tex", texture)
+                for i, t in enumerate(samplers):
+                    sh.uniform_sampler(f"gtex{i}", t)
 
             def bounds(c: npt.NDArray[np.float64] = clip_corners) -> Rect | None:
                 return _intersection(self._screen_rect(c), scissor)
@@ -678,6 +696,10 @@ class GPUDevice:
         tex = mesh.material.texture
         if tex is None or (mesh.uvs is None and (mesh.indexed is None or mesh.indexed.uvs is None)):
             return None
+        return self._upload(tex)
+
+    def _upload(self, tex: Texture) -> gpu.types.GPUTexture:
+        """``tex`` on the GPU (RGBA32F texels), uploaded once per ``Texture``."""
         cached = self._textures.get(tex)
         if cached is None:
             h, w = tex.texels.shape[:2]
@@ -685,6 +707,44 @@ class GPUDevice:
             cached = gpu.types.GPUTexture((w, h), format="RGBA32F", data=gpu.types.Buffer("FLOAT", data.size, data))
             self._textures[tex] = cached
         return cached
+
+    def _graph_batch(self, mesh: MeshData, names: tuple[str, ...]) -> gpu.types.GPUBatch:
+        """The mesh's vertex buffer with a material graph's attributes (``ax<i>``, vec4
+        each) after position, normal and UV; built once per mesh and attribute list."""
+        owner: object = mesh.indexed if mesh.indexed is not None else mesh
+        known = self._graph_meshes.setdefault(owner, {})
+        cached = known.get(names)
+        if cached is not None:
+            return cached
+        fmt = gpu.types.GPUVertFormat()
+        fmt.attr_add(id="pos", comp_type="F32", len=3, fetch_mode="FLOAT")
+        fmt.attr_add(id="nrm", comp_type="F32", len=3, fetch_mode="FLOAT")
+        fmt.attr_add(id="uv", comp_type="F32", len=2, fetch_mode="FLOAT")
+        for i in range(len(names)):
+            fmt.attr_add(id=f"ax{i}", comp_type="F32", len=4, fetch_mode="FLOAT")
+        ix = mesh.indexed
+        if ix is not None:
+            pos, nrm = ix.vertices, ix.normals
+            uvs = ix.uvs if ix.uvs is not None else np.zeros((pos.shape[0], 2))
+            values = vertex_attributes(ix, names)
+        else:
+            pos, nrm = mesh.triangles.reshape(-1, 3), mesh.corner_normals().reshape(-1, 3)
+            uvs = mesh.uvs.reshape(-1, 2) if mesh.uvs is not None else np.zeros((pos.shape[0], 2))
+            values = corner_attributes(mesh, names).reshape(pos.shape[0], -1)
+        vbo = gpu.types.GPUVertBuf(fmt, pos.shape[0])
+        vbo.attr_fill("pos", np.ascontiguousarray(pos, dtype=np.float32))
+        vbo.attr_fill("nrm", np.ascontiguousarray(nrm, dtype=np.float32))
+        vbo.attr_fill("uv", np.ascontiguousarray(uvs, dtype=np.float32))
+        for i in range(len(names)):
+            vbo.attr_fill(f"ax{i}", np.ascontiguousarray(values[:, 4 * i:4 * i + 4], dtype=np.float32))
+        if ix is not None:
+            ibo = gpu.types.GPUIndexBuf(type="TRIS", seq=np.ascontiguousarray(ix.indices, dtype=np.int32))
+            batch = gpu.types.GPUBatch(type="TRIS", buf=vbo, elem=ibo)
+        else:
+            batch = gpu.types.GPUBatch(type="TRIS", buf=vbo)
+        known[names] = batch
+        self.mesh_uploads += 1
+        return batch
 
     def _mesh_batch(self, mesh: MeshData) -> gpu.types.GPUBatch:
         """The mesh's vertex buffer, built once while the same ``MeshData`` is drawn."""

@@ -24,6 +24,8 @@ from __future__ import annotations
 import gpu
 
 from ..core.depth_stencil import ComparisonFunc, StencilOp
+from ..core.material_graph import Graph
+from ..core.material_graph import glsl as material_glsl
 from ..core.raster import Blend, BlendOp
 
 
@@ -242,6 +244,7 @@ VERTEX_SCENE_LIT = """
   v_wp = wp.xyz / wp.w;
   v_nrm = mat3(sp.normal_matrix) * nrm;
   v_uv = uv;
+  COPY_ATTRIBUTES
 }
 """
 # A spot's cone (``core.shading.spot_cone``): l_dir = (axis, cos(size / 2)), l_spot.x =
@@ -256,14 +259,15 @@ float spot_cone(int i, vec3 to_light) {
 }
 """
 LIT_HEAD = """
+vec3 g_spec;  /* the highlight's colour (weight × tint) of this fragment */
 vec3 blinn_phong(vec3 nn, vec3 to_eye, vec3 to_light, vec3 base, vec3 color) {
   float ndotl = dot(nn, to_light);
   if (ndotl <= 0.0) { return vec3(0.0); }
-  float spec = 0.0;
-  if (sp.mat_params.x > 0.0) {
+  vec3 spec = vec3(0.0);
+  if (SPECULAR_ON) {
     vec3 h = to_eye + to_light;
     float ndoth = dot(nn, h) / max(length(h), 1e-12);
-    spec = pow(max(ndoth, 0.0), sp.mat_params.y) * sp.mat_params.x;
+    spec = pow(max(ndoth, 0.0), sp.mat_params.y) * g_spec;
   }
   return color * (ndotl * base + spec);
 }
@@ -288,10 +292,12 @@ vec4 lit_input() {
   vec3 nrm = AT_CENTRE(v_nrm);
   vec3 nn = nrm / max(length(nrm), 1e-12);
   if (!is_front()) { nn = -nn; }  /* the back of a two-sided face */
-  vec4 base4 = BASE_COLOR;
+  vec3 p = AT_CENTRE(v_wp);
+  vec4 base4;
+  vec3 g_emis;
+  MATERIAL_INPUTS
   vec3 base = base4.rgb;
   vec3 rgb = sp.ambient.rgb * base;
-  vec3 p = AT_CENTRE(v_wp);
   vec3 to_eye = sp.eye.xyz - p;
   to_eye /= max(length(to_eye), 1e-12);
   LIGHT_CALLS
@@ -322,36 +328,50 @@ vec3 light_area(int i, vec3 nn, vec3 to_eye, vec3 p, vec3 base) {
 """
 LIGHT_KINDS = ("SUN", "POINT", "SPOT", "AREA")
 LIT_TAIL = """
-  rgb += sp.mat_emission.rgb;
+  rgb += g_emis;
   return vec4(rgb, sp.mat_params.z >= 0.0 ? sp.mat_params.z : base4.a);
 }
 #define FRAG_INPUT lit_input()
 """
 
 
-def scene_vertex_source(lights: tuple[str, ...] | None, clip_count: int, attenuate: bool = False) -> str:
+def scene_vertex_source(lights: tuple[str, ...] | None, clip_count: int, attenuate: bool = False,
+                        attributes: int = 0) -> str:
     """The scene vertex shader of a lit pass (``lights`` not None) or an unlit one, with
     ``clip_count`` user clip planes (only those are written: unused clip distances cost
-    vertex output too)."""
+    vertex output too); ``attributes``: a material graph's vertex attributes passed on
+    (``ax<i>`` to ``v_ax<i>``)."""
     clips = " ".join(f"gl_ClipDistance[{i}] = dot(sp.clip_planes[{i}], src);" for i in range(int(clip_count)))
     # Blender may leave clipping on after clip_distances_set(0): write plane 0.
     defines = f"#define WRITE_CLIP_DISTANCES {clips or 'gl_ClipDistance[0] = 1.0'}\n"
     if lights is None:
         return defines + VERTEX_SCENE_HEAD + (VERTEX_SCENE_UNLIT_WORLD if attenuate else VERTEX_SCENE_UNLIT)
-    return defines + VERTEX_SCENE_HEAD + VERTEX_SCENE_LIT
+    copies = " ".join(f"v_ax{i} = ax{i};" for i in range(attributes))
+    return defines + f"#define COPY_ATTRIBUTES {copies}\n" + VERTEX_SCENE_HEAD + VERTEX_SCENE_LIT
 
 
-def lit_fragment_input(lights: tuple[str, ...], textured: bool) -> str:
+# The material inputs of a lit pass: the UBO's constants, an image on the base colour,
+# or a material graph's outputs (``core.material_graph.glsl``).
+CONSTANT_MATERIAL = ("base4 = BASE_COLOR; g_spec = vec3(sp.mat_params.x); g_emis = sp.mat_emission.rgb;",
+                     "(sp.mat_params.x > 0.0)")
+GRAPH_MATERIAL = ("{ vec3 d; float a; sp_graph(p, nn, d, a, g_emis, g_spec); base4 = vec4(d, a); }",
+                  "(g_spec != vec3(0.0))")
+
+
+def lit_fragment_input(lights: tuple[str, ...], textured: bool, graph: str | None = None) -> str:
     """``FRAG_INPUT`` of a lit pass: per-fragment shading by lights of these kinds, in
-    block order; ``textured``: the base colour is sampled from ``base_tex``."""
+    block order; ``textured``: the base colour is sampled from ``base_tex``; ``graph``:
+    a material graph's GLSL (``material_graph.glsl``) gives the material inputs."""
     for kind in lights:
         if kind not in LIGHT_KINDS:
             raise ValueError(f"light kind must be one of {LIGHT_KINDS}, got {kind!r}")
     calls = " ".join(f"rgb += light_{kind.lower()}({i}, nn, to_eye, p, base);" for i, kind in enumerate(lights))
     base = "(base_texture(AT_CENTRE(v_uv)) * vec4(1.0, 1.0, 1.0, sp.mat_base.a))" if textured else "sp.mat_base"
-    defines = f"#define BASE_COLOR {base}\n#define LIGHT_CALLS {calls}\n"
-    return (defines + SPOT_CONE + LIT_HEAD + LIGHT_FUNCTIONS + (BASE_TEXTURE if textured else "") + LIT_MAIN
-            + LIT_TAIL)
+    inputs, specular_on = GRAPH_MATERIAL if graph is not None else CONSTANT_MATERIAL
+    defines = (f"#define BASE_COLOR {base}\n#define LIGHT_CALLS {calls}\n#define MATERIAL_INPUTS {inputs}\n"
+               f"#define SPECULAR_ON {specular_on}\n")
+    return (defines + SPOT_CONE + LIT_HEAD + LIGHT_FUNCTIONS + (BASE_TEXTURE if textured else "")
+            + (graph or "") + LIT_MAIN + LIT_TAIL)
 
 
 MAX_LIGHTS = 16
@@ -557,7 +577,8 @@ def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
                    scene: str | None = None, state: str = DEFAULT_STATE,
                    attenuate: bool = False, lit: str | None = None,
                    textured: bool = False, early: bool = False,
-                   declare_depth: bool = True) -> gpu.types.GPUShaderCreateInfo:
+                   declare_depth: bool = True, attributes: int = 0,
+                   graph_textures: int = 0) -> gpu.types.GPUShaderCreateInfo:
     """Triangles given in clip space (``scene=None``: the device's ``draw``) or as
     world-space meshes transformed by the vertex shader ``scene``; ``lit``: the
     per-fragment shading (``lit_fragment_input``) of a lit pass, ``textured`` with the
@@ -566,7 +587,7 @@ def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
     if scene is None:
         iface_name = "stencil_passes_iface"
     elif lit is not None:
-        iface_name = "stencil_passes_shaded_iface"
+        iface_name = "stencil_passes_shaded_iface" + (f"_ax{attributes}" if attributes else "")
     else:
         iface_name = "stencil_passes_lit_iface" if attenuate else "stencil_passes_scene_iface"
     iface = gpu.types.GPUStageInterfaceInfo(iface_name)
@@ -576,6 +597,8 @@ def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
     if lit is not None:
         iface.smooth("VEC3", "v_nrm")
         iface.smooth("VEC2", "v_uv")
+        for i in range(attributes):
+            iface.smooth("VEC4", f"v_ax{i}")
     if scene is None:
         iface.flat("INT", "v_tid")
         iface.flat("VEC2", "v_zbias")  # a D24 depth bias in code units (``fragment_depth``)
@@ -591,6 +614,8 @@ def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
         info.vertex_in(0, "VEC3", "pos")
         info.vertex_in(1, "VEC3", "nrm")
         info.vertex_in(2, "VEC2", "uv")
+        for i in range(attributes):
+            info.vertex_in(3 + i, "VEC4", f"ax{i}")
     else:
         info.vertex_in(0, "VEC4", "pos")
         info.vertex_in(1, "VEC4", "col")
@@ -607,6 +632,8 @@ def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
     if textured:
         # The next free sampler slot (Blender 4.5 binds only contiguous slots).
         info.sampler(len(samplers), "FLOAT_2D", "base_tex")
+    for i in range(graph_textures):
+        info.sampler(len(samplers) + int(textured) + i, "FLOAT_2D", f"gtex{i}")
     info.fragment_out(0, "VEC4", "frag_color")
     if "gl_FragDepth" in fragment:
         writes_depth(info, declare_depth)
@@ -661,6 +688,7 @@ class Shaders:
             "ordered": (ordered_images, (), True),
         }
         self._fragments = {"hardware": FRAGMENT_HARDWARE, "atomic": FRAGMENT_ATOMIC, "ordered": FRAGMENT_ORDERED}
+        self.compiled = 0  # shaders compiled (tests: a redraw with no change compiles none)
         # paths[path]: the shaders of clip-space triangles; scene variants on demand.
         self.paths = {path: self._compile(path, None, DEFAULT_STATE) for path in self._fragments}
         self._generic: dict[tuple[str, str, bool], gpu.types.GPUShader] = {}
@@ -679,14 +707,17 @@ class Shaders:
 
 
     def _compile(self, path: str, vertex: str | None, state: str = DEFAULT_STATE,
-                 attenuate: bool = False, lit: str | None = None, textured: bool = False) -> gpu.types.GPUShader:
+                 attenuate: bool = False, lit: str | None = None, textured: bool = False,
+                 attributes: int = 0, graph_textures: int = 0) -> gpu.types.GPUShader:
         # "atomic_early": the atomic path's shader behind the early depth test.
         base = path.removesuffix("_early")
         images, samplers, blend = self._images[base]
+        self.compiled += 1
         return gpu.shader.create_from_info(
             _geometry_info(self._fragments[base], images, samplers, blend=blend, scene=vertex, state=state,
                            attenuate=attenuate, lit=lit, textured=textured, early=path != base,
-                           declare_depth=self.declare_depth))
+                           declare_depth=self.declare_depth, attributes=attributes,
+                           graph_textures=graph_textures))
 
     def generic(self, path: str, color_format: str, msaa: bool = False) -> gpu.types.GPUShader:
         """The clip-space ``path`` shader for a render target of ``color_format``, with
@@ -702,22 +733,29 @@ class Shaders:
     def scene(self, path: str, lights: tuple[str, ...] | None, clip_count: int,
               state: tuple[bool, bool, bool] | tuple[bool, bool, bool, str] | tuple[bool, bool, bool, str, bool],
               attenuate: bool = False,
-              textured: bool = False) -> gpu.types.GPUShader:
+              textured: bool = False, graph: Graph | None = None) -> gpu.types.GPUShader:
         """The ``path`` shader for scene meshes shaded per fragment by lights of these
         kinds (None: unlit, one override colour) with ``clip_count`` clip planes and
         ``state`` = (stencil test on, one stencil desc for both faces, D24[, colour
         format[, MSAA]]) compiled in;
         ``attenuate``: an unlit pass whose alpha the spot in light slot 0 fades
-        (``ATTENUATED_INPUT``); ``textured``: a lit pass sampling ``base_tex``.
-        Compiled on first use."""
+        (``ATTENUATED_INPUT``); ``textured``: a lit pass sampling ``base_tex``;
+        ``graph``: a lit pass whose material inputs are this material graph's (its
+        attributes and textures bound as ``ax<i>`` and ``gtex<i>``). Compiled on first
+        use, once per graph code (``Graph.key``)."""
         defines = state_defines(*state)
-        textured = textured and lights is not None
-        key = (path, lights, int(clip_count), defines + ("attenuate" if attenuate else "") + ("tex" if textured else ""))
+        textured = textured and lights is not None and graph is None
+        graph = graph if lights is not None else None
+        key = (path, lights, int(clip_count), defines + ("attenuate" if attenuate else "") + ("tex" if textured else "")
+               + (graph.key if graph is not None else ""))
         shader = self._scene.get(key)
         if shader is None:
-            lit = lit_fragment_input(lights, textured) if lights is not None else None
-            shader = self._scene[key] = self._compile(path, scene_vertex_source(lights, clip_count, attenuate),
-                                                      defines, attenuate, lit, textured)
+            n_attr = len(graph.attributes) if graph is not None else 0
+            code = material_glsl(graph) if graph is not None else None
+            lit = lit_fragment_input(lights, textured, code) if lights is not None else None
+            shader = self._scene[key] = self._compile(
+                path, scene_vertex_source(lights, clip_count, attenuate, n_attr), defines, attenuate, lit, textured,
+                n_attr, len(graph.textures) if graph is not None else 0)
         return shader
 
 
@@ -729,6 +767,12 @@ def _barrier_info() -> gpu.types.GPUShaderCreateInfo:
 
 
 _SHADERS: dict[tuple[str, bool], Shaders] = {}  # per GPU context (``runtime.gpu_context``) and declaration
+
+
+def compiled_count() -> int:
+    """Shaders compiled so far in every GPU context (tests: a redraw with no change
+    compiles none)."""
+    return sum(s.compiled for s in _SHADERS.values())
 
 
 def shaders(declare_depth: bool = True) -> Shaders:

@@ -1,0 +1,1017 @@
+"""A material's node graph as one description both devices run: a list of operations
+in evaluation order (SSA: each reads only earlier ones), evaluated per pixel in numpy
+on the reference device (``evaluate``) and compiled to one GLSL function for the GPU
+(``glsl``). The operations follow Cycles' SVM definitions (texture nodes, Math, Mix,
+ramps, Hue/Saturation, ...), so a pattern's boundaries fall where Cycles puts them.
+
+Values are floats (size 1), vectors and colours (3) or RGBA / colour-and-factor pairs
+(4). A graph's four outputs feed the shading model of ``shading.shade``: the diffuse
+colour, the alpha, the emitted light and the highlight's colour (weight × tint).
+
+``Builder`` makes graphs and folds every operation whose inputs are all constant, so a
+material with no per-pixel input folds to four constants (``Builder.constant_of``) and
+draws without a graph. Per-vertex inputs are named in ``Graph.attributes`` (read as
+vec4 per corner: ``uv``/``uv:<map>``, ``generated``, ``object``, ``color:<name>``,
+``attr:<name>``); lookup tables (Color Ramp, RGB Curves) and images are ``Texture``s.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = [
+    "GLSL_LIBRARY",
+    "LUMINANCE",
+    "MATH_OPS",
+    "MIX_BLENDS",
+    "VECTOR_OPS",
+    "Builder",
+    "Graph",
+    "Op",
+    "evaluate",
+    "glsl",
+    "sample_image",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+# Rec.709 luminance, as Blender's default colour management converts a colour to a float.
+LUMINANCE = (0.2126729, 0.7151522, 0.0721750)
+
+
+@dataclass(frozen=True)
+class Op:
+    """One operation: ``kind``, the indices of earlier operations it reads, constant
+    ``params`` and the size of its value (1, 3 or 4)."""
+
+    kind: str
+    args: tuple[int, ...]
+    params: tuple[Any, ...]
+    size: int
+
+
+@dataclass(frozen=True, eq=False)
+class Graph:
+    """Operations and the indices of the four outputs (diffuse RGB, alpha, emission RGB,
+    highlight RGB); the per-corner attributes and the textures they read (each a
+    ``shading.Texture``). ``key`` identifies the code: two graphs with the same key
+    compile to the same shader (its constants are in the code)."""
+
+    ops: tuple[Op, ...]
+    diffuse: int
+    alpha: int
+    emission: int
+    specular: int
+    attributes: tuple[str, ...] = ()
+    textures: tuple[Any, ...] = ()
+    key: str = field(default="", compare=False)
+
+
+# ---------------------------------------------------------------------------------------
+# numpy semantics of every operation (arrays: floats (M,), vectors (M, k); constants have
+# M = 1 and broadcast).
+
+def _f(x: FloatArray) -> FloatArray:
+    """A float as a column, to combine with vectors."""
+    return x[:, None] if x.ndim == 1 else x
+
+
+def _safe_div(a: FloatArray, b: FloatArray) -> FloatArray:
+    ok = b != 0.0
+    return np.where(ok, a / np.where(ok, b, 1.0), 0.0)
+
+
+def _fmod(a: FloatArray, b: FloatArray) -> FloatArray:
+    ok = b != 0.0
+    return np.where(ok, np.fmod(a, np.where(ok, b, 1.0)), 0.0)
+
+
+def _wrap(a: FloatArray, hi: FloatArray, lo: FloatArray) -> FloatArray:
+    r = hi - lo
+    ok = r != 0.0
+    return np.where(ok, a - r * np.floor((a - lo) / np.where(ok, r, 1.0)), lo)
+
+
+def _pingpong(a: FloatArray, b: FloatArray) -> FloatArray:
+    ok = b != 0.0
+    bb = np.where(ok, b, 1.0)
+    f = (a - bb) / (bb * 2)
+    return np.where(ok, np.abs((f - np.floor(f)) * bb * 2 - bb), 0.0)
+
+
+def _safe_pow(a: FloatArray, b: FloatArray) -> FloatArray:
+    bad = (a < 0.0) & (b != np.floor(b))
+    with np.errstate(all="ignore"):
+        return np.where(bad, 0.0, np.nan_to_num(np.power(a, b), nan=0.0, posinf=3.4e38))
+
+
+def _safe_log(a: FloatArray, b: FloatArray) -> FloatArray:
+    ok = (a > 0.0) & (b > 0.0) & (b != 1.0)
+    with np.errstate(all="ignore"):
+        return np.where(ok, np.log(np.where(ok, a, 1.0)) / np.log(np.where(ok, b, 2.0)), 0.0)
+
+
+def _compare(a: FloatArray, b: FloatArray, c: FloatArray) -> FloatArray:
+    return (np.abs(a - b) <= np.maximum(c, 1e-5)).astype(np.float64)
+
+
+def _round(a: FloatArray) -> FloatArray:
+    return np.floor(a + 0.5)
+
+
+def _exp(a: FloatArray) -> FloatArray:
+    with np.errstate(over="ignore"):
+        return np.minimum(np.exp(a), 3.4e38)
+
+
+# Math node: Blender's operation -> (numpy of (a, b, c), GLSL of "{a}", "{b}", "{c}").
+MATH_OPS: dict[str, tuple[Callable[[FloatArray, FloatArray, FloatArray], FloatArray], str]] = {
+    "ADD": (lambda a, b, c: a + b, "({a} + {b})"),
+    "SUBTRACT": (lambda a, b, c: a - b, "({a} - {b})"),
+    "MULTIPLY": (lambda a, b, c: a * b, "({a} * {b})"),
+    "DIVIDE": (lambda a, b, c: _safe_div(a, b), "sp_div({a}, {b})"),
+    "MULTIPLY_ADD": (lambda a, b, c: a * b + c, "({a} * {b} + {c})"),
+    "POWER": (lambda a, b, c: _safe_pow(a, b), "sp_pow({a}, {b})"),
+    "LOGARITHM": (lambda a, b, c: _safe_log(a, b), "sp_log({a}, {b})"),
+    "SQRT": (lambda a, b, c: np.sqrt(np.maximum(a, 0.0)), "sqrt(max({a}, 0.0))"),
+    "INVERSE_SQRT": (lambda a, b, c: np.where(a > 0, 1.0 / np.sqrt(np.where(a > 0, a, 1.0)), 0.0),
+                     "({a} > 0.0 ? inversesqrt({a}) : 0.0)"),
+    "ABSOLUTE": (lambda a, b, c: np.abs(a), "abs({a})"),
+    "EXPONENT": (lambda a, b, c: _exp(a), "exp({a})"),
+    "MINIMUM": (lambda a, b, c: np.minimum(a, b), "min({a}, {b})"),
+    "MAXIMUM": (lambda a, b, c: np.maximum(a, b), "max({a}, {b})"),
+    "LESS_THAN": (lambda a, b, c: (a < b).astype(np.float64), "float({a} < {b})"),
+    "GREATER_THAN": (lambda a, b, c: (a > b).astype(np.float64), "float({a} > {b})"),
+    "SIGN": (lambda a, b, c: np.sign(a), "sign({a})"),
+    "COMPARE": (_compare, "float(abs({a} - {b}) <= max({c}, 1e-5))"),
+    "ROUND": (lambda a, b, c: _round(a), "floor({a} + 0.5)"),
+    "FLOOR": (lambda a, b, c: np.floor(a), "floor({a})"),
+    "CEIL": (lambda a, b, c: np.ceil(a), "ceil({a})"),
+    "TRUNC": (lambda a, b, c: np.trunc(a), "trunc({a})"),
+    "FRACT": (lambda a, b, c: a - np.floor(a), "({a} - floor({a}))"),
+    "MODULO": (lambda a, b, c: _fmod(a, b), "sp_fmod({a}, {b})"),
+    "FLOORED_MODULO": (lambda a, b, c: np.where(b != 0, a - np.floor(_safe_div(a, b)) * b, 0.0),
+                       "({b} != 0.0 ? {a} - floor({a} / {b}) * {b} : 0.0)"),
+    "WRAP": (_wrap, "sp_wrap({a}, {b}, {c})"),
+    "SNAP": (lambda a, b, c: np.floor(_safe_div(a, b)) * b, "(floor(sp_div({a}, {b})) * {b})"),
+    "PINGPONG": (lambda a, b, c: _pingpong(a, b), "sp_pingpong({a}, {b})"),
+    "SINE": (lambda a, b, c: np.sin(a), "sin({a})"),
+    "COSINE": (lambda a, b, c: np.cos(a), "cos({a})"),
+    "TANGENT": (lambda a, b, c: np.tan(a), "tan({a})"),
+    "ARCSINE": (lambda a, b, c: np.arcsin(np.clip(a, -1, 1)), "asin(clamp({a}, -1.0, 1.0))"),
+    "ARCCOSINE": (lambda a, b, c: np.arccos(np.clip(a, -1, 1)), "acos(clamp({a}, -1.0, 1.0))"),
+    "ARCTANGENT": (lambda a, b, c: np.arctan(a), "atan({a})"),
+    "ARCTAN2": (lambda a, b, c: np.arctan2(a, b), "atan({a}, {b})"),
+    "SINH": (lambda a, b, c: np.sinh(np.clip(a, -80, 80)), "sinh(clamp({a}, -80.0, 80.0))"),
+    "COSH": (lambda a, b, c: np.cosh(np.clip(a, -80, 80)), "cosh(clamp({a}, -80.0, 80.0))"),
+    "TANH": (lambda a, b, c: np.tanh(a), "tanh({a})"),
+    "RADIANS": (lambda a, b, c: np.radians(a), "radians({a})"),
+    "DEGREES": (lambda a, b, c: np.degrees(a), "degrees({a})"),
+}
+
+
+def _normalize(v: FloatArray) -> FloatArray:
+    n = np.sqrt(np.einsum("...i,...i->...", v, v))[..., None]
+    return np.where(n > 0, v / np.where(n > 0, n, 1.0), 0.0)
+
+
+def _dot(a: FloatArray, b: FloatArray) -> FloatArray:
+    a, b = np.broadcast_arrays(a, b)
+    return np.asarray(np.einsum("...i,...i->...", a, b))
+
+
+def _project(a: FloatArray, b: FloatArray) -> FloatArray:
+    bb = _dot(b, b)
+    return np.where(_f(bb) > 0, b * _f(_safe_div(_dot(a, b), bb)), 0.0)
+
+
+def _reflect(a: FloatArray, b: FloatArray) -> FloatArray:
+    n = _normalize(b)
+    return a - 2.0 * _f(_dot(n, a)) * n
+
+
+# Vector Math: operation -> (numpy of (a, b, c, scale), GLSL, result size).
+VECTOR_OPS: dict[str, tuple[Callable[..., FloatArray], str, int]] = {
+    "ADD": (lambda a, b, c, s: a + b, "({a} + {b})", 3),
+    "SUBTRACT": (lambda a, b, c, s: a - b, "({a} - {b})", 3),
+    "MULTIPLY": (lambda a, b, c, s: a * b, "({a} * {b})", 3),
+    "DIVIDE": (lambda a, b, c, s: _safe_div(*np.broadcast_arrays(a, b)), "sp_div3({a}, {b})", 3),
+    "MULTIPLY_ADD": (lambda a, b, c, s: a * b + c, "({a} * {b} + {c})", 3),
+    "CROSS_PRODUCT": (lambda a, b, c, s: np.cross(*np.broadcast_arrays(a, b)), "cross({a}, {b})", 3),
+    "PROJECT": (lambda a, b, c, s: _project(a, b), "sp_project({a}, {b})", 3),
+    "REFLECT": (lambda a, b, c, s: _reflect(a, b), "sp_reflect({a}, {b})", 3),
+    "DOT_PRODUCT": (lambda a, b, c, s: _dot(a, b), "dot({a}, {b})", 1),
+    "DISTANCE": (lambda a, b, c, s: np.sqrt(_dot(a - b, a - b)), "distance({a}, {b})", 1),
+    "LENGTH": (lambda a, b, c, s: np.sqrt(_dot(a, a)), "length({a})", 1),
+    "SCALE": (lambda a, b, c, s: a * _f(s), "({a} * {s})", 3),
+    "NORMALIZE": (lambda a, b, c, s: _normalize(a), "sp_normalize({a})", 3),
+    "ABSOLUTE": (lambda a, b, c, s: np.abs(a), "abs({a})", 3),
+    "MINIMUM": (lambda a, b, c, s: np.minimum(a, b), "min({a}, {b})", 3),
+    "MAXIMUM": (lambda a, b, c, s: np.maximum(a, b), "max({a}, {b})", 3),
+    "FLOOR": (lambda a, b, c, s: np.floor(a), "floor({a})", 3),
+    "CEIL": (lambda a, b, c, s: np.ceil(a), "ceil({a})", 3),
+    "FRACTION": (lambda a, b, c, s: a - np.floor(a), "({a} - floor({a}))", 3),
+    "MODULO": (lambda a, b, c, s: _fmod(*np.broadcast_arrays(a, b)), "sp_fmod3({a}, {b})", 3),
+    "WRAP": (lambda a, b, c, s: _wrap(*np.broadcast_arrays(a, b, c)), "sp_wrap3({a}, {b}, {c})", 3),
+    "SNAP": (lambda a, b, c, s: np.floor(_safe_div(*np.broadcast_arrays(a, b))) * b,
+             "(floor(sp_div3({a}, {b})) * {b})", 3),
+    "SINE": (lambda a, b, c, s: np.sin(a), "sin({a})", 3),
+    "COSINE": (lambda a, b, c, s: np.cos(a), "cos({a})", 3),
+    "TANGENT": (lambda a, b, c, s: np.tan(a), "tan({a})", 3),
+}
+
+
+def _overlay(t: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+    tm = 1.0 - t
+    return np.where(a < 0.5, a * (tm + 2.0 * t * b), 1.0 - (tm + 2.0 * t * (1.0 - b)) * (1.0 - a))
+
+
+def _dodge(t: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+    tmp = 1.0 - t * b
+    with np.errstate(all="ignore"):
+        out = np.where(tmp <= 0.0, 1.0, np.minimum(a / np.where(tmp <= 0.0, 1.0, tmp), 1.0))
+    return np.where(a != 0.0, out, a)
+
+
+def _burn(t: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+    tm = 1.0 - t
+    tmp = tm + t * b
+    with np.errstate(all="ignore"):
+        v = 1.0 - (1.0 - a) / np.where(tmp <= 0.0, 1.0, tmp)
+    return np.where(tmp <= 0.0, 0.0, np.clip(v, 0.0, 1.0))
+
+
+def _soft_light(t: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+    scr = 1.0 - (1.0 - b) * (1.0 - a)
+    return (1.0 - t) * a + t * ((1.0 - a) * b * a + a * scr)
+
+
+# Mix (colour) blend modes as Cycles has them (svm_color_util.h): (t, a, b) -> colour.
+MIX_BLENDS: dict[str, tuple[Callable[[FloatArray, FloatArray, FloatArray], FloatArray], str]] = {
+    "MIX": (lambda t, a, b: a + t * (b - a), "mix({a}, {b}, {t})"),
+    "ADD": (lambda t, a, b: a + t * b, "({a} + {t} * {b})"),
+    "MULTIPLY": (lambda t, a, b: a * (1.0 - t + t * b), "({a} * (1.0 - {t} + {t} * {b}))"),
+    "SUBTRACT": (lambda t, a, b: a - t * b, "({a} - {t} * {b})"),
+    "SCREEN": (lambda t, a, b: 1.0 - (1.0 - t + t * (1.0 - b)) * (1.0 - a),
+               "(1.0 - (1.0 - {t} + {t} * (1.0 - {b})) * (1.0 - {a}))"),
+    "DIVIDE": (lambda t, a, b: np.where(b != 0.0, (1.0 - t) * a + t * a / np.where(b != 0.0, b, 1.0), a),
+               "sp_mix_div({t}, {a}, {b})"),
+    "DIFFERENCE": (lambda t, a, b: a + t * (np.abs(a - b) - a), "mix({a}, abs({a} - {b}), {t})"),
+    "EXCLUSION": (lambda t, a, b: np.maximum(a + t * (a + b - 2.0 * a * b - a), 0.0),
+                  "max(mix({a}, {a} + {b} - 2.0 * {a} * {b}, {t}), 0.0)"),
+    "DARKEN": (lambda t, a, b: np.minimum(a, b) * t + a * (1.0 - t), "(min({a}, {b}) * {t} + {a} * (1.0 - {t}))"),
+    "LIGHTEN": (lambda t, a, b: np.maximum(a, b) * t + a * (1.0 - t), "(max({a}, {b}) * {t} + {a} * (1.0 - {t}))"),
+    "OVERLAY": (_overlay, "sp_overlay({t}, {a}, {b})"),
+    "DODGE": (_dodge, "sp_dodge({t}, {a}, {b})"),
+    "BURN": (_burn, "sp_burn({t}, {a}, {b})"),
+    "SOFT_LIGHT": (_soft_light, "sp_soft_light({t}, {a}, {b})"),
+    "LINEAR_LIGHT": (lambda t, a, b: a + t * (2.0 * b - 1.0), "({a} + {t} * (2.0 * {b} - 1.0))"),
+}
+
+
+def _rgb_to_hsv(c: FloatArray) -> FloatArray:
+    r, g, b = c[..., 0], c[..., 1], c[..., 2]
+    cmax = np.maximum(np.maximum(r, g), b)
+    cmin = np.minimum(np.minimum(r, g), b)
+    cdelta = cmax - cmin
+    v = cmax
+    s = np.where(cmax != 0.0, cdelta / np.where(cmax != 0.0, cmax, 1.0), 0.0)
+    d = np.where(cdelta != 0.0, cdelta, 1.0)
+    cr, cg, cb = (cmax - r) / d, (cmax - g) / d, (cmax - b) / d
+    h = np.where(r == cmax, cb - cg, np.where(g == cmax, 2.0 + cr - cb, 4.0 + cg - cr)) / 6.0
+    h = np.where(h < 0.0, h + 1.0, h)
+    h = np.where(s != 0.0, h, 0.0)
+    return np.stack([h, s, v], axis=-1)
+
+
+def _hsv_to_rgb(c: FloatArray) -> FloatArray:
+    h, s, v = c[..., 0], c[..., 1], c[..., 2]
+    hh = np.where(h == 1.0, 0.0, h) * 6.0
+    i = np.floor(hh)
+    f = hh - i
+    p, q, t = v * (1.0 - s), v * (1.0 - s * f), v * (1.0 - s * (1.0 - f))
+    r = np.select([i == 0, i == 1, i == 2, i == 3, i == 4], [v, q, p, p, t], v)
+    g = np.select([i == 0, i == 1, i == 2, i == 3, i == 4], [t, v, v, q, p], p)
+    b = np.select([i == 0, i == 1, i == 2, i == 3, i == 4], [p, p, t, v, v], q)
+    rgb = np.stack([r, g, b], axis=-1)
+    return np.where((s != 0.0)[..., None], rgb, np.stack([v, v, v], axis=-1))
+
+
+def _hsv(h: FloatArray, s: FloatArray, v: FloatArray, fac: FloatArray, color: FloatArray) -> FloatArray:
+    hsv = _rgb_to_hsv(color)
+    hue = hsv[..., 0] + h + 0.5
+    hue = hue - np.floor(hue)
+    out = _hsv_to_rgb(np.stack(np.broadcast_arrays(hue, np.clip(hsv[..., 1] * s, 0.0, 1.0), hsv[..., 2] * v),
+                               axis=-1))
+    return np.asarray(np.maximum(_f(fac) * out + (1.0 - _f(fac)) * color, 0.0))
+
+
+def _checker(p: FloatArray, c1: FloatArray, c2: FloatArray, scale: FloatArray) -> FloatArray:
+    q = (p[..., :3] * _f(scale) + 0.000001) * 0.999999
+    i = np.abs(np.floor(q)).astype(np.int64) % 2
+    check = (i[..., 0] == i[..., 1]) == (i[..., 2] == 1)
+    colour = np.where(check[:, None], c1, c2)
+    return np.concatenate([colour, check[:, None].astype(np.float64)], axis=1)
+
+
+def _brick_noise(n: npt.NDArray[np.int64]) -> FloatArray:
+    m = np.uint64(0xFFFFFFFF)
+    n = (n.astype(np.uint64) + np.uint64(1013)) & np.uint64(0x7FFFFFFF)
+    n = (n >> np.uint64(13)) ^ n
+    nn = (n * ((n * n * np.uint64(60493) + np.uint64(19990303)) & m) + np.uint64(1376312589)) & np.uint64(0x7FFFFFFF)
+    return np.asarray(0.5 * (nn.astype(np.float64) / 1073741824.0))
+
+
+def _brick(p: FloatArray, c1: FloatArray, c2: FloatArray, mortar: FloatArray, scale: FloatArray,
+           mortar_size: FloatArray, mortar_smooth: FloatArray, bias: FloatArray, width: FloatArray,
+           height: FloatArray, offset_amount: float, offset_freq: int, squash: float, squash_freq: int
+           ) -> FloatArray:
+    q = p[..., :3] * _f(scale)
+    x, y = q[:, 0], q[:, 1]
+    row = np.floor(y / height).astype(np.int64)
+    w = np.broadcast_to(width, row.shape).astype(np.float64)
+    offset = np.zeros(row.shape)
+    if offset_freq and squash_freq:
+        w = np.where(np.fmod(row, squash_freq) != 0, w, w * squash)
+        offset = np.where(np.fmod(row, offset_freq) != 0, 0.0, w * offset_amount)
+    brick = np.floor((x + offset) / w).astype(np.int64)
+    bx = x + offset - w * brick
+    by = y - height * row
+    seed = ((row << 16) + (brick & 0xFFFF)) & 0xFFFFFFFF
+    tint = np.clip(_brick_noise(seed) + bias, 0.0, 1.0)
+    d = np.minimum(np.minimum(bx, by), np.minimum(w - bx, height - by))
+    smooth = np.broadcast_to(mortar_smooth, d.shape)
+    size = np.broadcast_to(mortar_size, d.shape)
+    rel = 1.0 - d / np.where(size != 0, size, 1.0)
+    t = np.clip(rel / np.where(smooth != 0, smooth, 1.0), 0.0, 1.0)
+    soft = np.where(rel < smooth, t * t * (3.0 - 2.0 * t), 1.0)
+    f = np.where(d >= size, 0.0, np.where(smooth == 0.0, 1.0, soft))
+    brick_colour = np.where((f != 1.0)[:, None], (1.0 - _f(tint)) * c1 + _f(tint) * c2, c1)
+    colour = brick_colour + _f(f) * (mortar - brick_colour)
+    return np.concatenate([colour, f[:, None]], axis=1)
+
+
+def _gradient(p: FloatArray, kind: str) -> FloatArray:
+    x, y = p[:, 0], p[:, 1]
+    if kind == "LINEAR":
+        f = x
+    elif kind == "QUADRATIC":
+        f = np.maximum(x, 0.0) ** 2
+    elif kind == "EASING":
+        r = np.clip(x, 0.0, 1.0)
+        f = 3.0 * r * r - 2.0 * r * r * r
+    elif kind == "DIAGONAL":
+        f = (x + y) * 0.5
+    elif kind == "RADIAL":
+        f = np.arctan2(y, x) / (2.0 * np.pi) + 0.5
+    else:
+        r = np.maximum(0.999999 - np.sqrt(_dot(p[:, :3], p[:, :3])), 0.0)
+        f = r * r if kind == "QUADRATIC_SPHERE" else r
+    return np.asarray(np.clip(f, 0.0, 1.0))
+
+
+_WAVE_AXES = {"X": (1, 0, 0), "Y": (0, 1, 0), "Z": (0, 0, 1)}
+
+
+def _wave(p: FloatArray, scale: FloatArray, phase: FloatArray, kind: str, direction: str, profile: str
+          ) -> FloatArray:
+    q = (p[:, :3] * _f(scale) + 0.000001) * 0.999999
+    if kind == "BANDS":
+        n = q[:, "XYZ".index(direction)] * 20.0 if direction in _WAVE_AXES else q.sum(axis=1) * 10.0
+    else:
+        keep = np.ones(3) - np.asarray(_WAVE_AXES.get(direction, (0, 0, 0)), dtype=np.float64)
+        r = q * keep
+        n = np.sqrt(_dot(r, r)) * 20.0
+    n = n + phase
+    if profile == "SIN":
+        return np.asarray(0.5 + 0.5 * np.sin(n - np.pi / 2))
+    n = n / (2.0 * np.pi)
+    if profile == "SAW":
+        return np.asarray(n - np.floor(n))
+    return np.asarray(np.abs(n - np.floor(n + 0.5)) * 2.0)
+
+
+def sample_image(texels: npt.NDArray[np.float32], uv: FloatArray, interpolation: str = "Linear",
+                 extension: str = "REPEAT") -> FloatArray:
+    """RGBA samples (M, 4) of ``texels`` (H, W, 4; row 0 at v = 0) at ``uv`` (M, 2), as
+    Cycles samples an Image Texture: Closest (the texel under the point) or Linear
+    (bilinear between texel centres; Cubic and Smart are drawn Linear), with extension
+    Repeat, Extend (edge texels), Clip (transparent black outside 0..1) or Mirror."""
+    h, w = texels.shape[:2]
+    u, v = np.asarray(uv[:, 0], dtype=np.float64), np.asarray(uv[:, 1], dtype=np.float64)
+    t = texels.astype(np.float64, copy=False)
+
+    def index(i: npt.NDArray[np.int64], n: int) -> npt.NDArray[np.int64]:
+        if extension == "EXTEND" or extension == "CLIP":
+            return np.clip(i, 0, n - 1)
+        if extension == "MIRROR":
+            period = np.mod(i, 2 * n)
+            return np.where(period < n, period, 2 * n - 1 - period)
+        return np.mod(i, n)
+
+    if interpolation == "Closest":
+        out = t[index(np.floor(v * h).astype(np.int64), h), index(np.floor(u * w).astype(np.int64), w)]
+    else:
+        x, y = u * w - 0.5, v * h - 0.5
+        x0, y0 = np.floor(x), np.floor(y)
+        fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+        i0, j0 = index(x0.astype(np.int64), w), index(y0.astype(np.int64), h)
+        i1, j1 = index(x0.astype(np.int64) + 1, w), index(y0.astype(np.int64) + 1, h)
+        top = t[j0, i0] * (1 - fx) + t[j0, i1] * fx
+        bottom = t[j1, i0] * (1 - fx) + t[j1, i1] * fx
+        out = top * (1 - fy) + bottom * fy
+    if extension == "CLIP":
+        inside = (u >= 0.0) & (u <= 1.0) & (v >= 0.0) & (v <= 1.0)
+        out = np.where(inside[:, None], out, 0.0)
+    return np.asarray(out)
+
+
+def _lut(x: FloatArray, table: FloatArray, interpolate: bool, extrapolate: bool) -> FloatArray:
+    """Cycles' ``rgb_ramp_lookup`` of ``x`` (M,) in a table (N, 4) spanning 0..1."""
+    n = table.shape[0]
+    f = np.clip(x, 0.0, 1.0) * (n - 1)
+    i = np.clip(np.floor(f).astype(np.int64), 0, n - 1)
+    t = (f - i)[:, None]
+    out = table[i]
+    if interpolate:
+        out = np.where(t > 0, (1 - t) * out + t * table[np.minimum(i + 1, n - 1)], out)
+    if extrapolate:
+        low, high = x < 0.0, x > 1.0
+        below = table[0] + (table[0] - table[1]) * (-x)[:, None] * (n - 1)
+        above = table[-1] + (table[-1] - table[-2]) * (x - 1.0)[:, None] * (n - 1)
+        out = np.where(low[:, None], below, np.where(high[:, None], above, out))
+    return np.asarray(out)
+
+
+def _mapping(v: FloatArray, loc: FloatArray, rot: FloatArray, scale: FloatArray, kind: str) -> FloatArray:
+    def euler(r: FloatArray) -> FloatArray:  # (M, 3, 3) as Blender's XYZ Euler: Rz · Ry · Rx
+        cx, cy, cz = np.cos(r[:, 0]), np.cos(r[:, 1]), np.cos(r[:, 2])
+        sx, sy, sz = np.sin(r[:, 0]), np.sin(r[:, 1]), np.sin(r[:, 2])
+        return np.stack([
+            np.stack([cy * cz, sy * sx * cz - cx * sz, sy * cx * cz + sx * sz], axis=-1),
+            np.stack([cy * sz, sy * sx * sz + cx * cz, sy * cx * sz - sx * cz], axis=-1),
+            np.stack([-sy, cy * sx, cy * cx], axis=-1)], axis=-2)
+
+    m = euler(np.broadcast_to(rot, (max(v.shape[0], rot.shape[0]), 3)))
+    if kind == "POINT":
+        return np.asarray(np.einsum("mij,mj->mi", m, np.broadcast_to(v * scale, (m.shape[0], 3))) + loc)
+    if kind == "TEXTURE":
+        inv = np.einsum("mij,mj->mi", np.transpose(m, (0, 2, 1)), np.broadcast_to(v - loc, (m.shape[0], 3)))
+        return _safe_div(*np.broadcast_arrays(inv, scale))
+    if kind == "VECTOR":
+        return np.asarray(np.einsum("mij,mj->mi", m, np.broadcast_to(v * scale, (m.shape[0], 3))))
+    n = np.einsum("mij,mj->mi", m, np.broadcast_to(_safe_div(*np.broadcast_arrays(v, scale)), (m.shape[0], 3)))
+    return _normalize(n)
+
+
+def _mix(t: FloatArray, a: FloatArray, b: FloatArray, blend: str, clamp: bool) -> FloatArray:
+    out = MIX_BLENDS[blend][0](_f(t) if a.ndim == 2 and t.ndim == 1 else t, a, b)
+    return np.clip(out, 0.0, 1.0) if clamp else np.asarray(out)
+
+
+def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], textures: Sequence[Any]) -> FloatArray:
+    k, p = op.kind, op.params
+    if k == "const":
+        v = np.asarray(p, dtype=np.float64)
+        return v if op.size == 1 else v[None, :]
+    if k == "attr":
+        return inputs[f"attr{p[0]}"]
+    if k in ("position", "normal"):
+        return inputs[k]
+    if k == "swz":
+        x = a[0]
+        return x[:, p[0]] if len(p) == 1 else x[:, list(p)]
+    if k == "f2v":
+        return np.repeat(_f(a[0]), op.size, axis=1)
+    if k == "vec":
+        return np.stack(np.broadcast_arrays(*a), axis=1)
+    if k == "cat":  # a vector and a float: vec4
+        x, w = np.broadcast_arrays(a[0], _f(a[1]))
+        return np.concatenate([x, w[:, :1]], axis=1)
+    if k == "lum":
+        return np.asarray(a[0][:, :3] @ np.asarray(LUMINANCE))
+    if k == "avg":
+        return np.asarray(a[0][:, :3].mean(axis=1))
+    if k == "arith":
+        x, y = a
+        if x.ndim != y.ndim:
+            x, y = (_f(x), y) if x.ndim == 1 else (x, _f(y))
+        if p[0] == "+":
+            return x + y
+        if p[0] == "-":
+            return x - y
+        if p[0] == "*":
+            return x * y
+        return _safe_div(*np.broadcast_arrays(x, y))
+    if k == "math":
+        out = MATH_OPS[p[0]][0](a[0], a[1], a[2])
+        return np.clip(out, 0.0, 1.0) if p[1] else np.asarray(out)
+    if k == "vmath":
+        return np.asarray(VECTOR_OPS[p[0]][0](a[0], a[1], a[2], a[3]))
+    if k == "clamp":
+        return np.clip(a[0], a[1] if a[1].ndim == a[0].ndim else _f(a[1]), a[2] if a[2].ndim == a[0].ndim else _f(a[2]))
+    if k == "mix":
+        return _mix(a[0], a[1], a[2], p[0], p[1])
+    if k == "checker":
+        return _checker(*a)
+    if k == "brick":
+        return _brick(*a, *p)
+    if k == "gradient":
+        return _gradient(a[0], p[0])
+    if k == "wave":
+        return _wave(a[0], a[1], a[2], *p)
+    if k == "image":
+        texels = textures[p[0]].texels
+        return sample_image(texels, np.broadcast_to(a[0], (a[0].shape[0], 3))[:, :2], p[1], p[2])
+    if k == "lut":
+        table = textures[p[0]].texels[0].astype(np.float64)
+        interp, extra, lo, span, mode = p[1:6]
+        if mode == "ramp":
+            return _lut((a[0] - lo) / span, table, interp, extra)
+        x = (a[0] - lo) / span
+        chans = [_lut(x[:, c], table, interp, extra)[:, c] for c in range(3)]
+        return np.stack(chans, axis=1)
+    if k == "hsv":
+        return _hsv(*a)
+    if k == "rgb2hsv":
+        return _rgb_to_hsv(a[0])
+    if k == "hsv2rgb":
+        return _hsv_to_rgb(a[0])
+    if k == "invert":
+        return np.asarray((1.0 - _f(a[0])) * a[1] + _f(a[0]) * (1.0 - a[1]))
+    if k == "bc":
+        c, bright, contrast = a[0], _f(a[1]), _f(a[2])
+        return np.asarray(np.maximum((1.0 + contrast) * c + bright - contrast * 0.5, 0.0))
+    if k == "mapping":
+        return _mapping(a[0], a[1], a[2], a[3], p[0])
+    raise ValueError(f"unknown material operation {k!r}")
+
+
+def evaluate(graph: Graph, inputs: dict[str, FloatArray]) -> dict[str, FloatArray]:
+    """The graph's outputs per point: ``inputs`` holds ``attr<i>`` (M, 4) for each of
+    ``graph.attributes`` and ``position`` / ``normal`` (M, 3); returns ``diffuse``,
+    ``emission``, ``specular`` (M, 3) and ``alpha`` (M,), broadcast to M points."""
+    m = next((v.shape[0] for v in inputs.values()), 1)
+    values: list[FloatArray] = []
+    for op in graph.ops:
+        values.append(_eval_op(op, [values[i] for i in op.args], inputs, graph.textures))
+    out: dict[str, FloatArray] = {}
+    for name, size in (("diffuse", 3), ("emission", 3), ("specular", 3), ("alpha", 1)):
+        v = values[getattr(graph, name)]
+        out[name] = np.broadcast_to(v, (m, size) if size > 1 else (m,)).astype(np.float64)
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# GLSL
+
+GLSL_LIBRARY = """
+float sp_div(float a, float b) { return b != 0.0 ? a / b : 0.0; }
+vec3 sp_div3(vec3 a, vec3 b) { return vec3(sp_div(a.x, b.x), sp_div(a.y, b.y), sp_div(a.z, b.z)); }
+float sp_fmod(float a, float b) { return b != 0.0 ? a - b * trunc(a / b) : 0.0; }
+vec3 sp_fmod3(vec3 a, vec3 b) { return vec3(sp_fmod(a.x, b.x), sp_fmod(a.y, b.y), sp_fmod(a.z, b.z)); }
+float sp_wrap(float a, float hi, float lo) { float r = hi - lo; return r != 0.0 ? a - r * floor((a - lo) / r) : lo; }
+vec3 sp_wrap3(vec3 a, vec3 hi, vec3 lo) { return vec3(sp_wrap(a.x, hi.x, lo.x), sp_wrap(a.y, hi.y, lo.y), sp_wrap(a.z, hi.z, lo.z)); }
+float sp_pingpong(float a, float b) {
+  if (b == 0.0) { return 0.0; }
+  float f = (a - b) / (b * 2.0);
+  return abs((f - floor(f)) * b * 2.0 - b);
+}
+float sp_pow(float a, float b) { return (a < 0.0 && b != floor(b)) ? 0.0 : pow(abs(a), b) * ((a < 0.0 && mod(b, 2.0) == 1.0) ? -1.0 : 1.0); }
+float sp_log(float a, float b) { return (a > 0.0 && b > 0.0 && b != 1.0) ? log(a) / log(b) : 0.0; }
+vec3 sp_normalize(vec3 v) { float n = length(v); return n > 0.0 ? v / n : vec3(0.0); }
+vec3 sp_project(vec3 a, vec3 b) { float bb = dot(b, b); return bb > 0.0 ? b * (dot(a, b) / bb) : vec3(0.0); }
+vec3 sp_reflect(vec3 a, vec3 b) { vec3 n = sp_normalize(b); return a - 2.0 * dot(n, a) * n; }
+float sp_lum(vec3 c) { return dot(c, vec3(LUM_R, LUM_G, LUM_B)); }
+vec3 sp_mix_div(vec3 t, vec3 a, vec3 b) {
+  vec3 o;
+  for (int i = 0; i < 3; i++) { o[i] = b[i] != 0.0 ? (1.0 - t[i]) * a[i] + t[i] * a[i] / b[i] : a[i]; }
+  return o;
+}
+vec3 sp_overlay(vec3 t, vec3 a, vec3 b) {
+  vec3 o;
+  for (int i = 0; i < 3; i++) {
+    o[i] = a[i] < 0.5 ? a[i] * (1.0 - t[i] + 2.0 * t[i] * b[i]) : 1.0 - (1.0 - t[i] + 2.0 * t[i] * (1.0 - b[i])) * (1.0 - a[i]);
+  }
+  return o;
+}
+vec3 sp_dodge(vec3 t, vec3 a, vec3 b) {
+  vec3 o;
+  for (int i = 0; i < 3; i++) {
+    float tmp = 1.0 - t[i] * b[i];
+    o[i] = a[i] != 0.0 ? (tmp <= 0.0 ? 1.0 : min(a[i] / tmp, 1.0)) : a[i];
+  }
+  return o;
+}
+vec3 sp_burn(vec3 t, vec3 a, vec3 b) {
+  vec3 o;
+  for (int i = 0; i < 3; i++) {
+    float tmp = 1.0 - t[i] + t[i] * b[i];
+    o[i] = tmp <= 0.0 ? 0.0 : clamp(1.0 - (1.0 - a[i]) / tmp, 0.0, 1.0);
+  }
+  return o;
+}
+vec3 sp_soft_light(vec3 t, vec3 a, vec3 b) {
+  vec3 scr = 1.0 - (1.0 - b) * (1.0 - a);
+  return (1.0 - t) * a + t * ((1.0 - a) * b * a + a * scr);
+}
+vec3 sp_rgb_to_hsv(vec3 c) {
+  float cmax = max(c.r, max(c.g, c.b));
+  float cmin = min(c.r, min(c.g, c.b));
+  float d = cmax - cmin;
+  float s = cmax != 0.0 ? d / cmax : 0.0;
+  float h = 0.0;
+  if (s != 0.0) {
+    vec3 cc = (vec3(cmax) - c) / d;
+    if (c.r == cmax) { h = cc.b - cc.g; }
+    else if (c.g == cmax) { h = 2.0 + cc.r - cc.b; }
+    else { h = 4.0 + cc.g - cc.r; }
+    h /= 6.0;
+    if (h < 0.0) { h += 1.0; }
+  }
+  return vec3(h, s, cmax);
+}
+vec3 sp_hsv_to_rgb(vec3 c) {
+  float h = c.x, s = c.y, v = c.z;
+  if (s == 0.0) { return vec3(v); }
+  if (h == 1.0) { h = 0.0; }
+  h *= 6.0;
+  float i = floor(h);
+  float f = h - i;
+  float p = v * (1.0 - s), q = v * (1.0 - s * f), t = v * (1.0 - s * (1.0 - f));
+  if (i == 0.0) { return vec3(v, t, p); }
+  if (i == 1.0) { return vec3(q, v, p); }
+  if (i == 2.0) { return vec3(p, v, t); }
+  if (i == 3.0) { return vec3(p, q, v); }
+  if (i == 4.0) { return vec3(t, p, v); }
+  return vec3(v, p, q);
+}
+vec3 sp_hsv(float h, float s, float v, float fac, vec3 color) {
+  vec3 hsv = sp_rgb_to_hsv(color);
+  hsv.x = fract(hsv.x + h + 0.5);
+  hsv.y = clamp(hsv.y * s, 0.0, 1.0);
+  hsv.z *= v;
+  return max(fac * sp_hsv_to_rgb(hsv) + (1.0 - fac) * color, vec3(0.0));
+}
+vec4 sp_checker(vec3 p, vec3 c1, vec3 c2, float scale) {
+  vec3 q = (p * scale + 0.000001) * 0.999999;
+  ivec3 i = ivec3(abs(floor(q))) % 2;
+  bool check = (i.x == i.y) == (i.z == 1);
+  return check ? vec4(c1, 1.0) : vec4(c2, 0.0);
+}
+float sp_brick_noise(uint n) {
+  n = (n + 1013u) & 0x7fffffffu;
+  n = (n >> 13u) ^ n;
+  uint nn = (n * (n * n * 60493u + 19990303u) + 1376312589u) & 0x7fffffffu;
+  return 0.5 * (float(nn) / 1073741824.0);
+}
+vec4 sp_brick(vec3 p, vec3 c1, vec3 c2, vec3 mortar, float scale, float mortar_size, float mortar_smooth,
+              float bias, float w, float h, float offset_amount, int offset_freq, float squash, int squash_freq) {
+  vec3 q = p * scale;
+  int row = int(floor(q.y / h));
+  float offset = 0.0;
+  if (offset_freq != 0 && squash_freq != 0) {
+    w *= (abs(row) % squash_freq != 0) ? 1.0 : squash;
+    offset = (abs(row) % offset_freq != 0) ? 0.0 : w * offset_amount;
+  }
+  int brick = int(floor((q.x + offset) / w));
+  float x = q.x + offset - w * float(brick);
+  float y = q.y - h * float(row);
+  float tint = clamp(sp_brick_noise(uint((row << 16) + (brick & 0xFFFF))) + bias, 0.0, 1.0);
+  float d = min(min(x, y), min(w - x, h - y));
+  float f;
+  if (d >= mortar_size) { f = 0.0; }
+  else if (mortar_smooth == 0.0) { f = 1.0; }
+  else {
+    float rel = 1.0 - d / mortar_size;
+    float t = clamp(rel / mortar_smooth, 0.0, 1.0);
+    f = rel < mortar_smooth ? t * t * (3.0 - 2.0 * t) : 1.0;
+  }
+  vec3 bc = f != 1.0 ? (1.0 - tint) * c1 + tint * c2 : c1;
+  return vec4(mix(bc, mortar, f), f);
+}
+float sp_gradient(vec3 p, int kind) {
+  float f;
+  if (kind == 0) { f = p.x; }
+  else if (kind == 1) { float r = max(p.x, 0.0); f = r * r; }
+  else if (kind == 2) { float r = clamp(p.x, 0.0, 1.0); f = 3.0 * r * r - 2.0 * r * r * r; }
+  else if (kind == 3) { f = (p.x + p.y) * 0.5; }
+  else if (kind == 4) { f = atan(p.y, p.x) / (2.0 * M_PI_SP) + 0.5; }
+  else { float r = max(0.999999 - length(p), 0.0); f = kind == 5 ? r * r : r; }
+  return clamp(f, 0.0, 1.0);
+}
+float sp_wave(vec3 p, float scale, float phase, int kind, int direction, int profile) {
+  vec3 q = (p * scale + 0.000001) * 0.999999;
+  float n;
+  if (kind == 0) { n = direction < 3 ? q[direction] * 20.0 : (q.x + q.y + q.z) * 10.0; }
+  else {
+    vec3 r = q;
+    if (direction < 3) { r[direction] = 0.0; }
+    n = length(r) * 20.0;
+  }
+  n += phase;
+  if (profile == 0) { return 0.5 + 0.5 * sin(n - M_PI_SP / 2.0); }
+  n /= 2.0 * M_PI_SP;
+  if (profile == 1) { return n - floor(n); }
+  return abs(n - floor(n + 0.5)) * 2.0;
+}
+mat3 sp_euler(vec3 r) {
+  vec3 c = cos(r), s = sin(r);
+  return transpose(mat3(c.y * c.z, s.y * s.x * c.z - c.x * s.z, s.y * c.x * c.z + s.x * s.z,
+                        c.y * s.z, s.y * s.x * s.z + c.x * c.z, s.y * c.x * s.z - s.x * c.z,
+                        -s.y, c.y * s.x, c.y * c.x));
+}
+vec3 sp_mapping(vec3 v, vec3 loc, vec3 rot, vec3 scale, int kind) {
+  mat3 m = sp_euler(rot);
+  if (kind == 0) { return m * (v * scale) + loc; }
+  if (kind == 1) { return sp_div3(transpose(m) * (v - loc), scale); }
+  if (kind == 2) { return m * (v * scale); }
+  return sp_normalize(m * sp_div3(v, scale));
+}
+"""
+
+_LIBRARY_DEFINES = ("#define LUM_R {:.7f}\n#define LUM_G {:.7f}\n#define LUM_B {:.7f}\n".format(*LUMINANCE)
+                    + "#define M_PI_SP 3.14159265358979\n")
+_GRADIENTS = ("LINEAR", "QUADRATIC", "EASING", "DIAGONAL", "RADIAL", "QUADRATIC_SPHERE", "SPHERICAL")
+_MAPPINGS = ("POINT", "TEXTURE", "VECTOR", "NORMAL")
+_TYPES = {1: "float", 3: "vec3", 4: "vec4"}
+
+
+def _literal(x: float) -> str:
+    x = float(np.clip(x, -3.4e38, 3.4e38)) if math.isfinite(x) else 0.0
+    text = repr(x)
+    return text if ("." in text or "e" in text) else text + ".0"
+
+
+def _image_function(index: int) -> str:
+    """Sampling of graph texture ``index`` (sampler ``gtex<index>``), as ``sample_image``."""
+    return f"""
+vec4 sp_image{index}(vec2 uv, int closest, int ext) {{
+  ivec2 size = textureSize(gtex{index}, 0);
+  if (ext == 2 && (uv.x < 0.0 || uv.x > 1.0 || uv.y < 0.0 || uv.y > 1.0)) {{ return vec4(0.0); }}
+  if (closest != 0) {{
+    ivec2 i = sp_wrap_index(ivec2(floor(uv * vec2(size))), size, ext);
+    return texelFetch(gtex{index}, i, 0);
+  }}
+  vec2 xy = uv * vec2(size) - 0.5;
+  vec2 lo = floor(xy);
+  vec2 f = xy - lo;
+  ivec2 i0 = sp_wrap_index(ivec2(lo), size, ext);
+  ivec2 i1 = sp_wrap_index(ivec2(lo) + 1, size, ext);
+  vec4 a = mix(texelFetch(gtex{index}, i0, 0), texelFetch(gtex{index}, ivec2(i1.x, i0.y), 0), f.x);
+  vec4 b = mix(texelFetch(gtex{index}, ivec2(i0.x, i1.y), 0), texelFetch(gtex{index}, i1, 0), f.x);
+  return mix(a, b, f.y);
+}}
+vec4 sp_lut{index}(float x, int interp, int extra) {{
+  int n = textureSize(gtex{index}, 0).x;
+  if (extra != 0 && x < 0.0) {{
+    vec4 t0 = texelFetch(gtex{index}, ivec2(0, 0), 0);
+    return t0 + (t0 - texelFetch(gtex{index}, ivec2(1, 0), 0)) * (-x) * float(n - 1);
+  }}
+  if (extra != 0 && x > 1.0) {{
+    vec4 t0 = texelFetch(gtex{index}, ivec2(n - 1, 0), 0);
+    return t0 + (t0 - texelFetch(gtex{index}, ivec2(n - 2, 0), 0)) * (x - 1.0) * float(n - 1);
+  }}
+  float f = clamp(x, 0.0, 1.0) * float(n - 1);
+  int i = clamp(int(floor(f)), 0, n - 1);
+  float t = f - float(i);
+  vec4 r = texelFetch(gtex{index}, ivec2(i, 0), 0);
+  if (interp != 0 && t > 0.0) {{ r = mix(r, texelFetch(gtex{index}, ivec2(min(i + 1, n - 1), 0), 0), t); }}
+  return r;
+}}
+"""
+
+
+_WRAP_INDEX = """
+ivec2 sp_imod(ivec2 a, ivec2 b) { return a - b * ivec2(floor(vec2(a) / vec2(b))); }  /* GLSL's % of a negative is undefined */
+ivec2 sp_wrap_index(ivec2 i, ivec2 n, int ext) {
+  if (ext == 1 || ext == 2) { return clamp(i, ivec2(0), n - 1); }
+  if (ext == 3) { ivec2 p = sp_imod(i, 2 * n); return ivec2(p.x < n.x ? p.x : 2 * n.x - 1 - p.x, p.y < n.y ? p.y : 2 * n.y - 1 - p.y); }
+  return sp_imod(i, n);
+}
+"""
+_EXTENSIONS = {"REPEAT": 0, "EXTEND": 1, "CLIP": 2, "MIRROR": 3}
+
+
+def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
+    k, p = op.kind, op.params
+    if k == "const":
+        values = [_literal(v) for v in p]
+        return values[0] if op.size == 1 else f"{_TYPES[op.size]}({', '.join(values)})"
+    if k == "attr":
+        return f"AT_CENTRE(v_ax{p[0]})"
+    if k == "position":
+        return "p"
+    if k == "normal":
+        return "nn"
+    if k == "swz":
+        return f"{a[0]}.{''.join('xyzw'[i] for i in p)}"
+    if k == "f2v":
+        return f"{_TYPES[op.size]}({a[0]})"
+    if k == "vec":
+        return f"vec3({a[0]}, {a[1]}, {a[2]})"
+    if k == "cat":
+        return f"vec4({a[0]}, {a[1]})"
+    if k == "lum":
+        return f"sp_lum({a[0]}.xyz)"
+    if k == "avg":
+        return f"(({a[0]}.x + {a[0]}.y + {a[0]}.z) / 3.0)"
+    if k == "arith":
+        if p[0] == "/":
+            x, y = a
+            if sizes[0] != sizes[1]:
+                x, y = (f"vec3({x})", y) if sizes[0] == 1 else (x, f"vec3({y})")
+            return f"sp_div3({x}, {y})" if op.size == 3 else f"sp_div({x}, {y})"
+        return f"({a[0]} {p[0]} {a[1]})"
+    if k == "math":
+        text = MATH_OPS[p[0]][1].format(a=a[0], b=a[1], c=a[2])
+        return f"clamp({text}, 0.0, 1.0)" if p[1] else text
+    if k == "vmath":
+        return VECTOR_OPS[p[0]][1].format(a=a[0], b=a[1], c=a[2], s=a[3])
+    if k == "clamp":
+        return f"clamp({a[0]}, {a[1]}, {a[2]})"
+    if k == "mix":
+        t = a[0]
+        if op.size == 3 and sizes[0] == 1:
+            t = f"vec3({t})"
+        text = MIX_BLENDS[p[0]][1].format(t=t, a=a[1], b=a[2])
+        return f"clamp({text}, 0.0, 1.0)" if p[1] else text
+    if k == "checker":
+        return f"sp_checker({a[0]}.xyz, {a[1]}, {a[2]}, {a[3]})"
+    if k == "brick":
+        return (f"sp_brick({a[0]}.xyz, {', '.join(a[1:])}, {_literal(p[0])}, {int(p[1])}, {_literal(p[2])}, "
+                f"{int(p[3])})")
+    if k == "gradient":
+        return f"sp_gradient({a[0]}.xyz, {_GRADIENTS.index(p[0])})"
+    if k == "wave":
+        direction = "XYZ".index(p[1]) if p[1] in _WAVE_AXES else 3
+        profile = ("SIN", "SAW", "TRI").index(p[2])
+        return f"sp_wave({a[0]}.xyz, {a[1]}, {a[2]}, {0 if p[0] == 'BANDS' else 1}, {direction}, {profile})"
+    if k == "image":
+        return f"sp_image{p[0]}({a[0]}.xy, {1 if p[1] == 'Closest' else 0}, {_EXTENSIONS.get(p[2], 0)})"
+    if k == "lut":
+        index, interp, extra, lo, span, mode = p[:6]
+        x = f"(({a[0]} - {_literal(lo)}) / {_literal(span)})"
+        call = "sp_lut{i}({x}, {ip}, {ex})"
+        if mode == "ramp":
+            return call.format(i=index, x=x, ip=int(interp), ex=int(extra))
+        chans = [call.format(i=index, x=f"{x}.{c}", ip=int(interp), ex=int(extra)) + f".{c}" for c in "xyz"]
+        return f"vec3({', '.join(chans)})"
+    if k == "hsv":
+        return f"sp_hsv({', '.join(a)})"
+    if k == "rgb2hsv":
+        return f"sp_rgb_to_hsv({a[0]})"
+    if k == "hsv2rgb":
+        return f"sp_hsv_to_rgb({a[0]})"
+    if k == "invert":
+        return f"mix({a[1]}, 1.0 - {a[1]}, {a[0]})"
+    if k == "bc":
+        return f"max((1.0 + {a[2]}) * {a[0]} + {a[1]} - {a[2]} * 0.5, 0.0)"
+    if k == "mapping":
+        return f"sp_mapping({a[0]}, {a[1]}, {a[2]}, {a[3]}, {_MAPPINGS.index(p[0])})"
+    raise ValueError(f"unknown material operation {k!r}")
+
+
+def glsl(graph: Graph) -> str:
+    """The graph as GLSL: ``void sp_graph(vec3 p, vec3 nn, out vec3 diffuse, out float
+    alpha, out vec3 emission, out vec3 specular)`` (p: world position, nn: the shading
+    normal), reading varyings ``v_ax<i>`` and samplers ``gtex<i>``; the helper library
+    first."""
+    lines = []
+    for i, op in enumerate(graph.ops):
+        expr = _glsl_expr(op, [f"g{j}" for j in op.args], [graph.ops[j].size for j in op.args])
+        lines.append(f"  {_TYPES[op.size]} g{i} = {expr};")
+    images = "".join(_image_function(i) for i in range(len(graph.textures)))
+    return (_LIBRARY_DEFINES + GLSL_LIBRARY + (_WRAP_INDEX + images if graph.textures else "")
+            + "void sp_graph(vec3 p, vec3 nn, out vec3 diffuse, out float alpha, out vec3 emission, out vec3 specular) {\n"
+            + "\n".join(lines)
+            + f"\n  diffuse = g{graph.diffuse};\n  alpha = g{graph.alpha};\n  emission = g{graph.emission};\n"
+            + f"  specular = g{graph.specular};\n}}\n")
+
+
+# ---------------------------------------------------------------------------------------
+# Building
+
+_VARYING = frozenset({"attr", "position", "normal"})
+
+
+class Builder:
+    """Makes a graph operation by operation, folding constants: ``op`` returns the
+    index of a new (or identical earlier) operation; an operation whose inputs are all
+    constant is evaluated at once and becomes a constant."""
+
+    def __init__(self) -> None:
+        self.ops: list[Op] = []
+        self._index: dict[Op, int] = {}
+        self._values: dict[int, FloatArray] = {}
+        self.attributes: list[str] = []
+        self.textures: list[Any] = []
+        self._texture_index: dict[int, int] = {}
+
+    def _add(self, op: Op) -> int:
+        known = self._index.get(op)
+        if known is not None:
+            return known
+        self.ops.append(op)
+        index = self._index[op] = len(self.ops) - 1
+        return index
+
+    def const(self, value: float | Sequence[float]) -> int:
+        values = (float(value),) if isinstance(value, (int, float)) else tuple(float(v) for v in value)
+        index = self._add(Op("const", (), values, len(values)))
+        self._values[index] = _eval_op(self.ops[index], [], {}, ())
+        return index
+
+    def constant_of(self, index: int) -> FloatArray | None:
+        """The value of a constant operation (a float as shape (1,), a vector (1, k)); None
+        when it varies per pixel."""
+        return self._values.get(index)
+
+    def size(self, index: int) -> int:
+        return self.ops[index].size
+
+    def attribute(self, name: str) -> int:
+        if name not in self.attributes:
+            self.attributes.append(name)
+        return self._add(Op("attr", (), (self.attributes.index(name),), 4))
+
+    def texture(self, texture: Any) -> int:
+        key = id(texture)
+        if key not in self._texture_index:
+            self.textures.append(texture)
+            self._texture_index[key] = len(self.textures) - 1
+        return self._texture_index[key]
+
+    def op(self, kind: str, args: Sequence[int], params: Sequence[Any] = (), size: int = 3) -> int:
+        op = Op(kind, tuple(int(a) for a in args), tuple(params), size)
+        if kind not in _VARYING and all(a in self._values for a in op.args):
+            value = _eval_op(op, [self._values[a] for a in op.args], {}, self.textures)
+            flat = np.asarray(value, dtype=np.float64).reshape(-1)
+            return self.const(flat.tolist() if size > 1 else float(flat[0]))
+        return self._add(op)
+
+    # Conversions between socket types, as Blender converts them.
+    def as_float(self, index: int) -> int:
+        size = self.size(index)
+        if size == 1:
+            return index
+        return self.op("lum", [index], size=1)
+
+    def as_vector(self, index: int) -> int:
+        size = self.size(index)
+        if size == 3:
+            return index
+        if size == 1:
+            return self.op("f2v", [index], size=3)
+        return self.op("swz", [index], (0, 1, 2), size=3)
+
+    def vector_as_float(self, index: int) -> int:
+        return index if self.size(index) == 1 else self.op("avg", [index], size=1)
+
+    def arith(self, sign: str, a: int, b: int) -> int:
+        size = max(self.size(a), self.size(b))
+        return self.op("arith", [a, b], (sign,), size)
+
+    def graph(self, diffuse: int, alpha: int, emission: int, specular: int) -> Graph:
+        """The graph of these outputs, without the operations they do not read."""
+        keep: set[int] = set()
+        stack = [diffuse, alpha, emission, specular]
+        while stack:
+            i = stack.pop()
+            if i not in keep:
+                keep.add(i)
+                stack.extend(self.ops[i].args)
+        order = sorted(keep)
+        remap = {old: new for new, old in enumerate(order)}
+        ops = []
+        used_attrs: list[int] = []
+        used_textures: list[int] = []
+        for old in order:
+            op = self.ops[old]
+            params = op.params
+            if op.kind == "attr":
+                if params[0] not in used_attrs:
+                    used_attrs.append(params[0])
+                params = (used_attrs.index(params[0]),)
+            elif op.kind in ("image", "lut"):
+                if params[0] not in used_textures:
+                    used_textures.append(params[0])
+                params = (used_textures.index(params[0]), *params[1:])
+            ops.append(Op(op.kind, tuple(remap[a] for a in op.args), params, op.size))
+        graph = Graph(tuple(ops), remap[diffuse], remap[alpha], remap[emission], remap[specular],
+                      tuple(self.attributes[i] for i in used_attrs), tuple(self.textures[i] for i in used_textures))
+        text = glsl(graph)
+        key = _digest(text)
+        return Graph(graph.ops, graph.diffuse, graph.alpha, graph.emission, graph.specular,
+                     graph.attributes, graph.textures, key)
+
+
+def _digest(text: str) -> str:
+    return hashlib.blake2b(text.encode(), digest_size=12).hexdigest()

@@ -1,0 +1,579 @@
+"""Blender materials as the stencil render draws them (README › Materials): the shader
+feeding the active Material Output read into one ``core.material_graph`` description,
+per pixel on both devices.
+
+Shaders: Principled BSDF, Diffuse, Emission, Glossy, Transparent, Mix Shader and Add
+Shader (a Mix factor may vary per pixel). Inputs: constants and the node set below,
+through reroutes and node groups. A node outside the set, or an input the reader cannot
+draw, gives one warning naming the material and the node, and the material's viewport
+Display colour; a missing image shows magenta, as Blender.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import bpy
+import numpy as np
+import numpy.typing as npt
+
+from .core.material_graph import MATH_OPS, MIX_BLENDS, VECTOR_OPS, Builder
+from .core.raster import srgb_decode
+from .core.shading import Material, Texture
+
+__all__ = ["MAGENTA", "constant", "forget", "image_texture", "read_material", "shininess"]
+
+MAGENTA = (1.0, 0.0, 1.0)  # what Blender shows for a missing image
+LUT_SIZE = 256  # Cycles' RAMP_TABLE_SIZE: ramps and curves are tables of this many entries
+
+_TEXTURES: dict[tuple[object, ...], Texture] = {}
+_TABLES: dict[bytes, Texture] = {}
+
+
+def image_texture(image: bpy.types.Image) -> Texture | None:
+    """An Image as a scene-linear ``Texture`` (sRGB images decoded with the sRGB curve,
+    float, Linear and Non-Color ones as they are), kept while the image's pointer, size,
+    colour space and file stay the same; None for an image without pixels."""
+    w, h = (int(v) for v in image.size)
+    if w == 0 or h == 0:
+        return None
+    space = image.colorspace_settings.name
+    key = (image.as_pointer(), w, h, space, image.filepath_raw, image.source, bool(image.is_float))
+    cached = _TEXTURES.get(key)
+    if cached is not None:
+        return cached
+    texels = np.empty(w * h * 4, dtype=np.float32)
+    image.pixels.foreach_get(texels)
+    texels = texels.reshape(h, w, 4)
+    if space == "sRGB" and not image.is_float:
+        texels[..., :3] = srgb_decode(texels[..., :3])
+    if len(_TEXTURES) > 32:
+        _TEXTURES.clear()
+    texture = _TEXTURES[key] = Texture(np.ascontiguousarray(texels))
+    return texture
+
+
+def _table(rows: npt.NDArray[np.float32]) -> Texture:
+    """A lookup table (N, 4) as a 1-row texture, the same ``Texture`` for the same
+    values (so a GPU uploads it once)."""
+    data = np.ascontiguousarray(rows, dtype=np.float32).reshape(1, -1, 4)
+    key = hashlib.blake2b(data.tobytes(), digest_size=16).digest()
+    cached = _TABLES.get(key)
+    if cached is None:
+        if len(_TABLES) > 256:
+            _TABLES.clear()
+        cached = _TABLES[key] = Texture(data)
+    return cached
+
+
+def shininess(roughness: float) -> float:
+    """The Blinn-Phong exponent of a roughness (Beckmann's α = roughness²)."""
+    return float(np.clip(2.0 / max(roughness, 0.05) ** 4 - 2.0, 1.0, 512.0))
+
+
+def constant(socket: bpy.types.NodeSocket | None) -> tuple[float, float, float] | float | None:
+    """A node input's value when it is a constant: its own value, or an RGB or Value
+    node's feeding it (through reroutes); a colour as linear RGB. None when something
+    else feeds it (a texture, a chain of nodes) or there is no such input."""
+    if socket is None:
+        return None
+    while socket.is_linked:
+        node = socket.links[0].from_node
+        if node.type == "REROUTE":
+            socket = node.inputs[0]
+            continue
+        if node.type in ("RGB", "VALUE"):
+            value = node.outputs[0].default_value
+            break
+        return None
+    else:
+        value = socket.default_value
+    if isinstance(value, float):
+        return float(value)
+    try:
+        items = tuple(float(v) for v in value)
+    except TypeError:
+        return float(value)
+    return (items[0], items[1], items[2]) if len(items) >= 3 else None
+
+
+class Unsupported(Exception):
+    """A node or input the reader cannot draw; the message says which."""
+
+
+@dataclass
+class _Closure:
+    """A surface shader as graph values, linear in its weight so Mix and Add Shader
+    combine closures: ``albedo`` (diffuse colour × opaque weight), ``specular`` (the
+    highlight's colour × weight), ``roughness``, ``emission``, ``opacity`` (1 minus the
+    Transparent share)."""
+
+    albedo: int
+    specular: int
+    roughness: int
+    emission: int
+    opacity: int
+
+
+_TEXCOORD_ATTRIBUTES = {"UV": "uv", "Generated": "generated", "Object": "object"}
+
+
+class _Reader:
+    """Reads one material's node tree into a ``Builder``."""
+
+    def __init__(self) -> None:
+        self.b = Builder()
+        self.memo: dict[tuple[Any, ...], int] = {}
+        self.groups: list[bpy.types.Node] = []  # the group nodes being read, outermost first
+        self.zero3 = self.b.const((0.0, 0.0, 0.0))
+        self.warnings: list[str] = []
+
+    # -- values ------------------------------------------------------------------------
+    def default(self, socket: bpy.types.NodeSocket) -> int:
+        value = getattr(socket, "default_value", 0.0)
+        if isinstance(value, (int, float)):
+            return self.b.const(float(value))
+        items = [float(v) for v in value]
+        return self.b.const(items[:3] if len(items) >= 3 else items + [0.0] * (3 - len(items)))
+
+    def link_of(self, socket: bpy.types.NodeSocket) -> bpy.types.NodeLink | None:
+        if not socket.is_linked:
+            return None
+        link = socket.links[0]
+        if getattr(link, "is_muted", False) or not getattr(link, "is_valid", True):
+            return None
+        return link
+
+    def value(self, socket: bpy.types.NodeSocket | None, size: int, implicit: str | None = None) -> int:
+        """The value an input socket receives, as ``size`` (1: float, 3: vector or
+        colour); ``implicit``: the attribute an unlinked vector input of a texture reads."""
+        if socket is None:
+            return self.b.const(0.0) if size == 1 else self.zero3
+        link = self.link_of(socket)
+        if link is None:
+            if implicit is not None:
+                return self.b.as_vector(self.b.attribute(implicit))
+            return self.convert(self.default(socket), socket.type, size)
+        index = self.output(link.from_node, link.from_socket)
+        return self.convert(index, link.from_socket.type, size)
+
+    def convert(self, index: int, kind: str, size: int) -> int:
+        """A value of socket type ``kind`` converted as Blender converts between sockets."""
+        have = self.b.size(index)
+        if size == have:
+            return index
+        if size == 1:
+            if kind == "RGBA":
+                return self.b.as_float(index)
+            return self.b.vector_as_float(self.b.as_vector(index))
+        if have == 4:
+            return self.b.op("swz", [index], (0, 1, 2), 3)
+        return self.b.as_vector(index)
+
+    def output(self, node: bpy.types.Node, socket: bpy.types.NodeSocket) -> int:
+        key = (tuple(g.as_pointer() for g in self.groups), node.as_pointer(), socket.identifier)
+        known = self.memo.get(key)
+        if known is None:
+            if getattr(node, "mute", False):
+                known = self.muted(node, socket)
+            else:
+                known = self.read_output(node, socket)
+            self.memo[key] = known
+        return known
+
+    def muted(self, node: bpy.types.Node, socket: bpy.types.NodeSocket) -> int:
+        """A muted node passes its first input of the output's type through."""
+        for inp in node.inputs:
+            if inp.type == socket.type or (inp.type in ("RGBA", "VECTOR") and socket.type in ("RGBA", "VECTOR")):
+                return self.value(inp, 1 if socket.type == "VALUE" else 3)
+        return self.b.const(0.0) if socket.type == "VALUE" else self.zero3
+
+    def inp(self, node: bpy.types.Node, name: str, size: int, implicit: str | None = None) -> int:
+        socket = node.inputs.get(name)
+        if socket is None:
+            raise Unsupported(f"node '{node.name}' has no input '{name}' here")
+        return self.value(socket, size, implicit)
+
+    def by_identifier(self, node: bpy.types.Node, identifier: str, size: int) -> int:
+        socket = next((s for s in node.inputs if s.identifier == identifier), None)
+        return self.value(socket, size)
+
+    def read_output(self, node: bpy.types.Node, socket: bpy.types.NodeSocket) -> int:
+        b = self.b
+        kind = node.type
+        out = socket.identifier  # names change between versions ("Fac" shows as "Factor")
+        out = "Fac" if out == "Factor" else out
+        if kind == "REROUTE":
+            return self.value(node.inputs[0], 3 if socket.type != "VALUE" else 1)
+        if kind in ("RGB", "VALUE"):
+            return self.default(node.outputs[0])
+        if kind == "GROUP":
+            return self.group_output(node, socket)
+        if kind == "GROUP_INPUT":
+            if not self.groups:
+                raise Unsupported(f"node '{node.name}' is a group input outside a group")
+            outer = self.groups.pop()
+            try:
+                target = next((s for s in outer.inputs if s.identifier == socket.identifier), None)
+                return self.value(target, 1 if socket.type == "VALUE" else 3)
+            finally:
+                self.groups.append(outer)
+        if kind == "TEX_COORD":
+            name = _TEXCOORD_ATTRIBUTES.get(out)
+            if name is None or (out == "Object" and node.object is not None):
+                raise Unsupported(f"the {out} output of '{node.name}' is not one the stencil render reads")
+            return b.as_vector(b.attribute(name))
+        if kind == "UVMAP":
+            if getattr(node, "from_instancer", False):
+                raise Unsupported(f"'{node.name}' reads the instancer's UVs, which the stencil render does not")
+            return b.as_vector(b.attribute(f"uv:{node.uv_map}" if node.uv_map else "uv"))
+        if kind == "VERTEX_COLOR":
+            attr = b.attribute(f"color:{node.layer_name}")
+            return b.op("swz", [attr], (3,), 1) if out == "Alpha" else b.as_vector(attr)
+        if kind == "ATTRIBUTE":
+            if node.attribute_type != "GEOMETRY":
+                raise Unsupported(f"'{node.name}' reads a {node.attribute_type.lower()} attribute, which the "
+                                  "stencil render does not")
+            attr = b.attribute(f"attr:{node.attribute_name}")
+            if out == "Alpha":
+                return b.op("swz", [attr], (3,), 1)
+            if out == "Fac":
+                return b.op("avg", [attr], size=1)
+            return b.as_vector(attr)
+        if kind in ("TEX_CHECKER", "TEX_BRICK", "TEX_GRADIENT", "TEX_WAVE", "TEX_IMAGE"):
+            return self.texture(node, out)
+        if kind == "MAPPING":
+            v = self.inp(node, "Vector", 3)
+            loc = self.value(node.inputs.get("Location"), 3) if node.vector_type in ("POINT", "TEXTURE") \
+                else self.zero3
+            rot = self.inp(node, "Rotation", 3)
+            scale = self.inp(node, "Scale", 3)
+            return b.op("mapping", [v, loc, rot, scale], (node.vector_type,), 3)
+        if kind == "MIX":
+            return self.mix(node)
+        if kind == "MIX_RGB":
+            t = b.op("clamp", [self.inp(node, "Fac", 1), b.const(0.0), b.const(1.0)], size=1)
+            blend = node.blend_type
+            if blend not in MIX_BLENDS:
+                raise Unsupported(f"the {blend.title()} blend of '{node.name}' is not one the stencil render reads")
+            return b.op("mix", [t, self.inp(node, "Color1", 3), self.inp(node, "Color2", 3)],
+                        (blend, bool(node.use_clamp)), 3)
+        if kind == "VALTORGB":
+            ramp = node.color_ramp
+            rows = np.array([tuple(ramp.evaluate(i / (LUT_SIZE - 1))) for i in range(LUT_SIZE)], dtype=np.float32)
+            table = b.texture(_table(rows))
+            looked = b.op("lut", [self.inp(node, "Fac", 1)],
+                          (table, ramp.interpolation != "CONSTANT", False, 0.0, 1.0, "ramp"), 4)
+            return b.op("swz", [looked], (3,), 1) if out == "Alpha" else b.op("swz", [looked], (0, 1, 2), 3)
+        if kind == "CURVE_RGB":
+            return self.curves(node)
+        if kind == "HUE_SAT":
+            return b.op("hsv", [self.inp(node, "Hue", 1), self.inp(node, "Saturation", 1), self.inp(node, "Value", 1),
+                                self.inp(node, "Fac", 1), self.inp(node, "Color", 3)], size=3)
+        if kind == "INVERT":
+            return b.op("invert", [self.inp(node, "Fac", 1), self.inp(node, "Color", 3)], size=3)
+        if kind == "BRIGHTCONTRAST":
+            return b.op("bc", [self.inp(node, "Color", 3), self.inp(node, "Bright", 1), self.inp(node, "Contrast", 1)],
+                        size=3)
+        if kind == "MATH":
+            op = node.operation
+            if op not in MATH_OPS:
+                raise Unsupported(f"the {op.replace('_', ' ').title()} operation of '{node.name}' is not one the "
+                                  "stencil render reads")
+            args = [self.value(node.inputs[i], 1) if i < len(node.inputs) else b.const(0.0) for i in range(3)]
+            return b.op("math", args, (op, bool(node.use_clamp)), 1)
+        if kind == "VECT_MATH":
+            op = node.operation
+            if op not in VECTOR_OPS:
+                raise Unsupported(f"the {op.replace('_', ' ').title()} operation of '{node.name}' is not one the "
+                                  "stencil render reads")
+            vectors = [s for s in node.inputs if s.type == "VECTOR"]
+            args = [self.value(vectors[i], 3) if i < len(vectors) else self.zero3 for i in range(3)]
+            scale = self.value(node.inputs.get("Scale"), 1)
+            result = b.op("vmath", [*args, scale], (op,), VECTOR_OPS[op][2])
+            if out == "Value":
+                return result if b.size(result) == 1 else b.vector_as_float(result)
+            return result if b.size(result) == 3 else b.as_vector(result)
+        if kind in ("SEPARATE_COLOR", "SEPRGB", "SEPHSV", "SEPXYZ"):
+            mode = getattr(node, "mode", "HSV" if kind == "SEPHSV" else "RGB")
+            source = node.inputs[0]
+            c = self.value(source, 3)
+            if mode == "HSV":
+                c = b.op("rgb2hsv", [c], size=3)
+            elif mode != "RGB":
+                raise Unsupported(f"the {mode} mode of '{node.name}' is not one the stencil render reads")
+            index = [s.identifier for s in node.outputs if s.enabled].index(socket.identifier)
+            return b.op("swz", [c], (index,), 1)
+        if kind in ("COMBINE_COLOR", "COMBRGB", "COMBHSV", "COMBXYZ"):
+            mode = getattr(node, "mode", "HSV" if kind == "COMBHSV" else "RGB")
+            parts = [self.value(s, 1) for s in node.inputs if s.enabled][:3]
+            c = b.op("vec", parts, size=3)
+            if mode == "HSV":
+                return b.op("hsv2rgb", [c], size=3)
+            if mode != "RGB":
+                raise Unsupported(f"the {mode} mode of '{node.name}' is not one the stencil render reads")
+            return c
+        raise Unsupported(f"node '{node.name}' ({node.bl_label}) is not one the stencil render reads")
+
+    def group_output(self, node: bpy.types.Node, socket: bpy.types.NodeSocket) -> int:
+        tree = node.node_tree
+        if tree is None or node in self.groups or len(self.groups) > 16:
+            raise Unsupported(f"group node '{node.name}' has no node group the stencil render can read")
+        output = next((n for n in tree.nodes if n.type == "GROUP_OUTPUT" and n.is_active_output), None)
+        if output is None:
+            output = next((n for n in tree.nodes if n.type == "GROUP_OUTPUT"), None)
+        target = next((s for s in output.inputs if s.identifier == socket.identifier), None) if output else None
+        if target is None:
+            raise Unsupported(f"group node '{node.name}' has no output '{socket.name}' inside")
+        if socket.type == "SHADER":
+            raise Unsupported(f"group node '{node.name}' outputs a shader, which the stencil render does not read")
+        self.groups.append(node)
+        try:
+            return self.value(target, 1 if socket.type == "VALUE" else 3)
+        finally:
+            self.groups.pop()
+
+    def texture(self, node: bpy.types.Node, out: str) -> int:
+        b = self.b
+        kind = node.type
+        implicit = "uv" if kind == "TEX_IMAGE" else "generated"
+        vector = self.inp(node, "Vector", 3, implicit)
+        if kind == "TEX_CHECKER":
+            result = b.op("checker", [vector, self.inp(node, "Color1", 3), self.inp(node, "Color2", 3),
+                                      self.inp(node, "Scale", 1)], size=4)
+        elif kind == "TEX_BRICK":
+            names = ("Color1", "Color2", "Mortar")
+            floats = ("Scale", "Mortar Size", "Mortar Smooth", "Bias", "Brick Width", "Row Height")
+            args = [vector, *(self.inp(node, n, 3) for n in names), *(self.inp(node, n, 1) for n in floats)]
+            result = b.op("brick", args, (float(node.offset), int(node.offset_frequency), float(node.squash),
+                                          int(node.squash_frequency)), 4)
+        elif kind == "TEX_GRADIENT":
+            f = b.op("gradient", [vector], (node.gradient_type,), 1)
+            return f if out == "Fac" else b.as_vector(f)
+        elif kind == "TEX_WAVE":
+            distortion = b.constant_of(self.inp(node, "Distortion", 1))
+            if distortion is None or float(distortion[0]) != 0.0:
+                raise Unsupported(f"the distortion of wave texture '{node.name}' is not one the stencil render "
+                                  "reads (set it to 0)")
+            direction = node.bands_direction if node.wave_type == "BANDS" else node.rings_direction
+            f = b.op("wave", [vector, self.inp(node, "Scale", 1), self.inp(node, "Phase Offset", 1)],
+                     (node.wave_type, direction, node.wave_profile), 1)
+            return f if out == "Fac" else b.as_vector(f)
+        else:
+            if node.projection != "FLAT":
+                raise Unsupported(f"the {node.projection.title()} projection of '{node.name}' is not one the "
+                                  "stencil render reads")
+            image = node.image
+            texture = image_texture(image) if image is not None else None
+            if texture is None:
+                self.warnings.append(
+                    f"image '{image.name if image is not None else '(none)'}' of node '{node.name}' is missing: "
+                    "shown magenta, as Blender does")
+                return b.const(1.0) if out == "Alpha" else b.const(MAGENTA)
+            result = b.op("image", [vector], (b.texture(texture), node.interpolation, node.extension), 4)
+            return b.op("swz", [result], (3,), 1) if out == "Alpha" else b.op("swz", [result], (0, 1, 2), 3)
+        return b.op("swz", [result], (3,), 1) if out == "Fac" else b.op("swz", [result], (0, 1, 2), 3)
+
+    def mix(self, node: bpy.types.Node) -> int:
+        b = self.b
+        data = node.data_type
+        if data not in ("FLOAT", "VECTOR", "RGBA"):
+            raise Unsupported(f"the {data.title()} mix of '{node.name}' is not one the stencil render reads")
+        size = 1 if data == "FLOAT" else 3
+        suffix = {"FLOAT": "Float", "VECTOR": "Vector", "RGBA": "Color"}[data]
+        if data == "VECTOR" and node.factor_mode == "NON_UNIFORM":
+            t = self.by_identifier(node, "Factor_Vector", 3)
+        else:
+            t = self.by_identifier(node, "Factor_Float", 1)
+        if node.clamp_factor:
+            t = b.op("clamp", [t, b.const(0.0), b.const(1.0)], size=b.size(t))
+        blend = node.blend_type if data == "RGBA" else "MIX"
+        if blend not in MIX_BLENDS:
+            raise Unsupported(f"the {blend.title()} blend of '{node.name}' is not one the stencil render reads")
+        x, y = self.by_identifier(node, f"A_{suffix}", size), self.by_identifier(node, f"B_{suffix}", size)
+        return b.op("mix", [t, x, y], (blend, data == "RGBA" and bool(node.clamp_result)), size)
+
+    def curves(self, node: bpy.types.Node) -> int:
+        b = self.b
+        mapping = node.mapping
+        mapping.initialize()
+        curves = list(mapping.curves)
+        xs = [p.location[0] for c in curves for p in c.points]
+        lo, hi = (min(xs), max(xs)) if xs else (0.0, 1.0)
+        span = hi - lo if hi > lo else 1.0
+        rows = np.ones((LUT_SIZE, 4), dtype=np.float32)
+        combined = curves[3] if len(curves) > 3 else None
+        for i in range(LUT_SIZE):
+            t = lo + i / (LUT_SIZE - 1) * span
+            c = mapping.evaluate(combined, t) if combined is not None else t
+            for ch in range(3):
+                rows[i, ch] = mapping.evaluate(curves[ch], c)
+        table = b.texture(_table(rows))
+        colour = self.inp(node, "Color", 3)
+        looked = b.op("lut", [colour], (table, True, mapping.extend == "EXTRAPOLATED", lo, span, "rgb"), 3)
+        fac = self.inp(node, "Fac", 1)
+        return b.op("mix", [fac, colour, looked], ("MIX", False), 3)
+
+    # -- closures ----------------------------------------------------------------------
+    def closure(self, node: bpy.types.Node, depth: int = 0) -> _Closure:
+        b = self.b
+        if depth > 32:
+            raise Unsupported("shaders nest too deep")
+        kind = node.type
+        one, zero = b.const(1.0), b.const(0.0)
+        if kind in ("BSDF_PRINCIPLED", "BSDF_DIFFUSE"):
+            colour = node.inputs.get("Base Color") or node.inputs.get("Color")
+            base = self.value(colour, 3)
+            roughness = self.value(node.inputs.get("Roughness"), 1)
+            if kind == "BSDF_DIFFUSE":
+                return _Closure(base, self.zero3, roughness, self.zero3, one)
+            metallic = self.value(node.inputs.get("Metallic"), 1)
+            level = self.value(node.inputs.get("Specular IOR Level") or node.inputs.get("Specular"), 1)
+            dielectric = b.arith("-", one, metallic)
+            albedo = b.arith("*", base, dielectric)
+            # The highlight: white × the specular level on the dielectric share, the base
+            # colour on the metallic share.
+            specular = b.arith("+", b.as_vector(b.arith("*", level, dielectric)), b.arith("*", base, metallic))
+            glow = self.value(node.inputs.get("Emission Color") or node.inputs.get("Emission"), 3)
+            strength = node.inputs.get("Emission Strength")
+            emission = b.arith("*", glow, self.value(strength, 1)) if strength is not None else glow
+            closure = _Closure(albedo, specular, roughness, emission, one)
+            alpha = self.value(node.inputs.get("Alpha"), 1)
+            if b.constant_of(alpha) is None or float(b.constant_of(alpha)[0]) < 1.0:  # type: ignore[index]
+                closure = self.scaled(closure, alpha)  # the Alpha: a Transparent share
+            return closure
+        if kind == "EMISSION":
+            glow = b.arith("*", self.inp(node, "Color", 3), self.inp(node, "Strength", 1))
+            return _Closure(self.zero3, self.zero3, b.const(0.5), glow, one)
+        if kind in ("BSDF_GLOSSY", "BSDF_ANISOTROPIC"):
+            return _Closure(self.zero3, self.inp(node, "Color", 3), self.value(node.inputs.get("Roughness"), 1),
+                            self.zero3, one)
+        if kind == "BSDF_TRANSPARENT":
+            return _Closure(self.zero3, self.zero3, b.const(0.5), self.zero3, zero)
+        if kind in ("MIX_SHADER", "ADD_SHADER"):
+            shaders = [s for s in node.inputs if s.type == "SHADER"]
+            parts = []
+            for socket in shaders[:2]:
+                link = self.link_of(socket)
+                if link is not None:
+                    parts.append(self.closure_of(link, depth + 1))
+                else:  # an empty shader socket: nothing (transparent)
+                    parts.append(_Closure(self.zero3, self.zero3, b.const(0.5), self.zero3, zero))
+            if kind == "ADD_SHADER":
+                return self.plus(parts[0], parts[1])
+            f = b.op("clamp", [self.value(node.inputs[0], 1), zero, one], size=1)
+            return self.plus(self.scaled(parts[0], b.arith("-", one, f)), self.scaled(parts[1], f))
+        if kind == "REROUTE":
+            link = self.link_of(node.inputs[0])
+            if link is None:
+                raise Unsupported(f"reroute '{node.name}' leads to no shader")
+            return self.closure_of(link, depth + 1)
+        raise Unsupported(f"node '{node.name}' ({node.bl_label}) is not one the stencil render reads")
+
+    def closure_of(self, link: bpy.types.NodeLink, depth: int) -> _Closure:
+        node = link.from_node
+        if node.type == "GROUP":
+            raise Unsupported(f"group node '{node.name}' outputs a shader, which the stencil render does not read")
+        return self.closure(node, depth)
+
+    def scaled(self, c: _Closure, k: int) -> _Closure:
+        b = self.b
+        return _Closure(b.arith("*", c.albedo, k), b.arith("*", c.specular, k), c.roughness,
+                        b.arith("*", c.emission, k), b.arith("*", c.opacity, k))
+
+    def plus(self, x: _Closure, y: _Closure) -> _Closure:
+        b = self.b
+        weight = b.arith("+", x.opacity, y.opacity)
+        roughness = b.arith("/", b.arith("+", b.arith("*", x.roughness, x.opacity), b.arith("*", y.roughness,
+                                                                                              y.opacity)), weight)
+        zero_weight = b.constant_of(weight)
+        if zero_weight is not None and float(zero_weight[0]) == 0.0:
+            roughness = b.const(0.5)
+        return _Closure(b.arith("+", x.albedo, y.albedo), b.arith("+", x.specular, y.specular), roughness,
+                        b.arith("+", x.emission, y.emission),
+                        b.op("math", [weight, b.const(1.0), b.const(0.0)], ("MINIMUM", False), 1))
+
+
+def _surface_node(tree: bpy.types.NodeTree) -> bpy.types.Node | None:
+    """The shader feeding the active Material Output's Surface (or the first Principled
+    BSDF of a tree without one)."""
+    output = next((n for n in tree.nodes if n.type == "OUTPUT_MATERIAL" and n.is_active_output), None)
+    if output is not None:
+        surface = output.inputs.get("Surface")
+        if surface is not None and surface.is_linked:
+            return surface.links[0].from_node
+        return None
+    return next((n for n in tree.nodes if n.type == "BSDF_PRINCIPLED"), None)
+
+
+_MEMO: dict[tuple[int, float | None], tuple[Material, list[str]]] = {}
+
+
+def forget() -> None:
+    """Start a new frame: materials are read again (each once per frame)."""
+    _MEMO.clear()
+
+
+def read_material(mat: bpy.types.Material | None, alpha: float | None = None,
+                  warn: Callable[[str], None] | None = None) -> Material:
+    """What the stencil render draws of a Blender material (module docstring): a
+    constant material when nothing varies per pixel, else one with a ``graph``.
+    ``alpha`` overrides the opacity (a mirror's); ``warn`` gets each warning line
+    (without the material's name). Read once per frame (``forget``)."""
+    key = (mat.as_pointer() if mat is not None else 0, alpha)
+    known = _MEMO.get(key)
+    if known is None:
+        lines: list[str] = []
+        known = _MEMO[key] = (_read(mat, alpha, lines.append), lines)
+    for line in known[1]:
+        if warn is not None:
+            warn(line)
+    return known[0]
+
+
+def _read(mat: bpy.types.Material | None, alpha: float | None, warn: Callable[[str], None]) -> Material:
+    if mat is None:
+        return Material((0.8, 0.8, 0.8, 1.0 if alpha is None else alpha), cull_backfaces=False)
+    cull = bool(getattr(mat, "use_backface_culling", False))
+    display_roughness = float(getattr(mat, "roughness", 0.5))
+    display = Material((*(float(c) for c in mat.diffuse_color[:3]),
+                        float(mat.diffuse_color[3]) if alpha is None else alpha),  # type: ignore[arg-type]
+                       0.5 * (1.0 - display_roughness), shininess(display_roughness), None, cull)
+    # Blender 5.0 always uses nodes (and deprecates Material.use_nodes).
+    uses_nodes = bpy.app.version >= (5, 0, 0) or mat.use_nodes
+    tree = mat.node_tree if uses_nodes else None
+    node = _surface_node(tree) if tree else None
+    if node is None:
+        return display
+    reader = _Reader()
+    try:
+        closure = reader.closure(node)
+    except Unsupported as exc:
+        warn(str(exc))
+        return display
+    for line in reader.warnings:
+        warn(line)
+    b = reader.b
+    opacity = closure.opacity
+    # The render blends the surface over what is behind with its alpha: colour, emission
+    # and highlight are divided by it so that alpha × (them) is the closure's.
+    diffuse = b.arith("/", closure.albedo, opacity)
+    emission = b.arith("/", closure.emission, opacity)
+    rough = b.constant_of(closure.roughness)
+    if rough is None:
+        warn("a roughness fed by nodes is drawn with roughness 0.5 for the highlight's size")
+    roughness = float(rough[0]) if rough is not None else 0.5
+    specular = b.arith("*", b.arith("/", closure.specular, opacity), b.const(1.0 - roughness))
+    if alpha is not None:
+        opacity = b.const(alpha)
+    values = [b.constant_of(i) for i in (diffuse, opacity, emission, specular)]
+    if all(v is not None for v in values):
+        d, a, e, s = (np.asarray(v, dtype=np.float64).reshape(-1) for v in values)  # type: ignore[arg-type]
+        if s[0] == s[1] == s[2]:
+            return Material((float(d[0]), float(d[1]), float(d[2]), float(a[0])), float(s[0]),
+                            shininess(roughness), None, cull, (float(e[0]), float(e[1]), float(e[2])))
+    graph = b.graph(diffuse, opacity, emission, specular)
+    return Material(display.base_color, 0.0, shininess(roughness), None, cull, (0.0, 0.0, 0.0), graph)

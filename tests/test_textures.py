@@ -1,0 +1,353 @@
+"""#19 point 1 and 2: material node graphs evaluated per pixel on both devices, each
+against a Cycles render of the same scene (1 sample at pixel centres, Standard view,
+scene-linear EXR).
+
+Each graph feeds an Emission shader (strength 1), so a pixel's colour is the graph's
+value at that pixel with no light model in between: the comparison is of the node
+definitions themselves. A plane of 2 m seen from straight above by an orthographic
+camera fills the 64 x 64 frame; its UV map is 0..1, a second one 0..2. Where a pattern
+has an edge, a pixel may fall on either side of it: a pixel that differs from Cycles
+must have a Cycles neighbour of another colour (boundaries within 1 px)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import ext
+from test_materials import node_material, rgb_of
+
+SIZE = 64
+
+
+def _plane(bpy, material):
+    scene = bpy.context.scene
+    scene.world = None
+    mesh = bpy.data.meshes.new("Plane")
+    mesh.from_pydata([(-1, -1, 0), (1, -1, 0), (1, 1, 0), (-1, 1, 0)], [], [(0, 1, 2, 3)])
+    for name, k in (("UVMap", 1.0), ("Twice", 2.0)):
+        uv = mesh.uv_layers.new(name=name)
+        for loop, (u, v) in zip(uv.data, ((0, 0), (1, 0), (1, 1), (0, 1)), strict=True):
+            loop.uv = (u * k, v * k)
+    colours = mesh.color_attributes.new("Paint", "BYTE_COLOR", "CORNER")
+    for loop, rgba in zip(colours.data, ((1, 0, 0, 1), (0, 1, 0, 1), (0, 0, 1, 1), (1, 1, 1, 1)), strict=True):
+        loop.color = rgba
+    height = mesh.attributes.new("height", "FLOAT", "POINT")
+    height.data.foreach_set("value", [0.0, 0.25, 1.0, 0.5])
+    mesh.materials.append(material)
+    obj = bpy.data.objects.new("Plane", mesh)
+    obj.location = (0.3, -0.2, 0.0)  # object and world coordinates differ
+    obj.rotation_euler = (0.0, 0.0, 0.4)
+    scene.collection.objects.link(obj)
+    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    cam.data.type = "ORTHO"
+    cam.data.ortho_scale = 2.4
+    cam.location = (0.3, -0.2, 5.0)
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    scene.render.resolution_x = scene.render.resolution_y = SIZE
+    scene.render.resolution_percentage = 100
+    bpy.context.view_layer.update()
+    return obj
+
+
+def _glow(tree, colour_socket):
+    node = tree.nodes.new("ShaderNodeEmission")
+    node.inputs["Strength"].default_value = 1.0
+    tree.links.new(colour_socket, node.inputs["Color"])
+    return node.outputs[0]
+
+
+def _tex(tree, kind, vector=None, **inputs):
+    node = tree.nodes.new(kind)
+    for name, value in inputs.items():
+        node.inputs[name.replace("_", " ")].default_value = value
+    if vector is not None:
+        tree.links.new(vector, node.inputs["Vector"])
+    return node
+
+
+def _coord(tree, name):
+    return tree.nodes.new("ShaderNodeTexCoord").outputs[name]
+
+
+def checker_uv(tree):
+    return _tex(tree, "ShaderNodeTexChecker", _coord(tree, "UV"), Scale=5.0,
+                Color1=(0.9, 0.2, 0.1, 1), Color2=(0.1, 0.3, 0.8, 1)).outputs["Color"]
+
+
+def checker_generated(tree):  # the implicit vector: Generated
+    return _tex(tree, "ShaderNodeTexChecker", Scale=3.0).outputs["Color"]
+
+
+def brick_uv(tree):
+    return _tex(tree, "ShaderNodeTexBrick", _coord(tree, "UV"), Scale=3.0, Bias=0.2).outputs["Color"]
+
+
+def brick_squashed_object(tree):
+    node = _tex(tree, "ShaderNodeTexBrick", _coord(tree, "Object"), Scale=2.0, Mortar_Smooth=0.0)
+    node.offset, node.squash, node.squash_frequency = 0.3, 0.6, 3
+    return node.outputs["Color"]
+
+
+def gradient_mapped(tree):
+    mapping = tree.nodes.new("ShaderNodeMapping")
+    mapping.inputs["Location"].default_value = (0.2, 0.1, 0.0)
+    mapping.inputs["Rotation"].default_value = (0.0, 0.0, 0.5)
+    mapping.inputs["Scale"].default_value = (0.7, 1.3, 1.0)
+    tree.links.new(_coord(tree, "Object"), mapping.inputs["Vector"])
+    ramp = tree.nodes.new("ShaderNodeValToRGB")
+    ramp.color_ramp.elements[0].color = (0.0, 0.2, 0.9, 1.0)
+    ramp.color_ramp.elements.new(0.5).color = (1.0, 0.8, 0.0, 1.0)
+    ramp.color_ramp.elements[-1].color = (0.9, 0.1, 0.1, 1.0)
+    tree.links.new(_tex(tree, "ShaderNodeTexGradient", mapping.outputs[0]).outputs["Fac"], ramp.inputs["Fac"])
+    return ramp.outputs["Color"]
+
+
+def gradient_radial_constant_ramp(tree):
+    node = _tex(tree, "ShaderNodeTexGradient", _coord(tree, "Object"))
+    node.gradient_type = "RADIAL"
+    ramp = tree.nodes.new("ShaderNodeValToRGB")
+    ramp.color_ramp.interpolation = "CONSTANT"
+    ramp.color_ramp.elements.new(0.4).color = (0.2, 0.9, 0.3, 1.0)
+    tree.links.new(node.outputs["Fac"], ramp.inputs["Fac"])
+    return ramp.outputs["Color"]
+
+
+def wave_rings(tree):
+    node = _tex(tree, "ShaderNodeTexWave", _coord(tree, "Generated"), Scale=1.5, Distortion=0.0)
+    node.wave_type, node.wave_profile = "RINGS", "TRI"
+    return node.outputs["Color"]
+
+
+def wave_bands(tree):
+    return _tex(tree, "ShaderNodeTexWave", _coord(tree, "UV"), Scale=2.0, Distortion=0.0,
+                Phase_Offset=0.7).outputs["Fac"]
+
+
+def colour_chain(tree):
+    hsv = tree.nodes.new("ShaderNodeHueSaturation")
+    hsv.inputs["Hue"].default_value = 0.3
+    hsv.inputs["Saturation"].default_value = 1.4
+    tree.links.new(checker_uv(tree), hsv.inputs["Color"])
+    inv = tree.nodes.new("ShaderNodeInvert")
+    inv.inputs["Fac"].default_value = 0.35
+    tree.links.new(hsv.outputs[0], inv.inputs["Color"])
+    bc = tree.nodes.new("ShaderNodeBrightContrast")
+    bc.inputs["Bright"].default_value = 0.05
+    bc.inputs["Contrast"].default_value = 0.3
+    tree.links.new(inv.outputs[0], bc.inputs["Color"])
+    return bc.outputs[0]
+
+
+def curves(tree):
+    node = tree.nodes.new("ShaderNodeRGBCurve")
+    points = node.mapping.curves[3].points
+    points[0].location = (0.0, 0.1)
+    points.new(0.4, 0.7)
+    node.mapping.curves[0].points[1].location = (1.0, 0.6)
+    node.mapping.update()
+    tree.links.new(_tex(tree, "ShaderNodeTexGradient", _coord(tree, "UV")).outputs["Color"], node.inputs["Color"])
+    return node.outputs[0]
+
+
+def maths(tree):
+    sep = tree.nodes.new("ShaderNodeSeparateXYZ")
+    tree.links.new(_coord(tree, "Object"), sep.inputs[0])
+    sine = tree.nodes.new("ShaderNodeMath")
+    sine.operation = "SINE"
+    scaled = tree.nodes.new("ShaderNodeMath")
+    scaled.operation = "MULTIPLY"
+    scaled.inputs[1].default_value = 6.0
+    tree.links.new(sep.outputs["X"], scaled.inputs[0])
+    tree.links.new(scaled.outputs[0], sine.inputs[0])
+    wrap = tree.nodes.new("ShaderNodeMath")
+    wrap.operation = "PINGPONG"
+    wrap.inputs[1].default_value = 0.3
+    tree.links.new(sep.outputs["Y"], wrap.inputs[0])
+    comb = tree.nodes.new("ShaderNodeCombineXYZ")
+    tree.links.new(sine.outputs[0], comb.inputs["X"])
+    tree.links.new(wrap.outputs[0], comb.inputs["Y"])
+    vmath = tree.nodes.new("ShaderNodeVectorMath")
+    vmath.operation = "ABSOLUTE"
+    tree.links.new(comb.outputs[0], vmath.inputs[0])
+    frac = tree.nodes.new("ShaderNodeVectorMath")
+    frac.operation = "FRACTION"
+    tree.links.new(_coord(tree, "Generated"), frac.inputs[0])
+    add = tree.nodes.new("ShaderNodeVectorMath")
+    add.operation = "SCALE"
+    add.inputs["Scale"].default_value = 0.5
+    tree.links.new(frac.outputs[0], add.inputs[0])
+    mix = tree.nodes.new("ShaderNodeMix")
+    mix.data_type = "VECTOR"
+    mix.inputs["Factor"].default_value = 0.5
+    tree.links.new(vmath.outputs[0], mix.inputs[4])
+    tree.links.new(add.outputs[0], mix.inputs[5])
+    return mix.outputs[1]
+
+
+def attributes(tree):
+    paint = tree.nodes.new("ShaderNodeVertexColor")
+    paint.layer_name = "Paint"
+    attr = tree.nodes.new("ShaderNodeAttribute")
+    attr.attribute_name = "height"
+    mix = tree.nodes.new("ShaderNodeMix")
+    mix.data_type = "RGBA"
+    mix.blend_type = "MULTIPLY"
+    mix.inputs["Factor"].default_value = 1.0
+    tree.links.new(paint.outputs["Color"], mix.inputs[6])
+    tree.links.new(attr.outputs["Color"], mix.inputs[7])
+    return mix.outputs[2]
+
+
+def blends_and_uv_map(tree):
+    uv = tree.nodes.new("ShaderNodeUVMap")
+    uv.uv_map = "Twice"
+    tex = _tex(tree, "ShaderNodeTexChecker", uv.outputs[0], Scale=2.0)
+    out = tex.outputs["Color"]
+    for blend, fac in (("SCREEN", 0.6), ("OVERLAY", 0.8), ("LINEAR_LIGHT", 0.3)):
+        mix = tree.nodes.new("ShaderNodeMix")
+        mix.data_type, mix.blend_type = "RGBA", blend
+        mix.inputs["Factor"].default_value = fac
+        mix.inputs[7].default_value = (0.2, 0.6, 0.4, 1.0)
+        tree.links.new(out, mix.inputs[6])
+        out = mix.outputs[2]
+    return out
+
+
+def image_closest_clip(tree):
+    return _image(tree, "Closest", "CLIP")
+
+
+def image_linear_mirror(tree):
+    return _image(tree, "Linear", "MIRROR")
+
+
+def _image(tree, interpolation, extension):
+    import bpy
+
+    image = bpy.data.images.get("Tiles") or bpy.data.images.new("Tiles", 5, 3, float_buffer=True)
+    texels = np.random.default_rng(7).random((3, 5, 4)).astype(np.float32)
+    texels[..., 3] = 1.0
+    image.pixels.foreach_set(texels.ravel())
+    mapping = tree.nodes.new("ShaderNodeMapping")
+    mapping.inputs["Scale"].default_value = (1.6, 1.3, 1.0)
+    mapping.inputs["Location"].default_value = (-0.3, -0.15, 0.0)
+    tree.links.new(_coord(tree, "UV"), mapping.inputs["Vector"])
+    node = _tex(tree, "ShaderNodeTexImage", mapping.outputs[0])
+    node.image, node.interpolation, node.extension = image, interpolation, extension
+    return node.outputs["Color"]
+
+
+def group(tree):
+    import bpy
+
+    inner = bpy.data.node_groups.new("Pattern", "ShaderNodeTree")
+    if hasattr(inner, "interface"):
+        inner.interface.new_socket("Vector", in_out="INPUT", socket_type="NodeSocketVector")
+        inner.interface.new_socket("Color", in_out="OUTPUT", socket_type="NodeSocketColor")
+    else:  # Blender < 4.0
+        inner.inputs.new("NodeSocketVector", "Vector")
+        inner.outputs.new("NodeSocketColor", "Color")
+    gin, gout = inner.nodes.new("NodeGroupInput"), inner.nodes.new("NodeGroupOutput")
+    tex = _tex(inner, "ShaderNodeTexChecker", gin.outputs[0], Scale=4.0)
+    inner.links.new(tex.outputs["Color"], gout.inputs[0])
+    node = tree.nodes.new("ShaderNodeGroup")
+    node.node_tree = inner
+    tree.links.new(_coord(tree, "UV"), node.inputs[0])
+    return node.outputs[0]
+
+
+GRAPHS = [checker_uv, checker_generated, brick_uv, brick_squashed_object, gradient_mapped,
+          gradient_radial_constant_ramp, wave_rings, wave_bands, colour_chain, curves, maths, attributes,
+          blends_and_uv_map, image_closest_clip, image_linear_mirror, group]
+
+
+def _compare(cycles, ours, what):
+    differ = np.abs(ours - cycles).max(axis=2) > 0.01
+    edge = np.zeros_like(differ)
+    for axis in (0, 1):
+        for shift in (-1, 1):
+            edge |= np.abs(np.roll(cycles, shift, axis) - cycles).max(axis=2) > 0.01
+    stray = differ & ~edge
+    assert not stray.any(), f"{what}: {stray.sum()} pixels off Cycles away from any edge, e.g. " \
+                            f"{np.argwhere(stray)[:3].tolist()}: ours {ours[stray][:2]}, Cycles {cycles[stray][:2]}"
+    assert differ.mean() < 0.08, f"{what}: {differ.sum()} pixels off Cycles"
+
+
+@pytest.mark.parametrize("build", GRAPHS, ids=[g.__name__ for g in GRAPHS])
+def test_a_node_graph_as_cycles_on_both_devices(fresh, gpu_ready, tmp_path, build):
+    bpy = fresh
+    mat = node_material(bpy, build.__name__, lambda tree: _glow(tree, build(tree)))
+    _plane(bpy, mat)
+    scene = bpy.context.scene
+    scene.render.engine = "CYCLES"
+    scene.cycles.samples = 1
+    scene.cycles.use_denoising = False
+    scene.cycles.use_adaptive_sampling = False
+    scene.cycles.filter_width = 0.01
+    cycles = rgb_of(bpy, scene, tmp_path / "cycles.exr")
+    assert np.ptp(cycles.reshape(-1, 3), axis=0).max() > 0.1  # the pattern shows (a test that can fail)
+    scene.render.engine = "STENCIL_PASSES"
+    for executor in ("REFERENCE", "GPU"):
+        scene.stencil_passes.executor = executor
+        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
+        _compare(cycles, ours, f"{build.__name__} on {executor}")
+    warnings: list[str] = []
+    material = ext("addon.blender_scene")._material(mat, None, warnings)
+    assert material.graph is not None and not warnings, warnings  # read per pixel, and no warning
+
+
+def test_a_textured_mix_factor_and_lit_diffuse_as_cycles(fresh, gpu_ready, tmp_path):
+    """A Mix Shader whose factor is a checker (emission red / a diffuse lit by a sun)."""
+    bpy = fresh
+
+    def build(tree):
+        mix = tree.nodes.new("ShaderNodeMixShader")
+        tree.links.new(_tex(tree, "ShaderNodeTexChecker", _coord(tree, "UV"), Scale=4.0).outputs["Fac"],
+                       mix.inputs[0])
+        red = tree.nodes.new("ShaderNodeEmission")
+        red.inputs["Color"].default_value = (1.0, 0.1, 0.1, 1.0)
+        grey = tree.nodes.new("ShaderNodeBsdfDiffuse")
+        tree.links.new(_tex(tree, "ShaderNodeTexBrick", _coord(tree, "UV"), Scale=5.0).outputs["Color"],
+                       grey.inputs["Color"])
+        tree.links.new(red.outputs[0], mix.inputs[1])
+        tree.links.new(grey.outputs[0], mix.inputs[2])
+        return mix.outputs[0]
+
+    _plane(bpy, node_material(bpy, "Half lit", build))
+    scene = bpy.context.scene
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    sun.data.energy = 3.0
+    scene.collection.objects.link(sun)
+    scene.render.engine = "CYCLES"
+    scene.cycles.samples = 1
+    scene.cycles.use_denoising = False
+    scene.cycles.use_adaptive_sampling = False
+    scene.cycles.filter_width = 0.01
+    cycles = rgb_of(bpy, scene, tmp_path / "cycles.exr")
+    scene.render.engine = "STENCIL_PASSES"
+    ours = rgb_of(bpy, scene, tmp_path / "ours.exr")
+    red = (cycles[..., 0] > 0.9) & (cycles[..., 1] < 0.2)
+    assert 0.3 < red.mean() < 0.7
+    _compare(cycles, ours, "textured mix factor")
+
+
+def test_a_redraw_with_no_change_compiles_nothing(fresh, gpu_ready):
+    bpy = fresh
+    _plane(bpy, node_material(bpy, "Bricks", lambda tree: _glow(tree, brick_uv(tree))))
+    scene = bpy.context.scene
+    render = ext("addon.render")
+    render.render_frame(scene, executor="GPU")
+    shaders = ext("addon.gpu.shaders")
+    before = shaders.compiled_count()
+    again = render.render_frame(scene, executor="GPU")
+    assert shaders.compiled_count() == before
+    assert np.ptp(again.color[..., 0]) > 0.1
+    # A new revision of the material (a colour changed) compiles its shader once.
+    mat = bpy.data.materials["Bricks"]
+    mat.node_tree.nodes["Brick Texture"].inputs["Color1"].default_value = (0.1, 0.9, 0.1, 1.0)
+    render.render_frame(scene, executor="GPU")
+    after = shaders.compiled_count()
+    assert after > before
+    render.render_frame(scene, executor="GPU")
+    assert shaders.compiled_count() == after
