@@ -571,7 +571,7 @@ def _read(mat: bpy.types.Material | None, alpha: float | None, warn: Callable[[s
         opacity = b.const(alpha)
     values = [b.constant_of(i) for i in (diffuse, opacity, emission, specular)]
     if all(v is not None for v in values):
-        d, a, e, s = (np.asarray(v, dtype=np.float64).reshape(-1) for v in values)  # type: ignore[arg-type]
+        d, a, e, s = (np.asarray(v, dtype=np.float64).reshape(-1) for v in values)
         if s[0] == s[1] == s[2]:
             return Material((float(d[0]), float(d[1]), float(d[2]), float(a[0])), float(s[0]),
                             shininess(roughness), None, cull, (float(e[0]), float(e[1]), float(e[2])))

@@ -24,6 +24,7 @@ import statistics
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
@@ -297,6 +298,47 @@ def bench_rig(target_triangles: int) -> None:
         extension.unregister()
 
 
+def bench_textured_demo() -> None:
+    """#19's speed target: the book's demo (Checker floor, Brick wall: procedural node
+    graphs per pixel) F12 through the engine at 1920x1080 against Workbench F12 (AA off)
+    of the same scene, interleaved in one process; and a redraw with nothing changed
+    compiles no shader."""
+    import bpy
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "samples"))
+    import stencil_demo
+
+    extension = load_extension()
+    shaders = importlib.import_module("stencil_passes.addon.gpu.shaders")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    extension.register()
+    try:
+        scene = stencil_demo.build(bpy.context.scene, 1920, 1080)
+        scene.display.render_aa = "OFF"
+        for engine in ("BLENDER_WORKBENCH", "STENCIL_PASSES"):
+            scene.render.engine = engine
+            bpy.ops.render.render(write_still=False)  # warm-up (and the shaders' compile)
+        compiled = shaders.compiled_count()
+        wb_times, sp_times = [], []
+        for _ in range(REPEAT):
+            scene.render.engine = "BLENDER_WORKBENCH"
+            start = time.perf_counter()
+            bpy.ops.render.render(write_still=False)
+            wb_times.append(time.perf_counter() - start)
+            scene.render.engine = "STENCIL_PASSES"
+            start = time.perf_counter()
+            bpy.ops.render.render(write_still=False)
+            sp_times.append(time.perf_counter() - start)
+        wb, sp = min(wb_times), min(sp_times)
+        print(f"textured demo F12 (Stencil Passes engine, GPU), 1920x1080: {sp:.3f} s (median "
+              f"{statistics.median(sp_times):.3f} s); Workbench AA off: {wb:.3f} s (median "
+              f"{statistics.median(wb_times):.3f} s); ratio {sp / wb:.2f} (of medians "
+              f"{statistics.median(sp_times) / statistics.median(wb_times):.2f}; target <= 0.6); shaders compiled "
+              f"over {REPEAT} unchanged frames: {shaders.compiled_count() - compiled}")
+    finally:
+        extension.unregister()
+
+
 def bench_shadow_update() -> None:
     """A shadow rig's update after a light move, for a 1,000,000-vertex caster (the
     geometry-nodes projection, evaluated by the depsgraph), against a numpy round trip
@@ -517,6 +559,8 @@ if __name__ == "__main__":
         bench_shadow_update()
     if not only or "composite" in only:
         bench_composite()
+    if not only or "textured" in only:
+        bench_textured_demo()
     if not only or "rig" in only:
         bench_rig(100_000)
         bench_rig(2_000_000) if "small" not in only else None

@@ -104,3 +104,82 @@ def test_each_teaching_mode_shows_its_artifact(fresh, gpu_ready):
     hidden = bake_with(1)
     unclipped = changed(bake_with(1, clip_at_mirror=False), hidden)
     assert unclipped.sum() > 5 and not (unclipped & ~mirror[1]).any()
+
+
+def _window(values, size, reduce):
+    """``reduce`` (np.max / np.min) over a size × size window around each pixel."""
+    pad = size // 2
+    padded = np.pad(values, pad, mode="edge")
+    return reduce(np.lib.stride_tricks.sliding_window_view(padded, (size, size)), axis=(2, 3))
+
+
+def test_the_demo_floor_checkers_and_wall_bricks_as_cycles(fresh, gpu_ready, tmp_path):
+    """#19 point 6: the demo's Checker floor and Brick wall (procedural nodes) render with
+    their tiles where Cycles puts them: on the floor, light and dark squares (each pixel
+    against its neighbourhood's light and dark); on the wall, mortar and bricks (mortar
+    is grey, bricks are red: the saturation, whatever the light). Every pixel classified
+    otherwise than in Cycles lies within 1 px of a Cycles tile boundary (but 1 in 2000)."""
+    import stencil_demo
+
+    bpy = fresh
+    scene = stencil_demo.build(bpy.context.scene, 320, 180)
+    scene.frame_set(5)  # the skull's shadow falls past the floor
+    objs = bpy.data.objects
+    objs["Floor"].pass_index = 1
+    for name in ("Wall Left", "Wall Right", "Wall Top"):
+        objs[name].pass_index = 2
+    bpy.context.view_layer.use_pass_object_index = True
+    scene.view_settings.view_transform = "Standard"
+    from test_bake import multilayer
+
+    multilayer(scene)
+    scene.render.engine = "CYCLES"
+    # Samples all at pixel centres: 32 of them average out which of the three suns each
+    # one picks (one sample per pixel speckles the floor).
+    scene.cycles.samples = 32
+    scene.cycles.use_denoising = False
+    scene.cycles.use_adaptive_sampling = False
+    scene.cycles.filter_width = 0.01
+    scene.cycles.max_bounces = 0  # direct light: no noise from bounces
+    exr = ext("addon.exr")
+
+    def render(name):
+        scene.render.filepath = str(tmp_path / name)
+        bpy.ops.render.render(write_still=True)
+        channels = exr.read_channels(str(tmp_path / name))
+        rgb = np.stack([next(v for k, v in channels.items() if k.endswith(f"Combined.{c}")) for c in "RGB"], axis=-1)
+        index = next((v for k, v in channels.items() if "IndexOB" in k or "Object Index" in k), None)
+        return rgb, index
+
+    theirs, index = render("cycles.exr")
+    scene.render.engine = "STENCIL_PASSES"
+    ours, _ = render("ours.exr")
+    assert index is not None, sorted(exr.read_channels(str(tmp_path / "cycles.exr")))
+    # Pixels well inside the floor or the wall (no neighbour of another object).
+    floor = _window(index, 3, np.min) == 1
+    floor &= _window(index, 3, np.max) == 1
+    floor[:120] = False  # the near floor, where a square spans 5 px or more (farther they alias)
+    wall = (_window(index, 3, np.min) == 2) & (_window(index, 3, np.max) == 2)
+    assert floor.sum() > 5000 and wall.sum() > 3000
+
+    def squares(rgb):
+        lum = rgb.sum(axis=2)
+        lo, hi = _window(lum, 41, np.min), _window(lum, 41, np.max)
+        return lum > np.sqrt(np.maximum(lo, 1e-6) * np.maximum(hi, 1e-6))
+
+    def mortar(rgb):
+        top, bottom = rgb.max(axis=2), rgb.min(axis=2)
+        return (top - bottom) < 0.35 * np.maximum(top, 1e-6)
+
+    for classify, where, what in ((squares, floor, "floor squares"), (mortar, wall, "wall mortar")):
+        c_theirs, c_ours = classify(theirs), classify(ours)
+        boundary = np.zeros_like(c_theirs)
+        for axis in (0, 1):
+            for shift in (-1, 1):
+                boundary |= np.roll(c_theirs, shift, axis) != c_theirs
+        differ = (c_theirs != c_ours) & where
+        assert c_theirs[where].mean() > 0.1 and (~c_theirs[where]).mean() > 0.1, what  # both kinds show
+        # (At most 1 in 2000 elsewhere: the highlights differ, and a white highlight on a
+        # smooth mortar edge moves where its saturation crosses the threshold.)
+        stray = int((differ & ~boundary).sum())
+        assert stray <= where.sum() / 2000, f"{what}: {stray} pixels off a boundary"

@@ -119,11 +119,11 @@ def _safe_log(a: FloatArray, b: FloatArray) -> FloatArray:
 
 
 def _compare(a: FloatArray, b: FloatArray, c: FloatArray) -> FloatArray:
-    return (np.abs(a - b) <= np.maximum(c, 1e-5)).astype(np.float64)
+    return np.asarray((np.abs(a - b) <= np.maximum(c, 1e-5)).astype(np.float64))
 
 
 def _round(a: FloatArray) -> FloatArray:
-    return np.floor(a + 0.5)
+    return np.asarray(np.floor(a + 0.5))
 
 
 def _exp(a: FloatArray) -> FloatArray:
@@ -204,7 +204,9 @@ VECTOR_OPS: dict[str, tuple[Callable[..., FloatArray], str, int]] = {
     "MULTIPLY": (lambda a, b, c, s: a * b, "({a} * {b})", 3),
     "DIVIDE": (lambda a, b, c, s: _safe_div(*np.broadcast_arrays(a, b)), "sp_div3({a}, {b})", 3),
     "MULTIPLY_ADD": (lambda a, b, c, s: a * b + c, "({a} * {b} + {c})", 3),
-    "CROSS_PRODUCT": (lambda a, b, c, s: np.cross(*np.broadcast_arrays(a, b)), "cross({a}, {b})", 3),
+    "CROSS_PRODUCT": (lambda a, b, c, s: np.cross(np.broadcast_to(a, np.broadcast_shapes(a.shape, b.shape)),
+                                                  np.broadcast_to(b, np.broadcast_shapes(a.shape, b.shape))),
+                      "cross({a}, {b})", 3),
     "PROJECT": (lambda a, b, c, s: _project(a, b), "sp_project({a}, {b})", 3),
     "REFLECT": (lambda a, b, c, s: _reflect(a, b), "sp_reflect({a}, {b})", 3),
     "DOT_PRODUCT": (lambda a, b, c, s: _dot(a, b), "dot({a}, {b})", 1),
@@ -321,9 +323,9 @@ def _checker(p: FloatArray, c1: FloatArray, c2: FloatArray, scale: FloatArray) -
     return np.concatenate([colour, check[:, None].astype(np.float64)], axis=1)
 
 
-def _brick_noise(n: npt.NDArray[np.int64]) -> FloatArray:
+def _brick_noise(seed: npt.NDArray[np.int64]) -> FloatArray:
     m = np.uint64(0xFFFFFFFF)
-    n = (n.astype(np.uint64) + np.uint64(1013)) & np.uint64(0x7FFFFFFF)
+    n = (seed.astype(np.uint64) + np.uint64(1013)) & np.uint64(0x7FFFFFFF)
     n = (n >> np.uint64(13)) ^ n
     nn = (n * ((n * n * np.uint64(60493) + np.uint64(19990303)) & m) + np.uint64(1376312589)) & np.uint64(0x7FFFFFFF)
     return np.asarray(0.5 * (nn.astype(np.float64) / 1073741824.0))
@@ -360,10 +362,11 @@ def _brick(p: FloatArray, c1: FloatArray, c2: FloatArray, mortar: FloatArray, sc
 
 def _gradient(p: FloatArray, kind: str) -> FloatArray:
     x, y = p[:, 0], p[:, 1]
+    f: FloatArray
     if kind == "LINEAR":
         f = x
     elif kind == "QUADRATIC":
-        f = np.maximum(x, 0.0) ** 2
+        f = np.asarray(np.maximum(x, 0.0) ** 2, dtype=np.float64)
     elif kind == "EASING":
         r = np.clip(x, 0.0, 1.0)
         f = 3.0 * r * r - 2.0 * r * r * r
@@ -522,7 +525,8 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
     if k == "checker":
         return _checker(*a)
     if k == "brick":
-        return _brick(*a, *p)
+        return _brick(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9],
+                      float(p[0]), int(p[1]), float(p[2]), int(p[3]))
     if k == "gradient":
         return _gradient(a[0], p[0])
     if k == "wave":

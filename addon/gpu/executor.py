@@ -634,6 +634,7 @@ class GPUDevice:
                 continue
             placement = mesh.indexed.placed if mesh.indexed is not None else None
             graph = mesh.material.graph if kinds is not None else None
+            owner: object
             if graph is not None and graph.attributes:
                 # A material graph reads vertex attributes: the buffer that carries them.
                 batch = self._graph_batch(mesh, graph.attributes)
@@ -644,7 +645,7 @@ class GPUDevice:
                 # A moved mesh whose first reading is on the GPU: drawn from that buffer
                 # with the motion in its matrices, nothing uploaded.
                 batch = self._meshes[placement[0]]
-                owner: object = placement[0]
+                owner = placement[0]
                 mesh_block = scene_pass_block(scene, draw, m, lights, placement[1])
             else:
                 batch = self._mesh_batch(mesh)
