@@ -1062,7 +1062,12 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
             alpha = float(settings.mirror_alpha) if role == "MIRROR" and settings is not None else None
             name = _part_name(entry.base, index, taken)
             part_slot[name] = index
-            material = _material(mat, alpha, warnings)
+            if kind == "SHADOW":
+                # A rig's shadow is drawn in the rig's flat colour: its material (made
+                # for Blender's own renders) is not read.
+                material = Material(cull_backfaces=bool(getattr(mat, "use_backface_culling", False)))
+            else:
+                material = _material(mat, alpha, warnings)
             uvs = None
             if material.texture is not None and indexed is not None and indexed.uvs is not None:
                 uvs = indexed.uvs[indexed.indices]

@@ -26,6 +26,7 @@ def test_the_stencil_demo_frames(fresh, gpu_ready):
     for frame in stencil_demo.FRAMES:
         scene.frame_set(frame)
         result = bake.bake_frame(scene, per_pass=True)
+        assert result.warnings == [], result.warnings  # every material read (a rig's own not at all)
         mirror = result.mirror_mask == 1
         floor = next(s for i, p, c, d, s in result.per_pass if p.kind == "shadow_mark" and p.level == 0) & 0x40 != 0
         direct = (result.shadow_mask > 0) & ~mirror
