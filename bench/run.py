@@ -237,6 +237,28 @@ def rig_scene(bpy, classic_scene, w: int, h: int, rings: int, segments: int,  # 
     return scene, sphere
 
 
+def interleaved_f12(bpy, scene, warmed=None):  # type: ignore[no-untyped-def]
+    """F12 times of Workbench (AA off) and of the Stencil Passes engine, interleaved
+    REPEAT times after a warm-up of each (``warmed()`` is called after it)."""
+    scene.display.render_aa = "OFF"
+    for engine in ("BLENDER_WORKBENCH", "STENCIL_PASSES"):
+        scene.render.engine = engine
+        bpy.ops.render.render(write_still=False)  # warm-up (and the shaders' compile)
+    if warmed is not None:
+        warmed()
+    wb_times, sp_times = [], []
+    for _ in range(REPEAT):
+        scene.render.engine = "BLENDER_WORKBENCH"
+        start = time.perf_counter()
+        bpy.ops.render.render(write_still=False)
+        wb_times.append(time.perf_counter() - start)
+        scene.render.engine = "STENCIL_PASSES"
+        start = time.perf_counter()
+        bpy.ops.render.render(write_still=False)
+        sp_times.append(time.perf_counter() - start)
+    return wb_times, sp_times
+
+
 def bench_rig(target_triangles: int) -> None:
     """The mirror + shadow *rigs* (made with the operators: the mirror reflects the
     sphere, floor and pedestal through generated reflections; the floor receives the
@@ -273,20 +295,7 @@ def bench_rig(target_triangles: int) -> None:
         bake.bake_frame(scene)
         frame_change = time.perf_counter() - start
         reread = runtime.mesh_cache_misses - misses, device.mesh_uploads - uploads
-        scene.display.render_aa = "OFF"
-        for engine in ("BLENDER_WORKBENCH", "STENCIL_PASSES"):
-            scene.render.engine = engine
-            bpy.ops.render.render(write_still=False)  # warm-up
-        wb_times, gpu_times = [], []
-        for _ in range(REPEAT):
-            scene.render.engine = "BLENDER_WORKBENCH"
-            start = time.perf_counter()
-            bpy.ops.render.render(write_still=False)
-            wb_times.append(time.perf_counter() - start)
-            scene.render.engine = "STENCIL_PASSES"
-            start = time.perf_counter()
-            bpy.ops.render.render(write_still=False)
-            gpu_times.append(time.perf_counter() - start)
+        wb_times, gpu_times = interleaved_f12(bpy, scene)
         wb, wb_med = min(wb_times), statistics.median(wb_times)
         gp, gp_med = min(gpu_times), statistics.median(gpu_times)
         print(f"rig F12 (Stencil Passes engine, GPU), {len(first.passes)} passes, {tris} source triangles (+ their reflections), "
@@ -314,27 +323,14 @@ def bench_textured_demo() -> None:
     extension.register()
     try:
         scene = stencil_demo.build(bpy.context.scene, 1920, 1080)
-        scene.display.render_aa = "OFF"
-        for engine in ("BLENDER_WORKBENCH", "STENCIL_PASSES"):
-            scene.render.engine = engine
-            bpy.ops.render.render(write_still=False)  # warm-up (and the shaders' compile)
-        compiled = shaders.compiled_count()
-        wb_times, sp_times = [], []
-        for _ in range(REPEAT):
-            scene.render.engine = "BLENDER_WORKBENCH"
-            start = time.perf_counter()
-            bpy.ops.render.render(write_still=False)
-            wb_times.append(time.perf_counter() - start)
-            scene.render.engine = "STENCIL_PASSES"
-            start = time.perf_counter()
-            bpy.ops.render.render(write_still=False)
-            sp_times.append(time.perf_counter() - start)
+        compiled: list[int] = []
+        wb_times, sp_times = interleaved_f12(bpy, scene, lambda: compiled.append(shaders.compiled_count()))
         wb, sp = min(wb_times), min(sp_times)
         print(f"textured demo F12 (Stencil Passes engine, GPU), 1920x1080: {sp:.3f} s (median "
               f"{statistics.median(sp_times):.3f} s); Workbench AA off: {wb:.3f} s (median "
               f"{statistics.median(wb_times):.3f} s); ratio {sp / wb:.2f} (of medians "
               f"{statistics.median(sp_times) / statistics.median(wb_times):.2f}; target <= 0.6); shaders compiled "
-              f"over {REPEAT} unchanged frames: {shaders.compiled_count() - compiled}")
+              f"over {REPEAT} unchanged frames: {shaders.compiled_count() - compiled[0]}")
     finally:
         extension.unregister()
 

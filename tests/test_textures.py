@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import ext
-from test_materials import node_material, rgb_of
+from test_materials import both, node_material, rgb_of
 
 SIZE = 64
 
@@ -274,18 +274,20 @@ def _compare(cycles, ours, what):
     assert differ.mean() < 0.08, f"{what}: {differ.sum()} pixels off Cycles"
 
 
+def _cycles(bpy, scene, tmp_path):
+    """Cycles' render of the scene (``test_materials.both``'s settings), then the engine
+    set back to Stencil Passes."""
+    cycles, _ = both(bpy, tmp_path)
+    return cycles
+
+
 @pytest.mark.parametrize("build", GRAPHS, ids=[g.__name__ for g in GRAPHS])
 def test_a_node_graph_as_cycles_on_both_devices(fresh, gpu_ready, tmp_path, build):
     bpy = fresh
     mat = node_material(bpy, build.__name__, lambda tree: _glow(tree, build(tree)))
     _plane(bpy, mat)
     scene = bpy.context.scene
-    scene.render.engine = "CYCLES"
-    scene.cycles.samples = 1
-    scene.cycles.use_denoising = False
-    scene.cycles.use_adaptive_sampling = False
-    scene.cycles.filter_width = 0.01
-    cycles = rgb_of(bpy, scene, tmp_path / "cycles.exr")
+    cycles = _cycles(bpy, scene, tmp_path)
     assert np.ptp(cycles.reshape(-1, 3), axis=0).max() > 0.1  # the pattern shows (a test that can fail)
     scene.render.engine = "STENCIL_PASSES"
     for executor in ("REFERENCE", "GPU"):
@@ -319,14 +321,7 @@ def test_a_textured_mix_factor_and_lit_diffuse_as_cycles(fresh, gpu_ready, tmp_p
     sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
     sun.data.energy = 3.0
     scene.collection.objects.link(sun)
-    scene.render.engine = "CYCLES"
-    scene.cycles.samples = 1
-    scene.cycles.use_denoising = False
-    scene.cycles.use_adaptive_sampling = False
-    scene.cycles.filter_width = 0.01
-    cycles = rgb_of(bpy, scene, tmp_path / "cycles.exr")
-    scene.render.engine = "STENCIL_PASSES"
-    ours = rgb_of(bpy, scene, tmp_path / "ours.exr")
+    cycles, ours = both(bpy, tmp_path)
     red = (cycles[..., 0] > 0.9) & (cycles[..., 1] < 0.2)
     assert 0.3 < red.mean() < 0.7
     _compare(cycles, ours, "textured mix factor")

@@ -188,6 +188,18 @@ def with_material(block: npt.NDArray[np.float32], mesh: MeshData, draw: DrawPass
     return out
 
 
+def _scene_format(attributes: int = 0) -> gpu.types.GPUVertFormat:
+    """A scene mesh's vertex format: position, normal, UV, then a material graph's
+    ``attributes`` (``ax<i>``, vec4 each)."""
+    fmt = gpu.types.GPUVertFormat()
+    fmt.attr_add(id="pos", comp_type="F32", len=3, fetch_mode="FLOAT")
+    fmt.attr_add(id="nrm", comp_type="F32", len=3, fetch_mode="FLOAT")
+    fmt.attr_add(id="uv", comp_type="F32", len=2, fetch_mode="FLOAT")
+    for i in range(attributes):
+        fmt.attr_add(id=f"ax{i}", comp_type="F32", len=4, fetch_mode="FLOAT")
+    return fmt
+
+
 def hardware_cull_mode(cull: CullMode, front_counter_clockwise: bool) -> str:
     """The ``gpu.state.face_culling_set`` mode discarding the triangles D3D culls.
 
@@ -717,12 +729,7 @@ class GPUDevice:
         cached = known.get(names)
         if cached is not None:
             return cached
-        fmt = gpu.types.GPUVertFormat()
-        fmt.attr_add(id="pos", comp_type="F32", len=3, fetch_mode="FLOAT")
-        fmt.attr_add(id="nrm", comp_type="F32", len=3, fetch_mode="FLOAT")
-        fmt.attr_add(id="uv", comp_type="F32", len=2, fetch_mode="FLOAT")
-        for i in range(len(names)):
-            fmt.attr_add(id=f"ax{i}", comp_type="F32", len=4, fetch_mode="FLOAT")
+        fmt = _scene_format(len(names))
         ix = mesh.indexed
         if ix is not None:
             pos, nrm = ix.vertices, ix.normals
@@ -755,10 +762,7 @@ class GPUDevice:
         cached = self._meshes.get(owner)
         if cached is not None:
             return cached
-        fmt = gpu.types.GPUVertFormat()
-        fmt.attr_add(id="pos", comp_type="F32", len=3, fetch_mode="FLOAT")
-        fmt.attr_add(id="nrm", comp_type="F32", len=3, fetch_mode="FLOAT")
-        fmt.attr_add(id="uv", comp_type="F32", len=2, fetch_mode="FLOAT")
+        fmt = _scene_format()
         if mesh.indexed is not None:
             # Shared corners: each distinct (position, normal) is transformed and shaded once.
             ix = mesh.indexed
