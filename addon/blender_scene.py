@@ -24,7 +24,7 @@ from .core.errors import StencilPassesError
 from .core.matrices import NonPlanarError, fit_plane, reflection_matrix
 from .core.passes import MirrorSpec, ReceiverSpec, d3d_from_gl_projection
 from .core.shading import Camera, IndexedMesh, Light, Material, MeshData, SceneData, is_closed
-from .material_reader import constant, read_material
+from .material_reader import read_material
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -763,21 +763,20 @@ def _instance_materials(evaluated: bpy.types.Object) -> list[bpy.types.Material 
     return slots or [None]
 
 
-def world_background(world: bpy.types.World | None, fallback: tuple[float, ...]) -> tuple[float, float, float]:
-    """The clear colour: the World's Background node (colour × strength, each its own
-    value or an RGB / Value node's) when the world is a node world whose output is fed by
-    one, as Blender's renders show it; else ``fallback`` (the world colour, which is also
-    the ambient light)."""
-    tree = getattr(world, "node_tree", None) if world is not None else None
-    uses_nodes = world is not None and (bpy.app.version >= (5, 0, 0) or world.use_nodes)
-    if tree is not None and uses_nodes:
-        output = next((n for n in tree.nodes if n.type == "OUTPUT_WORLD" and n.is_active_output), None)
-        link = output.inputs["Surface"].links[0] if output is not None and output.inputs["Surface"].is_linked else None
-        node = link.from_node if link is not None else None
-        if node is not None and node.type == "BACKGROUND":
-            colour, strength = constant(node.inputs["Color"]), constant(node.inputs["Strength"])
-            if isinstance(colour, tuple) and isinstance(strength, float):
-                return (colour[0] * strength, colour[1] * strength, colour[2] * strength)
+def world_background(world: bpy.types.World | None, fallback: tuple[float, ...],
+                     warnings: list[str] | None = None) -> tuple[float, float, float]:
+    """The clear colour: the World's Background node (colour × strength, read through
+    the material reader's node set and folded to a constant:
+    ``material_reader.world_color``) as Blender's renders show it; else ``fallback``
+    (the world colour, which is also the ambient light), and a line in ``warnings`` for a
+    background the reader cannot fold."""
+    def warn(line: str) -> None:
+        if warnings is not None and line not in warnings:
+            warnings.append(line)
+
+    colour = material_reader.world_color(world, warn) if world is not None else None
+    if colour is not None:
+        return colour
     return (float(fallback[0]), float(fallback[1]), float(fallback[2]))
 
 
@@ -1180,7 +1179,7 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
     ambient = tuple(float(c) for c in world.color) if world is not None else (0.0, 0.0, 0.0)
     runtime.evict_missing({o.name for o in bpy.data.objects})
     camera = camera if camera is not None else camera_data(scene, depsgraph, width, height)
-    background = (*world_background(world, ambient), 1.0)
+    background = (*world_background(world, ambient, warnings), 1.0)
     pure = SceneData(meshes, lights, camera, ambient, background)  # type: ignore[arg-type]
     return ExtractedScene(pure, tuple(geometry), mirrors, tuple(casters), receivers, objects, mirror_names, warnings,
                           tuple(holdout))

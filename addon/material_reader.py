@@ -24,7 +24,7 @@ from .core.material_graph import MATH_OPS, MIX_BLENDS, VECTOR_OPS, Builder
 from .core.raster import srgb_decode
 from .core.shading import Material, Texture
 
-__all__ = ["MAGENTA", "constant", "forget", "image_texture", "read_material", "shininess"]
+__all__ = ["MAGENTA", "constant", "forget", "image_texture", "read_material", "shininess", "world_color"]
 
 MAGENTA = (1.0, 0.0, 1.0)  # what Blender shows for a missing image
 LUT_SIZE = 256  # Cycles' RAMP_TABLE_SIZE: ramps and curves are tables of this many entries
@@ -118,6 +118,9 @@ class _Closure:
     opacity: int
 
 
+# How Voronoi hashes its cells: PCG on integer cells since Blender 4.2 (lookup3 on float
+# bits before; only the reference device draws that).
+_CELL_HASH = "pcg" if bpy.app.version >= (4, 2, 0) else "lookup3"
 _TEXCOORD_ATTRIBUTES = {"UV": "uv", "Generated": "generated", "Object": "object"}
 
 
@@ -130,6 +133,7 @@ class _Reader:
         self.groups: list[bpy.types.Node] = []  # the group nodes being read, outermost first
         self.zero3 = self.b.const((0.0, 0.0, 0.0))
         self.warnings: list[str] = []
+        self.layer_f0 = 0.0  # the F0 of a Principled's dielectric layer over its diffuse
 
     # -- values ------------------------------------------------------------------------
     def default(self, socket: bpy.types.NodeSocket) -> int:
@@ -243,7 +247,7 @@ class _Reader:
             if out == "Fac":
                 return b.op("avg", [attr], size=1)
             return b.as_vector(attr)
-        if kind in ("TEX_CHECKER", "TEX_BRICK", "TEX_GRADIENT", "TEX_WAVE", "TEX_IMAGE"):
+        if kind in ("TEX_CHECKER", "TEX_BRICK", "TEX_GRADIENT", "TEX_WAVE", "TEX_IMAGE", "TEX_VORONOI"):
             return self.texture(node, out)
         if kind == "MAPPING":
             v = self.inp(node, "Vector", 3)
@@ -350,6 +354,8 @@ class _Reader:
             args = [vector, *(self.inp(node, n, 3) for n in names), *(self.inp(node, n, 1) for n in floats)]
             result = b.op("brick", args, (float(node.offset), int(node.offset_frequency), float(node.squash),
                                           int(node.squash_frequency)), 4)
+        elif kind == "TEX_VORONOI":
+            return self.voronoi(node, vector, out)
         elif kind == "TEX_GRADIENT":
             f = b.op("gradient", [vector], (node.gradient_type,), 1)
             return f if out == "Fac" else b.as_vector(f)
@@ -376,6 +382,23 @@ class _Reader:
             result = b.op("image", [vector], (b.texture(texture), node.interpolation, node.extension), 4)
             return b.op("swz", [result], (3,), 1) if out == "Alpha" else b.op("swz", [result], (0, 1, 2), 3)
         return b.op("swz", [result], (3,), 1) if out == "Fac" else b.op("swz", [result], (0, 1, 2), 3)
+
+    def voronoi(self, node: bpy.types.Node, vector: int, out: str) -> int:
+        """Voronoi F1 in 3D, Euclidean, Manhattan or Chebychev, no detail: as Cycles."""
+        b = self.b
+        detail = constant(node.inputs.get("Detail"))
+        if (getattr(node, "voronoi_dimensions", "3D") != "3D" or node.feature != "F1"
+                or node.distance not in ("EUCLIDEAN", "MANHATTAN", "CHEBYCHEV")
+                or (isinstance(detail, float) and detail != 0.0) or (detail is None and "Detail" in node.inputs)):
+            raise Unsupported(f"voronoi texture '{node.name}' is read in 3D, F1, Euclidean, Manhattan or "
+                              "Chebychev with Detail 0 only")
+        args = [vector, self.inp(node, "Scale", 1), self.inp(node, "Randomness", 1)]
+        if out == "Position":
+            return b.op("voronoi", args, (node.distance, "position", _CELL_HASH), 3)
+        if out not in ("Distance", "Color"):
+            raise Unsupported(f"the {out} output of voronoi texture '{node.name}' is not one the stencil render reads")
+        result = b.op("voronoi", args, (node.distance, "color", _CELL_HASH), 4)
+        return b.op("swz", [result], (3,), 1) if out == "Distance" else b.op("swz", [result], (0, 1, 2), 3)
 
     def mix(self, node: bpy.types.Node) -> int:
         b = self.b
@@ -431,12 +454,24 @@ class _Reader:
             if kind == "BSDF_DIFFUSE":
                 return _Closure(base, self.zero3, roughness, self.zero3, one)
             metallic = self.value(node.inputs.get("Metallic"), 1)
-            level = self.value(node.inputs.get("Specular IOR Level") or node.inputs.get("Specular"), 1)
+            level_socket = node.inputs.get("Specular IOR Level") or node.inputs.get("Specular")
+            level = constant(level_socket)
+            ior = constant(node.inputs.get("IOR"))
+            if level_socket is not None and not isinstance(level, float):
+                self.warnings.append(f"a Specular IOR Level fed by nodes ('{node.name}') is drawn at 0.5")
+            # The dielectric layer's F0, as Cycles: from the IOR, scaled by 2 × the level.
+            ior_value = float(ior) if isinstance(ior, float) else 1.5
+            f0 = ((ior_value - 1.0) / (ior_value + 1.0)) ** 2 * 2.0 * (float(level) if isinstance(level, float)
+                                                                       else 0.5)
+            self.layer_f0 = max(self.layer_f0, f0)
+            tint = node.inputs.get("Specular Tint")
+            tint_value = self.value(tint, 3) if tint is not None and tint.type == "RGBA" else b.const((1.0, 1.0, 1.0))
             dielectric = b.arith("-", one, metallic)
             albedo = b.arith("*", base, dielectric)
-            # The highlight: white × the specular level on the dielectric share, the base
+            # The highlight's F0: the layer's (× tint) on the dielectric share, the base
             # colour on the metallic share.
-            specular = b.arith("+", b.as_vector(b.arith("*", level, dielectric)), b.arith("*", base, metallic))
+            specular = b.arith("+", b.arith("*", b.arith("*", tint_value, b.const(f0)), dielectric),
+                               b.arith("*", base, metallic))
             glow = self.value(node.inputs.get("Emission Color") or node.inputs.get("Emission"), 3)
             strength = node.inputs.get("Emission Strength")
             emission = b.arith("*", glow, self.value(strength, 1)) if strength is not None else glow
@@ -487,14 +522,46 @@ class _Reader:
     def plus(self, x: _Closure, y: _Closure) -> _Closure:
         b = self.b
         weight = b.arith("+", x.opacity, y.opacity)
-        roughness = b.arith("/", b.arith("+", b.arith("*", x.roughness, x.opacity), b.arith("*", y.roughness,
-                                                                                              y.opacity)), weight)
-        zero_weight = b.constant_of(weight)
+        # The highlight's roughness: each part's, weighted by its highlight.
+        wx, wy = b.vector_as_float(x.specular), b.vector_as_float(y.specular)
+        shine = b.arith("+", wx, wy)
+        roughness = b.arith("/", b.arith("+", b.arith("*", x.roughness, wx), b.arith("*", y.roughness, wy)), shine)
+        zero_weight = b.constant_of(shine)
         if zero_weight is not None and float(zero_weight[0]) == 0.0:
             roughness = b.const(0.5)
         return _Closure(b.arith("+", x.albedo, y.albedo), b.arith("+", x.specular, y.specular), roughness,
                         b.arith("+", x.emission, y.emission),
                         b.op("math", [weight, b.const(1.0), b.const(0.0)], ("MINIMUM", False), 1))
+
+
+def world_color(world: bpy.types.World, warn: Callable[[str], None]) -> tuple[float, float, float] | None:
+    """The World's Background colour × strength when its Surface is a Background node
+    whose inputs fold to constants through the node set (an RGB node, a Mix, a Hue/
+    Saturation, a node group...); None otherwise (a texture varies across the sky: one
+    warning)."""
+    tree = getattr(world, "node_tree", None)
+    uses_nodes = bpy.app.version >= (5, 0, 0) or world.use_nodes
+    if tree is None or not uses_nodes:
+        return None
+    output = next((n for n in tree.nodes if n.type == "OUTPUT_WORLD" and n.is_active_output), None)
+    surface = output.inputs.get("Surface") if output is not None else None
+    link = surface.links[0] if surface is not None and surface.is_linked else None
+    node = link.from_node if link is not None else None
+    if node is None or node.type != "BACKGROUND":
+        return None
+    reader = _Reader()
+    try:
+        colour = reader.b.arith("*", reader.inp(node, "Color", 3), reader.inp(node, "Strength", 1))
+    except Unsupported as exc:
+        warn(f"World '{world.name}': {exc}")
+        return None
+    value = reader.b.constant_of(colour)
+    if value is None:
+        warn(f"World '{world.name}': a background that varies across the sky (a texture) is drawn in the "
+             "World's Viewport Display colour")
+        return None
+    rgb = np.asarray(value, dtype=np.float64).reshape(-1)
+    return (float(rgb[0]), float(rgb[1]), float(rgb[2]))
 
 
 def _surface_node(tree: bpy.types.NodeTree) -> bpy.types.Node | None:
@@ -566,14 +633,18 @@ def _read(mat: bpy.types.Material | None, alpha: float | None, warn: Callable[[s
     if rough is None:
         warn("a roughness fed by nodes is drawn with roughness 0.5 for the highlight's size")
     roughness = float(rough[0]) if rough is not None else 0.5
-    specular = b.arith("*", b.arith("/", closure.specular, opacity), b.const(1.0 - roughness))
+    # The highlight: a GGX lobe whose F0 is the closure's highlight colour (module
+    # docstring); the diffuse keeps what the Principled's layer does not reflect.
+    specular = b.arith("/", closure.specular, opacity)
     if alpha is not None:
         opacity = b.const(alpha)
     values = [b.constant_of(i) for i in (diffuse, opacity, emission, specular)]
     if all(v is not None for v in values):
         d, a, e, s = (np.asarray(v, dtype=np.float64).reshape(-1) for v in values)
-        if s[0] == s[1] == s[2]:
+        if s[0] == s[1] == s[2] and s[0] == reader.layer_f0:
             return Material((float(d[0]), float(d[1]), float(d[2]), float(a[0])), float(s[0]),
-                            shininess(roughness), None, cull, (float(e[0]), float(e[1]), float(e[2])))
+                            shininess(roughness), None, cull, (float(e[0]), float(e[1]), float(e[2])), None,
+                            "GGX", roughness)
     graph = b.graph(diffuse, opacity, emission, specular)
-    return Material(display.base_color, 0.0, shininess(roughness), None, cull, (0.0, 0.0, 0.0), graph)
+    return Material(display.base_color, reader.layer_f0, shininess(roughness), None, cull, (0.0, 0.0, 0.0), graph,
+                    "GGX", roughness)

@@ -329,3 +329,123 @@ def test_a_reflection_takes_its_sources_object_linked_material(fresh, gpu_ready)
     baked = ext("addon.bake").bake_frame(bpy.context.scene)
     is_blue = np.all(np.abs(baked.color[..., :3] - (0, 0, 1)) < 1e-3, axis=2)
     assert (is_blue & (baked.mirror_mask == 1)).sum() > 20
+
+
+def principled(tree, base=(0.8, 0.8, 0.8), metallic=0.0, roughness=0.5):
+    node = tree.nodes.new("ShaderNodeBsdfPrincipled")
+    node.inputs["Base Color"].default_value = (*base, 1.0)
+    node.inputs["Metallic"].default_value = metallic
+    node.inputs["Roughness"].default_value = roughness
+    return node.outputs[0]
+
+
+@pytest.mark.parametrize("kind, tilt", [("default", 0.0), ("default", 30.0), ("metallic", 0.0),
+                                        ("metallic", 30.0), ("glossy mix", 20.0)])
+def test_a_principled_bsdf_shares_its_energy_as_cycles(fresh, gpu_ready, tmp_path, kind, tilt):
+    """#19 point 2: a default Principled BSDF (its specular layer takes its share of the
+    light from the diffuse), a gold-like metal, and a Mix of Diffuse and Glossy, lit by
+    a sun straight above or tilted, seen from above: the median ratio to Cycles within
+    3 % and 95 % of the lit pixels within 5 % (both devices)."""
+    bpy = fresh
+    if kind == "default":
+        build = principled
+    elif kind == "metallic":
+        def build(tree):
+            return principled(tree, (0.9, 0.6, 0.3), 1.0, 0.4)
+    else:
+        def build(tree):
+            mix = tree.nodes.new("ShaderNodeMixShader")
+            mix.inputs[0].default_value = 0.25
+            glossy = tree.nodes.new("ShaderNodeBsdfAnisotropic" if bpy.app.version < (4, 0, 0)
+                                    else "ShaderNodeBsdfGlossy")
+            glossy.inputs["Roughness"].default_value = 0.5
+            tree.links.new(diffuse(tree), mix.inputs[1])
+            tree.links.new(glossy.outputs[0], mix.inputs[2])
+            return mix.outputs[0]
+    lit_plane(bpy, node_material(bpy, kind, build))
+    sun = bpy.data.objects["Sun"]
+    sun.rotation_euler = (np.radians(tilt), 0.0, 0.0)
+    sun.data.angle = 0.0
+    scene = bpy.context.scene
+    cycles, _ = both(bpy, tmp_path)
+    lit = cycles.max(axis=2) > 0.02
+    assert lit.sum() > 300
+    for executor in ("REFERENCE", "GPU"):
+        scene.stencil_passes.executor = executor
+        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
+        ratio = ours[lit].sum(axis=1) / cycles[lit].sum(axis=1)
+        assert abs(np.median(ratio) - 1.0) < 0.03, (executor, np.median(ratio))
+        assert np.mean(np.abs(ratio - 1.0) <= 0.05) > 0.95, (executor, np.quantile(np.abs(ratio - 1), 0.95))
+
+
+def test_the_view_transforms_curves_as_cycles(stage, tmp_path):
+    """#19 point 3: the view transform's Use Curves (a lifted curve) applies to the
+    stencil render's PNG as to Cycles': Blender's colour management writes both."""
+    from test_render_like_blender import _png_pixels
+
+    bpy = stage
+    scene = bpy.context.scene
+    scene.view_settings.view_transform = "Standard"
+    scene.view_settings.use_curve_mapping = True
+    curve = scene.view_settings.curve_mapping.curves[3]
+    curve.points.new(0.35, 0.6)
+    scene.view_settings.curve_mapping.update()
+    scene.render.image_settings.file_format = "PNG"
+    if hasattr(scene.render.image_settings, "media_type"):
+        scene.render.image_settings.media_type = "IMAGE"
+    scene.render.dither_intensity = 0.0
+    pixels = {}
+    for engine in ("CYCLES", "STENCIL_PASSES"):
+        scene.render.engine = engine
+        scene.cycles.samples = 1
+        scene.cycles.use_denoising = False
+        scene.cycles.filter_width = 0.01
+        scene.render.filepath = str(tmp_path / f"{engine}.png")
+        bpy.ops.render.render(write_still=True)
+        pixels[engine] = _png_pixels(bpy, scene.render.filepath)
+    ours, theirs = pixels["STENCIL_PASSES"], pixels["CYCLES"]
+    glow = theirs[..., :3].max(axis=2) > 10
+    for axis in (0, 1):  # inside the planes: no edge pixel
+        for shift in (-1, 1):
+            glow &= np.roll(glow, shift, axis)
+    assert glow.sum() > 500
+    assert np.abs(ours[glow] - theirs[glow]).max() <= 1
+    scene.view_settings.use_curve_mapping = False  # the curve changes the picture: a test that can fail
+    bpy.ops.render.render(write_still=True)
+    flat = _png_pixels(bpy, scene.render.filepath)
+    assert np.abs(flat[glow] - ours[glow]).max() > 10
+
+
+def test_a_world_background_through_a_node_chain_as_cycles(stage, tmp_path):
+    """#19 point 3: the Background colour through the reader's node set (a Mix of two RGB
+    nodes, then a Hue/Saturation; the strength a Math node): as Cycles."""
+    bpy = stage
+    scene = bpy.context.scene
+    world = bpy.data.worlds.new("Chain")
+    if bpy.app.version < (5, 0, 0):
+        world.use_nodes = True
+    tree = world.node_tree
+    background = next(n for n in tree.nodes if n.type == "BACKGROUND")
+    a, b = tree.nodes.new("ShaderNodeRGB"), tree.nodes.new("ShaderNodeRGB")
+    a.outputs[0].default_value = (0.6, 0.1, 0.05, 1.0)
+    b.outputs[0].default_value = (0.05, 0.2, 0.5, 1.0)
+    mix = tree.nodes.new("ShaderNodeMix")
+    mix.data_type = "RGBA"
+    mix.inputs["Factor"].default_value = 0.3
+    tree.links.new(a.outputs[0], mix.inputs[6])
+    tree.links.new(b.outputs[0], mix.inputs[7])
+    hsv = tree.nodes.new("ShaderNodeHueSaturation")
+    hsv.inputs["Hue"].default_value = 0.6
+    tree.links.new(mix.outputs[2], hsv.inputs["Color"])
+    strength = tree.nodes.new("ShaderNodeMath")
+    strength.operation = "MULTIPLY"
+    strength.inputs[0].default_value, strength.inputs[1].default_value = 0.5, 3.0
+    tree.links.new(hsv.outputs[0], background.inputs["Color"])
+    tree.links.new(strength.outputs[0], background.inputs["Strength"])
+    world.color = (0.9, 0.9, 0.9)  # what the fallback would show
+    scene.world = world
+    cycles, ours = both(bpy, tmp_path)
+    sky = np.zeros(cycles.shape[:2], dtype=bool)
+    sky[:, :2] = sky[:, -2:] = True  # beside the planes
+    assert np.abs(cycles[sky] - 0.9 * 1.5).max() > 0.1  # not the fallback
+    assert np.abs(ours[sky] - cycles[sky]).max() < 0.005

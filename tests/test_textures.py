@@ -257,9 +257,21 @@ def group(tree):
     return node.outputs[0]
 
 
+def voronoi_cells(tree):
+    node = _tex(tree, "ShaderNodeTexVoronoi", _coord(tree, "Object"), Scale=3.0, Randomness=0.8)
+    return node.outputs["Color"]
+
+
+def voronoi_distance_manhattan(tree):
+    node = _tex(tree, "ShaderNodeTexVoronoi", Scale=4.0)
+    node.distance = "MANHATTAN"
+    return node.outputs["Distance"]
+
+
 GRAPHS = [checker_uv, checker_generated, brick_uv, brick_squashed_object, gradient_mapped,
           gradient_radial_constant_ramp, wave_rings, wave_bands, colour_chain, curves, maths, attributes,
-          blends_and_uv_map, image_closest_clip, image_linear_mirror, group]
+          blends_and_uv_map, image_closest_clip, image_linear_mirror, group, voronoi_cells,
+          voronoi_distance_manhattan]
 
 
 def _compare(cycles, ours, what):

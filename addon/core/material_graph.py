@@ -401,6 +401,113 @@ def _wave(p: FloatArray, scale: FloatArray, phase: FloatArray, kind: str, direct
     return np.asarray(np.abs(n - np.floor(n + 0.5)) * 2.0)
 
 
+def _rot(x: npt.NDArray[np.uint32], k: int) -> npt.NDArray[np.uint32]:
+    return np.asarray((x << np.uint32(k)) | (x >> np.uint32(32 - k)), dtype=np.uint32)
+
+
+def _final(a: npt.NDArray[np.uint32], b: npt.NDArray[np.uint32], c: npt.NDArray[np.uint32]
+           ) -> npt.NDArray[np.uint32]:
+    """Jenkins' lookup3 ``final`` (Cycles' hash_uint*), on uint32 arrays; returns c."""
+    c ^= b
+    c -= _rot(b, 14)
+    a ^= c
+    a -= _rot(c, 11)
+    b ^= a
+    b -= _rot(a, 25)
+    c ^= b
+    c -= _rot(b, 16)
+    a ^= c
+    a -= _rot(c, 4)
+    b ^= a
+    b -= _rot(a, 14)
+    c ^= b
+    c -= _rot(b, 24)
+    return c
+
+
+def _hash3(k: FloatArray, w: float | None = None) -> FloatArray:
+    """Cycles' hash_float3_to_float (``w`` None) or hash_float4_to_float((k, w)): the
+    float32 bits of the coordinates hashed, over 0xFFFFFFFF, in float32."""
+    bits = np.ascontiguousarray(k, dtype=np.float32).view(np.uint32)
+    n = bits.shape[0]
+    init = np.uint32((0xDEADBEEF + ((3 if w is None else 4) << 2) + 13) & 0xFFFFFFFF)
+    a, b, c = (np.full(n, init, dtype=np.uint32) for _ in range(3))
+    with np.errstate(over="ignore"):
+        a += bits[:, 0]
+        b += bits[:, 1]
+        c += bits[:, 2]
+        if w is not None:  # lookup3 ``mix``, then the fourth word
+            a -= c; a ^= _rot(c, 4); c += b  # noqa: E702
+            b -= a; b ^= _rot(a, 6); a += c  # noqa: E702
+            c -= b; c ^= _rot(b, 8); b += a  # noqa: E702
+            a -= c; a ^= _rot(c, 16); c += b  # noqa: E702
+            b -= a; b ^= _rot(a, 19); a += c  # noqa: E702
+            c -= b; c ^= _rot(b, 4); b += a  # noqa: E702
+            a += np.float32(w).view(np.uint32)
+        c = _final(a, b, c)
+    return np.asarray(c.astype(np.float32) / np.float32(4294967295.0), dtype=np.float64)
+
+
+def _pcg3(k: npt.NDArray[np.int64]) -> FloatArray:
+    """Cycles' hash_int3_to_float3 (``hash_pcg3d_i``, Jarzynski and Olano's PCG3D on
+    signed 32-bit integers, masked to 31 bits, over 0x7fffffff) of cells (M, 3)."""
+    v = (k.astype(np.int64) & 0xFFFFFFFF).astype(np.uint32)
+    with np.errstate(over="ignore"):
+        v = v * np.uint32(1664525) + np.uint32(1013904223)
+        x, y, z = v[:, 0].copy(), v[:, 1].copy(), v[:, 2].copy()
+        x += y * z
+        y += z * x
+        z += x * y
+        x ^= (x.view(np.int32) >> 16).view(np.uint32)  # an arithmetic shift, as on int
+        y ^= (y.view(np.int32) >> 16).view(np.uint32)
+        z ^= (z.view(np.int32) >> 16).view(np.uint32)
+        x += y * z
+        y += z * x
+        z += x * y
+    h = np.stack([x, y, z], axis=1) & np.uint32(0x7FFFFFFF)
+    return np.asarray(h.astype(np.float32) * np.float32(1.0 / 2147483647.0), dtype=np.float64)
+
+
+def _cell_hash(cell: FloatArray, pcg: bool) -> FloatArray:
+    """A cell's three random numbers: PCG on its integer position (Blender 4.2 on) or
+    lookup3 on its float bits (before)."""
+    if pcg:
+        return _pcg3(cell.astype(np.int64))
+    return np.stack([_hash3(cell), _hash3(cell, 1.0), _hash3(cell, 2.0)], axis=1)
+
+
+def _voronoi(p: FloatArray, scale: FloatArray, randomness: FloatArray, metric: str, output: str,
+             pcg: bool = True) -> FloatArray:
+    """Cycles' Voronoi F1 in 3D (detail 0): (cell colour, distance) or the position."""
+    coord = np.asarray((p[:, :3] * _f(scale)).astype(np.float32), dtype=np.float64)
+    cell = np.floor(coord)
+    local = coord - cell
+    best = np.full(coord.shape[0], np.inf)
+    target_offset = np.zeros_like(coord)
+    target_point = np.zeros_like(coord)
+    rand = _f(randomness)
+    for k in (-1, 0, 1):
+        for j in (-1, 0, 1):
+            for i in (-1, 0, 1):
+                offset = np.array([i, j, k], dtype=np.float64)
+                point = offset + _cell_hash(cell + offset, pcg) * rand
+                d = point - local
+                if metric == "MANHATTAN":
+                    dist = np.abs(d).sum(axis=1)
+                elif metric == "CHEBYCHEV":
+                    dist = np.abs(d).max(axis=1)
+                else:
+                    dist = np.sqrt(np.einsum("ij,ij->i", d, d))
+                closer = dist < best
+                best = np.where(closer, dist, best)
+                target_offset = np.where(closer[:, None], offset, target_offset)
+                target_point = np.where(closer[:, None], point, target_point)
+    if output == "position":
+        return _safe_div(*np.broadcast_arrays(target_point + cell, _f(scale)))
+    colour = _cell_hash(cell + target_offset, pcg)
+    return np.concatenate([colour, best[:, None]], axis=1)
+
+
 def sample_image(texels: npt.NDArray[np.float32], uv: FloatArray, interpolation: str = "Linear",
                  extension: str = "REPEAT") -> FloatArray:
     """RGBA samples (M, 4) of ``texels`` (H, W, 4; row 0 at v = 0) at ``uv`` (M, 2), as
@@ -531,6 +638,8 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
         return _gradient(a[0], p[0])
     if k == "wave":
         return _wave(a[0], a[1], a[2], *p)
+    if k == "voronoi":
+        return _voronoi(a[0], a[1], a[2], p[0], p[1], p[2] == "pcg")
     if k == "image":
         texels = textures[p[0]].texels
         return sample_image(texels, np.broadcast_to(a[0], (a[0].shape[0], 3))[:, :2], p[1], p[2])
@@ -726,6 +835,63 @@ float sp_wave(vec3 p, float scale, float phase, int kind, int direction, int pro
   if (profile == 1) { return n - floor(n); }
   return abs(n - floor(n + 0.5)) * 2.0;
 }
+uint sp_rot(uint x, uint k) { return (x << k) | (x >> (32u - k)); }
+uint sp_final(uint a, uint b, uint c) {
+  c ^= b; c -= sp_rot(b, 14u); a ^= c; a -= sp_rot(c, 11u); b ^= a; b -= sp_rot(a, 25u);
+  c ^= b; c -= sp_rot(b, 16u); a ^= c; a -= sp_rot(c, 4u); b ^= a; b -= sp_rot(a, 14u);
+  c ^= b; c -= sp_rot(b, 24u);
+  return c;
+}
+float sp_hash3(vec3 k) {
+  uint a = 0xdeadbeefu + 25u, b = a, c = a;
+  a += floatBitsToUint(k.x); b += floatBitsToUint(k.y); c += floatBitsToUint(k.z);
+  return float(sp_final(a, b, c)) / 4294967295.0;
+}
+float sp_hash4(vec3 k, float w) {
+  uint a = 0xdeadbeefu + 29u, b = a, c = a;
+  a += floatBitsToUint(k.x); b += floatBitsToUint(k.y); c += floatBitsToUint(k.z);
+  a -= c; a ^= sp_rot(c, 4u); c += b;
+  b -= a; b ^= sp_rot(a, 6u); a += c;
+  c -= b; c ^= sp_rot(b, 8u); b += a;
+  a -= c; a ^= sp_rot(c, 16u); c += b;
+  b -= a; b ^= sp_rot(a, 19u); a += c;
+  c -= b; c ^= sp_rot(b, 4u); b += a;
+  a += floatBitsToUint(w);
+  return float(sp_final(a, b, c)) / 4294967295.0;
+}
+#ifdef SP_LOOKUP3_CELLS
+vec3 sp_hash33(vec3 k) { return vec3(sp_hash3(k), sp_hash4(k, 1.0), sp_hash4(k, 2.0)); }
+#else
+uint sp_pcg_shift(uint v) { return v ^ uint(int(v) >> 16); }
+vec3 sp_hash33(vec3 k) {
+  uvec3 v = uvec3(ivec3(k)) * 1664525u + 1013904223u;
+  v.x += v.y * v.z; v.y += v.z * v.x; v.z += v.x * v.y;
+  v = uvec3(sp_pcg_shift(v.x), sp_pcg_shift(v.y), sp_pcg_shift(v.z));
+  v.x += v.y * v.z; v.y += v.z * v.x; v.z += v.x * v.y;
+  return vec3(v & 0x7fffffffu) * (1.0 / 2147483647.0);
+}
+#endif
+vec4 sp_voronoi(vec3 p, float scale, float randomness, int metric, int position) {
+  vec3 coord = p * scale;
+  vec3 cell = floor(coord);
+  vec3 local = coord - cell;
+  float best = 3.4e38;
+  vec3 target_offset = vec3(0.0), target_point = vec3(0.0);
+  for (int k = -1; k <= 1; k++) {
+    for (int j = -1; j <= 1; j++) {
+      for (int i = -1; i <= 1; i++) {
+        vec3 offset = vec3(float(i), float(j), float(k));
+        vec3 point = offset + sp_hash33(cell + offset) * randomness;
+        vec3 d = point - local;
+        float dist = metric == 1 ? abs(d.x) + abs(d.y) + abs(d.z)
+                   : metric == 2 ? max(abs(d.x), max(abs(d.y), abs(d.z))) : length(d);
+        if (dist < best) { best = dist; target_offset = offset; target_point = point; }
+      }
+    }
+  }
+  if (position != 0) { return vec4(sp_div3(target_point + cell, vec3(scale)), 0.0); }
+  return vec4(sp_hash33(cell + target_offset), best);
+}
 mat3 sp_euler(vec3 r) {
   vec3 c = cos(r), s = sin(r);
   return transpose(mat3(c.y * c.z, s.y * s.x * c.z - c.x * s.z, s.y * c.x * c.z + s.x * s.z,
@@ -858,6 +1024,12 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
         direction = "XYZ".index(p[1]) if p[1] in _WAVE_AXES else 3
         profile = ("SIN", "SAW", "TRI").index(p[2])
         return f"sp_wave({a[0]}.xyz, {a[1]}, {a[2]}, {0 if p[0] == 'BANDS' else 1}, {direction}, {profile})"
+    if k == "voronoi":
+        metric = ("EUCLIDEAN", "MANHATTAN", "CHEBYCHEV").index(p[0])
+        if p[2] != "pcg":
+            raise ValueError("the GPU draws Voronoi cells with Blender 4.2's PCG hash only")
+        call = f"sp_voronoi({a[0]}.xyz, {a[1]}, {a[2]}, {metric}, {1 if p[1] == 'position' else 0})"
+        return f"{call}.xyz" if p[1] == "position" else call
     if k == "image":
         return f"sp_image{p[0]}({a[0]}.xy, {1 if p[1] == 'Closest' else 0}, {_EXTENSIONS.get(p[2], 0)})"
     if k == "lut":

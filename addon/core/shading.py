@@ -23,7 +23,7 @@ from .material_graph import Graph, evaluate
 
 __all__ = [
     "Camera", "IndexedMesh", "Light", "Material", "MeshData", "SceneData", "Texture", "corner_attributes",
-    "is_closed", "shade", "spot_cone", "transform_light", "vertex_attributes",
+    "ggx_albedo", "ggx_highlight", "is_closed", "shade", "spot_cone", "transform_light", "vertex_attributes",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -70,6 +70,12 @@ class Material:
     cull_backfaces: bool = True
     emission: tuple[float, float, float] = (0.0, 0.0, 0.0)  # emitted linear RGB (colour × strength), unlit
     graph: Graph | None = None
+    # "GGX": the highlight is a GGX microfacet lobe of ``roughness`` with Schlick's
+    # Fresnel from F0 = ``specular`` (or the graph's highlight colour), and the diffuse
+    # under it keeps 1 − its directional albedo (``ggx_albedo``), as Cycles' Principled
+    # BSDF layers them; "BLINN_PHONG": ``specular`` · (n·h)^``shininess``.
+    model: str = "BLINN_PHONG"
+    roughness: float = 0.5
 
 
 @dataclass(eq=False)
@@ -378,6 +384,43 @@ def spot_cone(light: Light, to_light: FloatArray) -> FloatArray:
     return np.asarray(t * t * (3 - 2 * t))
 
 
+def ggx_albedo(f0: FloatArray | float, roughness: float, n_dot_v: FloatArray) -> FloatArray:
+    """The directional albedo of a GGX lobe with Schlick's Fresnel from ``f0`` (the
+    share of light its layer reflects, which the diffuse under it does not get): Karis'
+    fit of the split-sum table (Unreal Engine 4, mobile), F90 = 1 unless F0 is 0 (a
+    Specular IOR Level of 0 removes all reflection)."""
+    r = np.array([-1.0, -0.0275, -0.572, 0.022]) * roughness + np.array([1.0, 0.0425, 1.04, -0.04])
+    a004 = np.minimum(r[0] * r[0], np.exp2(-9.28 * n_dot_v)) * r[0] + r[1]
+    scale, bias = -1.04 * a004 + r[2], 1.04 * a004 + r[3]
+    f0 = np.asarray(f0, dtype=np.float64)
+    f90 = np.clip(50.0 * f0, 0.0, 1.0)
+    return np.asarray(f0 * scale + f90 * bias)
+
+
+def ggx_highlight(n: FloatArray, to_eye: FloatArray, to_light: FloatArray, f0: FloatArray,
+                  roughness: float) -> FloatArray:
+    """π · D · G · F / (4 n·v) of a GGX lobe (α = roughness², height-correlated Smith
+    masking, Schlick's Fresnel): what a light of intensity 1 (``shading`` units) adds
+    through it, per RGB channel (f0 (M, 3) or (3,))."""
+    alpha2 = max(roughness * roughness, 1e-3) ** 2
+    h = to_eye + to_light
+    h = h / np.maximum(np.sqrt(np.einsum("ij,ij->i", h, h)), 1e-12)[:, None]
+    nh = np.clip(np.einsum("ij,ij->i", n, h), 0.0, 1.0)
+    vh = np.clip(np.einsum("ij,ij->i", to_eye, h), 0.0, 1.0)
+    nl = np.clip(np.einsum("ij,ij->i", n, to_light), 1e-4, 1.0)
+    nv = np.clip(np.einsum("ij,ij->i", n, to_eye), 1e-4, 1.0)
+    d = alpha2 / (np.pi * (nh * nh * (alpha2 - 1.0) + 1.0) ** 2)
+
+    def smith(mu: FloatArray) -> FloatArray:
+        return np.asarray(0.5 * (-1.0 + np.sqrt(1.0 + alpha2 * (1.0 - mu * mu) / (mu * mu))))
+
+    g = 1.0 / (1.0 + smith(nl) + smith(nv))
+    f0 = np.asarray(f0, dtype=np.float64)
+    f90 = np.clip(50.0 * f0, 0.0, 1.0)
+    fresnel = f0 + (f90 - f0) * ((1.0 - vh) ** 5)[:, None]
+    return np.asarray(fresnel * (np.pi * d * g / (4.0 * nv))[:, None])
+
+
 def shade(
     positions: FloatArray,
     normals: FloatArray,
@@ -422,10 +465,16 @@ def shade(
         base = np.broadcast_to(np.asarray(material.base_color[:3], dtype=np.float64), p.shape)
         alpha = np.full(p.shape[0], material.base_color[3])
     rgb = np.empty((p.shape[0], 4))
-    rgb[:, :3] = np.asarray(ambient) * base
-    rgb[:, 3] = alpha
     to_eye = np.asarray(eye, dtype=np.float64) - p
     to_eye /= np.maximum(np.sqrt(np.einsum("ij,ij->i", to_eye, to_eye)), 1e-12)[:, None]
+    rgb[:, :3] = np.asarray(ambient) * base  # the ambient light: ambient × base colour
+    rgb[:, 3] = alpha
+    ggx = material.model == "GGX"
+    if ggx:
+        # The lights' diffuse under the highlight's layer gets what that layer does not reflect.
+        nv = np.clip(np.einsum("ij,ij->i", n, to_eye), 1e-4, 1.0)
+        base = base * (1.0 - ggx_albedo(material.specular, material.roughness, nv))[:, None]
+        f0 = spec_rgb if spec_rgb is not None else np.full(3, material.specular)
     for light in lights:
         v = np.asarray(light.vector, dtype=np.float64)
         if light.kind == "SUN":
@@ -447,6 +496,16 @@ def shade(
             half = to_eye + to_light
         lit = ndotl > 0
         diffuse = np.where(lit, ndotl, 0.0)
+        if ggx:
+            strength = light.intensity * falloff * np.ones(p.shape[0])
+            colour = np.asarray(light.color)
+            rgb[:, :3] += colour * (strength * diffuse)[:, None] * base
+            if np.any(lit):
+                to_light_dir = np.broadcast_to(direction, p.shape) if light.kind == "SUN" else to_light
+                lobe = ggx_highlight(n[lit], to_eye[lit], to_light_dir[lit], f0 if np.ndim(f0) == 1 else f0[lit],
+                                     material.roughness)
+                rgb[lit, :3] += colour * strength[lit, None] * lobe
+            continue
         spec = np.zeros_like(diffuse)
         weight = material.specular if spec_rgb is None else 1.0
         if weight > 0 and np.any(lit):

@@ -183,7 +183,8 @@ def with_material(block: npt.NDArray[np.float32], mesh: MeshData, draw: DrawPass
     mat = mesh.material
     rows[SCENE_PASS_ROWS["mat_base"]] = mat.base_color
     rows[SCENE_PASS_ROWS["mat_emission"]] = (*mat.emission, 0.0)
-    rows[SCENE_PASS_ROWS["mat_params"]] = (mat.specular, mat.shininess, -1.0 if draw.alpha is None else draw.alpha,
+    rows[SCENE_PASS_ROWS["mat_params"]] = (mat.specular, mat.roughness if mat.model == "GGX" else mat.shininess,
+                                           -1.0 if draw.alpha is None else draw.alpha,
                                            0.0)
     return out
 
@@ -669,8 +670,8 @@ class GPUDevice:
             samplers = [self._upload(t) for t in graph.textures] if graph is not None else []
 
             def shader(path: str, textured: bool = texture is not None,
-                       graph: Graph | None = graph) -> gpu.types.GPUShader:
-                return self._shaders.scene(path, kinds, clips, state, attenuate, textured, graph)
+                       graph: Graph | None = graph, ggx: bool = mesh.material.model == "GGX") -> gpu.types.GPUShader:
+                return self._shaders.scene(path, kinds, clips, state, attenuate, textured, graph, ggx)
 
             if (draw.culled_facing is not None and owner in self._drawn_before and placement is None
                     and pso.rasterizer.cull_mode == draw.pso.rasterizer.cull_mode

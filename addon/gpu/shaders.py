@@ -259,15 +259,45 @@ float spot_cone(int i, vec3 to_light) {
 }
 """
 LIT_HEAD = """
-vec3 g_spec;  /* the highlight's colour (weight × tint) of this fragment */
+vec3 g_spec;  /* the highlight's colour (weight × tint, or GGX's F0) of this fragment */
+#ifdef SURFACE_GGX
+/* core.shading.ggx_albedo and ggx_highlight: mat_params.x = the layer's F0, .y = roughness. */
+float ggx_albedo(float f0, float roughness, float nv) {
+  vec4 r = roughness * vec4(-1.0, -0.0275, -0.572, 0.022) + vec4(1.0, 0.0425, 1.04, -0.04);
+  float a004 = min(r.x * r.x, exp2(-9.28 * nv)) * r.x + r.y;
+  return f0 * (-1.04 * a004 + r.z) + clamp(50.0 * f0, 0.0, 1.0) * (1.04 * a004 + r.w);
+}
+float ggx_smith(float mu, float a2) { return 0.5 * (-1.0 + sqrt(1.0 + a2 * (1.0 - mu * mu) / (mu * mu))); }
+vec3 ggx_highlight(vec3 n, vec3 v, vec3 l, vec3 f0, float roughness) {
+  float a2 = max(roughness * roughness, 1e-3);
+  a2 *= a2;
+  vec3 h = v + l;
+  h /= max(length(h), 1e-12);
+  float nh = clamp(dot(n, h), 0.0, 1.0), vh = clamp(dot(v, h), 0.0, 1.0);
+  float nl = clamp(dot(n, l), 1e-4, 1.0), nv = clamp(dot(n, v), 1e-4, 1.0);
+  float q = nh * nh * (a2 - 1.0) + 1.0;
+  float d = a2 / (3.14159265358979 * q * q);
+  float g = 1.0 / (1.0 + ggx_smith(nl, a2) + ggx_smith(nv, a2));
+  vec3 f90 = clamp(50.0 * f0, 0.0, 1.0);
+  vec3 fresnel = f0 + (f90 - f0) * pow(1.0 - vh, 5.0);
+  return fresnel * (3.14159265358979 * d * g / (4.0 * nv));
+}
+#define ATTENUATE_DIFFUSE base *= 1.0 - ggx_albedo(sp.mat_params.x, sp.mat_params.y, clamp(dot(nn, normalize(sp.eye.xyz - p)), 1e-4, 1.0));
+#else
+#define ATTENUATE_DIFFUSE
+#endif
 vec3 blinn_phong(vec3 nn, vec3 to_eye, vec3 to_light, vec3 base, vec3 color) {
   float ndotl = dot(nn, to_light);
   if (ndotl <= 0.0) { return vec3(0.0); }
   vec3 spec = vec3(0.0);
   if (SPECULAR_ON) {
+#ifdef SURFACE_GGX
+    spec = ggx_highlight(nn, to_eye, to_light, g_spec, sp.mat_params.y);
+#else
     vec3 h = to_eye + to_light;
     float ndoth = dot(nn, h) / max(length(h), 1e-12);
     spec = pow(max(ndoth, 0.0), sp.mat_params.y) * g_spec;
+#endif
   }
   return color * (ndotl * base + spec);
 }
@@ -297,7 +327,8 @@ vec4 lit_input() {
   vec3 g_emis;
   MATERIAL_INPUTS
   vec3 base = base4.rgb;
-  vec3 rgb = sp.ambient.rgb * base;
+  vec3 rgb = sp.ambient.rgb * base;  /* the ambient light: ambient × base colour, as documented */
+  ATTENUATE_DIFFUSE
   vec3 to_eye = sp.eye.xyz - p;
   to_eye /= max(length(to_eye), 1e-12);
   LIGHT_CALLS
@@ -358,10 +389,11 @@ GRAPH_MATERIAL = ("{ vec3 d; float a; sp_graph(p, nn, d, a, g_emis, g_spec); bas
                   "(g_spec != vec3(0.0))")
 
 
-def lit_fragment_input(lights: tuple[str, ...], textured: bool, graph: str | None = None) -> str:
+def lit_fragment_input(lights: tuple[str, ...], textured: bool, graph: str | None = None, ggx: bool = False) -> str:
     """``FRAG_INPUT`` of a lit pass: per-fragment shading by lights of these kinds, in
     block order; ``textured``: the base colour is sampled from ``base_tex``; ``graph``:
-    a material graph's GLSL (``material_graph.glsl``) gives the material inputs."""
+    a material graph's GLSL (``material_graph.glsl``) gives the material inputs; ``ggx``:
+    the highlight is GGX's (``core.shading.Material.model``)."""
     for kind in lights:
         if kind not in LIGHT_KINDS:
             raise ValueError(f"light kind must be one of {LIGHT_KINDS}, got {kind!r}")
@@ -369,7 +401,7 @@ def lit_fragment_input(lights: tuple[str, ...], textured: bool, graph: str | Non
     base = "(base_texture(AT_CENTRE(v_uv)) * vec4(1.0, 1.0, 1.0, sp.mat_base.a))" if textured else "sp.mat_base"
     inputs, specular_on = GRAPH_MATERIAL if graph is not None else CONSTANT_MATERIAL
     defines = (f"#define BASE_COLOR {base}\n#define LIGHT_CALLS {calls}\n#define MATERIAL_INPUTS {inputs}\n"
-               f"#define SPECULAR_ON {specular_on}\n")
+               f"#define SPECULAR_ON {specular_on}\n" + ("#define SURFACE_GGX\n" if ggx else ""))
     return (defines + SPOT_CONE + LIT_HEAD + LIGHT_FUNCTIONS + (BASE_TEXTURE if textured else "")
             + (graph or "") + LIT_MAIN + LIT_TAIL)
 
@@ -733,7 +765,7 @@ class Shaders:
     def scene(self, path: str, lights: tuple[str, ...] | None, clip_count: int,
               state: tuple[bool, bool, bool] | tuple[bool, bool, bool, str] | tuple[bool, bool, bool, str, bool],
               attenuate: bool = False,
-              textured: bool = False, graph: Graph | None = None) -> gpu.types.GPUShader:
+              textured: bool = False, graph: Graph | None = None, ggx: bool = False) -> gpu.types.GPUShader:
         """The ``path`` shader for scene meshes shaded per fragment by lights of these
         kinds (None: unlit, one override colour) with ``clip_count`` clip planes and
         ``state`` = (stencil test on, one stencil desc for both faces, D24[, colour
@@ -746,13 +778,14 @@ class Shaders:
         defines = state_defines(*state)
         textured = textured and lights is not None and graph is None
         graph = graph if lights is not None else None
+        ggx = ggx and lights is not None
         key = (path, lights, int(clip_count), defines + ("attenuate" if attenuate else "") + ("tex" if textured else "")
-               + (graph.key if graph is not None else ""))
+               + (graph.key if graph is not None else "") + ("ggx" if ggx else ""))
         shader = self._scene.get(key)
         if shader is None:
             n_attr = len(graph.attributes) if graph is not None else 0
             code = material_glsl(graph) if graph is not None else None
-            lit = lit_fragment_input(lights, textured, code) if lights is not None else None
+            lit = lit_fragment_input(lights, textured, code, ggx) if lights is not None else None
             shader = self._scene[key] = self._compile(
                 path, scene_vertex_source(lights, clip_count, attenuate, n_attr), defines, attenuate, lit, textured,
                 n_attr, len(graph.textures) if graph is not None else 0)
