@@ -267,6 +267,38 @@ def _corner_attribute(mesh: bpy.types.Mesh, name: str, loop_vert: npt.NDArray[np
     return out if out.shape[0] == n_loop else None
 
 
+def _tangents(mesh: bpy.types.Mesh, uv_map: str, n_loop: int) -> FloatArray | None:
+    """Corner tangents and bitangent signs (L, 4) of a UV map (the render one for ''),
+    MikkTSpace as Blender computes them; None without the map or for faces of more
+    than 4 corners (Blender computes tangents for triangles and quads only)."""
+    layer = mesh.uv_layers.get(uv_map) if uv_map else next((u for u in mesh.uv_layers if u.active_render), None)
+    if layer is None:
+        return None
+    try:
+        mesh.calc_tangents(uvmap=layer.name)
+    except RuntimeError:
+        return None
+    out = np.empty((n_loop, 4))
+    tangent = np.empty(n_loop * 3, dtype=np.float32)
+    sign = np.empty(n_loop, dtype=np.float32)
+    mesh.loops.foreach_get("tangent", tangent)
+    mesh.loops.foreach_get("bitangent_sign", sign)
+    out[:, :3] = tangent.reshape(-1, 3)
+    out[:, 3] = sign
+    return out
+
+
+def _turned(tangents: FloatArray, lin: FloatArray) -> FloatArray:
+    """Tangents and signs (N, 4) carried by the linear map ``lin`` (a mirroring map flips
+    the sign, as it flips the frame)."""
+    out = np.array(tangents, dtype=np.float64)
+    t = out[:, :3] @ lin.T
+    out[:, :3] = t / np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)
+    if np.linalg.det(lin) < 0:
+        out[:, 3] = -out[:, 3]
+    return out
+
+
 def _evaluated_triangles(evaluated: bpy.types.Object, matrix: FloatArray | None = None,
                          shading: bool = True, names: tuple[str, ...] = (),
                          object_space: FloatArray | None = None,
@@ -310,6 +342,10 @@ def _evaluated_triangles(evaluated: bpy.types.Object, matrix: FloatArray | None 
                 value = _corner_attribute(mesh, name, loop_vert, n_loop)
                 if value is not None:
                     corner_extras[name] = value
+            elif name.startswith("tangent:"):
+                value = _tangents(mesh, name.partition(":")[2], n_loop)
+                if value is not None:
+                    corner_extras[name] = value
         if texspace is None and ("generated" in names):
             texspace = (np.array(mesh.texspace_location, dtype=np.float64),
                         np.array(mesh.texspace_size, dtype=np.float64))
@@ -340,6 +376,9 @@ def _evaluated_triangles(evaluated: bpy.types.Object, matrix: FloatArray | None 
     # Corners sharing a slot have the same position, normal and UV, so this is exact.
     shared_uv = uv[rep] if uv is not None else None
     extras = {name: value[rep] for name, value in corner_extras.items()}
+    for name in extras:
+        if name.startswith("tangent:"):  # tangents in world space, as the normals
+            extras[name] = _turned(extras[name], m[:3, :3])
     if "object" in names or "generated" in names:
         local = pos.reshape(-1, 3).astype(np.float64)[loop_vert[rep]]
         if object_space is not None:
@@ -603,11 +642,16 @@ def _moved(value: tuple[WorldMesh, MeshParts], old: tuple[float, ...], new: tupl
             return old.placed[0], np.asarray(t @ old.placed[1], dtype=np.float64)
         return old, np.asarray(t, dtype=np.float64)
 
-    # Object-space attributes (UVs, colours, object and generated coordinates) move with it.
+    # Object-space attributes (UVs, colours, object and generated coordinates) move with
+    # it; world-space tangents turn.
+    extras = ix.extras
+    if extras is not None and any(name.startswith("tangent:") for name in extras):
+        extras = {name: _turned(value, np.asarray(lin, dtype=np.float64)) if name.startswith("tangent:") else value
+                  for name, value in extras.items()}
     moved_parts: MeshParts = {
-        key: IndexedMesh(vertices, normals, wound(part.indices), ix.uvs, placed(part), ix.extras)
+        key: IndexedMesh(vertices, normals, wound(part.indices), ix.uvs, placed(part), extras)
         for key, part in parts.items()}
-    return WorldMesh(IndexedMesh(vertices, normals, wound(ix.indices), ix.uvs, placed(ix), ix.extras),
+    return WorldMesh(IndexedMesh(vertices, normals, wound(ix.indices), ix.uvs, placed(ix), extras),
                      data.material_index, data.closed), moved_parts
 
 

@@ -134,6 +134,7 @@ class _Reader:
         self.zero3 = self.b.const((0.0, 0.0, 0.0))
         self.warnings: list[str] = []
         self.layer_f0 = 0.0  # the F0 of a Principled's dielectric layer over its diffuse
+        self.normal = -1  # a shader's Normal input (a Normal Map): the material's shading normal
 
     # -- values ------------------------------------------------------------------------
     def default(self, socket: bpy.types.NodeSocket) -> int:
@@ -256,6 +257,14 @@ class _Reader:
             rot = self.inp(node, "Rotation", 3)
             scale = self.inp(node, "Scale", 3)
             return b.op("mapping", [v, loc, rot, scale], (node.vector_type,), 3)
+        if kind == "NORMAL_MAP":
+            space = node.space
+            if space not in ("TANGENT", "WORLD"):
+                raise Unsupported(f"the {space.title()} space of normal map '{node.name}' is not one the stencil "
+                                  "render reads")
+            tangent = b.attribute(f"tangent:{node.uv_map}")
+            return b.op("normal_map", [self.inp(node, "Color", 3), self.inp(node, "Strength", 1), tangent,
+                                       b.op("normal", [], (), 3)], (space,), 3)
         if kind == "MIX":
             return self.mix(node)
         if kind == "MIX_RGB":
@@ -447,6 +456,9 @@ class _Reader:
             raise Unsupported("shaders nest too deep")
         kind = node.type
         one, zero = b.const(1.0), b.const(0.0)
+        normal = node.inputs.get("Normal")
+        if normal is not None and self.link_of(normal) is not None and self.normal < 0:
+            self.normal = self.value(normal, 3)  # the shading normal (one for the material)
         if kind in ("BSDF_PRINCIPLED", "BSDF_DIFFUSE"):
             colour = node.inputs.get("Base Color") or node.inputs.get("Color")
             base = self.value(colour, 3)
@@ -630,21 +642,19 @@ def _read(mat: bpy.types.Material | None, alpha: float | None, warn: Callable[[s
     diffuse = b.arith("/", closure.albedo, opacity)
     emission = b.arith("/", closure.emission, opacity)
     rough = b.constant_of(closure.roughness)
-    if rough is None:
-        warn("a roughness fed by nodes is drawn with roughness 0.5 for the highlight's size")
-    roughness = float(rough[0]) if rough is not None else 0.5
+    roughness = float(rough[0]) if rough is not None else 0.5  # else per pixel, in the graph
     # The highlight: a GGX lobe whose F0 is the closure's highlight colour (module
     # docstring); the diffuse keeps what the Principled's layer does not reflect.
     specular = b.arith("/", closure.specular, opacity)
     if alpha is not None:
         opacity = b.const(alpha)
     values = [b.constant_of(i) for i in (diffuse, opacity, emission, specular)]
-    if all(v is not None for v in values):
+    if all(v is not None for v in values) and reader.normal < 0:
         d, a, e, s = (np.asarray(v, dtype=np.float64).reshape(-1) for v in values)
         if s[0] == s[1] == s[2] and s[0] == reader.layer_f0:
             return Material((float(d[0]), float(d[1]), float(d[2]), float(a[0])), float(s[0]),
                             shininess(roughness), None, cull, (float(e[0]), float(e[1]), float(e[2])), None,
                             "GGX", roughness)
-    graph = b.graph(diffuse, opacity, emission, specular)
+    graph = b.graph(diffuse, opacity, emission, specular, closure.roughness if rough is None else -1, reader.normal)
     return Material(display.base_color, reader.layer_f0, shininess(roughness), None, cull, (0.0, 0.0, 0.0), graph,
                     "GGX", roughness)

@@ -358,3 +358,86 @@ def test_a_redraw_with_no_change_compiles_nothing(fresh, gpu_ready):
     assert after > before
     render.render_frame(scene, executor="GPU")
     assert shaders.compiled_count() == after
+
+
+def test_a_roughness_map_as_cycles(fresh, gpu_ready, tmp_path):
+    """A Principled BSDF whose Roughness is a checker (0.25 / 0.7) and whose base colour
+    a brick texture, lit by a sun beside the camera: per pixel on both devices, the
+    median ratio to Cycles within 3 % and 95 % of the lit pixels within 5 %."""
+    bpy = fresh
+
+    def build(tree):
+        bsdf = tree.nodes.new("ShaderNodeBsdfPrincipled")
+        checker = _tex(tree, "ShaderNodeTexChecker", _coord(tree, "UV"), Scale=3.0,
+                       Color1=(0.25, 0.25, 0.25, 1.0), Color2=(0.7, 0.7, 0.7, 1.0))
+        tree.links.new(checker.outputs["Color"], bsdf.inputs["Roughness"])
+        tree.links.new(_tex(tree, "ShaderNodeTexBrick", _coord(tree, "UV"), Scale=4.0).outputs["Color"],
+                       bsdf.inputs["Base Color"])
+        return bsdf.outputs[0]
+
+    mat = node_material(bpy, "Rough map", build)
+    _plane(bpy, mat)
+    scene = bpy.context.scene
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    sun.data.energy, sun.data.angle = 3.0, 0.0
+    sun.rotation_euler = (0.25, 0.1, 0.0)
+    scene.collection.objects.link(sun)
+    warnings: list[str] = []
+    material = ext("addon.blender_scene")._material(mat, None, warnings)
+    assert material.graph is not None and material.graph.roughness >= 0 and not warnings, warnings
+    cycles = _cycles(bpy, scene, tmp_path)
+    lit = cycles.max(axis=2) > 0.02
+    assert lit.mean() > 0.5
+    for executor in ("REFERENCE", "GPU"):
+        scene.stencil_passes.executor = executor
+        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
+        ratio = ours[lit].sum(axis=1) / cycles[lit].sum(axis=1)
+        assert abs(np.median(ratio) - 1.0) < 0.03, (executor, np.median(ratio))
+        assert np.mean(np.abs(ratio - 1.0) <= 0.05) > 0.95, (executor, np.quantile(np.abs(ratio - 1), 0.95))
+
+
+@pytest.mark.parametrize("space", ["TANGENT", "WORLD"])
+def test_a_normal_map_as_cycles(fresh, gpu_ready, tmp_path, space):
+    """A Normal Map node (an image of tilted normals, Non-Color, strength 0.8) on a
+    diffuse Principled BSDF lit by a tilted sun: the light follows the mapped normals as
+    in Cycles (median ratio within 3 %, 95 % of the lit pixels within 5 %)."""
+    bpy = fresh
+    image = bpy.data.images.new("Bumps", 8, 8, float_buffer=True)
+    image.colorspace_settings.name = "Non-Color"
+    u = (np.arange(8) + 0.5) / 8
+    tilt = 0.45 * np.sin(2 * np.pi * u)[None, :] * np.ones((8, 1))
+    normals = np.stack([tilt, 0.25 * np.cos(2 * np.pi * u)[:, None] * np.ones((1, 8)),
+                        np.ones((8, 8))], axis=-1)
+    normals /= np.linalg.norm(normals, axis=-1, keepdims=True)
+    texels = np.concatenate([0.5 + 0.5 * normals, np.ones((8, 8, 1))], axis=-1).astype(np.float32)
+    image.pixels.foreach_set(texels.ravel())
+
+    def build(tree):
+        bsdf = tree.nodes.new("ShaderNodeBsdfPrincipled")
+        bsdf.inputs["Roughness"].default_value = 1.0
+        bsdf.inputs["Specular IOR Level"].default_value = 0.0
+        tex = _tex(tree, "ShaderNodeTexImage", _coord(tree, "UV"))
+        tex.image = image
+        nmap = tree.nodes.new("ShaderNodeNormalMap")
+        nmap.space = space
+        nmap.inputs["Strength"].default_value = 0.8
+        tree.links.new(tex.outputs["Color"], nmap.inputs["Color"])
+        tree.links.new(nmap.outputs[0], bsdf.inputs["Normal"])
+        return bsdf.outputs[0]
+
+    _plane(bpy, node_material(bpy, "Bumpy", build))
+    scene = bpy.context.scene
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    sun.data.energy, sun.data.angle = 3.0, 0.0
+    sun.rotation_euler = (0.5, 0.3, 0.0)
+    scene.collection.objects.link(sun)
+    cycles = _cycles(bpy, scene, tmp_path)
+    lit = cycles.max(axis=2) > 0.02
+    assert lit.mean() > 0.5
+    assert np.ptp(cycles[lit].sum(axis=1)) > 0.2  # the map shows: a test that can fail
+    for executor in ("REFERENCE", "GPU"):
+        scene.stencil_passes.executor = executor
+        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
+        ratio = ours[lit].sum(axis=1) / cycles[lit].sum(axis=1)
+        assert abs(np.median(ratio) - 1.0) < 0.03, (executor, np.median(ratio))
+        assert np.mean(np.abs(ratio - 1.0) <= 0.05) > 0.95, (executor, np.quantile(np.abs(ratio - 1), 0.95))

@@ -166,6 +166,20 @@ def _lit_shader(mesh: MeshData, lights: list[Light], eye: FloatArray, ambient: t
     return shade_fragments
 
 
+def carried_attributes(values: FloatArray, names: tuple[str, ...], m: FloatArray) -> FloatArray:
+    """Graph attributes (..., 4 · k) as a pass's matrix ``m`` carries them: a world-space
+    tangent (``tangent:<map>``) turns with the geometry, its sign flips with a mirror."""
+    out = values
+    lin = np.asarray(m, dtype=np.float64)[:3, :3]
+    for i, name in enumerate(names):
+        if name.startswith("tangent:"):
+            if out is values:
+                out = values.copy()
+            out[..., 4 * i:4 * i + 3] = values[..., 4 * i:4 * i + 3] @ lin.T
+            out[..., 4 * i + 3] *= np.sign(np.linalg.det(lin)) or 1.0
+    return out
+
+
 def draw_calls(scene: SceneData, draw: DrawPass) -> list[DrawCall]:
     """The device draws that execute ``draw``, in submission order: unlit passes as one
     draw per run of meshes with the same pipeline state, lit passes one per mesh (its
@@ -200,9 +214,10 @@ def draw_calls(scene: SceneData, draw: DrawPass) -> list[DrawCall]:
             nrm = mesh.corner_normals() @ normal_matrix(m).T
             uvs = mesh.uvs if mesh.uvs is not None else np.zeros(t.shape[:2] + (2,))
             graph = mesh.material.graph
-            extra = [corner_attributes(mesh, graph.attributes)] if graph is not None and graph.attributes else []
+            extra = [carried_attributes(corner_attributes(mesh, graph.attributes), graph.attributes, m)] \
+                if graph is not None and graph.attributes else []
             attrs = np.concatenate([world[..., :3] / world[..., 3:4], nrm, uvs, *extra], axis=2)
-            calls.append(DrawCall(pso, clip, attrs, distance, _lit_shader(mesh, lights, scene.camera.position,
+            calls.append(DrawCall(pso, clip, attrs, distance, _lit_shader(mesh, lights, scene.camera.shading_eye,
                                                                           ambient, draw.alpha)))
             continue
         attrs = world if attenuated is not None else np.broadcast_to(

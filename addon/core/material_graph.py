@@ -12,7 +12,8 @@ colour, the alpha, the emitted light and the highlight's colour (weight × tint)
 material with no per-pixel input folds to four constants (``Builder.constant_of``) and
 draws without a graph. Per-vertex inputs are named in ``Graph.attributes`` (read as
 vec4 per corner: ``uv``/``uv:<map>``, ``generated``, ``object``, ``color:<name>``,
-``attr:<name>``); lookup tables (Color Ramp, RGB Curves) and images are ``Texture``s.
+``attr:<name>``, ``tangent:<map>``: world-space tangent and sign, which a pass's matrix
+carries); lookup tables (Color Ramp, RGB Curves) and images are ``Texture``s.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from __future__ import annotations
 import hashlib
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -69,6 +70,8 @@ class Graph:
     alpha: int
     emission: int
     specular: int
+    roughness: int = -1  # the highlight's roughness (-1: the material's constant)
+    normal: int = -1  # the shading normal, world space (-1: the mesh's)
     attributes: tuple[str, ...] = ()
     textures: tuple[Any, ...] = ()
     key: str = field(default="", compare=False)
@@ -508,6 +511,24 @@ def _voronoi(p: FloatArray, scale: FloatArray, randomness: FloatArray, metric: s
     return np.concatenate([colour, best[:, None]], axis=1)
 
 
+def _normal_map(colour: FloatArray, strength: FloatArray, tangent: FloatArray, normal: FloatArray,
+                space: str) -> FloatArray:
+    """Cycles' Normal Map node (svm_node_normal_map): the colour as a normal, in tangent
+    space (the mesh's tangent and sign: B = sign · N × T) or world space, blended with
+    the surface normal by the strength."""
+    c = 2.0 * colour - 1.0
+    n = _normalize(np.broadcast_to(normal, np.broadcast_shapes(normal.shape, c.shape)).astype(np.float64))
+    if space == "TANGENT":
+        t = tangent[:, :3]
+        shape = np.broadcast_shapes(n.shape, t.shape)
+        b = _f(tangent[:, 3]) * np.cross(np.broadcast_to(n, shape), np.broadcast_to(t, shape))
+        mapped = _normalize(c[:, 0:1] * t + c[:, 1:2] * b + c[:, 2:3] * n)
+    else:
+        mapped = _normalize(np.broadcast_to(c, n.shape).astype(np.float64))
+    k = np.maximum(_f(strength), 0.0)
+    return _normalize(n + (mapped - n) * k)
+
+
 def sample_image(texels: npt.NDArray[np.float32], uv: FloatArray, interpolation: str = "Linear",
                  extension: str = "REPEAT") -> FloatArray:
     """RGBA samples (M, 4) of ``texels`` (H, W, 4; row 0 at v = 0) at ``uv`` (M, 2), as
@@ -638,6 +659,8 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
         return _gradient(a[0], p[0])
     if k == "wave":
         return _wave(a[0], a[1], a[2], *p)
+    if k == "normal_map":
+        return _normal_map(a[0], a[1], a[2], a[3], p[0])
     if k == "voronoi":
         return _voronoi(a[0], a[1], a[2], p[0], p[1], p[2] == "pcg")
     if k == "image":
@@ -676,7 +699,12 @@ def evaluate(graph: Graph, inputs: dict[str, FloatArray]) -> dict[str, FloatArra
     for op in graph.ops:
         values.append(_eval_op(op, [values[i] for i in op.args], inputs, graph.textures))
     out: dict[str, FloatArray] = {}
-    for name, size in (("diffuse", 3), ("emission", 3), ("specular", 3), ("alpha", 1)):
+    outputs = [("diffuse", 3), ("emission", 3), ("specular", 3), ("alpha", 1)]
+    if graph.roughness >= 0:
+        outputs.append(("roughness", 1))
+    if graph.normal >= 0:
+        outputs.append(("normal", 3))
+    for name, size in outputs:
         v = values[getattr(graph, name)]
         out[name] = np.broadcast_to(v, (m, size) if size > 1 else (m,)).astype(np.float64)
     return out
@@ -892,6 +920,14 @@ vec4 sp_voronoi(vec3 p, float scale, float randomness, int metric, int position)
   if (position != 0) { return vec4(sp_div3(target_point + cell, vec3(scale)), 0.0); }
   return vec4(sp_hash33(cell + target_offset), best);
 }
+vec3 sp_normal_map(vec3 colour, float strength, vec4 tangent, vec3 n, int tangent_space) {
+  vec3 c = 2.0 * colour - 1.0;
+  n = sp_normalize(n);
+  vec3 mapped = tangent_space != 0
+      ? sp_normalize(c.x * tangent.xyz + c.y * (tangent.w * cross(n, tangent.xyz)) + c.z * n)
+      : sp_normalize(c);
+  return sp_normalize(n + (mapped - n) * max(strength, 0.0));
+}
 mat3 sp_euler(vec3 r) {
   vec3 c = cos(r), s = sin(r);
   return transpose(mat3(c.y * c.z, s.y * s.x * c.z - c.x * s.z, s.y * c.x * c.z + s.x * s.z,
@@ -1024,6 +1060,8 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
         direction = "XYZ".index(p[1]) if p[1] in _WAVE_AXES else 3
         profile = ("SIN", "SAW", "TRI").index(p[2])
         return f"sp_wave({a[0]}.xyz, {a[1]}, {a[2]}, {0 if p[0] == 'BANDS' else 1}, {direction}, {profile})"
+    if k == "normal_map":
+        return f"sp_normal_map({a[0]}, {a[1]}, {a[2]}, {a[3]}, {1 if p[0] == 'TANGENT' else 0})"
     if k == "voronoi":
         metric = ("EUCLIDEAN", "MANHATTAN", "CHEBYCHEV").index(p[0])
         if p[2] != "pcg":
@@ -1057,19 +1095,22 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
 
 def glsl(graph: Graph) -> str:
     """The graph as GLSL: ``void sp_graph(vec3 p, vec3 nn, out vec3 diffuse, out float
-    alpha, out vec3 emission, out vec3 specular)`` (p: world position, nn: the shading
-    normal), reading varyings ``v_ax<i>`` and samplers ``gtex<i>``; the helper library
-    first."""
+    alpha, out vec3 emission, out vec3 specular, inout float roughness)`` (p: world
+    position, nn: the shading normal; roughness set when the graph has one), reading
+    varyings ``v_ax<i>`` and samplers ``gtex<i>``; the helper library first."""
     lines = []
     for i, op in enumerate(graph.ops):
         expr = _glsl_expr(op, [f"g{j}" for j in op.args], [graph.ops[j].size for j in op.args])
         lines.append(f"  {_TYPES[op.size]} g{i} = {expr};")
     images = "".join(_image_function(i) for i in range(len(graph.textures)))
     return (_LIBRARY_DEFINES + GLSL_LIBRARY + (_WRAP_INDEX + images if graph.textures else "")
-            + "void sp_graph(vec3 p, vec3 nn, out vec3 diffuse, out float alpha, out vec3 emission, out vec3 specular) {\n"
+            + "void sp_graph(vec3 p, inout vec3 nn, out vec3 diffuse, out float alpha, out vec3 emission,"
+            + " out vec3 specular, inout float roughness) {\n"
             + "\n".join(lines)
             + f"\n  diffuse = g{graph.diffuse};\n  alpha = g{graph.alpha};\n  emission = g{graph.emission};\n"
-            + f"  specular = g{graph.specular};\n}}\n")
+            + f"  specular = g{graph.specular};\n"
+            + (f"  roughness = g{graph.roughness};\n" if graph.roughness >= 0 else "")
+            + (f"  nn = sp_normalize(g{graph.normal});\n" if graph.normal >= 0 else "") + "}\n")
 
 
 # ---------------------------------------------------------------------------------------
@@ -1155,10 +1196,12 @@ class Builder:
         size = max(self.size(a), self.size(b))
         return self.op("arith", [a, b], (sign,), size)
 
-    def graph(self, diffuse: int, alpha: int, emission: int, specular: int) -> Graph:
-        """The graph of these outputs, without the operations they do not read."""
+    def graph(self, diffuse: int, alpha: int, emission: int, specular: int, roughness: int = -1,
+              normal: int = -1) -> Graph:
+        """The graph of these outputs (``roughness``, ``normal``: -1, the material's
+        constant and the mesh's normal), without the operations they do not read."""
         keep: set[int] = set()
-        stack = [diffuse, alpha, emission, specular]
+        stack = [diffuse, alpha, emission, specular] + [i for i in (roughness, normal) if i >= 0]
         while stack:
             i = stack.pop()
             if i not in keep:
@@ -1182,11 +1225,9 @@ class Builder:
                 params = (used_textures.index(params[0]), *params[1:])
             ops.append(Op(op.kind, tuple(remap[a] for a in op.args), params, op.size))
         graph = Graph(tuple(ops), remap[diffuse], remap[alpha], remap[emission], remap[specular],
+                      remap[roughness] if roughness >= 0 else -1, remap[normal] if normal >= 0 else -1,
                       tuple(self.attributes[i] for i in used_attrs), tuple(self.textures[i] for i in used_textures))
-        text = glsl(graph)
-        key = _digest(text)
-        return Graph(graph.ops, graph.diffuse, graph.alpha, graph.emission, graph.specular,
-                     graph.attributes, graph.textures, key)
+        return replace(graph, key=_digest(glsl(graph)))
 
 
 def _digest(text: str) -> str:

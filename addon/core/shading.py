@@ -357,6 +357,16 @@ class Camera:
     def position(self) -> FloatArray:
         return np.asarray(np.linalg.inv(np.asarray(self.view, dtype=np.float64))[:3, 3])
 
+    @cached_property
+    def shading_eye(self) -> FloatArray:
+        """Where the shading looks from, homogeneous: (position, 1), or for an
+        orthographic camera (every ray parallel) the direction toward it, (backward, 0)."""
+        projection = np.asarray(self.projection, dtype=np.float64)
+        if np.allclose(projection[3], (0.0, 0.0, 0.0, 1.0)):
+            back = np.linalg.inv(np.asarray(self.view, dtype=np.float64))[:3, 2]
+            return np.array([*(back / np.linalg.norm(back)), 0.0])
+        return np.array([*self.position, 1.0])
+
 
 @dataclass(eq=False)
 class SceneData:
@@ -384,12 +394,13 @@ def spot_cone(light: Light, to_light: FloatArray) -> FloatArray:
     return np.asarray(t * t * (3 - 2 * t))
 
 
-def ggx_albedo(f0: FloatArray | float, roughness: float, n_dot_v: FloatArray) -> FloatArray:
+def ggx_albedo(f0: FloatArray | float, roughness: FloatArray | float, n_dot_v: FloatArray) -> FloatArray:
     """The directional albedo of a GGX lobe with Schlick's Fresnel from ``f0`` (the
     share of light its layer reflects, which the diffuse under it does not get): Karis'
     fit of the split-sum table (Unreal Engine 4, mobile), F90 = 1 unless F0 is 0 (a
     Specular IOR Level of 0 removes all reflection)."""
-    r = np.array([-1.0, -0.0275, -0.572, 0.022]) * roughness + np.array([1.0, 0.0425, 1.04, -0.04])
+    rough = np.asarray(roughness, dtype=np.float64)[..., None]
+    r = np.moveaxis(np.array([-1.0, -0.0275, -0.572, 0.022]) * rough + np.array([1.0, 0.0425, 1.04, -0.04]), -1, 0)
     a004 = np.minimum(r[0] * r[0], np.exp2(-9.28 * n_dot_v)) * r[0] + r[1]
     scale, bias = -1.04 * a004 + r[2], 1.04 * a004 + r[3]
     f0 = np.asarray(f0, dtype=np.float64)
@@ -398,11 +409,12 @@ def ggx_albedo(f0: FloatArray | float, roughness: float, n_dot_v: FloatArray) ->
 
 
 def ggx_highlight(n: FloatArray, to_eye: FloatArray, to_light: FloatArray, f0: FloatArray,
-                  roughness: float) -> FloatArray:
+                  roughness: FloatArray | float) -> FloatArray:
     """π · D · G · F / (4 n·v) of a GGX lobe (α = roughness², height-correlated Smith
     masking, Schlick's Fresnel): what a light of intensity 1 (``shading`` units) adds
-    through it, per RGB channel (f0 (M, 3) or (3,))."""
-    alpha2 = max(roughness * roughness, 1e-3) ** 2
+    through it, per RGB channel (f0 (M, 3) or (3,); roughness one or (M,))."""
+    r = np.asarray(roughness, dtype=np.float64)
+    alpha2 = np.maximum(r * r, 1e-3) ** 2
     h = to_eye + to_light
     h = h / np.maximum(np.sqrt(np.einsum("ij,ij->i", h, h)), 1e-12)[:, None]
     nh = np.clip(np.einsum("ij,ij->i", n, h), 0.0, 1.0)
@@ -449,6 +461,7 @@ def shade(
         n = np.where(np.asarray(front).reshape(-1, 1), n, -n)
     spec_rgb: FloatArray | None = None
     emission: FloatArray = np.asarray(material.emission, dtype=np.float64)
+    roughness: FloatArray | float = material.roughness
     if material.graph is not None:
         g = material.graph
         values = np.zeros((p.shape[0], 4 * len(g.attributes))) if attributes is None else (
@@ -457,6 +470,10 @@ def shade(
         inputs["position"], inputs["normal"] = p, n
         out = evaluate(g, inputs)
         base, alpha, emission, spec_rgb = out["diffuse"], out["alpha"], out["emission"], out["specular"]
+        if "roughness" in out:
+            roughness = np.clip(out["roughness"], 0.0, 1.0)
+        if "normal" in out:
+            n = out["normal"] / np.maximum(np.linalg.norm(out["normal"], axis=1, keepdims=True), 1e-12)
     elif material.texture is not None and uvs is not None:
         sampled = material.texture.sample(np.asarray(uvs, dtype=np.float64).reshape(-1, 2))
         base = sampled[:, :3]
@@ -465,7 +482,9 @@ def shade(
         base = np.broadcast_to(np.asarray(material.base_color[:3], dtype=np.float64), p.shape)
         alpha = np.full(p.shape[0], material.base_color[3])
     rgb = np.empty((p.shape[0], 4))
-    to_eye = np.asarray(eye, dtype=np.float64) - p
+    e = np.asarray(eye, dtype=np.float64)
+    # ``eye`` (3,) a position, or (4,) homogeneous: w = 0 a direction (an orthographic view).
+    to_eye = np.broadcast_to(e[:3], p.shape).copy() if e.shape == (4,) and e[3] == 0.0 else e[:3] - p
     to_eye /= np.maximum(np.sqrt(np.einsum("ij,ij->i", to_eye, to_eye)), 1e-12)[:, None]
     rgb[:, :3] = np.asarray(ambient) * base  # the ambient light: ambient × base colour
     rgb[:, 3] = alpha
@@ -473,7 +492,7 @@ def shade(
     if ggx:
         # The lights' diffuse under the highlight's layer gets what that layer does not reflect.
         nv = np.clip(np.einsum("ij,ij->i", n, to_eye), 1e-4, 1.0)
-        base = base * (1.0 - ggx_albedo(material.specular, material.roughness, nv))[:, None]
+        base = base * (1.0 - ggx_albedo(material.specular, roughness, nv))[:, None]
         f0 = spec_rgb if spec_rgb is not None else np.full(3, material.specular)
     for light in lights:
         v = np.asarray(light.vector, dtype=np.float64)
@@ -503,7 +522,7 @@ def shade(
             if np.any(lit):
                 to_light_dir = np.broadcast_to(direction, p.shape) if light.kind == "SUN" else to_light
                 lobe = ggx_highlight(n[lit], to_eye[lit], to_light_dir[lit], f0 if np.ndim(f0) == 1 else f0[lit],
-                                     material.roughness)
+                                     roughness if np.ndim(roughness) == 0 else np.asarray(roughness)[lit])
                 rgb[lit, :3] += colour * strength[lit, None] * lobe
             continue
         spec = np.zeros_like(diffuse)

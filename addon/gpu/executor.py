@@ -162,7 +162,7 @@ def scene_pass_block(scene: SceneData, draw: DrawPass, m: npt.NDArray[np.float64
     for i, plane in enumerate(draw.clip_planes):
         rows[row["clip_planes"] + i] = plane if placement is None else np.asarray(plane) @ placement
     rows[row["override_color"]] = draw.color if draw.color is not None else (0.0, 0.0, 0.0, 0.0)
-    rows[row["eye"]] = (*scene.camera.position, 1.0)
+    rows[row["eye"]] = scene.camera.shading_eye
     rows[row["ambient"]] = (*(scene.ambient if draw.ambient else (0.0, 0.0, 0.0)), 1.0)
     # Whether a pass is lit and the lights' kinds are compiled into its shader.
     for i, light in enumerate(lights):

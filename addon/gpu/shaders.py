@@ -260,6 +260,7 @@ float spot_cone(int i, vec3 to_light) {
 """
 LIT_HEAD = """
 vec3 g_spec;  /* the highlight's colour (weight × tint, or GGX's F0) of this fragment */
+float g_rough;  /* GGX: its roughness (the material's, or its graph's here) */
 #ifdef SURFACE_GGX
 /* core.shading.ggx_albedo and ggx_highlight: mat_params.x = the layer's F0, .y = roughness. */
 float ggx_albedo(float f0, float roughness, float nv) {
@@ -282,7 +283,7 @@ vec3 ggx_highlight(vec3 n, vec3 v, vec3 l, vec3 f0, float roughness) {
   vec3 fresnel = f0 + (f90 - f0) * pow(1.0 - vh, 5.0);
   return fresnel * (3.14159265358979 * d * g / (4.0 * nv));
 }
-#define ATTENUATE_DIFFUSE base *= 1.0 - ggx_albedo(sp.mat_params.x, sp.mat_params.y, clamp(dot(nn, normalize(sp.eye.xyz - p)), 1e-4, 1.0));
+#define ATTENUATE_DIFFUSE base *= 1.0 - ggx_albedo(sp.mat_params.x, g_rough, clamp(dot(nn, normalize(sp.eye.xyz - p * sp.eye.w)), 1e-4, 1.0));
 #else
 #define ATTENUATE_DIFFUSE
 #endif
@@ -292,7 +293,7 @@ vec3 blinn_phong(vec3 nn, vec3 to_eye, vec3 to_light, vec3 base, vec3 color) {
   vec3 spec = vec3(0.0);
   if (SPECULAR_ON) {
 #ifdef SURFACE_GGX
-    spec = ggx_highlight(nn, to_eye, to_light, g_spec, sp.mat_params.y);
+    spec = ggx_highlight(nn, to_eye, to_light, g_spec, g_rough);
 #else
     vec3 h = to_eye + to_light;
     float ndoth = dot(nn, h) / max(length(h), 1e-12);
@@ -329,7 +330,7 @@ vec4 lit_input() {
   vec3 base = base4.rgb;
   vec3 rgb = sp.ambient.rgb * base;  /* the ambient light: ambient × base colour, as documented */
   ATTENUATE_DIFFUSE
-  vec3 to_eye = sp.eye.xyz - p;
+  vec3 to_eye = sp.eye.xyz - p * sp.eye.w;  /* w = 0: toward an orthographic camera */
   to_eye /= max(length(to_eye), 1e-12);
   LIGHT_CALLS
 """
@@ -367,26 +368,29 @@ LIT_TAIL = """
 
 
 def scene_vertex_source(lights: tuple[str, ...] | None, clip_count: int, attenuate: bool = False,
-                        attributes: int = 0) -> str:
+                        attributes: int = 0, tangents: tuple[int, ...] = ()) -> str:
     """The scene vertex shader of a lit pass (``lights`` not None) or an unlit one, with
     ``clip_count`` user clip planes (only those are written: unused clip distances cost
     vertex output too); ``attributes``: a material graph's vertex attributes passed on
-    (``ax<i>`` to ``v_ax<i>``)."""
+    (``ax<i>`` to ``v_ax<i>``; ``tangents``: those that are tangents)."""
     clips = " ".join(f"gl_ClipDistance[{i}] = dot(sp.clip_planes[{i}], src);" for i in range(int(clip_count)))
     # Blender may leave clipping on after clip_distances_set(0): write plane 0.
     defines = f"#define WRITE_CLIP_DISTANCES {clips or 'gl_ClipDistance[0] = 1.0'}\n"
     if lights is None:
         return defines + VERTEX_SCENE_HEAD + (VERTEX_SCENE_UNLIT_WORLD if attenuate else VERTEX_SCENE_UNLIT)
-    copies = " ".join(f"v_ax{i} = ax{i};" for i in range(attributes))
+    # A tangent turns with the pass's matrix, its sign flips with a mirror (as normals do).
+    copies = " ".join(f"v_ax{i} = vec4(mat3(sp.world_from_source) * ax{i}.xyz, "
+                      f"ax{i}.w * sign(determinant(mat3(sp.world_from_source))));" if i in tangents
+                      else f"v_ax{i} = ax{i};" for i in range(attributes))
     return defines + f"#define COPY_ATTRIBUTES {copies}\n" + VERTEX_SCENE_HEAD + VERTEX_SCENE_LIT
 
 
 # The material inputs of a lit pass: the UBO's constants, an image on the base colour,
 # or a material graph's outputs (``core.material_graph.glsl``).
-CONSTANT_MATERIAL = ("base4 = BASE_COLOR; g_spec = vec3(sp.mat_params.x); g_emis = sp.mat_emission.rgb;",
-                     "(sp.mat_params.x > 0.0)")
-GRAPH_MATERIAL = ("{ vec3 d; float a; sp_graph(p, nn, d, a, g_emis, g_spec); base4 = vec4(d, a); }",
-                  "(g_spec != vec3(0.0))")
+CONSTANT_MATERIAL = ("base4 = BASE_COLOR; g_spec = vec3(sp.mat_params.x); g_emis = sp.mat_emission.rgb; "
+                     "g_rough = sp.mat_params.y;", "(sp.mat_params.x > 0.0)")
+GRAPH_MATERIAL = ("{ vec3 d; float a; g_rough = sp.mat_params.y; sp_graph(p, nn, d, a, g_emis, g_spec, g_rough); "
+                  "g_rough = clamp(g_rough, 0.0, 1.0); base4 = vec4(d, a); }", "(g_spec != vec3(0.0))")
 
 
 def lit_fragment_input(lights: tuple[str, ...], textured: bool, graph: str | None = None, ggx: bool = False) -> str:
@@ -420,7 +424,7 @@ SCENE_PASS_FIELDS: tuple[tuple[str, str, int], ...] = (
     ("mat_emission", "vec4", 1),     # emitted RGB (colour × strength), added unlit
     ("mat_params", "vec4", 1),       # specular weight, Blinn-Phong exponent, alpha override (< 0: none)
     ("override_color", "vec4", 1),   # one colour for the whole pass (shadows), unlit
-    ("eye", "vec4", 1),              # camera position, 1
+    ("eye", "vec4", 1),              # camera position, 1 (orthographic: toward the camera, 0)
     ("ambient", "vec4", 1),          # ambient RGB (0 without), 1
     ("l_vec", "vec4", MAX_LIGHTS),   # lights as shadow_matrix vectors: (dir, 0) or (pos, 1)
     ("l_col", "vec4", MAX_LIGHTS),   # colour × intensity
@@ -786,9 +790,11 @@ class Shaders:
             n_attr = len(graph.attributes) if graph is not None else 0
             code = material_glsl(graph) if graph is not None else None
             lit = lit_fragment_input(lights, textured, code, ggx) if lights is not None else None
+            tangents = tuple(i for i, name in enumerate(graph.attributes) if name.startswith("tangent:")) \
+                if graph is not None else ()
             shader = self._scene[key] = self._compile(
-                path, scene_vertex_source(lights, clip_count, attenuate, n_attr), defines, attenuate, lit, textured,
-                n_attr, len(graph.textures) if graph is not None else 0)
+                path, scene_vertex_source(lights, clip_count, attenuate, n_attr, tangents), defines, attenuate, lit,
+                textured, n_attr, len(graph.textures) if graph is not None else 0)
         return shader
 
 
