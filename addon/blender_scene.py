@@ -1014,16 +1014,17 @@ def extract_scene(
     render would show among those it evaluated are read (``render_visible_objects``).
     No setting is changed to get there.
     """
-    material_reader.forget()  # materials are read once per frame
-    if viewport is not None:
-        entries = _drawn_entries(view_layer, depsgraph,
-                                 lambda obj: bool(obj.visible_get(view_layer=view_layer, viewport=viewport)), False)
-    elif depsgraph.mode == "RENDER":
-        entries = _drawn_entries(view_layer, depsgraph, lambda obj: True, True)
-    else:
-        wanted = render_visible_objects(view_layer)
-        entries = _drawn_entries(view_layer, depsgraph, lambda obj: obj.as_pointer() in wanted, True)
-    return _extract(scene, view_layer, depsgraph, width, height, camera, entries, skip_bad)
+    with material_reader.one_frame():  # materials are read once per frame
+        if viewport is not None:
+            entries = _drawn_entries(view_layer, depsgraph,
+                                     lambda obj: bool(obj.visible_get(view_layer=view_layer, viewport=viewport)),
+                                     False)
+        elif depsgraph.mode == "RENDER":
+            entries = _drawn_entries(view_layer, depsgraph, lambda obj: True, True)
+        else:
+            wanted = render_visible_objects(view_layer)
+            entries = _drawn_entries(view_layer, depsgraph, lambda obj: obj.as_pointer() in wanted, True)
+        return _extract(scene, view_layer, depsgraph, width, height, camera, entries, skip_bad)
 
 
 def _seen(entry: _Entry, names: list[str], geometry: list[str], holdout: list[str]) -> None:

@@ -12,7 +12,8 @@ Display colour; a missing image shows magenta, as Blender.
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,7 +25,7 @@ from .core.material_graph import MATH_OPS, MIX_BLENDS, VECTOR_OPS, Builder
 from .core.raster import srgb_decode
 from .core.shading import Material, Texture
 
-__all__ = ["MAGENTA", "constant", "forget", "image_texture", "read_material", "shininess", "world_color"]
+__all__ = ["MAGENTA", "constant", "image_texture", "one_frame", "read_material", "shininess", "world_color"]
 
 MAGENTA = (1.0, 0.0, 1.0)  # what Blender shows for a missing image
 LUT_SIZE = 256  # Cycles' RAMP_TABLE_SIZE: ramps and curves are tables of this many entries
@@ -118,9 +119,9 @@ class _Closure:
     opacity: int
 
 
-# How Voronoi hashes its cells: PCG on integer cells since Blender 4.2 (lookup3 on float
-# bits before; only the reference device draws that).
-_CELL_HASH = "pcg" if bpy.app.version >= (4, 2, 0) else "lookup3"
+# How Voronoi hashes its cells: PCG on integer cells since Blender 5.0 (lookup3 on float
+# bits before).
+_CELL_HASH = "pcg" if bpy.app.version >= (5, 0, 0) else "lookup3"
 _TEXCOORD_ATTRIBUTES = {"UV": "uv", "Generated": "generated", "Object": "object"}
 
 
@@ -589,11 +590,20 @@ def _surface_node(tree: bpy.types.NodeTree) -> bpy.types.Node | None:
 
 
 _MEMO: dict[tuple[int, float | None], tuple[Material, list[str]]] = {}
+_FRAME = [False]  # a frame's extraction is under way: materials are read once in it
 
 
-def forget() -> None:
-    """Start a new frame: materials are read again (each once per frame)."""
+@contextmanager
+def one_frame() -> Iterator[None]:
+    """While a frame is read, each material is read once (a material's pointer says
+    nothing once the frame is over: a new material may reuse it)."""
     _MEMO.clear()
+    _FRAME[0] = True
+    try:
+        yield
+    finally:
+        _FRAME[0] = False
+        _MEMO.clear()
 
 
 def read_material(mat: bpy.types.Material | None, alpha: float | None = None,
@@ -601,12 +611,14 @@ def read_material(mat: bpy.types.Material | None, alpha: float | None = None,
     """What the stencil render draws of a Blender material (module docstring): a
     constant material when nothing varies per pixel, else one with a ``graph``.
     ``alpha`` overrides the opacity (a mirror's); ``warn`` gets each warning line
-    (without the material's name). Read once per frame (``forget``)."""
+    (without the material's name). Read once per frame (``one_frame``)."""
     key = (mat.as_pointer() if mat is not None else 0, alpha)
-    known = _MEMO.get(key)
+    known = _MEMO.get(key) if _FRAME[0] else None
     if known is None:
         lines: list[str] = []
-        known = _MEMO[key] = (_read(mat, alpha, lines.append), lines)
+        known = (_read(mat, alpha, lines.append), lines)
+        if _FRAME[0]:
+            _MEMO[key] = known
     for line in known[1]:
         if warn is not None:
             warn(line)

@@ -472,8 +472,8 @@ def _pcg3(k: npt.NDArray[np.int64]) -> FloatArray:
 
 
 def _cell_hash(cell: FloatArray, pcg: bool) -> FloatArray:
-    """A cell's three random numbers: PCG on its integer position (Blender 4.2 on) or
-    lookup3 on its float bits (before)."""
+    """A cell's three random numbers: PCG on its integer position (Blender 5.0 on) or
+    lookup3 on its float bits (Blender 4.x)."""
     if pcg:
         return _pcg3(cell.astype(np.int64))
     return np.stack([_hash3(cell), _hash3(cell, 1.0), _hash3(cell, 2.0)], axis=1)
@@ -1064,8 +1064,6 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
         return f"sp_normal_map({a[0]}, {a[1]}, {a[2]}, {a[3]}, {1 if p[0] == 'TANGENT' else 0})"
     if k == "voronoi":
         metric = ("EUCLIDEAN", "MANHATTAN", "CHEBYCHEV").index(p[0])
-        if p[2] != "pcg":
-            raise ValueError("the GPU draws Voronoi cells with Blender 4.2's PCG hash only")
         call = f"sp_voronoi({a[0]}.xyz, {a[1]}, {a[2]}, {metric}, {1 if p[1] == 'position' else 0})"
         return f"{call}.xyz" if p[1] == "position" else call
     if k == "image":
@@ -1103,7 +1101,8 @@ def glsl(graph: Graph) -> str:
         expr = _glsl_expr(op, [f"g{j}" for j in op.args], [graph.ops[j].size for j in op.args])
         lines.append(f"  {_TYPES[op.size]} g{i} = {expr};")
     images = "".join(_image_function(i) for i in range(len(graph.textures)))
-    return (_LIBRARY_DEFINES + GLSL_LIBRARY + (_WRAP_INDEX + images if graph.textures else "")
+    lookup3 = any(op.kind == "voronoi" and op.params[2] != "pcg" for op in graph.ops)
+    return (_LIBRARY_DEFINES + ("#define SP_LOOKUP3_CELLS\n" if lookup3 else "") + GLSL_LIBRARY + (_WRAP_INDEX + images if graph.textures else "")
             + "void sp_graph(vec3 p, inout vec3 nn, out vec3 diffuse, out float alpha, out vec3 emission,"
             + " out vec3 specular, inout float roughness) {\n"
             + "\n".join(lines)
