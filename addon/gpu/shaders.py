@@ -262,28 +262,36 @@ LIT_HEAD = """
 vec3 g_spec;  /* the highlight's colour (weight × tint, or GGX's F0) of this fragment */
 float g_rough;  /* GGX: its roughness (the material's, or its graph's here) */
 #ifdef SURFACE_GGX
-/* core.shading.ggx_albedo and ggx_highlight: mat_params.x = the layer's F0, .y = roughness. */
+/* core.shading.ggx_albedo and ggx_highlight: mat_params.x = the layer's F0, g_rough the
+   roughness. What depends on the view alone is computed once per fragment (g_*). */
+float g_a2, g_nv, g_lambda_v;
+vec3 g_f90;
 float ggx_albedo(float f0, float roughness, float nv) {
   vec4 r = roughness * vec4(-1.0, -0.0275, -0.572, 0.022) + vec4(1.0, 0.0425, 1.04, -0.04);
   float a004 = min(r.x * r.x, exp2(-9.28 * nv)) * r.x + r.y;
   return f0 * (-1.04 * a004 + r.z) + clamp(50.0 * f0, 0.0, 1.0) * (1.04 * a004 + r.w);
 }
-float ggx_smith(float mu, float a2) { return 0.5 * (-1.0 + sqrt(1.0 + a2 * (1.0 - mu * mu) / (mu * mu))); }
-vec3 ggx_highlight(vec3 n, vec3 v, vec3 l, vec3 f0, float roughness) {
-  float a2 = max(roughness * roughness, 1e-3);
-  a2 *= a2;
+float ggx_lambda(float mu) { return 0.5 * (-1.0 + sqrt(1.0 + g_a2 * (1.0 - mu * mu) / (mu * mu))); }
+void ggx_setup(vec3 n, vec3 v) {
+  float a = max(g_rough * g_rough, 1e-3);
+  g_a2 = a * a;
+  g_nv = clamp(dot(n, v), 1e-4, 1.0);
+  g_lambda_v = ggx_lambda(g_nv);
+  g_f90 = clamp(50.0 * g_spec, 0.0, 1.0);
+}
+vec3 ggx_highlight(vec3 n, vec3 v, vec3 l) {
   vec3 h = v + l;
   h /= max(length(h), 1e-12);
   float nh = clamp(dot(n, h), 0.0, 1.0), vh = clamp(dot(v, h), 0.0, 1.0);
-  float nl = clamp(dot(n, l), 1e-4, 1.0), nv = clamp(dot(n, v), 1e-4, 1.0);
-  float q = nh * nh * (a2 - 1.0) + 1.0;
-  float d = a2 / (3.14159265358979 * q * q);
-  float g = 1.0 / (1.0 + ggx_smith(nl, a2) + ggx_smith(nv, a2));
-  vec3 f90 = clamp(50.0 * f0, 0.0, 1.0);
-  vec3 fresnel = f0 + (f90 - f0) * pow(1.0 - vh, 5.0);
-  return fresnel * (3.14159265358979 * d * g / (4.0 * nv));
+  float nl = clamp(dot(n, l), 1e-4, 1.0);
+  float q = nh * nh * (g_a2 - 1.0) + 1.0;
+  float d = g_a2 / (3.14159265358979 * q * q);
+  float g = 1.0 / (1.0 + ggx_lambda(nl) + g_lambda_v);
+  float m = 1.0 - vh, m2 = m * m;
+  vec3 fresnel = g_spec + (g_f90 - g_spec) * (m2 * m2 * m);
+  return fresnel * (3.14159265358979 * d * g / (4.0 * g_nv));
 }
-#define ATTENUATE_DIFFUSE base *= 1.0 - ggx_albedo(sp.mat_params.x, g_rough, clamp(dot(nn, normalize(sp.eye.xyz - p * sp.eye.w)), 1e-4, 1.0));
+#define ATTENUATE_DIFFUSE ggx_setup(nn, to_eye); base *= 1.0 - ggx_albedo(sp.mat_params.x, g_rough, g_nv);
 #else
 #define ATTENUATE_DIFFUSE
 #endif
@@ -293,7 +301,7 @@ vec3 blinn_phong(vec3 nn, vec3 to_eye, vec3 to_light, vec3 base, vec3 color) {
   vec3 spec = vec3(0.0);
   if (SPECULAR_ON) {
 #ifdef SURFACE_GGX
-    spec = ggx_highlight(nn, to_eye, to_light, g_spec, g_rough);
+    spec = ggx_highlight(nn, to_eye, to_light);
 #else
     vec3 h = to_eye + to_light;
     float ndoth = dot(nn, h) / max(length(h), 1e-12);
@@ -329,9 +337,9 @@ vec4 lit_input() {
   MATERIAL_INPUTS
   vec3 base = base4.rgb;
   vec3 rgb = sp.ambient.rgb * base;  /* the ambient light: ambient × base colour, as documented */
-  ATTENUATE_DIFFUSE
   vec3 to_eye = sp.eye.xyz - p * sp.eye.w;  /* w = 0: toward an orthographic camera */
   to_eye /= max(length(to_eye), 1e-12);
+  ATTENUATE_DIFFUSE
   LIGHT_CALLS
 """
 # One function per light kind, called with the light's slot as a constant (the calls are
