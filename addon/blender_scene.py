@@ -528,16 +528,26 @@ def camera_data(scene: bpy.types.Scene, depsgraph: bpy.types.Depsgraph, width: i
     return Camera(view, d3d_from_gl_projection(_matrix(gl)))
 
 
-def _material(mat: bpy.types.Material | None, alpha: float | None = None,
-              warnings: list[str] | None = None) -> Material:
-    """What the stencil render draws of a Blender material (``material_reader``);
-    ``warnings`` gets each line once per frame, naming the material."""
+def _warner(mat: bpy.types.Material | None, warnings: list[str] | None) -> Callable[[str], None]:
+    """Adds a reader's warning to ``warnings`` once per frame, naming the material."""
     def warn(reason: str) -> None:
         line = f"Material '{mat.name if mat is not None else ''}': {reason}"
         if warnings is not None and line not in warnings:  # once per material and reason per frame
             warnings.append(line)
 
-    return read_material(mat, alpha, warn)
+    return warn
+
+
+def _mirror_materials(mat: bpy.types.Material | None, warnings: list[str]) -> tuple[Material, Material]:
+    """A mirror's surface and reflectance shaded from its material (``read_mirror``)."""
+    return material_reader.read_mirror(mat, _warner(mat, warnings))
+
+
+def _material(mat: bpy.types.Material | None, alpha: float | None = None,
+              warnings: list[str] | None = None) -> Material:
+    """What the stencil render draws of a Blender material (``material_reader``);
+    ``warnings`` gets each line once per frame, naming the material."""
+    return read_material(mat, alpha, _warner(mat, warnings))
 
 
 MeshParts = dict[int, IndexedMesh]  # material slot -> its triangles (sharing the mesh's corners)
@@ -1054,6 +1064,7 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
     cut_sources: dict[int, list[str]] = {}  # sources of reflections a render's portal cut whole
     reflection_sources: list[tuple[int, int, str]] = []  # (mirror, source, reflection's name)
     part_slot: dict[str, int] = {}  # mesh part -> its material slot
+    mirror_tints: dict[str, str] = {}  # a mirror part shaded from its material -> its reflectance mesh
     warnings: list[str] = []
     rig_shadows: dict[int, dict[int, list[str]]] = {}  # receiver -> light -> shadow parts (pointers)
     rigged_receivers: dict[str, tuple[float, float, float, float]] = {}  # receiver -> shadow RGBA
@@ -1110,6 +1121,13 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
                 # A rig's shadow is drawn in the rig's flat colour: its material (made
                 # for Blender's own renders) is not read.
                 material = Material(cull_backfaces=bool(getattr(mat, "use_backface_culling", False)))
+            elif role == "MIRROR" and getattr(settings, "mirror_surface", "OPACITY") == "MATERIAL":
+                # Shaded from its material: the surface, and the reflectance its reflection
+                # is multiplied by (drawn from the same corners).
+                material, tint = _mirror_materials(mat, warnings)
+                tint_name = f"{name} (reflectance)"
+                meshes[tint_name] = MeshData(tint_name, None, None, tint, indexed, data.closed)  # type: ignore[arg-type]
+                mirror_tints[name] = tint_name
             else:
                 material = _material(mat, alpha, warnings)
             uvs = None
@@ -1212,9 +1230,10 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
                                           reflected_receivers=reflected_receivers.get(obj.as_pointer(), {}),
                                           reflected_sources=reflected_sources.get(obj.as_pointer(), {}),
                                           cut_sources=tuple(cut_sources.get(obj.as_pointer(), ())),
-                                          two_sided=two_sided))
+                                          two_sided=two_sided, tint=mirror_tints.get(n)))
             else:
-                mirrors.append(MirrorSpec(n, plane, float(settings.mirror_alpha), two_sided=two_sided))
+                mirrors.append(MirrorSpec(n, plane, float(settings.mirror_alpha), two_sided=two_sided,
+                                          tint=mirror_tints.get(n)))
         mirror_names.append(base)
     world = scene.world
     # The ambient light is a setting of its own: the World's Viewport Display colour

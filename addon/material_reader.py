@@ -14,7 +14,7 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import bpy
@@ -25,7 +25,8 @@ from .core.material_graph import MATH_OPS, MIX_BLENDS, VECTOR_OPS, Builder
 from .core.raster import srgb_decode
 from .core.shading import Material, Texture
 
-__all__ = ["MAGENTA", "constant", "image_texture", "one_frame", "read_material", "shininess", "world_color"]
+__all__ = ["MAGENTA", "constant", "image_texture", "one_frame", "read_material", "read_mirror", "shininess",
+           "world_color"]
 
 MAGENTA = (1.0, 0.0, 1.0)  # what Blender shows for a missing image
 LUT_SIZE = 256  # Cycles' RAMP_TABLE_SIZE: ramps and curves are tables of this many entries
@@ -117,6 +118,8 @@ class _Closure:
     roughness: int
     emission: int
     opacity: int
+    dielectric: int = -1  # a mirror's reflectance: the dielectric Fresnel's weight (tint × share)
+    metal: int = -1  # ... and Schlick's F0 of its metallic (or Glossy) share
 
 
 # How Voronoi hashes its cells: PCG on integer cells since Blender 5.0 (lookup3 on float
@@ -136,6 +139,7 @@ class _Reader:
         self.warnings: list[str] = []
         self.layer_f0 = 0.0  # the F0 of a Principled's dielectric layer over its diffuse
         self.normal = -1  # a shader's Normal input (a Normal Map): the material's shading normal
+        self.layer_ior = 1.5  # the IOR that gives a Principled's F0 (its level applied), for mirrors
 
     # -- values ------------------------------------------------------------------------
     def default(self, socket: bpy.types.NodeSocket) -> int:
@@ -485,10 +489,12 @@ class _Reader:
             # colour on the metallic share.
             specular = b.arith("+", b.arith("*", b.arith("*", tint_value, b.const(f0)), dielectric),
                                b.arith("*", base, metallic))
+            self.layer_ior = _ior_of(f0)
             glow = self.value(node.inputs.get("Emission Color") or node.inputs.get("Emission"), 3)
             strength = node.inputs.get("Emission Strength")
             emission = b.arith("*", glow, self.value(strength, 1)) if strength is not None else glow
-            closure = _Closure(albedo, specular, roughness, emission, one)
+            closure = _Closure(albedo, specular, roughness, emission, one, b.arith("*", tint_value, dielectric),
+                               b.arith("*", base, metallic))
             alpha = self.value(node.inputs.get("Alpha"), 1)
             if b.constant_of(alpha) is None or float(b.constant_of(alpha)[0]) < 1.0:  # type: ignore[index]
                 closure = self.scaled(closure, alpha)  # the Alpha: a Transparent share
@@ -497,8 +503,9 @@ class _Reader:
             glow = b.arith("*", self.inp(node, "Color", 3), self.inp(node, "Strength", 1))
             return _Closure(self.zero3, self.zero3, b.const(0.5), glow, one)
         if kind in ("BSDF_GLOSSY", "BSDF_ANISOTROPIC"):
-            return _Closure(self.zero3, self.inp(node, "Color", 3), self.value(node.inputs.get("Roughness"), 1),
-                            self.zero3, one)
+            colour = self.inp(node, "Color", 3)
+            return _Closure(self.zero3, colour, self.value(node.inputs.get("Roughness"), 1), self.zero3, one,
+                            self.zero3, colour)
         if kind == "BSDF_TRANSPARENT":
             return _Closure(self.zero3, self.zero3, b.const(0.5), self.zero3, zero)
         if kind in ("MIX_SHADER", "ADD_SHADER"):
@@ -530,7 +537,11 @@ class _Reader:
     def scaled(self, c: _Closure, k: int) -> _Closure:
         b = self.b
         return _Closure(b.arith("*", c.albedo, k), b.arith("*", c.specular, k), c.roughness,
-                        b.arith("*", c.emission, k), b.arith("*", c.opacity, k))
+                        b.arith("*", c.emission, k), b.arith("*", c.opacity, k),
+                        b.arith("*", self.part(c.dielectric), k), b.arith("*", self.part(c.metal), k))
+
+    def part(self, index: int) -> int:
+        return self.zero3 if index < 0 else index
 
     def plus(self, x: _Closure, y: _Closure) -> _Closure:
         b = self.b
@@ -544,7 +555,9 @@ class _Reader:
             roughness = b.const(0.5)
         return _Closure(b.arith("+", x.albedo, y.albedo), b.arith("+", x.specular, y.specular), roughness,
                         b.arith("+", x.emission, y.emission),
-                        b.op("math", [weight, b.const(1.0), b.const(0.0)], ("MINIMUM", False), 1))
+                        b.op("math", [weight, b.const(1.0), b.const(0.0)], ("MINIMUM", False), 1),
+                        b.arith("+", self.part(x.dielectric), self.part(y.dielectric)),
+                        b.arith("+", self.part(x.metal), self.part(y.metal)))
 
 
 def world_color(world: bpy.types.World, warn: Callable[[str], None]) -> tuple[float, float, float] | None:
@@ -577,6 +590,12 @@ def world_color(world: bpy.types.World, warn: Callable[[str], None]) -> tuple[fl
     return (float(rgb[0]), float(rgb[1]), float(rgb[2]))
 
 
+def _ior_of(f0: float) -> float:
+    """The IOR whose head-on Fresnel reflectance is ``f0`` (Cycles' ior_from_F0)."""
+    root = float(np.sqrt(min(max(f0, 0.0), 0.999)))
+    return (1.0 + root) / (1.0 - root)
+
+
 def _surface_node(tree: bpy.types.NodeTree) -> bpy.types.Node | None:
     """The shader feeding the active Material Output's Surface (or the first Principled
     BSDF of a tree without one)."""
@@ -589,7 +608,7 @@ def _surface_node(tree: bpy.types.NodeTree) -> bpy.types.Node | None:
     return next((n for n in tree.nodes if n.type == "BSDF_PRINCIPLED"), None)
 
 
-_MEMO: dict[tuple[int, float | None], tuple[Material, list[str]]] = {}
+_MEMO: dict[tuple[int, float | None, bool], tuple[tuple[Material, ...], list[str]]] = {}
 _FRAME = [False]  # a frame's extraction is under way: materials are read once in it
 
 
@@ -612,11 +631,25 @@ def read_material(mat: bpy.types.Material | None, alpha: float | None = None,
     constant material when nothing varies per pixel, else one with a ``graph``.
     ``alpha`` overrides the opacity (a mirror's); ``warn`` gets each warning line
     (without the material's name). Read once per frame (``one_frame``)."""
-    key = (mat.as_pointer() if mat is not None else 0, alpha)
+    return _memoised(mat, alpha, False, warn)[0]
+
+
+def read_mirror(mat: bpy.types.Material | None, warn: Callable[[str], None] | None = None
+                ) -> tuple[Material, Material]:
+    """A mirror shaded from its material (``MirrorSpec.tint``), as a perfect mirror
+    (roughness 0): its surface, whose alpha is 1 − the mean Fresnel reflectance, and
+    the tint, whose colour is the reflectance (Schlick's, from the highlight's F0: the
+    IOR's on a dielectric, the base colour on a metal) that multiplies the reflection."""
+    return _memoised(mat, None, True, warn)  # type: ignore[return-value]
+
+
+def _memoised(mat: bpy.types.Material | None, alpha: float | None, mirror: bool,
+              warn: Callable[[str], None] | None) -> tuple[Material, ...]:
+    key = (mat.as_pointer() if mat is not None else 0, alpha, mirror)
     known = _MEMO.get(key) if _FRAME[0] else None
     if known is None:
         lines: list[str] = []
-        known = (_read(mat, alpha, lines.append), lines)
+        known = (_read(mat, alpha, lines.append, mirror), lines)
         if _FRAME[0]:
             _MEMO[key] = known
     for line in known[1]:
@@ -625,9 +658,21 @@ def read_material(mat: bpy.types.Material | None, alpha: float | None = None,
     return known[0]
 
 
-def _read(mat: bpy.types.Material | None, alpha: float | None, warn: Callable[[str], None]) -> Material:
+# The reflectance of a mirror whose material cannot be read: the book's 0.7 of the reflection.
+_FALLBACK_TINT = Material((0.0, 0.0, 0.0, 1.0), 0.0, 1.0, None, False, (0.7, 0.7, 0.7))
+
+
+def _read(mat: bpy.types.Material | None, alpha: float | None, warn: Callable[[str], None],
+          mirror: bool = False) -> tuple[Material, ...]:
+    material = _read_one(mat, alpha, warn, mirror)
+    return material if isinstance(material, tuple) else (material,)
+
+
+def _read_one(mat: bpy.types.Material | None, alpha: float | None, warn: Callable[[str], None],
+              mirror: bool = False) -> Material | tuple[Material, Material]:
     if mat is None:
-        return Material((0.8, 0.8, 0.8, 1.0 if alpha is None else alpha), cull_backfaces=False)
+        plain = Material((0.8, 0.8, 0.8, 1.0 if alpha is None else alpha), cull_backfaces=False)
+        return (replace(plain, base_color=(0.8, 0.8, 0.8, 0.3)), _FALLBACK_TINT) if mirror else plain
     cull = bool(getattr(mat, "use_backface_culling", False))
     display_roughness = float(getattr(mat, "roughness", 0.5))
     display = Material((*(float(c) for c in mat.diffuse_color[:3]),
@@ -637,14 +682,15 @@ def _read(mat: bpy.types.Material | None, alpha: float | None, warn: Callable[[s
     uses_nodes = bpy.app.version >= (5, 0, 0) or mat.use_nodes
     tree = mat.node_tree if uses_nodes else None
     node = _surface_node(tree) if tree else None
+    fallback = (replace(display, base_color=(*display.base_color[:3], 0.3)), _FALLBACK_TINT) if mirror else display
     if node is None:
-        return display
+        return fallback
     reader = _Reader()
     try:
         closure = reader.closure(node)
     except Unsupported as exc:
         warn(str(exc))
-        return display
+        return fallback
     for line in reader.warnings:
         warn(line)
     b = reader.b
@@ -658,6 +704,18 @@ def _read(mat: bpy.types.Material | None, alpha: float | None, warn: Callable[[s
     # The highlight: a GGX lobe whose F0 is the closure's highlight colour (module
     # docstring); the diffuse keeps what the Principled's layer does not reflect.
     specular = b.arith("/", closure.specular, opacity)
+    if mirror:
+        normal = reader.normal if reader.normal >= 0 else b.op("normal", [], (), 3)
+        dielectric = b.arith("/", reader.part(closure.dielectric), opacity)
+        metal = b.arith("/", reader.part(closure.metal), opacity)
+        reflectance = b.op("fresnel", [dielectric, metal, normal, b.op("view", [], (), 3)], (reader.layer_ior,), 3)
+        surface_alpha = b.arith("-", b.const(1.0), b.vector_as_float(reflectance))
+        surface = b.graph(diffuse, surface_alpha, emission, specular, -1, reader.normal)
+        zero = b.const((0.0, 0.0, 0.0))
+        tint = b.graph(zero, b.const(1.0), reflectance, zero, -1, reader.normal)
+        return (Material(display.base_color, reader.layer_f0, shininess(0.0), None, False, (0.0, 0.0, 0.0), surface,
+                         "GGX", 0.0),
+                Material((0.0, 0.0, 0.0, 1.0), 0.0, 1.0, None, False, (0.0, 0.0, 0.0), tint))
     if alpha is not None:
         opacity = b.const(alpha)
     values = [b.constant_of(i) for i in (diffuse, opacity, emission, specular)]

@@ -65,6 +65,17 @@ class StencilPassesObjectSettings(bpy.types.PropertyGroup):
         name="Rig Order", description="Position of this mirror in the sidebar's list; its index in the "
         "baked mirror mask is its rank in that order (1, 2, ...)", default=0, min=0,
     )
+    mirror_surface: EnumProperty(  # type: ignore[valid-type]
+        name="Mirror Surface", description="How the mirror's surface lies over its reflection",
+        items=(
+            ("OPACITY", "Opacity", "The book's way: the surface blended over the reflection with one opacity "
+             "(Mirror Alpha)"),
+            ("MATERIAL", "From Material", "As a perfect mirror of its material: the reflection times the Fresnel "
+             "reflectance of its IOR, tinted by the base colour where metallic; the surface over it with 1 minus "
+             "that reflectance"),
+        ),
+        default="OPACITY",
+    )
     mirror_two_sided: BoolProperty(  # type: ignore[valid-type]
         name="Two-Sided", description="Reflect when seen from behind too (a one-sided mirror shows its "
         "material from behind)", default=False,

@@ -118,7 +118,9 @@ class VIEW3D_PT_stencil_passes(bpy.types.Panel):
             else:
                 box.prop(s, "role")
                 if s.role == "MIRROR":
-                    box.prop(s, "mirror_alpha")
+                    box.prop(s, "mirror_surface")
+                    if s.mirror_surface == "OPACITY":
+                        box.prop(s, "mirror_alpha")
                     box.prop(s, "mirror_two_sided")
                 if s.role == "RECEIVER":
                     box.prop(s, "shadow_model")

@@ -529,6 +529,22 @@ def _normal_map(colour: FloatArray, strength: FloatArray, tangent: FloatArray, n
     return _normalize(n + (mapped - n) * k)
 
 
+def _fresnel(dielectric: FloatArray, metal: FloatArray, normal: FloatArray, view: FloatArray,
+             eta: float) -> FloatArray:
+    """A perfect mirror's reflectance at the angle between ``normal`` and ``view``: the
+    exact dielectric Fresnel of relative IOR ``eta`` (Cycles' fresnel_dielectric_cos)
+    weighted by ``dielectric``, plus Schlick's from F0 = ``metal``."""
+    c = np.clip(np.einsum("ij,ij->i", *np.broadcast_arrays(_normalize(normal), _normalize(view))), 1e-4, 1.0)
+    g2 = eta * eta - 1.0 + c * c
+    g = np.sqrt(np.maximum(g2, 0.0))
+    with np.errstate(all="ignore"):
+        a = (g - c) / (g + c)
+        b = (c * (g + c) - 1.0) / (c * (g - c) + 1.0)
+        exact = np.where(g2 > 0.0, 0.5 * a * a * (1.0 + b * b), 1.0)
+    schlick = metal + (np.clip(50.0 * metal, 0.0, 1.0) - metal) * _f((1.0 - c) ** 5)
+    return np.asarray(dielectric * _f(exact) + schlick)
+
+
 def sample_image(texels: npt.NDArray[np.float32], uv: FloatArray, interpolation: str = "Linear",
                  extension: str = "REPEAT") -> FloatArray:
     """RGBA samples (M, 4) of ``texels`` (H, W, 4; row 0 at v = 0) at ``uv`` (M, 2), as
@@ -614,8 +630,10 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
         return v if op.size == 1 else v[None, :]
     if k == "attr":
         return inputs[f"attr{p[0]}"]
-    if k in ("position", "normal"):
+    if k in ("position", "normal", "view"):
         return inputs[k]
+    if k == "fresnel":
+        return _fresnel(a[0], a[1], a[2], a[3], float(p[0]))
     if k == "swz":
         x = a[0]
         return x[:, p[0]] if len(p) == 1 else x[:, list(p)]
@@ -692,7 +710,8 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
 
 def evaluate(graph: Graph, inputs: dict[str, FloatArray]) -> dict[str, FloatArray]:
     """The graph's outputs per point: ``inputs`` holds ``attr<i>`` (M, 4) for each of
-    ``graph.attributes`` and ``position`` / ``normal`` (M, 3); returns ``diffuse``,
+    ``graph.attributes`` and ``position`` / ``normal`` / ``view`` (toward the eye) (M, 3);
+    returns ``diffuse``,
     ``emission``, ``specular`` (M, 3) and ``alpha`` (M,), broadcast to M points."""
     m = next((v.shape[0] for v in inputs.values()), 1)
     values: list[FloatArray] = []
@@ -928,6 +947,19 @@ vec3 sp_normal_map(vec3 colour, float strength, vec4 tangent, vec3 n, int tangen
       : sp_normalize(c);
   return sp_normalize(n + (mapped - n) * max(strength, 0.0));
 }
+float sp_fresnel_dielectric(float c, float eta) {
+  float g = eta * eta - 1.0 + c * c;
+  if (g <= 0.0) { return 1.0; }
+  g = sqrt(g);
+  float a = (g - c) / (g + c);
+  float b = (c * (g + c) - 1.0) / (c * (g - c) + 1.0);
+  return 0.5 * a * a * (1.0 + b * b);
+}
+vec3 sp_fresnel(vec3 dielectric, vec3 metal, vec3 n, vec3 v, float eta) {
+  float c = clamp(dot(sp_normalize(n), sp_normalize(v)), 1e-4, 1.0);
+  float m = 1.0 - c, m2 = m * m;
+  return dielectric * sp_fresnel_dielectric(c, eta) + metal + (clamp(50.0 * metal, 0.0, 1.0) - metal) * (m2 * m2 * m);
+}
 mat3 sp_euler(vec3 r) {
   vec3 c = cos(r), s = sin(r);
   return transpose(mat3(c.y * c.z, s.y * s.x * c.z - c.x * s.z, s.y * c.x * c.z + s.x * s.z,
@@ -1017,6 +1049,10 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
         return "p"
     if k == "normal":
         return "nn"
+    if k == "view":
+        return "sp_normalize(sp.eye.xyz - p * sp.eye.w)"
+    if k == "fresnel":
+        return f"sp_fresnel({a[0]}, {a[1]}, {a[2]}, {a[3]}, {_literal(p[0])})"
     if k == "swz":
         return f"{a[0]}.{''.join('xyzw'[i] for i in p)}"
     if k == "f2v":
@@ -1115,7 +1151,7 @@ def glsl(graph: Graph) -> str:
 # ---------------------------------------------------------------------------------------
 # Building
 
-_VARYING = frozenset({"attr", "position", "normal"})
+_VARYING = frozenset({"attr", "position", "normal", "view"})
 
 
 class Builder:

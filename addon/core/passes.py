@@ -39,6 +39,8 @@ from .states import (
     MARK_STENCIL,
     MIRROR_BACK,
     MIRROR_SURFACE,
+    MIRROR_SURFACE_ADD,
+    MIRROR_TINT,
     MIRROR_UNWIND,
     OPAQUE,
     RECEIVER_BIT,
@@ -282,6 +284,10 @@ class MirrorSpec:
     # mirror and in the teaching modes that show what lies outside the mirror.
     reflected_sources: Mapping[str, str] = field(default_factory=dict)
     cut_sources: tuple[str, ...] = ()  # sources whose rig reflection is there but cut whole (drawn as above)
+    # Shaded from its material (None: the book's constant ``alpha``): the mesh, the same
+    # surface, whose colour is the Fresnel reflectance the reflection is multiplied by;
+    # the mirror's own material then gives its surface and its alpha (1 − reflectance).
+    tint: str | None = None
 
     def computed_sources(self, geometry: tuple[str, ...]) -> tuple[str, ...]:
         """The meshes this mirror reflects with R (the rest of what it shows is ``reflected``)."""
@@ -570,12 +576,30 @@ def _mirror_surface(
     """
     tag = "/".join(chain)
     ident = {"chain": chain, "level": level}
-    return [
+    surface = [
         DrawPass(
             f"mirror surface {tag}", (mirror.mesh,), MIRROR_SURFACE,
             stencil_ref=level, matrix=matrix, light_matrix=matrix, alpha=mirror.alpha, clip_planes=clips,
             kind=PassKind.SURFACE, **ident,  # type: ignore[arg-type]
         ),
+    ]
+    if mirror.tint is not None:
+        # Shaded from its material: the reflection times the Fresnel reflectance, then
+        # the surface added with its own alpha (1 − the reflectance).
+        surface = [
+            DrawPass(
+                f"mirror reflectance {tag}", (mirror.tint,), MIRROR_TINT,
+                stencil_ref=level, matrix=matrix, light_matrix=matrix, clip_planes=clips, ambient=False,
+                kind=PassKind.SURFACE, **ident,  # type: ignore[arg-type]
+            ),
+            DrawPass(
+                f"mirror surface {tag}", (mirror.mesh,), MIRROR_SURFACE_ADD,
+                stencil_ref=level, matrix=matrix, light_matrix=matrix, clip_planes=clips,
+                kind=PassKind.SURFACE, **ident,  # type: ignore[arg-type]
+            ),
+        ]
+    return [
+        *surface,
         DrawPass(
             f"mirror unwind {tag}", (mirror.mesh,), MIRROR_UNWIND,
             stencil_ref=level, matrix=matrix, clip_planes=clips, kind=PassKind.UNWIND,

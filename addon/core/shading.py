@@ -433,6 +433,14 @@ def ggx_highlight(n: FloatArray, to_eye: FloatArray, to_light: FloatArray, f0: F
     return np.asarray(fresnel * (np.pi * d * g / (4.0 * nv))[:, None])
 
 
+def _toward_eye(eye: FloatArray, p: FloatArray) -> FloatArray:
+    """Unit vectors from points ``p`` (M, 3) toward ``eye``: (3,) a position, or (4,)
+    homogeneous, w = 0 a direction (an orthographic view)."""
+    e = np.asarray(eye, dtype=np.float64)
+    to_eye = np.broadcast_to(e[:3], p.shape).copy() if e.shape == (4,) and e[3] == 0.0 else e[:3] - p
+    return np.asarray(to_eye / np.maximum(np.sqrt(np.einsum("ij,ij->i", to_eye, to_eye)), 1e-12)[:, None])
+
+
 def shade(
     positions: FloatArray,
     normals: FloatArray,
@@ -467,7 +475,7 @@ def shade(
         values = np.zeros((p.shape[0], 4 * len(g.attributes))) if attributes is None else (
             np.asarray(attributes, dtype=np.float64).reshape(p.shape[0], -1))
         inputs = {f"attr{i}": values[:, 4 * i:4 * i + 4] for i in range(len(g.attributes))}
-        inputs["position"], inputs["normal"] = p, n
+        inputs["position"], inputs["normal"], inputs["view"] = p, n, _toward_eye(eye, p)
         out = evaluate(g, inputs)
         base, alpha, emission, spec_rgb = out["diffuse"], out["alpha"], out["emission"], out["specular"]
         if "roughness" in out:
@@ -482,10 +490,7 @@ def shade(
         base = np.broadcast_to(np.asarray(material.base_color[:3], dtype=np.float64), p.shape)
         alpha = np.full(p.shape[0], material.base_color[3])
     rgb = np.empty((p.shape[0], 4))
-    e = np.asarray(eye, dtype=np.float64)
-    # ``eye`` (3,) a position, or (4,) homogeneous: w = 0 a direction (an orthographic view).
-    to_eye = np.broadcast_to(e[:3], p.shape).copy() if e.shape == (4,) and e[3] == 0.0 else e[:3] - p
-    to_eye /= np.maximum(np.sqrt(np.einsum("ij,ij->i", to_eye, to_eye)), 1e-12)[:, None]
+    to_eye = _toward_eye(eye, p)
     rgb[:, :3] = np.asarray(ambient) * base  # the ambient light: ambient × base colour
     rgb[:, 3] = alpha
     ggx = material.model == "GGX"

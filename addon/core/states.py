@@ -29,6 +29,8 @@ __all__ = [
     "MARK_STENCIL",
     "MIRROR_BACK",
     "MIRROR_SURFACE",
+    "MIRROR_SURFACE_ADD",
+    "MIRROR_TINT",
     "MIRROR_UNWIND",
     "OPAQUE",
     "RECEIVER_BIT",
@@ -137,6 +139,17 @@ REFLECT = pipeline_state(stencil=stencil_ops(F.EQUAL), read_mask=LEVEL_MASK)
 # it visible), both sides.
 MIRROR_SURFACE = pipeline_state(depth_func=F.ALWAYS, stencil=stencil_ops(F.EQUAL), read_mask=LEVEL_MASK,
                                 blend=BlendDesc.alpha_blend(), cull=CullMode.NONE)
+# A mirror shaded from its material: its reflection first multiplied by the Fresnel
+# reflectance (RGB dst · src: ZERO / SRC_COLOR, alpha kept), then its surface added with
+# its alpha, 1 − the reflectance (SRC_ALPHA / ONE); depth as MIRROR_SURFACE.
+MIRROR_TINT = pipeline_state(depth_func=F.ALWAYS, depth_write=False, stencil=stencil_ops(F.EQUAL),
+                             read_mask=LEVEL_MASK, cull=CullMode.NONE,
+                             blend=BlendDesc(True, Blend.ZERO, Blend.SRC_COLOR, BlendOp.ADD, 0xF,
+                                             Blend.ZERO, Blend.ONE, BlendOp.ADD))
+MIRROR_SURFACE_ADD = pipeline_state(depth_func=F.ALWAYS, stencil=stencil_ops(F.EQUAL), read_mask=LEVEL_MASK,
+                                    cull=CullMode.NONE,
+                                    blend=BlendDesc(True, Blend.SRC_ALPHA, Blend.ONE, BlendOp.ADD, 0xF,
+                                                    Blend.ZERO, Blend.ONE, BlendOp.ADD))
 # The level back down (EQUAL / DECR), stencil only, no depth test.
 MIRROR_UNWIND = pipeline_state(depth_enable=False, depth_write=False, stencil=stencil_ops(F.EQUAL, Op.DECR),
                                read_mask=LEVEL_MASK, write_mask=LEVEL_MASK, blend=BlendDesc.no_color(),
