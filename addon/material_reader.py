@@ -253,7 +253,7 @@ class _Reader:
             if out == "Fac":
                 return b.op("avg", [attr], size=1)
             return b.as_vector(attr)
-        if kind in ("TEX_CHECKER", "TEX_BRICK", "TEX_GRADIENT", "TEX_WAVE", "TEX_IMAGE", "TEX_VORONOI"):
+        if kind in ("TEX_CHECKER", "TEX_BRICK", "TEX_GRADIENT", "TEX_WAVE", "TEX_IMAGE", "TEX_VORONOI", "TEX_NOISE"):
             return self.texture(node, out)
         if kind == "MAPPING":
             v = self.inp(node, "Vector", 3)
@@ -370,6 +370,8 @@ class _Reader:
                                           int(node.squash_frequency)), 4)
         elif kind == "TEX_VORONOI":
             return self.voronoi(node, vector, out)
+        elif kind == "TEX_NOISE":
+            return self.noise(node, vector, out)
         elif kind == "TEX_GRADIENT":
             f = b.op("gradient", [vector], (node.gradient_type,), 1)
             return f if out == "Fac" else b.as_vector(f)
@@ -413,6 +415,23 @@ class _Reader:
             raise Unsupported(f"the {out} output of voronoi texture '{node.name}' is not one the stencil render reads")
         result = b.op("voronoi", args, (node.distance, "color", _CELL_HASH), 4)
         return b.op("swz", [result], (3,), 1) if out == "Distance" else b.op("swz", [result], (0, 1, 2), 3)
+
+    def noise(self, node: bpy.types.Node, vector: int, out: str) -> int:
+        """Noise in 3D, fBM, no distortion, constant detail, roughness and lacunarity."""
+        b = self.b
+        values = [constant(node.inputs.get(n)) for n in ("Detail", "Roughness", "Lacunarity", "Distortion")]
+        kind = getattr(node, "noise_type", "FBM")
+        if (getattr(node, "noise_dimensions", "3D") != "3D" or kind != "FBM"
+                or not all(isinstance(v, float) for v in values[:2]) or values[3] not in (None, 0.0)
+                or (values[2] is not None and not isinstance(values[2], float))):
+            raise Unsupported(f"noise texture '{node.name}' is read in 3D fBM with constant Detail, Roughness and "
+                              "Lacunarity and Distortion 0 only")
+        detail, roughness = float(values[0]), float(values[1])  # type: ignore[arg-type]
+        lacunarity = float(values[2]) if isinstance(values[2], float) else 2.0
+        normalize = bool(getattr(node, "normalize", True))
+        result = b.op("noise", [vector, self.inp(node, "Scale", 1)],
+                      (min(max(detail, 0.0), 15.0), min(max(roughness, 0.0), 1.0), lacunarity, normalize), 3)
+        return b.op("swz", [result], (0,), 1) if out == "Fac" else result
 
     def mix(self, node: bpy.types.Node) -> int:
         b = self.b

@@ -268,10 +268,22 @@ def voronoi_distance_manhattan(tree):
     return node.outputs["Distance"]
 
 
+def noise_colour(tree):
+    return _tex(tree, "ShaderNodeTexNoise", _coord(tree, "Object"), Scale=3.0, Detail=2.5,
+                Roughness=0.6).outputs["Color"]
+
+
+def noise_fac_ramp(tree):
+    ramp = tree.nodes.new("ShaderNodeValToRGB")
+    ramp.color_ramp.elements[0].position, ramp.color_ramp.elements[1].position = 0.35, 0.65
+    tree.links.new(_tex(tree, "ShaderNodeTexNoise", Scale=6.0).outputs["Fac"], ramp.inputs["Fac"])
+    return ramp.outputs["Color"]
+
+
 GRAPHS = [checker_uv, checker_generated, brick_uv, brick_squashed_object, gradient_mapped,
           gradient_radial_constant_ramp, wave_rings, wave_bands, colour_chain, curves, maths, attributes,
           blends_and_uv_map, image_closest_clip, image_linear_mirror, group, voronoi_cells,
-          voronoi_distance_manhattan]
+          voronoi_distance_manhattan, noise_colour, noise_fac_ramp]
 
 
 def _compare(cycles, ours, what):

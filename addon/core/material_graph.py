@@ -451,6 +451,90 @@ def _hash3(k: FloatArray, w: float | None = None) -> FloatArray:
     return np.asarray(c.astype(np.float32) / np.float32(4294967295.0), dtype=np.float64)
 
 
+def _hash_uint3(x: npt.NDArray[np.uint32], y: npt.NDArray[np.uint32], z: npt.NDArray[np.uint32]
+                ) -> npt.NDArray[np.uint32]:
+    """Cycles' hash_uint3 (lookup3 on three words)."""
+    init = np.uint32(0xDEADBEEF + (3 << 2) + 13)
+    with np.errstate(over="ignore"):
+        a = x.astype(np.uint32) + init
+        b = y.astype(np.uint32) + init
+        c = z.astype(np.uint32) + init
+        return _final(a, b, c)
+
+
+def _offset_hash(seed: float, k: float) -> float:
+    """Cycles' hash_float2_to_float((seed, k)) (lookup3 on two words), in float32."""
+    init = np.uint32(0xDEADBEEF + (2 << 2) + 13)
+    with np.errstate(over="ignore"):
+        a = np.array([init + np.float32(seed).view(np.uint32)], dtype=np.uint32)
+        b = np.array([init + np.float32(k).view(np.uint32)], dtype=np.uint32)
+        c = np.array([init], dtype=np.uint32)
+        h = _final(a, b, c)
+    return float(np.float32(h[0]) / np.float32(4294967295.0))
+
+
+def _perlin(p: FloatArray) -> FloatArray:
+    """Cycles' perlin_3d at points (M, 3), scaled as its snoise_3d (0.982), with its
+    precision correction of large coordinates."""
+    q = p.astype(np.float32).astype(np.float64)
+    q = np.fmod(q, 100000.0) + 0.5 * (np.abs(q) >= 1000000.0)
+    cell = np.floor(q)
+    f = q - cell
+    c = cell.astype(np.int64)
+    fade = f * f * f * (f * (f * 6.0 - 15.0) + 10.0)
+
+    def grad(ix: int, iy: int, iz: int) -> FloatArray:
+        h = _hash_uint3(*(((c[:, i] + o) & 0xFFFFFFFF).astype(np.uint32) for i, o in enumerate((ix, iy, iz))))
+        h = (h & np.uint32(15)).astype(np.int64)
+        x, y, z = f[:, 0] - ix, f[:, 1] - iy, f[:, 2] - iz
+        u = np.where(h < 8, x, y)
+        vt = np.where((h == 12) | (h == 14), x, z)
+        v = np.where(h < 4, y, vt)
+        return np.asarray(np.where(h & 1, -u, u) + np.where(h & 2, -v, v))
+
+    u, v, w = fade[:, 0], fade[:, 1], fade[:, 2]
+
+    def lerp(a: FloatArray, b: FloatArray, t: FloatArray) -> FloatArray:
+        return np.asarray(a * (1.0 - t) + b * t)
+
+    x00 = lerp(grad(0, 0, 0), grad(1, 0, 0), u)
+    x10 = lerp(grad(0, 1, 0), grad(1, 1, 0), u)
+    x01 = lerp(grad(0, 0, 1), grad(1, 0, 1), u)
+    x11 = lerp(grad(0, 1, 1), grad(1, 1, 1), u)
+    return 0.982 * lerp(lerp(x00, x10, v), lerp(x01, x11, v), w)
+
+
+def _fbm(p: FloatArray, detail: float, roughness: float, lacunarity: float, normalize: bool) -> FloatArray:
+    """Cycles' noise_fbm of snoise_3d."""
+    fscale, amp, maxamp = 1.0, 1.0, 0.0
+    total = np.zeros(p.shape[0])
+    for _ in range(int(detail) + 1):
+        total = total + _perlin(fscale * p) * amp
+        maxamp += amp
+        amp *= roughness
+        fscale *= lacunarity
+    rmd = detail - np.floor(detail)
+    if rmd != 0.0:
+        more = total + _perlin(fscale * p) * amp
+        if normalize:
+            return np.asarray((1 - rmd) * (0.5 * total / maxamp + 0.5) + rmd * (0.5 * more / (maxamp + amp) + 0.5))
+        return np.asarray((1 - rmd) * total + rmd * more)
+    return np.asarray(0.5 * total / maxamp + 0.5 if normalize else total)
+
+
+def _noise(p: FloatArray, scale: FloatArray, params: tuple[Any, ...]) -> FloatArray:
+    """Cycles' Noise texture (3D, fBM, no distortion): (value, and two more at Cycles'
+    random offsets as the colour's green and blue)."""
+    detail, roughness, lacunarity, normalize = params
+    q = p[:, :3] * _f(scale)
+    value = _fbm(q, detail, roughness, lacunarity, normalize)
+    channels = [value]
+    for seed in (3.0, 4.0):  # (0, 1, 2 are the distortion's)
+        offset = np.array([100.0 + _offset_hash(seed, k) * 100.0 for k in (0.0, 1.0, 2.0)])
+        channels.append(_fbm(q + offset, detail, roughness, lacunarity, normalize))
+    return np.stack(channels, axis=1)
+
+
 def _pcg3(k: npt.NDArray[np.int64]) -> FloatArray:
     """Cycles' hash_int3_to_float3 (``hash_pcg3d_i``, Jarzynski and Olano's PCG3D on
     signed 32-bit integers, masked to 31 bits, over 0x7fffffff) of cells (M, 3)."""
@@ -679,6 +763,8 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
         return _wave(a[0], a[1], a[2], *p)
     if k == "normal_map":
         return _normal_map(a[0], a[1], a[2], a[3], p[0])
+    if k == "noise":
+        return _noise(a[0], a[1], p)
     if k == "voronoi":
         return _voronoi(a[0], a[1], a[2], p[0], p[1], p[2] == "pcg")
     if k == "image":
@@ -947,6 +1033,49 @@ vec3 sp_normal_map(vec3 colour, float strength, vec4 tangent, vec3 n, int tangen
       : sp_normalize(c);
   return sp_normalize(n + (mapped - n) * max(strength, 0.0));
 }
+uint sp_hash_uint3(uint x, uint y, uint z) {
+  uint a = 0xdeadbeefu + 25u;
+  return sp_final(x + a, y + a, z + a);
+}
+float sp_grad(uint h, vec3 f) {
+  uint k = h & 15u;
+  float u = k < 8u ? f.x : f.y;
+  float vt = (k == 12u || k == 14u) ? f.x : f.z;
+  float v = k < 4u ? f.y : vt;
+  return ((k & 1u) != 0u ? -u : u) + ((k & 2u) != 0u ? -v : v);
+}
+float sp_perlin(vec3 p) {
+  p = mod(p, 100000.0) * step(0.0, p) - mod(-p, 100000.0) * step(0.0, -p)
+      + 0.5 * vec3(greaterThanEqual(abs(p), vec3(1000000.0)));
+  vec3 cell = floor(p);
+  vec3 f = p - cell;
+  uvec3 c = uvec3(ivec3(cell));
+  vec3 w = f * f * f * (f * (f * 6.0 - 15.0) + 10.0);
+  float x00 = mix(sp_grad(sp_hash_uint3(c.x, c.y, c.z), f), sp_grad(sp_hash_uint3(c.x + 1u, c.y, c.z), f - vec3(1, 0, 0)), w.x);
+  float x10 = mix(sp_grad(sp_hash_uint3(c.x, c.y + 1u, c.z), f - vec3(0, 1, 0)),
+                  sp_grad(sp_hash_uint3(c.x + 1u, c.y + 1u, c.z), f - vec3(1, 1, 0)), w.x);
+  float x01 = mix(sp_grad(sp_hash_uint3(c.x, c.y, c.z + 1u), f - vec3(0, 0, 1)),
+                  sp_grad(sp_hash_uint3(c.x + 1u, c.y, c.z + 1u), f - vec3(1, 0, 1)), w.x);
+  float x11 = mix(sp_grad(sp_hash_uint3(c.x, c.y + 1u, c.z + 1u), f - vec3(0, 1, 1)),
+                  sp_grad(sp_hash_uint3(c.x + 1u, c.y + 1u, c.z + 1u), f - vec3(1, 1, 1)), w.x);
+  return 0.982 * mix(mix(x00, x10, w.y), mix(x01, x11, w.y), w.z);
+}
+float sp_fbm(vec3 p, float detail, float roughness, float lacunarity, int normalize) {
+  float fscale = 1.0, amp = 1.0, maxamp = 0.0, total = 0.0;
+  for (int i = 0; i <= int(detail); i++) {
+    total += sp_perlin(fscale * p) * amp;
+    maxamp += amp;
+    amp *= roughness;
+    fscale *= lacunarity;
+  }
+  float rmd = detail - floor(detail);
+  if (rmd != 0.0) {
+    float more = total + sp_perlin(fscale * p) * amp;
+    return normalize != 0 ? mix(0.5 * total / maxamp + 0.5, 0.5 * more / (maxamp + amp) + 0.5, rmd)
+                          : mix(total, more, rmd);
+  }
+  return normalize != 0 ? 0.5 * total / maxamp + 0.5 : total;
+}
 float sp_fresnel_dielectric(float c, float eta) {
   float g = eta * eta - 1.0 + c * c;
   if (g <= 0.0) { return 1.0; }
@@ -1098,6 +1227,14 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
         return f"sp_wave({a[0]}.xyz, {a[1]}, {a[2]}, {0 if p[0] == 'BANDS' else 1}, {direction}, {profile})"
     if k == "normal_map":
         return f"sp_normal_map({a[0]}, {a[1]}, {a[2]}, {a[3]}, {1 if p[0] == 'TANGENT' else 0})"
+    if k == "noise":
+        detail, roughness, lacunarity, normalize = p
+        offsets = [[100.0 + _offset_hash(seed, kk) * 100.0 for kk in (0.0, 1.0, 2.0)] for seed in (3.0, 4.0)]
+        args = f"{_literal(detail)}, {_literal(roughness)}, {_literal(lacunarity)}, {1 if normalize else 0}"
+        q = f"({a[0]}.xyz * {a[1]})"
+        parts = [f"sp_fbm({q}, {args})"] + [
+            f"sp_fbm({q} + vec3({', '.join(_literal(v) for v in o)}), {args})" for o in offsets]
+        return f"vec3({', '.join(parts)})"
     if k == "voronoi":
         metric = ("EUCLIDEAN", "MANHATTAN", "CHEBYCHEV").index(p[0])
         call = f"sp_voronoi({a[0]}.xyz, {a[1]}, {a[2]}, {metric}, {1 if p[1] == 'position' else 0})"
