@@ -71,6 +71,24 @@ def _table(rows: npt.NDArray[np.float32]) -> Texture:
     return cached
 
 
+_RAMPS: dict[tuple[object, ...], Texture] = {}
+_CURVES: dict[tuple[object, ...], Texture] = {}  # RGB Curves' tables, by their points
+
+
+def _ramp_table(ramp: bpy.types.ColorRamp) -> Texture:
+    """A Color Ramp's table (Cycles': ``LUT_SIZE`` samples of ``evaluate``), made again
+    only when its stops or modes change (256 evaluations per frame cost ~1 ms)."""
+    key = (ramp.interpolation, ramp.color_mode, ramp.hue_interpolation,
+           tuple((float(e.position), tuple(float(c) for c in e.color)) for e in ramp.elements))
+    found = _RAMPS.get(key)
+    if found is None:
+        rows = np.array([tuple(ramp.evaluate(i / (LUT_SIZE - 1))) for i in range(LUT_SIZE)], dtype=np.float32)
+        if len(_RAMPS) > 256:
+            _RAMPS.clear()
+        found = _RAMPS[key] = _table(rows)
+    return found
+
+
 def shininess(roughness: float) -> float:
     """The Blinn-Phong exponent of a roughness (Beckmann's α = roughness²)."""
     return float(np.clip(2.0 / max(roughness, 0.05) ** 4 - 2.0, 1.0, 512.0))
@@ -281,8 +299,7 @@ class _Reader:
                         (blend, bool(node.use_clamp)), 3)
         if kind == "VALTORGB":
             ramp = node.color_ramp
-            rows = np.array([tuple(ramp.evaluate(i / (LUT_SIZE - 1))) for i in range(LUT_SIZE)], dtype=np.float32)
-            table = b.texture(_table(rows))
+            table = b.texture(_ramp_table(ramp))
             looked = b.op("lut", [self.inp(node, "Fac", 1)],
                           (table, ramp.interpolation != "CONSTANT", False, 0.0, 1.0, "ramp"), 4)
             return b.op("swz", [looked], (3,), 1) if out == "Alpha" else b.op("swz", [looked], (0, 1, 2), 3)
@@ -455,19 +472,26 @@ class _Reader:
     def curves(self, node: bpy.types.Node) -> int:
         b = self.b
         mapping = node.mapping
-        mapping.initialize()
         curves = list(mapping.curves)
         xs = [p.location[0] for c in curves for p in c.points]
         lo, hi = (min(xs), max(xs)) if xs else (0.0, 1.0)
         span = hi - lo if hi > lo else 1.0
-        rows = np.ones((LUT_SIZE, 4), dtype=np.float32)
-        combined = curves[3] if len(curves) > 3 else None
-        for i in range(LUT_SIZE):
-            t = lo + i / (LUT_SIZE - 1) * span
-            c = mapping.evaluate(combined, t) if combined is not None else t
-            for ch in range(3):
-                rows[i, ch] = mapping.evaluate(curves[ch], c)
-        table = b.texture(_table(rows))
+        key = (mapping.extend, tuple(tuple((tuple(p.location), p.handle_type) for p in c.points) for c in curves),
+               tuple(mapping.black_level), tuple(mapping.white_level))
+        texture = _CURVES.get(key)
+        if texture is None:
+            mapping.initialize()
+            rows = np.ones((LUT_SIZE, 4), dtype=np.float32)
+            combined = curves[3] if len(curves) > 3 else None
+            for i in range(LUT_SIZE):
+                t = lo + i / (LUT_SIZE - 1) * span
+                c = mapping.evaluate(combined, t) if combined is not None else t
+                for ch in range(3):
+                    rows[i, ch] = mapping.evaluate(curves[ch], c)
+            if len(_CURVES) > 256:
+                _CURVES.clear()
+            texture = _CURVES[key] = _table(rows)
+        table = b.texture(texture)
         colour = self.inp(node, "Color", 3)
         looked = b.op("lut", [colour], (table, True, mapping.extend == "EXTRAPOLATED", lo, span, "rgb"), 3)
         fac = self.inp(node, "Fac", 1)

@@ -335,6 +335,80 @@ def bench_textured_demo() -> None:
         extension.unregister()
 
 
+def bench_material_heavy() -> None:
+    """#19's second speed target: a material-heavy scene (24 spheres, each its own node
+    graph: image, checker, brick, noise, voronoi and wave textures through ramps, mixes
+    and a normal map, on Principled BSDFs; a floor of bricks; three suns) F12 through the
+    engine at 1920x1080 against Workbench F12 (AA off), interleaved in one process."""
+    import bpy
+
+    extension = load_extension()
+    shaders = importlib.import_module("stencil_passes.addon.gpu.shaders")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    extension.register()
+    try:
+        scene = bpy.context.scene
+        scene.render.resolution_x, scene.render.resolution_y = 1920, 1080
+        image = bpy.data.images.new("Tiles", 64, 64)
+        image.pixels.foreach_set(
+            __import__("numpy").random.default_rng(3).random(64 * 64 * 4).astype("float32"))
+        kinds = ("ShaderNodeTexChecker", "ShaderNodeTexBrick", "ShaderNodeTexNoise", "ShaderNodeTexVoronoi",
+                 "ShaderNodeTexWave", "ShaderNodeTexImage")
+        for i in range(24):
+            mat = bpy.data.materials.new(f"M{i}")
+            if bpy.app.version < (5, 0, 0):
+                mat.use_nodes = True
+            nodes, links = mat.node_tree.nodes, mat.node_tree.links
+            bsdf = nodes["Principled BSDF"]
+            tex = nodes.new(kinds[i % len(kinds)])
+            if tex.bl_idname == "ShaderNodeTexImage":
+                tex.image = image
+            coords = nodes.new("ShaderNodeTexCoord")
+            links.new(coords.outputs["UV" if i % 2 else "Object"], tex.inputs["Vector"])
+            ramp = nodes.new("ShaderNodeValToRGB")
+            ramp.color_ramp.elements[0].color = (0.1 + 0.03 * i, 0.2, 0.5, 1.0)
+            links.new(tex.outputs[1] if tex.bl_idname != "ShaderNodeTexImage" else tex.outputs[0], ramp.inputs[0])
+            mix = nodes.new("ShaderNodeMix")
+            mix.data_type, mix.blend_type = "RGBA", "MULTIPLY"
+            links.new(ramp.outputs[0], mix.inputs[6])
+            links.new(tex.outputs[0], mix.inputs[7])
+            links.new(mix.outputs[2], bsdf.inputs["Base Color"])
+            if i % 3 == 0:
+                nmap = nodes.new("ShaderNodeNormalMap")
+                links.new(tex.outputs[0], nmap.inputs["Color"])
+                links.new(nmap.outputs[0], bsdf.inputs["Normal"])
+            bpy.ops.mesh.primitive_uv_sphere_add(segments=48, ring_count=24, radius=0.8,
+                                                 location=((i % 6) * 2.0 - 5.0, (i // 6) * 2.0 - 3.0, 0.8))
+            bpy.context.active_object.data.materials.append(mat)
+            bpy.ops.object.shade_smooth()
+        bpy.ops.mesh.primitive_plane_add(size=20)
+        floor = bpy.data.materials.new("Floor")
+        if bpy.app.version < (5, 0, 0):
+            floor.use_nodes = True
+        brick = floor.node_tree.nodes.new("ShaderNodeTexBrick")
+        floor.node_tree.links.new(brick.outputs[0], floor.node_tree.nodes["Principled BSDF"].inputs["Base Color"])
+        bpy.context.active_object.data.materials.append(floor)
+        for k, rotation in enumerate(((0.6, 0.2, 0.0), (0.9, -0.4, 1.0), (0.3, 0.5, 2.0))):
+            sun = bpy.data.objects.new(f"Sun{k}", bpy.data.lights.new(f"Sun{k}", "SUN"))
+            sun.data.energy = 2.0 - 0.5 * k
+            sun.rotation_euler = rotation
+            scene.collection.objects.link(sun)
+        cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+        cam.location, cam.rotation_euler = (0.0, -13.0, 9.0), (0.95, 0.0, 0.0)
+        scene.collection.objects.link(cam)
+        scene.camera = cam
+        compiled: list[int] = []
+        wb_times, sp_times = interleaved_f12(bpy, scene, lambda: compiled.append(shaders.compiled_count()))
+        wb, sp = min(wb_times), min(sp_times)
+        print(f"material-heavy F12 (Stencil Passes engine, GPU), 25 node graphs, 1920x1080: {sp:.3f} s (median "
+              f"{statistics.median(sp_times):.3f} s); Workbench AA off: {wb:.3f} s (median "
+              f"{statistics.median(wb_times):.3f} s); ratio {sp / wb:.2f} (of medians "
+              f"{statistics.median(sp_times) / statistics.median(wb_times):.2f}; target <= 0.6); shaders compiled "
+              f"over {REPEAT} unchanged frames: {shaders.compiled_count() - compiled[0]}")
+    finally:
+        extension.unregister()
+
+
 def bench_shadow_update() -> None:
     """A shadow rig's update after a light move, for a 1,000,000-vertex caster (the
     geometry-nodes projection, evaluated by the depsgraph), against a numpy round trip
@@ -557,6 +631,7 @@ if __name__ == "__main__":
         bench_composite()
     if not only or "textured" in only:
         bench_textured_demo()
+        bench_material_heavy()
     if not only or "rig" in only:
         bench_rig(100_000)
         bench_rig(2_000_000) if "small" not in only else None

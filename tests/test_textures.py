@@ -453,3 +453,20 @@ def test_a_normal_map_as_cycles(fresh, gpu_ready, tmp_path, space):
         ratio = ours[lit].sum(axis=1) / cycles[lit].sum(axis=1)
         assert abs(np.median(ratio) - 1.0) < 0.03, (executor, np.median(ratio))
         assert np.mean(np.abs(ratio - 1.0) <= 0.05) > 0.95, (executor, np.quantile(np.abs(ratio - 1), 0.95))
+
+
+def test_a_ramp_or_curve_edited_between_frames_shows_its_edit(fresh, gpu_ready):
+    """Ramp and curve tables are kept across frames by their stops and points: an edit
+    makes a new table (the next frame shows it), an unchanged ramp does not."""
+    bpy = fresh
+    mat = node_material(bpy, "Ramped", lambda tree: _glow(tree, gradient_mapped(tree)))
+    _plane(bpy, mat)
+    scene = bpy.context.scene
+    render = ext("addon.render")
+    before = render.render_frame(scene, executor="GPU").color
+    again = render.render_frame(scene, executor="GPU").color
+    assert np.array_equal(before, again)
+    ramp = next(n for n in mat.node_tree.nodes if n.type == "VALTORGB").color_ramp
+    ramp.elements[0].color = (0.9, 0.9, 0.0, 1.0)
+    after = render.render_frame(scene, executor="GPU").color
+    assert np.abs(after - before).max() > 0.3

@@ -63,7 +63,8 @@ class Graph:
     """Operations and the indices of the four outputs (diffuse RGB, alpha, emission RGB,
     highlight RGB); the per-corner attributes and the textures they read (each a
     ``shading.Texture``). ``key`` identifies the code: two graphs with the same key
-    compile to the same shader (its constants are in the code)."""
+    compile to the same shader (its constants are in the code); it is a digest of the
+    operations, outputs and attribute names, so no code is generated to know it."""
 
     ops: tuple[Op, ...]
     diffuse: int
@@ -1399,7 +1400,11 @@ class Builder:
         graph = Graph(tuple(ops), remap[diffuse], remap[alpha], remap[emission], remap[specular],
                       remap[roughness] if roughness >= 0 else -1, remap[normal] if normal >= 0 else -1,
                       tuple(self.attributes[i] for i in used_attrs), tuple(self.textures[i] for i in used_textures))
-        return replace(graph, key=_digest(glsl(graph)))
+        # The code is a function of the operations, the outputs and the attributes' names
+        # (a tangent is carried differently): hashed as they are, no GLSL made per frame.
+        shape = (graph.ops, graph.diffuse, graph.alpha, graph.emission, graph.specular, graph.roughness,
+                 graph.normal, graph.attributes, len(graph.textures))
+        return replace(graph, key=_digest(repr(shape)))
 
 
 def _digest(text: str) -> str:
