@@ -307,6 +307,19 @@ def bench_rig(target_triangles: int) -> None:
         extension.unregister()
 
 
+def shading_report(bpy, scene, shaders, what: str) -> None:  # type: ignore[no-untyped-def]
+    """Print ``interleaved_f12`` of ``scene`` against #19's target, and how many shaders
+    the unchanged frames after the warm-up compiled (none, when graphs are kept)."""
+    compiled: list[int] = []
+    wb_times, sp_times = interleaved_f12(bpy, scene, lambda: compiled.append(shaders.compiled_count()))
+    wb, sp = min(wb_times), min(sp_times)
+    print(f"{what} F12 (Stencil Passes engine, GPU), 1920x1080: {sp:.3f} s (median "
+          f"{statistics.median(sp_times):.3f} s); Workbench AA off: {wb:.3f} s (median "
+          f"{statistics.median(wb_times):.3f} s); ratio {sp / wb:.2f} (of medians "
+          f"{statistics.median(sp_times) / statistics.median(wb_times):.2f}; target <= 0.6); shaders compiled "
+          f"over {REPEAT} unchanged frames: {shaders.compiled_count() - compiled[0]}")
+
+
 def bench_textured_demo() -> None:
     """#19's speed target: the book's demo (Checker floor, Brick wall: procedural node
     graphs per pixel) F12 through the engine at 1920x1080 against Workbench F12 (AA off)
@@ -323,14 +336,7 @@ def bench_textured_demo() -> None:
     extension.register()
     try:
         scene = stencil_demo.build(bpy.context.scene, 1920, 1080)
-        compiled: list[int] = []
-        wb_times, sp_times = interleaved_f12(bpy, scene, lambda: compiled.append(shaders.compiled_count()))
-        wb, sp = min(wb_times), min(sp_times)
-        print(f"textured demo F12 (Stencil Passes engine, GPU), 1920x1080: {sp:.3f} s (median "
-              f"{statistics.median(sp_times):.3f} s); Workbench AA off: {wb:.3f} s (median "
-              f"{statistics.median(wb_times):.3f} s); ratio {sp / wb:.2f} (of medians "
-              f"{statistics.median(sp_times) / statistics.median(wb_times):.2f}; target <= 0.6); shaders compiled "
-              f"over {REPEAT} unchanged frames: {shaders.compiled_count() - compiled[0]}")
+        shading_report(bpy, scene, shaders, "textured demo")
     finally:
         extension.unregister()
 
@@ -397,14 +403,7 @@ def bench_material_heavy() -> None:
         cam.location, cam.rotation_euler = (0.0, -13.0, 9.0), (0.95, 0.0, 0.0)
         scene.collection.objects.link(cam)
         scene.camera = cam
-        compiled: list[int] = []
-        wb_times, sp_times = interleaved_f12(bpy, scene, lambda: compiled.append(shaders.compiled_count()))
-        wb, sp = min(wb_times), min(sp_times)
-        print(f"material-heavy F12 (Stencil Passes engine, GPU), 25 node graphs, 1920x1080: {sp:.3f} s (median "
-              f"{statistics.median(sp_times):.3f} s); Workbench AA off: {wb:.3f} s (median "
-              f"{statistics.median(wb_times):.3f} s); ratio {sp / wb:.2f} (of medians "
-              f"{statistics.median(sp_times) / statistics.median(wb_times):.2f}; target <= 0.6); shaders compiled "
-              f"over {REPEAT} unchanged frames: {shaders.compiled_count() - compiled[0]}")
+        shading_report(bpy, scene, shaders, "material-heavy (25 node graphs)")
     finally:
         extension.unregister()
 

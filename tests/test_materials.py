@@ -370,6 +370,12 @@ def test_a_principled_bsdf_shares_its_energy_as_cycles(fresh, gpu_ready, tmp_pat
     cycles, _ = both(bpy, tmp_path)
     lit = cycles.max(axis=2) > 0.02
     assert lit.sum() > 300
+    lit_as_cycles(bpy, scene, tmp_path, cycles, lit)
+
+
+def lit_as_cycles(bpy, scene, tmp_path, cycles, lit):
+    """#19 point 2's measure, on both devices: over the ``lit`` pixels, the median ratio
+    to Cycles within 3 % and 95 % of the pixels within 5 %."""
     for executor in ("REFERENCE", "GPU"):
         scene.stencil_passes.executor = executor
         ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")

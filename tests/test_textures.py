@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import ext
-from test_materials import both, node_material, rgb_of
+from test_materials import both, lit_as_cycles, node_material, rgb_of
 
 SIZE = 64
 
@@ -400,12 +400,7 @@ def test_a_roughness_map_as_cycles(fresh, gpu_ready, tmp_path):
     cycles = _cycles(bpy, scene, tmp_path)
     lit = cycles.max(axis=2) > 0.02
     assert lit.mean() > 0.5
-    for executor in ("REFERENCE", "GPU"):
-        scene.stencil_passes.executor = executor
-        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
-        ratio = ours[lit].sum(axis=1) / cycles[lit].sum(axis=1)
-        assert abs(np.median(ratio) - 1.0) < 0.03, (executor, np.median(ratio))
-        assert np.mean(np.abs(ratio - 1.0) <= 0.05) > 0.95, (executor, np.quantile(np.abs(ratio - 1), 0.95))
+    lit_as_cycles(bpy, scene, tmp_path, cycles, lit)
 
 
 @pytest.mark.parametrize("space", ["TANGENT", "WORLD"])
@@ -447,12 +442,7 @@ def test_a_normal_map_as_cycles(fresh, gpu_ready, tmp_path, space):
     lit = cycles.max(axis=2) > 0.02
     assert lit.mean() > 0.5
     assert np.ptp(cycles[lit].sum(axis=1)) > 0.2  # the map shows: a test that can fail
-    for executor in ("REFERENCE", "GPU"):
-        scene.stencil_passes.executor = executor
-        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
-        ratio = ours[lit].sum(axis=1) / cycles[lit].sum(axis=1)
-        assert abs(np.median(ratio) - 1.0) < 0.03, (executor, np.median(ratio))
-        assert np.mean(np.abs(ratio - 1.0) <= 0.05) > 0.95, (executor, np.quantile(np.abs(ratio - 1), 0.95))
+    lit_as_cycles(bpy, scene, tmp_path, cycles, lit)
 
 
 def test_a_ramp_or_curve_edited_between_frames_shows_its_edit(fresh, gpu_ready):
