@@ -271,7 +271,8 @@ class _Reader:
             if out == "Fac":
                 return b.op("avg", [attr], size=1)
             return b.as_vector(attr)
-        if kind in ("TEX_CHECKER", "TEX_BRICK", "TEX_GRADIENT", "TEX_WAVE", "TEX_IMAGE", "TEX_VORONOI", "TEX_NOISE"):
+        if kind in ("TEX_CHECKER", "TEX_BRICK", "TEX_GRADIENT", "TEX_WAVE", "TEX_IMAGE", "TEX_VORONOI", "TEX_NOISE",
+                    "TEX_MAGIC"):
             return self.texture(node, out)
         if kind == "MAPPING":
             v = self.inp(node, "Vector", 3)
@@ -389,6 +390,10 @@ class _Reader:
             return self.voronoi(node, vector, out)
         elif kind == "TEX_NOISE":
             return self.noise(node, vector, out)
+        elif kind == "TEX_MAGIC":
+            colour = b.op("magic", [vector, self.inp(node, "Scale", 1), self.inp(node, "Distortion", 1)],
+                          (int(node.turbulence_depth),), 3)
+            return b.op("avg", [colour], size=1) if out == "Fac" else colour
         elif kind == "TEX_GRADIENT":
             f = b.op("gradient", [vector], (node.gradient_type,), 1)
             return f if out == "Fac" else b.as_vector(f)

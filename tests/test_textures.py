@@ -280,10 +280,16 @@ def noise_fac_ramp(tree):
     return ramp.outputs["Color"]
 
 
+def magic(tree):
+    node = _tex(tree, "ShaderNodeTexMagic", _coord(tree, "Object"), Scale=1.5, Distortion=1.3)
+    node.turbulence_depth = 4
+    return node.outputs["Color"]
+
+
 GRAPHS = [checker_uv, checker_generated, brick_uv, brick_squashed_object, gradient_mapped,
           gradient_radial_constant_ramp, wave_rings, wave_bands, colour_chain, curves, maths, attributes,
           blends_and_uv_map, image_closest_clip, image_linear_mirror, group, voronoi_cells,
-          voronoi_distance_manhattan, noise_colour, noise_fac_ramp]
+          voronoi_distance_manhattan, noise_colour, noise_fac_ramp, magic]
 
 
 def _compare(cycles, ours, what):

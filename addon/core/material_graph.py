@@ -536,6 +536,34 @@ def _noise(p: FloatArray, scale: FloatArray, params: tuple[Any, ...]) -> FloatAr
     return np.stack(channels, axis=1)
 
 
+# Cycles' Magic texture, step by step: (target, sign, which three of ±x ±y ±z, trig).
+_MAGIC_STEPS = (
+    ("y", -1.0, (1, -1, 1), "cos"), ("x", 1.0, (1, -1, -1), "cos"), ("z", 1.0, (-1, -1, -1), "sin"),
+    ("x", -1.0, (-1, 1, -1), "cos"), ("y", -1.0, (-1, 1, 1), "sin"), ("y", -1.0, (-1, 1, 1), "cos"),
+    ("x", 1.0, (1, 1, 1), "cos"), ("z", 1.0, (1, 1, -1), "sin"), ("x", -1.0, (-1, -1, 1), "cos"),
+    ("y", -1.0, (1, -1, 1), "sin"),
+)
+
+
+def _magic(p: FloatArray, scale: FloatArray, distortion: FloatArray, depth: int) -> FloatArray:
+    """Cycles' svm_magic of p · scale, ``depth`` turns of ``distortion``."""
+    q = p[:, :3] * _f(scale)
+    d = np.broadcast_to(distortion, (q.shape[0],)).astype(np.float64)
+    v = {"x": np.sin((q[:, 0] + q[:, 1] + q[:, 2]) * 5.0),
+         "y": np.cos((-q[:, 0] + q[:, 1] - q[:, 2]) * 5.0),
+         "z": -np.cos((-q[:, 0] - q[:, 1] + q[:, 2]) * 5.0)}
+    if depth > 0:
+        for axis in "xyz":
+            v[axis] = v[axis] * d
+    for target, sign, signs, trig in _MAGIC_STEPS[:max(0, min(depth, 10))]:
+        arg = signs[0] * v["x"] + signs[1] * v["y"] + signs[2] * v["z"]
+        v[target] = sign * (np.cos(arg) if trig == "cos" else np.sin(arg)) * d
+    out = np.stack([v["x"], v["y"], v["z"]], axis=1)
+    twice = _f(2.0 * d)
+    out = np.where(twice != 0.0, out / np.where(twice != 0.0, twice, 1.0), out)
+    return np.asarray(0.5 - out)
+
+
 def _pcg3(k: npt.NDArray[np.int64]) -> FloatArray:
     """Cycles' hash_int3_to_float3 (``hash_pcg3d_i``, Jarzynski and Olano's PCG3D on
     signed 32-bit integers, masked to 31 bits, over 0x7fffffff) of cells (M, 3)."""
@@ -766,6 +794,8 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
         return _normal_map(a[0], a[1], a[2], a[3], p[0])
     if k == "noise":
         return _noise(a[0], a[1], p)
+    if k == "magic":
+        return _magic(a[0], a[1], a[2], int(p[0]))
     if k == "voronoi":
         return _voronoi(a[0], a[1], a[2], p[0], p[1], p[2] == "pcg")
     if k == "image":
@@ -1077,6 +1107,27 @@ float sp_fbm(vec3 p, float detail, float roughness, float lacunarity, int normal
   }
   return normalize != 0 ? 0.5 * total / maxamp + 0.5 : total;
 }
+vec3 sp_magic(vec3 p, float d, int n) {
+  float x = sin((p.x + p.y + p.z) * 5.0);
+  float y = cos((-p.x + p.y - p.z) * 5.0);
+  float z = -cos((-p.x - p.y + p.z) * 5.0);
+  if (n > 0) {
+    x *= d; y *= d; z *= d;
+    y = -cos(x - y + z) * d;
+    if (n > 1) { x = cos(x - y - z) * d;
+    if (n > 2) { z = sin(-x - y - z) * d;
+    if (n > 3) { x = -cos(-x + y - z) * d;
+    if (n > 4) { y = -sin(-x + y + z) * d;
+    if (n > 5) { y = -cos(-x + y + z) * d;
+    if (n > 6) { x = cos(x + y + z) * d;
+    if (n > 7) { z = sin(x + y - z) * d;
+    if (n > 8) { x = -cos(-x - y + z) * d;
+    if (n > 9) { y = -sin(x - y + z) * d; } } } } } } } } }
+  }
+  vec3 m = vec3(x, y, z);
+  if (d != 0.0) { m /= 2.0 * d; }
+  return 0.5 - m;
+}
 float sp_fresnel_dielectric(float c, float eta) {
   float g = eta * eta - 1.0 + c * c;
   if (g <= 0.0) { return 1.0; }
@@ -1228,6 +1279,8 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
         return f"sp_wave({a[0]}.xyz, {a[1]}, {a[2]}, {0 if p[0] == 'BANDS' else 1}, {direction}, {profile})"
     if k == "normal_map":
         return f"sp_normal_map({a[0]}, {a[1]}, {a[2]}, {a[3]}, {1 if p[0] == 'TANGENT' else 0})"
+    if k == "magic":
+        return f"sp_magic({a[0]}.xyz * {a[1]}, {a[2]}, {int(p[0])})"
     if k == "noise":
         detail, roughness, lacunarity, normalize = p
         offsets = [[100.0 + _offset_hash(seed, kk) * 100.0 for kk in (0.0, 1.0, 2.0)] for seed in (3.0, 4.0)]
