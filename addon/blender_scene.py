@@ -23,6 +23,7 @@ from . import material_reader, runtime
 from .core.errors import StencilPassesError
 from .core.matrices import NonPlanarError, fit_plane, reflection_matrix
 from .core.passes import MirrorSpec, ReceiverSpec, d3d_from_gl_projection
+from .core.primitives import uv_sphere
 from .core.shading import Camera, IndexedMesh, Light, Material, MeshData, SceneData, is_closed
 from .material_reader import read_material
 
@@ -829,9 +830,45 @@ def world_background(world: bpy.types.World | None, fallback: tuple[float, ...],
             warnings.append(line)
 
     colour = material_reader.world_color(world, warn) if world is not None else None
-    if colour is not None:
+    if isinstance(colour, tuple):
         return colour
     return (float(fallback[0]), float(fallback[1]), float(fallback[2]))
+
+
+_SKY_NAME = "Stencil Passes sky"
+_SKIES: dict[tuple[float, ...], IndexedMesh] = {}
+
+
+def sky_mesh(world: bpy.types.World | None, camera: Camera, clip_end: float,
+             warnings: list[str]) -> MeshData | None:
+    """A world that varies across the sky as a mesh the sequence draws behind everything
+    (``SceneData.sky``): a sphere around the eye, inside the far clip, facing in, with the
+    World's sky material; None for a world of one colour. The sphere is kept while the
+    eye and the clip stay (a GPU keeps its buffer)."""
+    if world is None:
+        return None
+
+    def warn(line: str) -> None:
+        if line not in warnings:
+            warnings.append(line)
+
+    material = material_reader.world_color(world, warn)
+    if not isinstance(material, Material):
+        return None
+    eye = camera.position
+    radius = 0.45 * float(clip_end)
+    key = (*(round(float(v), 6) for v in eye), round(radius, 6))
+    indexed = _SKIES.get(key)
+    if indexed is None:
+        triangles, normals = uv_sphere(eye, radius, 48, 24)
+        triangles, normals = triangles[:, ::-1], -normals[:, ::-1]  # facing in
+        vertices = triangles.reshape(-1, 3)
+        indexed = IndexedMesh(vertices, normals.reshape(-1, 3), np.arange(vertices.shape[0], dtype=np.int32)
+                              .reshape(-1, 3))
+        if len(_SKIES) > 8:
+            _SKIES.clear()
+        _SKIES[key] = indexed
+    return MeshData(_SKY_NAME, None, None, material, indexed)  # type: ignore[arg-type]
 
 
 def _part_name(base: str, index: int, taken: set[str]) -> str:
@@ -1244,6 +1281,12 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
     runtime.evict_missing({o.name for o in bpy.data.objects})
     camera = camera if camera is not None else camera_data(scene, depsgraph, width, height)
     background = (*world_background(world, ambient, warnings), 1.0)
-    pure = SceneData(meshes, lights, camera, ambient, background)  # type: ignore[arg-type]
+    clip_end = float(scene.camera.data.clip_end) if scene.camera is not None and scene.camera.type == "CAMERA" \
+        else 1000.0
+    sky = sky_mesh(world, camera, clip_end, warnings)
+    if sky is not None:
+        meshes[sky.name] = sky
+    pure = SceneData(meshes, lights, camera, ambient, background,  # type: ignore[arg-type]
+                     sky.name if sky is not None else None)
     return ExtractedScene(pure, tuple(geometry), mirrors, tuple(casters), receivers, objects, mirror_names, warnings,
                           tuple(holdout))

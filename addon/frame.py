@@ -210,6 +210,7 @@ def run_frame(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph
         # Film › Transparent: the background seen by the camera is (0, 0, 0, 0), as in
         # Blender's engines; the world seen in a mirror stays opaque (as Cycles' alpha).
         passes[0] = replace(passes[0], color=(0.0, 0.0, 0.0, 0.0))
+        passes = [p for p in passes if not (getattr(p, "kind", None) == PassKind.SKY and getattr(p, "level", 1) == 0)]
     if extend is not None:
         passes += extend(extracted, passes)
     hook = after_pass

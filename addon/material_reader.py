@@ -149,7 +149,8 @@ _TEXCOORD_ATTRIBUTES = {"UV": "uv", "Generated": "generated", "Object": "object"
 class _Reader:
     """Reads one material's node tree into a ``Builder``."""
 
-    def __init__(self) -> None:
+    def __init__(self, world: bool = False) -> None:
+        self.world = world  # a World's tree: coordinates are the camera ray's direction
         self.b = Builder()
         self.memo: dict[tuple[Any, ...], int] = {}
         self.groups: list[bpy.types.Node] = []  # the group nodes being read, outermost first
@@ -182,6 +183,8 @@ class _Reader:
             return self.b.const(0.0) if size == 1 else self.zero3
         link = self.link_of(socket)
         if link is None:
+            if implicit is not None and self.world:
+                return self.b.op("sky_dir", [], (), 3)
             if implicit is not None:
                 return self.b.as_vector(self.b.attribute(implicit))
             return self.convert(self.default(socket), socket.type, size)
@@ -249,6 +252,23 @@ class _Reader:
                 return self.value(target, 1 if socket.type == "VALUE" else 3)
             finally:
                 self.groups.append(outer)
+        if kind == "TEX_COORD" and self.world:
+            if out not in ("Generated", "Normal", "Object"):
+                raise Unsupported(f"the {out} output of '{node.name}' is not one the stencil render reads in a world")
+            return b.op("sky_dir", [], (), 3)
+        if kind == "TEX_ENVIRONMENT":
+            if node.projection != "EQUIRECTANGULAR":
+                raise Unsupported(f"the {node.projection.title()} projection of '{node.name}' is not one the "
+                                  "stencil render reads")
+            image = node.image
+            texture = image_texture(image) if image is not None else None
+            if texture is None:
+                self.warnings.append(f"image '{image.name if image is not None else '(none)'}' of node "
+                                     f"'{node.name}' is missing: shown magenta, as Blender does")
+                return b.const(1.0) if out == "Alpha" else b.const(MAGENTA)
+            uv = b.op("equirect", [self.inp(node, "Vector", 3, "generated")], (), 3)
+            result = b.op("image", [uv], (b.texture(texture), node.interpolation, "REPEAT"), 4)
+            return b.op("swz", [result], (3,), 1) if out == "Alpha" else b.op("swz", [result], (0, 1, 2), 3)
         if kind == "TEX_COORD":
             name = _TEXCOORD_ATTRIBUTES.get(out)
             if name is None or (out == "Object" and node.object is not None):
@@ -608,11 +628,13 @@ class _Reader:
                         b.arith("+", self.part(x.metal), self.part(y.metal)))
 
 
-def world_color(world: bpy.types.World, warn: Callable[[str], None]) -> tuple[float, float, float] | None:
-    """The World's Background colour × strength when its Surface is a Background node
-    whose inputs fold to constants through the node set (an RGB node, a Mix, a Hue/
-    Saturation, a node group...); None otherwise (a texture varies across the sky: one
-    warning)."""
+def world_color(world: bpy.types.World, warn: Callable[[str], None]
+                ) -> tuple[float, float, float] | Material | None:
+    """The World's Background colour × strength when its Surface is a Background node:
+    a colour when its inputs fold to constants through the node set (an RGB node, a Mix,
+    a Hue/Saturation, a node group...), else the sky's material (its emission a graph
+    of the camera ray's direction: a Gradient, an Environment Texture...); None for
+    another shader or a node the reader cannot draw (one warning)."""
     tree = getattr(world, "node_tree", None)
     uses_nodes = bpy.app.version >= (5, 0, 0) or world.use_nodes
     if tree is None or not uses_nodes:
@@ -623,17 +645,20 @@ def world_color(world: bpy.types.World, warn: Callable[[str], None]) -> tuple[fl
     node = link.from_node if link is not None else None
     if node is None or node.type != "BACKGROUND":
         return None
-    reader = _Reader()
+    reader = _Reader(world=True)
     try:
         colour = reader.b.arith("*", reader.inp(node, "Color", 3), reader.inp(node, "Strength", 1))
     except Unsupported as exc:
         warn(f"World '{world.name}': {exc}")
         return None
+    for line in reader.warnings:
+        warn(f"World '{world.name}': {line}")
     value = reader.b.constant_of(colour)
     if value is None:
-        warn(f"World '{world.name}': a background that varies across the sky (a texture) is drawn in the "
-             "World's Viewport Display colour")
-        return None
+        b = reader.b
+        zero = b.const((0.0, 0.0, 0.0))
+        return Material((0.0, 0.0, 0.0, 1.0), 0.0, 1.0, None, False, (0.0, 0.0, 0.0),
+                        b.graph(zero, b.const(1.0), colour, zero))
     rgb = np.asarray(value, dtype=np.float64).reshape(-1)
     return (float(rgb[0]), float(rgb[1]), float(rgb[2]))
 

@@ -29,6 +29,10 @@ EXPECTED = {
                     (True, 0xF, B.ZERO, B.SRC_COLOR), C.NONE, True),
     "MIRROR_SURFACE_ADD": ((True, 1, F.ALWAYS), (True, L, 0xFF, Op.KEEP, Op.KEEP, Op.KEEP, F.EQUAL),
                            (True, 0xF, B.SRC_ALPHA, B.ONE), C.NONE, True),
+    # A textured world's sky: behind everything (no depth test or write), in a mirror at its level.
+    "SKY": ((True, 0, F.ALWAYS), (False,), OPAQUE, C.NONE, True),
+    "SKY_IN_MIRROR": ((True, 0, F.ALWAYS), (True, L, 0xFF, Op.KEEP, Op.KEEP, Op.KEEP, F.EQUAL), OPAQUE, C.NONE,
+                      True),
     "MIRROR_UNWIND": ((False, 0, F.LESS), (True, L, L, Op.KEEP, Op.KEEP, Op.DECR, F.EQUAL), NO_COLOR, C.NONE, True),
     "MIRROR_BACK": ((True, 1, F.LESS), (True, L, 0xFF, Op.KEEP, Op.KEEP, Op.KEEP, F.EQUAL), OPAQUE, C.NONE, True),
     "SHADOW_MARK_RECEIVER": ((True, 0, F.LESS_EQUAL), (True, L, R | S, Op.KEEP, Op.KEEP, Op.REPLACE, F.EQUAL),

@@ -154,11 +154,11 @@ def _attenuated_shader(light: Light, rgba: FloatArray) -> FragmentShader:
 
 
 def _lit_shader(mesh: MeshData, lights: list[Light], eye: FloatArray, ambient: tuple[float, float, float],
-                alpha: float | None) -> FragmentShader:
+                alpha: float | None, matrix: FloatArray | None = None) -> FragmentShader:
     """Per-pixel shading of ``mesh`` (``shading.shade``); attributes: world position (3),
     normal (3), texture coordinates (2); back faces lit with the flipped normal."""
     def shade_fragments(a: FloatArray, front: npt.NDArray[np.bool_]) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
-        rgba = shade(a[:, 0:3], a[:, 3:6], mesh.material, lights, eye, ambient, a[:, 6:8], front, a[:, 8:])
+        rgba = shade(a[:, 0:3], a[:, 3:6], mesh.material, lights, eye, ambient, a[:, 6:8], front, a[:, 8:], matrix)
         if alpha is not None:
             rgba[:, 3] = alpha
         return rgba, np.ones(a.shape[0], dtype=bool)
@@ -218,7 +218,7 @@ def draw_calls(scene: SceneData, draw: DrawPass) -> list[DrawCall]:
                 if graph is not None and graph.attributes else []
             attrs = np.concatenate([world[..., :3] / world[..., 3:4], nrm, uvs, *extra], axis=2)
             calls.append(DrawCall(pso, clip, attrs, distance, _lit_shader(mesh, lights, scene.camera.shading_eye,
-                                                                          ambient, draw.alpha)))
+                                                                          ambient, draw.alpha, m)))
             continue
         attrs = world if attenuated is not None else np.broadcast_to(
             np.asarray(draw.color, dtype=np.float64), t.shape[:2] + (4,))

@@ -743,8 +743,13 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
         return v if op.size == 1 else v[None, :]
     if k == "attr":
         return inputs[f"attr{p[0]}"]
-    if k in ("position", "normal", "view"):
+    if k in ("position", "normal", "view", "sky_dir"):
         return inputs[k]
+    if k == "equirect":  # a direction as equirectangular (u, v, 0), as Cycles maps its environment
+        d = _normalize(a[0][:, :3])
+        u = -np.arctan2(d[:, 1], d[:, 0]) / (2.0 * np.pi) + 0.5
+        v = np.arctan2(d[:, 2], np.hypot(d[:, 0], d[:, 1])) / np.pi + 0.5
+        return np.stack([u, v, np.zeros_like(u)], axis=1)
     if k == "fresnel":
         return _fresnel(a[0], a[1], a[2], a[3], float(p[0]))
     if k == "swz":
@@ -1107,6 +1112,10 @@ float sp_fbm(vec3 p, float detail, float roughness, float lacunarity, int normal
   }
   return normalize != 0 ? 0.5 * total / maxamp + 0.5 : total;
 }
+vec3 sp_equirect(vec3 d) {
+  d = sp_normalize(d);
+  return vec3(-atan(d.y, d.x) / (2.0 * M_PI_SP) + 0.5, atan(d.z, length(d.xy)) / M_PI_SP + 0.5, 0.0);
+}
 vec3 sp_magic(vec3 p, float d, int n) {
   float x = sin((p.x + p.y + p.z) * 5.0);
   float y = cos((-p.x + p.y - p.z) * 5.0);
@@ -1232,6 +1241,10 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
         return "nn"
     if k == "view":
         return "sp_normalize(sp.eye.xyz - p * sp.eye.w)"
+    if k == "sky_dir":
+        return "(transpose(mat3(sp.world_from_source)) * -sp_normalize(sp.eye.xyz - p * sp.eye.w))"
+    if k == "equirect":
+        return f"sp_equirect({a[0]})"
     if k == "fresnel":
         return f"sp_fresnel({a[0]}, {a[1]}, {a[2]}, {a[3]}, {_literal(p[0])})"
     if k == "swz":
@@ -1342,7 +1355,7 @@ def glsl(graph: Graph) -> str:
 # ---------------------------------------------------------------------------------------
 # Building
 
-_VARYING = frozenset({"attr", "position", "normal", "view"})
+_VARYING = frozenset({"attr", "position", "normal", "view", "sky_dir"})
 
 
 class Builder:

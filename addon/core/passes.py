@@ -52,6 +52,8 @@ from .states import (
     SHADOW_REMOVE_LIGHT,
     SHADOW_UNMARK,
     SHADOWED_BIT,
+    SKY,
+    SKY_IN_MIRROR,
     TRANSPARENT,
     TRANSPARENT_IN_MIRROR,
     oriented,
@@ -117,6 +119,7 @@ class PassKind(StrEnum):
     SHADOW_UNMARK = "shadow_unmark"  # the receiver and shadow bits cleared again
     UNLIGHT = "unlight"              # a shadowed receiver without the light (light removed)
     TRANSPARENT = "transparent"      # meshes with alpha < 1, blended last, back to front
+    SKY = "sky"                      # a world that varies across the sky, behind everything
     HOLDOUT = "holdout"              # Holdout objects: a transparent hole where they are nearest
     CUSTOM = "custom"                # a pass a caller composed
 
@@ -670,6 +673,7 @@ def _mirror_level(
                 stencil_ref=new_level, color=scene.background, kind=PassKind.RESET,
                 chain=names, level=new_level,
             ))
+            passes += sky_passes(scene, new_level, reflection_matrix(plane_here) @ matrix, names)
         if level < options.mirror_depth:
             inner = reflection_matrix(plane_here) @ matrix
             # Source-space clip planes of the reflected world: the earlier constraints
@@ -874,6 +878,7 @@ def stencil_passes(
     opaque = opaque_pass("opaque", tuple(g for g in geometry if g not in see_through), cull=options.cull)
     passes: list[Pass] = [
         ClearPass("clear", color=scene.background, kind=PassKind.CLEAR),
+        *sky_passes(scene),
         replace(opaque, culled_facing=camera_facing(scene, None, options.cull)),
     ]
     if receivers and casters:
@@ -885,6 +890,20 @@ def stencil_passes(
     if see_through:
         passes.append(transparent_pass(scene, see_through, options.cull))
     return passes
+
+
+def sky_passes(scene: SceneData, level: int = 0, matrix: FloatArray | None = None,
+               chain: tuple[str, ...] = ()) -> list[DrawPass]:
+    """The sky of a world that varies across it (``SceneData.sky``), where the stencil
+    level is ``level`` (0: the whole frame, right after the clear), drawn with this
+    level's ``matrix``: its material reads the camera ray's direction in the real world
+    (``sky_dir``), so a mirror shows the sky its reflection sees. None without a sky."""
+    if scene.sky is None:
+        return []
+    state = SKY if level == 0 else SKY_IN_MIRROR
+    return [DrawPass(f"sky {'/'.join(chain)}".strip(), (scene.sky,), state, stencil_ref=level,
+                     matrix=matrix if level else None, lights=(), ambient=False, kind=PassKind.SKY,
+                     chain=chain, level=level)]
 
 
 def holdout_pass(meshes: tuple[str, ...]) -> DrawPass:

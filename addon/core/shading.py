@@ -377,6 +377,9 @@ class SceneData:
     camera: Camera
     ambient: tuple[float, float, float] = (0.15, 0.15, 0.17)
     background: tuple[float, float, float, float] = (0.05, 0.05, 0.06, 1.0)
+    # A world that varies across the sky: the mesh (a sphere around the eye whose
+    # material's graph reads ``sky_dir``) drawn behind everything, at every mirror level.
+    sky: str | None = None
 
 
 def spot_cone(light: Light, to_light: FloatArray) -> FloatArray:
@@ -451,6 +454,7 @@ def shade(
     uvs: FloatArray | None = None,
     front: npt.NDArray[np.bool_] | None = None,
     attributes: FloatArray | None = None,
+    matrix: FloatArray | None = None,
 ) -> FloatArray:
     """Colour (linear RGBA) at ``positions`` (..., 3) with ``normals`` (normalised here).
 
@@ -476,6 +480,10 @@ def shade(
             np.asarray(attributes, dtype=np.float64).reshape(p.shape[0], -1))
         inputs = {f"attr{i}": values[:, 4 * i:4 * i + 4] for i in range(len(g.attributes))}
         inputs["position"], inputs["normal"], inputs["view"] = p, n, _toward_eye(eye, p)
+        # The camera ray's direction in the real world (``matrix``: this draw's, which
+        # maps it into a mirror's world; its linear part is orthogonal).
+        lin = np.eye(3) if matrix is None else np.asarray(matrix, dtype=np.float64)[:3, :3]
+        inputs["sky_dir"] = -inputs["view"] @ lin
         out = evaluate(g, inputs)
         base, alpha, emission, spec_rgb = out["diffuse"], out["alpha"], out["emission"], out["specular"]
         if "roughness" in out:

@@ -42,6 +42,8 @@ __all__ = [
     "SHADOW_ONCE",
     "SHADOW_REMOVE_LIGHT",
     "SHADOW_UNMARK",
+    "SKY",
+    "SKY_IN_MIRROR",
     "SUBTRACT_LIGHT",
     "TABLE",
     "TRANSPARENT",
@@ -150,6 +152,11 @@ MIRROR_SURFACE_ADD = pipeline_state(depth_func=F.ALWAYS, stencil=stencil_ops(F.E
                                     cull=CullMode.NONE,
                                     blend=BlendDesc(True, Blend.SRC_ALPHA, Blend.ONE, BlendOp.ADD, 0xF,
                                                     Blend.ZERO, Blend.ONE, BlendOp.ADD))
+# A world that varies across the sky, behind everything: no depth test or write (what
+# is drawn later covers it), both sides; in a mirror where its level is marked.
+SKY = pipeline_state(depth_func=F.ALWAYS, depth_write=False, cull=CullMode.NONE)
+SKY_IN_MIRROR = pipeline_state(depth_func=F.ALWAYS, depth_write=False, stencil=stencil_ops(F.EQUAL),
+                               read_mask=LEVEL_MASK, cull=CullMode.NONE)
 # The level back down (EQUAL / DECR), stencil only, no depth test.
 MIRROR_UNWIND = pipeline_state(depth_enable=False, depth_write=False, stencil=stencil_ops(F.EQUAL, Op.DECR),
                                read_mask=LEVEL_MASK, write_mask=LEVEL_MASK, blend=BlendDesc.no_color(),

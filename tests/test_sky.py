@@ -1,0 +1,107 @@
+"""#19 point 3: a World whose Background varies across the sky (a texture of the camera
+ray's direction) is drawn behind everything, and a mirror shows the sky its reflection
+sees. Against Cycles (1 sample at pixel centres, no world lighting in play: the scene
+is the sky and a perfect mirror floor)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import ext
+from test_bake import multilayer
+from test_materials import node_material
+from test_mirror_surface import _render
+
+
+def _sky_world(bpy, kind):
+    world = bpy.data.worlds.new("Sky")
+    if bpy.app.version < (5, 0, 0):
+        world.use_nodes = True
+    tree = world.node_tree
+    background = next(n for n in tree.nodes if n.type == "BACKGROUND")
+    coords = tree.nodes.new("ShaderNodeTexCoord")
+    if kind == "gradient":
+        sep = tree.nodes.new("ShaderNodeSeparateXYZ")
+        tree.links.new(coords.outputs["Generated"], sep.inputs[0])
+        ramp = tree.nodes.new("ShaderNodeValToRGB")
+        ramp.color_ramp.elements[0].position = 0.4
+        ramp.color_ramp.elements[0].color = (0.9, 0.45, 0.1, 1.0)
+        ramp.color_ramp.elements[1].position = 0.7
+        ramp.color_ramp.elements[1].color = (0.05, 0.2, 0.9, 1.0)
+        to_unit = tree.nodes.new("ShaderNodeMath")
+        to_unit.operation = "MULTIPLY_ADD"
+        to_unit.inputs[1].default_value, to_unit.inputs[2].default_value = 0.5, 0.5
+        tree.links.new(sep.outputs["Z"], to_unit.inputs[0])
+        tree.links.new(to_unit.outputs[0], ramp.inputs["Fac"])
+        tree.links.new(ramp.outputs["Color"], background.inputs["Color"])
+    else:
+        image = bpy.data.images.new("Panorama", 16, 8, float_buffer=True)
+        texels = np.random.default_rng(11).random((8, 16, 4)).astype(np.float32)
+        texels[..., 3] = 1.0
+        image.pixels.foreach_set(texels.ravel())
+        env = tree.nodes.new("ShaderNodeTexEnvironment")
+        env.image, env.interpolation = image, "Closest"
+        tree.links.new(env.outputs["Color"], background.inputs["Color"])
+    background.inputs["Strength"].default_value = 1.5
+    return world
+
+
+@pytest.mark.parametrize("kind", ["gradient", "environment"])
+def test_a_textured_sky_and_its_reflection_as_cycles(fresh, gpu_ready, tmp_path, kind):
+    bpy = fresh
+    scene = bpy.context.scene
+    scene.world = _sky_world(bpy, kind)
+    mesh = bpy.data.meshes.new("Floor")
+    mesh.from_pydata([(-6, -2, 0), (6, -2, 0), (6, 10, 0), (-6, 10, 0)], [], [(0, 1, 2, 3)])
+
+    def perfect(tree):  # a perfect mirror in Cycles: white metal, roughness 0
+        node = tree.nodes.new("ShaderNodeBsdfPrincipled")
+        node.inputs["Base Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+        node.inputs["Metallic"].default_value = 1.0
+        node.inputs["Roughness"].default_value = 0.0
+        return node.outputs[0]
+
+    mesh.materials.append(node_material(bpy, "Perfect", perfect))
+    floor = bpy.data.objects.new("Floor", mesh)
+    scene.collection.objects.link(floor)
+    floor.pass_index = 1
+    floor.stencil_passes.role = "MIRROR"
+    floor.stencil_passes.mirror_surface = "MATERIAL"
+    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    scene.collection.objects.link(cam)
+    cam.location = (0.0, -1.5, 1.2)
+    cam.rotation_euler = (np.radians(80), 0.0, np.radians(10))
+    cam.data.angle = np.radians(75)
+    scene.camera = cam
+    scene.render.resolution_x, scene.render.resolution_y = 96, 72
+    scene.render.resolution_percentage = 100
+    scene.view_settings.view_transform = "Standard"
+    bpy.context.view_layer.use_pass_object_index = True
+    multilayer(scene)
+    scene.render.engine = "CYCLES"
+    scene.cycles.samples = 1
+    scene.cycles.use_denoising = False
+    scene.cycles.use_adaptive_sampling = False
+    scene.cycles.filter_width = 0.01
+    scene.cycles.max_bounces = 1
+    theirs, index = _render(bpy, scene, tmp_path / "cycles.exr")
+    assert index is not None
+    sky, mirror = index == 0, index == 1
+    assert sky.mean() > 0.2 and mirror.mean() > 0.2
+    assert np.ptp(theirs[sky].sum(axis=1)) > 0.3  # the sky varies: a test that can fail
+    edge = np.zeros_like(sky)
+    for axis in (0, 1):
+        for shift in (-1, 1):
+            edge |= np.roll(index, shift, axis) != index
+            if kind == "environment":  # texel edges
+                edge |= np.abs(np.roll(theirs, shift, axis) - theirs).max(axis=2) > 0.01
+    scene.render.engine = "STENCIL_PASSES"
+    for executor in ("REFERENCE", "GPU"):
+        scene.stencil_passes.executor = executor
+        ours, _ = _render(bpy, scene, tmp_path / f"{executor}.exr")
+        for where, what in ((sky & ~edge, "sky"), (mirror & ~edge, "the sky in the mirror")):
+            error = np.abs(ours[where] - theirs[where]).max(axis=1)
+            assert np.mean(error < 0.02) > 0.97, (kind, executor, what, np.quantile(error, 0.97))
+    warnings: list[str] = []
+    sky = ext("addon.material_reader").world_color(scene.world, warnings.append)
+    assert sky is not None and not isinstance(sky, tuple) and sky.graph is not None and not warnings, warnings
