@@ -222,6 +222,10 @@ def image_linear_mirror(tree):
     return _image(tree, "Linear", "MIRROR")
 
 
+def image_cubic_repeat(tree):
+    return _image(tree, "Cubic", "REPEAT")
+
+
 def _image(tree, interpolation, extension):
     import bpy
 
@@ -288,7 +292,7 @@ def magic(tree):
 
 GRAPHS = [checker_uv, checker_generated, brick_uv, brick_squashed_object, gradient_mapped,
           gradient_radial_constant_ramp, wave_rings, wave_bands, colour_chain, curves, maths, attributes,
-          blends_and_uv_map, image_closest_clip, image_linear_mirror, group, voronoi_cells,
+          blends_and_uv_map, image_closest_clip, image_linear_mirror, image_cubic_repeat, group, voronoi_cells,
           voronoi_distance_manhattan, noise_colour, noise_fac_ramp, magic]
 
 

@@ -658,11 +658,17 @@ def _fresnel(dielectric: FloatArray, metal: FloatArray, normal: FloatArray, view
     return np.asarray(dielectric * _f(exact) + schlick)
 
 
+def _bspline(f: FloatArray) -> list[FloatArray]:
+    """The four uniform cubic B-spline weights at fraction ``f``."""
+    f2, f3 = f * f, f * f * f
+    return [(-f3 + 3 * f2 - 3 * f + 1) / 6, (3 * f3 - 6 * f2 + 4) / 6, (-3 * f3 + 3 * f2 + 3 * f + 1) / 6, f3 / 6]
+
+
 def sample_image(texels: npt.NDArray[np.float32], uv: FloatArray, interpolation: str = "Linear",
                  extension: str = "REPEAT") -> FloatArray:
     """RGBA samples (M, 4) of ``texels`` (H, W, 4; row 0 at v = 0) at ``uv`` (M, 2), as
-    Cycles samples an Image Texture: Closest (the texel under the point) or Linear
-    (bilinear between texel centres; Cubic and Smart are drawn Linear), with extension
+    Cycles samples an Image Texture: Closest (the texel under the point), Linear
+    (bilinear between texel centres; Smart too) or Cubic (a cubic B-spline), with extension
     Repeat, Extend (edge texels), Clip (transparent black outside 0..1) or Mirror."""
     h, w = texels.shape[:2]
     u, v = np.asarray(uv[:, 0], dtype=np.float64), np.asarray(uv[:, 1], dtype=np.float64)
@@ -678,6 +684,17 @@ def sample_image(texels: npt.NDArray[np.float32], uv: FloatArray, interpolation:
 
     if interpolation == "Closest":
         out = t[index(np.floor(v * h).astype(np.int64), h), index(np.floor(u * w).astype(np.int64), w)]
+    elif interpolation == "Cubic":
+        # Cycles' bicubic: a uniform cubic B-spline over the 4 × 4 texels around the point.
+        x, y = u * w - 0.5, v * h - 0.5
+        x0, y0 = np.floor(x), np.floor(y)
+        wx, wy = _bspline(x - x0), _bspline(y - y0)
+        out = np.zeros((u.shape[0], 4))
+        for j in range(4):
+            row = index(y0.astype(np.int64) + j - 1, h)
+            for i in range(4):
+                col = index(x0.astype(np.int64) + i - 1, w)
+                out += (wx[i] * wy[j])[:, None] * t[row, col]
     else:
         x, y = u * w - 0.5, v * h - 0.5
         x0, y0 = np.floor(x), np.floor(y)
@@ -1181,12 +1198,26 @@ def _literal(x: float) -> str:
 def _image_function(index: int) -> str:
     """Sampling of graph texture ``index`` (sampler ``gtex<index>``), as ``sample_image``."""
     return f"""
-vec4 sp_image{index}(vec2 uv, int closest, int ext) {{
+vec4 sp_image{index}(vec2 uv, int closest, int ext) {{  /* closest: 1 Closest, 2 Cubic, 0 Linear */
   ivec2 size = textureSize(gtex{index}, 0);
   if (ext == 2 && (uv.x < 0.0 || uv.x > 1.0 || uv.y < 0.0 || uv.y > 1.0)) {{ return vec4(0.0); }}
-  if (closest != 0) {{
+  if (closest == 1) {{
     ivec2 i = sp_wrap_index(ivec2(floor(uv * vec2(size))), size, ext);
     return texelFetch(gtex{index}, i, 0);
+  }}
+  if (closest == 2) {{  /* Cubic: a B-spline over 4 x 4 texels */
+    vec2 xy = uv * vec2(size) - 0.5;
+    vec2 lo = floor(xy);
+    vec2 f = xy - lo, f2 = f * f, f3 = f2 * f;
+    vec2 w[4] = vec2[4]((-f3 + 3.0 * f2 - 3.0 * f + 1.0) / 6.0, (3.0 * f3 - 6.0 * f2 + 4.0) / 6.0,
+                        (-3.0 * f3 + 3.0 * f2 + 3.0 * f + 1.0) / 6.0, f3 / 6.0);
+    vec4 r = vec4(0.0);
+    for (int j = 0; j < 4; j++) {{
+      for (int i = 0; i < 4; i++) {{
+        r += w[i].x * w[j].y * texelFetch(gtex{index}, sp_wrap_index(ivec2(lo) + ivec2(i - 1, j - 1), size, ext), 0);
+      }}
+    }}
+    return r;
   }}
   vec2 xy = uv * vec2(size) - 0.5;
   vec2 lo = floor(xy);
@@ -1307,7 +1338,8 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
         call = f"sp_voronoi({a[0]}.xyz, {a[1]}, {a[2]}, {metric}, {1 if p[1] == 'position' else 0})"
         return f"{call}.xyz" if p[1] == "position" else call
     if k == "image":
-        return f"sp_image{p[0]}({a[0]}.xy, {1 if p[1] == 'Closest' else 0}, {_EXTENSIONS.get(p[2], 0)})"
+        mode = {"Closest": 1, "Cubic": 2}.get(p[1], 0)
+        return f"sp_image{p[0]}({a[0]}.xy, {mode}, {_EXTENSIONS.get(p[2], 0)})"
     if k == "lut":
         index, interp, extra, lo, span, mode = p[:6]
         x = f"(({a[0]} - {_literal(lo)}) / {_literal(span)})"
