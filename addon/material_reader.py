@@ -260,15 +260,8 @@ class _Reader:
             if node.projection != "EQUIRECTANGULAR":
                 raise Unsupported(f"the {node.projection.title()} projection of '{node.name}' is not one the "
                                   "stencil render reads")
-            image = node.image
-            texture = image_texture(image) if image is not None else None
-            if texture is None:
-                self.warnings.append(f"image '{image.name if image is not None else '(none)'}' of node "
-                                     f"'{node.name}' is missing: shown magenta, as Blender does")
-                return b.const(1.0) if out == "Alpha" else b.const(MAGENTA)
             uv = b.op("equirect", [self.inp(node, "Vector", 3, "generated")], (), 3)
-            result = b.op("image", [uv], (b.texture(texture), node.interpolation, "REPEAT"), 4)
-            return b.op("swz", [result], (3,), 1) if out == "Alpha" else b.op("swz", [result], (0, 1, 2), 3)
+            return self.image(node, uv, out, "REPEAT")
         if kind == "TEX_COORD":
             name = _TEXCOORD_ATTRIBUTES.get(out)
             if name is None or (out == "Object" and node.object is not None):
@@ -430,16 +423,21 @@ class _Reader:
             if node.projection != "FLAT":
                 raise Unsupported(f"the {node.projection.title()} projection of '{node.name}' is not one the "
                                   "stencil render reads")
-            image = node.image
-            texture = image_texture(image) if image is not None else None
-            if texture is None:
-                self.warnings.append(
-                    f"image '{image.name if image is not None else '(none)'}' of node '{node.name}' is missing: "
-                    "shown magenta, as Blender does")
-                return b.const(1.0) if out == "Alpha" else b.const(MAGENTA)
-            result = b.op("image", [vector], (b.texture(texture), node.interpolation, node.extension), 4)
-            return b.op("swz", [result], (3,), 1) if out == "Alpha" else b.op("swz", [result], (0, 1, 2), 3)
+            return self.image(node, vector, out, node.extension)
         return b.op("swz", [result], (3,), 1) if out == "Fac" else b.op("swz", [result], (0, 1, 2), 3)
+
+    def image(self, node: bpy.types.Node, uv: int, out: str, extension: str) -> int:
+        """An Image or Environment Texture's output at ``uv``: its image's colour or alpha,
+        magenta (and a warning) for a missing image, as Blender shows it."""
+        b = self.b
+        image = node.image
+        texture = image_texture(image) if image is not None else None
+        if texture is None:
+            self.warnings.append(f"image '{image.name if image is not None else '(none)'}' of node '{node.name}' "
+                                 "is missing: shown magenta, as Blender does")
+            return b.const(1.0) if out == "Alpha" else b.const(MAGENTA)
+        result = b.op("image", [uv], (b.texture(texture), node.interpolation, extension), 4)
+        return b.op("swz", [result], (3,), 1) if out == "Alpha" else b.op("swz", [result], (0, 1, 2), 3)
 
     def voronoi(self, node: bpy.types.Node, vector: int, out: str) -> int:
         """Voronoi F1 in 3D, Euclidean, Manhattan or Chebychev, no detail: as Cycles."""

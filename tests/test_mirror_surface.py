@@ -14,21 +14,23 @@ from test_bake import multilayer
 from test_materials import emission, node_material
 
 
+def mirror_material(tree, base=(1.0, 1.0, 1.0), metallic=1.0, ior=1.5):
+    """A Principled BSDF of roughness 0: a perfect mirror in Cycles (white metal by default)."""
+    node = tree.nodes.new("ShaderNodeBsdfPrincipled")
+    node.inputs["Base Color"].default_value = (*base, 1.0)
+    node.inputs["Metallic"].default_value = metallic
+    node.inputs["Roughness"].default_value = 0.0
+    node.inputs["IOR"].default_value = ior
+    return node.outputs[0]
+
+
 def _scene(bpy, base, metallic, ior=1.5):
     scene = bpy.context.scene
     scene.world = None
     mesh = bpy.data.meshes.new("Mirror")
     mesh.from_pydata([(-2, 0, 0), (2, 0, 0), (2, 0, 3), (-2, 0, 3)], [], [(0, 1, 2, 3)])  # faces -y
 
-    def mirror_material(tree):
-        node = tree.nodes.new("ShaderNodeBsdfPrincipled")
-        node.inputs["Base Color"].default_value = (*base, 1.0)
-        node.inputs["Metallic"].default_value = metallic
-        node.inputs["Roughness"].default_value = 0.0
-        node.inputs["IOR"].default_value = ior
-        return node.outputs[0]
-
-    mesh.materials.append(node_material(bpy, "Mirror", mirror_material))
+    mesh.materials.append(node_material(bpy, "Mirror", lambda tree: mirror_material(tree, base, metallic, ior)))
     mirror = bpy.data.objects.new("Mirror", mesh)
     scene.collection.objects.link(mirror)
     mirror.pass_index = 1

@@ -10,7 +10,7 @@ import pytest
 from conftest import ext
 from test_bake import multilayer
 from test_materials import node_material
-from test_mirror_surface import _render
+from test_mirror_surface import _render, mirror_material
 
 
 def _sky_world(bpy, kind):
@@ -53,15 +53,7 @@ def test_a_textured_sky_and_its_reflection_as_cycles(fresh, gpu_ready, tmp_path,
     scene.world = _sky_world(bpy, kind)
     mesh = bpy.data.meshes.new("Floor")
     mesh.from_pydata([(-6, -2, 0), (6, -2, 0), (6, 10, 0), (-6, 10, 0)], [], [(0, 1, 2, 3)])
-
-    def perfect(tree):  # a perfect mirror in Cycles: white metal, roughness 0
-        node = tree.nodes.new("ShaderNodeBsdfPrincipled")
-        node.inputs["Base Color"].default_value = (1.0, 1.0, 1.0, 1.0)
-        node.inputs["Metallic"].default_value = 1.0
-        node.inputs["Roughness"].default_value = 0.0
-        return node.outputs[0]
-
-    mesh.materials.append(node_material(bpy, "Perfect", perfect))
+    mesh.materials.append(node_material(bpy, "Perfect", mirror_material))
     floor = bpy.data.objects.new("Floor", mesh)
     scene.collection.objects.link(floor)
     floor.pass_index = 1
