@@ -39,10 +39,18 @@ def _scene(bpy, base, metallic, ior=1.5):
     bpy.ops.mesh.primitive_cube_add(size=0.8, location=(0.9, -1.6, 1.2))
     box = bpy.context.active_object
     box.data.materials.append(node_material(bpy, "Glow", lambda t: emission(t, (1.0, 0.3, 0.1), 2.0)))
+    camera_with_index_pass(bpy, scene, (-1.8, -6.0, 1.6), (88, 0, -18))
+    return scene
+
+
+def camera_with_index_pass(bpy, scene, location, degrees, angle=None):
+    """A 96 × 72 camera, Standard view, Object Index pass, a multilayer EXR."""
     cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
     scene.collection.objects.link(cam)
-    cam.location = (-1.8, -6.0, 1.6)
-    cam.rotation_euler = (np.radians(88), 0.0, np.radians(-18))
+    cam.location = location
+    cam.rotation_euler = tuple(np.radians(d) for d in degrees)
+    if angle is not None:
+        cam.data.angle = np.radians(angle)
     scene.camera = cam
     scene.render.resolution_x, scene.render.resolution_y = 96, 72
     scene.render.resolution_percentage = 100
@@ -50,7 +58,6 @@ def _scene(bpy, base, metallic, ior=1.5):
     bpy.context.view_layer.use_pass_object_index = True
     multilayer(scene)
     bpy.context.view_layer.update()
-    return scene
 
 
 def _render(bpy, scene, path):

@@ -8,9 +8,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import ext
-from test_bake import multilayer
 from test_materials import node_material
-from test_mirror_surface import _render, mirror_material
+from test_mirror_surface import _render, camera_with_index_pass, mirror_material
 
 
 def _sky_world(bpy, kind):
@@ -59,17 +58,7 @@ def test_a_textured_sky_and_its_reflection_as_cycles(fresh, gpu_ready, tmp_path,
     floor.pass_index = 1
     floor.stencil_passes.role = "MIRROR"
     floor.stencil_passes.mirror_surface = "MATERIAL"
-    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    scene.collection.objects.link(cam)
-    cam.location = (0.0, -1.5, 1.2)
-    cam.rotation_euler = (np.radians(80), 0.0, np.radians(10))
-    cam.data.angle = np.radians(75)
-    scene.camera = cam
-    scene.render.resolution_x, scene.render.resolution_y = 96, 72
-    scene.render.resolution_percentage = 100
-    scene.view_settings.view_transform = "Standard"
-    bpy.context.view_layer.use_pass_object_index = True
-    multilayer(scene)
+    camera_with_index_pass(bpy, scene, (0.0, -1.5, 1.2), (80, 0, 10), angle=75)
     scene.render.engine = "CYCLES"
     scene.cycles.samples = 1
     scene.cycles.use_denoising = False
