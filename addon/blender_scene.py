@@ -819,42 +819,31 @@ def _instance_materials(evaluated: bpy.types.Object) -> list[bpy.types.Material 
 
 
 def world_background(world: bpy.types.World | None, fallback: tuple[float, ...],
-                     warnings: list[str] | None = None) -> tuple[float, float, float]:
-    """The clear colour: the World's Background node (colour × strength, read through
-    the material reader's node set and folded to a constant:
-    ``material_reader.world_color``) as Blender's renders show it; else ``fallback``
-    (the world colour, which is also the ambient light), and a line in ``warnings`` for a
-    background the reader cannot fold."""
+                     warnings: list[str] | None = None) -> tuple[tuple[float, float, float], Material | None]:
+    """The clear colour and the sky, read once (``material_reader.world_color``): the
+    World's Background node (colour × strength) when it folds to one colour, as
+    Blender's renders show it, and no sky; else ``fallback`` (the world colour, which is
+    also the ambient light) and the sky's material when it varies across the sky (None
+    for a background the reader cannot draw: a line in ``warnings``)."""
     def warn(line: str) -> None:
         if warnings is not None and line not in warnings:
             warnings.append(line)
 
     colour = material_reader.world_color(world, warn) if world is not None else None
     if isinstance(colour, tuple):
-        return colour
-    return (float(fallback[0]), float(fallback[1]), float(fallback[2]))
+        return colour, None
+    return (float(fallback[0]), float(fallback[1]), float(fallback[2])), colour
 
 
 _SKY_NAME = "Stencil Passes sky"
 _SKIES: dict[tuple[float, ...], IndexedMesh] = {}
 
 
-def sky_mesh(world: bpy.types.World | None, camera: Camera, clip_end: float,
-             warnings: list[str]) -> MeshData | None:
+def sky_mesh(material: Material, camera: Camera, clip_end: float) -> MeshData:
     """A world that varies across the sky as a mesh the sequence draws behind everything
     (``SceneData.sky``): a sphere around the eye, inside the far clip, facing in, with the
-    World's sky material; None for a world of one colour. The sphere is kept while the
-    eye and the clip stay (a GPU keeps its buffer)."""
-    if world is None:
-        return None
-
-    def warn(line: str) -> None:
-        if line not in warnings:
-            warnings.append(line)
-
-    material = material_reader.world_color(world, warn)
-    if not isinstance(material, Material):
-        return None
+    World's sky ``material`` (``world_background``). The sphere is kept while the eye and
+    the clip stay (a GPU keeps its buffer)."""
     eye = camera.position
     radius = 0.45 * float(clip_end)
     key = (*(round(float(v), 6) for v in eye), round(radius, 6))
@@ -1139,10 +1128,13 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
                 slots = _reflected_slots(obj, settings.rig_source, slots)
             # The attributes the slots' material graphs read come with the mesh.
             attribute_names = _graph_attributes(slots) if shading else ()
-            space = _source_space(obj, depsgraph) if kind == "REFLECTION" and attribute_names else (None, None)
+            reflection = kind == "REFLECTION"
 
             def read(obj: bpy.types.Object = obj, shading: bool = shading, names: tuple[str, ...] = attribute_names,
-                     space: tuple[Any, Any] = space) -> tuple[WorldMesh, MeshParts]:
+                     reflection: bool = reflection) -> tuple[WorldMesh, MeshParts]:
+                # A reflection's object coordinates are its source's (only worked out
+                # when the mesh is read, not on every frame the cache answers).
+                space = _source_space(obj, depsgraph) if reflection and names else (None, None)
                 return _read_parts(obj, depsgraph, shading, names, *space)
 
             data, parts = runtime.cached_mesh(obj.name, _keyed(fingerprint, attribute_names), read, matrix, _moved,
@@ -1167,10 +1159,7 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
                 mirror_tints[name] = tint_name
             else:
                 material = _material(mat, alpha, warnings)
-            uvs = None
-            if material.texture is not None and indexed is not None and indexed.uvs is not None:
-                uvs = indexed.uvs[indexed.indices]
-            meshes[name] = MeshData(name, None, None, material, indexed, data.closed, uvs)  # type: ignore[arg-type]
+            meshes[name] = MeshData(name, None, None, material, indexed, data.closed)  # type: ignore[arg-type]
             names.append(name)
         objects[entry.base] = tuple(names)
         if not names:
@@ -1280,11 +1269,13 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
     ambient = tuple(float(c) for c in world.color) if world is not None else (0.0, 0.0, 0.0)
     runtime.evict_missing({o.name for o in bpy.data.objects})
     camera = camera if camera is not None else camera_data(scene, depsgraph, width, height)
-    background = (*world_background(world, ambient, warnings), 1.0)
-    clip_end = float(scene.camera.data.clip_end) if scene.camera is not None and scene.camera.type == "CAMERA" \
-        else 1000.0
-    sky = sky_mesh(world, camera, clip_end, warnings)
-    if sky is not None:
+    colour, sky_material = world_background(world, ambient, warnings)
+    background = (*colour, 1.0)
+    sky = None
+    if sky_material is not None:
+        clip_end = float(scene.camera.data.clip_end) if scene.camera is not None and scene.camera.type == "CAMERA" \
+            else 1000.0
+        sky = sky_mesh(sky_material, camera, clip_end)
         meshes[sky.name] = sky
     pure = SceneData(meshes, lights, camera, ambient, background,  # type: ignore[arg-type]
                      sky.name if sky is not None else None)

@@ -113,19 +113,27 @@ class reported:
         return handled
 
 
-def emissive(bpy, name, rgb):
-    """A material emitting ``rgb`` (strength 1): lights do not change it, so it classifies
-    objects in Blender's renders."""
+def node_material(bpy, name, build):
+    """A material whose Material Output's Surface is ``build(node_tree)`` (a socket)."""
     mat = bpy.data.materials.new(name)
     if bpy.app.version < (5, 0, 0):
         mat.use_nodes = True
     nodes = mat.node_tree.nodes
     nodes.clear()
-    emit = nodes.new("ShaderNodeEmission")
-    emit.inputs["Color"].default_value = (*rgb, 1.0)
     out = nodes.new("ShaderNodeOutputMaterial")
-    mat.node_tree.links.new(emit.outputs[0], out.inputs["Surface"])
+    mat.node_tree.links.new(build(mat.node_tree), out.inputs["Surface"])
     return mat
+
+
+def emissive(bpy, name, rgb):
+    """A material emitting ``rgb`` (strength 1): lights do not change it, so it classifies
+    objects in Blender's renders."""
+    def glow(tree):
+        emit = tree.nodes.new("ShaderNodeEmission")
+        emit.inputs["Color"].default_value = (*rgb, 1.0)
+        return emit.outputs[0]
+
+    return node_material(bpy, name, glow)
 
 
 def use_engine(scene, engine):

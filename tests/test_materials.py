@@ -7,20 +7,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import ext
+from conftest import ext, node_material
 from test_mirror_rigs import plane_object
 from test_shadow_rigs import render_linear
-
-
-def node_material(bpy, name, build):
-    mat = bpy.data.materials.new(name)
-    if bpy.app.version < (5, 0, 0):
-        mat.use_nodes = True
-    nodes = mat.node_tree.nodes
-    nodes.clear()
-    out = nodes.new("ShaderNodeOutputMaterial")
-    mat.node_tree.links.new(build(mat.node_tree), out.inputs["Surface"])
-    return mat
 
 
 def emission(tree, rgb, strength):

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import ext
+from conftest import ext, node_material
 from test_bake import multilayer
-from test_materials import emission, node_material
+from test_materials import emission
 
 
 def mirror_material(tree, base=(1.0, 1.0, 1.0), metallic=1.0, ior=1.5):

@@ -7,8 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import ext
-from test_materials import node_material
+from conftest import ext, node_material
 from test_mirror_surface import _render, camera_with_index_pass, mirror_material
 
 

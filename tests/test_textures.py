@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import ext
-from test_materials import both, lit_as_cycles, node_material, rgb_of
+from conftest import ext, node_material
+from test_materials import both, lit_as_cycles, rgb_of
 
 SIZE = 64
 

@@ -429,49 +429,45 @@ def _final(a: npt.NDArray[np.uint32], b: npt.NDArray[np.uint32], c: npt.NDArray[
     return c
 
 
-def _hash3(k: FloatArray, w: float | None = None) -> FloatArray:
-    """Cycles' hash_float3_to_float (``w`` None) or hash_float4_to_float((k, w)): the
-    float32 bits of the coordinates hashed, over 0xFFFFFFFF, in float32."""
-    bits = np.ascontiguousarray(k, dtype=np.float32).view(np.uint32)
-    n = bits.shape[0]
-    init = np.uint32((0xDEADBEEF + ((3 if w is None else 4) << 2) + 13) & 0xFFFFFFFF)
-    a, b, c = (np.full(n, init, dtype=np.uint32) for _ in range(3))
+def _lookup3(*words: npt.NDArray[np.uint32]) -> npt.NDArray[np.uint32]:
+    """Cycles' hash_uint2 / hash_uint3 / hash_uint4 (lookup3 on 2 to 4 uint32 words)."""
+    init = np.uint32((0xDEADBEEF + (len(words) << 2) + 13) & 0xFFFFFFFF)
+    a, b, c = (np.full(words[0].shape, init, dtype=np.uint32) for _ in range(3))
     with np.errstate(over="ignore"):
-        a += bits[:, 0]
-        b += bits[:, 1]
-        c += bits[:, 2]
-        if w is not None:  # lookup3 ``mix``, then the fourth word
+        a += words[0]
+        b += words[1]
+        if len(words) > 2:
+            c += words[2]
+        if len(words) > 3:  # lookup3 ``mix``, then the fourth word
             a -= c; a ^= _rot(c, 4); c += b  # noqa: E702
             b -= a; b ^= _rot(a, 6); a += c  # noqa: E702
             c -= b; c ^= _rot(b, 8); b += a  # noqa: E702
             a -= c; a ^= _rot(c, 16); c += b  # noqa: E702
             b -= a; b ^= _rot(a, 19); a += c  # noqa: E702
             c -= b; c ^= _rot(b, 4); b += a  # noqa: E702
-            a += np.float32(w).view(np.uint32)
-        c = _final(a, b, c)
-    return np.asarray(c.astype(np.float32) / np.float32(4294967295.0), dtype=np.float64)
-
-
-def _hash_uint3(x: npt.NDArray[np.uint32], y: npt.NDArray[np.uint32], z: npt.NDArray[np.uint32]
-                ) -> npt.NDArray[np.uint32]:
-    """Cycles' hash_uint3 (lookup3 on three words)."""
-    init = np.uint32(0xDEADBEEF + (3 << 2) + 13)
-    with np.errstate(over="ignore"):
-        a = x.astype(np.uint32) + init
-        b = y.astype(np.uint32) + init
-        c = z.astype(np.uint32) + init
+            a += words[3]
         return _final(a, b, c)
 
 
+def _to_float(h: npt.NDArray[np.uint32]) -> FloatArray:
+    """A hash over 0xFFFFFFFF, in float32 (Cycles' hash_uint*_to_float)."""
+    return np.asarray(h.astype(np.float32) / np.float32(4294967295.0), dtype=np.float64)
+
+
+def _hash3(k: FloatArray, w: float | None = None) -> FloatArray:
+    """Cycles' hash_float3_to_float (``w`` None) or hash_float4_to_float((k, w)): the
+    float32 bits of the coordinates hashed."""
+    bits = np.ascontiguousarray(k, dtype=np.float32).view(np.uint32)
+    words = [bits[:, 0], bits[:, 1], bits[:, 2]]
+    if w is not None:
+        words.append(np.full(bits.shape[0], np.float32(w).view(np.uint32), dtype=np.uint32))
+    return _to_float(_lookup3(*words))
+
+
 def _offset_hash(seed: float, k: float) -> float:
-    """Cycles' hash_float2_to_float((seed, k)) (lookup3 on two words), in float32."""
-    init = np.uint32(0xDEADBEEF + (2 << 2) + 13)
-    with np.errstate(over="ignore"):
-        a = np.array([init + np.float32(seed).view(np.uint32)], dtype=np.uint32)
-        b = np.array([init + np.float32(k).view(np.uint32)], dtype=np.uint32)
-        c = np.array([init], dtype=np.uint32)
-        h = _final(a, b, c)
-    return float(np.float32(h[0]) / np.float32(4294967295.0))
+    """Cycles' hash_float2_to_float((seed, k))."""
+    words = (np.array([np.float32(v).view(np.uint32)], dtype=np.uint32) for v in (seed, k))
+    return float(_to_float(_lookup3(*words))[0])
 
 
 def _perlin(p: FloatArray) -> FloatArray:
@@ -485,7 +481,7 @@ def _perlin(p: FloatArray) -> FloatArray:
     fade = f * f * f * (f * (f * 6.0 - 15.0) + 10.0)
 
     def grad(ix: int, iy: int, iz: int) -> FloatArray:
-        h = _hash_uint3(*(((c[:, i] + o) & 0xFFFFFFFF).astype(np.uint32) for i, o in enumerate((ix, iy, iz))))
+        h = _lookup3(*(((c[:, i] + o) & 0xFFFFFFFF).astype(np.uint32) for i, o in enumerate((ix, iy, iz))))
         h = (h & np.uint32(15)).astype(np.int64)
         x, y, z = f[:, 0] - ix, f[:, 1] - iy, f[:, 2] - iz
         u = np.where(h < 8, x, y)
@@ -760,7 +756,7 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
         return v if op.size == 1 else v[None, :]
     if k == "attr":
         return inputs[f"attr{p[0]}"]
-    if k in ("position", "normal", "view", "sky_dir"):
+    if k in ("normal", "view", "sky_dir"):
         return inputs[k]
     if k == "equirect":  # a direction as equirectangular (u, v, 0), as Cycles maps its environment
         d = _normalize(a[0][:, :3])
@@ -776,9 +772,6 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
         return np.repeat(_f(a[0]), op.size, axis=1)
     if k == "vec":
         return np.stack(np.broadcast_arrays(*a), axis=1)
-    if k == "cat":  # a vector and a float: vec4
-        x, w = np.broadcast_arrays(a[0], _f(a[1]))
-        return np.concatenate([x, w[:, :1]], axis=1)
     if k == "lum":
         return np.asarray(a[0][:, :3] @ np.asarray(LUMINANCE))
     if k == "avg":
@@ -849,7 +842,7 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
 
 def evaluate(graph: Graph, inputs: dict[str, FloatArray]) -> dict[str, FloatArray]:
     """The graph's outputs per point: ``inputs`` holds ``attr<i>`` (M, 4) for each of
-    ``graph.attributes`` and ``position`` / ``normal`` / ``view`` (toward the eye) (M, 3);
+    ``graph.attributes`` and ``normal`` / ``view`` (toward the eye) / ``sky_dir`` (M, 3);
     returns ``diffuse``,
     ``emission``, ``specular`` (M, 3) and ``alpha`` (M,), broadcast to M points."""
     m = next((v.shape[0] for v in inputs.values()), 1)
@@ -1028,10 +1021,12 @@ uint sp_final(uint a, uint b, uint c) {
   c ^= b; c -= sp_rot(b, 24u);
   return c;
 }
+uint sp_hash_uint3(uint x, uint y, uint z) {
+  uint a = 0xdeadbeefu + 25u;
+  return sp_final(x + a, y + a, z + a);
+}
 float sp_hash3(vec3 k) {
-  uint a = 0xdeadbeefu + 25u, b = a, c = a;
-  a += floatBitsToUint(k.x); b += floatBitsToUint(k.y); c += floatBitsToUint(k.z);
-  return float(sp_final(a, b, c)) / 4294967295.0;
+  return float(sp_hash_uint3(floatBitsToUint(k.x), floatBitsToUint(k.y), floatBitsToUint(k.z))) / 4294967295.0;
 }
 float sp_hash4(vec3 k, float w) {
   uint a = 0xdeadbeefu + 29u, b = a, c = a;
@@ -1085,10 +1080,6 @@ vec3 sp_normal_map(vec3 colour, float strength, vec4 tangent, vec3 n, int tangen
       ? sp_normalize(c.x * tangent.xyz + c.y * (tangent.w * cross(n, tangent.xyz)) + c.z * n)
       : sp_normalize(c);
   return sp_normalize(n + (mapped - n) * max(strength, 0.0));
-}
-uint sp_hash_uint3(uint x, uint y, uint z) {
-  uint a = 0xdeadbeefu + 25u;
-  return sp_final(x + a, y + a, z + a);
 }
 float sp_grad(uint h, vec3 f) {
   uint k = h & 15u;
@@ -1266,8 +1257,6 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
         return values[0] if op.size == 1 else f"{_TYPES[op.size]}({', '.join(values)})"
     if k == "attr":
         return f"AT_CENTRE(v_ax{p[0]})"
-    if k == "position":
-        return "p"
     if k == "normal":
         return "nn"
     if k == "view":
@@ -1284,8 +1273,6 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
         return f"{_TYPES[op.size]}({a[0]})"
     if k == "vec":
         return f"vec3({a[0]}, {a[1]}, {a[2]})"
-    if k == "cat":
-        return f"vec4({a[0]}, {a[1]})"
     if k == "lum":
         return f"sp_lum({a[0]}.xyz)"
     if k == "avg":
@@ -1387,7 +1374,7 @@ def glsl(graph: Graph) -> str:
 # ---------------------------------------------------------------------------------------
 # Building
 
-_VARYING = frozenset({"attr", "position", "normal", "view", "sky_dir"})
+_VARYING = frozenset({"attr", "normal", "view", "sky_dir"})
 
 
 class Builder:

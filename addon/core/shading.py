@@ -479,7 +479,7 @@ def shade(
         values = np.zeros((p.shape[0], 4 * len(g.attributes))) if attributes is None else (
             np.asarray(attributes, dtype=np.float64).reshape(p.shape[0], -1))
         inputs = {f"attr{i}": values[:, 4 * i:4 * i + 4] for i in range(len(g.attributes))}
-        inputs["position"], inputs["normal"], inputs["view"] = p, n, _toward_eye(eye, p)
+        inputs["normal"], inputs["view"] = n, _toward_eye(eye, p)
         # The camera ray's direction in the real world (``matrix``: this draw's, which
         # maps it into a mirror's world; its linear part is orthogonal).
         lin = np.eye(3) if matrix is None else np.asarray(matrix, dtype=np.float64)[:3, :3]
