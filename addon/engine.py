@@ -147,6 +147,24 @@ def _rows(image: npt.NDArray[Any], region: tuple[int, int, int, int]) -> npt.NDA
     return out.reshape(-1)
 
 
+def _box_rows(mask: npt.NDArray[Any], region: tuple[int, int, int, int],
+              box: tuple[int, int, int, int]) -> npt.NDArray[np.float32]:
+    """``_rows`` of a (height, width) ``mask`` that is zero outside ``box`` (left, top,
+    right, bottom; row 0 = top): only the box is flipped and converted, into a reused
+    buffer zeroed first (valid until the next call)."""
+    x, y, w, h = region
+    height = mask.shape[0]
+    out = _staging("box_rows", (h, w))
+    out.fill(0.0)
+    left, top, right, bottom = box
+    r0, r1 = max(top, height - y - h), min(bottom, height - y)  # region rows, row 0 = top
+    c0, c1 = max(left, x), min(right, x + w)
+    if r0 < r1 and c0 < c1:
+        # Row r (from the top) is row height - y - 1 - r of the region counted from its bottom.
+        np.copyto(out[height - y - r1:height - y - r0, c0 - x:c1 - x], mask[r0:r1, c0:c1][::-1], casting="unsafe")
+    return out.reshape(-1)
+
+
 def final_render(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph) -> None:
     """One frame of ``depsgraph``'s view layer into Blender's render result."""
     scene, view_layer = depsgraph.scene, depsgraph.view_layer
@@ -215,20 +233,24 @@ def _write_result(engine: bpy.types.RenderEngine, scene: bpy.types.Scene, view_l
     render_result = engine.begin_result(0, 0, width, height, layer=view_layer.name)
     try:
         layer = render_result.layers[0]
-        # A new result's passes are zero: an empty mask is not written.
         buffers: dict[str, npt.NDArray[Any]] = {"Combined": result.color, "Depth": result.depth}
-        for name, mask in (("Stencil", result.mirror_mask), ("Shadow", result.shadow_mask)):
-            if mask.any():
-                buffers[name] = mask
+        # A new result's passes are zero: masks that are zero everywhere are not written,
+        # the others only inside the box that holds their nonzero pixels.
+        masks = {} if result.mask_box is None else {"Stencil": result.mirror_mask, "Shadow": result.shadow_mask}
         for index, p, color, _depth, stencil in result.per_pass:
             name = pass_layer_name(index, p)
             buffers[name] = color
             buffers[f"{name}_Stencil"] = stencil
         for render_pass in layer.passes:
+            mask = masks.get(render_pass.name)
             data = buffers.get(render_pass.name)
-            if data is None or not data.size:
+            if mask is not None:
+                assert result.mask_box is not None
+                rows = _box_rows(mask, region, result.mask_box)
+            elif data is None or not data.size:
                 continue
-            rows = _rows(data, region)
+            else:
+                rows = _rows(data, region)
             # foreach_set does not check the length of a pass's pixels: a mismatch would
             # write past them.
             if rows.size != len(render_pass.rect) * render_pass.channels:

@@ -64,6 +64,7 @@ class FrameResult:
     stencil: npt.NDArray[np.uint8] | None = None  # with ``raw``: the stencil after the last pass
     raw_depth: npt.NDArray[np.float32] | None = None  # with ``raw``: the device depth in [0, 1]
     device: object = None  # the device that ran it (the viewport draws its colour texture)
+    mask_box: Rect | None = None  # holds every nonzero pixel of both masks (None: both are zero)
 
 
 @dataclass(frozen=True)
@@ -335,6 +336,7 @@ def run_sequence(scene: bpy.types.Scene, extracted: ExtractedScene, passes: list
     result = FrameResult(color, z, mirror_mask, shadow_mask, list(extracted.mirror_objects), lights,
                          passes, "ViewLayer", executor, 0.0, snapshots, sample_count)
     result.device = device
+    result.mask_box = union_rect(mask_box)
     if raw:
         result.raw_depth = np.array(device_depth, dtype=np.float32)
         result.stencil = np.array(device.stencil, dtype=np.uint8)

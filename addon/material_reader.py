@@ -436,7 +436,10 @@ class _Reader:
             self.warnings.append(f"image '{image.name if image is not None else '(none)'}' of node '{node.name}' "
                                  "is missing: shown magenta, as Blender does")
             return b.const(1.0) if out == "Alpha" else b.const(MAGENTA)
-        result = b.op("image", [uv], (b.texture(texture), node.interpolation, extension), 4)
+        # Smart is Cycles' Cubic (its kernel filters every mode but Closest and Linear as
+        # the B-spline); EEVEE's Smart picks by magnification, which a render does not.
+        interpolation = "Cubic" if node.interpolation == "Smart" else node.interpolation
+        result = b.op("image", [uv], (b.texture(texture), interpolation, extension), 4)
         return b.op("swz", [result], (3,), 1) if out == "Alpha" else b.op("swz", [result], (0, 1, 2), 3)
 
     def voronoi(self, node: bpy.types.Node, vector: int, out: str) -> int:

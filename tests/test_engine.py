@@ -201,6 +201,43 @@ def test_stencil_socket_id_mask_isolates_one_mirror_of_the_same_render(fresh, gp
     assert np.array_equal(kept, baked.mirror_mask == 2)
 
 
+def test_stencil_layer_of_a_render_region_is_the_mask_cut_where_blender_cuts(fresh, gpu_ready, tmp_path):
+    """F12 into Blender's multilayer EXR with a Render Region through the middle of the
+    mirror: the Stencil layer is the bake's mirror mask inside the region (cropped, or
+    the full frame with zeros outside it), for mask pixels on both sides of its edges."""
+    from test_bake import multilayer
+
+    bpy = fresh
+    scene, _cube, _mirror = subdivided_cube_scene(bpy)
+    baked = ext("addon.bake").bake_frame(scene).mirror_mask
+    height, width = baked.shape
+    rows, cols = np.nonzero(baked)
+    # A region whose left and bottom edges cut the mirror's mask in the middle.
+    x_mid, y_mid = (cols.min() + cols.max()) // 2, (rows.min() + rows.max()) // 2
+    r = scene.render
+    r.engine = "STENCIL_PASSES"
+    multilayer(scene)
+    r.border_min_x, r.border_max_x = (x_mid + 0.5) / width, 1.0
+    r.border_min_y, r.border_max_y = 0.0, (height - y_mid - 0.5) / height
+    r.use_border = True
+    x0, y0, w, h = ext("addon.engine").border_region(r, width, height)
+    inside = baked[height - y0 - h:height - y0, x0:x0 + w]
+    assert 0 < (inside > 0).sum() < (baked > 0).sum()  # the region cuts the mask
+    layer = scene.view_layers[0].name
+    for crop in (True, False):
+        r.use_border, r.use_crop_to_border = True, crop
+        r.filepath = str(tmp_path / f"region{int(crop)}_")
+        assert bpy.ops.render.render(write_still=True) == {"FINISHED"}
+        stencil = ext("addon.exr").read_channels(str(next(tmp_path.glob(f"region{int(crop)}_*.exr"))))[
+            f"{layer}.Stencil.X"]
+        if crop:
+            assert np.array_equal(stencil, inside)
+        else:
+            expected = np.zeros_like(baked)
+            expected[height - y0 - h:height - y0, x0:x0 + w] = inside
+            assert np.array_equal(stencil, expected)
+
+
 def test_per_pass_snapshots_are_an_opt_in_of_the_view_layer(fresh, gpu_ready, tmp_path):
     bpy = fresh
     scene, _cube, _mirror = subdivided_cube_scene(bpy)

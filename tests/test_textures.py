@@ -226,6 +226,10 @@ def image_cubic_repeat(tree):
     return _image(tree, "Cubic", "REPEAT")
 
 
+def image_smart_extend(tree):
+    return _image(tree, "Smart", "EXTEND")
+
+
 def _image(tree, interpolation, extension):
     import bpy
 
@@ -292,7 +296,8 @@ def magic(tree):
 
 GRAPHS = [checker_uv, checker_generated, brick_uv, brick_squashed_object, gradient_mapped,
           gradient_radial_constant_ramp, wave_rings, wave_bands, colour_chain, curves, maths, attributes,
-          blends_and_uv_map, image_closest_clip, image_linear_mirror, image_cubic_repeat, group, voronoi_cells,
+          blends_and_uv_map, image_closest_clip, image_linear_mirror, image_cubic_repeat,
+          image_smart_extend, group, voronoi_cells,
           voronoi_distance_manhattan, noise_colour, noise_fac_ramp, magic]
 
 
