@@ -21,7 +21,7 @@ import bpy
 import numpy as np
 import numpy.typing as npt
 
-from .core.material_graph import MATH_OPS, MIX_BLENDS, VECTOR_OPS, Builder
+from .core.material_graph import MATH_OPS, MIX_BLENDS, NOISE_TYPES, VECTOR_OPS, Builder
 from .core.raster import srgb_decode
 from .core.shading import Material, Texture
 
@@ -460,20 +460,23 @@ class _Reader:
         return b.op("swz", [result], (3,), 1) if out == "Distance" else b.op("swz", [result], (0, 1, 2), 3)
 
     def noise(self, node: bpy.types.Node, vector: int, out: str) -> int:
-        """Noise in 3D, fBM, no distortion, constant detail, roughness and lacunarity."""
+        """Noise in 3D, of any type, with constant Detail, Roughness, Lacunarity, Offset,
+        Gain and Distortion (Cycles clamps Detail to [0, 15] and Roughness to >= 0)."""
         b = self.b
-        values = [constant(node.inputs.get(n)) for n in ("Detail", "Roughness", "Lacunarity", "Distortion")]
+        names = ("Detail", "Roughness", "Lacunarity", "Offset", "Gain", "Distortion")
+        values = [constant(node.inputs.get(n)) for n in names]
+        defaults = (2.0, 0.5, 2.0, 0.0, 1.0, 0.0)  # (older Blenders lack some inputs)
         kind = getattr(node, "noise_type", "FBM")
-        if (getattr(node, "noise_dimensions", "3D") != "3D" or kind != "FBM"
-                or not all(isinstance(v, float) for v in values[:2]) or values[3] not in (None, 0.0)
-                or (values[2] is not None and not isinstance(values[2], float))):
-            raise Unsupported(f"noise texture '{node.name}' is read in 3D fBM with constant Detail, Roughness and "
-                              "Lacunarity and Distortion 0 only")
-        detail, roughness = float(values[0]), float(values[1])  # type: ignore[arg-type]
-        lacunarity = float(values[2]) if isinstance(values[2], float) else 2.0
+        if getattr(node, "noise_dimensions", "3D") != "3D" or kind not in NOISE_TYPES or any(
+                not isinstance(v, float) for v, n in zip(values, names, strict=True) if node.inputs.get(n) is not None):
+            raise Unsupported(f"noise texture '{node.name}' is read in 3D with constant Detail, Roughness, "
+                              "Lacunarity, Offset, Gain and Distortion only")
+        detail, roughness, lacunarity, offset, gain, distortion = (
+            float(v) if isinstance(v, float) else d for v, d in zip(values, defaults, strict=True))
         normalize = bool(getattr(node, "normalize", True))
         result = b.op("noise", [vector, self.inp(node, "Scale", 1)],
-                      (min(max(detail, 0.0), 15.0), min(max(roughness, 0.0), 1.0), lacunarity, normalize), 3)
+                      (min(max(detail, 0.0), 15.0), max(roughness, 0.0), lacunarity, normalize, kind, offset, gain,
+                       distortion), 3)
         return b.op("swz", [result], (0,), 1) if out == "Fac" else result
 
     def mix(self, node: bpy.types.Node) -> int:

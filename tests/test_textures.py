@@ -288,6 +288,37 @@ def noise_fac_ramp(tree):
     return ramp.outputs["Color"]
 
 
+def _noise_typed(tree, kind, **inputs):
+    node = _tex(tree, "ShaderNodeTexNoise", _coord(tree, "Object"))
+    node.noise_type = kind  # (its inputs depend on the type)
+    for name, value in inputs.items():
+        node.inputs[name].default_value = value
+    return node
+
+
+def noise_multifractal(tree):
+    return _noise_typed(tree, "MULTIFRACTAL", Scale=2.5, Detail=3.5, Roughness=0.45).outputs["Color"]
+
+
+def noise_hetero_terrain(tree):
+    return _noise_typed(tree, "HETERO_TERRAIN", Scale=2.0, Detail=2.5, Roughness=0.4, Offset=0.3).outputs["Fac"]
+
+
+def noise_hybrid_multifractal(tree):
+    return _noise_typed(tree, "HYBRID_MULTIFRACTAL", Scale=3.0, Detail=4.3, Roughness=0.5, Offset=0.4,
+                        Gain=1.5).outputs["Color"]
+
+
+def noise_ridged_multifractal(tree):
+    return _noise_typed(tree, "RIDGED_MULTIFRACTAL", Scale=2.0, Detail=3.0, Roughness=0.5, Offset=0.9,
+                        Gain=2.0).outputs["Fac"]
+
+
+def noise_distorted(tree):
+    return _tex(tree, "ShaderNodeTexNoise", _coord(tree, "Object"), Scale=3.0, Detail=1.5,
+                Distortion=0.8).outputs["Color"]
+
+
 def magic(tree):
     node = _tex(tree, "ShaderNodeTexMagic", _coord(tree, "Object"), Scale=1.5, Distortion=1.3)
     node.turbulence_depth = 4
@@ -298,7 +329,8 @@ GRAPHS = [checker_uv, checker_generated, brick_uv, brick_squashed_object, gradie
           gradient_radial_constant_ramp, wave_rings, wave_bands, colour_chain, curves, maths, attributes,
           blends_and_uv_map, image_closest_clip, image_linear_mirror, image_cubic_repeat,
           image_smart_extend, group, voronoi_cells,
-          voronoi_distance_manhattan, noise_colour, noise_fac_ramp, magic]
+          voronoi_distance_manhattan, noise_colour, noise_fac_ramp, noise_multifractal, noise_hetero_terrain,
+          noise_hybrid_multifractal, noise_ridged_multifractal, noise_distorted, magic]
 
 
 def _compare(cycles, ours, what):

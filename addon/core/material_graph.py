@@ -519,16 +519,83 @@ def _fbm(p: FloatArray, detail: float, roughness: float, lacunarity: float, norm
     return np.asarray(0.5 * total / maxamp + 0.5 if normalize else total)
 
 
+NOISE_TYPES = ("FBM", "MULTIFRACTAL", "HETERO_TERRAIN", "HYBRID_MULTIFRACTAL", "RIDGED_MULTIFRACTAL")
+
+
+def _noise_offset(seed: float) -> FloatArray:
+    """Cycles' random_float3_offset(seed): each component in [100, 200]."""
+    return np.array([100.0 + _offset_hash(seed, k) * 100.0 for k in (0.0, 1.0, 2.0)])
+
+
+def _noise_select(p: FloatArray, kind: str, detail: float, roughness: float, lacunarity: float,
+                  offset: float, gain: float, normalize: bool) -> FloatArray:
+    """Cycles' noise_select in 3D: fBM or one of its four multifractals."""
+    if kind == "FBM":
+        return _fbm(p, detail, roughness, lacunarity, normalize)
+    octaves, rmd = int(detail), detail - np.floor(detail)
+    if kind == "MULTIFRACTAL":
+        value, pwr = np.ones(p.shape[0]), 1.0
+        for _ in range(octaves + 1):
+            value = value * (pwr * _perlin(p) + 1.0)
+            pwr *= roughness
+            p = p * lacunarity
+        if rmd != 0.0:
+            value = value * (rmd * pwr * _perlin(p) + 1.0)
+        return np.asarray(value)
+    if kind == "HETERO_TERRAIN":
+        pwr = roughness
+        value = offset + _perlin(p)
+        p = p * lacunarity
+        for _ in range(1, octaves + 1):
+            value = value + (_perlin(p) + offset) * pwr * value
+            pwr *= roughness
+            p = p * lacunarity
+        if rmd != 0.0:
+            value = value + rmd * ((_perlin(p) + offset) * pwr * value)
+        return np.asarray(value)
+    if kind == "HYBRID_MULTIFRACTAL":
+        # Per point, the octaves stop once the weight is spent (<= 0.001).
+        pwr, value, weight = 1.0, np.zeros(p.shape[0]), np.ones(p.shape[0])
+        for _ in range(octaves + 1):
+            going = weight > 0.001
+            w = np.minimum(weight, 1.0)
+            signal = (_perlin(p) + offset) * pwr
+            value = np.where(going, value + w * signal, value)
+            weight = np.where(going, w * gain * signal, weight)
+            pwr *= roughness
+            p = p * lacunarity
+        if rmd != 0.0:
+            more = rmd * np.minimum(weight, 1.0) * ((_perlin(p) + offset) * pwr)
+            value = np.where(weight > 0.001, value + more, value)
+        return np.asarray(value)
+    if kind == "RIDGED_MULTIFRACTAL":
+        pwr = roughness
+        signal = offset - np.abs(_perlin(p))
+        signal = signal * signal
+        value = signal
+        for _ in range(1, octaves + 1):
+            p = p * lacunarity
+            weight = np.clip(signal * gain, 0.0, 1.0)
+            signal = offset - np.abs(_perlin(p))
+            signal = signal * signal * weight
+            value = value + signal * pwr
+            pwr *= roughness
+        return np.asarray(value)
+    raise ValueError(f"noise type must be one of {NOISE_TYPES}, got {kind!r}")
+
+
 def _noise(p: FloatArray, scale: FloatArray, params: tuple[Any, ...]) -> FloatArray:
-    """Cycles' Noise texture (3D, fBM, no distortion): (value, and two more at Cycles'
-    random offsets as the colour's green and blue)."""
-    detail, roughness, lacunarity, normalize = params
+    """Cycles' Noise texture in 3D (noise_texture_3d): the point distorted by three
+    noises at random offsets (seeds 0, 1, 2) when Distortion is not 0, then (the value,
+    and two more at offsets 3 and 4 as the colour's green and blue)."""
+    detail, roughness, lacunarity, normalize, kind, offset, gain, distortion = params
     q = p[:, :3] * _f(scale)
-    value = _fbm(q, detail, roughness, lacunarity, normalize)
-    channels = [value]
-    for seed in (3.0, 4.0):  # (0, 1, 2 are the distortion's)
-        offset = np.array([100.0 + _offset_hash(seed, k) * 100.0 for k in (0.0, 1.0, 2.0)])
-        channels.append(_fbm(q + offset, detail, roughness, lacunarity, normalize))
+    if distortion != 0.0:
+        q = q + np.stack([_perlin(q + _noise_offset(seed)) * distortion for seed in (0.0, 1.0, 2.0)], axis=1)
+    args = (kind, detail, roughness, lacunarity, offset, gain, normalize)
+    channels = [_noise_select(q, *args)]
+    for seed in (3.0, 4.0):
+        channels.append(_noise_select(q + _noise_offset(seed), *args))
     return np.stack(channels, axis=1)
 
 
@@ -1120,6 +1187,69 @@ float sp_fbm(vec3 p, float detail, float roughness, float lacunarity, int normal
   }
   return normalize != 0 ? 0.5 * total / maxamp + 0.5 : total;
 }
+vec3 sp_noise_fbm3(vec3 p, vec3 o3, vec3 o4, float detail, float roughness, float lacunarity, int normalize) {
+  return vec3(sp_fbm(p, detail, roughness, lacunarity, normalize), sp_fbm(p + o3, detail, roughness, lacunarity, normalize),
+              sp_fbm(p + o4, detail, roughness, lacunarity, normalize));
+}
+vec3 sp_noise_distort(vec3 p, vec3 o0, vec3 o1, vec3 o2, float distortion) {
+  return p + vec3(sp_perlin(p + o0), sp_perlin(p + o1), sp_perlin(p + o2)) * distortion;
+}
+/* Cycles' multifractals (fractal_noise.h); kind: 1 multifractal, 2 hetero terrain,
+   3 hybrid multifractal, 4 ridged multifractal (NOISE_TYPES). */
+float sp_noise_fractal(vec3 p, int kind, float detail, float roughness, float lacunarity, float offset, float gain) {
+  int octaves = int(detail);
+  float rmd = detail - floor(detail);
+  if (kind == 1) {
+    float value = 1.0, pwr = 1.0;
+    for (int i = 0; i <= octaves; i++) { value *= pwr * sp_perlin(p) + 1.0; pwr *= roughness; p *= lacunarity; }
+    if (rmd != 0.0) { value *= rmd * pwr * sp_perlin(p) + 1.0; }
+    return value;
+  }
+  if (kind == 2) {
+    float pwr = roughness;
+    float value = offset + sp_perlin(p);
+    p *= lacunarity;
+    for (int i = 1; i <= octaves; i++) {
+      value += (sp_perlin(p) + offset) * pwr * value;
+      pwr *= roughness;
+      p *= lacunarity;
+    }
+    if (rmd != 0.0) { value += rmd * ((sp_perlin(p) + offset) * pwr * value); }
+    return value;
+  }
+  if (kind == 3) {
+    float pwr = 1.0, value = 0.0, weight = 1.0;
+    for (int i = 0; (weight > 0.001) && (i <= octaves); i++) {
+      weight = min(weight, 1.0);
+      float signal = (sp_perlin(p) + offset) * pwr;
+      pwr *= roughness;
+      value += weight * signal;
+      weight *= gain * signal;
+      p *= lacunarity;
+    }
+    if (rmd != 0.0 && weight > 0.001) { value += rmd * min(weight, 1.0) * ((sp_perlin(p) + offset) * pwr); }
+    return value;
+  }
+  float pwr = roughness;
+  float signal = offset - abs(sp_perlin(p));
+  signal *= signal;
+  float value = signal;
+  for (int i = 1; i <= octaves; i++) {
+    p *= lacunarity;
+    float weight = clamp(signal * gain, 0.0, 1.0);
+    signal = offset - abs(sp_perlin(p));
+    signal *= signal * weight;
+    value += signal * pwr;
+    pwr *= roughness;
+  }
+  return value;
+}
+vec3 sp_noise_fractal3(vec3 p, vec3 o3, vec3 o4, int kind, float detail, float roughness, float lacunarity,
+                       float offset, float gain) {
+  return vec3(sp_noise_fractal(p, kind, detail, roughness, lacunarity, offset, gain),
+              sp_noise_fractal(p + o3, kind, detail, roughness, lacunarity, offset, gain),
+              sp_noise_fractal(p + o4, kind, detail, roughness, lacunarity, offset, gain));
+}
 vec3 sp_equirect(vec3 d) {
   d = sp_normalize(d);
   return vec3(-atan(d.y, d.x) / (2.0 * M_PI_SP) + 0.5, atan(d.z, length(d.xy)) / M_PI_SP + 0.5, 0.0);
@@ -1313,13 +1443,20 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
     if k == "magic":
         return f"sp_magic({a[0]}.xyz * {a[1]}, {a[2]}, {int(p[0])})"
     if k == "noise":
-        detail, roughness, lacunarity, normalize = p
-        offsets = [[100.0 + _offset_hash(seed, kk) * 100.0 for kk in (0.0, 1.0, 2.0)] for seed in (3.0, 4.0)]
-        args = f"{_literal(detail)}, {_literal(roughness)}, {_literal(lacunarity)}, {1 if normalize else 0}"
+        detail, roughness, lacunarity, normalize, kind, offset, gain, distortion = p
+
+        def offset_of(seed: float) -> str:
+            return f"vec3({', '.join(_literal(float(v)) for v in _noise_offset(seed))})"
+
         q = f"({a[0]}.xyz * {a[1]})"
-        parts = [f"sp_fbm({q}, {args})"] + [
-            f"sp_fbm({q} + vec3({', '.join(_literal(v) for v in o)}), {args})" for o in offsets]
-        return f"vec3({', '.join(parts)})"
+        if distortion != 0.0:
+            q = f"sp_noise_distort({q}, {offset_of(0.0)}, {offset_of(1.0)}, {offset_of(2.0)}, {_literal(distortion)})"
+        if kind == "FBM":
+            return (f"sp_noise_fbm3({q}, {offset_of(3.0)}, {offset_of(4.0)}, {_literal(detail)}, "
+                    f"{_literal(roughness)}, {_literal(lacunarity)}, {1 if normalize else 0})")
+        return (f"sp_noise_fractal3({q}, {offset_of(3.0)}, {offset_of(4.0)}, {NOISE_TYPES.index(kind)}, "
+                f"{_literal(detail)}, {_literal(roughness)}, {_literal(lacunarity)}, {_literal(offset)}, "
+                f"{_literal(gain)})")
     if k == "voronoi":
         metric = ("EUCLIDEAN", "MANHATTAN", "CHEBYCHEV").index(p[0])
         call = f"sp_voronoi({a[0]}.xyz, {a[1]}, {a[2]}, {metric}, {1 if p[1] == 'position' else 0})"
