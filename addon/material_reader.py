@@ -411,13 +411,15 @@ class _Reader:
             f = b.op("gradient", [vector], (node.gradient_type,), 1)
             return f if out == "Fac" else b.as_vector(f)
         elif kind == "TEX_WAVE":
-            distortion = b.constant_of(self.inp(node, "Distortion", 1))
-            if distortion is None or float(distortion[0]) != 0.0:
-                raise Unsupported(f"the distortion of wave texture '{node.name}' is not one the stencil render "
-                                  "reads (set it to 0)")
+            names = ("Distortion", "Detail", "Detail Scale", "Detail Roughness")
+            values = [b.constant_of(self.inp(node, n, 1)) for n in names]
+            if any(v is None for v in values):
+                raise Unsupported(f"wave texture '{node.name}' is read with constant Distortion, Detail, Detail "
+                                  "Scale and Detail Roughness only")
+            distortion = tuple(float(v[0]) for v in values if v is not None)
             direction = node.bands_direction if node.wave_type == "BANDS" else node.rings_direction
             f = b.op("wave", [vector, self.inp(node, "Scale", 1), self.inp(node, "Phase Offset", 1)],
-                     (node.wave_type, direction, node.wave_profile), 1)
+                     (node.wave_type, direction, node.wave_profile, *distortion), 1)
             return f if out == "Fac" else b.as_vector(f)
         else:
             if node.projection != "FLAT":

@@ -124,6 +124,13 @@ def wave_bands(tree):
                 Phase_Offset=0.7).outputs["Fac"]
 
 
+def wave_distorted(tree):
+    node = _tex(tree, "ShaderNodeTexWave", _coord(tree, "Object"), Scale=1.2, Distortion=3.0, Detail=2.5,
+                Detail_Scale=1.5, Detail_Roughness=0.6)
+    node.wave_profile = "SAW"
+    return node.outputs["Fac"]
+
+
 def colour_chain(tree):
     hsv = tree.nodes.new("ShaderNodeHueSaturation")
     hsv.inputs["Hue"].default_value = 0.3
@@ -326,7 +333,8 @@ def magic(tree):
 
 
 GRAPHS = [checker_uv, checker_generated, brick_uv, brick_squashed_object, gradient_mapped,
-          gradient_radial_constant_ramp, wave_rings, wave_bands, colour_chain, curves, maths, attributes,
+          gradient_radial_constant_ramp, wave_rings, wave_bands, wave_distorted,
+          colour_chain, curves, maths, attributes,
           blends_and_uv_map, image_closest_clip, image_linear_mirror, image_cubic_repeat,
           image_smart_extend, group, voronoi_cells,
           voronoi_distance_manhattan, noise_colour, noise_fac_ramp, noise_multifractal, noise_hetero_terrain,

@@ -387,8 +387,11 @@ def _gradient(p: FloatArray, kind: str) -> FloatArray:
 _WAVE_AXES = {"X": (1, 0, 0), "Y": (0, 1, 0), "Z": (0, 0, 1)}
 
 
-def _wave(p: FloatArray, scale: FloatArray, phase: FloatArray, kind: str, direction: str, profile: str
+def _wave(p: FloatArray, scale: FloatArray, phase: FloatArray, kind: str, direction: str, profile: str,
+          distortion: float = 0.0, detail: float = 2.0, dscale: float = 1.0, droughness: float = 0.5
           ) -> FloatArray:
+    """Cycles' svm_wave: bands or rings, the phase, the distortion (an fBM of the point),
+    then the profile."""
     q = (p[:, :3] * _f(scale) + 0.000001) * 0.999999
     if kind == "BANDS":
         n = q[:, "XYZ".index(direction)] * 20.0 if direction in _WAVE_AXES else q.sum(axis=1) * 10.0
@@ -397,6 +400,8 @@ def _wave(p: FloatArray, scale: FloatArray, phase: FloatArray, kind: str, direct
         r = q * keep
         n = np.sqrt(_dot(r, r)) * 20.0
     n = n + phase
+    if distortion != 0.0:
+        n = n + distortion * (_fbm(q * dscale, detail, droughness, 2.0, True) * 2.0 - 1.0)
     if profile == "SIN":
         return np.asarray(0.5 + 0.5 * np.sin(n - np.pi / 2))
     n = n / (2.0 * np.pi)
@@ -1066,7 +1071,9 @@ float sp_gradient(vec3 p, int kind) {
   else { float r = max(0.999999 - length(p), 0.0); f = kind == 5 ? r * r : r; }
   return clamp(f, 0.0, 1.0);
 }
-float sp_wave(vec3 p, float scale, float phase, int kind, int direction, int profile) {
+float sp_fbm(vec3 p, float detail, float roughness, float lacunarity, int normalize);
+float sp_wave(vec3 p, float scale, float phase, int kind, int direction, int profile, float distortion,
+              float detail, float dscale, float droughness) {
   vec3 q = (p * scale + 0.000001) * 0.999999;
   float n;
   if (kind == 0) { n = direction < 3 ? q[direction] * 20.0 : (q.x + q.y + q.z) * 10.0; }
@@ -1076,6 +1083,7 @@ float sp_wave(vec3 p, float scale, float phase, int kind, int direction, int pro
     n = length(r) * 20.0;
   }
   n += phase;
+  if (distortion != 0.0) { n += distortion * (sp_fbm(q * dscale, detail, droughness, 2.0, 1) * 2.0 - 1.0); }
   if (profile == 0) { return 0.5 + 0.5 * sin(n - M_PI_SP / 2.0); }
   n /= 2.0 * M_PI_SP;
   if (profile == 1) { return n - floor(n); }
@@ -1437,7 +1445,9 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
     if k == "wave":
         direction = "XYZ".index(p[1]) if p[1] in _WAVE_AXES else 3
         profile = ("SIN", "SAW", "TRI").index(p[2])
-        return f"sp_wave({a[0]}.xyz, {a[1]}, {a[2]}, {0 if p[0] == 'BANDS' else 1}, {direction}, {profile})"
+        distortion = ", ".join(_literal(float(v)) for v in (p[3:] or (0.0, 2.0, 1.0, 0.5)))
+        return (f"sp_wave({a[0]}.xyz, {a[1]}, {a[2]}, {0 if p[0] == 'BANDS' else 1}, {direction}, {profile}, "
+                f"{distortion})")
     if k == "normal_map":
         return f"sp_normal_map({a[0]}, {a[1]}, {a[2]}, {a[3]}, {1 if p[0] == 'TANGENT' else 0})"
     if k == "magic":
