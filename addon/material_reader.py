@@ -411,8 +411,8 @@ class _Reader:
             f = b.op("gradient", [vector], (node.gradient_type,), 1)
             return f if out == "Fac" else b.as_vector(f)
         elif kind == "TEX_WAVE":
-            names = ("Distortion", "Detail", "Detail Scale", "Detail Roughness")
-            values = [b.constant_of(self.inp(node, n, 1)) for n in names]
+            values = [b.constant_of(self.inp(node, n, 1))
+                      for n in ("Distortion", "Detail", "Detail Scale", "Detail Roughness")]
             if any(v is None for v in values):
                 raise Unsupported(f"wave texture '{node.name}' is read with constant Distortion, Detail, Detail "
                                   "Scale and Detail Roughness only")
