@@ -1277,7 +1277,9 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
             else 1000.0
         sky = sky_mesh(sky_material, camera, clip_end)
         meshes[sky.name] = sky
+    projection = np.asarray(camera.projection, dtype=np.float64)
+    pixel = 0.5 * (2.0 / (abs(projection[0, 0]) * max(width, 1)) + 2.0 / (abs(projection[1, 1]) * max(height, 1)))
     pure = SceneData(meshes, lights, camera, ambient, background,  # type: ignore[arg-type]
-                     sky.name if sky is not None else None)
+                     sky.name if sky is not None else None, pixel)
     return ExtractedScene(pure, tuple(geometry), mirrors, tuple(casters), receivers, objects, mirror_names, warnings,
                           tuple(holdout))

@@ -159,8 +159,17 @@ class _Reader:
         self.layer_f0 = 0.0  # the F0 of a Principled's dielectric layer over its diffuse
         self.normal = -1  # a shader's Normal input (a Normal Map): the material's shading normal
         self.layer_ior = 1.5  # the IOR that gives a Principled's F0 (its level applied), for mirrors
+        # While a Bump node's height is read beside the shaded point: (axis, Filter Width op).
+        self.shift: tuple[int, int] | None = None
 
     # -- values ------------------------------------------------------------------------
+    def attribute(self, name: str) -> int:
+        """An attribute at the shaded point, or beside it while a Bump's height is read."""
+        if self.shift is None:
+            return self.b.attribute(name)
+        axis, fw = self.shift
+        return self.b.attribute_at(name, fw, axis)
+
     def default(self, socket: bpy.types.NodeSocket) -> int:
         value = getattr(socket, "default_value", 0.0)
         if isinstance(value, (int, float)):
@@ -186,7 +195,7 @@ class _Reader:
             if implicit is not None and self.world:
                 return self.b.op("sky_dir", [], (), 3)
             if implicit is not None:
-                return self.b.as_vector(self.b.attribute(implicit))
+                return self.b.as_vector(self.attribute(implicit))
             return self.convert(self.default(socket), socket.type, size)
         index = self.output(link.from_node, link.from_socket)
         return self.convert(index, link.from_socket.type, size)
@@ -205,7 +214,7 @@ class _Reader:
         return self.b.as_vector(index)
 
     def output(self, node: bpy.types.Node, socket: bpy.types.NodeSocket) -> int:
-        key = (tuple(g.as_pointer() for g in self.groups), node.as_pointer(), socket.identifier)
+        key = (tuple(g.as_pointer() for g in self.groups), node.as_pointer(), socket.identifier, self.shift)
         known = self.memo.get(key)
         if known is None:
             if getattr(node, "mute", False):
@@ -266,19 +275,19 @@ class _Reader:
             name = _TEXCOORD_ATTRIBUTES.get(out)
             if name is None or (out == "Object" and node.object is not None):
                 raise Unsupported(f"the {out} output of '{node.name}' is not one the stencil render reads")
-            return b.as_vector(b.attribute(name))
+            return b.as_vector(self.attribute(name))
         if kind == "UVMAP":
             if getattr(node, "from_instancer", False):
                 raise Unsupported(f"'{node.name}' reads the instancer's UVs, which the stencil render does not")
-            return b.as_vector(b.attribute(f"uv:{node.uv_map}" if node.uv_map else "uv"))
+            return b.as_vector(self.attribute(f"uv:{node.uv_map}" if node.uv_map else "uv"))
         if kind == "VERTEX_COLOR":
-            attr = b.attribute(f"color:{node.layer_name}")
+            attr = self.attribute(f"color:{node.layer_name}")
             return b.op("swz", [attr], (3,), 1) if out == "Alpha" else b.as_vector(attr)
         if kind == "ATTRIBUTE":
             if node.attribute_type != "GEOMETRY":
                 raise Unsupported(f"'{node.name}' reads a {node.attribute_type.lower()} attribute, which the "
                                   "stencil render does not")
-            attr = b.attribute(f"attr:{node.attribute_name}")
+            attr = self.attribute(f"attr:{node.attribute_name}")
             if out == "Alpha":
                 return b.op("swz", [attr], (3,), 1)
             if out == "Fac":
@@ -294,6 +303,8 @@ class _Reader:
             rot = self.inp(node, "Rotation", 3)
             scale = self.inp(node, "Scale", 3)
             return b.op("mapping", [v, loc, rot, scale], (node.vector_type,), 3)
+        if kind == "BUMP":
+            return self.bump(node)
         if kind == "NORMAL_MAP":
             space = node.space
             if space not in ("TANGENT", "WORLD"):
@@ -480,6 +491,33 @@ class _Reader:
                       (min(max(detail, 0.0), 15.0), max(roughness, 0.0), lacunarity, normalize, kind, offset, gain,
                        distortion), 3)
         return b.op("swz", [result], (0,), 1) if out == "Fac" else result
+
+    def bump(self, node: bpy.types.Node) -> int:
+        """A Bump node as Cycles': its height read at the point and beside it (Filter
+        Width × the pixel footprint along the orthonormals of the geometric normal),
+        the normal tilted by the height's gradient times Distance (inverted with Invert),
+        mixed with the input normal by Strength."""
+        b = self.b
+        if self.shift is not None:
+            raise Unsupported(f"bump '{node.name}' reads the height of another bump, which the stencil render does not")
+        normal_socket = node.inputs.get("Normal")
+        normal = self.value(normal_socket, 3) if normal_socket is not None and self.link_of(normal_socket) \
+            else b.op("normal", [], (), 3)
+        height = node.inputs.get("Height")
+        if height is None or self.link_of(height) is None:
+            return normal  # a constant height tilts nothing
+        width = node.inputs.get("Filter Width")  # (Blender 4.3+; 0.1 before, as Cycles' BUMP_DX)
+        fw = self.value(width, 1) if width is not None else b.const(0.1)
+        centre = self.value(height, 1)
+        beside = []
+        for axis in (1, 2):
+            self.shift = (axis, fw)
+            try:
+                beside.append(self.value(height, 1))
+            finally:
+                self.shift = None
+        return b.op("bump", [centre, *beside, self.inp(node, "Strength", 1), self.inp(node, "Distance", 1), normal, fw],
+                    (bool(node.invert),), 3)
 
     def mix(self, node: bpy.types.Node) -> int:
         b = self.b
@@ -805,5 +843,6 @@ def _read_one(mat: bpy.types.Material | None, alpha: float | None, warn: Callabl
                             shininess(roughness), None, cull, (float(e[0]), float(e[1]), float(e[2])), None,
                             "GGX", roughness)
     graph = b.graph(diffuse, opacity, emission, specular, closure.roughness if rough is None else -1, reader.normal)
+    correction = bool(getattr(getattr(mat, "cycles", None), "use_bump_map_correction", True))
     return Material(display.base_color, reader.layer_f0, shininess(roughness), None, cull, (0.0, 0.0, 0.0), graph,
-                    "GGX", roughness)
+                    "GGX", roughness, correction)

@@ -515,3 +515,69 @@ def test_a_ramp_or_curve_edited_between_frames_shows_its_edit(fresh, gpu_ready):
     ramp.elements[0].color = (0.9, 0.9, 0.0, 1.0)
     after = render.render_frame(scene, executor="GPU").color
     assert np.abs(after - before).max() > 0.3
+
+
+def _bump_height(tree, kind):
+    """A height for a Bump node: a smooth wave of object coordinates, a linear image on
+    the UVs, or a noise of generated coordinates."""
+    if kind == "wave":
+        return _tex(tree, "ShaderNodeTexWave", _coord(tree, "Object"), Scale=0.6).outputs["Fac"]
+    if kind == "noise":
+        return _tex(tree, "ShaderNodeTexNoise", _coord(tree, "Generated"), Scale=2.5, Detail=1.0).outputs["Fac"]
+    import bpy
+
+    image = bpy.data.images.new("Heights", 6, 6, float_buffer=True)
+    image.colorspace_settings.name = "Non-Color"
+    u = (np.arange(6) + 0.5) / 6
+    heights = 0.5 + 0.5 * np.sin(2 * np.pi * u)[None, :] * np.cos(np.pi * u)[:, None]
+    image.pixels.foreach_set(np.repeat(heights[..., None], 4, axis=2).astype(np.float32).ravel())
+    tex = _tex(tree, "ShaderNodeTexImage", _coord(tree, "UV"))
+    tex.image, tex.interpolation = image, "Cubic"
+    return tex.outputs["Color"]
+
+
+@pytest.mark.parametrize("kind, distance, strength, invert, correction", [
+    ("wave", 0.6, 1.0, False, True), ("image", 0.6, 0.7, True, True), ("noise", 1.0, 1.0, False, True),
+    ("wave", 0.3, 1.0, True, False)])
+def test_a_bump_node_as_cycles(fresh, gpu_ready, tmp_path, kind, distance, strength, invert, correction):
+    """A Bump node (its height a wave, an image or a noise; Distance, Strength and Invert
+    varied; the material's Bump Map Correction on or off) on a diffuse Principled BSDF
+    lit by a tilted sun: the light follows the bumped normals, softened near the
+    terminator, as in Cycles on both devices: #19's measure (median ratio within 3 %,
+    95 % of the lit pixels within 5 %) and 99 % of the lit pixels within 1 %."""
+    bpy = fresh
+
+    def build(tree):
+        bsdf = tree.nodes.new("ShaderNodeBsdfPrincipled")
+        bsdf.inputs["Roughness"].default_value = 1.0
+        bsdf.inputs["Specular IOR Level"].default_value = 0.0
+        bump = tree.nodes.new("ShaderNodeBump")
+        bump.inputs["Distance"].default_value = distance
+        bump.inputs["Strength"].default_value = strength
+        bump.invert = invert
+        tree.links.new(_bump_height(tree, kind), bump.inputs["Height"])
+        tree.links.new(bump.outputs[0], bsdf.inputs["Normal"])
+        return bsdf.outputs[0]
+
+    mat = node_material(bpy, "Bumped", build)
+    mat.cycles.use_bump_map_correction = correction
+    _plane(bpy, mat)
+    scene = bpy.context.scene
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    sun.data.energy, sun.data.angle = 3.0, 0.0
+    sun.rotation_euler = (0.6, 0.35, 0.0)
+    scene.collection.objects.link(sun)
+    warnings: list[str] = []
+    material = ext("addon.blender_scene")._material(mat, None, warnings)
+    assert material.graph is not None and material.graph.derivatives and not warnings, warnings
+    cycles = _cycles(bpy, scene, tmp_path)
+    lit = cycles.max(axis=2) > 0.02
+    assert lit.mean() > 0.5
+    flat = np.median(cycles[lit].sum(axis=1))
+    assert np.mean(np.abs(cycles[lit].sum(axis=1) / flat - 1.0) > 0.1) > 0.2  # the bumps show: a test that can fail
+    lit_as_cycles(bpy, scene, tmp_path, cycles, lit)
+    for executor in ("REFERENCE", "GPU"):
+        scene.stencil_passes.executor = executor
+        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
+        ratio = ours[lit].sum(axis=1) / cycles[lit].sum(axis=1)
+        assert np.mean(np.abs(ratio - 1.0) <= 0.01) > 0.99, (executor, np.quantile(np.abs(ratio - 1.0), 0.99))

@@ -12,6 +12,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .cameras import scissor_pixels
+from .material_graph import triangle_gradients
 from .passes import FULLSCREEN, ClearPass, DrawPass, Pass, PassKind
 from .raster import CullMode, FragmentShader, PipelineState
 from .shading import Light, MeshData, SceneData, corner_attributes, shade, spot_cone, transform_light
@@ -154,11 +155,12 @@ def _attenuated_shader(light: Light, rgba: FloatArray) -> FragmentShader:
 
 
 def _lit_shader(mesh: MeshData, lights: list[Light], eye: FloatArray, ambient: tuple[float, float, float],
-                alpha: float | None, matrix: FloatArray | None = None) -> FragmentShader:
+                alpha: float | None, matrix: FloatArray | None = None, pixel_size: float = 1e-3) -> FragmentShader:
     """Per-pixel shading of ``mesh`` (``shading.shade``); attributes: world position (3),
     normal (3), texture coordinates (2); back faces lit with the flipped normal."""
     def shade_fragments(a: FloatArray, front: npt.NDArray[np.bool_]) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
-        rgba = shade(a[:, 0:3], a[:, 3:6], mesh.material, lights, eye, ambient, a[:, 6:8], front, a[:, 8:], matrix)
+        rgba = shade(a[:, 0:3], a[:, 3:6], mesh.material, lights, eye, ambient, a[:, 6:8], front, a[:, 8:], matrix,
+                     pixel_size)
         if alpha is not None:
             rgba[:, 3] = alpha
         return rgba, np.ones(a.shape[0], dtype=bool)
@@ -178,6 +180,20 @@ def carried_attributes(values: FloatArray, names: tuple[str, ...], m: FloatArray
             out[..., 4 * i:4 * i + 3] = values[..., 4 * i:4 * i + 3] @ lin.T
             out[..., 4 * i + 3] *= np.sign(np.linalg.det(lin)) or 1.0
     return out
+
+
+def derivative_attributes(points: FloatArray, values: FloatArray, shifted: tuple[int, ...]) -> list[FloatArray]:
+    """What a graph with a Bump node reads beside each point, as per-corner attributes
+    constant over each triangle (``shading.shade``): the world-space gradients (4 × 3)
+    of the ``shifted`` attributes of ``values`` (T, 3, 4 · k), then the triangle's normal."""
+    parts: list[FloatArray] = []
+    corners = points.shape[1]
+    for i in shifted:
+        grads, _ = triangle_gradients(points, values[..., 4 * i:4 * i + 4])
+        parts.append(np.repeat(grads.reshape(-1, 1, 12), corners, axis=1))
+    normals = triangle_gradients(points, np.zeros(points.shape[:2] + (0,)))[1]
+    parts.append(np.repeat(normals[:, None, :], corners, axis=1))
+    return parts
 
 
 def draw_calls(scene: SceneData, draw: DrawPass) -> list[DrawCall]:
@@ -216,9 +232,13 @@ def draw_calls(scene: SceneData, draw: DrawPass) -> list[DrawCall]:
             graph = mesh.material.graph
             extra = [carried_attributes(corner_attributes(mesh, graph.attributes), graph.attributes, m)] \
                 if graph is not None and graph.attributes else []
-            attrs = np.concatenate([world[..., :3] / world[..., 3:4], nrm, uvs, *extra], axis=2)
+            points = world[..., :3] / world[..., 3:4]
+            if graph is not None and graph.derivatives:
+                extra += derivative_attributes(points, extra[0] if extra else np.zeros(t.shape[:2] + (0,)),
+                                               graph.shifted)
+            attrs = np.concatenate([points, nrm, uvs, *extra], axis=2)
             calls.append(DrawCall(pso, clip, attrs, distance, _lit_shader(mesh, lights, scene.camera.shading_eye,
-                                                                          ambient, draw.alpha, m)))
+                                                                          ambient, draw.alpha, m, scene.pixel_size)))
             continue
         attrs = world if attenuated is not None else np.broadcast_to(
             np.asarray(draw.color, dtype=np.float64), t.shape[:2] + (4,))

@@ -29,16 +29,21 @@ import numpy.typing as npt
 
 __all__ = [
     "GLSL_LIBRARY",
+    "GRAPH_NORMAL",
     "LUMINANCE",
     "MATH_OPS",
     "MIX_BLENDS",
+    "NOISE_TYPES",
     "VECTOR_OPS",
     "Builder",
     "Graph",
     "Op",
     "evaluate",
     "glsl",
+    "orthonormals",
+    "pre_input",
     "sample_image",
+    "triangle_gradients",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -76,6 +81,18 @@ class Graph:
     attributes: tuple[str, ...] = ()
     textures: tuple[Any, ...] = ()
     key: str = field(default="", compare=False)
+
+    @property
+    def derivatives(self) -> bool:
+        """The graph reads values beside the shaded point (a Bump node's height): its
+        evaluation needs the surface's geometric normal, the pixel footprint and the
+        gradients of ``shifted`` attributes."""
+        return any(op.kind in ("attr_at", "bump") for op in self.ops)
+
+    @property
+    def shifted(self) -> tuple[int, ...]:
+        """The attributes (indices into ``attributes``) read beside the shaded point."""
+        return tuple(sorted({int(op.params[0]) for op in self.ops if op.kind == "attr_at"}))
 
 
 # ---------------------------------------------------------------------------------------
@@ -692,6 +709,50 @@ def _voronoi(p: FloatArray, scale: FloatArray, randomness: FloatArray, metric: s
     return np.concatenate([colour, best[:, None]], axis=1)
 
 
+def orthonormals(n: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Cycles' make_orthonormals of unit vectors (M, 3): two unit vectors a, b = n × a."""
+    general = (n[:, 0] != n[:, 1]) | (n[:, 0] != n[:, 2])
+    a = np.where(general[:, None], np.stack([n[:, 2] - n[:, 1], n[:, 0] - n[:, 2], n[:, 1] - n[:, 0]], axis=1),
+                 np.stack([n[:, 2] - n[:, 1], n[:, 0] + n[:, 2], -n[:, 1] - n[:, 0]], axis=1))
+    a = _normalize(a)
+    return a, np.cross(n, a)
+
+
+def _bump_step(inputs: dict[str, FloatArray], fw: FloatArray, axis: int) -> FloatArray:
+    """Where a Bump node reads its height beside the shaded point: Filter Width × the
+    pixel footprint along one of the orthonormals of the geometric normal (M, 3)."""
+    e = orthonormals(inputs["ng"])[axis - 1]
+    return np.asarray(e * _f(np.broadcast_to(fw, inputs["footprint"].shape) * inputs["footprint"]))
+
+
+def _attr_at(value: FloatArray, inputs: dict[str, FloatArray], index: int, fw: FloatArray, axis: int
+             ) -> FloatArray:
+    """An attribute at the point moved by ``_bump_step``: its value plus its gradient
+    (``grad<i>``: (M, 4, 3), world space, constant over a triangle) times the step."""
+    step = _bump_step(inputs, fw, axis)
+    return np.asarray(value + np.einsum("mcj,mj->mc", inputs[f"grad{index}"], step))
+
+
+def _bump(hc: FloatArray, hx: FloatArray, hy: FloatArray, strength: FloatArray, distance: FloatArray,
+          normal: FloatArray, fw: FloatArray, inputs: dict[str, FloatArray], invert: bool) -> FloatArray:
+    """Cycles' svm_node_set_bump with its differentials dP.dx, dP.dy the orthonormals of
+    the geometric normal (``differential_from_compact``) and the heights read at Filter
+    Width × footprint along them: the same normal, the common factors divided out."""
+    e1, e2 = orthonormals(inputs["ng"])
+    n = np.broadcast_to(normal, e1.shape)
+    rx, ry = np.cross(e2, n), np.cross(n, e1)
+    det = _dot(e1, rx)
+    eps = np.broadcast_to(fw, inputs["footprint"].shape) * inputs["footprint"]
+    grad = (_f(hx - hc) * rx + _f(hy - hc) * ry) / _f(np.where(eps > 0.0, eps, 1.0))
+    grad = np.where(_f(eps) > 0.0, grad, 0.0)
+    scale = -distance if invert else distance
+    out = _normalize(_f(np.abs(det)) * n - _f(scale * np.where(det < 0.0, -1.0, 1.0)) * grad)
+    zero = ~np.any(out != 0.0, axis=1)
+    k = _f(np.maximum(np.broadcast_to(strength, zero.shape), 0.0))
+    mixed = _normalize(k * out + (1.0 - k) * n)
+    return np.asarray(np.where(zero[:, None], n, mixed))
+
+
 def _normal_map(colour: FloatArray, strength: FloatArray, tangent: FloatArray, normal: FloatArray,
                 space: str) -> FloatArray:
     """Cycles' Normal Map node (svm_node_normal_map): the colour as a normal, in tangent
@@ -828,6 +889,10 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
         return v if op.size == 1 else v[None, :]
     if k == "attr":
         return inputs[f"attr{p[0]}"]
+    if k == "attr_at":
+        return _attr_at(a[0], inputs, int(p[0]), a[1], int(p[1]))
+    if k == "bump":
+        return _bump(a[0], a[1], a[2], a[3], a[4], a[5], a[6], inputs, bool(p[0]))
     if k in ("normal", "view", "sky_dir"):
         return inputs[k]
     if k == "equirect":  # a direction as equirectangular (u, v, 0), as Cycles maps its environment
@@ -910,6 +975,22 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
     if k == "mapping":
         return _mapping(a[0], a[1], a[2], a[3], p[0])
     raise ValueError(f"unknown material operation {k!r}")
+
+
+def triangle_gradients(world: FloatArray, values: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Per triangle of ``world`` (T, 3, 3) corners: the gradients (T, C, 3) in world space
+    of ``values`` (T, 3, C), linear over each triangle (the rate of change along its
+    plane; 0 on a degenerate one), and its unit normal (T, 3) (0 when degenerate)."""
+    e1, e2 = world[:, 1] - world[:, 0], world[:, 2] - world[:, 0]
+    n = np.cross(e1, e2)
+    u1, u2 = np.cross(e2, n), np.cross(n, e1)  # the dual basis of (e1, e2) in the plane
+    d1, d2 = np.einsum("tj,tj->t", e1, u1), np.einsum("tj,tj->t", e2, u2)
+    ok = (d1 != 0.0) & (d2 != 0.0)
+    u1 = np.where(ok[:, None], u1 / np.where(ok, d1, 1.0)[:, None], 0.0)
+    u2 = np.where(ok[:, None], u2 / np.where(ok, d2, 1.0)[:, None], 0.0)
+    da1, da2 = values[:, 1] - values[:, 0], values[:, 2] - values[:, 0]
+    grads = np.einsum("tc,tj->tcj", da1, u1) + np.einsum("tc,tj->tcj", da2, u2)
+    return np.asarray(grads), _normalize(n)
 
 
 def evaluate(graph: Graph, inputs: dict[str, FloatArray]) -> dict[str, FloatArray]:
@@ -1395,6 +1476,10 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
         return values[0] if op.size == 1 else f"{_TYPES[op.size]}({', '.join(values)})"
     if k == "attr":
         return f"AT_CENTRE(v_ax{p[0]})"
+    if k == "attr_at":
+        return f"sp_attr_at(p, {a[0]}, sp_dax{p[0]}, sp_day{p[0]}, {a[1]}, {int(p[1])})"
+    if k == "bump":
+        return f"sp_bump(p, {', '.join(a[:7])}, {1 if p[0] else 0})"
     if k == "normal":
         return "nn"
     if k == "view":
@@ -1497,6 +1582,68 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
     raise ValueError(f"unknown material operation {k!r}")
 
 
+# A Bump node's helpers (``Graph.derivatives``): the world position's screen derivatives
+# (taken by ``SP_PRE_INPUT`` at the top of the fragment shader, before any discard), the
+# geometric normal toward the eye, the pixel footprint (``camera_pixel``: a pixel's size
+# at unit distance, or its world size for an orthographic camera), Cycles' orthonormals.
+_BUMP_LIBRARY = """
+vec3 sp_dpdx, sp_dpdy;
+vec3 sp_geometric_normal(vec3 p) {
+  vec3 n = sp_normalize(cross(sp_dpdx, sp_dpdy));
+  return dot(n, sp.eye.xyz - p * sp.eye.w) < 0.0 ? -n : n;
+}
+float sp_footprint(vec3 p) {
+  return sp.eye.w != 0.0 ? length(p - sp.eye.xyz) * sp.camera_pixel.x : sp.camera_pixel.x;
+}
+void sp_orthonormals(vec3 n, out vec3 a, out vec3 b) {
+  a = (n.x != n.y || n.x != n.z) ? vec3(n.z - n.y, n.x - n.z, n.y - n.x) : vec3(n.z - n.y, n.x + n.z, -n.y - n.x);
+  a = normalize(a);
+  b = cross(n, a);
+}
+vec3 sp_bump_step(vec3 p, float fw, int axis) {
+  vec3 a, b;
+  sp_orthonormals(sp_geometric_normal(p), a, b);
+  return (axis == 1 ? a : b) * (fw * sp_footprint(p));
+}
+/* The attribute at p + step: the step as a sum of the position's screen derivatives,
+   then the attribute's derivatives so summed (both are linear over the triangle). */
+vec4 sp_attr_at(vec3 p, vec4 value, vec4 ddx, vec4 ddy, float fw, int axis) {
+  vec3 d = sp_bump_step(p, fw, axis);
+  float xx = dot(sp_dpdx, sp_dpdx), xy = dot(sp_dpdx, sp_dpdy), yy = dot(sp_dpdy, sp_dpdy);
+  float det = xx * yy - xy * xy;
+  if (det == 0.0) { return value; }
+  float rx = dot(sp_dpdx, d), ry = dot(sp_dpdy, d);
+  return value + ((yy * rx - xy * ry) / det) * ddx + ((xx * ry - xy * rx) / det) * ddy;
+}
+vec3 sp_bump(vec3 p, float hc, float hx, float hy, float strength, float dist, vec3 n, float fw, int invert) {
+  vec3 e1, e2;
+  sp_orthonormals(sp_geometric_normal(p), e1, e2);
+  vec3 rx = cross(e2, n), ry = cross(n, e1);
+  float det = dot(e1, rx);
+  float eps = fw * sp_footprint(p);
+  vec3 grad = eps > 0.0 ? ((hx - hc) * rx + (hy - hc) * ry) / eps : vec3(0.0);
+  float scale = invert != 0 ? -dist : dist;
+  vec3 o = sp_normalize(abs(det) * n - scale * (det < 0.0 ? -1.0 : 1.0) * grad);
+  if (o == vec3(0.0)) { return n; }
+  float k = max(strength, 0.0);
+  return normalize(k * o + (1.0 - k) * n);
+}
+"""
+
+
+GRAPH_NORMAL = "/* sp_graph sets the shading normal */"  # (the lighting then softens it: BUMP_SHADOWING)
+
+
+def pre_input(graph: Graph) -> str:
+    """``SP_PRE_INPUT``: the screen derivatives a graph with a Bump node reads, taken at
+    the top of the fragment shader (derivatives after a discard are undefined)."""
+    if not graph.derivatives:
+        return ""
+    parts = ["sp_dpdx = dFdx(AT_CENTRE(v_wp)); sp_dpdy = dFdy(AT_CENTRE(v_wp));"]
+    parts += [f"sp_dax{i} = dFdx(AT_CENTRE(v_ax{i})); sp_day{i} = dFdy(AT_CENTRE(v_ax{i}));" for i in graph.shifted]
+    return "#define SP_PRE_INPUT " + " ".join(parts) + "\n"
+
+
 def glsl(graph: Graph) -> str:
     """The graph as GLSL: ``void sp_graph(vec3 p, vec3 nn, out vec3 diffuse, out float
     alpha, out vec3 emission, out vec3 specular, inout float roughness)`` (p: world
@@ -1508,20 +1655,25 @@ def glsl(graph: Graph) -> str:
         lines.append(f"  {_TYPES[op.size]} g{i} = {expr};")
     images = "".join(_image_function(i) for i in range(len(graph.textures)))
     lookup3 = any(op.kind == "voronoi" and op.params[2] != "pcg" for op in graph.ops)
-    return (_LIBRARY_DEFINES + ("#define SP_LOOKUP3_CELLS\n" if lookup3 else "") + GLSL_LIBRARY + (_WRAP_INDEX + images if graph.textures else "")
+    bump = ""
+    if graph.derivatives:
+        bump = _BUMP_LIBRARY + "".join(f"vec4 sp_dax{i}, sp_day{i};\n" for i in graph.shifted)
+    return (_LIBRARY_DEFINES + ("#define SP_LOOKUP3_CELLS\n" if lookup3 else "") + GLSL_LIBRARY + bump
+            + (_WRAP_INDEX + images if graph.textures else "")
             + "void sp_graph(vec3 p, inout vec3 nn, out vec3 diffuse, out float alpha, out vec3 emission,"
             + " out vec3 specular, inout float roughness) {\n"
             + "\n".join(lines)
             + f"\n  diffuse = g{graph.diffuse};\n  alpha = g{graph.alpha};\n  emission = g{graph.emission};\n"
             + f"  specular = g{graph.specular};\n"
             + (f"  roughness = g{graph.roughness};\n" if graph.roughness >= 0 else "")
-            + (f"  nn = sp_normalize(g{graph.normal});\n" if graph.normal >= 0 else "") + "}\n")
+            + (f"  nn = sp_normalize(g{graph.normal});\n" if graph.normal >= 0 else "") + "}\n"
+            + (GRAPH_NORMAL + "\n" if graph.normal >= 0 else ""))
 
 
 # ---------------------------------------------------------------------------------------
 # Building
 
-_VARYING = frozenset({"attr", "normal", "view", "sky_dir"})
+_VARYING = frozenset({"attr", "attr_at", "normal", "view", "sky_dir"})
 
 
 class Builder:
@@ -1563,6 +1715,12 @@ class Builder:
         if name not in self.attributes:
             self.attributes.append(name)
         return self._add(Op("attr", (), (self.attributes.index(name),), 4))
+
+    def attribute_at(self, name: str, fw: int, axis: int) -> int:
+        """Attribute ``name`` beside the shaded point, for a Bump node's height: moved by
+        Filter Width ``fw`` × the pixel footprint along orthonormal ``axis`` (1 or 2)."""
+        attr = self.attribute(name)
+        return self.op("attr_at", [attr, fw], (self.attributes.index(name), axis), 4)
 
     def texture(self, texture: Any) -> int:
         key = id(texture)
@@ -1624,6 +1782,8 @@ class Builder:
                 if params[0] not in used_attrs:
                     used_attrs.append(params[0])
                 params = (used_attrs.index(params[0]),)
+            elif op.kind == "attr_at":  # (after its attribute: an argument comes first)
+                params = (used_attrs.index(params[0]), *params[1:])
             elif op.kind in ("image", "lut"):
                 if params[0] not in used_textures:
                     used_textures.append(params[0])

@@ -76,6 +76,33 @@ class Material:
     # BSDF layers them; "BLINN_PHONG": ``specular`` · (n·h)^``shininess``.
     model: str = "BLINN_PHONG"
     roughness: float = 0.5
+    # Cycles' Bump Map Correction (the material's setting): where a graph's normal differs
+    # from the smooth one, the diffuse light is softened near the terminator
+    # (``bump_shadowing``).
+    bump_correction: bool = True
+
+
+def bump_shadowing(smooth: FloatArray, normal: FloatArray, to_light: FloatArray,
+                   correction: bool) -> tuple[FloatArray, FloatArray]:
+    """Cycles' bump_shadowing_term for a light direction (M, 3) and a shading normal that
+    a graph moved away from the ``smooth`` one: (the diffuse factor, the glossy factor).
+    Both are 0 where the light is on the other side of the smooth surface than the
+    normal says; the diffuse is softened by Smith's GGX masking of the light over the
+    normal's deviation (alpha² = tan² / 8), with ``correction``."""
+    cos_si = np.einsum("ij,ij->i", smooth, to_light)
+    cos_sn = np.einsum("ij,ij->i", smooth, normal)
+    cos_ni = np.einsum("ij,ij->i", normal, to_light)
+    same = np.all(smooth == normal, axis=1)
+    wrong = (cos_si * cos_sn * cos_ni < 0.0) & ~same
+    glossy = np.where(wrong, 0.0, 1.0)
+    if not correction:
+        return glossy, glossy
+    ci, cd = np.abs(cos_si), np.abs(cos_sn)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a2 = np.clip(0.125 * (1.0 / (cd * cd) - 1.0), 0.0, 1.0)
+        g = 2.0 / (1.0 + np.sqrt(1.0 + a2 * (1.0 - ci * ci) / (ci * ci)))
+    g = np.where((cd >= 1.0) | (ci >= 1.0) | same, 1.0, np.where(ci < 1e-6, 0.0, g))
+    return np.where(wrong, 0.0, g), glossy
 
 
 @dataclass(eq=False)
@@ -380,6 +407,10 @@ class SceneData:
     # A world that varies across the sky: the mesh (a sphere around the eye whose
     # material's graph reads ``sky_dir``) drawn behind everything, at every mirror level.
     sky: str | None = None
+    # A pixel's size at unit distance from the eye (an orthographic camera: in world
+    # units), for the footprint a Bump node reads its height over, as Cycles' ray
+    # differentials: 2 / (P[0][0] · width) of the frame's projection.
+    pixel_size: float = 1e-3
 
 
 def spot_cone(light: Light, to_light: FloatArray) -> FloatArray:
@@ -455,6 +486,7 @@ def shade(
     front: npt.NDArray[np.bool_] | None = None,
     attributes: FloatArray | None = None,
     matrix: FloatArray | None = None,
+    pixel_size: float = 1e-3,
 ) -> FloatArray:
     """Colour (linear RGBA) at ``positions`` (..., 3) with ``normals`` (normalised here).
 
@@ -463,7 +495,10 @@ def shade(
     ``uvs`` when the material has a texture and the mesh UVs. ``front`` False flips the
     normal (the back of a two-sided face is lit from the side it faces, as in Blender).
     With a ``material.graph``, base, alpha, emission and the highlight's colour are the
-    graph's at each point (``attributes``: (..., 4 · k) the values of its attributes).
+    graph's at each point (``attributes``: (..., 4 · k) the values of its attributes; for a
+    graph with ``derivatives``, then the gradients (4 × 3 each) of its ``shifted``
+    attributes and the geometric normal (3), as ``execution.draw_calls`` appends them;
+    ``pixel_size``: ``SceneData.pixel_size``).
     """
     shape = np.shape(positions)
     p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
@@ -472,14 +507,28 @@ def shade(
     if front is not None:
         n = np.where(np.asarray(front).reshape(-1, 1), n, -n)
     spec_rgb: FloatArray | None = None
+    smooth: FloatArray | None = None  # the normal before a graph moved it
     emission: FloatArray = np.asarray(material.emission, dtype=np.float64)
     roughness: FloatArray | float = material.roughness
     if material.graph is not None:
         g = material.graph
         values = np.zeros((p.shape[0], 4 * len(g.attributes))) if attributes is None else (
             np.asarray(attributes, dtype=np.float64).reshape(p.shape[0], -1))
-        inputs = {f"attr{i}": values[:, 4 * i:4 * i + 4] for i in range(len(g.attributes))}
+        k = len(g.attributes)
+        inputs = {f"attr{i}": values[:, 4 * i:4 * i + 4] for i in range(k)}
         inputs["normal"], inputs["view"] = n, _toward_eye(eye, p)
+        if g.derivatives:
+            at = 4 * k
+            for i in g.shifted:
+                inputs[f"grad{i}"] = values[:, at:at + 12].reshape(-1, 4, 3)
+                at += 12
+            ng = values[:, at:at + 3]
+            ng = ng / np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-30)
+            # Toward the eye, as Cycles turns the geometric normal of a back face.
+            inputs["ng"] = np.where((np.einsum("ij,ij->i", ng, inputs["view"]) < 0.0)[:, None], -ng, ng)
+            e = np.asarray(eye, dtype=np.float64)
+            inputs["footprint"] = (np.linalg.norm(p - e[:3], axis=1) * pixel_size if e.shape == (3,) or e[3] != 0.0
+                                   else np.full(p.shape[0], pixel_size))
         # The camera ray's direction in the real world (``matrix``: this draw's, which
         # maps it into a mirror's world; its linear part is orthogonal).
         lin = np.eye(3) if matrix is None else np.asarray(matrix, dtype=np.float64)[:3, :3]
@@ -489,6 +538,7 @@ def shade(
         if "roughness" in out:
             roughness = np.clip(out["roughness"], 0.0, 1.0)
         if "normal" in out:
+            smooth = n
             n = out["normal"] / np.maximum(np.linalg.norm(out["normal"], axis=1, keepdims=True), 1e-12)
     elif material.texture is not None and uvs is not None:
         sampled = material.texture.sample(np.asarray(uvs, dtype=np.float64).reshape(-1, 2))
@@ -528,6 +578,11 @@ def shade(
             half = to_eye + to_light
         lit = ndotl > 0
         diffuse = np.where(lit, ndotl, 0.0)
+        glossy: FloatArray | float = 1.0
+        if smooth is not None:
+            shadowing, glossy = bump_shadowing(smooth, n, np.broadcast_to(direction, p.shape) if light.kind == "SUN"
+                                               else to_light, material.bump_correction)
+            diffuse = diffuse * shadowing
         if ggx:
             strength = light.intensity * falloff * np.ones(p.shape[0])
             colour = np.asarray(light.color)
@@ -536,7 +591,7 @@ def shade(
                 to_light_dir = np.broadcast_to(direction, p.shape) if light.kind == "SUN" else to_light
                 lobe = ggx_highlight(n[lit], to_eye[lit], to_light_dir[lit], f0 if np.ndim(f0) == 1 else f0[lit],
                                      roughness if np.ndim(roughness) == 0 else np.asarray(roughness)[lit])
-                rgb[lit, :3] += colour * strength[lit, None] * lobe
+                rgb[lit, :3] += colour * (strength * glossy)[lit, None] * lobe
             continue
         spec = np.zeros_like(diffuse)
         weight = material.specular if spec_rgb is None else 1.0
@@ -547,7 +602,7 @@ def shade(
         strength = light.intensity * falloff * np.ones(p.shape[0])
         colour = np.asarray(light.color)
         rgb[:, :3] += colour * (strength * diffuse)[:, None] * base
-        highlight = (strength * spec)[:, None]
+        highlight = (strength * spec * glossy)[:, None]
         rgb[:, :3] += colour * (highlight if spec_rgb is None else highlight * spec_rgb)
     rgb[:, :3] += emission
     return rgb.reshape(*shape[:-1], 4)

@@ -164,6 +164,7 @@ def scene_pass_block(scene: SceneData, draw: DrawPass, m: npt.NDArray[np.float64
     rows[row["override_color"]] = draw.color if draw.color is not None else (0.0, 0.0, 0.0, 0.0)
     rows[row["eye"]] = scene.camera.shading_eye
     rows[row["ambient"]] = (*(scene.ambient if draw.ambient else (0.0, 0.0, 0.0)), 1.0)
+    rows[row["camera_pixel"], 0] = scene.pixel_size
     # Whether a pass is lit and the lights' kinds are compiled into its shader.
     for i, light in enumerate(lights):
         axis = np.asarray(light.direction, dtype=np.float64)
@@ -185,7 +186,7 @@ def with_material(block: npt.NDArray[np.float32], mesh: MeshData, draw: DrawPass
     rows[SCENE_PASS_ROWS["mat_emission"]] = (*mat.emission, 0.0)
     rows[SCENE_PASS_ROWS["mat_params"]] = (mat.specular, mat.roughness if mat.model == "GGX" else mat.shininess,
                                            -1.0 if draw.alpha is None else draw.alpha,
-                                           0.0)
+                                           1.0 if mat.bump_correction else 0.0)
     return out
 
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 import gpu
 
 from ..core.depth_stencil import ComparisonFunc, StencilOp
-from ..core.material_graph import Graph
+from ..core.material_graph import GRAPH_NORMAL, Graph, pre_input
 from ..core.material_graph import glsl as material_glsl
 from ..core.raster import Blend, BlendOp
 
@@ -295,9 +295,28 @@ vec3 ggx_highlight(vec3 n, vec3 v, vec3 l) {
 #else
 #define ATTENUATE_DIFFUSE
 #endif
+vec3 g_ns;  /* the smooth normal, before a graph moved it */
+/* core.shading.bump_shadowing: (diffuse factor, glossy factor); sp.mat_params.w: Cycles'
+   Bump Map Correction. */
+vec2 bump_shadowing(vec3 n, vec3 l) {
+#ifdef BUMP_SHADOWING
+  if (n == g_ns) { return vec2(1.0); }
+  float csi = dot(g_ns, l), csn = dot(g_ns, n), cni = dot(n, l);
+  if (csi * csn * cni < 0.0) { return vec2(0.0); }
+  if (sp.mat_params.w == 0.0) { return vec2(1.0); }
+  float ci = abs(csi), cd = abs(csn);
+  if (cd >= 1.0 || ci >= 1.0) { return vec2(1.0); }
+  if (ci < 1e-6) { return vec2(0.0, 1.0); }
+  float a2 = clamp(0.125 * (1.0 / (cd * cd) - 1.0), 0.0, 1.0);
+  return vec2(2.0 / (1.0 + sqrt(1.0 + a2 * (1.0 - ci * ci) / (ci * ci))), 1.0);
+#else
+  return vec2(1.0);
+#endif
+}
 vec3 blinn_phong(vec3 nn, vec3 to_eye, vec3 to_light, vec3 base, vec3 color) {
   float ndotl = dot(nn, to_light);
   if (ndotl <= 0.0) { return vec3(0.0); }
+  vec2 shadowing = bump_shadowing(nn, to_light);
   vec3 spec = vec3(0.0);
   if (SPECULAR_ON) {
 #ifdef SURFACE_GGX
@@ -308,7 +327,7 @@ vec3 blinn_phong(vec3 nn, vec3 to_eye, vec3 to_light, vec3 base, vec3 color) {
     spec = pow(max(ndoth, 0.0), sp.mat_params.y) * g_spec;
 #endif
   }
-  return color * (ndotl * base + spec);
+  return color * (ndotl * base * shadowing.x + spec * shadowing.y);
 }
 """
 # Bilinear between texel centres, wrapping (core.shading.Texture.sample).
@@ -331,6 +350,7 @@ vec4 lit_input() {
   vec3 nrm = AT_CENTRE(v_nrm);
   vec3 nn = nrm / max(length(nrm), 1e-12);
   if (!is_front()) { nn = -nn; }  /* the back of a two-sided face */
+  g_ns = nn;
   vec3 p = AT_CENTRE(v_wp);
   vec4 base4;
   vec3 g_emis;
@@ -413,7 +433,8 @@ def lit_fragment_input(lights: tuple[str, ...], textured: bool, graph: str | Non
     base = "(base_texture(AT_CENTRE(v_uv)) * vec4(1.0, 1.0, 1.0, sp.mat_base.a))" if textured else "sp.mat_base"
     inputs, specular_on = GRAPH_MATERIAL if graph is not None else CONSTANT_MATERIAL
     defines = (f"#define BASE_COLOR {base}\n#define LIGHT_CALLS {calls}\n#define MATERIAL_INPUTS {inputs}\n"
-               f"#define SPECULAR_ON {specular_on}\n" + ("#define SURFACE_GGX\n" if ggx else ""))
+               f"#define SPECULAR_ON {specular_on}\n" + ("#define SURFACE_GGX\n" if ggx else "")
+               + ("#define BUMP_SHADOWING\n" if graph is not None and GRAPH_NORMAL in graph else ""))
     return (defines + SPOT_CONE + LIT_HEAD + LIGHT_FUNCTIONS + (BASE_TEXTURE if textured else "")
             + (graph or "") + LIT_MAIN + LIT_TAIL)
 
@@ -434,6 +455,7 @@ SCENE_PASS_FIELDS: tuple[tuple[str, str, int], ...] = (
     ("override_color", "vec4", 1),   # one colour for the whole pass (shadows), unlit
     ("eye", "vec4", 1),              # camera position, 1 (orthographic: toward the camera, 0)
     ("ambient", "vec4", 1),          # ambient RGB (0 without), 1
+    ("camera_pixel", "vec4", 1),     # x: a pixel's size at unit distance (SceneData.pixel_size)
     ("l_vec", "vec4", MAX_LIGHTS),   # lights as shadow_matrix vectors: (dir, 0) or (pos, 1)
     ("l_col", "vec4", MAX_LIGHTS),   # colour × intensity
     ("l_dir", "vec4", MAX_LIGHTS),   # spot axis, cos(size / 2)
@@ -460,6 +482,7 @@ SCENE_PASS_STRUCT = "\nstruct ScenePass {\n" + "".join(
 # outside its mirror), llvmpipe skips the shading.
 FRAGMENT_HARDWARE = """
 void main() {
+  SP_PRE_INPUT
   ivec2 p = ivec2(gl_FragCoord.xy);
   if (STENCIL_ON) {
     ivec4 f = FACE_DESC;
@@ -476,6 +499,7 @@ void main() {
 # result: checked by stencil_order_independent); depth from a texture (no depth writes).
 FRAGMENT_ATOMIC = """
 void main() {
+  SP_PRE_INPUT
   vec4 color_in = FRAG_INPUT;
   ivec2 p = ivec2(gl_FragCoord.xy);
   float z = fragment_depth(v_z, D24_ON, DEPTH_BIAS_CODES, DEPTH_LOW);
@@ -506,6 +530,7 @@ void main() {
   /* Never taken (the mode is 0 or 1), but a shader that may discard is not "opaque" to
    * llvmpipe, which otherwise drops the earlier fragments of a tile that one triangle
    * covers whole (their image writes with them): found by the self-test. */
+  SP_PRE_INPUT
   if (raster_state.z < 0) { discard; }
   vec4 color_in = FRAG_INPUT;
   frag_color = vec4(0.0);
@@ -689,7 +714,8 @@ def _geometry_info(fragment: str, images: tuple[tuple[int, str, str, str], ...],
                    "#define DEPTH_LOW vec2(0.0)\n" if scene is not None
                    else "#define TRIANGLE_ID v_tid\n#define DEPTH_BIAS_CODES v_zbias\n#define DEPTH_LOW v_zlow\n")
     frag_input = lit if lit is not None else ATTENUATED_INPUT if attenuate else PLAIN_INPUT
-    info.fragment_source((EARLY_TESTS if early else "") + triangle_id + COMMON + state + (BLEND if blend else "") + frag_input + fragment)
+    info.fragment_source((EARLY_TESTS if early else "") + triangle_id + COMMON + state + (BLEND if blend else "") + frag_input
+                         + "#ifndef SP_PRE_INPUT\n#define SP_PRE_INPUT\n#endif\n" + fragment)
     return info
 
 
@@ -796,7 +822,7 @@ class Shaders:
         shader = self._scene.get(key)
         if shader is None:
             n_attr = len(graph.attributes) if graph is not None else 0
-            code = material_glsl(graph) if graph is not None else None
+            code = pre_input(graph) + material_glsl(graph) if graph is not None else None
             lit = lit_fragment_input(lights, textured, code, ggx) if lights is not None else None
             tangents = tuple(i for i, name in enumerate(graph.attributes) if name.startswith("tangent:")) \
                 if graph is not None else ()
