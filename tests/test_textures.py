@@ -536,10 +536,11 @@ def _bump_height(tree, kind):
     return tex.outputs["Color"]
 
 
-@pytest.mark.parametrize("kind, distance, strength, invert, correction", [
-    ("wave", 0.6, 1.0, False, True), ("image", 0.6, 0.7, True, True), ("noise", 1.0, 1.0, False, True),
-    ("wave", 0.3, 1.0, True, False)])
-def test_a_bump_node_as_cycles(fresh, gpu_ready, tmp_path, kind, distance, strength, invert, correction):
+@pytest.mark.parametrize("kind, distance, strength, invert, correction, camera", [
+    ("wave", 0.6, 1.0, False, True, "ORTHO"), ("image", 0.6, 0.7, True, True, "ORTHO"),
+    ("noise", 1.0, 1.0, False, True, "ORTHO"), ("wave", 0.3, 1.0, True, False, "ORTHO"),
+    ("noise", 1.0, 1.0, False, True, "PERSP")])
+def test_a_bump_node_as_cycles(fresh, gpu_ready, tmp_path, kind, distance, strength, invert, correction, camera):
     """A Bump node (its height a wave, an image or a noise; Distance, Strength and Invert
     varied; the material's Bump Map Correction on or off) on a diffuse Principled BSDF
     lit by a tilted sun: the light follows the bumped normals, softened near the
@@ -563,6 +564,10 @@ def test_a_bump_node_as_cycles(fresh, gpu_ready, tmp_path, kind, distance, stren
     mat.cycles.use_bump_map_correction = correction
     _plane(bpy, mat)
     scene = bpy.context.scene
+    if camera == "PERSP":  # (the footprint grows with the distance; seen at a slant)
+        cam = scene.camera
+        cam.data.type, cam.data.lens = "PERSP", 40.0
+        cam.location, cam.rotation_euler = (0.3, -2.2, 2.6), (0.7, 0.0, 0.0)
     sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
     sun.data.energy, sun.data.angle = 3.0, 0.0
     sun.rotation_euler = (0.6, 0.35, 0.0)
@@ -572,7 +577,7 @@ def test_a_bump_node_as_cycles(fresh, gpu_ready, tmp_path, kind, distance, stren
     assert material.graph is not None and material.graph.derivatives and not warnings, warnings
     cycles = _cycles(bpy, scene, tmp_path)
     lit = cycles.max(axis=2) > 0.02
-    assert lit.mean() > 0.5
+    assert lit.mean() > (0.5 if camera == "ORTHO" else 0.3)
     flat = np.median(cycles[lit].sum(axis=1))
     assert np.mean(np.abs(cycles[lit].sum(axis=1) / flat - 1.0) > 0.1) > 0.2  # the bumps show: a test that can fail
     lit_as_cycles(bpy, scene, tmp_path, cycles, lit)
