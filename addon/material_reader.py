@@ -729,6 +729,12 @@ _MEMO: dict[tuple[int, float | None, bool], tuple[tuple[Material, ...], list[str
 _FRAME = [False]  # a frame's extraction is under way: materials are read once in it
 
 
+def bump_shadowing_of(mat: bpy.types.Material) -> str:
+    """``Material.bump_shadowing``: as the material's Bump Map Correction says (Cycles'
+    softening of a moved normal as Blender 4.5 and later have it; 4.2's differs)."""
+    return "GGX" if getattr(getattr(mat, "cycles", None), "use_bump_map_correction", True) else "GGX_OFF"
+
+
 @contextmanager
 def one_frame() -> Iterator[None]:
     """While a frame is read, each material is read once (a material's pointer says
@@ -843,6 +849,5 @@ def _read_one(mat: bpy.types.Material | None, alpha: float | None, warn: Callabl
                             shininess(roughness), None, cull, (float(e[0]), float(e[1]), float(e[2])), None,
                             "GGX", roughness)
     graph = b.graph(diffuse, opacity, emission, specular, closure.roughness if rough is None else -1, reader.normal)
-    correction = bool(getattr(getattr(mat, "cycles", None), "use_bump_map_correction", True))
     return Material(display.base_color, reader.layer_f0, shininess(roughness), None, cull, (0.0, 0.0, 0.0), graph,
-                    "GGX", roughness, correction)
+                    "GGX", roughness, bump_shadowing_of(mat))

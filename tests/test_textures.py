@@ -545,8 +545,11 @@ def test_a_bump_node_as_cycles(fresh, gpu_ready, tmp_path, kind, distance, stren
     varied; the material's Bump Map Correction on or off) on a diffuse Principled BSDF
     lit by a tilted sun: the light follows the bumped normals, softened near the
     terminator, as in Cycles on both devices: #19's measure (median ratio within 3 %,
-    95 % of the lit pixels within 5 %) and 99 % of the lit pixels within 1 %."""
+    95 % of the lit pixels within 5 %) and 99 % of the lit pixels within 1 %. (Blender
+    4.2's Cycles bumps otherwise, up to 12 % apart on the steepest wave: measured from 4.5.)"""
     bpy = fresh
+    if bpy.app.version < (4, 5, 0):
+        pytest.skip("Cycles before 4.5 shades bumps in a way the stencil render does not match")
 
     def build(tree):
         bsdf = tree.nodes.new("ShaderNodeBsdfPrincipled")

@@ -76,26 +76,29 @@ class Material:
     # BSDF layers them; "BLINN_PHONG": ``specular`` · (n·h)^``shininess``.
     model: str = "BLINN_PHONG"
     roughness: float = 0.5
-    # Cycles' Bump Map Correction (the material's setting): where a graph's normal differs
-    # from the smooth one, the diffuse light is softened near the terminator
-    # (``bump_shadowing``).
-    bump_correction: bool = True
+    # Where a graph's normal differs from the smooth one, how the light is softened near
+    # the terminator, as Cycles does (``bump_shadowing``): "GGX" (the material's Bump Map
+    # Correction on), "GGX_OFF" (off).
+    bump_shadowing: str = "GGX"
+
+
+BUMP_SHADOWING = ("GGX_OFF", "GGX")  # (their codes on the GPU: the index)
 
 
 def bump_shadowing(smooth: FloatArray, normal: FloatArray, to_light: FloatArray,
-                   correction: bool) -> tuple[FloatArray, FloatArray]:
+                   model: str = "GGX") -> tuple[FloatArray, FloatArray]:
     """Cycles' bump_shadowing_term for a light direction (M, 3) and a shading normal that
     a graph moved away from the ``smooth`` one: (the diffuse factor, the glossy factor).
-    Both are 0 where the light is on the other side of the smooth surface than the
-    normal says; the diffuse is softened by Smith's GGX masking of the light over the
-    normal's deviation (alpha² = tan² / 8), with ``correction``."""
+    "GGX": both 0 where the light is on the other side of the smooth surface than the
+    normal says, the diffuse softened by Smith's GGX masking of the light over the
+    normal's deviation (alpha² = tan² / 8); "GGX_OFF": that test only."""
     cos_si = np.einsum("ij,ij->i", smooth, to_light)
     cos_sn = np.einsum("ij,ij->i", smooth, normal)
     cos_ni = np.einsum("ij,ij->i", normal, to_light)
     same = np.all(smooth == normal, axis=1)
     wrong = (cos_si * cos_sn * cos_ni < 0.0) & ~same
     glossy = np.where(wrong, 0.0, 1.0)
-    if not correction:
+    if model == "GGX_OFF":
         return glossy, glossy
     ci, cd = np.abs(cos_si), np.abs(cos_sn)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -581,7 +584,7 @@ def shade(
         glossy: FloatArray | float = 1.0
         if smooth is not None:
             shadowing, glossy = bump_shadowing(smooth, n, np.broadcast_to(direction, p.shape) if light.kind == "SUN"
-                                               else to_light, material.bump_correction)
+                                               else to_light, material.bump_shadowing)
             diffuse = diffuse * shadowing
         if ggx:
             strength = light.intensity * falloff * np.ones(p.shape[0])

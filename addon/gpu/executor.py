@@ -77,7 +77,16 @@ from ..core.raster import (
     validate_clear_depth_stencil,
     validate_draw,
 )
-from ..core.shading import IndexedMesh, Light, MeshData, SceneData, Texture, corner_attributes, vertex_attributes
+from ..core.shading import (
+    BUMP_SHADOWING,
+    IndexedMesh,
+    Light,
+    MeshData,
+    SceneData,
+    Texture,
+    corner_attributes,
+    vertex_attributes,
+)
 from .caps import DriverCaps
 from .caps import current as current_caps
 from .context import ensure_gpu, gpu_state_guard
@@ -186,7 +195,7 @@ def with_material(block: npt.NDArray[np.float32], mesh: MeshData, draw: DrawPass
     rows[SCENE_PASS_ROWS["mat_emission"]] = (*mat.emission, 0.0)
     rows[SCENE_PASS_ROWS["mat_params"]] = (mat.specular, mat.roughness if mat.model == "GGX" else mat.shininess,
                                            -1.0 if draw.alpha is None else draw.alpha,
-                                           1.0 if mat.bump_correction else 0.0)
+                                           float(BUMP_SHADOWING.index(mat.bump_shadowing)))
     return out
 
 

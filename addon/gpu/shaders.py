@@ -296,8 +296,8 @@ vec3 ggx_highlight(vec3 n, vec3 v, vec3 l) {
 #define ATTENUATE_DIFFUSE
 #endif
 vec3 g_ns;  /* the smooth normal, before a graph moved it */
-/* core.shading.bump_shadowing: (diffuse factor, glossy factor); sp.mat_params.w: Cycles'
-   Bump Map Correction. */
+/* core.shading.bump_shadowing: (diffuse factor, glossy factor); sp.mat_params.w: its
+   model (shading.BUMP_SHADOWING: 0 GGX_OFF, 1 GGX). */
 vec2 bump_shadowing(vec3 n, vec3 l) {
 #ifdef BUMP_SHADOWING
   if (n == g_ns) { return vec2(1.0); }
