@@ -584,6 +584,37 @@ def _facing_notes(scene: bpy.types.Scene, depsgraph: bpy.types.Depsgraph, mirror
     return notes
 
 
+# A material reflecting at least this much head-on is a mirror's: Add Mirror shades it
+# from its material (a default Principled BSDF reflects 4 %, a metal or Glossy far more).
+MIRROR_REFLECTANCE = 0.2
+
+
+def new_mirror_surface(mirror: bpy.types.Object) -> str:
+    """The Mirror Surface Add Mirror gives a new mirror: From Material when its material
+    is a mirror's (a head-on reflectance of at least ``MIRROR_REFLECTANCE``, or one that
+    varies per pixel), else the book's Opacity (a plain material is the book's mirror
+    surface, blended with Mirror Alpha)."""
+    from .core.material_graph import evaluate
+    from .material_reader import read_mirror
+
+    mat = next((slot.material for slot in mirror.material_slots if slot.material is not None), None)
+    if mat is None:
+        return "OPACITY"
+    _surface, tint = read_mirror(mat)
+    reflectance = np.asarray(tint.emission, dtype=np.float64)
+    if tint.graph is not None:  # the Fresnel reflectance: at normal incidence, at the mesh's UV origin
+        g = tint.graph
+        up = np.array([[0.0, 0.0, 1.0]])
+        inputs = {f"attr{i}": np.zeros((1, 4)) for i in range(len(g.attributes))}
+        inputs.update(normal=up, view=up, sky_dir=-up, ng=up, footprint=np.full(1, 1e-3))
+        inputs.update({f"grad{i}": np.zeros((1, 4, 3)) for i in g.shifted})
+        try:
+            reflectance = evaluate(g, inputs)["emission"]
+        except (KeyError, ValueError, IndexError):  # an input this point cannot give: a mirror's material
+            return "MATERIAL"
+    return "MATERIAL" if float(np.mean(reflectance)) >= MIRROR_REFLECTANCE else "OPACITY"
+
+
 def build_mirror_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, mirror: bpy.types.Object,
                      sources: Sequence[bpy.types.Object] | None = None) -> RigReport:
     """Make or update the rig of ``mirror``: a reflection per source (None: every
@@ -626,6 +657,8 @@ def build_mirror_rig(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, mi
     if settings.rig_order == 0:
         settings.rig_order = 1 + max((o.stencil_passes.rig_order for o in bpy.data.objects
                                       if _settings(o) is not None), default=0)
+    if settings.role != "MIRROR" and not settings.is_property_set("mirror_surface"):
+        settings.mirror_surface = new_mirror_surface(mirror)
     settings.role = "MIRROR"
     corners = np.array([mirror.matrix_world @ Vector(c) for c in mirror.bound_box], dtype=np.float64)
     frame, flip = _frames(coll, mirror, plane, corners.mean(axis=0), scene)

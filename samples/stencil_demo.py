@@ -110,6 +110,7 @@ def build(scene: bpy.types.Scene | None = None, width: int = 1280, height: int =
     # Quads (x, 0, z) counter-clockwise seen from -y face -y: (a, b, c) with b - a = +x,
     # c - b = +z gives x × z = -y. The mirror fills the opening, nothing behind it.
     mirror = _quad("Mirror", [(-2.5, 0, 0), (2.5, 0, 0), (2.5, 0, 4), (-2.5, 0, 4)], ice, coll)
+    mirror.stencil_passes.mirror_surface = "OPACITY"  # the book's ice: blended with one alpha
     mirror.stencil_passes.mirror_alpha = 0.3
     bpy.ops.mesh.primitive_monkey_add(size=2.0, location=SKULL_KEYS[1])
     skull = bpy.context.active_object

@@ -119,3 +119,42 @@ def test_the_books_opacity_is_the_default(fresh, gpu_ready):
     mesh = bpy.data.meshes.new("M")
     mirror = bpy.data.objects.new("M", mesh)
     assert mirror.stencil_passes.mirror_surface == "OPACITY"
+
+
+def test_add_mirror_shades_a_mirror_material_from_it_and_keeps_the_books_way_otherwise(fresh, gpu_ready):
+    """A new mirror whose material is a mirror's (a metal: it reflects far more than 20 %
+    head-on) gets From Material; a plain Principled BSDF (4 %) or no material gets the
+    book's Opacity; running Add Mirror again, or on a mirror whose setting the user
+    chose, changes nothing."""
+    bpy = fresh
+
+    def mirror_with(name, material):
+        bpy.ops.mesh.primitive_plane_add(size=2.0, location=(0.0, 2.0, 1.0), rotation=(np.radians(90), 0.0, 0.0))
+        obj = bpy.context.active_object
+        obj.name = name
+        if material is not None:
+            obj.data.materials.append(material)
+        return obj
+
+    chrome = mirror_with("Chrome", node_material(bpy, "Chrome", mirror_material))
+    plain = mirror_with("Plain", node_material(bpy, "Plain", lambda t: t.nodes.new("ShaderNodeBsdfPrincipled").outputs[0]))
+    bare = mirror_with("Bare", None)
+    chosen = mirror_with("Chosen", node_material(bpy, "Chrome 2", mirror_material))
+    chosen.stencil_passes.mirror_surface = "OPACITY"  # the user's choice, before Add Mirror
+    bpy.ops.mesh.primitive_cube_add(size=0.5, location=(0.0, 0.0, 1.0))
+    cube = bpy.context.active_object
+    for mirror in (chrome, plain, bare, chosen):
+        for obj in bpy.data.objects:
+            obj.select_set(obj in (mirror, cube))
+        bpy.context.view_layer.objects.active = mirror
+        assert bpy.ops.stencil_passes.add_mirror() == {"FINISHED"}
+    surfaces = {m.name: m.stencil_passes.mirror_surface for m in (chrome, plain, bare, chosen)}
+    assert surfaces == {"Chrome": "MATERIAL", "Plain": "OPACITY", "Bare": "OPACITY", "Chosen": "OPACITY"}
+    plain.stencil_passes.mirror_surface = "MATERIAL"  # changed after: a second Add Mirror keeps it
+    chrome.stencil_passes.mirror_surface = "OPACITY"
+    for mirror in (chrome, plain):
+        for obj in bpy.data.objects:
+            obj.select_set(obj in (mirror, cube))
+        bpy.context.view_layer.objects.active = mirror
+        assert bpy.ops.stencil_passes.add_mirror() == {"FINISHED"}
+    assert (chrome.stencil_passes.mirror_surface, plain.stencil_passes.mirror_surface) == ("OPACITY", "MATERIAL")
