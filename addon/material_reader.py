@@ -161,8 +161,15 @@ class _Reader:
         self.layer_ior = 1.5  # the IOR that gives a Principled's F0 (its level applied), for mirrors
         # While a Bump node's height is read beside the shaded point: (axis, Filter Width op).
         self.shift: tuple[int, int] | None = None
+        # The normal the surface's nodes see by default: the mesh's, or the one the
+        # Material Output's Displacement bumps (Cycles' bump_from_displacement).
+        self.base_normal = -1
 
     # -- values ------------------------------------------------------------------------
+    def surface_normal(self) -> int:
+        """The default normal of the surface's nodes (``base_normal``, else the mesh's)."""
+        return self.base_normal if self.base_normal >= 0 else self.b.op("normal", [], (), 3)
+
     def attribute(self, name: str) -> int:
         """An attribute at the shaded point, or beside it while a Bump's height is read."""
         if self.shift is None:
@@ -305,6 +312,8 @@ class _Reader:
             return b.op("mapping", [v, loc, rot, scale], (node.vector_type,), 3)
         if kind == "BUMP":
             return self.bump(node)
+        if kind == "DISPLACEMENT":
+            return self.displacement(node)
         if kind == "NORMAL_MAP":
             space = node.space
             if space not in ("TANGENT", "WORLD"):
@@ -312,7 +321,7 @@ class _Reader:
                                   "render reads")
             tangent = b.attribute(f"tangent:{node.uv_map}")
             return b.op("normal_map", [self.inp(node, "Color", 3), self.inp(node, "Strength", 1), tangent,
-                                       b.op("normal", [], (), 3)], (space,), 3)
+                                       self.surface_normal()], (space,), 3)
         if kind == "MIX":
             return self.mix(node)
         if kind == "MIX_RGB":
@@ -502,22 +511,53 @@ class _Reader:
             raise Unsupported(f"bump '{node.name}' reads the height of another bump, which the stencil render does not")
         normal_socket = node.inputs.get("Normal")
         normal = self.value(normal_socket, 3) if normal_socket is not None and self.link_of(normal_socket) \
-            else b.op("normal", [], (), 3)
+            else self.surface_normal()
         height = node.inputs.get("Height")
         if height is None or self.link_of(height) is None:
             return normal  # a constant height tilts nothing
         width = node.inputs.get("Filter Width")  # (Blender 4.3+; 0.1 before, as Cycles' BUMP_DX)
         fw = self.value(width, 1) if width is not None else b.const(0.1)
-        centre = self.value(height, 1)
-        beside = []
+        heights = self.beside(lambda: self.value(height, 1), fw)
+        return b.op("bump", [*heights, self.inp(node, "Strength", 1), self.inp(node, "Distance", 1), normal, fw],
+                    (bool(node.invert),), 3)
+
+    def beside(self, read: Callable[[], int], fw: int) -> list[int]:
+        """What ``read`` gives at the shaded point and beside it along both axes (a Bump's
+        three taps: every attribute moved by Filter Width ``fw`` × the footprint)."""
+        taps = [read()]
         for axis in (1, 2):
             self.shift = (axis, fw)
             try:
-                beside.append(self.value(height, 1))
+                taps.append(read())
             finally:
                 self.shift = None
-        return b.op("bump", [centre, *beside, self.inp(node, "Strength", 1), self.inp(node, "Distance", 1), normal, fw],
-                    (bool(node.invert),), 3)
+        return taps
+
+    def displacement_bump(self, socket: bpy.types.NodeSocket) -> int:
+        """The normal a Material Output's Displacement gives as Cycles' Bump Only: the
+        displacement vector at three taps, each dotted with the normal, into a Bump of
+        Distance 1, Strength 1 and Filter Width 0.1 (``bump_from_displacement``). (Cycles
+        takes these taps along the surface's screen differentials, this along the
+        orthonormals of its normal: the same to first order, about 1 % apart on a noise
+        of a few pixels.)"""
+        b = self.b
+        normal = b.op("normal", [], (), 3)
+        fw = b.const(0.1)
+        heights = self.beside(lambda: b.op("vmath", [self.value(socket, 3), normal, self.zero3, b.const(1.0)],
+                                            ("DOT_PRODUCT",), 1), fw)
+        return b.op("bump", [*heights, b.const(1.0), b.const(1.0), normal, fw], (False,), 3)
+
+    def displacement(self, node: bpy.types.Node) -> int:
+        """A Displacement node's vector: its Normal × (Height − Midlevel) × Scale, in world
+        space (Object space as world: exact for an object without scale; Cycles scales
+        it by the square of the object's scale)."""
+        b = self.b
+        normal_socket = node.inputs.get("Normal")
+        normal = self.value(normal_socket, 3) if normal_socket is not None and self.link_of(normal_socket) \
+            else b.op("normal", [], (), 3)
+        amount = b.arith("*", b.arith("-", self.inp(node, "Height", 1), self.inp(node, "Midlevel", 1)),
+                         self.inp(node, "Scale", 1))
+        return b.arith("*", normal, amount)
 
     def mix(self, node: bpy.types.Node) -> int:
         b = self.b
@@ -713,6 +753,15 @@ def _ior_of(f0: float) -> float:
     return (1.0 + root) / (1.0 - root)
 
 
+def _displacement_socket(tree: bpy.types.NodeTree) -> bpy.types.NodeSocket | None:
+    """The active Material Output's Displacement input, when something feeds it."""
+    output = next((n for n in tree.nodes if n.type == "OUTPUT_MATERIAL" and n.is_active_output), None)
+    socket = output.inputs.get("Displacement") if output is not None else None
+    if socket is None or not socket.is_linked or getattr(socket.links[0], "is_muted", False):
+        return None
+    return socket
+
+
 def _surface_node(tree: bpy.types.NodeTree) -> bpy.types.Node | None:
     """The shader feeding the active Material Output's Surface (or the first Principled
     BSDF of a tree without one)."""
@@ -810,7 +859,20 @@ def _read_one(mat: bpy.types.Material | None, alpha: float | None, warn: Callabl
         return fallback
     reader = _Reader()
     try:
+        displacement = _displacement_socket(tree) if tree is not None else None
+        method = getattr(mat, "displacement_method", None) or getattr(getattr(mat, "cycles", None),
+                                                                     "displacement_method", "BUMP")
+        if displacement is not None and method in ("BUMP", "BOTH"):
+            if method == "BOTH":
+                warn(f"material '{mat.name}' displaces its geometry too (Displacement and Bump): the stencil "
+                     "render draws its bump only")
+            reader.base_normal = reader.displacement_bump(displacement)
+        elif displacement is not None:
+            warn(f"material '{mat.name}' displaces its geometry (Displacement Only), which the stencil render "
+                 "does not: drawn undisplaced")
         closure = reader.closure(node)
+        if reader.normal < 0 and reader.base_normal >= 0:
+            reader.normal = reader.base_normal
     except Unsupported as exc:
         warn(str(exc))
         return fallback

@@ -589,3 +589,54 @@ def test_a_bump_node_as_cycles(fresh, gpu_ready, tmp_path, kind, distance, stren
         ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
         ratio = ours[lit].sum(axis=1) / cycles[lit].sum(axis=1)
         assert np.mean(np.abs(ratio - 1.0) <= 0.01) > 0.99, (executor, np.quantile(np.abs(ratio - 1.0), 0.99))
+
+
+@pytest.mark.parametrize("space", ["OBJECT", "WORLD"])
+def test_a_displacement_drawn_as_its_bump_as_cycles(fresh, gpu_ready, tmp_path, space):
+    """The Material Output's Displacement (a Displacement node: a noise height, Midlevel,
+    Scale) under Cycles' default Bump Only: the surface is shaded with the bump it makes,
+    as Cycles, on both devices (#19's measure, and 95 % of the lit pixels within 2 %:
+    Cycles' taps follow the screen differentials); Displacement Only warns that the
+    geometry is not displaced."""
+    bpy = fresh
+    if bpy.app.version < (4, 5, 0):
+        pytest.skip("Cycles before 4.5 shades bumps in a way the stencil render does not match")
+
+    def build(tree):
+        bsdf = tree.nodes.new("ShaderNodeBsdfPrincipled")
+        bsdf.inputs["Roughness"].default_value = 1.0
+        bsdf.inputs["Specular IOR Level"].default_value = 0.0
+        node = tree.nodes.new("ShaderNodeDisplacement")
+        node.space = space
+        node.inputs["Midlevel"].default_value = 0.3
+        node.inputs["Scale"].default_value = 0.8
+        tree.links.new(_bump_height(tree, "noise"), node.inputs["Height"])
+        output = next(n for n in tree.nodes if n.type == "OUTPUT_MATERIAL")  # (node_material's)
+        tree.links.new(node.outputs[0], output.inputs["Displacement"])
+        return bsdf.outputs[0]
+
+    mat = node_material(bpy, "Displaced", build)
+    _plane(bpy, mat)
+    scene = bpy.context.scene
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    sun.data.energy, sun.data.angle = 3.0, 0.0
+    sun.rotation_euler = (0.6, 0.35, 0.0)
+    scene.collection.objects.link(sun)
+    warnings: list[str] = []
+    material = ext("addon.blender_scene")._material(mat, None, warnings)
+    assert material.graph is not None and material.graph.normal >= 0 and not warnings, warnings
+    cycles = _cycles(bpy, scene, tmp_path)
+    lit = cycles.max(axis=2) > 0.02
+    flat = np.median(cycles[lit].sum(axis=1))
+    assert np.mean(np.abs(cycles[lit].sum(axis=1) / flat - 1.0) > 0.1) > 0.2  # the bumps show
+    lit_as_cycles(bpy, scene, tmp_path, cycles, lit)
+    for executor in ("REFERENCE", "GPU"):
+        scene.stencil_passes.executor = executor
+        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
+        ratio = ours[lit].sum(axis=1) / cycles[lit].sum(axis=1)
+        assert np.mean(np.abs(ratio - 1.0) <= 0.02) > 0.95, (executor, np.quantile(np.abs(ratio - 1.0), 0.95))
+    mat.displacement_method = "DISPLACEMENT"
+    warnings.clear()
+    material = ext("addon.blender_scene")._material(mat, None, warnings)
+    assert len(warnings) == 1 and "Displacement Only" in warnings[0], warnings
+    assert material.graph is None or material.graph.normal < 0
