@@ -154,15 +154,26 @@ def _box_rows(mask: npt.NDArray[Any], region: tuple[int, int, int, int],
     buffer zeroed first (valid until the next call)."""
     x, y, w, h = region
     height = mask.shape[0]
+    known = _STAGING.get("box_rows")
     out = _staging("box_rows", (h, w))
-    out.fill(0.0)
+    if out is not known:
+        out.fill(0.0)
+    else:  # only the part the last call wrote is not zero
+        rows, cols = _BOX_WRITTEN.get("box_rows", (slice(0, h), slice(0, w)))
+        out[rows, cols] = 0.0
     left, top, right, bottom = box
     r0, r1 = max(top, height - y - h), min(bottom, height - y)  # region rows, row 0 = top
     c0, c1 = max(left, x), min(right, x + w)
+    written = (slice(0, 0), slice(0, 0))
     if r0 < r1 and c0 < c1:
         # Row r (from the top) is row height - y - 1 - r of the region counted from its bottom.
-        np.copyto(out[height - y - r1:height - y - r0, c0 - x:c1 - x], mask[r0:r1, c0:c1][::-1], casting="unsafe")
+        written = (slice(height - y - r1, height - y - r0), slice(c0 - x, c1 - x))
+        np.copyto(out[written], mask[r0:r1, c0:c1][::-1], casting="unsafe")
+    _BOX_WRITTEN["box_rows"] = written
     return out.reshape(-1)
+
+
+_BOX_WRITTEN: dict[str, tuple[slice, slice]] = {}  # where each box staging buffer is not zero
 
 
 def final_render(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph) -> None:
@@ -338,6 +349,7 @@ def register() -> None:
 
 def unregister() -> None:
     _STAGING.clear()
+    _BOX_WRITTEN.clear()
     for panel in _panels:
         panel.COMPAT_ENGINES.discard(ENGINE_ID)
     _panels.clear()

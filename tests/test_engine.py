@@ -236,6 +236,18 @@ def test_stencil_layer_of_a_render_region_is_the_mask_cut_where_blender_cuts(fre
             expected = np.zeros_like(baked)
             expected[height - y0 - h:height - y0, x0:x0 + w] = inside
             assert np.array_equal(stencil, expected)
+    # The next frame's smaller mirror: nothing of the last frame's mask is left in the layer.
+    r.use_border = False
+    bpy.data.objects["Mirror"].scale = (0.5, 0.5, 0.5)
+    bpy.context.view_layer.update()
+    smaller = ext("addon.bake").bake_frame(scene).mirror_mask
+    assert 0 < (smaller > 0).sum() < (baked > 0).sum() / 2
+    for k in range(2):  # (twice: the layer buffers are reused frame after frame)
+        r.filepath = str(tmp_path / f"smaller{k}_")
+        assert bpy.ops.render.render(write_still=True) == {"FINISHED"}
+        channels = ext("addon.exr").read_channels(str(next(tmp_path.glob(f"smaller{k}_*.exr"))))
+        assert np.array_equal(channels[f"{layer}.Stencil.X"], smaller)
+        assert not channels[f"{layer}.Shadow.X"].any()  # no receiver: nothing of the mirror's mask
 
 
 def test_per_pass_snapshots_are_an_opt_in_of_the_view_layer(fresh, gpu_ready, tmp_path):
