@@ -442,18 +442,8 @@ def test_a_roughness_map_as_cycles(fresh, gpu_ready, tmp_path):
                        bsdf.inputs["Base Color"])
         return bsdf.outputs[0]
 
-    mat = node_material(bpy, "Rough map", build)
-    _plane(bpy, mat)
-    scene = bpy.context.scene
-    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
-    sun.data.energy, sun.data.angle = 3.0, 0.0
-    sun.rotation_euler = (0.25, 0.1, 0.0)
-    scene.collection.objects.link(sun)
-    warnings: list[str] = []
-    material = ext("addon.blender_scene")._material(mat, None, warnings)
-    assert material.graph is not None and material.graph.roughness >= 0 and not warnings, warnings
-    cycles = _cycles(bpy, scene, tmp_path)
-    lit = cycles.max(axis=2) > 0.02
+    scene, material, cycles, lit = _sunlit(bpy, tmp_path, node_material(bpy, "Rough map", build), (0.25, 0.1, 0.0))
+    assert material.graph is not None and material.graph.roughness >= 0
     assert lit.mean() > 0.5
     lit_as_cycles(bpy, scene, tmp_path, cycles, lit)
 
@@ -475,9 +465,7 @@ def test_a_normal_map_as_cycles(fresh, gpu_ready, tmp_path, space):
     image.pixels.foreach_set(texels.ravel())
 
     def build(tree):
-        bsdf = tree.nodes.new("ShaderNodeBsdfPrincipled")
-        bsdf.inputs["Roughness"].default_value = 1.0
-        bsdf.inputs["Specular IOR Level"].default_value = 0.0
+        bsdf = _matte(tree)
         tex = _tex(tree, "ShaderNodeTexImage", _coord(tree, "UV"))
         tex.image = image
         nmap = tree.nodes.new("ShaderNodeNormalMap")
@@ -489,10 +477,7 @@ def test_a_normal_map_as_cycles(fresh, gpu_ready, tmp_path, space):
 
     _plane(bpy, node_material(bpy, "Bumpy", build))
     scene = bpy.context.scene
-    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
-    sun.data.energy, sun.data.angle = 3.0, 0.0
-    sun.rotation_euler = (0.5, 0.3, 0.0)
-    scene.collection.objects.link(sun)
+    _sun(bpy, scene, (0.5, 0.3, 0.0))
     cycles = _cycles(bpy, scene, tmp_path)
     lit = cycles.max(axis=2) > 0.02
     assert lit.mean() > 0.5
@@ -515,6 +500,57 @@ def test_a_ramp_or_curve_edited_between_frames_shows_its_edit(fresh, gpu_ready):
     ramp.elements[0].color = (0.9, 0.9, 0.0, 1.0)
     after = render.render_frame(scene, executor="GPU").color
     assert np.abs(after - before).max() > 0.3
+
+
+def _sun(bpy, scene, rotation):
+    """A sun of strength 3 (a point light: angle 0) turned by ``rotation``."""
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    sun.data.energy, sun.data.angle = 3.0, 0.0
+    sun.rotation_euler = rotation
+    scene.collection.objects.link(sun)
+    return sun
+
+
+def _bumps_as_cycles(bpy):
+    """``bpy``, or a skip where Cycles bumps in a way the stencil render does not match."""
+    if bpy.app.version < (4, 5, 0):
+        pytest.skip("Cycles before 4.5 shades bumps in a way the stencil render does not match")
+    return bpy
+
+
+def _matte(tree):
+    """A Principled BSDF without highlight (Roughness 1, Specular IOR Level 0)."""
+    bsdf = tree.nodes.new("ShaderNodeBsdfPrincipled")
+    bsdf.inputs["Roughness"].default_value = 1.0
+    bsdf.inputs["Specular IOR Level"].default_value = 0.0
+    return bsdf
+
+
+def _sunlit(bpy, tmp_path, mat, rotation, perspective=False):
+    """``_plane`` in ``mat`` lit by ``_sun``, seen from above (or at a slant through a
+    perspective camera): the scene, what the reader made of ``mat`` (no warning), Cycles'
+    render and its lit pixels."""
+    _plane(bpy, mat)
+    scene = bpy.context.scene
+    if perspective:  # (a footprint that grows with the distance)
+        cam = scene.camera
+        cam.data.type, cam.data.lens = "PERSP", 40.0
+        cam.location, cam.rotation_euler = (0.3, -2.2, 2.6), (0.7, 0.0, 0.0)
+    _sun(bpy, scene, rotation)
+    warnings: list[str] = []
+    material = ext("addon.blender_scene")._material(mat, None, warnings)
+    assert not warnings, warnings
+    cycles = _cycles(bpy, scene, tmp_path)
+    return scene, material, cycles, cycles.max(axis=2) > 0.02
+
+
+def _close_to_cycles(bpy, scene, tmp_path, cycles, lit, within, share):
+    """On both devices, more than ``share`` of the ``lit`` pixels within ``within`` of Cycles."""
+    for executor in ("REFERENCE", "GPU"):
+        scene.stencil_passes.executor = executor
+        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
+        ratio = ours[lit].sum(axis=1) / cycles[lit].sum(axis=1)
+        assert np.mean(np.abs(ratio - 1.0) <= within) > share, (executor, np.quantile(np.abs(ratio - 1.0), share))
 
 
 def _bump_height(tree, kind):
@@ -547,14 +583,10 @@ def test_a_bump_node_as_cycles(fresh, gpu_ready, tmp_path, kind, distance, stren
     terminator, as in Cycles on both devices: #19's measure (median ratio within 3 %,
     95 % of the lit pixels within 5 %) and 99 % of the lit pixels within 1 %. (Blender
     4.2's Cycles bumps otherwise, up to 12 % apart on the steepest wave: measured from 4.5.)"""
-    bpy = fresh
-    if bpy.app.version < (4, 5, 0):
-        pytest.skip("Cycles before 4.5 shades bumps in a way the stencil render does not match")
+    bpy = _bumps_as_cycles(fresh)
 
     def build(tree):
-        bsdf = tree.nodes.new("ShaderNodeBsdfPrincipled")
-        bsdf.inputs["Roughness"].default_value = 1.0
-        bsdf.inputs["Specular IOR Level"].default_value = 0.0
+        bsdf = _matte(tree)
         bump = tree.nodes.new("ShaderNodeBump")
         bump.inputs["Distance"].default_value = distance
         bump.inputs["Strength"].default_value = strength
@@ -565,30 +597,13 @@ def test_a_bump_node_as_cycles(fresh, gpu_ready, tmp_path, kind, distance, stren
 
     mat = node_material(bpy, "Bumped", build)
     mat.cycles.use_bump_map_correction = correction
-    _plane(bpy, mat)
-    scene = bpy.context.scene
-    if camera == "PERSP":  # (the footprint grows with the distance; seen at a slant)
-        cam = scene.camera
-        cam.data.type, cam.data.lens = "PERSP", 40.0
-        cam.location, cam.rotation_euler = (0.3, -2.2, 2.6), (0.7, 0.0, 0.0)
-    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
-    sun.data.energy, sun.data.angle = 3.0, 0.0
-    sun.rotation_euler = (0.6, 0.35, 0.0)
-    scene.collection.objects.link(sun)
-    warnings: list[str] = []
-    material = ext("addon.blender_scene")._material(mat, None, warnings)
-    assert material.graph is not None and material.graph.derivatives and not warnings, warnings
-    cycles = _cycles(bpy, scene, tmp_path)
-    lit = cycles.max(axis=2) > 0.02
+    scene, material, cycles, lit = _sunlit(bpy, tmp_path, mat, (0.6, 0.35, 0.0), camera == "PERSP")
+    assert material.graph is not None and material.graph.derivatives
     assert lit.mean() > (0.5 if camera == "ORTHO" else 0.3)
     flat = np.median(cycles[lit].sum(axis=1))
     assert np.mean(np.abs(cycles[lit].sum(axis=1) / flat - 1.0) > 0.1) > 0.2  # the bumps show: a test that can fail
     lit_as_cycles(bpy, scene, tmp_path, cycles, lit)
-    for executor in ("REFERENCE", "GPU"):
-        scene.stencil_passes.executor = executor
-        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
-        ratio = ours[lit].sum(axis=1) / cycles[lit].sum(axis=1)
-        assert np.mean(np.abs(ratio - 1.0) <= 0.01) > 0.99, (executor, np.quantile(np.abs(ratio - 1.0), 0.99))
+    _close_to_cycles(bpy, scene, tmp_path, cycles, lit, 0.01, 0.99)
 
 
 @pytest.mark.parametrize("space", ["OBJECT", "WORLD"])
@@ -598,14 +613,10 @@ def test_a_displacement_drawn_as_its_bump_as_cycles(fresh, gpu_ready, tmp_path, 
     as Cycles, on both devices (#19's measure, and 95 % of the lit pixels within 2 %:
     Cycles' taps follow the screen differentials); Displacement Only warns that the
     geometry is not displaced."""
-    bpy = fresh
-    if bpy.app.version < (4, 5, 0):
-        pytest.skip("Cycles before 4.5 shades bumps in a way the stencil render does not match")
+    bpy = _bumps_as_cycles(fresh)
 
     def build(tree):
-        bsdf = tree.nodes.new("ShaderNodeBsdfPrincipled")
-        bsdf.inputs["Roughness"].default_value = 1.0
-        bsdf.inputs["Specular IOR Level"].default_value = 0.0
+        bsdf = _matte(tree)
         node = tree.nodes.new("ShaderNodeDisplacement")
         node.space = space
         node.inputs["Midlevel"].default_value = 0.3
@@ -616,27 +627,14 @@ def test_a_displacement_drawn_as_its_bump_as_cycles(fresh, gpu_ready, tmp_path, 
         return bsdf.outputs[0]
 
     mat = node_material(bpy, "Displaced", build)
-    _plane(bpy, mat)
-    scene = bpy.context.scene
-    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
-    sun.data.energy, sun.data.angle = 3.0, 0.0
-    sun.rotation_euler = (0.6, 0.35, 0.0)
-    scene.collection.objects.link(sun)
-    warnings: list[str] = []
-    material = ext("addon.blender_scene")._material(mat, None, warnings)
-    assert material.graph is not None and material.graph.normal >= 0 and not warnings, warnings
-    cycles = _cycles(bpy, scene, tmp_path)
-    lit = cycles.max(axis=2) > 0.02
+    scene, material, cycles, lit = _sunlit(bpy, tmp_path, mat, (0.6, 0.35, 0.0))
+    assert material.graph is not None and material.graph.normal >= 0
     flat = np.median(cycles[lit].sum(axis=1))
     assert np.mean(np.abs(cycles[lit].sum(axis=1) / flat - 1.0) > 0.1) > 0.2  # the bumps show
     lit_as_cycles(bpy, scene, tmp_path, cycles, lit)
-    for executor in ("REFERENCE", "GPU"):
-        scene.stencil_passes.executor = executor
-        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
-        ratio = ours[lit].sum(axis=1) / cycles[lit].sum(axis=1)
-        assert np.mean(np.abs(ratio - 1.0) <= 0.02) > 0.95, (executor, np.quantile(np.abs(ratio - 1.0), 0.95))
+    _close_to_cycles(bpy, scene, tmp_path, cycles, lit, 0.02, 0.95)
     mat.displacement_method = "DISPLACEMENT"
-    warnings.clear()
+    warnings: list[str] = []
     material = ext("addon.blender_scene")._material(mat, None, warnings)
     assert len(warnings) == 1 and "Displacement Only" in warnings[0], warnings
     assert material.graph is None or material.graph.normal < 0
