@@ -638,3 +638,40 @@ def test_a_displacement_drawn_as_its_bump_as_cycles(fresh, gpu_ready, tmp_path, 
     material = ext("addon.blender_scene")._material(mat, None, warnings)
     assert len(warnings) == 1 and "Displacement Only" in warnings[0], warnings
     assert material.graph is None or material.graph.normal < 0
+
+
+def test_a_bumped_surface_seen_in_a_mirror_on_both_devices(fresh, gpu_ready):
+    """A bumped floor seen in a mirror rig: the reflection's bump (its attributes'
+    gradients in the mirror's world, its footprint along the reflected ray) is the same on
+    both devices, and differs from the unbumped floor's reflection."""
+    from test_bake import add_mirror, add_sun, build_wall_room
+
+    bpy = build_wall_room(fresh)
+
+    def build(tree):
+        bsdf = _matte(tree)
+        bump = tree.nodes.new("ShaderNodeBump")
+        bump.inputs["Distance"].default_value = 0.6
+        tree.links.new(_bump_height(tree, "wave"), bump.inputs["Height"])
+        tree.links.new(bump.outputs[0], bsdf.inputs["Normal"])
+        return bsdf.outputs[0]
+
+    floor = bpy.data.objects["Floor"]
+    floor.data.materials.clear()
+    floor.data.materials.append(node_material(bpy, "Bumped", build))
+    add_sun(bpy, 3.0)
+    add_mirror(bpy, "Mirror", "Suzanne", "Cube", "Floor")
+    scene = bpy.context.scene
+    bake = ext("addon.bake")
+    frames = {}
+    for executor in ("REFERENCE", "GPU"):
+        scene.stencil_passes.executor = executor
+        frames[executor] = bake.bake_frame(scene)
+    inside = frames["GPU"].mirror_mask == 1
+    a, b = (frames[e].color[..., :3][inside].sum(axis=1) for e in ("REFERENCE", "GPU"))
+    assert inside.sum() > 500
+    assert np.mean(np.abs(a / b - 1.0) <= 0.01) > 0.98, np.quantile(np.abs(a / b - 1.0), 0.98)
+    floor.data.materials[0] = node_material(bpy, "Flat", lambda tree: _matte(tree).outputs[0])
+    bpy.context.view_layer.update()
+    plain = bake.bake_frame(scene).color[..., :3][inside].sum(axis=1)
+    assert np.mean(np.abs(plain / b - 1.0) > 0.05) > 0.2  # the bump shows in the mirror: a test that can fail
