@@ -549,8 +549,9 @@ class _Reader:
 
     def displacement(self, node: bpy.types.Node) -> int:
         """A Displacement node's vector: its Normal × (Height − Midlevel) × Scale, in world
-        space (Object space as world: exact for an object without scale; Cycles scales
-        it by the square of the object's scale)."""
+        space. Object space is read as world space: exact for an object without scale
+        (Cycles' Object space scales the displacement with the object: on an object scaled
+        2×, its bump's slopes stay those of scale 1, this one's halve)."""
         b = self.b
         normal_socket = node.inputs.get("Normal")
         normal = self.value(normal_socket, 3) if normal_socket is not None and self.link_of(normal_socket) \
