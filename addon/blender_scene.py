@@ -774,6 +774,34 @@ def _keyed(fingerprint: tuple[object, ...], names: tuple[str, ...]) -> tuple[obj
     return (*fingerprint, ("attributes", names)) if names else fingerprint
 
 
+def _reads_object_space(materials: list[bpy.types.Material | None]) -> bool:
+    """Whether a material graph of these goes through its object's space (an
+    Object-space Displacement): the mesh then carries its object's linear map."""
+    for mat in materials:
+        graph = read_material(mat).graph if mat is not None else None
+        if graph is not None and any(op.kind == "obj_dir" for op in graph.ops):
+            return True
+    return False
+
+
+def _object_linear(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph, reflection: bool) -> FloatArray:
+    """The linear part of ``obj``'s world matrix (3, 3); a rig reflection's is R · its
+    source's (its own geometry is built in the world)."""
+    evaluated = obj.evaluated_get(depsgraph)
+    linear = np.array(evaluated.matrix_world, dtype=np.float64)[:3, :3]
+    settings = obj.stencil_passes
+    source, mirror = settings.rig_source, settings.rig_plane
+    if not reflection or source is None or mirror is None or mirror.type not in MESH_LIKE:
+        return linear
+    try:
+        plane = world_plane(mirror.name, _mirror_reading(mirror, depsgraph),
+                            float(mirror.stencil_passes.planarity_tolerance), "Mirror")
+    except SceneError:
+        return linear
+    source_linear = np.array(source.evaluated_get(depsgraph).matrix_world, dtype=np.float64)[:3, :3]
+    return np.asarray(reflection_matrix(plane)[:3, :3] @ source_linear)
+
+
 def _graph_attributes(materials: list[bpy.types.Material | None]) -> tuple[str, ...]:
     """The vertex attributes the material graphs of these materials read."""
     names: list[str] = []
@@ -934,7 +962,8 @@ def _read_instance(ob: bpy.types.Object, matrix: tuple[float, ...]) -> tuple[Any
         return (str(ob.type), original, None, [])  # an instanced copy of a generated object: skipped
     materials = _instance_materials(ob)
     names = _graph_attributes(materials)
-    return (str(ob.type), original, _split_parts(_evaluated_triangles(ob, m, True, names)), materials)
+    return (str(ob.type), original, _split_parts(_evaluated_triangles(ob, m, True, names)), materials,
+            m[:3, :3].copy() if _reads_object_space(materials) else None)
 
 
 def layer_collection_flags(view_layer: bpy.types.ViewLayer) -> tuple[set[int], set[int]]:
@@ -1118,6 +1147,7 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
             assert entry.instance is not None
             data, parts = entry.instance[2]
             slots = entry.instance[3]
+            linear = entry.instance[4]
         else:
             fingerprint, matrix = _fingerprint(obj, depsgraph)
             if kind == "REFLECTION":
@@ -1139,6 +1169,7 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
 
             data, parts = runtime.cached_mesh(obj.name, _keyed(fingerprint, attribute_names), read, matrix, _moved,
                                               render=depsgraph.mode == "RENDER")
+            linear = _object_linear(obj, depsgraph, reflection) if shading and _reads_object_space(slots) else None
         role = settings.role if settings is not None else "NONE"
         names = []
         for index, indexed in parts.items():
@@ -1159,7 +1190,8 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
                 mirror_tints[name] = tint_name
             else:
                 material = _material(mat, alpha, warnings)
-            meshes[name] = MeshData(name, None, None, material, indexed, data.closed)  # type: ignore[arg-type]
+            meshes[name] = MeshData(name, None, None, material, indexed, data.closed,  # type: ignore[arg-type]
+                                    object_linear=linear)
             names.append(name)
         objects[entry.base] = tuple(names)
         if not names:

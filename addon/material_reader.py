@@ -548,16 +548,18 @@ class _Reader:
         return b.op("bump", [*heights, b.const(1.0), b.const(1.0), normal, fw], (False,), 3)
 
     def displacement(self, node: bpy.types.Node) -> int:
-        """A Displacement node's vector: its Normal × (Height − Midlevel) × Scale, in world
-        space. Object space is read as world space: exact for an object without scale
-        (Cycles' Object space scales the displacement with the object: on an object scaled
-        2×, its bump's slopes stay those of scale 1, this one's halve)."""
+        """A Displacement node's vector, as Cycles' ``svm_node_displacement``: its Normal ×
+        (Height − Midlevel) × Scale in World space; in Object space the normal is taken
+        into the object's space (normalised there) and the vector brought back, so it
+        scales with the object (``MeshData.object_linear``)."""
         b = self.b
         normal_socket = node.inputs.get("Normal")
         normal = self.value(normal_socket, 3) if normal_socket is not None and self.link_of(normal_socket) \
             else b.op("normal", [], (), 3)
         amount = b.arith("*", b.arith("-", self.inp(node, "Height", 1), self.inp(node, "Midlevel", 1)),
                          self.inp(node, "Scale", 1))
+        if node.space == "OBJECT":  # the normal into the object's space, the vector back out
+            normal = b.op("obj_dir", [normal], (), 3)
         return b.arith("*", normal, amount)
 
     def mix(self, node: bpy.types.Node) -> int:

@@ -526,12 +526,14 @@ def _matte(tree):
     return bsdf
 
 
-def _sunlit(bpy, tmp_path, mat, rotation, perspective=False):
-    """``_plane`` in ``mat`` lit by ``_sun``, seen from above (or at a slant through a
-    perspective camera): the scene, what the reader made of ``mat`` (no warning), Cycles'
-    render and its lit pixels."""
-    _plane(bpy, mat)
+def _sunlit(bpy, tmp_path, mat, rotation, perspective=False, scale=1.0):
+    """``_plane`` in ``mat`` (its object scaled by ``scale``) lit by ``_sun``, seen from
+    above (or at a slant through a perspective camera): the scene, what the reader made
+    of ``mat`` (no warning), Cycles' render and its lit pixels."""
+    plane = _plane(bpy, mat)
+    plane.scale = (scale, scale, scale)
     scene = bpy.context.scene
+    scene.camera.data.ortho_scale *= scale
     if perspective:  # (a footprint that grows with the distance)
         cam = scene.camera
         cam.data.type, cam.data.lens = "PERSP", 40.0
@@ -606,10 +608,11 @@ def test_a_bump_node_as_cycles(fresh, gpu_ready, tmp_path, kind, distance, stren
     _close_to_cycles(bpy, scene, tmp_path, cycles, lit, 0.01, 0.99)
 
 
-@pytest.mark.parametrize("space", ["OBJECT", "WORLD"])
-def test_a_displacement_drawn_as_its_bump_as_cycles(fresh, gpu_ready, tmp_path, space):
+@pytest.mark.parametrize("space, scale", [("OBJECT", 1.0), ("WORLD", 1.0), ("OBJECT", 2.0), ("WORLD", 2.0)])
+def test_a_displacement_drawn_as_its_bump_as_cycles(fresh, gpu_ready, tmp_path, space, scale):
     """The Material Output's Displacement (a Displacement node: a noise height, Midlevel,
-    Scale) under Cycles' default Bump Only: the surface is shaded with the bump it makes,
+    Scale; on an object scaled 1× or 2×: Object space scales with it, World space does
+    not) under Cycles' default Bump Only: the surface is shaded with the bump it makes,
     as Cycles, on both devices (#19's measure, and 95 % of the lit pixels within 2 %:
     Cycles' taps follow the screen differentials); Displacement Only warns that the
     geometry is not displaced."""
@@ -627,7 +630,7 @@ def test_a_displacement_drawn_as_its_bump_as_cycles(fresh, gpu_ready, tmp_path, 
         return bsdf.outputs[0]
 
     mat = node_material(bpy, "Displaced", build)
-    scene, material, cycles, lit = _sunlit(bpy, tmp_path, mat, (0.6, 0.35, 0.0))
+    scene, material, cycles, lit = _sunlit(bpy, tmp_path, mat, (0.6, 0.35, 0.0), scale=scale)
     assert material.graph is not None and material.graph.normal >= 0
     flat = np.median(cycles[lit].sum(axis=1))
     assert np.mean(np.abs(cycles[lit].sum(axis=1) / flat - 1.0) > 0.1) > 0.2  # the bumps show

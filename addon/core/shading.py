@@ -174,6 +174,9 @@ class MeshData:
     closed: bool = False  # a watertight, consistently wound surface (see is_closed)
     uvs: FloatArray | None = None  # (T, 3, 2) texture coordinates per corner
     extras: dict[str, FloatArray] | None = None  # per-corner graph attributes by name: (T, 3, 4)
+    # The linear part of its object's world matrix (3, 3), for an Object-space displacement
+    # (a rig reflection's: R · its source's); None: the identity.
+    object_linear: FloatArray | None = None
 
     def __post_init__(self) -> None:
         lazy = self.__dict__.get("_triangles") is None
@@ -490,6 +493,7 @@ def shade(
     attributes: FloatArray | None = None,
     matrix: FloatArray | None = None,
     pixel_size: float = 1e-3,
+    object_linear: FloatArray | None = None,
 ) -> FloatArray:
     """Colour (linear RGBA) at ``positions`` (..., 3) with ``normals`` (normalised here).
 
@@ -536,6 +540,8 @@ def shade(
         # maps it into a mirror's world; its linear part is orthogonal).
         lin = np.eye(3) if matrix is None else np.asarray(matrix, dtype=np.float64)[:3, :3]
         inputs["sky_dir"] = -inputs["view"] @ lin
+        # The object's linear map as this draw carries it (``material_graph`` "obj_dir").
+        inputs["object_linear"] = lin @ (np.eye(3) if object_linear is None else np.asarray(object_linear, float))
         out = evaluate(g, inputs)
         base, alpha, emission, spec_rgb = out["diffuse"], out["alpha"], out["emission"], out["specular"]
         if "roughness" in out:

@@ -196,6 +196,11 @@ def with_material(block: npt.NDArray[np.float32], mesh: MeshData, draw: DrawPass
     rows[SCENE_PASS_ROWS["mat_params"]] = (mat.specular, mat.roughness if mat.model == "GGX" else mat.shininess,
                                            -1.0 if draw.alpha is None else draw.alpha,
                                            float(BUMP_SHADOWING.index(mat.bump_shadowing)))
+    linear = np.eye(4)
+    if mesh.object_linear is not None:
+        linear[:3, :3] = mesh.object_linear
+    at = SCENE_PASS_ROWS["object_linear"]
+    rows[at:at + 4] = linear.T  # column-major
     return out
 
 

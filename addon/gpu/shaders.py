@@ -456,6 +456,7 @@ SCENE_PASS_FIELDS: tuple[tuple[str, str, int], ...] = (
     ("eye", "vec4", 1),              # camera position, 1 (orthographic: toward the camera, 0)
     ("ambient", "vec4", 1),          # ambient RGB (0 without), 1
     ("camera_pixel", "vec4", 1),     # x: a pixel's size at unit distance (SceneData.pixel_size)
+    ("object_linear", "mat4", 1),    # the mesh's object matrix, linear part (MeshData.object_linear)
     ("l_vec", "vec4", MAX_LIGHTS),   # lights as shadow_matrix vectors: (dir, 0) or (pos, 1)
     ("l_col", "vec4", MAX_LIGHTS),   # colour × intensity
     ("l_dir", "vec4", MAX_LIGHTS),   # spot axis, cos(size / 2)
