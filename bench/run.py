@@ -17,6 +17,7 @@ ratio against a baseline measured in the same process, next to the raw seconds.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import importlib.util
 import os
@@ -92,13 +93,11 @@ def _dense_classic_scene(bpy, w: int, h: int):  # type: ignore[no-untyped-def]
 def bench_gpu() -> None:
     import bpy
 
-    extension = load_extension()
+    load_extension()
     render = importlib.import_module("stencil_passes.addon.render")
     runtime = importlib.import_module("stencil_passes.addon.runtime")
     w, h = 1920, 1080
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    extension.register()  # the engine, and the change tracker: unchanged meshes are not read again
-    try:
+    with blank_blender():  # the engine, and the change tracker: unchanged meshes are not read again
         scene, tris = _dense_classic_scene(bpy, w, h)
         render.render_frame(scene, executor="GPU")  # warm-up: shaders, GPU start
         scene.render.engine = "BLENDER_WORKBENCH"
@@ -119,8 +118,6 @@ def bench_gpu() -> None:
         print(f"GPU executor, {len(result[-1].passes)} passes, {tris} triangles, {w}x{h}: {gp:.3f} s "
               f"(median {gp_med:.3f} s); Workbench AA off: {wb:.3f} s (median {wb_med:.3f} s); "
               f"ratio {gp / wb:.2f} (of medians {gp_med / wb_med:.2f}; target <= 0.5); draw paths {counts}")
-    finally:
-        extension.unregister()
 
 
 def bench_msaa() -> None:
@@ -128,12 +125,10 @@ def bench_msaa() -> None:
     against itself at one sample, same scene and size, interleaved."""
     import bpy
 
-    extension = load_extension()
+    load_extension()
     render = importlib.import_module("stencil_passes.addon.render")
     w, h = 1920, 1080
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    extension.register()
-    try:
+    with blank_blender():
         scene, tris = _dense_classic_scene(bpy, w, h)
         for count in (1, 8):
             render.render_frame(scene, executor="GPU", sample_count=count)  # warm-up
@@ -155,8 +150,6 @@ def bench_msaa() -> None:
               f"Workbench 8 AA samples {best['wb8']:.3f} s (median {med['wb8']:.3f} s): ratio "
               f"{best['8'] / best['wb8']:.2f} (of medians {med['8'] / med['wb8']:.2f}); "
               f"vs one sample {best['8'] / best['1']:.2f}x ({best['1']:.3f} s)")
-    finally:
-        extension.unregister()
 
 
 def load_extension():  # type: ignore[no-untyped-def]
@@ -170,6 +163,20 @@ def load_extension():  # type: ignore[no-untyped-def]
     sys.modules["stencil_passes"] = module
     spec.loader.exec_module(module)
     return module
+
+
+@contextlib.contextmanager
+def blank_blender():  # type: ignore[no-untyped-def]
+    """Blender's factory settings without objects, the extension registered while inside."""
+    import bpy
+
+    extension = load_extension()
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    extension.register()
+    try:
+        yield extension
+    finally:
+        extension.unregister()
 
 
 def dense_sphere(bpy, name: str, rings: int, segments: int, radius: float, location) -> object:
@@ -269,14 +276,12 @@ def bench_rig(target_triangles: int) -> None:
     import bpy
     import classic_scene
 
-    extension = load_extension()
+    load_extension()
     bake = importlib.import_module("stencil_passes.addon.bake")
     runtime = importlib.import_module("stencil_passes.addon.runtime")
 
     w, h = 1920, 1080
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    extension.register()
-    try:
+    with blank_blender():
         rings = max(8, int((target_triangles / 2) ** 0.5 / 1.4))
         scene, _ = rig_scene(bpy, classic_scene, w, h, rings, max(8, int(target_triangles / (2 * rings))),
                              shadow_rig=True)
@@ -303,8 +308,6 @@ def bench_rig(target_triangles: int) -> None:
               f"ratio {gp / wb:.2f} (of medians {gp_med / wb_med:.2f}; target <= 0.5); first bake "
               f"{first_time:.2f} s; after a frame change {frame_change:.3f} s, re-read {reread[0]} meshes, "
               f"re-uploaded {reread[1]}")
-    finally:
-        extension.unregister()
 
 
 def shading_report(bpy, scene, shaders, what: str) -> None:  # type: ignore[no-untyped-def]
@@ -330,15 +333,11 @@ def bench_textured_demo() -> None:
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "samples"))
     import stencil_demo
 
-    extension = load_extension()
+    load_extension()
     shaders = importlib.import_module("stencil_passes.addon.gpu.shaders")
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    extension.register()
-    try:
+    with blank_blender():
         scene = stencil_demo.build(bpy.context.scene, 1920, 1080)
         shading_report(bpy, scene, shaders, "textured demo")
-    finally:
-        extension.unregister()
 
 
 def bench_material_heavy() -> None:
@@ -348,11 +347,9 @@ def bench_material_heavy() -> None:
     engine at 1920x1080 against Workbench F12 (AA off), interleaved in one process."""
     import bpy
 
-    extension = load_extension()
+    load_extension()
     shaders = importlib.import_module("stencil_passes.addon.gpu.shaders")
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    extension.register()
-    try:
+    with blank_blender():
         scene = bpy.context.scene
         scene.render.resolution_x, scene.render.resolution_y = 1920, 1080
         image = bpy.data.images.new("Tiles", 64, 64)
@@ -404,8 +401,6 @@ def bench_material_heavy() -> None:
         scene.collection.objects.link(cam)
         scene.camera = cam
         shading_report(bpy, scene, shaders, "material-heavy (25 node graphs)")
-    finally:
-        extension.unregister()
 
 
 def bench_shadow_update() -> None:
@@ -416,11 +411,9 @@ def bench_shadow_update() -> None:
     import bpy
     import numpy as np
 
-    extension = load_extension()
+    load_extension()
     matrices = importlib.import_module("stencil_passes.addon.core.matrices")
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    extension.register()
-    try:
+    with blank_blender():
         scene = bpy.context.scene
         floor_mesh = bpy.data.meshes.new("Floor")
         floor_mesh.from_pydata([(-9, -9, 0), (9, -9, 0), (9, 9, 0), (-9, 9, 0)], [], [(0, 1, 2, 3)])
@@ -474,8 +467,6 @@ def bench_shadow_update() -> None:
         print(f"shadow rig update after a light move, {vertices} vertices: {rig * 1000:.1f} ms (median "
               f"{rig_med * 1000:.1f} ms); numpy round trip: {base * 1000:.1f} ms (median {base_med * 1000:.1f} ms); "
               f"ratio {rig / base:.2f} (of medians {rig_med / base_med:.2f}; target <= 1.0)")
-    finally:
-        extension.unregister()
 
 
 def bench_composite() -> None:
@@ -487,13 +478,11 @@ def bench_composite() -> None:
     import classic_scene
     import gpu
 
-    extension = load_extension()
+    load_extension()
     viewport = importlib.import_module("stencil_passes.addon.viewport")
     context_mod = importlib.import_module("stencil_passes.addon.gpu.context")
     w, h = 1920, 1080
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    extension.register()
-    try:
+    with blank_blender():
         bpy.context.preferences.system.viewport_aa = "OFF"
         scene, sphere = rig_scene(bpy, classic_scene, w, h, 157, 314, shadow_rig=True)
         context_mod.ensure_gpu()
@@ -586,22 +575,16 @@ def bench_composite() -> None:
               f"{ch_med:.3f} s), repeated {rep * 1000:.2f} ms; draw_view3d (AA off) {base:.3f} s (median "
               f"{base_med:.3f} s); ratios {ch / base:.2f} (of medians {ch_med / base_med:.2f}; target <= 0.5) "
               f"and {rep / base:.4f} (target <= 0.1)")
-    finally:
-        extension.unregister()
 
 
 def bench_self_test() -> None:
     """The GPU self-test (every path configuration against the reference device): its
     time against the 15 s budget, and against one 1080p mirror + shadow bake (the
     reference device's share printed apart)."""
-    import bpy
-
-    extension = load_extension()
+    load_extension()
     selftest = importlib.import_module("stencil_passes.addon.gpu.selftest")
     context_mod = importlib.import_module("stencil_passes.addon.gpu.context")
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    extension.register()
-    try:
+    with blank_blender():
         context_mod.ensure_gpu()
         marks: list[tuple[float, str]] = []
         start = time.perf_counter()
@@ -610,8 +593,6 @@ def bench_self_test() -> None:
         print(f"GPU self-test: {result.seconds:.1f} s for {len(result.outcome)} path configurations x "
               f"{len(selftest.CASES)} cases (reference device {reference:.1f} s of it; budget 15 s); "
               + ", ".join(f"{name} {'pass' if o['passed'] else 'FAIL'}" for name, o in result.outcome.items()))
-    finally:
-        extension.unregister()
 
 
 if __name__ == "__main__":

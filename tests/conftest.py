@@ -113,6 +113,15 @@ class reported:
         return handled
 
 
+def node_world(bpy, name):
+    """A new World using nodes: (it, its node tree, its Background node)."""
+    world = bpy.data.worlds.new(name)
+    if bpy.app.version < (5, 0, 0):
+        world.use_nodes = True
+    tree = world.node_tree
+    return world, tree, next(n for n in tree.nodes if n.type == "BACKGROUND")
+
+
 def node_material(bpy, name, build):
     """A material whose Material Output's Surface is ``build(node_tree)`` (a socket)."""
     mat = bpy.data.materials.new(name)

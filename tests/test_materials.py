@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import ext, node_material
+from conftest import ext, node_material, node_world
 from test_mirror_rigs import plane_object
 from test_shadow_rigs import render_linear
 
@@ -87,27 +87,29 @@ def test_emission_and_no_world_as_cycles(stage, tmp_path):
     assert np.abs(reference - ours).max() < 1e-5
 
 
+def _background_beside(bpy, tmp_path, world):
+    """``stage`` under ``world`` (its Viewport Display colour 0.9 grey: what a fallback
+    would show), Cycles and ours: the background pixels beside the planes of each."""
+    world.color = (0.9, 0.9, 0.9)
+    bpy.context.scene.world = world
+    cycles, ours = both(bpy, tmp_path)
+    sky = np.zeros(cycles.shape[:2], dtype=bool)
+    sky[:, :2] = sky[:, -2:] = True
+    return cycles[sky], ours[sky]
+
+
 def test_a_node_fed_world_background_as_cycles(stage, tmp_path):
     bpy = stage
-    scene = bpy.context.scene
-    world = bpy.data.worlds.new("Fed")
-    if bpy.app.version < (5, 0, 0):
-        world.use_nodes = True
-    tree = world.node_tree
-    background = next(n for n in tree.nodes if n.type == "BACKGROUND")
+    world, tree, background = node_world(bpy, "Fed")
     rgb = tree.nodes.new("ShaderNodeRGB")
     rgb.outputs[0].default_value = (0.1, 0.2, 0.3, 1.0)
     value = tree.nodes.new("ShaderNodeValue")
     value.outputs[0].default_value = 2.0
     tree.links.new(rgb.outputs[0], background.inputs["Color"])
     tree.links.new(value.outputs[0], background.inputs["Strength"])
-    world.color = (0.9, 0.9, 0.9)  # what the fallback would show
-    scene.world = world
-    cycles, ours = both(bpy, tmp_path)
-    sky = np.zeros(cycles.shape[:2], dtype=bool)
-    sky[:, :2] = sky[:, -2:] = True  # beside the planes
-    assert np.allclose(cycles[sky], (0.2, 0.4, 0.6), rtol=0.01)
-    assert np.abs(ours[sky] - cycles[sky]).max() < 0.005
+    cycles, ours = _background_beside(bpy, tmp_path, world)
+    assert np.allclose(cycles, (0.2, 0.4, 0.6), rtol=0.01)
+    assert np.abs(ours - cycles).max() < 0.005
 
 
 def test_a_light_of_energy_0_casts_no_shadow_on_a_role_receiver(fresh, gpu_ready):
@@ -415,12 +417,7 @@ def test_a_world_background_through_a_node_chain_as_cycles(stage, tmp_path):
     """#19 point 3: the Background colour through the reader's node set (a Mix of two RGB
     nodes, then a Hue/Saturation; the strength a Math node): as Cycles."""
     bpy = stage
-    scene = bpy.context.scene
-    world = bpy.data.worlds.new("Chain")
-    if bpy.app.version < (5, 0, 0):
-        world.use_nodes = True
-    tree = world.node_tree
-    background = next(n for n in tree.nodes if n.type == "BACKGROUND")
+    world, tree, background = node_world(bpy, "Chain")
     a, b = tree.nodes.new("ShaderNodeRGB"), tree.nodes.new("ShaderNodeRGB")
     a.outputs[0].default_value = (0.6, 0.1, 0.05, 1.0)
     b.outputs[0].default_value = (0.05, 0.2, 0.5, 1.0)
@@ -437,10 +434,6 @@ def test_a_world_background_through_a_node_chain_as_cycles(stage, tmp_path):
     strength.inputs[0].default_value, strength.inputs[1].default_value = 0.5, 3.0
     tree.links.new(hsv.outputs[0], background.inputs["Color"])
     tree.links.new(strength.outputs[0], background.inputs["Strength"])
-    world.color = (0.9, 0.9, 0.9)  # what the fallback would show
-    scene.world = world
-    cycles, ours = both(bpy, tmp_path)
-    sky = np.zeros(cycles.shape[:2], dtype=bool)
-    sky[:, :2] = sky[:, -2:] = True  # beside the planes
-    assert np.abs(cycles[sky] - 0.9 * 1.5).max() > 0.1  # not the fallback
-    assert np.abs(ours[sky] - cycles[sky]).max() < 0.005
+    cycles, ours = _background_beside(bpy, tmp_path, world)
+    assert np.abs(cycles - 0.9 * 1.5).max() > 0.1  # not the fallback
+    assert np.abs(ours - cycles).max() < 0.005

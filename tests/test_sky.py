@@ -7,16 +7,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import ext, node_material
+from conftest import ext, node_material, node_world
 from test_mirror_surface import _render, camera_with_index_pass, mirror_material
 
 
 def _sky_world(bpy, kind):
-    world = bpy.data.worlds.new("Sky")
-    if bpy.app.version < (5, 0, 0):
-        world.use_nodes = True
-    tree = world.node_tree
-    background = next(n for n in tree.nodes if n.type == "BACKGROUND")
+    world, tree, background = node_world(bpy, "Sky")
     coords = tree.nodes.new("ShaderNodeTexCoord")
     if kind == "gradient":
         sep = tree.nodes.new("ShaderNodeSeparateXYZ")

@@ -29,7 +29,6 @@ import numpy.typing as npt
 
 __all__ = [
     "GLSL_LIBRARY",
-    "GRAPH_NORMAL",
     "LUMINANCE",
     "MATH_OPS",
     "MIX_BLENDS",
@@ -1640,9 +1639,6 @@ vec3 sp_bump(vec3 p, float hc, float hx, float hy, float strength, float dist, v
 """
 
 
-GRAPH_NORMAL = "/* sp_graph sets the shading normal */"  # (the lighting then softens it: BUMP_SHADOWING)
-
-
 def pre_input(graph: Graph) -> str:
     """``SP_PRE_INPUT``: the screen derivatives a graph with a Bump node reads, taken at
     the top of the fragment shader (derivatives after a discard are undefined)."""
@@ -1675,8 +1671,7 @@ def glsl(graph: Graph) -> str:
             + f"\n  diffuse = g{graph.diffuse};\n  alpha = g{graph.alpha};\n  emission = g{graph.emission};\n"
             + f"  specular = g{graph.specular};\n"
             + (f"  roughness = g{graph.roughness};\n" if graph.roughness >= 0 else "")
-            + (f"  nn = sp_normalize(g{graph.normal});\n" if graph.normal >= 0 else "") + "}\n"
-            + (GRAPH_NORMAL + "\n" if graph.normal >= 0 else ""))
+            + (f"  nn = sp_normalize(g{graph.normal});\n" if graph.normal >= 0 else "") + "}\n")
 
 
 # ---------------------------------------------------------------------------------------

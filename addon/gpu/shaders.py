@@ -24,7 +24,7 @@ from __future__ import annotations
 import gpu
 
 from ..core.depth_stencil import ComparisonFunc, StencilOp
-from ..core.material_graph import GRAPH_NORMAL, Graph, pre_input
+from ..core.material_graph import Graph, pre_input
 from ..core.material_graph import glsl as material_glsl
 from ..core.raster import Blend, BlendOp
 
@@ -421,11 +421,13 @@ GRAPH_MATERIAL = ("{ vec3 d; float a; g_rough = sp.mat_params.y; sp_graph(p, nn,
                   "g_rough = clamp(g_rough, 0.0, 1.0); base4 = vec4(d, a); }", "(g_spec != vec3(0.0))")
 
 
-def lit_fragment_input(lights: tuple[str, ...], textured: bool, graph: str | None = None, ggx: bool = False) -> str:
+def lit_fragment_input(lights: tuple[str, ...], textured: bool, graph: str | None = None, ggx: bool = False,
+                       moved_normal: bool = False) -> str:
     """``FRAG_INPUT`` of a lit pass: per-fragment shading by lights of these kinds, in
     block order; ``textured``: the base colour is sampled from ``base_tex``; ``graph``:
     a material graph's GLSL (``material_graph.glsl``) gives the material inputs; ``ggx``:
-    the highlight is GGX's (``core.shading.Material.model``)."""
+    the highlight is GGX's (``core.shading.Material.model``); ``moved_normal``: the graph
+    sets the shading normal, which the lights then soften (``core.shading.bump_shadowing``)."""
     for kind in lights:
         if kind not in LIGHT_KINDS:
             raise ValueError(f"light kind must be one of {LIGHT_KINDS}, got {kind!r}")
@@ -434,7 +436,7 @@ def lit_fragment_input(lights: tuple[str, ...], textured: bool, graph: str | Non
     inputs, specular_on = GRAPH_MATERIAL if graph is not None else CONSTANT_MATERIAL
     defines = (f"#define BASE_COLOR {base}\n#define LIGHT_CALLS {calls}\n#define MATERIAL_INPUTS {inputs}\n"
                f"#define SPECULAR_ON {specular_on}\n" + ("#define SURFACE_GGX\n" if ggx else "")
-               + ("#define BUMP_SHADOWING\n" if graph is not None and GRAPH_NORMAL in graph else ""))
+               + ("#define BUMP_SHADOWING\n" if moved_normal else ""))
     return (defines + SPOT_CONE + LIT_HEAD + LIGHT_FUNCTIONS + (BASE_TEXTURE if textured else "")
             + (graph or "") + LIT_MAIN + LIT_TAIL)
 
@@ -824,7 +826,8 @@ class Shaders:
         if shader is None:
             n_attr = len(graph.attributes) if graph is not None else 0
             code = pre_input(graph) + material_glsl(graph) if graph is not None else None
-            lit = lit_fragment_input(lights, textured, code, ggx) if lights is not None else None
+            lit = lit_fragment_input(lights, textured, code, ggx, graph is not None and graph.normal >= 0) \
+                if lights is not None else None
             tangents = tuple(i for i, name in enumerate(graph.attributes) if name.startswith("tangent:")) \
                 if graph is not None else ()
             shader = self._scene[key] = self._compile(
