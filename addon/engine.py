@@ -239,40 +239,62 @@ def _write_result(engine: bpy.types.RenderEngine, scene: bpy.types.Scene, view_l
         name = pass_layer_name(index, p)
         engine.add_pass(name, 4, "RGBA", layer=view_layer.name)
         engine.add_pass(f"{name}_Stencil", 1, "X", layer=view_layer.name)
+    buffers: dict[str, npt.NDArray[Any]] = {"Combined": result.color, "Depth": result.depth}
+    for index, p, color, _depth, stencil in result.per_pass:
+        name = pass_layer_name(index, p)
+        buffers[name] = color
+        buffers[f"{name}_Stencil"] = stencil
+    if WRITE_IN_PLACE and bpy.app.background:
+        # No Image Editor to update: the frame's own result is written in place. A 1×1
+        # result merged first is Blender's way to allocate its passes (those added just
+        # now too); the full-frame result and its merge (a copy of every pass) are saved.
+        tiny = engine.begin_result(0, 0, 1, 1, layer=view_layer.name)
+        engine.end_result(tiny)
+        main = engine.get_result()
+        layer = main.layers.get(view_layer.name) if main is not None else None
+        if layer is not None:
+            _fill_passes(layer, buffers, result, region)
+            return
     # The whole frame is asked for: Blender answers with the Render Region (cropped or
-    # not), whose pixels ``region`` locates in our frame.
+    # not), whose pixels ``region`` locates in our frame. Its merge into the frame's
+    # result updates the Image Editor.
     render_result = engine.begin_result(0, 0, width, height, layer=view_layer.name)
     try:
-        layer = render_result.layers[0]
-        buffers: dict[str, npt.NDArray[Any]] = {"Combined": result.color, "Depth": result.depth}
-        # A new result's passes are zero: masks that are zero everywhere are not written,
-        # the others only inside the box that holds their nonzero pixels.
-        masks = {} if result.mask_box is None else {"Stencil": result.mirror_mask, "Shadow": result.shadow_mask}
-        for index, p, color, _depth, stencil in result.per_pass:
-            name = pass_layer_name(index, p)
-            buffers[name] = color
-            buffers[f"{name}_Stencil"] = stencil
-        for render_pass in layer.passes:
-            mask = masks.get(render_pass.name)
-            data = buffers.get(render_pass.name)
-            if mask is not None:
-                assert result.mask_box is not None
-                rows = _box_rows(mask, region, result.mask_box)
-            elif data is None or not data.size:
-                continue
-            else:
-                rows = _rows(data, region)
-            # foreach_set does not check the length of a pass's pixels: a mismatch would
-            # write past them.
-            if rows.size != len(render_pass.rect) * render_pass.channels:
-                raise StencilPassesError(
-                    f"Render Region {region[2]}×{region[3]} does not match Blender's result "
-                    f"({len(render_pass.rect)} pixels of pass {render_pass.name}): please report this")
-            render_pass.rect.foreach_set(rows)
+        _fill_passes(render_result.layers[0], buffers, result, region)
     except BaseException:
         engine.end_result(render_result, cancel=True)
         raise
     engine.end_result(render_result)
+
+
+# Background renders write the frame's result in place (False: through a full-frame
+# begin_result and its merge, as the UI does).
+WRITE_IN_PLACE = True
+
+
+def _fill_passes(layer: bpy.types.RenderLayer, buffers: dict[str, npt.NDArray[Any]], result: FrameResult,
+                 region: tuple[int, int, int, int]) -> None:
+    """Every pass of ``layer`` (a new result's: zero) that the frame has pixels for."""
+    # Masks that are zero everywhere are not written, the others only inside the box
+    # that holds their nonzero pixels.
+    masks = {} if result.mask_box is None else {"Stencil": result.mirror_mask, "Shadow": result.shadow_mask}
+    for render_pass in layer.passes:
+        mask = masks.get(render_pass.name)
+        data = buffers.get(render_pass.name)
+        if mask is not None:
+            assert result.mask_box is not None
+            rows = _box_rows(mask, region, result.mask_box)
+        elif data is None or not data.size:
+            continue
+        else:
+            rows = _rows(data, region)
+        # foreach_set does not check the length of a pass's pixels: a mismatch would
+        # write past them.
+        if rows.size != len(render_pass.rect) * render_pass.channels:
+            raise StencilPassesError(
+                f"Render Region {region[2]}×{region[3]} does not match Blender's result "
+                f"({len(render_pass.rect)} pixels of pass {render_pass.name}): please report this")
+        render_pass.rect.foreach_set(rows)
 
 
 def _snapshots_wanted(view_layer: bpy.types.ViewLayer) -> bool:

@@ -250,6 +250,51 @@ def test_stencil_layer_of_a_render_region_is_the_mask_cut_where_blender_cuts(fre
         assert not channels[f"{layer}.Shadow.X"].any()  # no receiver: nothing of the mirror's mask
 
 
+def test_a_background_render_written_in_place_equals_the_merged_result(fresh, gpu_ready, tmp_path):
+    """Background F12 writes the frame's own Render Result in place; the UI's way (a
+    full-frame result merged into it) gives the same multilayer EXR, channel for channel:
+    two view layers (the second with its own Z pass and per-pass snapshots, passes added
+    during the render), a cropped Render Region, then a frame with no mirror in view
+    (its Stencil all zero after a frame that had one)."""
+    from test_bake import multilayer
+
+    bpy = fresh
+    scene, _cube, mirror = subdivided_cube_scene(bpy)
+    engine = ext("addon.engine")
+    r = scene.render
+    r.engine = "STENCIL_PASSES"
+    multilayer(scene)
+    second = scene.view_layers.new("Second")
+    second.use_pass_z = True
+    second.stencil_passes.per_pass_snapshots = True
+    r.border_min_x, r.border_max_x, r.border_min_y, r.border_max_y = 0.1, 0.9, 0.2, 0.95
+    r.use_border = r.use_crop_to_border = True
+
+    def render(name):
+        r.filepath = str(tmp_path / f"{name}_")
+        assert bpy.ops.render.render(write_still=True) == {"FINISHED"}
+        return ext("addon.exr").read_channels(str(next(tmp_path.glob(f"{name}_*.exr"))))
+
+    try:
+        for frame, hidden in enumerate((False, True)):
+            mirror.hide_render = hidden
+            engine.WRITE_IN_PLACE = True
+            in_place = render(f"in_place{frame}")
+            engine.WRITE_IN_PLACE = False
+            merged = render(f"merged{frame}")
+            assert sorted(in_place) == sorted(merged)
+            snapshots = [k for k in in_place if k.startswith("Second.Pass")]
+            assert "Second.Depth.Z" in in_place and (hidden or snapshots)
+            for key, value in merged.items():
+                assert np.array_equal(in_place[key], value, equal_nan=True), key
+            stencil = in_place[f"{scene.view_layers[0].name}.Stencil.X"]
+            assert stencil.shape == engine.border_region(r, 192, 128)[:1:-1]  # (h, w) of the region
+            assert (stencil.any() if not hidden else not stencil.any())
+            assert in_place["Second.Combined.A"].min() == 1.0  # every pixel written
+    finally:
+        engine.WRITE_IN_PLACE = True
+
+
 def test_per_pass_snapshots_are_an_opt_in_of_the_view_layer(fresh, gpu_ready, tmp_path):
     bpy = fresh
     scene, _cube, _mirror = subdivided_cube_scene(bpy)
