@@ -254,8 +254,8 @@ def test_a_background_render_written_in_place_equals_the_merged_result(fresh, gp
     """Background F12 writes the frame's own Render Result in place; the UI's way (a
     full-frame result merged into it) gives the same multilayer EXR, channel for channel:
     two view layers (the second with its own Z pass and per-pass snapshots, passes added
-    during the render), a cropped Render Region, then a frame with no mirror in view
-    (its Stencil all zero after a frame that had one)."""
+    during the render), a Render Region cropped and not, and a frame with no mirror in
+    view (its Stencil all zero after a frame that had one)."""
     from test_bake import multilayer
 
     bpy = fresh
@@ -276,8 +276,8 @@ def test_a_background_render_written_in_place_equals_the_merged_result(fresh, gp
         return ext("addon.exr").read_channels(str(next(tmp_path.glob(f"{name}_*.exr"))))
 
     try:
-        for frame, hidden in enumerate((False, True)):
-            mirror.hide_render = hidden
+        for frame, (hidden, crop) in enumerate(((False, True), (True, True), (False, False))):
+            mirror.hide_render, r.use_crop_to_border = hidden, crop
             engine.WRITE_IN_PLACE = True
             in_place = render(f"in_place{frame}")
             engine.WRITE_IN_PLACE = False
@@ -288,9 +288,12 @@ def test_a_background_render_written_in_place_equals_the_merged_result(fresh, gp
             for key, value in merged.items():
                 assert np.array_equal(in_place[key], value, equal_nan=True), key
             stencil = in_place[f"{scene.view_layers[0].name}.Stencil.X"]
-            assert stencil.shape == engine.border_region(r, 192, 128)[:1:-1]  # (h, w) of the region
+            x, y, w, h = engine.border_region(r, 192, 128)
+            assert stencil.shape == ((h, w) if crop else (128, 192))
             assert (stencil.any() if not hidden else not stencil.any())
-            assert in_place["Second.Combined.A"].min() == 1.0  # every pixel written
+            alpha = in_place["Second.Combined.A"]
+            inside = alpha[128 - y - h:128 - y, x:x + w] if not crop else alpha
+            assert inside.min() == 1.0 and (crop or alpha.sum() == w * h)  # the region's pixels, all written
     finally:
         engine.WRITE_IN_PLACE = True
 
