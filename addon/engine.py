@@ -21,6 +21,7 @@ call and back) and returns what the frame pipeline collected.
 from __future__ import annotations
 
 import contextlib
+import traceback
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -209,24 +210,30 @@ def final_render(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph)
                            # F12 hands the colour to Blender at once: read into a reused
                            # buffer (a script's capture keeps its own arrays).
                            color_out=None if capture is not None else _staging("color", (height, width, 4)))
+        for warning in result.warnings:
+            engine.report({"WARNING"}, warning)
+        if capture is not None:
+            capture.result = result
+            if not capture.write_result or (capture.size and capture.size != (engine.resolution_x,
+                                                                              engine.resolution_y)):
+                return  # a script's own size, or a bake: its arrays only
+        _write_result(engine, scene, view_layer, result)
     except RenderCancelled:
         return
-    except StencilPassesError as exc:
+    except Exception as exc:
+        # Through Blender's render error path, never out of render(): Blender would go
+        # on to write the frame's file from a result with no pixels (a crash for EXR).
+        error = exc if isinstance(exc, StencilPassesError) else StencilPassesError(
+            f"Stencil Passes stopped on an internal error ({type(exc).__name__}: {exc}); nothing was written. "
+            "Please report this with the traceback printed in the console")
+        if not isinstance(exc, StencilPassesError):
+            traceback.print_exc()
         if capture is not None:
-            capture.error = exc
-        engine.report({"ERROR"}, str(exc))
-        engine.error_set(str(exc))
-        return
+            capture.error = error
+        engine.report({"ERROR"}, str(error))
+        engine.error_set(str(error))
     finally:
         runtime.gpu_context = previous
-    for warning in result.warnings:
-        engine.report({"WARNING"}, warning)
-    if capture is not None:
-        capture.result = result
-        if not capture.write_result or (capture.size and capture.size != (engine.resolution_x,
-                                                                          engine.resolution_y)):
-            return  # a script's own size, or a bake: its arrays only
-    _write_result(engine, scene, view_layer, result)
 
 
 def _write_result(engine: bpy.types.RenderEngine, scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer,

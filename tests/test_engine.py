@@ -407,6 +407,31 @@ def test_f12_errors_go_through_blenders_render_error_path(room, tmp_path):
     assert not os.listdir(tmp_path)
 
 
+def test_an_internal_error_is_reported_and_writes_no_file(room, tmp_path, monkeypatch):
+    """A bug of ours during F12 (here an error raised inside the frame) goes through
+    Blender's render error path too, naming itself; Blender writes no file (it crashed
+    writing an EXR of the empty result when the error left render()), and the next
+    frame renders."""
+    bpy = room
+    scene = bpy.context.scene
+    scene.render.engine = "STENCIL_PASSES"
+    scene.render.image_settings.file_format = "OPEN_EXR"
+    scene.render.filepath = str(tmp_path / "f_")
+    engine = ext("addon.engine")
+    run_frame = engine.run_frame
+
+    def broken(*args, **kwargs):
+        raise ZeroDivisionError("a bug")
+
+    monkeypatch.setattr(engine, "run_frame", broken)
+    with reported(match=r"internal error \(ZeroDivisionError: a bug\); nothing was written"):
+        bpy.ops.render.render(write_still=True)
+    assert not os.listdir(tmp_path)
+    monkeypatch.setattr(engine, "run_frame", run_frame)
+    assert bpy.ops.render.render(write_still=True) == {"FINISHED"}
+    assert len(os.listdir(tmp_path)) == 1
+
+
 def test_rendered_shading_texture_is_the_frame_without_a_read_back(room):
     """Rendered shading (view_draw) draws the device's own colour target: for the
     camera's matrices it holds the bake's colour; a redraw with nothing changed renders
