@@ -409,7 +409,10 @@ class _Reader:
         b = self.b
         kind = node.type
         implicit = "uv" if kind == "TEX_IMAGE" else "generated"
-        vector = self.inp(node, "Vector", 3, implicit)
+        if kind == "TEX_NOISE" and getattr(node, "noise_dimensions", "3D") == "1D":
+            vector = b.const((0.0, 0.0, 0.0))  # a noise of W alone (Blender 5 shows no Vector)
+        else:
+            vector = self.inp(node, "Vector", 3, implicit)
         if kind == "TEX_CHECKER":
             result = b.op("checker", [vector, self.inp(node, "Color1", 3), self.inp(node, "Color2", 3),
                                       self.inp(node, "Scale", 1)], size=4)
@@ -482,23 +485,26 @@ class _Reader:
         return b.op("swz", [result], (3,), 1) if out == "Distance" else b.op("swz", [result], (0, 1, 2), 3)
 
     def noise(self, node: bpy.types.Node, vector: int, out: str) -> int:
-        """Noise in 3D, of any type, with constant Detail, Roughness, Lacunarity, Offset,
-        Gain and Distortion (Cycles clamps Detail to [0, 15] and Roughness to >= 0)."""
+        """Noise in 1D (of W), 2D, 3D or 4D (the vector and W), of any type, with
+        constant Detail, Roughness, Lacunarity, Offset, Gain and Distortion (Cycles
+        clamps Detail to [0, 15] and Roughness to >= 0)."""
         b = self.b
         names = ("Detail", "Roughness", "Lacunarity", "Offset", "Gain", "Distortion")
         values = [constant(node.inputs.get(n)) for n in names]
         defaults = (2.0, 0.5, 2.0, 0.0, 1.0, 0.0)  # (older Blenders lack some inputs)
-        kind = getattr(node, "noise_type", "FBM")
-        if getattr(node, "noise_dimensions", "3D") != "3D" or kind not in NOISE_TYPES or any(
+        kind = getattr(node, "noise_dimensions", "3D"), getattr(node, "noise_type", "FBM")
+        if kind[0] not in ("1D", "2D", "3D", "4D") or kind[1] not in NOISE_TYPES or any(
                 not isinstance(v, float) for v, n in zip(values, names, strict=True) if node.inputs.get(n) is not None):
-            raise Unsupported(f"noise texture '{node.name}' is read in 3D with constant Detail, Roughness, "
+            raise Unsupported(f"noise texture '{node.name}' is read with constant Detail, Roughness, "
                               "Lacunarity, Offset, Gain and Distortion only")
         detail, roughness, lacunarity, offset, gain, distortion = (
             float(v) if isinstance(v, float) else d for v, d in zip(values, defaults, strict=True))
         normalize = bool(getattr(node, "normalize", True))
-        result = b.op("noise", [vector, self.inp(node, "Scale", 1)],
-                      (min(max(detail, 0.0), 15.0), max(roughness, 0.0), lacunarity, normalize, kind, offset, gain,
-                       distortion), 3)
+        dims = int(kind[0][0])
+        w = self.inp(node, "W", 1) if node.inputs.get("W") is not None else b.const(0.0)
+        result = b.op("noise", [vector, self.inp(node, "Scale", 1), w],
+                      (min(max(detail, 0.0), 15.0), max(roughness, 0.0), lacunarity, normalize, kind[1], offset, gain,
+                       distortion, dims), 3)
         return b.op("swz", [result], (0,), 1) if out == "Fac" else result
 
     def bump(self, node: bpy.types.Node) -> int:

@@ -326,6 +326,47 @@ def noise_distorted(tree):
                 Distortion=0.8).outputs["Color"]
 
 
+def _noise_of(tree, dims, kind, **inputs):
+    node = _tex(tree, "ShaderNodeTexNoise", _coord(tree, "Object"))
+    node.noise_type, node.noise_dimensions = kind, dims  # (its inputs depend on both)
+    for name, value in inputs.items():
+        node.inputs[name].default_value = value
+    return node
+
+
+def noise_1d_of_w(tree):
+    """1D: a noise of W alone, W the object's x (the vector is not read)."""
+    node = _noise_of(tree, "1D", "FBM", Scale=2.0, Detail=2.5, Roughness=0.6, Distortion=0.6)
+    split = tree.nodes.new("ShaderNodeSeparateXYZ")
+    tree.links.new(_coord(tree, "Object"), split.inputs[0])
+    tree.links.new(split.outputs["X"], node.inputs["W"])
+    return node.outputs["Color"]
+
+
+def noise_2d_distorted(tree):
+    return _noise_of(tree, "2D", "FBM", Scale=3.0, Detail=2.3, Roughness=0.6, Distortion=0.5).outputs["Color"]
+
+
+def noise_2d_hetero_terrain(tree):
+    return _noise_of(tree, "2D", "HETERO_TERRAIN", Scale=2.5, Detail=3.0, Roughness=0.45,
+                     Offset=0.2).outputs["Fac"]
+
+
+def noise_4d_ridged(tree):
+    return _noise_of(tree, "4D", "RIDGED_MULTIFRACTAL", Scale=2.0, Detail=2.0, Offset=0.9, Gain=2.0, W=1.7,
+                     Distortion=0.3).outputs["Color"]
+
+
+def noise_4d_fbm_of_w(tree):
+    """4D with W the object's z: the W axis is read per pixel."""
+    node = _noise_of(tree, "4D", "FBM", Scale=2.5, Detail=1.5, Roughness=0.55)
+    split = tree.nodes.new("ShaderNodeSeparateXYZ")
+    tree.links.new(_coord(tree, "Object"), split.inputs[0])
+    tree.links.new(_coord(tree, "Object"), node.inputs["Vector"])
+    tree.links.new(split.outputs["Y"], node.inputs["W"])
+    return node.outputs["Color"]
+
+
 def magic(tree):
     node = _tex(tree, "ShaderNodeTexMagic", _coord(tree, "Object"), Scale=1.5, Distortion=1.3)
     node.turbulence_depth = 4
@@ -338,7 +379,8 @@ GRAPHS = [checker_uv, checker_generated, brick_uv, brick_squashed_object, gradie
           blends_and_uv_map, image_closest_clip, image_linear_mirror, image_cubic_repeat,
           image_smart_extend, group, voronoi_cells,
           voronoi_distance_manhattan, noise_colour, noise_fac_ramp, noise_multifractal, noise_hetero_terrain,
-          noise_hybrid_multifractal, noise_ridged_multifractal, noise_distorted, magic]
+          noise_hybrid_multifractal, noise_ridged_multifractal, noise_distorted, noise_1d_of_w,
+          noise_2d_distorted, noise_2d_hetero_terrain, noise_4d_ridged, noise_4d_fbm_of_w, magic]
 
 
 def _compare(cycles, ours, what):

@@ -451,12 +451,13 @@ def _final(a: npt.NDArray[np.uint32], b: npt.NDArray[np.uint32], c: npt.NDArray[
 
 
 def _lookup3(*words: npt.NDArray[np.uint32]) -> npt.NDArray[np.uint32]:
-    """Cycles' hash_uint2 / hash_uint3 / hash_uint4 (lookup3 on 2 to 4 uint32 words)."""
+    """Cycles' hash_uint / hash_uint2 / hash_uint3 / hash_uint4 (lookup3 on 1 to 4 uint32 words)."""
     init = np.uint32((0xDEADBEEF + (len(words) << 2) + 13) & 0xFFFFFFFF)
     a, b, c = (np.full(words[0].shape, init, dtype=np.uint32) for _ in range(3))
     with np.errstate(over="ignore"):
         a += words[0]
-        b += words[1]
+        if len(words) > 1:
+            b += words[1]
         if len(words) > 2:
             c += words[2]
         if len(words) > 3:  # lookup3 ``mix``, then the fourth word
@@ -485,45 +486,63 @@ def _hash3(k: FloatArray, w: float | None = None) -> FloatArray:
     return _to_float(_lookup3(*words))
 
 
-def _offset_hash(seed: float, k: float) -> float:
-    """Cycles' hash_float2_to_float((seed, k))."""
-    words = (np.array([np.float32(v).view(np.uint32)], dtype=np.uint32) for v in (seed, k))
+def _offset_hash(seed: float, k: float | None) -> float:
+    """Cycles' hash_float2_to_float((seed, k)), or hash_float_to_float(seed) (``k`` None)."""
+    words = (np.array([np.float32(v).view(np.uint32)], dtype=np.uint32) for v in (seed, k) if v is not None)
     return float(_to_float(_lookup3(*words))[0])
 
 
+_NOISE_SCALE = {1: 0.25, 2: 0.6616, 3: 0.982, 4: 0.8344}  # Cycles' noise_scale1..4
+
+
+def _grad(h: npt.NDArray[np.int64], f: list[FloatArray]) -> FloatArray:
+    """Cycles' grad1 / grad2 / grad3 / grad4 of hash ``h`` at the offsets ``f``."""
+    if len(f) == 1:
+        return np.asarray(np.where(h & 8, -1.0, 1.0) * (1 + (h & 7)) * f[0])
+    if len(f) == 2:
+        h = h & 7
+        u, v = np.where(h < 4, f[0], f[1]), 2.0 * np.where(h < 4, f[1], f[0])
+        return np.asarray(np.where(h & 1, -u, u) + np.where(h & 2, -v, v))
+    if len(f) == 3:
+        h = h & 15
+        u = np.where(h < 8, f[0], f[1])
+        v = np.where(h < 4, f[1], np.where((h == 12) | (h == 14), f[0], f[2]))
+        return np.asarray(np.where(h & 1, -u, u) + np.where(h & 2, -v, v))
+    h = h & 31
+    u, v, t = np.where(h < 24, f[0], f[1]), np.where(h < 16, f[1], f[2]), np.where(h < 8, f[2], f[3])
+    return np.asarray(np.where(h & 1, -u, u) + np.where(h & 2, -v, v) + np.where(h & 4, -t, t))
+
+
 def _perlin(p: FloatArray) -> FloatArray:
-    """Cycles' perlin_3d at points (M, 3), scaled as its snoise_3d (0.982), with its
-    precision correction of large coordinates."""
+    """Cycles' perlin_1d .. perlin_4d at points (M, D), scaled as its snoise_Dd, with
+    the precision correction of large coordinates."""
     q = p.astype(np.float32).astype(np.float64)
     q = np.fmod(q, 100000.0) + 0.5 * (np.abs(q) >= 1000000.0)
     cell = np.floor(q)
     f = q - cell
     c = cell.astype(np.int64)
     fade = f * f * f * (f * (f * 6.0 - 15.0) + 10.0)
+    dims = q.shape[1]
 
-    def grad(ix: int, iy: int, iz: int) -> FloatArray:
-        h = _lookup3(*(((c[:, i] + o) & 0xFFFFFFFF).astype(np.uint32) for i, o in enumerate((ix, iy, iz))))
-        h = (h & np.uint32(15)).astype(np.int64)
-        x, y, z = f[:, 0] - ix, f[:, 1] - iy, f[:, 2] - iz
-        u = np.where(h < 8, x, y)
-        vt = np.where((h == 12) | (h == 14), x, z)
-        v = np.where(h < 4, y, vt)
-        return np.asarray(np.where(h & 1, -u, u) + np.where(h & 2, -v, v))
-
-    u, v, w = fade[:, 0], fade[:, 1], fade[:, 2]
+    def corner(offsets: tuple[int, ...]) -> FloatArray:
+        h = _lookup3(*(((c[:, i] + o) & 0xFFFFFFFF).astype(np.uint32) for i, o in enumerate(offsets)))
+        return _grad(h.astype(np.int64), [f[:, i] - o for i, o in enumerate(offsets)])
 
     def lerp(a: FloatArray, b: FloatArray, t: FloatArray) -> FloatArray:
         return np.asarray(a * (1.0 - t) + b * t)
 
-    x00 = lerp(grad(0, 0, 0), grad(1, 0, 0), u)
-    x10 = lerp(grad(0, 1, 0), grad(1, 1, 0), u)
-    x01 = lerp(grad(0, 0, 1), grad(1, 0, 1), u)
-    x11 = lerp(grad(0, 1, 1), grad(1, 1, 1), u)
-    return 0.982 * lerp(lerp(x00, x10, v), lerp(x01, x11, v), w)
+    def level(axis: int, prefix: tuple[int, ...]) -> FloatArray:
+        """Interpolated along ``axis`` and the ones after it, the others at ``prefix``."""
+        if axis < 0:
+            return corner(prefix)
+        return lerp(level(axis - 1, (0,) + prefix), level(axis - 1, (1,) + prefix), fade[:, axis])
+
+    # x varies fastest, as Cycles' bi_mix / tri_mix / quad_mix: the last axis last.
+    return np.asarray(_NOISE_SCALE[dims] * level(dims - 1, ()))
 
 
 def _fbm(p: FloatArray, detail: float, roughness: float, lacunarity: float, normalize: bool) -> FloatArray:
-    """Cycles' noise_fbm of snoise_3d."""
+    """Cycles' noise_fbm of snoise_Dd (points (M, D))."""
     fscale, amp, maxamp = 1.0, 1.0, 0.0
     total = np.zeros(p.shape[0])
     for _ in range(int(detail) + 1):
@@ -543,14 +562,16 @@ def _fbm(p: FloatArray, detail: float, roughness: float, lacunarity: float, norm
 NOISE_TYPES = ("FBM", "MULTIFRACTAL", "HETERO_TERRAIN", "HYBRID_MULTIFRACTAL", "RIDGED_MULTIFRACTAL")
 
 
-def _noise_offset(seed: float) -> FloatArray:
-    """Cycles' random_float3_offset(seed): each component in [100, 200]."""
-    return np.array([100.0 + _offset_hash(seed, k) * 100.0 for k in (0.0, 1.0, 2.0)])
+def _noise_offset(seed: float, dims: int = 3) -> FloatArray:
+    """Cycles' random_float_offset / random_float2..4_offset(seed): each component in [100, 200]."""
+    if dims == 1:
+        return np.array([100.0 + _offset_hash(seed, None) * 100.0])
+    return np.array([100.0 + _offset_hash(seed, float(k)) * 100.0 for k in range(dims)])
 
 
 def _noise_select(p: FloatArray, kind: str, detail: float, roughness: float, lacunarity: float,
                   offset: float, gain: float, normalize: bool) -> FloatArray:
-    """Cycles' noise_select in 3D: fBM or one of its four multifractals."""
+    """Cycles' noise_select: fBM or one of its four multifractals, of points (M, D)."""
     if kind == "FBM":
         return _fbm(p, detail, roughness, lacunarity, normalize)
     octaves, rmd = int(detail), detail - np.floor(detail)
@@ -605,18 +626,23 @@ def _noise_select(p: FloatArray, kind: str, detail: float, roughness: float, lac
     raise ValueError(f"noise type must be one of {NOISE_TYPES}, got {kind!r}")
 
 
-def _noise(p: FloatArray, scale: FloatArray, params: tuple[Any, ...]) -> FloatArray:
-    """Cycles' Noise texture in 3D (noise_texture_3d): the point distorted by three
-    noises at random offsets (seeds 0, 1, 2) when Distortion is not 0, then (the value,
-    and two more at offsets 3 and 4 as the colour's green and blue)."""
-    detail, roughness, lacunarity, normalize, kind, offset, gain, distortion = params
-    q = p[:, :3] * _f(scale)
+def _noise(p: FloatArray, scale: FloatArray, w: FloatArray, params: tuple[Any, ...]) -> FloatArray:
+    """Cycles' Noise texture (noise_texture_1d .. 4d) of ``params[8]`` dimensions: of W
+    (1D), the vector's x, y (2D), the vector (3D) or (vector, W) (4D), times the scale;
+    the point distorted by one noise per dimension at random offsets (seeds 0 to D - 1)
+    when Distortion is not 0; then (the value, and two more at offsets D and D + 1 as the
+    colour's green and blue)."""
+    detail, roughness, lacunarity, normalize, kind, offset, gain, distortion, dims = params
+    m = max(p.shape[0], scale.shape[0], w.shape[0])
+    p, s = np.broadcast_to(p, (m, p.shape[1])), _f(scale)
+    ws = np.broadcast_to(w, (m,))[:, None] * s
+    q = {1: ws, 2: p[:, :2] * s, 3: p[:, :3] * s, 4: np.concatenate([p[:, :3] * s, ws], axis=1)}[dims]
     if distortion != 0.0:
-        q = q + np.stack([_perlin(q + _noise_offset(seed)) * distortion for seed in (0.0, 1.0, 2.0)], axis=1)
+        q = q + np.stack([_perlin(q + _noise_offset(seed, dims)) * distortion for seed in range(dims)], axis=1)
     args = (kind, detail, roughness, lacunarity, offset, gain, normalize)
     channels = [_noise_select(q, *args)]
-    for seed in (3.0, 4.0):
-        channels.append(_noise_select(q + _noise_offset(seed), *args))
+    for seed in (dims, dims + 1):
+        channels.append(_noise_select(q + _noise_offset(float(seed), dims), *args))
     return np.stack(channels, axis=1)
 
 
@@ -947,7 +973,7 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
     if k == "normal_map":
         return _normal_map(a[0], a[1], a[2], a[3], p[0])
     if k == "noise":
-        return _noise(a[0], a[1], p)
+        return _noise(a[0], a[1], a[2], p)
     if k == "magic":
         return _magic(a[0], a[1], a[2], int(p[0]))
     if k == "voronoi":
@@ -1018,6 +1044,95 @@ def evaluate(graph: Graph, inputs: dict[str, FloatArray]) -> dict[str, FloatArra
 
 # ---------------------------------------------------------------------------------------
 # GLSL
+
+# Cycles' fBM and multifractals (fractal_noise.h) and the Noise texture's colour (its
+# value at two more offsets), for a point type @T of one dimension (suffix @D: "" for
+# 3D, "1", "2", "4" for the others, added to a shader only where a graph reads them).
+_FRACTAL_GLSL = """
+float sp_fbm@D(@T p, float detail, float roughness, float lacunarity, int normalize) {
+  float fscale = 1.0, amp = 1.0, maxamp = 0.0, total = 0.0;
+  for (int i = 0; i <= int(detail); i++) {
+    total += sp_perlin@D(fscale * p) * amp;
+    maxamp += amp;
+    amp *= roughness;
+    fscale *= lacunarity;
+  }
+  float rmd = detail - floor(detail);
+  if (rmd != 0.0) {
+    float more = total + sp_perlin@D(fscale * p) * amp;
+    return normalize != 0 ? mix(0.5 * total / maxamp + 0.5, 0.5 * more / (maxamp + amp) + 0.5, rmd)
+                          : mix(total, more, rmd);
+  }
+  return normalize != 0 ? 0.5 * total / maxamp + 0.5 : total;
+}
+vec3 sp_noise_fbm3@D(@T p, @T o3, @T o4, float detail, float roughness, float lacunarity, int normalize) {
+  return vec3(sp_fbm@D(p, detail, roughness, lacunarity, normalize), sp_fbm@D(p + o3, detail, roughness, lacunarity, normalize),
+              sp_fbm@D(p + o4, detail, roughness, lacunarity, normalize));
+}
+/* Cycles' multifractals (fractal_noise.h); kind: 1 multifractal, 2 hetero terrain,
+   3 hybrid multifractal, 4 ridged multifractal (NOISE_TYPES). */
+float sp_noise_fractal@D(@T p, int kind, float detail, float roughness, float lacunarity, float offset, float gain) {
+  int octaves = int(detail);
+  float rmd = detail - floor(detail);
+  if (kind == 1) {
+    float value = 1.0, pwr = 1.0;
+    for (int i = 0; i <= octaves; i++) { value *= pwr * sp_perlin@D(p) + 1.0; pwr *= roughness; p *= lacunarity; }
+    if (rmd != 0.0) { value *= rmd * pwr * sp_perlin@D(p) + 1.0; }
+    return value;
+  }
+  if (kind == 2) {
+    float pwr = roughness;
+    float value = offset + sp_perlin@D(p);
+    p *= lacunarity;
+    for (int i = 1; i <= octaves; i++) {
+      value += (sp_perlin@D(p) + offset) * pwr * value;
+      pwr *= roughness;
+      p *= lacunarity;
+    }
+    if (rmd != 0.0) { value += rmd * ((sp_perlin@D(p) + offset) * pwr * value); }
+    return value;
+  }
+  if (kind == 3) {
+    float pwr = 1.0, value = 0.0, weight = 1.0;
+    for (int i = 0; (weight > 0.001) && (i <= octaves); i++) {
+      weight = min(weight, 1.0);
+      float signal = (sp_perlin@D(p) + offset) * pwr;
+      pwr *= roughness;
+      value += weight * signal;
+      weight *= gain * signal;
+      p *= lacunarity;
+    }
+    if (rmd != 0.0 && weight > 0.001) { value += rmd * min(weight, 1.0) * ((sp_perlin@D(p) + offset) * pwr); }
+    return value;
+  }
+  float pwr = roughness;
+  float signal = offset - abs(sp_perlin@D(p));
+  signal *= signal;
+  float value = signal;
+  for (int i = 1; i <= octaves; i++) {
+    p *= lacunarity;
+    float weight = clamp(signal * gain, 0.0, 1.0);
+    signal = offset - abs(sp_perlin@D(p));
+    signal *= signal * weight;
+    value += signal * pwr;
+    pwr *= roughness;
+  }
+  return value;
+}
+vec3 sp_noise_fractal3@D(@T p, @T o3, @T o4, int kind, float detail, float roughness, float lacunarity,
+                       float offset, float gain) {
+  return vec3(sp_noise_fractal@D(p, kind, detail, roughness, lacunarity, offset, gain),
+              sp_noise_fractal@D(p + o3, kind, detail, roughness, lacunarity, offset, gain),
+              sp_noise_fractal@D(p + o4, kind, detail, roughness, lacunarity, offset, gain));
+}
+"""
+
+
+def fractal_glsl(dims: int) -> str:
+    """``_FRACTAL_GLSL`` for points of ``dims`` dimensions (1 to 4)."""
+    kind = {1: "float", 2: "vec2", 3: "vec3", 4: "vec4"}[dims]
+    return _FRACTAL_GLSL.replace("@D", "" if dims == 3 else str(dims)).replace("@T", kind)
+
 
 GLSL_LIBRARY = """
 float sp_div(float a, float b) { return b != 0.0 ? a / b : 0.0; }
@@ -1266,86 +1381,10 @@ float sp_perlin(vec3 p) {
                   sp_grad(sp_hash_uint3(c.x + 1u, c.y + 1u, c.z + 1u), f - vec3(1, 1, 1)), w.x);
   return 0.982 * mix(mix(x00, x10, w.y), mix(x01, x11, w.y), w.z);
 }
-float sp_fbm(vec3 p, float detail, float roughness, float lacunarity, int normalize) {
-  float fscale = 1.0, amp = 1.0, maxamp = 0.0, total = 0.0;
-  for (int i = 0; i <= int(detail); i++) {
-    total += sp_perlin(fscale * p) * amp;
-    maxamp += amp;
-    amp *= roughness;
-    fscale *= lacunarity;
-  }
-  float rmd = detail - floor(detail);
-  if (rmd != 0.0) {
-    float more = total + sp_perlin(fscale * p) * amp;
-    return normalize != 0 ? mix(0.5 * total / maxamp + 0.5, 0.5 * more / (maxamp + amp) + 0.5, rmd)
-                          : mix(total, more, rmd);
-  }
-  return normalize != 0 ? 0.5 * total / maxamp + 0.5 : total;
-}
-vec3 sp_noise_fbm3(vec3 p, vec3 o3, vec3 o4, float detail, float roughness, float lacunarity, int normalize) {
-  return vec3(sp_fbm(p, detail, roughness, lacunarity, normalize), sp_fbm(p + o3, detail, roughness, lacunarity, normalize),
-              sp_fbm(p + o4, detail, roughness, lacunarity, normalize));
-}
 vec3 sp_noise_distort(vec3 p, vec3 o0, vec3 o1, vec3 o2, float distortion) {
   return p + vec3(sp_perlin(p + o0), sp_perlin(p + o1), sp_perlin(p + o2)) * distortion;
 }
-/* Cycles' multifractals (fractal_noise.h); kind: 1 multifractal, 2 hetero terrain,
-   3 hybrid multifractal, 4 ridged multifractal (NOISE_TYPES). */
-float sp_noise_fractal(vec3 p, int kind, float detail, float roughness, float lacunarity, float offset, float gain) {
-  int octaves = int(detail);
-  float rmd = detail - floor(detail);
-  if (kind == 1) {
-    float value = 1.0, pwr = 1.0;
-    for (int i = 0; i <= octaves; i++) { value *= pwr * sp_perlin(p) + 1.0; pwr *= roughness; p *= lacunarity; }
-    if (rmd != 0.0) { value *= rmd * pwr * sp_perlin(p) + 1.0; }
-    return value;
-  }
-  if (kind == 2) {
-    float pwr = roughness;
-    float value = offset + sp_perlin(p);
-    p *= lacunarity;
-    for (int i = 1; i <= octaves; i++) {
-      value += (sp_perlin(p) + offset) * pwr * value;
-      pwr *= roughness;
-      p *= lacunarity;
-    }
-    if (rmd != 0.0) { value += rmd * ((sp_perlin(p) + offset) * pwr * value); }
-    return value;
-  }
-  if (kind == 3) {
-    float pwr = 1.0, value = 0.0, weight = 1.0;
-    for (int i = 0; (weight > 0.001) && (i <= octaves); i++) {
-      weight = min(weight, 1.0);
-      float signal = (sp_perlin(p) + offset) * pwr;
-      pwr *= roughness;
-      value += weight * signal;
-      weight *= gain * signal;
-      p *= lacunarity;
-    }
-    if (rmd != 0.0 && weight > 0.001) { value += rmd * min(weight, 1.0) * ((sp_perlin(p) + offset) * pwr); }
-    return value;
-  }
-  float pwr = roughness;
-  float signal = offset - abs(sp_perlin(p));
-  signal *= signal;
-  float value = signal;
-  for (int i = 1; i <= octaves; i++) {
-    p *= lacunarity;
-    float weight = clamp(signal * gain, 0.0, 1.0);
-    signal = offset - abs(sp_perlin(p));
-    signal *= signal * weight;
-    value += signal * pwr;
-    pwr *= roughness;
-  }
-  return value;
-}
-vec3 sp_noise_fractal3(vec3 p, vec3 o3, vec3 o4, int kind, float detail, float roughness, float lacunarity,
-                       float offset, float gain) {
-  return vec3(sp_noise_fractal(p, kind, detail, roughness, lacunarity, offset, gain),
-              sp_noise_fractal(p + o3, kind, detail, roughness, lacunarity, offset, gain),
-              sp_noise_fractal(p + o4, kind, detail, roughness, lacunarity, offset, gain));
-}
-vec3 sp_equirect(vec3 d) {
+@@FRACTAL3@@vec3 sp_equirect(vec3 d) {
   d = sp_normalize(d);
   return vec3(-atan(d.y, d.x) / (2.0 * M_PI_SP) + 0.5, atan(d.z, length(d.xy)) / M_PI_SP + 0.5, 0.0);
 }
@@ -1396,7 +1435,111 @@ vec3 sp_mapping(vec3 v, vec3 loc, vec3 rot, vec3 scale, int kind) {
   if (kind == 2) { return m * (v * scale); }
   return sp_normalize(m * sp_div3(v, scale));
 }
+""".replace("@@FRACTAL3@@", fractal_glsl(3))
+
+# Cycles' perlin_1d / 2d / 4d (noise.h) with its snoise scale and the precision guard of
+# the 3D one (repeat every 100000, shift by 0.5 from 1e6), and the distortion of each.
+_PERLIN_GLSL = {
+    1: """
+uint sp_hash_uint1(uint x) {
+  uint a = 0xdeadbeefu + 17u;
+  return sp_final(x + a, a, a);
+}
+float sp_grad1(uint h, float x) {
+  uint k = h & 15u;
+  float g = float(1u + (k & 7u));
+  return ((k & 8u) != 0u ? -g : g) * x;
+}
+float sp_perlin1(float p) {
+  p = sp_wrap1(p);
+  float cell = floor(p), f = p - cell;
+  uint c = uint(int(cell));
+  float u = f * f * f * (f * (f * 6.0 - 15.0) + 10.0);
+  return 0.25 * mix(sp_grad1(sp_hash_uint1(c), f), sp_grad1(sp_hash_uint1(c + 1u), f - 1.0), u);
+}
+float sp_noise_distort1(float p, float o0, float distortion) { return p + sp_perlin1(p + o0) * distortion; }
+""",
+    2: """
+uint sp_hash_uint2(uint x, uint y) {
+  uint a = 0xdeadbeefu + 21u;
+  return sp_final(x + a, y + a, a);
+}
+float sp_grad2(uint h, vec2 f) {
+  uint k = h & 7u;
+  float u = k < 4u ? f.x : f.y;
+  float v = 2.0 * (k < 4u ? f.y : f.x);
+  return ((k & 1u) != 0u ? -u : u) + ((k & 2u) != 0u ? -v : v);
+}
+float sp_perlin2(vec2 p) {
+  p = vec2(sp_wrap1(p.x), sp_wrap1(p.y));
+  vec2 cell = floor(p), f = p - cell;
+  uvec2 c = uvec2(ivec2(cell));
+  vec2 w = f * f * f * (f * (f * 6.0 - 15.0) + 10.0);
+  float x0 = mix(sp_grad2(sp_hash_uint2(c.x, c.y), f), sp_grad2(sp_hash_uint2(c.x + 1u, c.y), f - vec2(1, 0)), w.x);
+  float x1 = mix(sp_grad2(sp_hash_uint2(c.x, c.y + 1u), f - vec2(0, 1)),
+                 sp_grad2(sp_hash_uint2(c.x + 1u, c.y + 1u), f - vec2(1, 1)), w.x);
+  return 0.6616 * mix(x0, x1, w.y);
+}
+vec2 sp_noise_distort2(vec2 p, vec2 o0, vec2 o1, float distortion) {
+  return p + vec2(sp_perlin2(p + o0), sp_perlin2(p + o1)) * distortion;
+}
+""",
+    4: """
+uint sp_hash_uint4(uint x, uint y, uint z, uint w) {
+  uint a = 0xdeadbeefu + 29u, b = a, c = a;
+  a += x; b += y; c += z;
+  a -= c; a ^= sp_rot(c, 4u); c += b;
+  b -= a; b ^= sp_rot(a, 6u); a += c;
+  c -= b; c ^= sp_rot(b, 8u); b += a;
+  a -= c; a ^= sp_rot(c, 16u); c += b;
+  b -= a; b ^= sp_rot(a, 19u); a += c;
+  c -= b; c ^= sp_rot(b, 4u); b += a;
+  a += w;
+  return sp_final(a, b, c);
+}
+float sp_grad4(uint h, vec4 f) {
+  uint k = h & 31u;
+  float u = k < 24u ? f.x : f.y;
+  float v = k < 16u ? f.y : f.z;
+  float s = k < 8u ? f.z : f.w;
+  return ((k & 1u) != 0u ? -u : u) + ((k & 2u) != 0u ? -v : v) + ((k & 4u) != 0u ? -s : s);
+}
+float sp_perlin4_cube(uvec4 c, vec4 f, vec3 w, uint dw, float fw) {
+  float x00 = mix(sp_grad4(sp_hash_uint4(c.x, c.y, c.z, c.w + dw), vec4(f.xyz, fw)),
+                  sp_grad4(sp_hash_uint4(c.x + 1u, c.y, c.z, c.w + dw), vec4(f.xyz - vec3(1, 0, 0), fw)), w.x);
+  float x10 = mix(sp_grad4(sp_hash_uint4(c.x, c.y + 1u, c.z, c.w + dw), vec4(f.xyz - vec3(0, 1, 0), fw)),
+                  sp_grad4(sp_hash_uint4(c.x + 1u, c.y + 1u, c.z, c.w + dw), vec4(f.xyz - vec3(1, 1, 0), fw)), w.x);
+  float x01 = mix(sp_grad4(sp_hash_uint4(c.x, c.y, c.z + 1u, c.w + dw), vec4(f.xyz - vec3(0, 0, 1), fw)),
+                  sp_grad4(sp_hash_uint4(c.x + 1u, c.y, c.z + 1u, c.w + dw), vec4(f.xyz - vec3(1, 0, 1), fw)), w.x);
+  float x11 = mix(sp_grad4(sp_hash_uint4(c.x, c.y + 1u, c.z + 1u, c.w + dw), vec4(f.xyz - vec3(0, 1, 1), fw)),
+                  sp_grad4(sp_hash_uint4(c.x + 1u, c.y + 1u, c.z + 1u, c.w + dw), vec4(f.xyz - vec3(1, 1, 1), fw)),
+                  w.x);
+  return mix(mix(x00, x10, w.y), mix(x01, x11, w.y), w.z);
+}
+float sp_perlin4(vec4 p) {
+  p = vec4(sp_wrap1(p.x), sp_wrap1(p.y), sp_wrap1(p.z), sp_wrap1(p.w));
+  vec4 cell = floor(p), f = p - cell;
+  uvec4 c = uvec4(ivec4(cell));
+  vec4 w = f * f * f * (f * (f * 6.0 - 15.0) + 10.0);
+  return 0.8344 * mix(sp_perlin4_cube(c, f, w.xyz, 0u, f.w), sp_perlin4_cube(c, f, w.xyz, 1u, f.w - 1.0), w.w);
+}
+vec4 sp_noise_distort4(vec4 p, vec4 o0, vec4 o1, vec4 o2, vec4 o3, float distortion) {
+  return p + vec4(sp_perlin4(p + o0), sp_perlin4(p + o1), sp_perlin4(p + o2), sp_perlin4(p + o3)) * distortion;
+}
+""",
+}
+
+
+_WRAP_GLSL = """
+float sp_wrap1(float p) { return (p >= 0.0 ? mod(p, 100000.0) : -mod(-p, 100000.0)) + (abs(p) >= 1000000.0 ? 0.5 : 0.0); }
 """
+
+
+def noise_glsl(dims: set[int]) -> str:
+    """The GLSL that Noise textures of the ``dims`` dimensions need beyond ``GLSL_LIBRARY``."""
+    other = sorted(dims - {3})
+    return (_WRAP_GLSL if other else "") + "".join(_PERLIN_GLSL[d] + fractal_glsl(d) for d in other)
+
 
 _LIBRARY_DEFINES = ("#define LUM_R {:.7f}\n#define LUM_G {:.7f}\n#define LUM_B {:.7f}\n".format(*LUMINANCE)
                     + "#define M_PI_SP 3.14159265358979\n")
@@ -1546,18 +1689,23 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
     if k == "magic":
         return f"sp_magic({a[0]}.xyz * {a[1]}, {a[2]}, {int(p[0])})"
     if k == "noise":
-        detail, roughness, lacunarity, normalize, kind, offset, gain, distortion = p
+        detail, roughness, lacunarity, normalize, kind, offset, gain, distortion, dims = p
+        point = {1: "float", 2: "vec2", 3: "vec3", 4: "vec4"}[dims]
+        suffix = "" if dims == 3 else str(dims)
 
         def offset_of(seed: float) -> str:
-            return f"vec3({', '.join(_literal(float(v)) for v in _noise_offset(seed))})"
+            return f"{point}({', '.join(_literal(float(v)) for v in _noise_offset(seed, dims))})"
 
-        q = f"({a[0]}.xyz * {a[1]})"
+        q = {1: f"({a[2]} * {a[1]})", 2: f"({a[0]}.xy * {a[1]})", 3: f"({a[0]}.xyz * {a[1]})",
+             4: f"(vec4({a[0]}.xyz, {a[2]}) * {a[1]})"}[dims]
         if distortion != 0.0:
-            q = f"sp_noise_distort({q}, {offset_of(0.0)}, {offset_of(1.0)}, {offset_of(2.0)}, {_literal(distortion)})"
+            offsets = ", ".join(offset_of(float(seed)) for seed in range(dims))
+            q = f"sp_noise_distort{suffix}({q}, {offsets}, {_literal(distortion)})"
+        colour = f"{offset_of(float(dims))}, {offset_of(float(dims + 1))}"
         if kind == "FBM":
-            return (f"sp_noise_fbm3({q}, {offset_of(3.0)}, {offset_of(4.0)}, {_literal(detail)}, "
+            return (f"sp_noise_fbm3{suffix}({q}, {colour}, {_literal(detail)}, "
                     f"{_literal(roughness)}, {_literal(lacunarity)}, {1 if normalize else 0})")
-        return (f"sp_noise_fractal3({q}, {offset_of(3.0)}, {offset_of(4.0)}, {NOISE_TYPES.index(kind)}, "
+        return (f"sp_noise_fractal3{suffix}({q}, {colour}, {NOISE_TYPES.index(kind)}, "
                 f"{_literal(detail)}, {_literal(roughness)}, {_literal(lacunarity)}, {_literal(offset)}, "
                 f"{_literal(gain)})")
     if k == "voronoi":
@@ -1660,10 +1808,11 @@ def glsl(graph: Graph) -> str:
         lines.append(f"  {_TYPES[op.size]} g{i} = {expr};")
     images = "".join(_image_function(i) for i in range(len(graph.textures)))
     lookup3 = any(op.kind == "voronoi" and op.params[2] != "pcg" for op in graph.ops)
+    noises = noise_glsl({int(op.params[8]) for op in graph.ops if op.kind == "noise"})
     bump = ""
     if graph.derivatives:
         bump = _BUMP_LIBRARY + "".join(f"vec4 sp_dax{i}, sp_day{i};\n" for i in graph.shifted)
-    return (_LIBRARY_DEFINES + ("#define SP_LOOKUP3_CELLS\n" if lookup3 else "") + GLSL_LIBRARY + bump
+    return (_LIBRARY_DEFINES + ("#define SP_LOOKUP3_CELLS\n" if lookup3 else "") + GLSL_LIBRARY + noises + bump
             + (_WRAP_INDEX + images if graph.textures else "")
             + "void sp_graph(vec3 p, inout vec3 nn, out vec3 diffuse, out float alpha, out vec3 emission,"
             + " out vec3 specular, inout float roughness) {\n"
