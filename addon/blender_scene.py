@@ -776,10 +776,11 @@ def _keyed(fingerprint: tuple[object, ...], names: tuple[str, ...]) -> tuple[obj
 
 def _reads_object_space(materials: list[bpy.types.Material | None]) -> bool:
     """Whether a material graph of these goes through its object's space (an
-    Object-space Displacement): the mesh then carries its object's linear map."""
+    Object-space Displacement or Vector Displacement): the mesh then carries its
+    object's linear map."""
     for mat in materials:
         graph = read_material(mat).graph if mat is not None else None
-        if graph is not None and any(op.kind == "obj_dir" for op in graph.ops):
+        if graph is not None and any(op.kind in ("obj_dir", "obj_vec") for op in graph.ops):
             return True
     return False
 

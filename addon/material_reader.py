@@ -314,6 +314,8 @@ class _Reader:
             return self.bump(node)
         if kind == "DISPLACEMENT":
             return self.displacement(node)
+        if kind == "VECTOR_DISPLACEMENT":
+            return self.vector_displacement(node)
         if kind == "NORMAL_MAP":
             space = node.space
             if space not in ("TANGENT", "WORLD"):
@@ -567,6 +569,18 @@ class _Reader:
         if node.space == "OBJECT":  # the normal into the object's space, the vector back out
             normal = b.op("obj_dir", [normal], (), 3)
         return b.arith("*", normal, amount)
+
+    def vector_displacement(self, node: bpy.types.Node) -> int:
+        """A Vector Displacement node's vector, as Cycles' ``svm_node_vector_displacement``:
+        (Vector − Midlevel) × Scale, in World space as it is, in Object space through the
+        object's linear map (it scales with the object). Tangent space is not read."""
+        b = self.b
+        if node.space not in ("WORLD", "OBJECT"):
+            raise Unsupported(f"the {node.space.title()} space of vector displacement '{node.name}' is not one the "
+                              "stencil render reads (World and Object are)")
+        midlevel = self.inp(node, "Midlevel", 1)
+        vector = b.arith("*", b.arith("-", self.inp(node, "Vector", 3), midlevel), self.inp(node, "Scale", 1))
+        return b.op("obj_vec", [vector], (), 3) if node.space == "OBJECT" else vector
 
     def mix(self, node: bpy.types.Node) -> int:
         b = self.b

@@ -919,6 +919,9 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
     if k == "obj_dir":  # L · normalize(Lᵀ n): a normal through the object's space and back
         lin = inputs.get("object_linear", np.eye(3))
         return np.asarray(_normalize(np.broadcast_to(a[0], (max(a[0].shape[0], 1), 3)) @ lin) @ lin.T)
+    if k == "obj_vec":  # L · v: a vector of the object's space in the world
+        lin = inputs.get("object_linear", np.eye(3))
+        return np.asarray(np.broadcast_to(a[0], (max(a[0].shape[0], 1), 3)) @ lin.T)
     if k == "bump":
         return _bump(a[0], a[1], a[2], a[3], a[4], a[5], a[6], inputs, bool(p[0]))
     if k in ("normal", "view", "sky_dir"):
@@ -1149,10 +1152,9 @@ float sp_pingpong(float a, float b) {
 float sp_pow(float a, float b) { return (a < 0.0 && b != floor(b)) ? 0.0 : pow(abs(a), b) * ((a < 0.0 && mod(b, 2.0) == 1.0) ? -1.0 : 1.0); }
 float sp_log(float a, float b) { return (a > 0.0 && b > 0.0 && b != 1.0) ? log(a) / log(b) : 0.0; }
 vec3 sp_normalize(vec3 v) { float n = length(v); return n > 0.0 ? v / n : vec3(0.0); }
-vec3 sp_obj_dir(vec3 n) {  /* the object's linear map L as this draw carries it: L · normalize(Lᵀ n) */
-  mat3 l = mat3(sp.world_from_source) * mat3(sp.object_linear);
-  return l * sp_normalize(transpose(l) * n);
-}
+mat3 sp_object_linear() { return mat3(sp.world_from_source) * mat3(sp.object_linear); }  /* as this draw carries it */
+vec3 sp_obj_dir(vec3 n) { mat3 l = sp_object_linear(); return l * sp_normalize(transpose(l) * n); }  /* L · normalize(Lᵀ n) */
+vec3 sp_obj_vec(vec3 v) { return sp_object_linear() * v; }  /* L · v */
 vec3 sp_project(vec3 a, vec3 b) { float bb = dot(b, b); return bb > 0.0 ? b * (dot(a, b) / bb) : vec3(0.0); }
 vec3 sp_reflect(vec3 a, vec3 b) { vec3 n = sp_normalize(b); return a - 2.0 * dot(n, a) * n; }
 float sp_lum(vec3 c) { return dot(c, vec3(LUM_R, LUM_G, LUM_B)); }
@@ -1629,6 +1631,8 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
         return f"sp_attr_at(p, {a[0]}, sp_dax{p[0]}, sp_day{p[0]}, {a[1]}, {int(p[1])})"
     if k == "obj_dir":
         return f"sp_obj_dir({a[0]})"
+    if k == "obj_vec":
+        return f"sp_obj_vec({a[0]})"
     if k == "bump":
         return f"sp_bump(p, {', '.join(a[:7])}, {1 if p[0] else 0})"
     if k == "normal":
@@ -1826,7 +1830,7 @@ def glsl(graph: Graph) -> str:
 # ---------------------------------------------------------------------------------------
 # Building
 
-_VARYING = frozenset({"attr", "attr_at", "obj_dir", "normal", "view", "sky_dir"})
+_VARYING = frozenset({"attr", "attr_at", "obj_dir", "obj_vec", "normal", "view", "sky_dir"})
 
 
 class Builder:
