@@ -343,7 +343,7 @@ def _evaluated_triangles(evaluated: bpy.types.Object, matrix: FloatArray | None 
                 value = _corner_attribute(mesh, name, loop_vert, n_loop)
                 if value is not None:
                     corner_extras[name] = value
-            elif name.startswith("tangent:"):
+            elif name.startswith(("tangent:", "otangent:")):  # (otangent: in the object's space)
                 value = _tangents(mesh, name.partition(":")[2], n_loop)
                 if value is not None:
                     corner_extras[name] = value
@@ -780,7 +780,7 @@ def _reads_object_space(materials: list[bpy.types.Material | None]) -> bool:
     object's linear map."""
     for mat in materials:
         graph = read_material(mat).graph if mat is not None else None
-        if graph is not None and any(op.kind in ("obj_dir", "obj_vec") for op in graph.ops):
+        if graph is not None and any(op.kind in ("obj_dir", "obj_vec", "vdisp_tangent") for op in graph.ops):
             return True
     return False
 

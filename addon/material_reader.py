@@ -573,13 +573,17 @@ class _Reader:
     def vector_displacement(self, node: bpy.types.Node) -> int:
         """A Vector Displacement node's vector, as Cycles' ``svm_node_vector_displacement``:
         (Vector − Midlevel) × Scale, in World space as it is, in Object space through the
-        object's linear map (it scales with the object). Tangent space is not read."""
+        object's linear map L (it scales with the object); in Tangent space along the
+        render UV map's object-space tangent T, the normal in the object's space N and
+        the bitangent normalize(N × T) × sign, then through L."""
         b = self.b
-        if node.space not in ("WORLD", "OBJECT"):
+        if node.space not in ("WORLD", "OBJECT", "TANGENT"):
             raise Unsupported(f"the {node.space.title()} space of vector displacement '{node.name}' is not one the "
-                              "stencil render reads (World and Object are)")
+                              "stencil render reads")
         midlevel = self.inp(node, "Midlevel", 1)
         vector = b.arith("*", b.arith("-", self.inp(node, "Vector", 3), midlevel), self.inp(node, "Scale", 1))
+        if node.space == "TANGENT":
+            return b.op("vdisp_tangent", [vector, self.attribute("otangent:"), b.op("normal", [], (), 3)], (), 3)
         return b.op("obj_vec", [vector], (), 3) if node.space == "OBJECT" else vector
 
     def mix(self, node: bpy.types.Node) -> int:

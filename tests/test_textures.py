@@ -685,18 +685,18 @@ def test_a_displacement_drawn_as_its_bump_as_cycles(fresh, gpu_ready, tmp_path, 
     assert material.graph is None or material.graph.normal < 0
 
 
-@pytest.mark.parametrize("space, scale", [("OBJECT", 2.0), ("WORLD", 2.0), ("OBJECT", 1.0)])
+@pytest.mark.parametrize("space, scale", [("OBJECT", 2.0), ("WORLD", 2.0), ("OBJECT", 1.0), ("TANGENT", 1.0),
+                                          ("TANGENT", 2.0)])
 def test_a_vector_displacement_drawn_as_its_bump_as_cycles(fresh, gpu_ready, tmp_path, space, scale):
     """The Material Output's Displacement from a Vector Displacement node (a noise colour
-    as the vector, Midlevel, Scale; Object space scales with the object scaled 2×, World
-    space does not) as the bump Cycles' Bump Only makes of it, on both devices (as the
-    Displacement node's test); Tangent space warns and is not read."""
+    as the vector, Midlevel, Scale; Object and Tangent space scale with the object scaled
+    2×, World space does not; Tangent space along the UV map's tangents) as the bump
+    Cycles' Bump Only makes of it, on both devices (as the Displacement node's test)."""
     bpy = _bumps_as_cycles(fresh)
-    node_of = {}
 
     def build(tree):
         bsdf = _matte(tree)
-        node = node_of["node"] = tree.nodes.new("ShaderNodeVectorDisplacement")
+        node = tree.nodes.new("ShaderNodeVectorDisplacement")
         node.space = space
         node.inputs["Midlevel"].default_value = 0.45
         node.inputs["Scale"].default_value = 0.7
@@ -713,10 +713,6 @@ def test_a_vector_displacement_drawn_as_its_bump_as_cycles(fresh, gpu_ready, tmp
     assert np.mean(np.abs(cycles[lit].sum(axis=1) / flat - 1.0) > 0.1) > 0.2  # the bumps show
     lit_as_cycles(bpy, scene, tmp_path, cycles, lit)
     _close_to_cycles(bpy, scene, tmp_path, cycles, lit, 0.02, 0.95)
-    node_of["node"].space = "TANGENT"
-    warnings: list[str] = []
-    material = ext("addon.blender_scene")._material(mat, None, warnings)
-    assert len(warnings) == 1 and "Tangent space of vector displacement" in warnings[0], warnings
 
 
 def test_a_bumped_surface_seen_in_a_mirror_on_both_devices(fresh, gpu_ready):

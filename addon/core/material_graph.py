@@ -12,8 +12,8 @@ colour, the alpha, the emitted light and the highlight's colour (weight × tint)
 material with no per-pixel input folds to four constants (``Builder.constant_of``) and
 draws without a graph. Per-vertex inputs are named in ``Graph.attributes`` (read as
 vec4 per corner: ``uv``/``uv:<map>``, ``generated``, ``object``, ``color:<name>``,
-``attr:<name>``, ``tangent:<map>``: world-space tangent and sign, which a pass's matrix
-carries); lookup tables (Color Ramp, RGB Curves) and images are ``Texture``s.
+``attr:<name>``, ``otangent:<map>``: object-space tangent and sign, ``tangent:<map>``:
+world-space tangent and sign, which a pass's matrix carries); lookup tables (Color Ramp, RGB Curves) and images are ``Texture``s.
 """
 
 from __future__ import annotations
@@ -778,6 +778,18 @@ def _bump(hc: FloatArray, hx: FloatArray, hy: FloatArray, strength: FloatArray, 
     return np.asarray(np.where(zero[:, None], n, mixed))
 
 
+def _vector_displacement_tangent(d: FloatArray, tangent: FloatArray, normal: FloatArray, lin: FloatArray
+                                 ) -> FloatArray:
+    """Cycles' Vector Displacement in Tangent space: ``d`` along the object-space tangent
+    T (``otangent:``, with its sign), the normal taken into the object's space N =
+    normalize(Lᵀ n) and the bitangent normalize(N × T) × sign, then through L."""
+    m = max(d.shape[0], tangent.shape[0], normal.shape[0])
+    d, t, n = (np.broadcast_to(v, (m, v.shape[1])) for v in (d, tangent, normal))
+    no = _normalize(n @ lin)
+    b = _normalize(np.cross(no, t[:, :3])) * t[:, 3:4]
+    return np.asarray((t[:, :3] * d[:, :1] + no * d[:, 1:2] + b * d[:, 2:3]) @ lin.T)
+
+
 def _normal_map(colour: FloatArray, strength: FloatArray, tangent: FloatArray, normal: FloatArray,
                 space: str) -> FloatArray:
     """Cycles' Normal Map node (svm_node_normal_map): the colour as a normal, in tangent
@@ -922,6 +934,8 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
     if k == "obj_vec":  # L · v: a vector of the object's space in the world
         lin = inputs.get("object_linear", np.eye(3))
         return np.asarray(np.broadcast_to(a[0], (max(a[0].shape[0], 1), 3)) @ lin.T)
+    if k == "vdisp_tangent":
+        return _vector_displacement_tangent(a[0], a[1], a[2], inputs.get("object_linear", np.eye(3)))
     if k == "bump":
         return _bump(a[0], a[1], a[2], a[3], a[4], a[5], a[6], inputs, bool(p[0]))
     if k in ("normal", "view", "sky_dir"):
@@ -1155,6 +1169,12 @@ vec3 sp_normalize(vec3 v) { float n = length(v); return n > 0.0 ? v / n : vec3(0
 mat3 sp_object_linear() { return mat3(sp.world_from_source) * mat3(sp.object_linear); }  /* as this draw carries it */
 vec3 sp_obj_dir(vec3 n) { mat3 l = sp_object_linear(); return l * sp_normalize(transpose(l) * n); }  /* L · normalize(Lᵀ n) */
 vec3 sp_obj_vec(vec3 v) { return sp_object_linear() * v; }  /* L · v */
+vec3 sp_vdisp_tangent(vec3 d, vec4 t, vec3 n) {  /* _vector_displacement_tangent */
+  mat3 l = sp_object_linear();
+  vec3 no = sp_normalize(transpose(l) * n);
+  vec3 b = sp_normalize(cross(no, t.xyz)) * t.w;
+  return l * (t.xyz * d.x + no * d.y + b * d.z);
+}
 vec3 sp_project(vec3 a, vec3 b) { float bb = dot(b, b); return bb > 0.0 ? b * (dot(a, b) / bb) : vec3(0.0); }
 vec3 sp_reflect(vec3 a, vec3 b) { vec3 n = sp_normalize(b); return a - 2.0 * dot(n, a) * n; }
 float sp_lum(vec3 c) { return dot(c, vec3(LUM_R, LUM_G, LUM_B)); }
@@ -1633,6 +1653,8 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
         return f"sp_obj_dir({a[0]})"
     if k == "obj_vec":
         return f"sp_obj_vec({a[0]})"
+    if k == "vdisp_tangent":
+        return f"sp_vdisp_tangent({a[0]}, {a[1]}, {a[2]})"
     if k == "bump":
         return f"sp_bump(p, {', '.join(a[:7])}, {1 if p[0] else 0})"
     if k == "normal":
@@ -1830,7 +1852,7 @@ def glsl(graph: Graph) -> str:
 # ---------------------------------------------------------------------------------------
 # Building
 
-_VARYING = frozenset({"attr", "attr_at", "obj_dir", "obj_vec", "normal", "view", "sky_dir"})
+_VARYING = frozenset({"attr", "attr_at", "obj_dir", "obj_vec", "vdisp_tangent", "normal", "view", "sky_dir"})
 
 
 class Builder:
