@@ -310,6 +310,42 @@ class _Reader:
             rot = self.inp(node, "Rotation", 3)
             scale = self.inp(node, "Scale", 3)
             return b.op("mapping", [v, loc, rot, scale], (node.vector_type,), 3)
+        if kind == "MAP_RANGE":
+            return self.map_range(node)
+        if kind == "CLAMP":
+            value, low, high = (self.inp(node, n, 1) for n in ("Value", "Min", "Max"))
+            if node.clamp_type == "RANGE":  # either way round
+                low, high = (b.op("math", [low, high, b.const(0.0)], (name, False), 1)
+                             for name in ("MINIMUM", "MAXIMUM"))
+            raised = b.op("math", [value, low, b.const(0.0)], ("MAXIMUM", False), 1)
+            return b.op("math", [raised, high, b.const(0.0)], ("MINIMUM", False), 1)
+        if kind == "RGBTOBW":
+            return b.op("lum", [self.inp(node, "Color", 3)], size=1)
+        if kind == "GAMMA":
+            return b.op("gamma", [self.inp(node, "Color", 3), self.inp(node, "Gamma", 1)], size=3)
+        if kind in ("FRESNEL", "LAYER_WEIGHT", "NEW_GEOMETRY") and self.world:
+            raise Unsupported(f"'{node.name}' reads a surface, which a world has not")
+        if kind == "FRESNEL":
+            eta = b.op("math", [self.inp(node, "IOR", 1), b.const(1e-5), b.const(0.0)], ("MAXIMUM", False), 1)
+            back = b.arith("/", b.const(1.0), eta)
+            return b.op("fresnel_cos", [eta, back, self.normal_input(node), b.op("view", [], (), 3)], size=1)
+        if kind == "LAYER_WEIGHT":
+            blend = self.inp(node, "Blend", 1)
+            normal, view = self.normal_input(node), b.op("view", [], (), 3)
+            if out == "Facing":
+                return b.op("facing", [blend, normal, view], size=1)
+            eta = b.op("math", [b.arith("-", b.const(1.0), blend), b.const(1e-5), b.const(0.0)], ("MAXIMUM", False), 1)
+            return b.op("fresnel_cos", [b.arith("/", b.const(1.0), eta), eta, normal, view], size=1)
+        if kind == "NEW_GEOMETRY":
+            if out == "Position":
+                return b.op("position", [], (), 3)
+            if out == "Normal":
+                return self.surface_normal()
+            if out == "Incoming":
+                return b.op("view", [], (), 3)
+            if out == "Backfacing":
+                return b.op("backfacing", [], (), 1)
+            raise Unsupported(f"the {out} output of '{node.name}' is not one the stencil render reads")
         if kind == "BUMP":
             return self.bump(node)
         if kind == "DISPLACEMENT":
@@ -569,6 +605,28 @@ class _Reader:
         if node.space == "OBJECT":  # the normal into the object's space, the vector back out
             normal = b.op("obj_dir", [normal], (), 3)
         return b.arith("*", normal, amount)
+
+    def normal_input(self, node: bpy.types.Node) -> int:
+        """A node's Normal input where linked, else the surface's normal (Cycles' sd->N)."""
+        socket = node.inputs.get("Normal")
+        return self.value(socket, 3) if socket is not None and self.link_of(socket) else self.surface_normal()
+
+    def map_range(self, node: bpy.types.Node) -> int:
+        """Map Range of a float or a vector (Linear, Stepped, Smooth Step, Smoother Step;
+        Clamp), as Cycles' svm_node_map_range and svm_node_vector_map_range."""
+        b = self.b
+        kind = node.interpolation_type
+        if node.data_type not in ("FLOAT", "FLOAT_VECTOR") or kind not in (
+                "LINEAR", "STEPPED", "SMOOTHSTEP", "SMOOTHERSTEP"):
+            raise Unsupported(f"map range '{node.name}' ({node.data_type.title()}, {kind.title()}) is not one the "
+                              "stencil render reads")
+        if node.data_type == "FLOAT":
+            names, size = ("Value", "From Min", "From Max", "To Min", "To Max", "Steps"), 1
+        else:
+            names, size = ("Vector", "From_Min_FLOAT3", "From_Max_FLOAT3", "To_Min_FLOAT3", "To_Max_FLOAT3",
+                           "Steps_FLOAT3"), 3
+        args = [self.by_identifier(node, n, size) for n in names]
+        return b.op("map_range", [*args, b.const(1.0 if node.clamp else 0.0)], (kind,), size)
 
     def vector_displacement(self, node: bpy.types.Node) -> int:
         """A Vector Displacement node's vector, as Cycles' ``svm_node_vector_displacement``:

@@ -367,6 +367,121 @@ def noise_4d_fbm_of_w(tree):
     return node.outputs["Color"]
 
 
+def _object_x(tree):
+    split = tree.nodes.new("ShaderNodeSeparateXYZ")
+    tree.links.new(_coord(tree, "Object"), split.inputs[0])
+    return split.outputs["X"]
+
+
+def _map_range(tree, data_type, kind, clamp, value, **inputs):
+    node = tree.nodes.new("ShaderNodeMapRange")
+    node.data_type, node.interpolation_type, node.clamp = data_type, kind, clamp
+    for identifier, v in inputs.items():
+        next(s for s in node.inputs if s.identifier == identifier).default_value = v
+    tree.links.new(value, next(s for s in node.inputs if s.identifier == ("Value" if data_type == "FLOAT" else "Vector")))
+    return node.outputs["Result" if data_type == "FLOAT" else "Vector"]
+
+
+def map_range_stepped(tree):
+    return _map_range(tree, "FLOAT", "STEPPED", True, _object_x(tree), **{
+        "From Min": -0.9, "From Max": 0.9, "To Min": 0.1, "To Max": 0.95, "Steps": 4.0})
+
+
+def map_range_smootherstep_reversed(tree):
+    return _map_range(tree, "FLOAT", "SMOOTHERSTEP", True, _object_x(tree), **{
+        "From Min": 0.8, "From Max": -0.6, "To Min": 0.9, "To Max": 0.1})
+
+
+def map_range_vector_smoothstep(tree):
+    return _map_range(tree, "FLOAT_VECTOR", "SMOOTHSTEP", False, _coord(tree, "Object"), From_Min_FLOAT3=(-1, -1, -1),
+                      From_Max_FLOAT3=(1, 0.5, 1), To_Min_FLOAT3=(0.1, 0.2, 0.3), To_Max_FLOAT3=(0.9, 0.7, 0.5))
+
+
+def map_range_vector_linear_clamped(tree):
+    return _map_range(tree, "FLOAT_VECTOR", "LINEAR", True, _coord(tree, "Object"), From_Min_FLOAT3=(-0.5, -0.5, 0),
+                      From_Max_FLOAT3=(0.5, 0.5, 1), To_Min_FLOAT3=(1, 0, 0.2), To_Max_FLOAT3=(0, 1, 0.3))
+
+
+def clamp_range_reversed(tree):
+    node = tree.nodes.new("ShaderNodeClamp")
+    node.clamp_type = "RANGE"
+    node.inputs["Min"].default_value, node.inputs["Max"].default_value = 0.7, 0.2
+    double = tree.nodes.new("ShaderNodeMath")
+    double.operation = "MULTIPLY_ADD"
+    double.inputs[1].default_value, double.inputs[2].default_value = 0.8, 0.45
+    tree.links.new(_object_x(tree), double.inputs[0])
+    tree.links.new(double.outputs[0], node.inputs["Value"])
+    return node.outputs[0]
+
+
+def gamma_and_bw(tree):
+    checker = _tex(tree, "ShaderNodeTexChecker", _coord(tree, "UV"), Scale=3.0,
+                   Color1=(0.9, 0.3, 0.05, 1), Color2=(0.2, 0.5, 0.7, 1))
+    gamma = tree.nodes.new("ShaderNodeGamma")
+    gamma.inputs["Gamma"].default_value = 2.2
+    tree.links.new(checker.outputs["Color"], gamma.inputs["Color"])
+    bw = tree.nodes.new("ShaderNodeRGBToBW")
+    tree.links.new(_tex(tree, "ShaderNodeTexGradient", _coord(tree, "Object")).outputs["Color"], bw.inputs["Color"])
+    mix = tree.nodes.new("ShaderNodeMix")
+    mix.data_type = "RGBA"
+    tree.links.new(bw.outputs[0], mix.inputs["Factor"])
+    tree.links.new(gamma.outputs[0], mix.inputs[6])
+    return mix.outputs[2]
+
+
+def _tilted_normal(tree):
+    """A normal that varies over the flat plane: normalize(object coords + (0, 0, 0.7))."""
+    add = tree.nodes.new("ShaderNodeVectorMath")
+    add.operation = "ADD"
+    add.inputs[1].default_value = (0.0, 0.0, 0.7)
+    tree.links.new(_coord(tree, "Object"), add.inputs[0])
+    unit = tree.nodes.new("ShaderNodeVectorMath")
+    unit.operation = "NORMALIZE"
+    tree.links.new(add.outputs[0], unit.inputs[0])
+    return unit.outputs[0]
+
+
+def fresnel_of_a_normal(tree):
+    node = tree.nodes.new("ShaderNodeFresnel")
+    node.inputs["IOR"].default_value = 1.6
+    tree.links.new(_tilted_normal(tree), node.inputs["Normal"])
+    return node.outputs[0]
+
+
+def layer_weight_fresnel_and_facing(tree):
+    node = tree.nodes.new("ShaderNodeLayerWeight")
+    node.inputs["Blend"].default_value = 0.3
+    tree.links.new(_tilted_normal(tree), node.inputs["Normal"])
+    other = tree.nodes.new("ShaderNodeLayerWeight")
+    other.inputs["Blend"].default_value = 0.8
+    tree.links.new(_tilted_normal(tree), other.inputs["Normal"])
+    combine = tree.nodes.new("ShaderNodeCombineXYZ")
+    tree.links.new(node.outputs["Fresnel"], combine.inputs[0])
+    tree.links.new(node.outputs["Facing"], combine.inputs[1])
+    tree.links.new(other.outputs["Facing"], combine.inputs[2])
+    return combine.outputs[0]
+
+
+def geometry_position_and_normal(tree):
+    geometry = tree.nodes.new("ShaderNodeNewGeometry")
+    mapped = _map_range(tree, "FLOAT_VECTOR", "LINEAR", False, geometry.outputs["Position"],
+                        From_Min_FLOAT3=(-1, -1, -1), From_Max_FLOAT3=(1.5, 1.5, 1), To_Min_FLOAT3=(0, 0, 0),
+                        To_Max_FLOAT3=(1, 1, 1))
+    add = tree.nodes.new("ShaderNodeVectorMath")
+    add.operation = "MULTIPLY_ADD"
+    add.inputs[1].default_value = (0.25, 0.25, 0.25)
+    tree.links.new(geometry.outputs["Normal"], add.inputs[0])
+    tree.links.new(mapped, add.inputs[2])
+    backfacing = tree.nodes.new("ShaderNodeMath")  # 0 on this front face: adds nothing
+    backfacing.operation = "MULTIPLY"
+    tree.links.new(geometry.outputs["Backfacing"], backfacing.inputs[0])
+    final = tree.nodes.new("ShaderNodeVectorMath")
+    final.operation = "ADD"
+    tree.links.new(add.outputs[0], final.inputs[0])
+    tree.links.new(backfacing.outputs[0], final.inputs[1])
+    return final.outputs[0]
+
+
 def magic(tree):
     node = _tex(tree, "ShaderNodeTexMagic", _coord(tree, "Object"), Scale=1.5, Distortion=1.3)
     node.turbulence_depth = 4
@@ -380,7 +495,10 @@ GRAPHS = [checker_uv, checker_generated, brick_uv, brick_squashed_object, gradie
           image_smart_extend, group, voronoi_cells,
           voronoi_distance_manhattan, noise_colour, noise_fac_ramp, noise_multifractal, noise_hetero_terrain,
           noise_hybrid_multifractal, noise_ridged_multifractal, noise_distorted, noise_1d_of_w,
-          noise_2d_distorted, noise_2d_hetero_terrain, noise_4d_ridged, noise_4d_fbm_of_w, magic]
+          noise_2d_distorted, noise_2d_hetero_terrain, noise_4d_ridged, noise_4d_fbm_of_w, magic,
+          map_range_stepped, map_range_smootherstep_reversed, map_range_vector_smoothstep,
+          map_range_vector_linear_clamped, clamp_range_reversed, gamma_and_bw, fresnel_of_a_normal,
+          layer_weight_fresnel_and_facing, geometry_position_and_normal]
 
 
 def _compare(cycles, ours, what):

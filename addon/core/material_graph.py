@@ -808,6 +808,42 @@ def _normal_map(colour: FloatArray, strength: FloatArray, tangent: FloatArray, n
     return _normalize(n + (mapped - n) * k)
 
 
+def _fresnel_dielectric(c: FloatArray, eta: FloatArray) -> FloatArray:
+    """Cycles' fresnel_dielectric_cos at |cos| ``c`` for relative IOR ``eta`` (1 past
+    total internal reflection)."""
+    g2 = eta * eta - 1.0 + c * c
+    g = np.sqrt(np.maximum(g2, 0.0))
+    with np.errstate(all="ignore"):
+        a = (g - c) / (g + c)
+        b = (c * (g + c) - 1.0) / (c * (g - c) + 1.0)
+        return np.asarray(np.where(g2 > 0.0, 0.5 * a * a * (1.0 + b * b), 1.0))
+
+
+def _map_range(value: FloatArray, from_min: FloatArray, from_max: FloatArray, to_min: FloatArray,
+               to_max: FloatArray, steps: FloatArray, clamp: FloatArray, kind: str) -> FloatArray:
+    """Cycles' Map Range (svm_node_map_range for floats: 0 where From Min = From Max;
+    svm_node_vector_map_range per component), then, with ``clamp`` (1), its Range clamp
+    to [To Min, To Max] either way round (floats: after Linear and Stepped only, as
+    ``MapRangeNode::expand``; vectors: the same)."""
+    v, f0, f1, t0, t1, st = np.broadcast_arrays(value, from_min, from_max, to_min, to_max, steps)
+    width = f1 - f0
+    t = _safe_div(v - f0, width)
+    if kind == "STEPPED":
+        t = np.where(st > 0.0, np.floor(t * (st + 1.0)) / np.where(st > 0.0, st, 1.0), 0.0)
+    elif kind == "SMOOTHSTEP":
+        x = np.clip(t, 0.0, 1.0)
+        t = (3.0 - 2.0 * x) * (x * x)
+    elif kind == "SMOOTHERSTEP":
+        x = np.clip(t, 0.0, 1.0)
+        t = x * x * x * (x * (x * 6.0 - 15.0) + 10.0)
+    result = t0 + t * (t1 - t0)
+    if v.ndim == 1:
+        result = np.where(width != 0.0, result, 0.0)
+    if float(np.asarray(clamp).reshape(-1)[0]) > 0.5 and kind in ("LINEAR", "STEPPED"):
+        result = np.clip(result, np.minimum(t0, t1), np.maximum(t0, t1))
+    return np.asarray(result)
+
+
 def _fresnel(dielectric: FloatArray, metal: FloatArray, normal: FloatArray, view: FloatArray,
              eta: float) -> FloatArray:
     """A perfect mirror's reflectance at the angle between ``normal`` and ``view``: the
@@ -938,8 +974,23 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
         return _vector_displacement_tangent(a[0], a[1], a[2], inputs.get("object_linear", np.eye(3)))
     if k == "bump":
         return _bump(a[0], a[1], a[2], a[3], a[4], a[5], a[6], inputs, bool(p[0]))
-    if k in ("normal", "view", "sky_dir"):
+    if k in ("normal", "view", "sky_dir", "position", "backfacing"):
         return inputs[k]
+    if k == "map_range":
+        return _map_range(a[0], a[1], a[2], a[3], a[4], a[5], a[6], str(p[0]))
+    if k == "gamma":  # Cycles' svm_node_gamma: each positive channel to the power gamma
+        c, g = np.broadcast_arrays(a[0], _f(a[1]))
+        return np.where(c > 0.0, np.power(np.where(c > 0.0, c, 1.0), g), c)
+    if k == "fresnel_cos":  # Cycles' fresnel_dielectric_cos(dot(wi, N), eta), eta by the side seen
+        cos = np.abs(np.einsum("ij,ij->i", *np.broadcast_arrays(a[2], a[3])))
+        eta = np.where(inputs["backfacing"] > 0.5, a[1], a[0])
+        return _fresnel_dielectric(cos, eta)
+    if k == "facing":  # Cycles' Layer Weight Facing
+        f = np.abs(np.einsum("ij,ij->i", *np.broadcast_arrays(a[1], a[2])))
+        blend = np.broadcast_to(a[0], f.shape)
+        bc = np.clip(blend, 0.0, 1.0 - 1e-5)
+        exponent = np.where(bc < 0.5, 2.0 * bc, 0.5 / (1.0 - bc))
+        return np.asarray(1.0 - np.where(blend != 0.5, np.power(f, exponent), f))
     if k == "equirect":  # a direction as equirectangular (u, v, 0), as Cycles maps its environment
         d = _normalize(a[0][:, :3])
         u = -np.arctan2(d[:, 1], d[:, 0]) / (2.0 * np.pi) + 0.5
@@ -1439,6 +1490,38 @@ float sp_fresnel_dielectric(float c, float eta) {
   float b = (c * (g + c) - 1.0) / (c * (g - c) + 1.0);
   return 0.5 * a * a * (1.0 + b * b);
 }
+float sp_facing(float blend, vec3 n, vec3 v) {  /* Cycles' Layer Weight Facing */
+  float f = abs(dot(n, v));
+  if (blend != 0.5) {
+    float bc = clamp(blend, 0.0, 1.0 - 1e-5);
+    f = pow(f, bc < 0.5 ? 2.0 * bc : 0.5 / (1.0 - bc));
+  }
+  return 1.0 - f;
+}
+vec3 sp_gamma(vec3 c, float g) {
+  return vec3(c.x > 0.0 ? pow(c.x, g) : c.x, c.y > 0.0 ? pow(c.y, g) : c.y, c.z > 0.0 ? pow(c.z, g) : c.z);
+}
+/* _map_range: kind 0 linear, 1 stepped, 2 smoothstep, 3 smootherstep. */
+float sp_map_range(float v, float f0, float f1, float t0, float t1, float st, float clamp_on, int kind) {
+  if (f1 == f0) { return (clamp_on > 0.5 && kind < 2) ? clamp(0.0, min(t0, t1), max(t0, t1)) : 0.0; }
+  float t = (v - f0) / (f1 - f0);
+  if (kind == 1) { t = st > 0.0 ? floor(t * (st + 1.0)) / st : 0.0; }
+  else if (kind == 2) { float x = clamp(t, 0.0, 1.0); t = (3.0 - 2.0 * x) * (x * x); }
+  else if (kind == 3) { float x = clamp(t, 0.0, 1.0); t = x * x * x * (x * (x * 6.0 - 15.0) + 10.0); }
+  float r = t0 + t * (t1 - t0);
+  return (clamp_on > 0.5 && kind < 2) ? clamp(r, min(t0, t1), max(t0, t1)) : r;
+}
+vec3 sp_map_range3(vec3 v, vec3 f0, vec3 f1, vec3 t0, vec3 t1, vec3 st, float clamp_on, int kind) {
+  vec3 t = sp_div3(v - f0, f1 - f0);
+  if (kind == 1) {
+    t = vec3(st.x > 0.0 ? floor(t.x * (st.x + 1.0)) / st.x : 0.0, st.y > 0.0 ? floor(t.y * (st.y + 1.0)) / st.y : 0.0,
+             st.z > 0.0 ? floor(t.z * (st.z + 1.0)) / st.z : 0.0);
+  }
+  else if (kind == 2) { vec3 x = clamp(t, 0.0, 1.0); t = (3.0 - 2.0 * x) * (x * x); }
+  else if (kind == 3) { vec3 x = clamp(t, 0.0, 1.0); t = x * x * x * (x * (x * 6.0 - 15.0) + 10.0); }
+  vec3 r = t0 + t * (t1 - t0);
+  return (clamp_on > 0.5 && kind < 2) ? clamp(r, min(t0, t1), max(t0, t1)) : r;
+}
 vec3 sp_fresnel(vec3 dielectric, vec3 metal, vec3 n, vec3 v, float eta) {
   float c = clamp(dot(sp_normalize(n), sp_normalize(v)), 1e-4, 1.0);
   float m = 1.0 - c, m2 = m * m;
@@ -1659,6 +1742,19 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
         return f"sp_bump(p, {', '.join(a[:7])}, {1 if p[0] else 0})"
     if k == "normal":
         return "nn"
+    if k == "position":
+        return "p"
+    if k == "backfacing":
+        return "(is_front() ? 0.0 : 1.0)"
+    if k == "map_range":
+        suffix = "3" if op.size == 3 else ""
+        return f"sp_map_range{suffix}({', '.join(a)}, {('LINEAR', 'STEPPED', 'SMOOTHSTEP', 'SMOOTHERSTEP').index(p[0])})"
+    if k == "gamma":
+        return f"sp_gamma({a[0]}, {a[1]})"
+    if k == "fresnel_cos":
+        return f"sp_fresnel_dielectric(abs(dot({a[2]}, {a[3]})), is_front() ? {a[0]} : {a[1]})"
+    if k == "facing":
+        return f"sp_facing({a[0]}, {a[1]}, {a[2]})"
     if k == "view":
         return "sp_normalize(sp.eye.xyz - p * sp.eye.w)"
     if k == "sky_dir":
@@ -1852,7 +1948,8 @@ def glsl(graph: Graph) -> str:
 # ---------------------------------------------------------------------------------------
 # Building
 
-_VARYING = frozenset({"attr", "attr_at", "obj_dir", "obj_vec", "vdisp_tangent", "normal", "view", "sky_dir"})
+_VARYING = frozenset({"attr", "attr_at", "obj_dir", "obj_vec", "vdisp_tangent", "normal", "view", "sky_dir",
+                      "position", "backfacing"})
 
 
 class Builder:

@@ -524,6 +524,8 @@ def shade(
         k = len(g.attributes)
         inputs = {f"attr{i}": values[:, 4 * i:4 * i + 4] for i in range(k)}
         inputs["normal"], inputs["view"] = n, _toward_eye(eye, p)
+        inputs["position"] = p
+        inputs["backfacing"] = np.zeros(p.shape[0]) if front is None else (~np.asarray(front).reshape(-1)).astype(float)
         if g.derivatives:
             at = 4 * k
             for i in g.shifted:
