@@ -606,6 +606,13 @@ class _Reader:
             normal = b.op("obj_dir", [normal], (), 3)
         return b.arith("*", normal, amount)
 
+    def _weighs(self, socket: bpy.types.NodeSocket | None) -> bool:
+        """Whether a layer's weight is linked or not 0."""
+        if socket is None:
+            return False
+        value = constant(socket)
+        return not isinstance(value, float) or value != 0.0
+
     def normal_input(self, node: bpy.types.Node) -> int:
         """A node's Normal input where linked, else the surface's normal (Cycles' sd->N)."""
         socket = node.inputs.get("Normal")
@@ -708,6 +715,14 @@ class _Reader:
             if kind == "BSDF_DIFFUSE":
                 return _Closure(base, self.zero3, roughness, self.zero3, one)
             metallic = self.value(node.inputs.get("Metallic"), 1)
+            # Layers the stencil render does not draw: named, once per node, when they weigh.
+            layers = [name for name in ("Coat", "Sheen", "Subsurface", "Transmission", "Thin Film")
+                      if self._weighs(node.inputs.get(f"{name} Weight" if name != "Thin Film" else "Thin Film Thickness"))]
+            if layers:
+                many = len(layers) > 1
+                self.warnings.append(f"the {', '.join(layers)} layer{'s' if many else ''} of '{node.name}' "
+                                     f"{'are' if many else 'is'} not drawn (the stencil render draws its base, "
+                                     "specular and emission)")
             level_socket = node.inputs.get("Specular IOR Level") or node.inputs.get("Specular")
             level = constant(level_socket)
             ior = constant(node.inputs.get("IOR"))

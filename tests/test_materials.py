@@ -215,6 +215,26 @@ def test_a_node_outside_the_set_shows_the_display_colour_with_a_warning(fresh, g
     assert centre[1] > 1.5 * centre[0] and centre[1] > 1.5 * centre[2]  # its display colour (and a highlight)
 
 
+def test_principled_layers_not_drawn_are_named_once(fresh, gpu_ready):
+    """A Principled BSDF with Coat and Transmission weights (one of them fed by a node)
+    draws its base layers and names the others once; the default Principled names none."""
+    bpy = fresh
+    mat = bpy.data.materials.new("Lacquer")
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    bsdf = next(n for n in mat.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+    warnings: list[str] = []
+    ext("addon.blender_scene")._material(mat, None, warnings)
+    assert warnings == []
+    bsdf.inputs["Coat Weight"].default_value = 0.6
+    value = mat.node_tree.nodes.new("ShaderNodeMath")
+    mat.node_tree.links.new(value.outputs[0], bsdf.inputs["Transmission Weight"])
+    material = ext("addon.blender_scene")._material(mat, None, warnings)
+    assert warnings == ["Material 'Lacquer': the Coat, Transmission layers of 'Principled BSDF' are not drawn "
+                        "(the stencil render draws its base, specular and emission)"], warnings
+    assert material.base_color[:3] == pytest.approx((0.8, 0.8, 0.8), abs=1e-6)  # its base layer, still drawn
+
+
 @pytest.mark.parametrize("rigged", [False, True])
 def test_a_glass_pane_in_a_mirror_as_seen_directly(fresh, gpu_ready, tmp_path, rigged):
     """#19 point 4: a 50 % pane in front of a box, seen in a mirror from camera B, equals
