@@ -301,7 +301,7 @@ class _Reader:
                 return b.op("avg", [attr], size=1)
             return b.as_vector(attr)
         if kind in ("TEX_CHECKER", "TEX_BRICK", "TEX_GRADIENT", "TEX_WAVE", "TEX_IMAGE", "TEX_VORONOI", "TEX_NOISE",
-                    "TEX_MAGIC"):
+                    "TEX_MAGIC", "TEX_WHITE_NOISE"):
             return self.texture(node, out)
         if kind == "MAPPING":
             v = self.inp(node, "Vector", 3)
@@ -447,7 +447,7 @@ class _Reader:
         b = self.b
         kind = node.type
         implicit = "uv" if kind == "TEX_IMAGE" else "generated"
-        if kind == "TEX_NOISE" and getattr(node, "noise_dimensions", "3D") == "1D":
+        if kind in ("TEX_NOISE", "TEX_WHITE_NOISE") and getattr(node, "noise_dimensions", "3D") == "1D":
             vector = b.const((0.0, 0.0, 0.0))  # a noise of W alone (Blender 5 shows no Vector)
         else:
             vector = self.inp(node, "Vector", 3, implicit)
@@ -464,6 +464,11 @@ class _Reader:
             return self.voronoi(node, vector, out)
         elif kind == "TEX_NOISE":
             return self.noise(node, vector, out)
+        elif kind == "TEX_WHITE_NOISE":
+            dims = getattr(node, "noise_dimensions", "3D")
+            w = self.inp(node, "W", 1) if node.inputs.get("W") is not None else b.const(0.0)
+            result = b.op("white_noise", [vector, w], (int(dims[0]),), 3)
+            return b.op("swz", [result], (0,), 1) if out == "Value" else result
         elif kind == "TEX_MAGIC":
             colour = b.op("magic", [vector, self.inp(node, "Scale", 1), self.inp(node, "Distortion", 1)],
                           (int(node.turbulence_depth),), 3)

@@ -482,6 +482,46 @@ def geometry_position_and_normal(tree):
     return final.outputs[0]
 
 
+def _white(tree, dims, vector=None, w=None):
+    node = tree.nodes.new("ShaderNodeTexWhiteNoise")
+    node.noise_dimensions = dims
+    if vector is not None:
+        tree.links.new(vector, node.inputs["Vector"])
+    if isinstance(w, float):
+        node.inputs["W"].default_value = w
+    elif w is not None:
+        tree.links.new(w, node.inputs["W"])
+    return node
+
+
+def _snapped(tree, socket, step):
+    snap = tree.nodes.new("ShaderNodeVectorMath")
+    snap.operation = "SNAP"
+    snap.inputs[1].default_value = (step, step, step)
+    tree.links.new(socket, snap.inputs[0])
+    return snap.outputs[0]
+
+
+def white_noise_cells_3d(tree):
+    """White noise of snapped coordinates: one hash per cell, as Cycles (bit for bit)."""
+    return _white(tree, "3D", _snapped(tree, _coord(tree, "Object"), 0.25)).outputs["Color"]
+
+
+def white_noise_cells_2d_and_4d(tree):
+    cells = _snapped(tree, _coord(tree, "Object"), 0.3)
+    mix = tree.nodes.new("ShaderNodeMix")
+    mix.data_type = "RGBA"
+    tree.links.new(_white(tree, "2D", cells).outputs["Value"], mix.inputs["Factor"])
+    tree.links.new(_white(tree, "4D", cells, 0.37).outputs["Color"], mix.inputs[6])
+    return mix.outputs[2]
+
+
+def white_noise_1d_of_cells(tree):
+    split = tree.nodes.new("ShaderNodeSeparateXYZ")
+    tree.links.new(_snapped(tree, _coord(tree, "Object"), 0.2), split.inputs[0])
+    return _white(tree, "1D", w=split.outputs["Y"]).outputs["Color"]
+
+
 def magic(tree):
     node = _tex(tree, "ShaderNodeTexMagic", _coord(tree, "Object"), Scale=1.5, Distortion=1.3)
     node.turbulence_depth = 4
@@ -498,7 +538,8 @@ GRAPHS = [checker_uv, checker_generated, brick_uv, brick_squashed_object, gradie
           noise_2d_distorted, noise_2d_hetero_terrain, noise_4d_ridged, noise_4d_fbm_of_w, magic,
           map_range_stepped, map_range_smootherstep_reversed, map_range_vector_smoothstep,
           map_range_vector_linear_clamped, clamp_range_reversed, gamma_and_bw, fresnel_of_a_normal,
-          layer_weight_fresnel_and_facing, geometry_position_and_normal]
+          layer_weight_fresnel_and_facing, geometry_position_and_normal, white_noise_cells_3d,
+          white_noise_cells_2d_and_4d, white_noise_1d_of_cells]
 
 
 def _compare(cycles, ours, what):

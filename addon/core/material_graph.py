@@ -486,6 +486,33 @@ def _hash3(k: FloatArray, w: float | None = None) -> FloatArray:
     return _to_float(_lookup3(*words))
 
 
+def _hash_floats(*columns: FloatArray) -> FloatArray:
+    """Cycles' hash_float_to_float .. hash_float4_to_float of (M,) columns: lookup3 of
+    their float32 bits, over 0xFFFFFFFF."""
+    m = max(np.shape(c)[0] for c in columns)
+    words = [np.ascontiguousarray(np.broadcast_to(c, (m,)), dtype=np.float32).view(np.uint32) for c in columns]
+    return _to_float(_lookup3(*words))
+
+
+def _white_noise(v: FloatArray, w: FloatArray, dims: int) -> FloatArray:
+    """Cycles' White Noise texture (svm_node_tex_white_noise): hash_float*_to_float3 of W
+    (1D), the vector's x, y (2D), the vector (3D) or (vector, W) (4D); the value is the
+    colour's red."""
+    m = max(v.shape[0], w.shape[0])
+    x, y, z = (np.broadcast_to(v[:, i], (m,)) for i in range(3))
+    w = np.broadcast_to(w, (m,))
+    one, two = np.ones(m), np.full(m, 2.0)
+    if dims == 1:
+        parts = [_hash_floats(w), _hash_floats(w, one), _hash_floats(w, two)]
+    elif dims == 2:
+        parts = [_hash_floats(x, y), _hash_floats(x, y, one), _hash_floats(x, y, two)]
+    elif dims == 3:
+        parts = [_hash_floats(x, y, z), _hash_floats(x, y, z, one), _hash_floats(x, y, z, two)]
+    else:
+        parts = [_hash_floats(x, y, z, w), _hash_floats(z, x, w, y), _hash_floats(w, z, y, x)]
+    return np.stack(parts, axis=1)
+
+
 def _offset_hash(seed: float, k: float | None) -> float:
     """Cycles' hash_float2_to_float((seed, k)), or hash_float_to_float(seed) (``k`` None)."""
     words = (np.array([np.float32(v).view(np.uint32)], dtype=np.uint32) for v in (seed, k) if v is not None)
@@ -1044,6 +1071,8 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
         return _noise(a[0], a[1], a[2], p)
     if k == "magic":
         return _magic(a[0], a[1], a[2], int(p[0]))
+    if k == "white_noise":
+        return _white_noise(a[0], a[1], int(p[0]))
     if k == "voronoi":
         return _voronoi(a[0], a[1], a[2], p[0], p[1], p[2] == "pcg")
     if k == "image":
@@ -1389,6 +1418,20 @@ float sp_hash4(vec3 k, float w) {
   c -= b; c ^= sp_rot(b, 4u); b += a;
   a += floatBitsToUint(w);
   return float(sp_final(a, b, c)) / 4294967295.0;
+}
+float sp_hash1(float k) { uint a = 0xdeadbeefu + 17u; return float(sp_final(floatBitsToUint(k) + a, a, a)) / 4294967295.0; }
+float sp_hash2(vec2 k) {
+  uint a = 0xdeadbeefu + 21u;
+  return float(sp_final(floatBitsToUint(k.x) + a, floatBitsToUint(k.y) + a, a)) / 4294967295.0;
+}
+/* Cycles' White Noise texture: the colour (its red the value) of W (1D), the vector's
+   x, y (2D), the vector (3D) or (vector, W) (4D): hash_float*_to_float3. */
+vec3 sp_white_noise(vec3 v, float w, int dims) {
+  if (dims == 1) { return vec3(sp_hash1(w), sp_hash2(vec2(w, 1.0)), sp_hash2(vec2(w, 2.0))); }
+  if (dims == 2) { return vec3(sp_hash2(v.xy), sp_hash3(vec3(v.xy, 1.0)), sp_hash3(vec3(v.xy, 2.0))); }
+  if (dims == 3) { return vec3(sp_hash3(v), sp_hash4(v, 1.0), sp_hash4(v, 2.0)); }
+  vec4 k = vec4(v, w);
+  return vec3(sp_hash4(k.xyz, k.w), sp_hash4(k.zxw, k.y), sp_hash4(k.wzy, k.x));
 }
 #ifdef SP_LOOKUP3_CELLS
 vec3 sp_hash33(vec3 k) { return vec3(sp_hash3(k), sp_hash4(k, 1.0), sp_hash4(k, 2.0)); }
@@ -1808,6 +1851,8 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
                 f"{distortion})")
     if k == "normal_map":
         return f"sp_normal_map({a[0]}, {a[1]}, {a[2]}, {a[3]}, {1 if p[0] == 'TANGENT' else 0})"
+    if k == "white_noise":
+        return f"sp_white_noise({a[0]}.xyz, {a[1]}, {int(p[0])})"
     if k == "magic":
         return f"sp_magic({a[0]}.xyz * {a[1]}, {a[2]}, {int(p[0])})"
     if k == "noise":
