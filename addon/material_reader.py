@@ -310,6 +310,8 @@ class _Reader:
             rot = self.inp(node, "Rotation", 3)
             scale = self.inp(node, "Scale", 3)
             return b.op("mapping", [v, loc, rot, scale], (node.vector_type,), 3)
+        if kind == "VECTOR_ROTATE":
+            return self.vector_rotate(node)
         if kind == "MAP_RANGE":
             return self.map_range(node)
         if kind == "CLAMP":
@@ -622,6 +624,32 @@ class _Reader:
         """A node's Normal input where linked, else the surface's normal (Cycles' sd->N)."""
         socket = node.inputs.get("Normal")
         return self.value(socket, 3) if socket is not None and self.link_of(socket) else self.surface_normal()
+
+    def vector_rotate(self, node: bpy.types.Node) -> int:
+        """Vector Rotate about its Center, as Cycles' svm_node_vector_rotate: by an Euler
+        XYZ rotation (its transpose with Invert), or about an axis (X, Y, Z or the Axis
+        input, normalised; the vector unchanged for an axis of no length) by the Angle
+        (negated with Invert)."""
+        b = self.b
+        kind, invert = node.rotation_type, bool(node.invert)
+        vector, centre = self.inp(node, "Vector", 3), self.inp(node, "Center", 3)
+        moved = b.arith("-", vector, centre)
+        one = b.const((1.0, 1.0, 1.0))
+        if kind == "EULER_XYZ":  # (Mapping's rotation: Point turns, Texture the transpose)
+            rotation = self.inp(node, "Rotation", 3)
+            if invert:
+                return b.arith("+", b.op("mapping", [moved, self.zero3, rotation, one], ("TEXTURE",), 3), centre)
+            return b.op("mapping", [moved, centre, rotation, one], ("POINT",), 3)
+        axis = {"X_AXIS": b.const((1.0, 0.0, 0.0)), "Y_AXIS": b.const((0.0, 1.0, 0.0)),
+                "Z_AXIS": b.const((0.0, 0.0, 1.0))}.get(kind)
+        if axis is None:
+            if kind != "AXIS_ANGLE":
+                raise Unsupported(f"the {kind.title()} rotation of '{node.name}' is not one the stencil render reads")
+            axis = self.inp(node, "Axis", 3)
+        angle = self.inp(node, "Angle", 1)
+        if invert:
+            angle = b.arith("-", b.const(0.0), angle)
+        return b.arith("+", b.op("axis_rotate", [moved, axis, angle], (), 3), centre)
 
     def map_range(self, node: bpy.types.Node) -> int:
         """Map Range of a float or a vector (Linear, Stepped, Smooth Step, Smoother Step;

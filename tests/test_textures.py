@@ -522,6 +522,28 @@ def white_noise_1d_of_cells(tree):
     return _white(tree, "1D", w=split.outputs["Y"]).outputs["Color"]
 
 
+def _rotated_checker(tree, kind, invert, **inputs):
+    node = tree.nodes.new("ShaderNodeVectorRotate")
+    node.rotation_type, node.invert = kind, invert
+    for name, value in inputs.items():
+        node.inputs[name].default_value = value
+    tree.links.new(_coord(tree, "Object"), node.inputs["Vector"])
+    return _tex(tree, "ShaderNodeTexChecker", node.outputs[0], Scale=2.5,
+                Color1=(0.9, 0.4, 0.1, 1), Color2=(0.1, 0.3, 0.8, 1)).outputs["Color"]
+
+
+def vector_rotate_axis_angle(tree):
+    return _rotated_checker(tree, "AXIS_ANGLE", False, Center=(0.2, -0.1, 0.0), Axis=(0.3, 0.5, 2.0), Angle=0.7)
+
+
+def vector_rotate_z_inverted(tree):
+    return _rotated_checker(tree, "Z_AXIS", True, Center=(-0.3, 0.2, 0.0), Angle=0.5)
+
+
+def vector_rotate_euler_inverted(tree):
+    return _rotated_checker(tree, "EULER_XYZ", True, Center=(0.1, 0.1, 0.0), Rotation=(0.4, -0.3, 0.9))
+
+
 def magic(tree):
     node = _tex(tree, "ShaderNodeTexMagic", _coord(tree, "Object"), Scale=1.5, Distortion=1.3)
     node.turbulence_depth = 4
@@ -539,7 +561,8 @@ GRAPHS = [checker_uv, checker_generated, brick_uv, brick_squashed_object, gradie
           map_range_stepped, map_range_smootherstep_reversed, map_range_vector_smoothstep,
           map_range_vector_linear_clamped, clamp_range_reversed, gamma_and_bw, fresnel_of_a_normal,
           layer_weight_fresnel_and_facing, geometry_position_and_normal, white_noise_cells_3d,
-          white_noise_cells_2d_and_4d, white_noise_1d_of_cells]
+          white_noise_cells_2d_and_4d, white_noise_1d_of_cells, vector_rotate_axis_angle,
+          vector_rotate_z_inverted, vector_rotate_euler_inverted]
 
 
 def _compare(cycles, ours, what):

@@ -977,6 +977,23 @@ def _mapping(v: FloatArray, loc: FloatArray, rot: FloatArray, scale: FloatArray,
     return _normalize(n)
 
 
+def _axis_rotate(v: FloatArray, axis: FloatArray, angle: FloatArray) -> FloatArray:
+    """Cycles' rotate_around_axis of ``v`` about the unit ``axis`` by ``angle``, or ``v``
+    where the axis has no length (svm_node_vector_rotate)."""
+    m = max(v.shape[0], axis.shape[0], angle.shape[0])
+    v, axis = np.broadcast_to(v, (m, 3)), np.broadcast_to(axis, (m, 3))
+    length = np.sqrt(np.einsum("ij,ij->i", axis, axis))
+    u = axis / np.where(length > 0.0, length, 1.0)[:, None]
+    c, s = np.broadcast_to(np.cos(angle), (m,)), np.broadcast_to(np.sin(angle), (m,))
+    k = 1.0 - c
+    x, y, z = u[:, 0], u[:, 1], u[:, 2]
+    px, py, pz = v[:, 0], v[:, 1], v[:, 2]
+    r = np.stack([(c + k * x * x) * px + (k * x * y - z * s) * py + (k * x * z + y * s) * pz,
+                  (k * x * y + z * s) * px + (c + k * y * y) * py + (k * y * z - x * s) * pz,
+                  (k * x * z - y * s) * px + (k * y * z + x * s) * py + (c + k * z * z) * pz], axis=1)
+    return np.asarray(np.where((length > 0.0)[:, None], r, v))
+
+
 def _mix(t: FloatArray, a: FloatArray, b: FloatArray, blend: str, clamp: bool) -> FloatArray:
     out = MIX_BLENDS[blend][0](_f(t) if a.ndim == 2 and t.ndim == 1 else t, a, b)
     return np.clip(out, 0.0, 1.0) if clamp else np.asarray(out)
@@ -1073,6 +1090,8 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
         return _magic(a[0], a[1], a[2], int(p[0]))
     if k == "white_noise":
         return _white_noise(a[0], a[1], int(p[0]))
+    if k == "axis_rotate":
+        return _axis_rotate(a[0], a[1], a[2])
     if k == "voronoi":
         return _voronoi(a[0], a[1], a[2], p[0], p[1], p[2] == "pcg")
     if k == "image":
@@ -1576,6 +1595,15 @@ mat3 sp_euler(vec3 r) {
                         c.y * s.z, s.y * s.x * s.z + c.x * c.z, s.y * c.x * s.z - s.x * c.z,
                         -s.y, c.y * s.x, c.y * c.x));
 }
+vec3 sp_axis_rotate(vec3 p, vec3 axis, float angle) {  /* _axis_rotate */
+  float len = length(axis);
+  if (len == 0.0) { return p; }
+  vec3 u = axis / len;
+  float c = cos(angle), s = sin(angle), k = 1.0 - c;
+  return vec3((c + k * u.x * u.x) * p.x + (k * u.x * u.y - u.z * s) * p.y + (k * u.x * u.z + u.y * s) * p.z,
+              (k * u.x * u.y + u.z * s) * p.x + (c + k * u.y * u.y) * p.y + (k * u.y * u.z - u.x * s) * p.z,
+              (k * u.x * u.z - u.y * s) * p.x + (k * u.y * u.z + u.x * s) * p.y + (c + k * u.z * u.z) * p.z);
+}
 vec3 sp_mapping(vec3 v, vec3 loc, vec3 rot, vec3 scale, int kind) {
   mat3 m = sp_euler(rot);
   if (kind == 0) { return m * (v * scale) + loc; }
@@ -1851,6 +1879,8 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
                 f"{distortion})")
     if k == "normal_map":
         return f"sp_normal_map({a[0]}, {a[1]}, {a[2]}, {a[3]}, {1 if p[0] == 'TANGENT' else 0})"
+    if k == "axis_rotate":
+        return f"sp_axis_rotate({a[0]}, {a[1]}, {a[2]})"
     if k == "white_noise":
         return f"sp_white_noise({a[0]}.xyz, {a[1]}, {int(p[0])})"
     if k == "magic":
