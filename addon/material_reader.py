@@ -323,6 +323,8 @@ class _Reader:
             return b.op("math", [raised, high, b.const(0.0)], ("MINIMUM", False), 1)
         if kind == "RGBTOBW":
             return b.op("lum", [self.inp(node, "Color", 3)], size=1)
+        if kind == "BLACKBODY":
+            return b.op("blackbody", [self.inp(node, "Temperature", 1)], size=3)
         if kind == "GAMMA":
             return b.op("gamma", [self.inp(node, "Color", 3), self.inp(node, "Gamma", 1)], size=3)
         if kind in ("FRESNEL", "LAYER_WEIGHT", "NEW_GEOMETRY") and self.world:

@@ -544,6 +544,25 @@ def vector_rotate_euler_inverted(tree):
     return _rotated_checker(tree, "EULER_XYZ", True, Center=(0.1, 0.1, 0.0), Rotation=(0.4, -0.3, 0.9))
 
 
+def _blackbody_cells(tree, low, high):
+    """Blackbody of a temperature constant over each of 9 bands of the plane (object x
+    snapped to 0.25), from ``low`` to ``high`` K."""
+    node = tree.nodes.new("ShaderNodeBlackbody")
+    split = tree.nodes.new("ShaderNodeSeparateXYZ")
+    tree.links.new(_snapped(tree, _coord(tree, "Object"), 0.25), split.inputs[0])
+    tree.links.new(_map_range(tree, "FLOAT", "LINEAR", False, split.outputs["X"], **{
+        "From Min": -1.0, "From Max": 1.0, "To Min": low, "To Max": high}), node.inputs["Temperature"])
+    return node.outputs[0]
+
+
+def blackbody_cool(tree):  # below 800 K (the clamp at 0) and each range of the fit up to 3500 K
+    return _blackbody_cells(tree, 700.0, 3500.0)
+
+
+def blackbody_hot(tree):  # the upper ranges, and the constant from 12000 K
+    return _blackbody_cells(tree, 3000.0, 13000.0)
+
+
 def magic(tree):
     node = _tex(tree, "ShaderNodeTexMagic", _coord(tree, "Object"), Scale=1.5, Distortion=1.3)
     node.turbulence_depth = 4
@@ -562,7 +581,8 @@ GRAPHS = [checker_uv, checker_generated, brick_uv, brick_squashed_object, gradie
           map_range_vector_linear_clamped, clamp_range_reversed, gamma_and_bw, fresnel_of_a_normal,
           layer_weight_fresnel_and_facing, geometry_position_and_normal, white_noise_cells_3d,
           white_noise_cells_2d_and_4d, white_noise_1d_of_cells, vector_rotate_axis_angle,
-          vector_rotate_z_inverted, vector_rotate_euler_inverted]
+          vector_rotate_z_inverted, vector_rotate_euler_inverted, blackbody_cool,
+          blackbody_hot]
 
 
 def _compare(cycles, ours, what):

@@ -977,6 +977,60 @@ def _mapping(v: FloatArray, loc: FloatArray, rot: FloatArray, scale: FloatArray,
     return _normalize(n)
 
 
+# Cycles' blackbody fit (kernel/tables.h): a/t + b·t + c for red and green, a cubic in t
+# for blue, in seven temperature ranges from these lower bounds.
+_BLACKBODY_BOUNDS = (965.0, 1167.0, 1449.0, 1902.0, 3315.0, 6365.0)
+_BLACKBODY_R = ((1.61919106e+03, -2.05010916e-03, 5.02995757e+00), (2.48845471e+03, -1.11330907e-03, 3.22621544e+00),
+                (3.34143193e+03, -4.86551192e-04, 1.76486769e+00), (4.09461742e+03, -1.27446582e-04, 7.25731635e-01),
+                (4.67028036e+03, 2.91258199e-05, 1.26703442e-01), (4.59509185e+03, 2.87495649e-05, 1.50345020e-01),
+                (3.78717450e+03, 9.35907826e-06, 3.99075871e-01))
+_BLACKBODY_G = ((-4.88999748e+02, 6.04330754e-04, -7.55807526e-02), (-7.55994277e+02, 3.16730098e-04, 4.78306139e-01),
+                (-1.02363977e+03, 1.20223470e-04, 9.36662319e-01), (-1.26571316e+03, 4.87340896e-06, 1.27054498e+00),
+                (-1.42529332e+03, -4.01150431e-05, 1.43972784e+00), (-1.17554822e+03, -2.16378048e-05, 1.30408023e+00),
+                (-5.00799571e+02, -4.59832026e-06, 1.09098763e+00))
+_BLACKBODY_B = ((5.96945309e-11, -4.85742887e-08, -9.70622247e-05, -4.07936148e-03),
+                (2.40430366e-11, 5.55021075e-08, -1.98503712e-04, 2.89312858e-02),
+                (-1.40949732e-11, 1.89878968e-07, -3.56632824e-04, 9.10767778e-02),
+                (-3.61460868e-11, 2.84822009e-07, -4.93211319e-04, 1.56723440e-01),
+                (-1.97075738e-11, 1.75359352e-07, -2.50542825e-04, -2.22783266e-02),
+                (-1.61997957e-13, -1.64216008e-08, 3.86216271e-04, -7.38077418e-01),
+                (6.72650283e-13, -2.73078809e-08, 4.24098264e-04, -7.52335691e-01))
+_BLACKBODY_HOT = (0.8262954810464208, 0.9945080501520986, 1.566307710274283)  # from 12000 K
+_BLACKBODY_COLD = (5.413294490189271, -0.20319390035873933, -0.0822535242887164)  # below 800 K
+
+
+def _blackbody(t: FloatArray) -> FloatArray:
+    """Cycles' Blackbody node: svm_math_blackbody_color_rec709(t), clamped at 0 (Rec.709
+    is the scene's linear space here)."""
+    t = np.asarray(t, dtype=np.float64)
+    i = np.searchsorted(np.asarray(_BLACKBODY_BOUNDS), t, side="right")
+    r, g, b = (np.asarray(table)[np.minimum(i, 6)] for table in (_BLACKBODY_R, _BLACKBODY_G, _BLACKBODY_B))
+    safe = np.where(t > 0.0, t, 1.0)
+    fit = np.stack([r[:, 0] / safe + r[:, 1] * t + r[:, 2], g[:, 0] / safe + g[:, 1] * t + g[:, 2],
+                    ((b[:, 0] * t + b[:, 1]) * t + b[:, 2]) * t + b[:, 3]], axis=1)
+    fit = np.where((t >= 12000.0)[:, None], np.asarray(_BLACKBODY_HOT), fit)
+    fit = np.where((t < 800.0)[:, None], np.asarray(_BLACKBODY_COLD), fit)
+    return np.maximum(fit, 0.0)
+
+
+def _blackbody_glsl() -> str:
+    """sp_blackbody: ``_blackbody`` in GLSL, its tables as constant arrays."""
+    def rows(table: tuple[tuple[float, ...], ...], kind: str) -> str:
+        return ", ".join(f"{kind}({', '.join(repr(v) for v in row)})" for row in table)
+
+    bounds = " ".join(f"i += int(t >= {v!r});" for v in _BLACKBODY_BOUNDS)
+    return (f"const vec3 SP_BB_R[7] = vec3[7]({rows(_BLACKBODY_R, 'vec3')});\n"
+            f"const vec3 SP_BB_G[7] = vec3[7]({rows(_BLACKBODY_G, 'vec3')});\n"
+            f"const vec4 SP_BB_B[7] = vec4[7]({rows(_BLACKBODY_B, 'vec4')});\n"
+            "vec3 sp_blackbody(float t) {\n"
+            f"  if (t >= 12000.0) {{ return max(vec3{_BLACKBODY_HOT!r}, 0.0); }}\n"
+            f"  if (t < 800.0) {{ return max(vec3{_BLACKBODY_COLD!r}, 0.0); }}\n"
+            f"  int i = 0; {bounds}\n"
+            "  vec3 r = SP_BB_R[i], g = SP_BB_G[i]; vec4 b = SP_BB_B[i];\n"
+            "  return max(vec3(r.x / t + r.y * t + r.z, g.x / t + g.y * t + g.z,"
+            " ((b.x * t + b.y) * t + b.z) * t + b.w), 0.0);\n}\n")
+
+
 def _axis_rotate(v: FloatArray, axis: FloatArray, angle: FloatArray) -> FloatArray:
     """Cycles' rotate_around_axis of ``v`` about the unit ``axis`` by ``angle``, or ``v``
     where the axis has no length (svm_node_vector_rotate)."""
@@ -1022,9 +1076,11 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
         return inputs[k]
     if k == "map_range":
         return _map_range(a[0], a[1], a[2], a[3], a[4], a[5], a[6], str(p[0]))
-    if k == "gamma":  # Cycles' svm_node_gamma: each positive channel to the power gamma
+    if k == "gamma":  # Cycles' svm_math_gamma_color: each positive channel to the power gamma; 1 for gamma 0
         c, g = np.broadcast_arrays(a[0], _f(a[1]))
-        return np.where(c > 0.0, np.power(np.where(c > 0.0, c, 1.0), g), c)
+        return np.where(g == 0.0, 1.0, np.where(c > 0.0, np.power(np.where(c > 0.0, c, 1.0), g), c))
+    if k == "blackbody":
+        return _blackbody(a[0])
     if k == "fresnel_cos":  # Cycles' fresnel_dielectric_cos(dot(wi, N), eta), eta by the side seen
         cos = np.abs(np.einsum("ij,ij->i", *np.broadcast_arrays(a[2], a[3])))
         eta = np.where(inputs["backfacing"] > 0.5, a[1], a[0])
@@ -1561,6 +1617,7 @@ float sp_facing(float blend, vec3 n, vec3 v) {  /* Cycles' Layer Weight Facing *
   return 1.0 - f;
 }
 vec3 sp_gamma(vec3 c, float g) {
+  if (g == 0.0) { return vec3(1.0); }
   return vec3(c.x > 0.0 ? pow(c.x, g) : c.x, c.y > 0.0 ? pow(c.y, g) : c.y, c.z > 0.0 ? pow(c.z, g) : c.z);
 }
 /* _map_range: kind 0 linear, 1 stepped, 2 smoothstep, 3 smootherstep. */
@@ -1822,6 +1879,8 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
         return f"sp_map_range{suffix}({', '.join(a)}, {('LINEAR', 'STEPPED', 'SMOOTHSTEP', 'SMOOTHERSTEP').index(p[0])})"
     if k == "gamma":
         return f"sp_gamma({a[0]}, {a[1]})"
+    if k == "blackbody":
+        return f"sp_blackbody({a[0]})"
     if k == "fresnel_cos":
         return f"sp_fresnel_dielectric(abs(dot({a[2]}, {a[3]})), is_front() ? {a[0]} : {a[1]})"
     if k == "facing":
@@ -2006,6 +2065,8 @@ def glsl(graph: Graph) -> str:
     images = "".join(_image_function(i) for i in range(len(graph.textures)))
     lookup3 = any(op.kind == "voronoi" and op.params[2] != "pcg" for op in graph.ops)
     noises = noise_glsl({int(op.params[8]) for op in graph.ops if op.kind == "noise"})
+    if any(op.kind == "blackbody" for op in graph.ops):
+        noises += _blackbody_glsl()
     bump = ""
     if graph.derivatives:
         bump = _BUMP_LIBRARY + "".join(f"vec4 sp_dax{i}, sp_day{i};\n" for i in graph.shifted)
