@@ -21,6 +21,7 @@ import numpy.typing as npt
 
 from . import material_reader, runtime
 from .core.errors import StencilPassesError
+from .core.material_graph import hash_uints
 from .core.matrices import NonPlanarError, fit_plane, reflection_matrix
 from .core.passes import MirrorSpec, ReceiverSpec, d3d_from_gl_projection
 from .core.primitives import uv_sphere
@@ -803,6 +804,43 @@ def _object_linear(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph, reflec
     return np.asarray(reflection_matrix(plane)[:3, :3] @ source_linear)
 
 
+def _entry_info(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph, reflection: bool) -> FloatArray:
+    """``object_info`` of an object entry; a rig reflection's is its source's (what a
+    real mirror shows)."""
+    source = obj.stencil_passes.rig_source if reflection else None
+    shown = source if source is not None else obj
+    matrix = np.array(shown.evaluated_get(depsgraph).matrix_world, dtype=np.float64)
+    return object_info(shown, matrix, cycles_random_id(shown.name))
+
+
+def _reads_object_info(materials: list[bpy.types.Material | None]) -> bool:
+    """Whether a material graph of these reads its object's Object Info."""
+    for mat in materials:
+        graph = read_material(mat).graph if mat is not None else None
+        if graph is not None and any(op.kind == "obj_info" for op in graph.ops):
+            return True
+    return False
+
+
+def cycles_random_id(name: str) -> int:
+    """Cycles' random id of an object that is no instance: hash_uint2(hash_string(name), 0)
+    (hash_string: i · 37 + c over the name's UTF-8 bytes, as unsigned values: measured
+    against Cycles with a non-ASCII name)."""
+    i = 0
+    for byte in name.encode("utf-8"):
+        i = (i * 37 + byte) & 0xFFFFFFFF
+    return hash_uints(i, 0)
+
+
+def object_info(obj: bpy.types.Object, matrix: FloatArray, random_id: int) -> FloatArray:
+    """``MeshData.object_info`` of ``obj`` at world ``matrix`` (its location) with
+    Cycles' ``random_id``: its random number is random_id / 0xFFFFFFFF in float32."""
+    colour = [float(c) for c in obj.color]
+    random = float(np.float32(random_id) * (np.float32(1.0) / np.float32(0xFFFFFFFF)))
+    return np.array([*colour, *np.asarray(matrix, dtype=np.float64)[:3, 3], random, float(obj.pass_index),
+                     0.0, 0.0, 0.0])
+
+
 def _graph_attributes(materials: list[bpy.types.Material | None]) -> tuple[str, ...]:
     """The vertex attributes the material graphs of these materials read."""
     names: list[str] = []
@@ -951,9 +989,10 @@ class _Entry:
         return self.instance[1] if self.instance is not None else self.evaluated.original
 
 
-def _read_instance(ob: bpy.types.Object, matrix: tuple[float, ...]) -> tuple[Any, ...]:
-    """(type, original object, light or (mesh, parts), slot materials) of an instance,
-    read while its evaluated object exists."""
+def _read_instance(ob: bpy.types.Object, matrix: tuple[float, ...], random_id: int = 0) -> tuple[Any, ...]:
+    """(type, original object, light or (mesh, parts), slot materials, object linear map,
+    Object Info) of an instance (Cycles' ``random_id`` its depsgraph's), read while its
+    evaluated object exists."""
     m = np.array(matrix).reshape(4, 4)
     original = ob.original
     if ob.type == "LIGHT":
@@ -964,7 +1003,9 @@ def _read_instance(ob: bpy.types.Object, matrix: tuple[float, ...]) -> tuple[Any
     materials = _instance_materials(ob)
     names = _graph_attributes(materials)
     return (str(ob.type), original, _split_parts(_evaluated_triangles(ob, m, True, names)), materials,
-            m[:3, :3].copy() if _reads_object_space(materials) else None)
+            m[:3, :3].copy() if _reads_object_space(materials) else None,
+            # (the depsgraph's copy: an instance has its instancer's colour, as in Cycles)
+            object_info(ob, m, random_id) if _reads_object_info(materials) else None)
 
 
 def layer_collection_flags(view_layer: bpy.types.ViewLayer) -> tuple[set[int], set[int]]:
@@ -1042,7 +1083,7 @@ def _drawn_entries(view_layer: bpy.types.ViewLayer, depsgraph: bpy.types.Depsgra
             hold, seen = hold or outer_hold, seen and outer_seen
         matrix = tuple(float(v) for row in inst.matrix_world for v in row)
         entries.append(_Entry(ob, None, matrix, base, holdout=hold, camera=seen,
-                              instance=_read_instance(ob, matrix)))
+                              instance=_read_instance(ob, matrix, int(inst.random_id) & 0xFFFFFFFF)))
     return entries
 
 
@@ -1148,7 +1189,7 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
             assert entry.instance is not None
             data, parts = entry.instance[2]
             slots = entry.instance[3]
-            linear = entry.instance[4]
+            linear, info = entry.instance[4], entry.instance[5]
         else:
             fingerprint, matrix = _fingerprint(obj, depsgraph)
             if kind == "REFLECTION":
@@ -1171,6 +1212,7 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
             data, parts = runtime.cached_mesh(obj.name, _keyed(fingerprint, attribute_names), read, matrix, _moved,
                                               render=depsgraph.mode == "RENDER")
             linear = _object_linear(obj, depsgraph, reflection) if shading and _reads_object_space(slots) else None
+            info = _entry_info(obj, depsgraph, reflection) if shading and _reads_object_info(slots) else None
         role = settings.role if settings is not None else "NONE"
         names = []
         for index, indexed in parts.items():
@@ -1192,7 +1234,7 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
             else:
                 material = _material(mat, alpha, warnings)
             meshes[name] = MeshData(name, None, None, material, indexed, data.closed,  # type: ignore[arg-type]
-                                    object_linear=linear)
+                                    object_linear=linear, object_info=info)
             names.append(name)
         objects[entry.base] = tuple(names)
         if not names:

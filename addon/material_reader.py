@@ -23,7 +23,7 @@ import numpy.typing as npt
 
 from .core.material_graph import MATH_OPS, MIX_BLENDS, NOISE_TYPES, VECTOR_OPS, Builder
 from .core.raster import srgb_decode
-from .core.shading import Material, Texture
+from .core.shading import OBJECT_INFO_FIELDS, Material, Texture
 
 __all__ = ["MAGENTA", "constant", "image_texture", "one_frame", "read_material", "read_mirror", "shininess",
            "world_color"]
@@ -164,6 +164,7 @@ class _Reader:
         # The normal the surface's nodes see by default: the mesh's, or the one the
         # Material Output's Displacement bumps (Cycles' bump_from_displacement).
         self.base_normal = -1
+        self.pass_index = 0.0  # the material's, for an Object Info's Material Index
 
     # -- values ------------------------------------------------------------------------
     def surface_normal(self) -> int:
@@ -327,7 +328,7 @@ class _Reader:
             return b.op("blackbody", [self.inp(node, "Temperature", 1)], size=3)
         if kind == "GAMMA":
             return b.op("gamma", [self.inp(node, "Color", 3), self.inp(node, "Gamma", 1)], size=3)
-        if kind in ("FRESNEL", "LAYER_WEIGHT", "NEW_GEOMETRY") and self.world:
+        if kind in ("FRESNEL", "LAYER_WEIGHT", "NEW_GEOMETRY", "OBJECT_INFO") and self.world:
             raise Unsupported(f"'{node.name}' reads a surface, which a world has not")
         if kind == "FRESNEL":
             eta = b.op("math", [self.inp(node, "IOR", 1), b.const(1e-5), b.const(0.0)], ("MAXIMUM", False), 1)
@@ -340,6 +341,13 @@ class _Reader:
                 return b.op("facing", [blend, normal, view], size=1)
             eta = b.op("math", [b.arith("-", b.const(1.0), blend), b.const(1e-5), b.const(0.0)], ("MAXIMUM", False), 1)
             return b.op("fresnel_cos", [b.arith("/", b.const(1.0), eta), eta, normal, view], size=1)
+        if kind == "OBJECT_INFO":
+            if out == "Material Index":
+                return b.const(self.pass_index)
+            field = OBJECT_INFO_FIELDS.get(out)
+            if field is None:
+                raise Unsupported(f"the {out} output of '{node.name}' is not one the stencil render reads")
+            return b.op("obj_info", [], (field[0],), field[1])
         if kind == "NEW_GEOMETRY":
             if out == "Position":
                 return b.op("position", [], (), 3)
@@ -993,6 +1001,7 @@ def _read_one(mat: bpy.types.Material | None, alpha: float | None, warn: Callabl
     if node is None:
         return fallback
     reader = _Reader()
+    reader.pass_index = float(mat.pass_index)
     try:
         displacement = _displacement_socket(tree) if tree is not None else None
         method = getattr(mat, "displacement_method", None) or getattr(getattr(mat, "cycles", None),

@@ -622,6 +622,108 @@ def test_a_node_graph_as_cycles_on_both_devices(fresh, gpu_ready, tmp_path, buil
     assert material.graph is not None and not warnings, warnings  # read per pixel, and no warning
 
 
+def test_object_info_as_cycles_on_both_devices(fresh, gpu_ready, tmp_path):
+    """Object Info in one material on three objects (different names, colours, alphas,
+    pass indices and places) and on an instance of a collection (its random from the
+    depsgraph): Random, Color × Alpha, Location, Object Index and Material Index glow
+    as Cycles shows them, on both devices."""
+    bpy = fresh
+
+    def build(tree):
+        info = tree.nodes.new("ShaderNodeObjectInfo")
+        combine = tree.nodes.new("ShaderNodeCombineXYZ")
+        tree.links.new(info.outputs["Random"], combine.inputs[0])
+        times = tree.nodes.new("ShaderNodeMath")
+        times.operation = "MULTIPLY"
+        split = tree.nodes.new("ShaderNodeSeparateColor")
+        tree.links.new(info.outputs["Color"], split.inputs[0])
+        tree.links.new(split.outputs[1], times.inputs[0])
+        tree.links.new(info.outputs["Alpha"], times.inputs[1])
+        tree.links.new(times.outputs[0], combine.inputs[1])
+        where = tree.nodes.new("ShaderNodeSeparateXYZ")
+        tree.links.new(info.outputs["Location"], where.inputs[0])
+        indices = tree.nodes.new("ShaderNodeMath")
+        indices.operation = "MULTIPLY_ADD"
+        tree.links.new(info.outputs["Object Index"], indices.inputs[0])
+        indices.inputs[1].default_value = 0.1
+        material_index = tree.nodes.new("ShaderNodeMath")
+        material_index.operation = "MULTIPLY"
+        material_index.inputs[1].default_value = 0.01
+        tree.links.new(info.outputs["Material Index"], material_index.inputs[0])
+        tree.links.new(material_index.outputs[0], indices.inputs[2])
+        blue = tree.nodes.new("ShaderNodeMath")
+        blue.operation = "MULTIPLY_ADD"
+        tree.links.new(where.outputs["X"], blue.inputs[0])
+        blue.inputs[1].default_value = 0.1
+        tree.links.new(indices.outputs[0], blue.inputs[2])
+        tree.links.new(blue.outputs[0], combine.inputs[2])
+        return _glow(tree, combine.outputs[0])
+
+    mat = node_material(bpy, "Info", build)
+    mat.pass_index = 4
+    plane = _plane(bpy, mat)
+    plane.scale = (0.45, 0.45, 0.45)
+    plane.color, plane.pass_index = (0.2, 0.9, 0.4, 0.5), 3
+    scene = bpy.context.scene
+    scene.camera.data.ortho_scale = 4.0
+    for name, x, colour, index in (("Tile B", 1.1, (0.7, 0.3, 0.2, 1.0), 5), ("Tuile é", -1.0, (0.1, 0.6, 0.9, 0.8), 1)):
+        other = bpy.data.objects.new(name, plane.data)
+        other.location, other.scale, other.color, other.pass_index = (x, 0.9, 0.0), plane.scale, colour, index
+        scene.collection.objects.link(other)
+    # An instance of a collection holding a fourth tile.
+    group = bpy.data.collections.new("Tiles")
+    inner = bpy.data.objects.new("Inner", plane.data)
+    inner.scale, inner.color, inner.pass_index = plane.scale, (0.5, 0.5, 0.1, 1.0), 2
+    group.objects.link(inner)
+    holder = bpy.data.objects.new("Holder", None)
+    holder.instance_type, holder.instance_collection = "COLLECTION", group
+    holder.location = (0.5, -1.2, 0.0)
+    scene.collection.objects.link(holder)
+    bpy.context.view_layer.update()
+    cycles = _cycles(bpy, scene, tmp_path)
+    randoms = {round(float(v), 3) for v in cycles[..., 0].reshape(-1) if v > 0.0}
+    assert len(randoms) >= 4  # each tile its own random (a test that can fail)
+    scene.render.engine = "STENCIL_PASSES"
+    for executor in ("REFERENCE", "GPU"):
+        scene.stencil_passes.executor = executor
+        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
+        _compare(cycles, ours, f"object info on {executor}")
+        assert np.mean(np.abs(ours - cycles).max(axis=2) < 1e-3) > 0.95, executor
+
+
+def test_a_rig_reflection_shows_its_sources_object_info(fresh, gpu_ready):
+    """A mirror rig's reflection of a cube whose material reads Object Info carries the
+    cube's own (colour, random, pass index, location), as a real mirror shows the cube;
+    a change of the cube's colour reaches the next frame."""
+    from test_bake import add_mirror, build_wall_room
+
+    bpy = build_wall_room(fresh)
+    cube = bpy.data.objects["Cube"]
+    mat = node_material(bpy, "Info", lambda tree: _glow(tree, tree.nodes.new("ShaderNodeObjectInfo").outputs["Color"]))
+    cube.data.materials.clear()
+    cube.data.materials.append(mat)
+    cube.color, cube.pass_index = (0.3, 0.6, 0.9, 0.7), 7
+    add_mirror(bpy, "Mirror", "Cube")
+    glue = ext("addon.blender_scene")
+    scene = bpy.context.scene
+
+    def infos():
+        extracted = glue.extract_scene(scene, bpy.context.view_layer, bpy.context.evaluated_depsgraph_get(), 64, 48)
+        return {name: mesh.object_info for name, mesh in extracted.scene.meshes.items()
+                if mesh.object_info is not None}
+
+    found = infos()
+    assert len(found) == 2, list(found)  # the cube and its reflection
+    own, reflected = (found[n] for n in sorted(found, key=lambda n: n != "Cube"))
+    assert np.array_equal(own, reflected)
+    expected_random = float(np.float32(glue.cycles_random_id("Cube")) * (np.float32(1.0) / np.float32(0xFFFFFFFF)))
+    assert own[:4].tolist() == pytest.approx([0.3, 0.6, 0.9, 0.7]) and own[7] == expected_random and own[8] == 7
+    assert own[4:7].tolist() == pytest.approx(list(cube.matrix_world.translation))
+    cube.color = (1.0, 0.0, 0.0, 1.0)
+    bpy.context.view_layer.update()
+    assert all(info[:4].tolist() == [1.0, 0.0, 0.0, 1.0] for info in infos().values())
+
+
 def test_a_textured_mix_factor_and_lit_diffuse_as_cycles(fresh, gpu_ready, tmp_path):
     """A Mix Shader whose factor is a checker (emission red / a diffuse lit by a sun)."""
     bpy = fresh

@@ -39,6 +39,7 @@ __all__ = [
     "Op",
     "evaluate",
     "glsl",
+    "hash_uints",
     "orthonormals",
     "pre_input",
     "sample_image",
@@ -469,6 +470,11 @@ def _lookup3(*words: npt.NDArray[np.uint32]) -> npt.NDArray[np.uint32]:
             c -= b; c ^= _rot(b, 4); b += a  # noqa: E702
             a += words[3]
         return _final(a, b, c)
+
+
+def hash_uints(*words: int) -> int:
+    """Cycles' hash_uint .. hash_uint4 of 1 to 4 unsigned 32-bit words."""
+    return int(_lookup3(*(np.array([w & 0xFFFFFFFF], dtype=np.uint32) for w in words))[0])
 
 
 def _to_float(h: npt.NDArray[np.uint32]) -> FloatArray:
@@ -1074,6 +1080,10 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
         return _bump(a[0], a[1], a[2], a[3], a[4], a[5], a[6], inputs, bool(p[0]))
     if k in ("normal", "view", "sky_dir", "position", "backfacing"):
         return inputs[k]
+    if k == "obj_info":  # a slice of the mesh's Object Info (shading.OBJECT_INFO_FIELDS)
+        info = inputs.get("object_info", np.zeros((1, 12)))
+        part = info[:, int(p[0]):int(p[0]) + op.size]
+        return part[:, 0] if op.size == 1 else part
     if k == "map_range":
         return _map_range(a[0], a[1], a[2], a[3], a[4], a[5], a[6], str(p[0]))
     if k == "gamma":  # Cycles' svm_math_gamma_color: each positive channel to the power gamma; 1 for gamma 0
@@ -1872,6 +1882,11 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
         return "nn"
     if k == "position":
         return "p"
+    if k == "obj_info":  # rows object_color (RGBA) and object_info (location, random), object_index
+        start = int(p[0])
+        row = ("sp.object_color", "sp.object_info", "sp.object_index")[start // 4]
+        lanes = "xyzw"[start % 4:start % 4 + op.size]
+        return f"{row}.{lanes}"
     if k == "backfacing":
         return "(is_front() ? 0.0 : 1.0)"
     if k == "map_range":
@@ -2085,7 +2100,7 @@ def glsl(graph: Graph) -> str:
 # Building
 
 _VARYING = frozenset({"attr", "attr_at", "obj_dir", "obj_vec", "vdisp_tangent", "normal", "view", "sky_dir",
-                      "position", "backfacing"})
+                      "position", "backfacing", "obj_info"})
 
 
 class Builder:

@@ -29,6 +29,11 @@ __all__ = [
 FloatArray = npt.NDArray[np.float64]
 
 
+# ``MeshData.object_info``: colour (RGBA), location (xyz), random, pass index, 0 × 3.
+OBJECT_INFO_SIZE = 12
+OBJECT_INFO_FIELDS = {"Color": (0, 3), "Alpha": (3, 1), "Location": (4, 3), "Random": (7, 1), "Object Index": (8, 1)}
+
+
 @dataclass(frozen=True, eq=False)
 class Texture:
     """A base-colour image: ``texels`` (H, W, 4) float32, scene-linear RGBA, row 0 = the
@@ -177,6 +182,9 @@ class MeshData:
     # The linear part of its object's world matrix (3, 3), for an Object-space displacement
     # (a rig reflection's: R · its source's); None: the identity.
     object_linear: FloatArray | None = None
+    # Its object's Object Info (``OBJECT_INFO``: colour RGBA, location, random, pass
+    # index; a rig reflection's are its source's); None: zeros.
+    object_info: FloatArray | None = None
 
     def __post_init__(self) -> None:
         lazy = self.__dict__.get("_triangles") is None
@@ -494,6 +502,7 @@ def shade(
     matrix: FloatArray | None = None,
     pixel_size: float = 1e-3,
     object_linear: FloatArray | None = None,
+    object_info: FloatArray | None = None,
 ) -> FloatArray:
     """Colour (linear RGBA) at ``positions`` (..., 3) with ``normals`` (normalised here).
 
@@ -525,6 +534,8 @@ def shade(
         inputs = {f"attr{i}": values[:, 4 * i:4 * i + 4] for i in range(k)}
         inputs["normal"], inputs["view"] = n, _toward_eye(eye, p)
         inputs["position"] = p
+        info = np.zeros(OBJECT_INFO_SIZE) if object_info is None else np.asarray(object_info, dtype=np.float64)
+        inputs["object_info"] = info.reshape(1, -1)
         inputs["backfacing"] = np.zeros(p.shape[0]) if front is None else (~np.asarray(front).reshape(-1)).astype(float)
         if g.derivatives:
             at = 4 * k

@@ -201,6 +201,9 @@ def with_material(block: npt.NDArray[np.float32], mesh: MeshData, draw: DrawPass
         linear[:3, :3] = mesh.object_linear
     at = SCENE_PASS_ROWS["object_linear"]
     rows[at:at + 4] = linear.T  # column-major
+    if mesh.object_info is not None:
+        at = SCENE_PASS_ROWS["object_color"]
+        rows[at:at + 3] = np.asarray(mesh.object_info, dtype=np.float32).reshape(3, 4)
     return out
 
 

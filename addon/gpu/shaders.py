@@ -459,6 +459,9 @@ SCENE_PASS_FIELDS: tuple[tuple[str, str, int], ...] = (
     ("ambient", "vec4", 1),          # ambient RGB (0 without), 1
     ("camera_pixel", "vec4", 1),     # x: a pixel's size at unit distance (SceneData.pixel_size)
     ("object_linear", "mat4", 1),    # the mesh's object matrix, linear part (MeshData.object_linear)
+    ("object_color", "vec4", 1),     # its Object Info (MeshData.object_info): colour, alpha
+    ("object_info", "vec4", 1),      # location, random
+    ("object_index", "vec4", 1),     # x: pass index
     ("l_vec", "vec4", MAX_LIGHTS),   # lights as shadow_matrix vectors: (dir, 0) or (pos, 1)
     ("l_col", "vec4", MAX_LIGHTS),   # colour × intensity
     ("l_dir", "vec4", MAX_LIGHTS),   # spot axis, cos(size / 2)
