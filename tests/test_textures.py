@@ -954,6 +954,19 @@ def test_a_bump_node_as_cycles(fresh, gpu_ready, tmp_path, kind, distance, stren
     _close_to_cycles(bpy, scene, tmp_path, cycles, lit, 0.01, 0.99)
 
 
+def _displaced_as_cycles(bpy, tmp_path, mat, scale):
+    """``mat`` (its Material Output's Displacement drawn as a bump) on the sunlit plane
+    scaled by ``scale``: its bumps show in Cycles, and both devices are within #19's
+    measure of it and 95 % of the lit pixels within 2 % (Cycles' taps follow the
+    screen differentials)."""
+    scene, material, cycles, lit = _sunlit(bpy, tmp_path, mat, (0.6, 0.35, 0.0), scale=scale)
+    assert material.graph is not None and material.graph.normal >= 0
+    flat = np.median(cycles[lit].sum(axis=1))
+    assert np.mean(np.abs(cycles[lit].sum(axis=1) / flat - 1.0) > 0.1) > 0.2  # the bumps show
+    lit_as_cycles(bpy, scene, tmp_path, cycles, lit)
+    _close_to_cycles(bpy, scene, tmp_path, cycles, lit, 0.02, 0.95)
+
+
 @pytest.mark.parametrize("space, scale", [("OBJECT", 1.0), ("WORLD", 1.0), ("OBJECT", 2.0), ("WORLD", 2.0)])
 def test_a_displacement_drawn_as_its_bump_as_cycles(fresh, gpu_ready, tmp_path, space, scale):
     """The Material Output's Displacement (a Displacement node: a noise height, Midlevel,
@@ -976,12 +989,7 @@ def test_a_displacement_drawn_as_its_bump_as_cycles(fresh, gpu_ready, tmp_path, 
         return bsdf.outputs[0]
 
     mat = node_material(bpy, "Displaced", build)
-    scene, material, cycles, lit = _sunlit(bpy, tmp_path, mat, (0.6, 0.35, 0.0), scale=scale)
-    assert material.graph is not None and material.graph.normal >= 0
-    flat = np.median(cycles[lit].sum(axis=1))
-    assert np.mean(np.abs(cycles[lit].sum(axis=1) / flat - 1.0) > 0.1) > 0.2  # the bumps show
-    lit_as_cycles(bpy, scene, tmp_path, cycles, lit)
-    _close_to_cycles(bpy, scene, tmp_path, cycles, lit, 0.02, 0.95)
+    _displaced_as_cycles(bpy, tmp_path, mat, scale)
     mat.displacement_method = "DISPLACEMENT"
     warnings: list[str] = []
     material = ext("addon.blender_scene")._material(mat, None, warnings)
@@ -1011,12 +1019,7 @@ def test_a_vector_displacement_drawn_as_its_bump_as_cycles(fresh, gpu_ready, tmp
         return bsdf.outputs[0]
 
     mat = node_material(bpy, "Vector displaced", build)
-    scene, material, cycles, lit = _sunlit(bpy, tmp_path, mat, (0.6, 0.35, 0.0), scale=scale)
-    assert material.graph is not None and material.graph.normal >= 0
-    flat = np.median(cycles[lit].sum(axis=1))
-    assert np.mean(np.abs(cycles[lit].sum(axis=1) / flat - 1.0) > 0.1) > 0.2  # the bumps show
-    lit_as_cycles(bpy, scene, tmp_path, cycles, lit)
-    _close_to_cycles(bpy, scene, tmp_path, cycles, lit, 0.02, 0.95)
+    _displaced_as_cycles(bpy, tmp_path, mat, scale)
 
 
 def test_a_bumped_surface_seen_in_a_mirror_on_both_devices(fresh, gpu_ready):

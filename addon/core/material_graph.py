@@ -1492,23 +1492,32 @@ uint sp_hash_uint3(uint x, uint y, uint z) {
 float sp_hash3(vec3 k) {
   return float(sp_hash_uint3(floatBitsToUint(k.x), floatBitsToUint(k.y), floatBitsToUint(k.z))) / 4294967295.0;
 }
-float sp_hash4(vec3 k, float w) {
+uint sp_hash_uint4(uint x, uint y, uint z, uint w) {
   uint a = 0xdeadbeefu + 29u, b = a, c = a;
-  a += floatBitsToUint(k.x); b += floatBitsToUint(k.y); c += floatBitsToUint(k.z);
+  a += x; b += y; c += z;
   a -= c; a ^= sp_rot(c, 4u); c += b;
   b -= a; b ^= sp_rot(a, 6u); a += c;
   c -= b; c ^= sp_rot(b, 8u); b += a;
   a -= c; a ^= sp_rot(c, 16u); c += b;
   b -= a; b ^= sp_rot(a, 19u); a += c;
   c -= b; c ^= sp_rot(b, 4u); b += a;
-  a += floatBitsToUint(w);
-  return float(sp_final(a, b, c)) / 4294967295.0;
+  a += w;
+  return sp_final(a, b, c);
 }
-float sp_hash1(float k) { uint a = 0xdeadbeefu + 17u; return float(sp_final(floatBitsToUint(k) + a, a, a)) / 4294967295.0; }
-float sp_hash2(vec2 k) {
+float sp_hash4(vec3 k, float w) {
+  return float(sp_hash_uint4(floatBitsToUint(k.x), floatBitsToUint(k.y), floatBitsToUint(k.z), floatBitsToUint(w)))
+      / 4294967295.0;
+}
+uint sp_hash_uint1(uint x) {
+  uint a = 0xdeadbeefu + 17u;
+  return sp_final(x + a, a, a);
+}
+float sp_hash1(float k) { return float(sp_hash_uint1(floatBitsToUint(k))) / 4294967295.0; }
+uint sp_hash_uint2(uint x, uint y) {
   uint a = 0xdeadbeefu + 21u;
-  return float(sp_final(floatBitsToUint(k.x) + a, floatBitsToUint(k.y) + a, a)) / 4294967295.0;
+  return sp_final(x + a, y + a, a);
 }
+float sp_hash2(vec2 k) { return float(sp_hash_uint2(floatBitsToUint(k.x), floatBitsToUint(k.y))) / 4294967295.0; }
 /* Cycles' White Noise texture: the colour (its red the value) of W (1D), the vector's
    x, y (2D), the vector (3D) or (vector, W) (4D): hash_float*_to_float3. */
 vec3 sp_white_noise(vec3 v, float w, int dims) {
@@ -1684,10 +1693,6 @@ vec3 sp_mapping(vec3 v, vec3 loc, vec3 rot, vec3 scale, int kind) {
 # the 3D one (repeat every 100000, shift by 0.5 from 1e6), and the distortion of each.
 _PERLIN_GLSL = {
     1: """
-uint sp_hash_uint1(uint x) {
-  uint a = 0xdeadbeefu + 17u;
-  return sp_final(x + a, a, a);
-}
 float sp_grad1(uint h, float x) {
   uint k = h & 15u;
   float g = float(1u + (k & 7u));
@@ -1703,10 +1708,6 @@ float sp_perlin1(float p) {
 float sp_noise_distort1(float p, float o0, float distortion) { return p + sp_perlin1(p + o0) * distortion; }
 """,
     2: """
-uint sp_hash_uint2(uint x, uint y) {
-  uint a = 0xdeadbeefu + 21u;
-  return sp_final(x + a, y + a, a);
-}
 float sp_grad2(uint h, vec2 f) {
   uint k = h & 7u;
   float u = k < 4u ? f.x : f.y;
@@ -1728,18 +1729,6 @@ vec2 sp_noise_distort2(vec2 p, vec2 o0, vec2 o1, float distortion) {
 }
 """,
     4: """
-uint sp_hash_uint4(uint x, uint y, uint z, uint w) {
-  uint a = 0xdeadbeefu + 29u, b = a, c = a;
-  a += x; b += y; c += z;
-  a -= c; a ^= sp_rot(c, 4u); c += b;
-  b -= a; b ^= sp_rot(a, 6u); a += c;
-  c -= b; c ^= sp_rot(b, 8u); b += a;
-  a -= c; a ^= sp_rot(c, 16u); c += b;
-  b -= a; b ^= sp_rot(a, 19u); a += c;
-  c -= b; c ^= sp_rot(b, 4u); b += a;
-  a += w;
-  return sp_final(a, b, c);
-}
 float sp_grad4(uint h, vec4 f) {
   uint k = h & 31u;
   float u = k < 24u ? f.x : f.y;
