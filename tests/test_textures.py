@@ -622,6 +622,18 @@ def test_a_node_graph_as_cycles_on_both_devices(fresh, gpu_ready, tmp_path, buil
     assert material.graph is not None and not warnings, warnings  # read per pixel, and no warning
 
 
+def _math(tree, operation, *inputs):
+    """A Math node of ``operation`` on ``inputs`` (sockets or numbers); its output."""
+    node = tree.nodes.new("ShaderNodeMath")
+    node.operation = operation
+    for i, value in enumerate(inputs):
+        if isinstance(value, float):
+            node.inputs[i].default_value = value
+        else:
+            tree.links.new(value, node.inputs[i])
+    return node.outputs[0]
+
+
 def test_object_info_as_cycles_on_both_devices(fresh, gpu_ready, tmp_path):
     """Object Info in one material on three objects (different names, colours, alphas,
     pass indices and places) and on an instance of a collection (its random from the
@@ -631,32 +643,16 @@ def test_object_info_as_cycles_on_both_devices(fresh, gpu_ready, tmp_path):
 
     def build(tree):
         info = tree.nodes.new("ShaderNodeObjectInfo")
-        combine = tree.nodes.new("ShaderNodeCombineXYZ")
-        tree.links.new(info.outputs["Random"], combine.inputs[0])
-        times = tree.nodes.new("ShaderNodeMath")
-        times.operation = "MULTIPLY"
         split = tree.nodes.new("ShaderNodeSeparateColor")
         tree.links.new(info.outputs["Color"], split.inputs[0])
-        tree.links.new(split.outputs[1], times.inputs[0])
-        tree.links.new(info.outputs["Alpha"], times.inputs[1])
-        tree.links.new(times.outputs[0], combine.inputs[1])
         where = tree.nodes.new("ShaderNodeSeparateXYZ")
         tree.links.new(info.outputs["Location"], where.inputs[0])
-        indices = tree.nodes.new("ShaderNodeMath")
-        indices.operation = "MULTIPLY_ADD"
-        tree.links.new(info.outputs["Object Index"], indices.inputs[0])
-        indices.inputs[1].default_value = 0.1
-        material_index = tree.nodes.new("ShaderNodeMath")
-        material_index.operation = "MULTIPLY"
-        material_index.inputs[1].default_value = 0.01
-        tree.links.new(info.outputs["Material Index"], material_index.inputs[0])
-        tree.links.new(material_index.outputs[0], indices.inputs[2])
-        blue = tree.nodes.new("ShaderNodeMath")
-        blue.operation = "MULTIPLY_ADD"
-        tree.links.new(where.outputs["X"], blue.inputs[0])
-        blue.inputs[1].default_value = 0.1
-        tree.links.new(indices.outputs[0], blue.inputs[2])
-        tree.links.new(blue.outputs[0], combine.inputs[2])
+        indices = _math(tree, "MULTIPLY_ADD", info.outputs["Object Index"], 0.1,
+                        _math(tree, "MULTIPLY", info.outputs["Material Index"], 0.01))
+        combine = tree.nodes.new("ShaderNodeCombineXYZ")
+        for i, socket in enumerate((info.outputs["Random"], _math(tree, "MULTIPLY", split.outputs[1], info.outputs["Alpha"]),
+                                    _math(tree, "MULTIPLY_ADD", where.outputs["X"], 0.1, indices))):
+            tree.links.new(socket, combine.inputs[i])
         return _glow(tree, combine.outputs[0])
 
     mat = node_material(bpy, "Info", build)
@@ -954,6 +950,23 @@ def test_a_bump_node_as_cycles(fresh, gpu_ready, tmp_path, kind, distance, stren
     _close_to_cycles(bpy, scene, tmp_path, cycles, lit, 0.01, 0.99)
 
 
+def _displaced(bpy, kind, space, midlevel, scale, source):
+    """A matte material whose Material Output's Displacement is a ``kind`` node in
+    ``space`` with Midlevel and Scale, fed by ``source(tree)`` = (socket, input name)."""
+    def build(tree):
+        bsdf = _matte(tree)
+        node = tree.nodes.new(kind)
+        node.space = space
+        node.inputs["Midlevel"].default_value, node.inputs["Scale"].default_value = midlevel, scale
+        socket, name = source(tree)
+        tree.links.new(socket, node.inputs[name])
+        output = next(n for n in tree.nodes if n.type == "OUTPUT_MATERIAL")  # (node_material's)
+        tree.links.new(node.outputs[0], output.inputs["Displacement"])
+        return bsdf.outputs[0]
+
+    return node_material(bpy, f"{kind} {space}", build)
+
+
 def _displaced_as_cycles(bpy, tmp_path, mat, scale):
     """``mat`` (its Material Output's Displacement drawn as a bump) on the sunlit plane
     scaled by ``scale``: its bumps show in Cycles, and both devices are within #19's
@@ -976,19 +989,8 @@ def test_a_displacement_drawn_as_its_bump_as_cycles(fresh, gpu_ready, tmp_path, 
     Cycles' taps follow the screen differentials); Displacement Only warns that the
     geometry is not displaced."""
     bpy = _bumps_as_cycles(fresh)
-
-    def build(tree):
-        bsdf = _matte(tree)
-        node = tree.nodes.new("ShaderNodeDisplacement")
-        node.space = space
-        node.inputs["Midlevel"].default_value = 0.3
-        node.inputs["Scale"].default_value = 0.8
-        tree.links.new(_bump_height(tree, "noise"), node.inputs["Height"])
-        output = next(n for n in tree.nodes if n.type == "OUTPUT_MATERIAL")  # (node_material's)
-        tree.links.new(node.outputs[0], output.inputs["Displacement"])
-        return bsdf.outputs[0]
-
-    mat = node_material(bpy, "Displaced", build)
+    mat = _displaced(bpy, "ShaderNodeDisplacement", space, 0.3, 0.8,
+                     lambda tree: (_bump_height(tree, "noise"), "Height"))
     _displaced_as_cycles(bpy, tmp_path, mat, scale)
     mat.displacement_method = "DISPLACEMENT"
     warnings: list[str] = []
@@ -1005,20 +1007,8 @@ def test_a_vector_displacement_drawn_as_its_bump_as_cycles(fresh, gpu_ready, tmp
     2×, World space does not; Tangent space along the UV map's tangents) as the bump
     Cycles' Bump Only makes of it, on both devices (as the Displacement node's test)."""
     bpy = _bumps_as_cycles(fresh)
-
-    def build(tree):
-        bsdf = _matte(tree)
-        node = tree.nodes.new("ShaderNodeVectorDisplacement")
-        node.space = space
-        node.inputs["Midlevel"].default_value = 0.45
-        node.inputs["Scale"].default_value = 0.7
-        noise = _tex(tree, "ShaderNodeTexNoise", _coord(tree, "Generated"), Scale=2.5, Detail=1.0)
-        tree.links.new(noise.outputs["Color"], node.inputs["Vector"])
-        output = next(n for n in tree.nodes if n.type == "OUTPUT_MATERIAL")  # (node_material's)
-        tree.links.new(node.outputs[0], output.inputs["Displacement"])
-        return bsdf.outputs[0]
-
-    mat = node_material(bpy, "Vector displaced", build)
+    mat = _displaced(bpy, "ShaderNodeVectorDisplacement", space, 0.45, 0.7, lambda tree: (
+        _tex(tree, "ShaderNodeTexNoise", _coord(tree, "Generated"), Scale=2.5, Detail=1.0).outputs["Color"], "Vector"))
     _displaced_as_cycles(bpy, tmp_path, mat, scale)
 
 
