@@ -21,7 +21,7 @@ import numpy.typing as npt
 
 from . import material_reader, runtime
 from .core.errors import StencilPassesError
-from .core.material_graph import hash_uints
+from .core.material_graph import MAX_OBJECT_ATTRIBUTES, hash_uints
 from .core.matrices import NonPlanarError, fit_plane, reflection_matrix
 from .core.passes import MirrorSpec, ReceiverSpec, d3d_from_gl_projection
 from .core.primitives import uv_sphere
@@ -804,6 +804,49 @@ def _object_linear(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph, reflec
     return np.asarray(reflection_matrix(plane)[:3, :3] @ source_linear)
 
 
+def _property_value(owner: Any, name: str) -> tuple[float, float, float, float] | None:
+    """Cycles' lookup_property: the custom property ``["name"]``, else the RNA path
+    ``name``, of ``owner``, as a float4 (a float or int as (v, v, v, 1), a float array of
+    up to 4 over (0, 0, 0, 1)); None when neither is such a value."""
+    if owner is None:
+        return None
+    for path in (f'["{name}"]', name):
+        try:
+            value = owner.path_resolve(path)
+        except (ValueError, TypeError, AttributeError):
+            continue
+        if isinstance(value, bool):
+            continue
+        if isinstance(value, (int, float)):
+            v = float(value)
+            return (v, v, v, 1.0)
+        typecode = getattr(value, "typecode", "f")  # (an ID property array's)
+        try:
+            items = [float(x) for x in value] if typecode in ("f", "d") and not isinstance(value, str) else None
+        except TypeError:
+            items = None
+        if items is not None and 0 < len(items) <= 4 and all(not isinstance(x, bool) for x in value):
+            return (*items, *(0.0, 0.0, 0.0, 1.0)[len(items):])  # type: ignore[return-value]
+    return None
+
+
+def object_attributes(graph_attributes: tuple[tuple[str, str], ...], ob: bpy.types.Object,
+                      instancer: bpy.types.Object | None = None, particles: Any = None) -> FloatArray | None:
+    """``MeshData.object_attributes`` for a graph's ``object_attributes`` on ``ob`` (an
+    instance's: its ``instancer`` and ``particles`` settings first for an Instancer
+    attribute), as Cycles' lookup_instance_property: the object, then its data; zeros
+    where nothing is found."""
+    if not graph_attributes:
+        return None
+    out = np.zeros(4 * MAX_OBJECT_ATTRIBUTES)
+    for slot, (kind, name) in enumerate(graph_attributes[:MAX_OBJECT_ATTRIBUTES]):
+        owners = ([particles, instancer] if kind == "INSTANCER" and instancer is not None else []) + [ob, ob.data]
+        value = next((v for v in (_property_value(o, name) for o in owners) if v is not None), None)
+        if value is not None:
+            out[4 * slot:4 * slot + 4] = value
+    return out
+
+
 def _entry_info(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph, reflection: bool) -> FloatArray:
     """``object_info`` of an object entry; a rig reflection's is its source's (what a
     real mirror shows)."""
@@ -811,6 +854,18 @@ def _entry_info(obj: bpy.types.Object, depsgraph: bpy.types.Depsgraph, reflectio
     shown = source if source is not None else obj
     matrix = np.array(shown.evaluated_get(depsgraph).matrix_world, dtype=np.float64)
     return object_info(shown, matrix, cycles_random_id(shown.name))
+
+
+def _object_attribute_names(mat: bpy.types.Material | None) -> tuple[tuple[str, str], ...]:
+    """The object attributes (type, name) the material's graph reads."""
+    graph = read_material(mat).graph if mat is not None else None
+    return graph.object_attributes if graph is not None else ()
+
+
+def _particle_settings(inst: Any) -> Any:
+    """The particle settings an instance comes from (None otherwise)."""
+    system = getattr(inst, "particle_system", None)
+    return system.settings if system is not None else None
 
 
 def _reads_object_info(materials: list[bpy.types.Material | None]) -> bool:
@@ -989,10 +1044,12 @@ class _Entry:
         return self.instance[1] if self.instance is not None else self.evaluated.original
 
 
-def _read_instance(ob: bpy.types.Object, matrix: tuple[float, ...], random_id: int = 0) -> tuple[Any, ...]:
+def _read_instance(ob: bpy.types.Object, matrix: tuple[float, ...], random_id: int = 0,
+                   instancer: bpy.types.Object | None = None, particles: Any = None) -> tuple[Any, ...]:
     """(type, original object, light or (mesh, parts), slot materials, object linear map,
-    Object Info) of an instance (Cycles' ``random_id`` its depsgraph's), read while its
-    evaluated object exists."""
+    Object Info, object attributes per slot) of an instance (Cycles' ``random_id`` its
+    depsgraph's; ``instancer`` and ``particles`` settings for Instancer attributes), read
+    while its evaluated object exists."""
     m = np.array(matrix).reshape(4, 4)
     original = ob.original
     if ob.type == "LIGHT":
@@ -1005,7 +1062,8 @@ def _read_instance(ob: bpy.types.Object, matrix: tuple[float, ...], random_id: i
     return (str(ob.type), original, _split_parts(_evaluated_triangles(ob, m, True, names)), materials,
             m[:3, :3].copy() if _reads_object_space(materials) else None,
             # (the depsgraph's copy: an instance has its instancer's colour, as in Cycles)
-            object_info(ob, m, random_id) if _reads_object_info(materials) else None)
+            object_info(ob, m, random_id) if _reads_object_info(materials) else None,
+            [object_attributes(_object_attribute_names(mat), ob, instancer, particles) for mat in materials])
 
 
 def layer_collection_flags(view_layer: bpy.types.ViewLayer) -> tuple[set[int], set[int]]:
@@ -1083,7 +1141,8 @@ def _drawn_entries(view_layer: bpy.types.ViewLayer, depsgraph: bpy.types.Depsgra
             hold, seen = hold or outer_hold, seen and outer_seen
         matrix = tuple(float(v) for row in inst.matrix_world for v in row)
         entries.append(_Entry(ob, None, matrix, base, holdout=hold, camera=seen,
-                              instance=_read_instance(ob, matrix, int(inst.random_id) & 0xFFFFFFFF)))
+                              instance=_read_instance(ob, matrix, int(inst.random_id) & 0xFFFFFFFF, inst.parent,
+                                                      _particle_settings(inst))))
     return entries
 
 
@@ -1189,7 +1248,7 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
             assert entry.instance is not None
             data, parts = entry.instance[2]
             slots = entry.instance[3]
-            linear, info = entry.instance[4], entry.instance[5]
+            linear, info, slot_attributes = entry.instance[4], entry.instance[5], entry.instance[6]
         else:
             fingerprint, matrix = _fingerprint(obj, depsgraph)
             if kind == "REFLECTION":
@@ -1213,6 +1272,9 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
                                               render=depsgraph.mode == "RENDER")
             linear = _object_linear(obj, depsgraph, reflection) if shading and _reads_object_space(slots) else None
             info = _entry_info(obj, depsgraph, reflection) if shading and _reads_object_info(slots) else None
+            owner = settings.rig_source if reflection and settings.rig_source is not None else obj
+            slot_attributes = [object_attributes(_object_attribute_names(mat), owner) if shading else None
+                               for mat in slots]
         role = settings.role if settings is not None else "NONE"
         names = []
         for index, indexed in parts.items():
@@ -1234,7 +1296,8 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
             else:
                 material = _material(mat, alpha, warnings)
             meshes[name] = MeshData(name, None, None, material, indexed, data.closed,  # type: ignore[arg-type]
-                                    object_linear=linear, object_info=info)
+                                    object_linear=linear, object_info=info,
+                                    object_attributes=slot_attributes[min(index, len(slots) - 1)] if slots else None)
             names.append(name)
         objects[entry.base] = tuple(names)
         if not names:

@@ -21,7 +21,7 @@ import bpy
 import numpy as np
 import numpy.typing as npt
 
-from .core.material_graph import MATH_OPS, MIX_BLENDS, NOISE_TYPES, VECTOR_OPS, Builder
+from .core.material_graph import MATH_OPS, MAX_OBJECT_ATTRIBUTES, MIX_BLENDS, NOISE_TYPES, VECTOR_OPS, Builder
 from .core.raster import srgb_decode
 from .core.shading import OBJECT_INFO_FIELDS, Material, Texture
 
@@ -292,10 +292,19 @@ class _Reader:
             attr = self.attribute(f"color:{node.layer_name}")
             return b.op("swz", [attr], (3,), 1) if out == "Alpha" else b.as_vector(attr)
         if kind == "ATTRIBUTE":
-            if node.attribute_type != "GEOMETRY":
+            if node.attribute_type in ("OBJECT", "INSTANCER") and not self.world:
+                # The object's (or instancer's) property of that name or path, as Cycles
+                # looks it up; one value for the whole object.
+                if (node.attribute_type, node.attribute_name) not in b.object_attributes \
+                        and len(b.object_attributes) >= MAX_OBJECT_ATTRIBUTES:
+                    raise Unsupported(f"'{node.name}' reads a {MAX_OBJECT_ATTRIBUTES + 1}th object attribute; the "
+                                      f"stencil render reads {MAX_OBJECT_ATTRIBUTES} per material")
+                attr = b.object_attribute(node.attribute_type, node.attribute_name)
+            elif node.attribute_type != "GEOMETRY":
                 raise Unsupported(f"'{node.name}' reads a {node.attribute_type.lower()} attribute, which the "
                                   "stencil render does not")
-            attr = self.attribute(f"attr:{node.attribute_name}")
+            else:
+                attr = self.attribute(f"attr:{node.attribute_name}")
             if out == "Alpha":
                 return b.op("swz", [attr], (3,), 1)
             if out == "Fac":

@@ -687,6 +687,69 @@ def test_object_info_as_cycles_on_both_devices(fresh, gpu_ready, tmp_path):
         assert np.mean(np.abs(ours - cycles).max(axis=2) < 1e-3) > 0.95, executor
 
 
+def test_object_and_instancer_attributes_as_cycles_on_both_devices(fresh, gpu_ready, tmp_path):
+    """Attribute nodes of type Object and Instancer in one material on four tiles: a
+    custom colour property of the object, one of its mesh (the fallback), an RNA path
+    (``location``), a float property, and on a collection instance the instancer's
+    property first; one with none of them reads zeros, as Cycles."""
+    bpy = fresh
+
+    def attribute(tree, kind, name, out="Color"):
+        node = tree.nodes.new("ShaderNodeAttribute")
+        node.attribute_type, node.attribute_name = kind, name
+        return node.outputs[out]
+
+    def build(tree):
+        mix = tree.nodes.new("ShaderNodeMix")
+        mix.data_type, mix.blend_type = "RGBA", "ADD"
+        tree.links.new(attribute(tree, "OBJECT", "amount", "Fac"), mix.inputs["Factor"])
+        tree.links.new(attribute(tree, "INSTANCER", "tint"), mix.inputs[6])
+        scaled = tree.nodes.new("ShaderNodeVectorMath")
+        scaled.operation = "SCALE"
+        scaled.inputs["Scale"].default_value = 0.1
+        tree.links.new(attribute(tree, "OBJECT", "location", "Vector"), scaled.inputs[0])
+        tree.links.new(scaled.outputs[0], mix.inputs[7])
+        return _glow(tree, mix.outputs[2])
+
+    mat = node_material(bpy, "Attributes", build)
+    plane = _plane(bpy, mat)
+    plane.scale = (0.45, 0.45, 0.45)
+    plane["tint"], plane["amount"] = (0.8, 0.2, 0.1), 0.5
+    scene = bpy.context.scene
+    scene.camera.data.ortho_scale = 4.0
+    shared = bpy.data.meshes.new("Shared")
+    shared.from_pydata([(-1, -1, 0), (1, -1, 0), (1, 1, 0), (-1, 1, 0)], [], [(0, 1, 2, 3)])
+    shared.materials.append(mat)
+    shared["tint"] = (0.1, 0.7, 0.3)  # read where the object has none
+    second = bpy.data.objects.new("Second", shared)
+    second.location, second.scale = (1.1, 0.9, 0.0), plane.scale
+    second["amount"] = 0.25
+    scene.collection.objects.link(second)
+    bare = bpy.data.objects.new("Bare", plane.data)  # no property: zeros (its location still)
+    bare.location, bare.scale = (-1.0, 0.9, 0.0), plane.scale
+    scene.collection.objects.link(bare)
+    group = bpy.data.collections.new("Tiles")
+    inner = bpy.data.objects.new("Inner", plane.data)
+    inner.scale = plane.scale
+    inner["tint"], inner["amount"] = (0.3, 0.3, 0.9), 0.75
+    group.objects.link(inner)
+    holder = bpy.data.objects.new("Holder", None)
+    holder.instance_type, holder.instance_collection = "COLLECTION", group
+    holder.location = (0.5, -1.2, 0.0)
+    holder["tint"] = (0.9, 0.9, 0.2)  # the instancer's comes first for an Instancer attribute
+    scene.collection.objects.link(holder)
+    bpy.context.view_layer.update()
+    cycles = _cycles(bpy, scene, tmp_path)
+    colours = {tuple(np.round(c, 2)) for c in cycles.reshape(-1, 3) if c.max() > 0.0}
+    assert len(colours) == 3, colours  # the lit tiles each their own (a test that can fail), the bare one black
+    scene.render.engine = "STENCIL_PASSES"
+    for executor in ("REFERENCE", "GPU"):
+        scene.stencil_passes.executor = executor
+        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
+        _compare(cycles, ours, f"object attributes on {executor}")
+        assert np.mean(np.abs(ours - cycles).max(axis=2) < 1e-3) > 0.95, executor
+
+
 def test_a_rig_reflection_shows_its_sources_object_info(fresh, gpu_ready):
     """A mirror rig's reflection of a cube whose material reads Object Info carries the
     cube's own (colour, random, pass index, location), as a real mirror shows the cube;

@@ -160,7 +160,7 @@ def _lit_shader(mesh: MeshData, lights: list[Light], eye: FloatArray, ambient: t
     normal (3), texture coordinates (2); back faces lit with the flipped normal."""
     def shade_fragments(a: FloatArray, front: npt.NDArray[np.bool_]) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
         rgba = shade(a[:, 0:3], a[:, 3:6], mesh.material, lights, eye, ambient, a[:, 6:8], front, a[:, 8:], matrix,
-                     pixel_size, mesh.object_linear, mesh.object_info)
+                     pixel_size, mesh.object_linear, mesh.object_info, mesh.object_attributes)
         if alpha is not None:
             rgba[:, 3] = alpha
         return rgba, np.ones(a.shape[0], dtype=bool)

@@ -81,6 +81,9 @@ class Graph:
     attributes: tuple[str, ...] = ()
     textures: tuple[Any, ...] = ()
     key: str = field(default="", compare=False)
+    # Attributes of the object, not of its mesh (an Attribute node of type Object or
+    # Instancer): (type, name) per slot of the uniform rows ``object_attrs``.
+    object_attributes: tuple[tuple[str, str], ...] = ()
 
     @property
     def derivatives(self) -> bool:
@@ -592,6 +595,8 @@ def _fbm(p: FloatArray, detail: float, roughness: float, lacunarity: float, norm
     return np.asarray(0.5 * total / maxamp + 0.5 if normalize else total)
 
 
+MAX_OBJECT_ATTRIBUTES = 4  # object attributes one material reads (uniform rows object_attrs)
+
 NOISE_TYPES = ("FBM", "MULTIFRACTAL", "HETERO_TERRAIN", "HYBRID_MULTIFRACTAL", "RIDGED_MULTIFRACTAL")
 
 
@@ -1080,6 +1085,9 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
         return _bump(a[0], a[1], a[2], a[3], a[4], a[5], a[6], inputs, bool(p[0]))
     if k in ("normal", "view", "sky_dir", "position", "backfacing"):
         return inputs[k]
+    if k == "obj_attr":  # slot p[0] of the object's attributes (vec4 each)
+        values = inputs.get("object_attrs", np.zeros((1, 4 * MAX_OBJECT_ATTRIBUTES)))
+        return values[:, 4 * int(p[0]):4 * int(p[0]) + 4]
     if k == "obj_info":  # a slice of the mesh's Object Info (shading.OBJECT_INFO_FIELDS)
         info = inputs.get("object_info", np.zeros((1, 12)))
         part = info[:, int(p[0]):int(p[0]) + op.size]
@@ -1871,6 +1879,8 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
         return "nn"
     if k == "position":
         return "p"
+    if k == "obj_attr":
+        return f"sp.object_attrs[{int(p[0])}]"
     if k == "obj_info":  # rows object_color (RGBA) and object_info (location, random), object_index
         start = int(p[0])
         row = ("sp.object_color", "sp.object_info", "sp.object_index")[start // 4]
@@ -2089,7 +2099,7 @@ def glsl(graph: Graph) -> str:
 # Building
 
 _VARYING = frozenset({"attr", "attr_at", "obj_dir", "obj_vec", "vdisp_tangent", "normal", "view", "sky_dir",
-                      "position", "backfacing", "obj_info"})
+                      "position", "backfacing", "obj_info", "obj_attr"})
 
 
 class Builder:
@@ -2102,6 +2112,7 @@ class Builder:
         self._index: dict[Op, int] = {}
         self._values: dict[int, FloatArray] = {}
         self.attributes: list[str] = []
+        self.object_attributes: list[tuple[str, str]] = []
         self.textures: list[Any] = []
         self._texture_index: dict[int, int] = {}
 
@@ -2131,6 +2142,12 @@ class Builder:
         if name not in self.attributes:
             self.attributes.append(name)
         return self._add(Op("attr", (), (self.attributes.index(name),), 4))
+
+    def object_attribute(self, kind: str, name: str) -> int:
+        """An attribute of the shaded object (``kind`` OBJECT or INSTANCER), as vec4."""
+        if (kind, name) not in self.object_attributes:
+            self.object_attributes.append((kind, name))
+        return self._add(Op("obj_attr", (), (self.object_attributes.index((kind, name)), kind, name), 4))
 
     def attribute_at(self, name: str, fw: int, axis: int) -> int:
         """Attribute ``name`` beside the shaded point, for a Bump node's height: moved by
@@ -2191,6 +2208,7 @@ class Builder:
         ops = []
         used_attrs: list[int] = []
         used_textures: list[int] = []
+        used_object: list[int] = []
         for old in order:
             op = self.ops[old]
             params = op.params
@@ -2200,6 +2218,10 @@ class Builder:
                 params = (used_attrs.index(params[0]),)
             elif op.kind == "attr_at":  # (after its attribute: an argument comes first)
                 params = (used_attrs.index(params[0]), *params[1:])
+            elif op.kind == "obj_attr":
+                if params[0] not in used_object:
+                    used_object.append(params[0])
+                params = (used_object.index(params[0]), *params[1:])
             elif op.kind in ("image", "lut"):
                 if params[0] not in used_textures:
                     used_textures.append(params[0])
@@ -2207,7 +2229,8 @@ class Builder:
             ops.append(Op(op.kind, tuple(remap[a] for a in op.args), params, op.size))
         graph = Graph(tuple(ops), remap[diffuse], remap[alpha], remap[emission], remap[specular],
                       remap[roughness] if roughness >= 0 else -1, remap[normal] if normal >= 0 else -1,
-                      tuple(self.attributes[i] for i in used_attrs), tuple(self.textures[i] for i in used_textures))
+                      tuple(self.attributes[i] for i in used_attrs), tuple(self.textures[i] for i in used_textures),
+                      object_attributes=tuple(self.object_attributes[i] for i in used_object))
         # The code is a function of the operations, the outputs and the attributes' names
         # (a tangent is carried differently): hashed as they are, no GLSL made per frame.
         shape = (graph.ops, graph.diffuse, graph.alpha, graph.emission, graph.specular, graph.roughness,

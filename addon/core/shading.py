@@ -185,6 +185,9 @@ class MeshData:
     # Its object's Object Info (``OBJECT_INFO``: colour RGBA, location, random, pass
     # index; a rig reflection's are its source's); None: zeros.
     object_info: FloatArray | None = None
+    # The values (4 each, MAX_OBJECT_ATTRIBUTES slots) of its material graph's
+    # ``object_attributes``, looked up on its object as Cycles does; None: zeros.
+    object_attributes: FloatArray | None = None
 
     def __post_init__(self) -> None:
         lazy = self.__dict__.get("_triangles") is None
@@ -503,6 +506,7 @@ def shade(
     pixel_size: float = 1e-3,
     object_linear: FloatArray | None = None,
     object_info: FloatArray | None = None,
+    object_attributes: FloatArray | None = None,
 ) -> FloatArray:
     """Colour (linear RGBA) at ``positions`` (..., 3) with ``normals`` (normalised here).
 
@@ -536,6 +540,8 @@ def shade(
         inputs["position"] = p
         info = np.zeros(OBJECT_INFO_SIZE) if object_info is None else np.asarray(object_info, dtype=np.float64)
         inputs["object_info"] = info.reshape(1, -1)
+        if object_attributes is not None:
+            inputs["object_attrs"] = np.asarray(object_attributes, dtype=np.float64).reshape(1, -1)
         inputs["backfacing"] = np.zeros(p.shape[0]) if front is None else (~np.asarray(front).reshape(-1)).astype(float)
         if g.derivatives:
             at = 4 * k

@@ -204,6 +204,9 @@ def with_material(block: npt.NDArray[np.float32], mesh: MeshData, draw: DrawPass
     if mesh.object_info is not None:
         at = SCENE_PASS_ROWS["object_color"]
         rows[at:at + 3] = np.asarray(mesh.object_info, dtype=np.float32).reshape(3, 4)
+    if mesh.object_attributes is not None:
+        at = SCENE_PASS_ROWS["object_attrs"]
+        rows[at:at + 4] = np.asarray(mesh.object_attributes, dtype=np.float32).reshape(4, 4)
     return out
 
 

@@ -462,6 +462,7 @@ SCENE_PASS_FIELDS: tuple[tuple[str, str, int], ...] = (
     ("object_color", "vec4", 1),     # its Object Info (MeshData.object_info): colour, alpha
     ("object_info", "vec4", 1),      # location, random
     ("object_index", "vec4", 1),     # x: pass index
+    ("object_attrs", "vec4", 4),     # its object's attributes (MeshData.object_attributes)
     ("l_vec", "vec4", MAX_LIGHTS),   # lights as shadow_matrix vectors: (dir, 0) or (pos, 1)
     ("l_col", "vec4", MAX_LIGHTS),   # colour × intensity
     ("l_dir", "vec4", MAX_LIGHTS),   # spot axis, cos(size / 2)
