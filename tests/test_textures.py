@@ -634,6 +634,16 @@ def _math(tree, operation, *inputs):
     return node.outputs[0]
 
 
+def _tiles_as_cycles(bpy, scene, tmp_path, cycles, what):
+    """On both devices: ``_compare``'s measure, and 95 % of the pixels within 1e-3 of Cycles."""
+    scene.render.engine = "STENCIL_PASSES"
+    for executor in ("REFERENCE", "GPU"):
+        scene.stencil_passes.executor = executor
+        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
+        _compare(cycles, ours, f"{what} on {executor}")
+        assert np.mean(np.abs(ours - cycles).max(axis=2) < 1e-3) > 0.95, executor
+
+
 def test_object_info_as_cycles_on_both_devices(fresh, gpu_ready, tmp_path):
     """Object Info in one material on three objects (different names, colours, alphas,
     pass indices and places) and on an instance of a collection (its random from the
@@ -679,12 +689,7 @@ def test_object_info_as_cycles_on_both_devices(fresh, gpu_ready, tmp_path):
     cycles = _cycles(bpy, scene, tmp_path)
     randoms = {round(float(v), 3) for v in cycles[..., 0].reshape(-1) if v > 0.0}
     assert len(randoms) >= 4  # each tile its own random (a test that can fail)
-    scene.render.engine = "STENCIL_PASSES"
-    for executor in ("REFERENCE", "GPU"):
-        scene.stencil_passes.executor = executor
-        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
-        _compare(cycles, ours, f"object info on {executor}")
-        assert np.mean(np.abs(ours - cycles).max(axis=2) < 1e-3) > 0.95, executor
+    _tiles_as_cycles(bpy, scene, tmp_path, cycles, "object info")
 
 
 def test_object_and_instancer_attributes_as_cycles_on_both_devices(fresh, gpu_ready, tmp_path):
@@ -742,12 +747,7 @@ def test_object_and_instancer_attributes_as_cycles_on_both_devices(fresh, gpu_re
     cycles = _cycles(bpy, scene, tmp_path)
     colours = {tuple(np.round(c, 2)) for c in cycles.reshape(-1, 3) if c.max() > 0.0}
     assert len(colours) == 3, colours  # the lit tiles each their own (a test that can fail), the bare one black
-    scene.render.engine = "STENCIL_PASSES"
-    for executor in ("REFERENCE", "GPU"):
-        scene.stencil_passes.executor = executor
-        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
-        _compare(cycles, ours, f"object attributes on {executor}")
-        assert np.mean(np.abs(ours - cycles).max(axis=2) < 1e-3) > 0.95, executor
+    _tiles_as_cycles(bpy, scene, tmp_path, cycles, "object attributes")
 
 
 def test_a_rig_reflection_shows_its_sources_object_info(fresh, gpu_ready):
