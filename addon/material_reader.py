@@ -532,20 +532,26 @@ class _Reader:
         return b.op("swz", [result], (3,), 1) if out == "Alpha" else b.op("swz", [result], (0, 1, 2), 3)
 
     def voronoi(self, node: bpy.types.Node, vector: int, out: str) -> int:
-        """Voronoi F1 in 3D, Euclidean, Manhattan or Chebychev, no detail: as Cycles."""
+        """Voronoi in 3D, F1, F2 or Distance to Edge, Euclidean, Manhattan or Chebychev,
+        no detail, Normalize: as Cycles (randomness clamped to [0, 1])."""
         b = self.b
         detail = constant(node.inputs.get("Detail"))
-        if (getattr(node, "voronoi_dimensions", "3D") != "3D" or node.feature != "F1"
-                or node.distance not in ("EUCLIDEAN", "MANHATTAN", "CHEBYCHEV")
+        feature = node.feature
+        if (getattr(node, "voronoi_dimensions", "3D") != "3D" or feature not in ("F1", "F2", "DISTANCE_TO_EDGE")
+                or (feature != "DISTANCE_TO_EDGE" and node.distance not in ("EUCLIDEAN", "MANHATTAN", "CHEBYCHEV"))
                 or (isinstance(detail, float) and detail != 0.0) or (detail is None and "Detail" in node.inputs)):
-            raise Unsupported(f"voronoi texture '{node.name}' is read in 3D, F1, Euclidean, Manhattan or "
-                              "Chebychev with Detail 0 only")
+            raise Unsupported(f"voronoi texture '{node.name}' is read in 3D, F1, F2 or Distance to Edge, Euclidean, "
+                              "Manhattan or Chebychev with Detail 0 only")
         args = [vector, self.inp(node, "Scale", 1), self.inp(node, "Randomness", 1)]
+        params = (node.distance if feature != "DISTANCE_TO_EDGE" else "EUCLIDEAN", _CELL_HASH, feature,
+                  bool(getattr(node, "normalize", False)))
+        if feature == "DISTANCE_TO_EDGE" and out != "Distance":
+            return b.const((0.0, 0.0, 0.0))  # (Cycles' other outputs of it are zero)
         if out == "Position":
-            return b.op("voronoi", args, (node.distance, "position", _CELL_HASH), 3)
+            return b.op("voronoi", args, (params[0], "position", *params[1:]), 3)
         if out not in ("Distance", "Color"):
             raise Unsupported(f"the {out} output of voronoi texture '{node.name}' is not one the stencil render reads")
-        result = b.op("voronoi", args, (node.distance, "color", _CELL_HASH), 4)
+        result = b.op("voronoi", args, (params[0], "color", *params[1:]), 4)
         return b.op("swz", [result], (3,), 1) if out == "Distance" else b.op("swz", [result], (0, 1, 2), 3)
 
     def noise(self, node: bpy.types.Node, vector: int, out: str) -> int:

@@ -326,6 +326,35 @@ def noise_distorted(tree):
                 Distortion=0.8).outputs["Color"]
 
 
+def _voronoi_of(tree, feature, distance="EUCLIDEAN", normalize=False, **inputs):
+    node = _tex(tree, "ShaderNodeTexVoronoi", _coord(tree, "Object"), **inputs)
+    node.feature, node.distance = feature, distance
+    if hasattr(node, "normalize"):
+        node.normalize = normalize
+    return node
+
+
+def voronoi_f2_colour(tree):
+    return _voronoi_of(tree, "F2", Scale=3.0, Randomness=0.8).outputs["Color"]
+
+
+def voronoi_f2_distance_normalized(tree):
+    return _voronoi_of(tree, "F2", "MANHATTAN", True, Scale=2.5).outputs["Distance"]
+
+
+def voronoi_distance_to_edge(tree):
+    return _voronoi_of(tree, "DISTANCE_TO_EDGE", normalize=True, Scale=3.5, Randomness=0.9).outputs["Distance"]
+
+
+def voronoi_f1_normalized_position(tree):
+    node = _voronoi_of(tree, "F1", "CHEBYCHEV", True, Scale=2.0, Randomness=0.6)
+    mix = tree.nodes.new("ShaderNodeMix")
+    mix.data_type = "RGBA"
+    tree.links.new(node.outputs["Distance"], mix.inputs["Factor"])
+    tree.links.new(node.outputs["Position"], mix.inputs[6])
+    return mix.outputs[2]
+
+
 def _noise_of(tree, dims, kind, **inputs):
     node = _tex(tree, "ShaderNodeTexNoise", _coord(tree, "Object"))
     node.noise_type, node.noise_dimensions = kind, dims  # (its inputs depend on both)
@@ -582,7 +611,8 @@ GRAPHS = [checker_uv, checker_generated, brick_uv, brick_squashed_object, gradie
           layer_weight_fresnel_and_facing, geometry_position_and_normal, white_noise_cells_3d,
           white_noise_cells_2d_and_4d, white_noise_1d_of_cells, vector_rotate_axis_angle,
           vector_rotate_z_inverted, vector_rotate_euler_inverted, blackbody_cool,
-          blackbody_hot]
+          blackbody_hot, voronoi_f2_colour, voronoi_f2_distance_normalized, voronoi_distance_to_edge,
+          voronoi_f1_normalized_position]
 
 
 def _compare(cycles, ours, what):

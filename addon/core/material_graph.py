@@ -740,35 +740,67 @@ def _cell_hash(cell: FloatArray, pcg: bool) -> FloatArray:
     return np.stack([_hash3(cell), _hash3(cell, 1.0), _hash3(cell, 2.0)], axis=1)
 
 
+def _voronoi_distance(d: FloatArray, metric: str) -> FloatArray:
+    if metric == "MANHATTAN":
+        return np.asarray(np.abs(d).sum(axis=1))
+    if metric == "CHEBYCHEV":
+        return np.asarray(np.abs(d).max(axis=1))
+    return np.asarray(np.sqrt(np.einsum("ij,ij->i", d, d)))
+
+
 def _voronoi(p: FloatArray, scale: FloatArray, randomness: FloatArray, metric: str, output: str,
-             pcg: bool = True) -> FloatArray:
-    """Cycles' Voronoi F1 in 3D (detail 0): (cell colour, distance) or the position."""
+             pcg: bool = True, feature: str = "F1", normalize: bool = False) -> FloatArray:
+    """Cycles' Voronoi in 3D (detail 0), F1 or F2: (cell colour, distance) or the
+    position; Distance to Edge: (0, 0, 0, distance). Randomness clamped to [0, 1]; with
+    ``normalize`` the distance over its bound (the metric's length of (0.5 + 0.5 r)·(1, 1,
+    1), twice that for F2; 0.5 + 0.5 r for the edge)."""
     coord = np.asarray((p[:, :3] * _f(scale)).astype(np.float32), dtype=np.float64)
     cell = np.floor(coord)
     local = coord - cell
-    best = np.full(coord.shape[0], np.inf)
-    target_offset = np.zeros_like(coord)
-    target_point = np.zeros_like(coord)
-    rand = _f(randomness)
-    for k in (-1, 0, 1):
-        for j in (-1, 0, 1):
-            for i in (-1, 0, 1):
-                offset = np.array([i, j, k], dtype=np.float64)
-                point = offset + _cell_hash(cell + offset, pcg) * rand
-                d = point - local
-                if metric == "MANHATTAN":
-                    dist = np.abs(d).sum(axis=1)
-                elif metric == "CHEBYCHEV":
-                    dist = np.abs(d).max(axis=1)
-                else:
-                    dist = np.sqrt(np.einsum("ij,ij->i", d, d))
-                closer = dist < best
-                best = np.where(closer, dist, best)
-                target_offset = np.where(closer[:, None], offset, target_offset)
-                target_point = np.where(closer[:, None], point, target_point)
+    rand = _f(np.clip(randomness, 0.0, 1.0))
+    offsets = [np.array([i, j, k], dtype=np.float64) for k in (-1, 0, 1) for j in (-1, 0, 1) for i in (-1, 0, 1)]
+    points = [offset + _cell_hash(cell + offset, pcg) * rand for offset in offsets]
+    bound = 0.5 + 0.5 * np.clip(randomness, 0.0, 1.0)
+    if feature == "DISTANCE_TO_EDGE":
+        closest = np.zeros_like(coord)
+        best = np.full(coord.shape[0], np.inf)
+        for point in points:
+            v = point - local
+            d = np.einsum("ij,ij->i", v, v)
+            closer = d < best
+            best, closest = np.where(closer, d, best), np.where(closer[:, None], v, closest)
+        edge = np.full(coord.shape[0], 8.0)
+        for point in points:
+            v = point - local
+            perpendicular = v - closest
+            length2 = np.einsum("ij,ij->i", perpendicular, perpendicular)
+            along = np.einsum("ij,ij->i", (closest + v) / 2.0, _normalize(perpendicular))
+            edge = np.where(length2 > 0.0001, np.minimum(edge, along), edge)
+        if normalize:
+            edge = edge / bound
+        return np.concatenate([np.zeros_like(coord), edge[:, None]], axis=1)
+    dist = [np.full(coord.shape[0], np.inf), np.full(coord.shape[0], np.inf)]  # F1, F2
+    offset_of = [np.zeros_like(coord), np.zeros_like(coord)]
+    point_of = [np.zeros_like(coord), np.zeros_like(coord)]
+    for offset, point in zip(offsets, points, strict=True):
+        d = _voronoi_distance(point - local, metric)
+        first = d < dist[0]
+        second = ~first & (d < dist[1])
+        # F2 takes F1's old values where F1 moves, this point where it is only second.
+        dist[1] = np.where(first, dist[0], np.where(second, d, dist[1]))
+        offset_of[1] = np.where(first[:, None], offset_of[0], np.where(second[:, None], offset, offset_of[1]))
+        point_of[1] = np.where(first[:, None], point_of[0], np.where(second[:, None], point, point_of[1]))
+        dist[0] = np.where(first, d, dist[0])
+        offset_of[0] = np.where(first[:, None], offset, offset_of[0])
+        point_of[0] = np.where(first[:, None], point, point_of[0])
+    which = 1 if feature == "F2" else 0
     if output == "position":
-        return _safe_div(*np.broadcast_arrays(target_point + cell, _f(scale)))
-    colour = _cell_hash(cell + target_offset, pcg)
+        return _safe_div(*np.broadcast_arrays(point_of[which] + cell, _f(scale)))
+    best = dist[which]
+    if normalize:
+        corner = np.broadcast_to(_f(bound), coord.shape)
+        best = best / (_voronoi_distance(corner, metric) * (2.0 if feature == "F2" else 1.0))
+    colour = _cell_hash(cell + offset_of[which], pcg)
     return np.concatenate([colour, best[:, None]], axis=1)
 
 
@@ -1167,7 +1199,7 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
     if k == "axis_rotate":
         return _axis_rotate(a[0], a[1], a[2])
     if k == "voronoi":
-        return _voronoi(a[0], a[1], a[2], p[0], p[1], p[2] == "pcg")
+        return _voronoi(a[0], a[1], a[2], p[0], p[1], p[2] == "pcg", *p[3:])
     if k == "image":
         texels = textures[p[0]].texels
         return sample_image(texels, np.broadcast_to(a[0], (a[0].shape[0], 3))[:, :2], p[1], p[2])
@@ -1547,25 +1579,52 @@ vec3 sp_hash33(vec3 k) {
   return vec3(v & 0x7fffffffu) * (1.0 / 2147483647.0);
 }
 #endif
-vec4 sp_voronoi(vec3 p, float scale, float randomness, int metric, int position) {
+float sp_voronoi_distance(vec3 d, int metric) {
+  return metric == 1 ? abs(d.x) + abs(d.y) + abs(d.z) : metric == 2 ? max(abs(d.x), max(abs(d.y), abs(d.z))) : length(d);
+}
+/* _voronoi: feature 0 F1, 1 F2, 2 Distance to Edge. */
+vec4 sp_voronoi(vec3 p, float scale, float randomness, int metric, int position, int feature, int unit) {
   vec3 coord = p * scale;
   vec3 cell = floor(coord);
   vec3 local = coord - cell;
-  float best = 3.4e38;
-  vec3 target_offset = vec3(0.0), target_point = vec3(0.0);
+  float r = clamp(randomness, 0.0, 1.0), bound = 0.5 + 0.5 * r;
+  if (feature == 2) {
+    vec3 closest = vec3(0.0);
+    float best = 3.4e38;
+    for (int k = -1; k <= 1; k++) for (int j = -1; j <= 1; j++) for (int i = -1; i <= 1; i++) {
+      vec3 offset = vec3(float(i), float(j), float(k));
+      vec3 v = offset + sp_hash33(cell + offset) * r - local;
+      float d = dot(v, v);
+      if (d < best) { best = d; closest = v; }
+    }
+    float edge = 8.0;
+    for (int k = -1; k <= 1; k++) for (int j = -1; j <= 1; j++) for (int i = -1; i <= 1; i++) {
+      vec3 offset = vec3(float(i), float(j), float(k));
+      vec3 v = offset + sp_hash33(cell + offset) * r - local;
+      vec3 perpendicular = v - closest;
+      if (dot(perpendicular, perpendicular) > 0.0001) {
+        edge = min(edge, dot((closest + v) / 2.0, normalize(perpendicular)));
+      }
+    }
+    return vec4(0.0, 0.0, 0.0, unit != 0 ? edge / bound : edge);
+  }
+  float d1 = 3.4e38, d2 = 3.4e38;
+  vec3 o1 = vec3(0.0), o2 = vec3(0.0), p1 = vec3(0.0), p2 = vec3(0.0);
   for (int k = -1; k <= 1; k++) {
     for (int j = -1; j <= 1; j++) {
       for (int i = -1; i <= 1; i++) {
         vec3 offset = vec3(float(i), float(j), float(k));
-        vec3 point = offset + sp_hash33(cell + offset) * randomness;
-        vec3 d = point - local;
-        float dist = metric == 1 ? abs(d.x) + abs(d.y) + abs(d.z)
-                   : metric == 2 ? max(abs(d.x), max(abs(d.y), abs(d.z))) : length(d);
-        if (dist < best) { best = dist; target_offset = offset; target_point = point; }
+        vec3 point = offset + sp_hash33(cell + offset) * r;
+        float dist = sp_voronoi_distance(point - local, metric);
+        if (dist < d1) { d2 = d1; o2 = o1; p2 = p1; d1 = dist; o1 = offset; p1 = point; }
+        else if (dist < d2) { d2 = dist; o2 = offset; p2 = point; }
       }
     }
   }
+  vec3 target_offset = feature == 1 ? o2 : o1, target_point = feature == 1 ? p2 : p1;
+  float best = feature == 1 ? d2 : d1;
   if (position != 0) { return vec4(sp_div3(target_point + cell, vec3(scale)), 0.0); }
+  if (unit != 0) { best /= sp_voronoi_distance(vec3(bound), metric) * (feature == 1 ? 2.0 : 1.0); }
   return vec4(sp_hash33(cell + target_offset), best);
 }
 vec3 sp_normal_map(vec3 colour, float strength, vec4 tangent, vec3 n, int tangent_space) {
@@ -1980,7 +2039,10 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
                 f"{_literal(gain)})")
     if k == "voronoi":
         metric = ("EUCLIDEAN", "MANHATTAN", "CHEBYCHEV").index(p[0])
-        call = f"sp_voronoi({a[0]}.xyz, {a[1]}, {a[2]}, {metric}, {1 if p[1] == 'position' else 0})"
+        feature = ("F1", "F2", "DISTANCE_TO_EDGE").index(p[3] if len(p) > 3 else "F1")
+        normalize = int(bool(p[4])) if len(p) > 4 else 0
+        call = (f"sp_voronoi({a[0]}.xyz, {a[1]}, {a[2]}, {metric}, {1 if p[1] == 'position' else 0}, {feature}, "
+                f"{normalize})")
         return f"{call}.xyz" if p[1] == "position" else call
     if k == "image":
         mode = {"Closest": 1, "Cubic": 2}.get(p[1], 0)
