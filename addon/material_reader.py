@@ -532,26 +532,31 @@ class _Reader:
         return b.op("swz", [result], (3,), 1) if out == "Alpha" else b.op("swz", [result], (0, 1, 2), 3)
 
     def voronoi(self, node: bpy.types.Node, vector: int, out: str) -> int:
-        """Voronoi in 3D, F1, F2 or Distance to Edge, Euclidean, Manhattan or Chebychev,
-        no detail, Normalize: as Cycles (randomness clamped to [0, 1])."""
+        """Voronoi in 3D with Detail 0: F1, F2, Smooth F1, Distance to Edge or N-Sphere
+        Radius, any metric (Minkowski's Exponent), Normalize: as Cycles (randomness
+        clamped to [0, 1], smoothness halved and clamped to [0, 0.5])."""
         b = self.b
         detail = constant(node.inputs.get("Detail"))
         feature = node.feature
-        if (getattr(node, "voronoi_dimensions", "3D") != "3D" or feature not in ("F1", "F2", "DISTANCE_TO_EDGE")
-                or (feature != "DISTANCE_TO_EDGE" and node.distance not in ("EUCLIDEAN", "MANHATTAN", "CHEBYCHEV"))
+        if (getattr(node, "voronoi_dimensions", "3D") != "3D"
+                or feature not in ("F1", "F2", "SMOOTH_F1", "DISTANCE_TO_EDGE", "N_SPHERE_RADIUS")
                 or (isinstance(detail, float) and detail != 0.0) or (detail is None and "Detail" in node.inputs)):
-            raise Unsupported(f"voronoi texture '{node.name}' is read in 3D, F1, F2 or Distance to Edge, Euclidean, "
-                              "Manhattan or Chebychev with Detail 0 only")
-        args = [vector, self.inp(node, "Scale", 1), self.inp(node, "Randomness", 1)]
-        params = (node.distance if feature != "DISTANCE_TO_EDGE" else "EUCLIDEAN", _CELL_HASH, feature,
-                  bool(getattr(node, "normalize", False)))
-        if feature == "DISTANCE_TO_EDGE" and out != "Distance":
-            return b.const((0.0, 0.0, 0.0))  # (Cycles' other outputs of it are zero)
+            raise Unsupported(f"voronoi texture '{node.name}' is read in 3D with Detail 0 only")
+        metric = node.distance if feature not in ("DISTANCE_TO_EDGE", "N_SPHERE_RADIUS") else "EUCLIDEAN"
+        exponent = self.value(node.inputs.get("Exponent"), 1) if node.inputs.get("Exponent") else b.const(1.0)
+        smoothness = self.value(node.inputs.get("Smoothness"), 1) if node.inputs.get("Smoothness") else b.const(1.0)
+        args = [vector, self.inp(node, "Scale", 1), self.inp(node, "Randomness", 1), exponent, smoothness]
+        params = (metric, _CELL_HASH, feature, bool(getattr(node, "normalize", False)))
+        wanted = {"DISTANCE_TO_EDGE": "Distance", "N_SPHERE_RADIUS": "Radius"}.get(feature)
+        if wanted is not None:
+            if out != wanted:
+                return b.const((0.0, 0.0, 0.0))  # (Cycles' other outputs of it are zero)
+            return b.op("swz", [b.op("voronoi", args, (metric, "color", *params[1:]), 4)], (3,), 1)
         if out == "Position":
-            return b.op("voronoi", args, (params[0], "position", *params[1:]), 3)
+            return b.op("voronoi", args, (metric, "position", *params[1:]), 3)
         if out not in ("Distance", "Color"):
             raise Unsupported(f"the {out} output of voronoi texture '{node.name}' is not one the stencil render reads")
-        result = b.op("voronoi", args, (params[0], "color", *params[1:]), 4)
+        result = b.op("voronoi", args, (metric, "color", *params[1:]), 4)
         return b.op("swz", [result], (3,), 1) if out == "Distance" else b.op("swz", [result], (0, 1, 2), 3)
 
     def noise(self, node: bpy.types.Node, vector: int, out: str) -> int:

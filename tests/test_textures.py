@@ -327,10 +327,12 @@ def noise_distorted(tree):
 
 
 def _voronoi_of(tree, feature, distance="EUCLIDEAN", normalize=False, **inputs):
-    node = _tex(tree, "ShaderNodeTexVoronoi", _coord(tree, "Object"), **inputs)
-    node.feature, node.distance = feature, distance
+    node = _tex(tree, "ShaderNodeTexVoronoi", _coord(tree, "Object"))
+    node.feature, node.distance = feature, distance  # (first: its inputs depend on them)
     if hasattr(node, "normalize"):
         node.normalize = normalize
+    for name, value in inputs.items():
+        node.inputs[name].default_value = value
     return node
 
 
@@ -344,6 +346,23 @@ def voronoi_f2_distance_normalized(tree):
 
 def voronoi_distance_to_edge(tree):
     return _voronoi_of(tree, "DISTANCE_TO_EDGE", normalize=True, Scale=3.5, Randomness=0.9).outputs["Distance"]
+
+
+def voronoi_smooth_f1(tree):
+    node = _voronoi_of(tree, "SMOOTH_F1", Scale=2.5, Randomness=0.9, Smoothness=0.6)
+    mix = tree.nodes.new("ShaderNodeMix")
+    mix.data_type = "RGBA"
+    tree.links.new(node.outputs["Distance"], mix.inputs["Factor"])
+    tree.links.new(node.outputs["Color"], mix.inputs[6])
+    return mix.outputs[2]
+
+
+def voronoi_minkowski(tree):
+    return _voronoi_of(tree, "F1", "MINKOWSKI", Scale=3.0, Exponent=1.5).outputs["Distance"]
+
+
+def voronoi_n_sphere_radius(tree):
+    return _voronoi_of(tree, "N_SPHERE_RADIUS", Scale=3.0, Randomness=0.85).outputs["Radius"]
 
 
 def voronoi_f1_normalized_position(tree):
@@ -612,7 +631,7 @@ GRAPHS = [checker_uv, checker_generated, brick_uv, brick_squashed_object, gradie
           white_noise_cells_2d_and_4d, white_noise_1d_of_cells, vector_rotate_axis_angle,
           vector_rotate_z_inverted, vector_rotate_euler_inverted, blackbody_cool,
           blackbody_hot, voronoi_f2_colour, voronoi_f2_distance_normalized, voronoi_distance_to_edge,
-          voronoi_f1_normalized_position]
+          voronoi_f1_normalized_position, voronoi_smooth_f1, voronoi_minkowski, voronoi_n_sphere_radius]
 
 
 def _compare(cycles, ours, what):

@@ -740,27 +740,77 @@ def _cell_hash(cell: FloatArray, pcg: bool) -> FloatArray:
     return np.stack([_hash3(cell), _hash3(cell, 1.0), _hash3(cell, 2.0)], axis=1)
 
 
-def _voronoi_distance(d: FloatArray, metric: str) -> FloatArray:
+def _voronoi_distance(d: FloatArray, metric: str, exponent: FloatArray | float = 1.0) -> FloatArray:
     if metric == "MANHATTAN":
         return np.asarray(np.abs(d).sum(axis=1))
     if metric == "CHEBYCHEV":
         return np.asarray(np.abs(d).max(axis=1))
+    if metric == "MINKOWSKI":
+        e = np.asarray(exponent, dtype=np.float64)
+        with np.errstate(all="ignore"):
+            return np.asarray(np.power(np.power(np.abs(d), _f(e) if e.ndim == 1 else e).sum(axis=1), 1.0 / e))
     return np.asarray(np.sqrt(np.einsum("ij,ij->i", d, d)))
 
 
+def _smoothstep01(x: FloatArray) -> FloatArray:
+    """Cycles' smoothstep(0, 1, x)."""
+    t = np.clip(x, 0.0, 1.0)
+    return np.asarray(np.where(x < 0.0, 0.0, np.where(x >= 1.0, 1.0, (3.0 - 2.0 * t) * (t * t))))
+
+
 def _voronoi(p: FloatArray, scale: FloatArray, randomness: FloatArray, metric: str, output: str,
-             pcg: bool = True, feature: str = "F1", normalize: bool = False) -> FloatArray:
-    """Cycles' Voronoi in 3D (detail 0), F1 or F2: (cell colour, distance) or the
-    position; Distance to Edge: (0, 0, 0, distance). Randomness clamped to [0, 1]; with
-    ``normalize`` the distance over its bound (the metric's length of (0.5 + 0.5 r)·(1, 1,
-    1), twice that for F2; 0.5 + 0.5 r for the edge)."""
+             pcg: bool = True, feature: str = "F1", normalize: bool = False,
+             exponent: FloatArray | float = 1.0, smoothness: FloatArray | float = 1.0) -> FloatArray:
+    """Cycles' Voronoi in 3D (detail 0), F1, F2 or Smooth F1: (cell colour, distance) or
+    the position; Distance to Edge: (0, 0, 0, distance); N-Sphere Radius: (0, 0, 0,
+    radius). Randomness clamped to [0, 1], Smoothness halved and clamped to [0, 0.5];
+    with ``normalize`` the distance over its bound (the metric's length of (0.5 + 0.5 r)·
+    (1, 1, 1), twice that for F2; 0.5 + 0.5 r for the edge)."""
     coord = np.asarray((p[:, :3] * _f(scale)).astype(np.float32), dtype=np.float64)
     cell = np.floor(coord)
     local = coord - cell
     rand = _f(np.clip(randomness, 0.0, 1.0))
-    offsets = [np.array([i, j, k], dtype=np.float64) for k in (-1, 0, 1) for j in (-1, 0, 1) for i in (-1, 0, 1)]
+    span = (-2, -1, 0, 1, 2) if feature == "SMOOTH_F1" else (-1, 0, 1)
+    offsets = [np.array([i, j, k], dtype=np.float64) for k in span for j in span for i in span]
     points = [offset + _cell_hash(cell + offset, pcg) * rand for offset in offsets]
     bound = 0.5 + 0.5 * np.clip(randomness, 0.0, 1.0)
+    if feature == "N_SPHERE_RADIUS":
+        best, closest, closest_offset = np.full(coord.shape[0], 8.0), np.zeros_like(coord), np.zeros_like(coord)
+        for offset, point in zip(offsets, points, strict=True):
+            d = _voronoi_distance(point - local, "EUCLIDEAN")
+            closer = d < best
+            best = np.where(closer, d, best)
+            closest = np.where(closer[:, None], point, closest)
+            closest_offset = np.where(closer[:, None], offset, closest_offset)
+        best, neighbour = np.full(coord.shape[0], 8.0), np.zeros_like(coord)
+        for offset in offsets:
+            if not offset.any():
+                continue
+            moved = offset + closest_offset
+            point = moved + _cell_hash(cell + moved, pcg) * rand
+            d = _voronoi_distance(closest - point, "EUCLIDEAN")
+            closer = d < best
+            best, neighbour = np.where(closer, d, best), np.where(closer[:, None], point, neighbour)
+        radius = _voronoi_distance(neighbour - closest, "EUCLIDEAN") / 2.0
+        return np.concatenate([np.zeros_like(coord), radius[:, None]], axis=1)
+    if feature == "SMOOTH_F1":
+        k = np.clip(np.asarray(smoothness, dtype=np.float64) / 2.0, 0.0, 0.5)
+        k = np.broadcast_to(k, (coord.shape[0],))
+        distance, colour, position = np.full(coord.shape[0], 8.0), np.zeros_like(coord), np.zeros_like(coord)
+        for offset, point in zip(offsets, points, strict=True):
+            d = _voronoi_distance(point - local, metric, exponent)
+            with np.errstate(all="ignore"):
+                h = _smoothstep01(0.5 + 0.5 * (distance - d) / k)
+            correction = k * h * (1.0 - h)
+            distance = distance + (d - distance) * h - correction
+            correction = correction / (1.0 + 3.0 * k)
+            colour = colour + (_cell_hash(cell + offset, pcg) - colour) * _f(h) - _f(correction)
+            position = position + (point - position) * _f(h) - _f(correction)
+        if output == "position":
+            return _safe_div(*np.broadcast_arrays(cell + position, _f(scale)))
+        if normalize:
+            distance = distance / _voronoi_distance(np.broadcast_to(_f(bound), coord.shape), metric, exponent)
+        return np.concatenate([colour, distance[:, None]], axis=1)
     if feature == "DISTANCE_TO_EDGE":
         closest = np.zeros_like(coord)
         best = np.full(coord.shape[0], np.inf)
@@ -783,7 +833,7 @@ def _voronoi(p: FloatArray, scale: FloatArray, randomness: FloatArray, metric: s
     offset_of = [np.zeros_like(coord), np.zeros_like(coord)]
     point_of = [np.zeros_like(coord), np.zeros_like(coord)]
     for offset, point in zip(offsets, points, strict=True):
-        d = _voronoi_distance(point - local, metric)
+        d = _voronoi_distance(point - local, metric, exponent)
         first = d < dist[0]
         second = ~first & (d < dist[1])
         # F2 takes F1's old values where F1 moves, this point where it is only second.
@@ -799,7 +849,7 @@ def _voronoi(p: FloatArray, scale: FloatArray, randomness: FloatArray, metric: s
     best = dist[which]
     if normalize:
         corner = np.broadcast_to(_f(bound), coord.shape)
-        best = best / (_voronoi_distance(corner, metric) * (2.0 if feature == "F2" else 1.0))
+        best = best / (_voronoi_distance(corner, metric, exponent) * (2.0 if feature == "F2" else 1.0))
     colour = _cell_hash(cell + offset_of[which], pcg)
     return np.concatenate([colour, best[:, None]], axis=1)
 
@@ -1199,7 +1249,7 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
     if k == "axis_rotate":
         return _axis_rotate(a[0], a[1], a[2])
     if k == "voronoi":
-        return _voronoi(a[0], a[1], a[2], p[0], p[1], p[2] == "pcg", *p[3:])
+        return _voronoi(a[0], a[1], a[2], p[0], p[1], p[2] == "pcg", *p[3:], *a[3:])
     if k == "image":
         texels = textures[p[0]].texels
         return sample_image(texels, np.broadcast_to(a[0], (a[0].shape[0], 3))[:, :2], p[1], p[2])
@@ -1579,15 +1629,60 @@ vec3 sp_hash33(vec3 k) {
   return vec3(v & 0x7fffffffu) * (1.0 / 2147483647.0);
 }
 #endif
-float sp_voronoi_distance(vec3 d, int metric) {
+float sp_voronoi_distance(vec3 d, int metric, float e) {
+  if (metric == 3) {
+    vec3 a = abs(d);
+    return pow(pow(a.x, e) + pow(a.y, e) + pow(a.z, e), 1.0 / e);
+  }
   return metric == 1 ? abs(d.x) + abs(d.y) + abs(d.z) : metric == 2 ? max(abs(d.x), max(abs(d.y), abs(d.z))) : length(d);
 }
-/* _voronoi: feature 0 F1, 1 F2, 2 Distance to Edge. */
-vec4 sp_voronoi(vec3 p, float scale, float randomness, int metric, int position, int feature, int unit) {
+float sp_smoothstep01(float x) { float t = clamp(x, 0.0, 1.0); return x < 0.0 ? 0.0 : x >= 1.0 ? 1.0 : (3.0 - 2.0 * t) * (t * t); }
+/* _voronoi: feature 0 F1, 1 F2, 2 Distance to Edge, 3 Smooth F1, 4 N-Sphere Radius. */
+vec4 sp_voronoi(vec3 p, float scale, float randomness, int metric, int position, int feature, int unit, float e,
+                float smoothness) {
   vec3 coord = p * scale;
   vec3 cell = floor(coord);
   vec3 local = coord - cell;
   float r = clamp(randomness, 0.0, 1.0), bound = 0.5 + 0.5 * r;
+  if (feature == 4) {
+    float best = 8.0;
+    vec3 closest = vec3(0.0), closest_offset = vec3(0.0);
+    for (int k = -1; k <= 1; k++) for (int j = -1; j <= 1; j++) for (int i = -1; i <= 1; i++) {
+      vec3 offset = vec3(float(i), float(j), float(k));
+      vec3 point = offset + sp_hash33(cell + offset) * r;
+      float d = length(point - local);
+      if (d < best) { best = d; closest = point; closest_offset = offset; }
+    }
+    best = 8.0;
+    vec3 neighbour = vec3(0.0);
+    for (int k = -1; k <= 1; k++) for (int j = -1; j <= 1; j++) for (int i = -1; i <= 1; i++) {
+      if (i == 0 && j == 0 && k == 0) { continue; }
+      vec3 moved = vec3(float(i), float(j), float(k)) + closest_offset;
+      vec3 point = moved + sp_hash33(cell + moved) * r;
+      float d = length(closest - point);
+      if (d < best) { best = d; neighbour = point; }
+    }
+    return vec4(0.0, 0.0, 0.0, length(neighbour - closest) / 2.0);
+  }
+  if (feature == 3) {
+    float sk = clamp(smoothness / 2.0, 0.0, 0.5), distance = 8.0;
+    vec3 colour = vec3(0.0), where = vec3(0.0);
+    for (int k = -2; k <= 2; k++) for (int j = -2; j <= 2; j++) for (int i = -2; i <= 2; i++) {
+      vec3 offset = vec3(float(i), float(j), float(k));
+      vec3 hash = sp_hash33(cell + offset);
+      vec3 point = offset + hash * r;
+      float d = sp_voronoi_distance(point - local, metric, e);
+      float h = sp_smoothstep01(0.5 + 0.5 * (distance - d) / sk);
+      float correction = sk * h * (1.0 - h);
+      distance = distance + (d - distance) * h - correction;
+      correction /= 1.0 + 3.0 * sk;
+      colour = colour + (hash - colour) * h - correction;
+      where = where + (point - where) * h - correction;
+    }
+    if (position != 0) { return vec4(sp_div3(cell + where, vec3(scale)), 0.0); }
+    if (unit != 0) { distance /= sp_voronoi_distance(vec3(bound), metric, e); }
+    return vec4(colour, distance);
+  }
   if (feature == 2) {
     vec3 closest = vec3(0.0);
     float best = 3.4e38;
@@ -1615,7 +1710,7 @@ vec4 sp_voronoi(vec3 p, float scale, float randomness, int metric, int position,
       for (int i = -1; i <= 1; i++) {
         vec3 offset = vec3(float(i), float(j), float(k));
         vec3 point = offset + sp_hash33(cell + offset) * r;
-        float dist = sp_voronoi_distance(point - local, metric);
+        float dist = sp_voronoi_distance(point - local, metric, e);
         if (dist < d1) { d2 = d1; o2 = o1; p2 = p1; d1 = dist; o1 = offset; p1 = point; }
         else if (dist < d2) { d2 = dist; o2 = offset; p2 = point; }
       }
@@ -1624,7 +1719,7 @@ vec4 sp_voronoi(vec3 p, float scale, float randomness, int metric, int position,
   vec3 target_offset = feature == 1 ? o2 : o1, target_point = feature == 1 ? p2 : p1;
   float best = feature == 1 ? d2 : d1;
   if (position != 0) { return vec4(sp_div3(target_point + cell, vec3(scale)), 0.0); }
-  if (unit != 0) { best /= sp_voronoi_distance(vec3(bound), metric) * (feature == 1 ? 2.0 : 1.0); }
+  if (unit != 0) { best /= sp_voronoi_distance(vec3(bound), metric, e) * (feature == 1 ? 2.0 : 1.0); }
   return vec4(sp_hash33(cell + target_offset), best);
 }
 vec3 sp_normal_map(vec3 colour, float strength, vec4 tangent, vec3 n, int tangent_space) {
@@ -2038,11 +2133,12 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
                 f"{_literal(detail)}, {_literal(roughness)}, {_literal(lacunarity)}, {_literal(offset)}, "
                 f"{_literal(gain)})")
     if k == "voronoi":
-        metric = ("EUCLIDEAN", "MANHATTAN", "CHEBYCHEV").index(p[0])
-        feature = ("F1", "F2", "DISTANCE_TO_EDGE").index(p[3] if len(p) > 3 else "F1")
+        metric = ("EUCLIDEAN", "MANHATTAN", "CHEBYCHEV", "MINKOWSKI").index(p[0])
+        feature = ("F1", "F2", "DISTANCE_TO_EDGE", "SMOOTH_F1", "N_SPHERE_RADIUS").index(p[3] if len(p) > 3 else "F1")
         normalize = int(bool(p[4])) if len(p) > 4 else 0
+        exponent, smoothness = (a[3], a[4]) if len(a) > 4 else ("1.0", "1.0")
         call = (f"sp_voronoi({a[0]}.xyz, {a[1]}, {a[2]}, {metric}, {1 if p[1] == 'position' else 0}, {feature}, "
-                f"{normalize})")
+                f"{normalize}, {exponent}, {smoothness})")
         return f"{call}.xyz" if p[1] == "position" else call
     if k == "image":
         mode = {"Closest": 1, "Cubic": 2}.get(p[1], 0)
