@@ -357,6 +357,10 @@ def voronoi_smooth_f1(tree):
     return mix.outputs[2]
 
 
+def voronoi_smooth_f1_of_no_smoothness(tree):  # F1, as Cycles draws it
+    return _voronoi_of(tree, "SMOOTH_F1", Scale=2.5, Smoothness=0.0).outputs["Color"]
+
+
 def voronoi_minkowski(tree):
     return _voronoi_of(tree, "F1", "MINKOWSKI", Scale=3.0, Exponent=1.5).outputs["Distance"]
 
@@ -631,7 +635,8 @@ GRAPHS = [checker_uv, checker_generated, brick_uv, brick_squashed_object, gradie
           white_noise_cells_2d_and_4d, white_noise_1d_of_cells, vector_rotate_axis_angle,
           vector_rotate_z_inverted, vector_rotate_euler_inverted, blackbody_cool,
           blackbody_hot, voronoi_f2_colour, voronoi_f2_distance_normalized, voronoi_distance_to_edge,
-          voronoi_f1_normalized_position, voronoi_smooth_f1, voronoi_minkowski, voronoi_n_sphere_radius]
+          voronoi_f1_normalized_position, voronoi_smooth_f1,
+          voronoi_smooth_f1_of_no_smoothness, voronoi_minkowski, voronoi_n_sphere_radius]
 
 
 def _compare(cycles, ours, what):

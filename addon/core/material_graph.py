@@ -796,6 +796,13 @@ def _voronoi(p: FloatArray, scale: FloatArray, randomness: FloatArray, metric: s
     if feature == "SMOOTH_F1":
         k = np.clip(np.asarray(smoothness, dtype=np.float64) / 2.0, 0.0, 0.5)
         k = np.broadcast_to(k, (coord.shape[0],))
+        if not k.all():  # Smoothness 0 is F1 (Cycles' fractal_voronoi_x_fx)
+            f1 = _voronoi(p, scale, randomness, metric, output, pcg, "F1", normalize, exponent)
+            if not k.any():
+                return f1
+            smooth = _voronoi(p, scale, randomness, metric, output, pcg, feature, normalize, exponent,
+                              np.where(k > 0.0, 2.0 * k, 1.0))
+            return np.asarray(np.where((k > 0.0)[:, None], smooth, f1))
         distance, colour, position = np.full(coord.shape[0], 8.0), np.zeros_like(coord), np.zeros_like(coord)
         for offset, point in zip(offsets, points, strict=True):
             d = _voronoi_distance(point - local, metric, exponent)
@@ -1644,6 +1651,7 @@ vec4 sp_voronoi(vec3 p, float scale, float randomness, int metric, int position,
   vec3 cell = floor(coord);
   vec3 local = coord - cell;
   float r = clamp(randomness, 0.0, 1.0), bound = 0.5 + 0.5 * r;
+  if (feature == 3 && clamp(smoothness / 2.0, 0.0, 0.5) == 0.0) { feature = 0; }  /* Smoothness 0: F1 */
   if (feature == 4) {
     float best = 8.0;
     vec3 closest = vec3(0.0), closest_offset = vec3(0.0);
