@@ -532,21 +532,28 @@ class _Reader:
         return b.op("swz", [result], (3,), 1) if out == "Alpha" else b.op("swz", [result], (0, 1, 2), 3)
 
     def voronoi(self, node: bpy.types.Node, vector: int, out: str) -> int:
-        """Voronoi in 3D with Detail 0: F1, F2, Smooth F1, Distance to Edge or N-Sphere
-        Radius, any metric (Minkowski's Exponent), Normalize: as Cycles (randomness
-        clamped to [0, 1], smoothness halved and clamped to [0, 0.5])."""
+        """Voronoi in 3D: F1, F2, Smooth F1, Distance to Edge or N-Sphere Radius, any
+        metric (Minkowski's Exponent), constant Detail, Roughness and Lacunarity (the
+        octaves of Cycles' fractal Voronoi), Normalize: as Cycles (randomness clamped to
+        [0, 1], smoothness halved and clamped to [0, 0.5])."""
         b = self.b
-        detail = constant(node.inputs.get("Detail"))
+        octaves = [constant(node.inputs.get(n)) for n in ("Detail", "Roughness", "Lacunarity")]
         feature = node.feature
         if (getattr(node, "voronoi_dimensions", "3D") != "3D"
                 or feature not in ("F1", "F2", "SMOOTH_F1", "DISTANCE_TO_EDGE", "N_SPHERE_RADIUS")
-                or (isinstance(detail, float) and detail != 0.0) or (detail is None and "Detail" in node.inputs)):
-            raise Unsupported(f"voronoi texture '{node.name}' is read in 3D with Detail 0 only")
+                or any(v is None and n in node.inputs for v, n in zip(octaves, ("Detail", "Roughness", "Lacunarity"),
+                                                                      strict=True))):
+            raise Unsupported(f"voronoi texture '{node.name}' is read in 3D with constant Detail, Roughness and "
+                              "Lacunarity only")
+        detail, roughness, lacunarity = (float(v) if isinstance(v, float) else d
+                                         for v, d in zip(octaves, (0.0, 0.5, 2.0), strict=True))
+        if feature == "N_SPHERE_RADIUS":
+            detail = 0.0  # (one octave, as Cycles)
         metric = node.distance if feature not in ("DISTANCE_TO_EDGE", "N_SPHERE_RADIUS") else "EUCLIDEAN"
         exponent = self.value(node.inputs.get("Exponent"), 1) if node.inputs.get("Exponent") else b.const(1.0)
         smoothness = self.value(node.inputs.get("Smoothness"), 1) if node.inputs.get("Smoothness") else b.const(1.0)
         args = [vector, self.inp(node, "Scale", 1), self.inp(node, "Randomness", 1), exponent, smoothness]
-        params = (metric, _CELL_HASH, feature, bool(getattr(node, "normalize", False)))
+        params = (metric, _CELL_HASH, feature, bool(getattr(node, "normalize", False)), detail, roughness, lacunarity)
         wanted = {"DISTANCE_TO_EDGE": "Distance", "N_SPHERE_RADIUS": "Radius"}.get(feature)
         if wanted is not None:
             if out != wanted:

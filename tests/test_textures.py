@@ -361,6 +361,24 @@ def voronoi_smooth_f1_of_no_smoothness(tree):  # F1, as Cycles draws it
     return _voronoi_of(tree, "SMOOTH_F1", Scale=2.5, Smoothness=0.0).outputs["Color"]
 
 
+def voronoi_fractal_f1(tree):
+    return _voronoi_of(tree, "F1", normalize=True, Scale=2.0, Detail=2.5, Roughness=0.6,
+                       Lacunarity=2.2).outputs["Color"]
+
+
+def voronoi_fractal_distance(tree):
+    return _voronoi_of(tree, "F2", Scale=2.0, Detail=1.5, Roughness=0.5).outputs["Distance"]
+
+
+def voronoi_fractal_edge(tree):
+    return _voronoi_of(tree, "DISTANCE_TO_EDGE", normalize=True, Scale=2.0, Detail=2.0, Roughness=0.7,
+                       Lacunarity=2.5).outputs["Distance"]
+
+
+def voronoi_fractal_position(tree):
+    return _voronoi_of(tree, "F1", Scale=1.5, Detail=1.3, Roughness=0.8).outputs["Position"]
+
+
 def voronoi_minkowski(tree):
     return _voronoi_of(tree, "F1", "MINKOWSKI", Scale=3.0, Exponent=1.5).outputs["Distance"]
 
@@ -636,7 +654,8 @@ GRAPHS = [checker_uv, checker_generated, brick_uv, brick_squashed_object, gradie
           vector_rotate_z_inverted, vector_rotate_euler_inverted, blackbody_cool,
           blackbody_hot, voronoi_f2_colour, voronoi_f2_distance_normalized, voronoi_distance_to_edge,
           voronoi_f1_normalized_position, voronoi_smooth_f1,
-          voronoi_smooth_f1_of_no_smoothness, voronoi_minkowski, voronoi_n_sphere_radius]
+          voronoi_smooth_f1_of_no_smoothness, voronoi_minkowski, voronoi_n_sphere_radius, voronoi_fractal_f1,
+          voronoi_fractal_distance, voronoi_fractal_edge, voronoi_fractal_position]
 
 
 def _compare(cycles, ours, what):

@@ -861,6 +861,63 @@ def _voronoi(p: FloatArray, scale: FloatArray, randomness: FloatArray, metric: s
     return np.concatenate([colour, best[:, None]], axis=1)
 
 
+def _fractal_voronoi(p: FloatArray, scale: FloatArray, randomness: FloatArray, metric: str, output: str,
+                     pcg: bool, feature: str, normalize: bool, exponent: FloatArray, smoothness: FloatArray,
+                     detail: float, roughness: float, lacunarity: float) -> FloatArray:
+    """Cycles' fractal_voronoi_x_fx and fractal_voronoi_distance_to_edge: octaves of
+    ``_voronoi`` at scales 1, lacunarity, lacunarity², … weighted by 1, roughness, …,
+    the last by Detail's fraction (Detail clamped to [0, 15], Roughness to [0, 1])."""
+    detail, roughness = min(max(detail, 0.0), 15.0), min(max(roughness, 0.0), 1.0)
+    if detail == 0.0 or roughness == 0.0 or lacunarity == 0.0:
+        return _voronoi(p, scale, randomness, metric, output, pcg, feature, normalize, exponent, smoothness)
+    bound = 0.5 + 0.5 * np.clip(randomness, 0.0, 1.0)
+    amplitude, octave_scale = 1.0, 1.0
+    remainder = detail - math.floor(detail)
+    edge = feature == "DISTANCE_TO_EDGE"
+    total = None
+    max_amplitude: Any = bound if edge else 0.0
+    # As Cycles: the point scaled once in float32, then each octave's scale on it.
+    scaled = np.asarray((p[:, :3] * _f(scale)).astype(np.float32), dtype=np.float64)
+    for i in range(math.ceil(detail) + 1):
+        octave = _voronoi(scaled, np.array([octave_scale]), randomness, metric, output, pcg, feature, False,
+                          exponent, smoothness)
+        last = i > detail
+        if last and remainder == 0.0:
+            break
+        t = remainder if last else 1.0
+        if edge:
+            d = octave[:, 3] / octave_scale
+            now = np.full(p.shape[0], 8.0) if total is None else total
+            lerp = now + (np.minimum(now, d) - now) * amplitude
+            target_amplitude = max_amplitude + (bound / octave_scale - max_amplitude) * amplitude
+            total = now + (np.minimum(now, lerp) - now) * t if last else lerp
+            max_amplitude = max_amplitude + (target_amplitude - max_amplitude) * t
+        elif output == "position":
+            now = np.zeros_like(octave) if total is None else total
+            moved = now + (octave - now) * amplitude  # (each octave's position over its scale)
+            total = now + (moved - now) * t
+        else:
+            now = np.zeros_like(octave) if total is None else total
+            total = now + octave * amplitude * t
+            max_amplitude = max_amplitude + amplitude * t
+        octave_scale *= lacunarity
+        amplitude *= roughness
+    assert total is not None
+    if edge:
+        out = np.zeros((p.shape[0], 4))
+        out[:, 3] = total / max_amplitude if normalize else total
+        return out
+    if output == "position":
+        return _safe_div(*np.broadcast_arrays(total, _f(scale)))
+    if normalize:
+        corner = np.broadcast_to(_f(bound), (p.shape[0], 3))
+        bound_distance = _voronoi_distance(corner, metric, exponent) * (2.0 if feature == "F2" else 1.0)
+        total = total.copy()
+        total[:, 3] /= max_amplitude * bound_distance
+        total[:, :3] /= _f(np.asarray(max_amplitude))
+    return np.asarray(total)
+
+
 def orthonormals(n: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Cycles' make_orthonormals of unit vectors (M, 3): two unit vectors a, b = n × a."""
     general = (n[:, 0] != n[:, 1]) | (n[:, 0] != n[:, 2])
@@ -1256,7 +1313,10 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
     if k == "axis_rotate":
         return _axis_rotate(a[0], a[1], a[2])
     if k == "voronoi":
-        return _voronoi(a[0], a[1], a[2], p[0], p[1], p[2] == "pcg", *p[3:], *a[3:])
+        if len(p) > 5 and p[5] != 0.0:  # Detail, Roughness, Lacunarity: octaves
+            return _fractal_voronoi(a[0], a[1], a[2], p[0], p[1], p[2] == "pcg", p[3], p[4], a[3], a[4],
+                                    float(p[5]), float(p[6]), float(p[7]))
+        return _voronoi(a[0], a[1], a[2], p[0], p[1], p[2] == "pcg", *p[3:5], *a[3:])
     if k == "image":
         texels = textures[p[0]].texels
         return sample_image(texels, np.broadcast_to(a[0], (a[0].shape[0], 3))[:, :2], p[1], p[2])
@@ -1730,6 +1790,50 @@ vec4 sp_voronoi(vec3 p, float scale, float randomness, int metric, int position,
   if (unit != 0) { best /= sp_voronoi_distance(vec3(bound), metric, e) * (feature == 1 ? 2.0 : 1.0); }
   return vec4(sp_hash33(cell + target_offset), best);
 }
+/* _fractal_voronoi: octaves of sp_voronoi on the point scaled once. */
+vec4 sp_voronoi_fractal(vec3 p, float scale, float randomness, int metric, int position, int feature, int unit,
+                        float e, float smoothness, float detail, float roughness, float lacunarity) {
+  detail = clamp(detail, 0.0, 15.0);
+  roughness = clamp(roughness, 0.0, 1.0);
+  if (detail == 0.0 || roughness == 0.0 || lacunarity == 0.0) {
+    return sp_voronoi(p, scale, randomness, metric, position, feature, unit, e, smoothness);
+  }
+  vec3 scaled = p * scale;
+  float bound = 0.5 + 0.5 * clamp(randomness, 0.0, 1.0), amplitude = 1.0, octave_scale = 1.0;
+  float remainder = detail - floor(detail);
+  bool edge = feature == 2;
+  float max_amplitude = edge ? bound : 0.0;
+  vec4 total = edge ? vec4(0.0, 0.0, 0.0, 8.0) : vec4(0.0);
+  for (int i = 0; i <= int(ceil(detail)); i++) {
+    vec4 octave = sp_voronoi(scaled, octave_scale, randomness, metric, position, feature, 0, e, smoothness);
+    bool last = float(i) > detail;
+    float t = last ? remainder : 1.0;
+    if (edge) {
+      float d = octave.w / octave_scale;
+      float lerp_distance = total.w + (min(total.w, d) - total.w) * amplitude;
+      float target = max_amplitude + (bound / octave_scale - max_amplitude) * amplitude;
+      total.w = last ? total.w + (min(total.w, lerp_distance) - total.w) * t : lerp_distance;
+      max_amplitude = max_amplitude + (target - max_amplitude) * t;
+    }
+    else if (position != 0) {
+      vec4 moved = total + (octave - total) * amplitude;
+      total = total + (moved - total) * t;
+    }
+    else {
+      total = total + octave * amplitude * t;
+      max_amplitude = max_amplitude + amplitude * t;
+    }
+    octave_scale *= lacunarity;
+    amplitude *= roughness;
+  }
+  if (edge) { return vec4(0.0, 0.0, 0.0, unit != 0 ? total.w / max_amplitude : total.w); }
+  if (position != 0) { return vec4(sp_div3(total.xyz, vec3(scale)), 0.0); }
+  if (unit != 0) {
+    total.w /= max_amplitude * sp_voronoi_distance(vec3(bound), metric, e) * (feature == 1 ? 2.0 : 1.0);
+    total.xyz /= max_amplitude;
+  }
+  return total;
+}
 vec3 sp_normal_map(vec3 colour, float strength, vec4 tangent, vec3 n, int tangent_space) {
   vec3 c = 2.0 * colour - 1.0;
   n = sp_normalize(n);
@@ -2147,6 +2251,10 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
         exponent, smoothness = (a[3], a[4]) if len(a) > 4 else ("1.0", "1.0")
         call = (f"sp_voronoi({a[0]}.xyz, {a[1]}, {a[2]}, {metric}, {1 if p[1] == 'position' else 0}, {feature}, "
                 f"{normalize}, {exponent}, {smoothness})")
+        if len(p) > 5 and p[5] != 0.0:
+            call = (f"sp_voronoi_fractal({a[0]}.xyz, {a[1]}, {a[2]}, {metric}, {1 if p[1] == 'position' else 0}, "
+                    f"{feature}, {normalize}, {exponent}, {smoothness}, {_literal(float(p[5]))}, "
+                    f"{_literal(float(p[6]))}, {_literal(float(p[7]))})")
         return f"{call}.xyz" if p[1] == "position" else call
     if k == "image":
         mode = {"Closest": 1, "Cubic": 2}.get(p[1], 0)
