@@ -775,13 +775,17 @@ def _keyed(fingerprint: tuple[object, ...], names: tuple[str, ...]) -> tuple[obj
     return (*fingerprint, ("attributes", names)) if names else fingerprint
 
 
-def _reads_object_space(materials: list[bpy.types.Material | None]) -> bool:
-    """Whether a material graph of these goes through its object's space (an
-    Object-space Displacement or Vector Displacement): the mesh then carries its
-    object's linear map."""
+# The graph operations that read the mesh's object: its linear map (an Object- or
+# Tangent-space displacement) or its Object Info.
+OBJECT_SPACE_OPS = ("obj_dir", "obj_vec", "vdisp_tangent")
+OBJECT_INFO_OPS = ("obj_info",)
+
+
+def _reads(materials: list[bpy.types.Material | None], kinds: tuple[str, ...]) -> bool:
+    """Whether a material graph of these has an operation of these ``kinds``."""
     for mat in materials:
         graph = read_material(mat).graph if mat is not None else None
-        if graph is not None and any(op.kind in ("obj_dir", "obj_vec", "vdisp_tangent") for op in graph.ops):
+        if graph is not None and any(op.kind in kinds for op in graph.ops):
             return True
     return False
 
@@ -866,15 +870,6 @@ def _particle_settings(inst: Any) -> Any:
     """The particle settings an instance comes from (None otherwise)."""
     system = getattr(inst, "particle_system", None)
     return system.settings if system is not None else None
-
-
-def _reads_object_info(materials: list[bpy.types.Material | None]) -> bool:
-    """Whether a material graph of these reads its object's Object Info."""
-    for mat in materials:
-        graph = read_material(mat).graph if mat is not None else None
-        if graph is not None and any(op.kind == "obj_info" for op in graph.ops):
-            return True
-    return False
 
 
 def cycles_random_id(name: str) -> int:
@@ -1060,9 +1055,9 @@ def _read_instance(ob: bpy.types.Object, matrix: tuple[float, ...], random_id: i
     materials = _instance_materials(ob)
     names = _graph_attributes(materials)
     return (str(ob.type), original, _split_parts(_evaluated_triangles(ob, m, True, names)), materials,
-            m[:3, :3].copy() if _reads_object_space(materials) else None,
+            m[:3, :3].copy() if _reads(materials, OBJECT_SPACE_OPS) else None,
             # (the depsgraph's copy: an instance has its instancer's colour, as in Cycles)
-            object_info(ob, m, random_id) if _reads_object_info(materials) else None,
+            object_info(ob, m, random_id) if _reads(materials, OBJECT_INFO_OPS) else None,
             [object_attributes(_object_attribute_names(mat), ob, instancer, particles) for mat in materials])
 
 
@@ -1270,8 +1265,8 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
 
             data, parts = runtime.cached_mesh(obj.name, _keyed(fingerprint, attribute_names), read, matrix, _moved,
                                               render=depsgraph.mode == "RENDER")
-            linear = _object_linear(obj, depsgraph, reflection) if shading and _reads_object_space(slots) else None
-            info = _entry_info(obj, depsgraph, reflection) if shading and _reads_object_info(slots) else None
+            linear = _object_linear(obj, depsgraph, reflection) if shading and _reads(slots, OBJECT_SPACE_OPS) else None
+            info = _entry_info(obj, depsgraph, reflection) if shading and _reads(slots, OBJECT_INFO_OPS) else None
             owner = settings.rig_source if reflection and settings.rig_source is not None else obj
             slot_attributes = [object_attributes(_object_attribute_names(mat), owner) if shading else None
                                for mat in slots]

@@ -597,9 +597,7 @@ class _Reader:
         b = self.b
         if self.shift is not None:
             raise Unsupported(f"bump '{node.name}' reads the height of another bump, which the stencil render does not")
-        normal_socket = node.inputs.get("Normal")
-        normal = self.value(normal_socket, 3) if normal_socket is not None and self.link_of(normal_socket) \
-            else self.surface_normal()
+        normal = self.normal_input(node)
         height = node.inputs.get("Height")
         if height is None or self.link_of(height) is None:
             return normal  # a constant height tilts nothing

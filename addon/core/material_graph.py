@@ -485,22 +485,17 @@ def _to_float(h: npt.NDArray[np.uint32]) -> FloatArray:
     return np.asarray(h.astype(np.float32) / np.float32(4294967295.0), dtype=np.float64)
 
 
-def _hash3(k: FloatArray, w: float | None = None) -> FloatArray:
-    """Cycles' hash_float3_to_float (``w`` None) or hash_float4_to_float((k, w)): the
-    float32 bits of the coordinates hashed."""
-    bits = np.ascontiguousarray(k, dtype=np.float32).view(np.uint32)
-    words = [bits[:, 0], bits[:, 1], bits[:, 2]]
-    if w is not None:
-        words.append(np.full(bits.shape[0], np.float32(w).view(np.uint32), dtype=np.uint32))
-    return _to_float(_lookup3(*words))
-
-
 def _hash_floats(*columns: FloatArray) -> FloatArray:
     """Cycles' hash_float_to_float .. hash_float4_to_float of (M,) columns: lookup3 of
     their float32 bits, over 0xFFFFFFFF."""
     m = max(np.shape(c)[0] for c in columns)
     words = [np.ascontiguousarray(np.broadcast_to(c, (m,)), dtype=np.float32).view(np.uint32) for c in columns]
     return _to_float(_lookup3(*words))
+
+
+def _hash3(k: FloatArray, w: float | None = None) -> FloatArray:
+    """Cycles' hash_float3_to_float (``w`` None) or hash_float4_to_float((k, w))."""
+    return _hash_floats(k[:, 0], k[:, 1], k[:, 2], *(() if w is None else (np.array([w]),)))
 
 
 def _white_noise(v: FloatArray, w: FloatArray, dims: int) -> FloatArray:
@@ -524,8 +519,7 @@ def _white_noise(v: FloatArray, w: FloatArray, dims: int) -> FloatArray:
 
 def _offset_hash(seed: float, k: float | None) -> float:
     """Cycles' hash_float2_to_float((seed, k)), or hash_float_to_float(seed) (``k`` None)."""
-    words = (np.array([np.float32(v).view(np.uint32)], dtype=np.uint32) for v in (seed, k) if v is not None)
-    return float(_to_float(_lookup3(*words))[0])
+    return float(_hash_floats(*(np.array([v]) for v in (seed, k) if v is not None))[0])
 
 
 _NOISE_SCALE = {1: 0.25, 2: 0.6616, 3: 0.982, 4: 0.8344}  # Cycles' noise_scale1..4
@@ -1034,12 +1028,7 @@ def _fresnel(dielectric: FloatArray, metal: FloatArray, normal: FloatArray, view
     exact dielectric Fresnel of relative IOR ``eta`` (Cycles' fresnel_dielectric_cos)
     weighted by ``dielectric``, plus Schlick's from F0 = ``metal``."""
     c = np.clip(np.einsum("ij,ij->i", *np.broadcast_arrays(_normalize(normal), _normalize(view))), 1e-4, 1.0)
-    g2 = eta * eta - 1.0 + c * c
-    g = np.sqrt(np.maximum(g2, 0.0))
-    with np.errstate(all="ignore"):
-        a = (g - c) / (g + c)
-        b = (c * (g + c) - 1.0) / (c * (g - c) + 1.0)
-        exact = np.where(g2 > 0.0, 0.5 * a * a * (1.0 + b * b), 1.0)
+    exact = _fresnel_dielectric(c, np.asarray(eta, dtype=np.float64))
     schlick = metal + (np.clip(50.0 * metal, 0.0, 1.0) - metal) * _f((1.0 - c) ** 5)
     return np.asarray(dielectric * _f(exact) + schlick)
 
