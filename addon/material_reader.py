@@ -23,7 +23,7 @@ import numpy.typing as npt
 
 from .core.material_graph import MATH_OPS, MAX_OBJECT_ATTRIBUTES, MIX_BLENDS, NOISE_TYPES, VECTOR_OPS, Builder
 from .core.raster import srgb_decode
-from .core.shading import OBJECT_INFO_FIELDS, Material, Texture
+from .core.shading import LIGHT_PATH_OUTPUTS, OBJECT_INFO_FIELDS, Material, Texture
 
 __all__ = ["MAGENTA", "constant", "image_texture", "one_frame", "read_material", "read_mirror", "shininess",
            "world_color"]
@@ -337,6 +337,8 @@ class _Reader:
             return b.op("blackbody", [self.inp(node, "Temperature", 1)], size=3)
         if kind == "GAMMA":
             return b.op("gamma", [self.inp(node, "Color", 3), self.inp(node, "Gamma", 1)], size=3)
+        if kind == "LIGHT_PATH":
+            return self.light_path(node, out)
         if kind in ("FRESNEL", "LAYER_WEIGHT", "NEW_GEOMETRY", "OBJECT_INFO") and self.world:
             raise Unsupported(f"'{node.name}' reads a surface, which a world has not")
         if kind == "FRESNEL":
@@ -647,6 +649,23 @@ class _Reader:
         if node.space == "OBJECT":  # the normal into the object's space, the vector back out
             normal = b.op("obj_dir", [normal], (), 3)
         return b.arith("*", normal, amount)
+
+    def light_path(self, node: bpy.types.Node, out: str) -> int:
+        """A Light Path output as the ray that sees the surface (``LIGHT_PATH_OUTPUTS``):
+        a camera ray, or inside a mirror the glossy, singular reflection Cycles traces
+        off a perfect mirror, one bounce per mirror level."""
+        b = self.b
+        what = LIGHT_PATH_OUTPUTS.get(out)
+        if what is None:
+            raise Unsupported(f"the {out} output of '{node.name}' is not one the stencil render reads")
+        if what == "length" and self.world:
+            raise Unsupported(f"'{node.name}' reads the Ray Length of a world, which the stencil render does not")
+        if out == "Is Shadow Ray":
+            note = (f"'{node.name}' reads Is Shadow Ray: the surface is drawn as camera and mirror rays see it "
+                    "(0), and its planar shadows are cast whatever the material gives shadow rays")
+            if note not in self.warnings:
+                self.warnings.append(note)
+        return b.const(0.0) if what == "zero" else b.op("light_path", [], (what,), 1)
 
     def _weighs(self, socket: bpy.types.NodeSocket | None) -> bool:
         """Whether a layer's weight is linked or not 0."""

@@ -639,6 +639,20 @@ def magic(tree):
     return node.outputs["Color"]
 
 
+def light_path_orthographic(tree):
+    """An orthographic camera's rays start on its near clip plane (Ray Length = depth −
+    clip start, as Cycles); a camera ray, at depth 0."""
+    path = tree.nodes.new("ShaderNodeLightPath")
+    combine = tree.nodes.new("ShaderNodeCombineXYZ")
+    tree.links.new(_math(tree, "SUBTRACT", path.outputs["Ray Length"], 4.0), combine.inputs[0])
+    tree.links.new(_math(tree, "MULTIPLY_ADD", path.outputs["Is Camera Ray"], 0.5, path.outputs["Ray Depth"]),
+                   combine.inputs[1])
+    split = tree.nodes.new("ShaderNodeSeparateXYZ")
+    tree.links.new(_coord(tree, "Generated"), split.inputs[0])
+    tree.links.new(split.outputs["X"], combine.inputs[2])
+    return combine.outputs[0]
+
+
 GRAPHS = [checker_uv, checker_generated, brick_uv, brick_squashed_object, gradient_mapped,
           gradient_radial_constant_ramp, wave_rings, wave_bands, wave_distorted,
           colour_chain, curves, maths, attributes,
@@ -655,7 +669,7 @@ GRAPHS = [checker_uv, checker_generated, brick_uv, brick_squashed_object, gradie
           blackbody_hot, voronoi_f2_colour, voronoi_f2_distance_normalized, voronoi_distance_to_edge,
           voronoi_f1_normalized_position, voronoi_smooth_f1,
           voronoi_smooth_f1_of_no_smoothness, voronoi_minkowski, voronoi_n_sphere_radius, voronoi_fractal_f1,
-          voronoi_fractal_distance, voronoi_fractal_edge, voronoi_fractal_position]
+          voronoi_fractal_distance, voronoi_fractal_edge, voronoi_fractal_position, light_path_orthographic]
 
 
 def _compare(cycles, ours, what):

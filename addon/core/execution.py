@@ -15,7 +15,7 @@ from .cameras import scissor_pixels
 from .material_graph import triangle_gradients
 from .passes import FULLSCREEN, ClearPass, DrawPass, Pass, PassKind
 from .raster import CullMode, FragmentShader, PipelineState
-from .shading import Light, MeshData, SceneData, corner_attributes, shade, spot_cone, transform_light
+from .shading import Light, MeshData, SceneData, corner_attributes, ray_state, shade, spot_cone, transform_light
 
 __all__ = ["TWO_SIDED_KINDS", "Device", "DrawCall", "draw_calls", "mesh_pso", "normal_matrix", "pass_lights",
            "run_passes", "spot_falloff"]
@@ -155,12 +155,13 @@ def _attenuated_shader(light: Light, rgba: FloatArray) -> FragmentShader:
 
 
 def _lit_shader(mesh: MeshData, lights: list[Light], eye: FloatArray, ambient: tuple[float, float, float],
-                alpha: float | None, matrix: FloatArray | None = None, pixel_size: float = 1e-3) -> FragmentShader:
+                alpha: float | None, matrix: FloatArray | None = None, pixel_size: float = 1e-3,
+                ray: FloatArray | None = None) -> FragmentShader:
     """Per-pixel shading of ``mesh`` (``shading.shade``); attributes: world position (3),
     normal (3), texture coordinates (2); back faces lit with the flipped normal."""
     def shade_fragments(a: FloatArray, front: npt.NDArray[np.bool_]) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
         rgba = shade(a[:, 0:3], a[:, 3:6], mesh.material, lights, eye, ambient, a[:, 6:8], front, a[:, 8:], matrix,
-                     pixel_size, mesh.object_linear, mesh.object_info, mesh.object_attributes)
+                     pixel_size, mesh.object_linear, mesh.object_info, mesh.object_attributes, ray)
         if alpha is not None:
             rgba[:, 3] = alpha
         return rgba, np.ones(a.shape[0], dtype=bool)
@@ -238,7 +239,9 @@ def draw_calls(scene: SceneData, draw: DrawPass) -> list[DrawCall]:
                                                graph.shifted)
             attrs = np.concatenate([points, nrm, uvs, *extra], axis=2)
             calls.append(DrawCall(pso, clip, attrs, distance, _lit_shader(mesh, lights, scene.camera.shading_eye,
-                                                                          ambient, draw.alpha, m, scene.pixel_size)))
+                                                                          ambient, draw.alpha, m, scene.pixel_size,
+                                                                          ray_state(scene.camera, draw.level,
+                                                                                    draw.ray_plane))))
             continue
         attrs = world if attenuated is not None else np.broadcast_to(
             np.asarray(draw.color, dtype=np.float64), t.shape[:2] + (4,))

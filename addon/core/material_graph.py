@@ -276,7 +276,7 @@ def _burn(t: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
 
 def _soft_light(t: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
     scr = 1.0 - (1.0 - b) * (1.0 - a)
-    return (1.0 - t) * a + t * ((1.0 - a) * b * a + a * scr)
+    return np.asarray((1.0 - t) * a + t * ((1.0 - a) * b * a + a * scr))
 
 
 # Mix (colour) blend modes as Cycles has them (svm_color_util.h): (t, a, b) -> colour.
@@ -1009,11 +1009,11 @@ def _map_range(value: FloatArray, from_min: FloatArray, from_max: FloatArray, to
     if kind == "STEPPED":
         t = np.where(st > 0.0, np.floor(t * (st + 1.0)) / np.where(st > 0.0, st, 1.0), 0.0)
     elif kind == "SMOOTHSTEP":
-        x = np.clip(t, 0.0, 1.0)
-        t = (3.0 - 2.0 * x) * (x * x)
+        x: FloatArray = np.clip(t, 0.0, 1.0)
+        t = np.asarray((3.0 - 2.0 * x) * (x * x), dtype=np.float64)
     elif kind == "SMOOTHERSTEP":
         x = np.clip(t, 0.0, 1.0)
-        t = x * x * x * (x * (x * 6.0 - 15.0) + 10.0)
+        t = np.asarray(x * x * x * (x * (x * 6.0 - 15.0) + 10.0), dtype=np.float64)
     result = t0 + t * (t1 - t0)
     if v.ndim == 1:
         result = np.where(width != 0.0, result, 0.0)
@@ -1199,6 +1199,37 @@ def _mix(t: FloatArray, a: FloatArray, b: FloatArray, blend: str, clamp: bool) -
     return np.clip(out, 0.0, 1.0) if clamp else np.asarray(out)
 
 
+def _light_path(what: str, inputs: dict[str, FloatArray]) -> FloatArray:
+    """A Light Path output (``shading.LIGHT_PATH_OUTPUTS``) from the pass's ray state
+    (``inputs["ray"]``: ``shading.ray_state``; absent: a camera ray from a point eye with
+    no clip start), the eye (``inputs["eye"]``) and the position."""
+    p = inputs["position"]
+    ray = inputs.get("ray")
+    ray = np.zeros(12) if ray is None else np.asarray(ray, dtype=np.float64).reshape(-1)
+    level, near, reflected = ray[4], ray[5], ray[6] > 0.5
+    if what == "camera":
+        return np.full(p.shape[0], 1.0 if level == 0 else 0.0)
+    if what == "mirror":
+        return np.full(p.shape[0], 1.0 if level > 0 else 0.0)
+    if what == "depth":
+        return np.full(p.shape[0], float(level))
+    eye = np.asarray(inputs.get("eye", (0.0, 0.0, 0.0, 1.0)), dtype=np.float64).reshape(-1)
+    point = eye[3] != 0.0
+    to_eye = eye[:3] / (eye[3] if point else 1.0) - p
+    distance = np.sqrt(np.einsum("ij,ij->i", to_eye, to_eye))
+    if reflected:  # from the mirror: the part of the eye's straight line beyond the plane
+        plane = ray[0:4]
+        s_p = p @ plane[:3] + plane[3]
+        if point:
+            s_e = float(plane[:3] @ (eye[:3] / eye[3]) + plane[3])
+            return np.asarray(distance * s_p / np.where(s_p - s_e != 0.0, s_p - s_e, -1e-30))
+        return np.asarray(-s_p / (float(plane[:3] @ eye[:3]) or 1e-30))  # parallel rays toward the eye
+    depth = p @ ray[8:11] + ray[11]
+    if not point:  # orthographic: rays start on the near plane, parallel
+        return np.asarray(depth - near)
+    return np.asarray(distance * (1.0 - near / np.where(depth != 0.0, depth, 1e-30))) if near else distance
+
+
 def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], textures: Sequence[Any]) -> FloatArray:
     k, p = op.kind, op.params
     if k == "const":
@@ -1220,6 +1251,8 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
         return _bump(a[0], a[1], a[2], a[3], a[4], a[5], a[6], inputs, bool(p[0]))
     if k in ("normal", "view", "sky_dir", "position", "backfacing"):
         return inputs[k]
+    if k == "light_path":
+        return _light_path(str(p[0]), inputs)
     if k == "obj_attr":  # slot p[0] of the object's attributes (vec4 each)
         values = inputs.get("object_attrs", np.zeros((1, 4 * MAX_OBJECT_ATTRIBUTES)))
         return values[:, 4 * int(p[0]):4 * int(p[0]) + 4]
@@ -2143,6 +2176,8 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
         return f"{row}.{lanes}"
     if k == "backfacing":
         return "(is_front() ? 0.0 : 1.0)"
+    if k == "light_path":
+        return f"sp_light_path(p, {('camera', 'mirror', 'depth', 'length').index(p[0])})"
     if k == "map_range":
         suffix = "3" if op.size == 3 else ""
         return f"sp_map_range{suffix}({', '.join(a)}, {('LINEAR', 'STEPPED', 'SMOOTHSTEP', 'SMOOTHERSTEP').index(p[0])})"
@@ -2271,6 +2306,32 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
     raise ValueError(f"unknown material operation {k!r}")
 
 
+# A Light Path output (``_light_path``) from the pass's ray rows (``shading.ray_state``):
+# what 0 camera, 1 mirror, 2 depth, 3 length.
+_LIGHT_PATH_GLSL = """
+float sp_light_path(vec3 p, int what) {
+  float level = sp.ray_info.x;
+  if (what == 0) { return level == 0.0 ? 1.0 : 0.0; }
+  if (what == 1) { return level > 0.0 ? 1.0 : 0.0; }
+  if (what == 2) { return level; }
+  bool point = sp.eye.w != 0.0;
+  vec3 e = point ? sp.eye.xyz / sp.eye.w : sp.eye.xyz;
+  float dist = length(e - p);
+  if (sp.ray_info.z > 0.5) {
+    float s_p = dot(sp.ray_plane.xyz, p) + sp.ray_plane.w;
+    if (point) {
+      float d = s_p - (dot(sp.ray_plane.xyz, e) + sp.ray_plane.w);
+      return dist * s_p / (d != 0.0 ? d : -1e-30);
+    }
+    float c = dot(sp.ray_plane.xyz, sp.eye.xyz);
+    return -s_p / (c != 0.0 ? c : 1e-30);
+  }
+  float depth = dot(sp.ray_axis.xyz, p) + sp.ray_axis.w;
+  if (!point) { return depth - sp.ray_info.y; }
+  return sp.ray_info.y != 0.0 ? dist * (1.0 - sp.ray_info.y / (depth != 0.0 ? depth : 1e-30)) : dist;
+}
+"""
+
 # A Bump node's helpers (``Graph.derivatives``): the world position's screen derivatives
 # (taken by ``SP_PRE_INPUT`` at the top of the fragment shader, before any discard), the
 # geometric normal toward the eye, the pixel footprint (``camera_pixel``: a pixel's size
@@ -2344,6 +2405,8 @@ def glsl(graph: Graph) -> str:
     noises = noise_glsl({int(op.params[8]) for op in graph.ops if op.kind == "noise"})
     if any(op.kind == "blackbody" for op in graph.ops):
         noises += _blackbody_glsl()
+    if any(op.kind == "light_path" for op in graph.ops):
+        noises += _LIGHT_PATH_GLSL
     bump = ""
     if graph.derivatives:
         bump = _BUMP_LIBRARY + "".join(f"vec4 sp_dax{i}, sp_day{i};\n" for i in graph.shifted)
@@ -2362,7 +2425,7 @@ def glsl(graph: Graph) -> str:
 # Building
 
 _VARYING = frozenset({"attr", "attr_at", "obj_dir", "obj_vec", "vdisp_tangent", "normal", "view", "sky_dir",
-                      "position", "backfacing", "obj_info", "obj_attr"})
+                      "position", "backfacing", "obj_info", "obj_attr", "light_path"})
 
 
 class Builder:

@@ -171,6 +171,11 @@ class DrawPass:
     of it (in the meshes' own space): a device may drop those before drawing (faces
     turned away from the camera, a flattened shadow's light-back-facing triangles).
     Exactness stays with the rasterizer's cull; a device keeps the near edge-on ones.
+
+    ``ray_plane``: the plane of the last mirror the rays of this pass were reflected by
+    (in the pass's world, after ``matrix``; its positive side toward the eye), None for
+    camera rays: a material's Light Path measures its Ray Length from there
+    (``shading.ray_state``); ``level`` counts the reflections.
     """
 
     label: str
@@ -193,6 +198,7 @@ class DrawPass:
     light: str | None = None
     receiver: str | None = None
     level: int = 0
+    ray_plane: FloatArray | None = None
 
 
 Pass = ClearPass | DrawPass
@@ -637,6 +643,7 @@ def _mirror_level(
     for index, mirror in enumerate(mirrors):
         if chain and chain[-1] == index:
             continue  # a mirror does not see itself
+        start = len(passes)
         names = tuple(mirrors[i].mesh for i in (*chain, index))
         tag = "/".join(names)
         ident = {"chain": names, "level": level}
@@ -755,7 +762,17 @@ def _mirror_level(
                     ))
         # The surface over its reflection; restores its depth and the level (DECR).
         passes += _mirror_surface(mirror, names, new_level, at_level, clips)
+        # What this mirror shows (deeper levels have their own mirror) is seen by rays
+        # it reflected: it fixes ``plane_here`` in the inner world.
+        passes[start:] = [_seen_from(p, names, new_level, plane_here) for p in passes[start:]]
     return passes
+
+
+def _seen_from(p: Pass, chain: tuple[str, ...], level: int, plane: FloatArray) -> Pass:
+    """``p`` with ``ray_plane`` = ``plane`` when it draws at ``level`` inside ``chain``."""
+    if not isinstance(p, DrawPass) or p.ray_plane is not None or p.level != level or p.chain[:len(chain)] != chain:
+        return p
+    return replace(p, ray_plane=np.asarray(plane, dtype=np.float64))
 
 
 def mirror_sequence(
@@ -806,9 +823,12 @@ def book_sequence(
         ClearPass("clear", color=scene.background, kind=PassKind.CLEAR),
         opaque_pass("opaque", geometry, cull=CullMode.BACK),
     ]
+    eye = np.array([*scene.camera.position, 1.0])
     for mirror in mirrors:
         names = (mirror.mesh,)
         r = reflection_matrix(mirror.plane)
+        toward_eye = normalize_plane(mirror.plane)
+        toward_eye = toward_eye if float(toward_eye @ eye) >= 0.0 else -toward_eye
         passes.append(DrawPass(
             f"mirror mark {mirror.mesh}", names, BOOK_MARK_STENCIL_MIRRORS,
             stencil_ref=1, kind=PassKind.MARK, chain=names,
@@ -818,12 +838,14 @@ def book_sequence(
             passes.append(DrawPass(
                 f"reflect {mirror.mesh}", sources, BOOK_DRAW_STENCIL_REFLECTIONS,
                 stencil_ref=1, matrix=r, light_matrix=r, kind=PassKind.REFLECT, chain=names, level=1,
+                ray_plane=toward_eye,
             ))
         if mirror.reflected:
             passes.append(DrawPass(
                 f"reflect {mirror.mesh}" + (" (rig)" if sources else ""), mirror.reflected,
                 oriented(BOOK_DRAW_STENCIL_REFLECTIONS, reflected=False),  # (a rig's: reflected already)
                 stencil_ref=1, light_matrix=r, kind=PassKind.REFLECT, chain=names, level=1,
+                ray_plane=toward_eye,
             ))
         passes.append(DrawPass(
             f"mirror surface {mirror.mesh}", names, BOOK_TRANSPARENT,

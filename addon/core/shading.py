@@ -22,8 +22,9 @@ import numpy.typing as npt
 from .material_graph import Graph, evaluate
 
 __all__ = [
-    "Camera", "IndexedMesh", "Light", "Material", "MeshData", "SceneData", "Texture", "corner_attributes",
-    "ggx_albedo", "ggx_highlight", "is_closed", "shade", "spot_cone", "transform_light", "vertex_attributes",
+    "LIGHT_PATH_OUTPUTS", "Camera", "IndexedMesh", "Light", "Material", "MeshData", "SceneData", "Texture",
+    "corner_attributes", "ggx_albedo", "ggx_highlight", "is_closed", "ray_state", "shade", "spot_cone",
+    "transform_light", "vertex_attributes",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -32,6 +33,43 @@ FloatArray = npt.NDArray[np.float64]
 # ``MeshData.object_info``: colour (RGBA), location (xyz), random, pass index, 0 × 3.
 OBJECT_INFO_SIZE = 12
 OBJECT_INFO_FIELDS = {"Color": (0, 3), "Alpha": (3, 1), "Location": (4, 3), "Random": (7, 1), "Object Index": (8, 1)}
+
+# A Light Path node's outputs as the ray that sees a surface: a camera ray, or inside a
+# mirror (``DrawPass.level`` > 0) the glossy, singular reflection ray Cycles traces off a
+# perfect mirror, one bounce per level. "camera": 1 for camera rays; "mirror": 1 for
+# reflections; "depth": the level; "length": Ray Length (``ray_state``); "zero": no such
+# ray here (no shadow, diffuse, transmission or volume rays are traced; a surface behind
+# a transparent one is drawn as seen directly, Transparent Depth 0).
+LIGHT_PATH_OUTPUTS = {
+    "Is Camera Ray": "camera", "Is Shadow Ray": "zero", "Is Diffuse Ray": "zero", "Is Glossy Ray": "mirror",
+    "Is Singular Ray": "mirror", "Is Reflection Ray": "mirror", "Is Transmission Ray": "zero",
+    "Is Volume Scatter Ray": "zero", "Ray Length": "length", "Ray Depth": "depth", "Diffuse Depth": "zero",
+    "Glossy Depth": "depth", "Transparent Depth": "zero", "Transmission Depth": "zero", "Portal Depth": "zero",
+}
+RAY_STATE_SIZE = 12
+
+
+def ray_state(camera: Camera, level: int, plane: FloatArray | None) -> FloatArray:
+    """What a Light Path reads of a pass's rays (``RAY_STATE_SIZE`` floats, 3 rows): the
+    plane they last left (``DrawPass.ray_plane``, zero for camera rays); (level, the
+    camera's clip start, 1 for a reflection, 0); and the camera's axis as a row, whose dot
+    with (p, 1) is p's depth in front of the camera.
+
+    Ray Length as Cycles measures it: a camera ray starts on the near clip plane (at
+    clip start / cos θ along it: ``camera_sample_perspective``), so it is
+    |p − eye| · (1 − clip start / depth), or depth − clip start for an orthographic
+    camera; a reflected ray starts on its mirror: the part of the straight line from the
+    eye to the mirrored point beyond ``plane``."""
+    out = np.zeros(RAY_STATE_SIZE)
+    projection = np.asarray(camera.projection, dtype=np.float64)
+    near = float(projection[2, 3] / projection[2, 2]) if projection[2, 2] != 0.0 else 0.0  # D3D z in [0, w]
+    reflected = plane is not None and level > 0
+    if reflected:
+        assert plane is not None
+        out[0:4] = plane
+    out[4:8] = (float(level), near, 1.0 if reflected else 0.0, 0.0)
+    out[8:12] = -np.asarray(camera.view, dtype=np.float64)[2]  # the camera looks along −Z
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -507,6 +545,7 @@ def shade(
     object_linear: FloatArray | None = None,
     object_info: FloatArray | None = None,
     object_attributes: FloatArray | None = None,
+    ray: FloatArray | None = None,
 ) -> FloatArray:
     """Colour (linear RGBA) at ``positions`` (..., 3) with ``normals`` (normalised here).
 
@@ -518,7 +557,8 @@ def shade(
     graph's at each point (``attributes``: (..., 4 · k) the values of its attributes; for a
     graph with ``derivatives``, then the gradients (4 × 3 each) of its ``shifted``
     attributes and the geometric normal (3), as ``execution.draw_calls`` appends them;
-    ``pixel_size``: ``SceneData.pixel_size``).
+    ``pixel_size``: ``SceneData.pixel_size``; ``ray``: the pass's ``ray_state``, for a
+    Light Path).
     """
     shape = np.shape(positions)
     p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
@@ -538,6 +578,9 @@ def shade(
         inputs = {f"attr{i}": values[:, 4 * i:4 * i + 4] for i in range(k)}
         inputs["normal"], inputs["view"] = n, _toward_eye(eye, p)
         inputs["position"] = p
+        inputs["eye"] = np.asarray(eye, dtype=np.float64)
+        if ray is not None:
+            inputs["ray"] = np.asarray(ray, dtype=np.float64)
         info = np.zeros(OBJECT_INFO_SIZE) if object_info is None else np.asarray(object_info, dtype=np.float64)
         inputs["object_info"] = info.reshape(1, -1)
         if object_attributes is not None:

@@ -463,6 +463,9 @@ SCENE_PASS_FIELDS: tuple[tuple[str, str, int], ...] = (
     ("object_info", "vec4", 1),      # location, random
     ("object_index", "vec4", 1),     # x: pass index
     ("object_attrs", "vec4", 4),     # its object's attributes (MeshData.object_attributes)
+    ("ray_plane", "vec4", 1),        # the rays' last mirror (DrawPass.ray_plane; shading.ray_state)
+    ("ray_info", "vec4", 1),         # level, clip start, 1 for a reflection
+    ("ray_axis", "vec4", 1),         # the camera's axis: depth = dot(xyz, p) + w
     ("l_vec", "vec4", MAX_LIGHTS),   # lights as shadow_matrix vectors: (dir, 0) or (pos, 1)
     ("l_col", "vec4", MAX_LIGHTS),   # colour × intensity
     ("l_dir", "vec4", MAX_LIGHTS),   # spot axis, cos(size / 2)

@@ -1,0 +1,135 @@
+"""#19: the Light Path node as Cycles evaluates it for the rays the stencil render draws:
+camera rays directly, and inside a mirror the glossy, singular reflection rays of a
+perfect mirror (one bounce per mirror level), on both devices, against a Cycles render of
+the same scene (1 sample at pixel centres, the rig's reflections hidden from Cycles, which
+sees the real objects through its glossy mirror)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from conftest import ext, node_material
+from test_materials import both, rgb_of
+from test_mirror_rigs import plane_object, select
+from test_textures import _compare
+
+
+def _light_path_glow(tree):
+    """Emission of (Is Camera Ray, 0.5 · Is Glossy Ray + 0.25 · Ray Depth, 0.1 · Ray Length)."""
+    path = tree.nodes.new("ShaderNodeLightPath")
+
+    def math_node(operation, a, b, c=None):
+        node = tree.nodes.new("ShaderNodeMath")
+        node.operation = operation
+        for i, value in enumerate((a, b, c)):
+            if value is None:
+                continue
+            if isinstance(value, float):
+                node.inputs[i].default_value = value
+            else:
+                tree.links.new(value, node.inputs[i])
+        return node.outputs[0]
+
+    glossy = math_node("MULTIPLY_ADD", path.outputs["Is Glossy Ray"], 0.5,
+                       math_node("MULTIPLY", path.outputs["Ray Depth"], 0.25))
+    combine = tree.nodes.new("ShaderNodeCombineXYZ")
+    tree.links.new(path.outputs["Is Camera Ray"], combine.inputs[0])
+    tree.links.new(glossy, combine.inputs[1])
+    tree.links.new(math_node("MULTIPLY", path.outputs["Ray Length"], 0.1), combine.inputs[2])
+    emit = tree.nodes.new("ShaderNodeEmission")
+    tree.links.new(combine.outputs[0], emit.inputs["Color"])
+    return emit.outputs[0]
+
+
+def _world_by_ray(bpy):
+    """A world the camera sees dark red and a mirror shows blue (Is Camera Ray mixes them)."""
+    world = bpy.data.worlds.new("By ray")
+    if bpy.app.version < (5, 0, 0):
+        world.use_nodes = True
+    nodes, links = world.node_tree.nodes, world.node_tree.links
+    mix = nodes.new("ShaderNodeMix")
+    mix.data_type = "RGBA"
+    mix.inputs[6].default_value = (0.0, 0.0, 0.3, 1.0)
+    mix.inputs[7].default_value = (0.02, 0.0, 0.0, 1.0)
+    links.new(nodes.new("ShaderNodeLightPath").outputs["Is Camera Ray"], mix.inputs["Factor"])
+    links.new(mix.outputs[2], nodes["Background"].inputs["Color"])
+    return world
+
+
+def test_light_path_as_cycles_directly_and_in_a_mirror(fresh, gpu_ready, tmp_path):
+    bpy = fresh
+    scene = bpy.context.scene
+    mat = node_material(bpy, "By ray", _light_path_glow)
+    cubes = []
+    for name, place in (("Near", (-0.8, -0.5, 1.0)), ("Far", (0.6, -1.5, 0.6)), ("High", (0.2, 0.5, 1.6))):
+        bpy.ops.mesh.primitive_cube_add(size=0.7, location=place, rotation=(0.3, 0.2, 0.5))
+        cube = bpy.context.active_object
+        cube.name = name
+        cube.data.materials.append(mat)
+        cubes.append(cube)
+    mirror = plane_object(bpy, "Mirror", 3.0, (0.0, 2.0, 1.2), (math.radians(90), 0, 0))
+    glossy = bpy.data.materials.new("Glossy")
+    if bpy.app.version < (5, 0, 0):
+        glossy.use_nodes = True
+    nodes = glossy.node_tree.nodes
+    nodes.clear()
+    shader = nodes.new("ShaderNodeBsdfGlossy" if "ShaderNodeBsdfGlossy" in dir(bpy.types) else "ShaderNodeBsdfAnisotropic")
+    shader.inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+    shader.inputs["Roughness"].default_value = 0.0
+    out = nodes.new("ShaderNodeOutputMaterial")
+    glossy.node_tree.links.new(shader.outputs[0], out.inputs["Surface"])
+    mirror.data.materials.append(glossy)
+    mirror.visible_shadow = False
+    mirror.stencil_passes.mirror_alpha = 0.0
+    bpy.ops.object.camera_add(location=(0.4, -6.0, 1.8), rotation=(math.radians(86), 0, math.radians(3)))
+    scene.camera = bpy.context.active_object
+    scene.camera.data.clip_start = 0.5  # a camera ray's length starts there, as Cycles measures it
+    scene.world = _world_by_ray(bpy)
+    scene.render.resolution_x, scene.render.resolution_y = 160, 120
+    scene.render.resolution_percentage = 100
+    select(bpy, mirror, *cubes)
+    assert bpy.ops.stencil_passes.add_mirror() == {"FINISHED"}
+    for obj in bpy.data.objects:  # Cycles sees the cubes through its glossy mirror
+        if obj.stencil_passes.rig_kind == "REFLECTION":
+            obj.visible_camera = obj.visible_glossy = False
+    cycles, _ = both(bpy, tmp_path)
+    # The test can fail: each ray kind shows on enough pixels, and the lengths vary.
+    camera_seen = cycles[..., 0] > 0.5
+    mirrored = np.abs(cycles[..., 1] - 0.75) < 0.01
+    assert camera_seen.sum() > 500 and mirrored.sum() > 200, (camera_seen.sum(), mirrored.sum())
+    assert np.ptp(cycles[camera_seen][:, 2]) > 0.05 and np.ptp(cycles[mirrored][:, 2]) > 0.05
+    # A reflected ray's length is from the mirror, a camera ray's from the near clip plane.
+    assert np.median(cycles[mirrored][:, 2]) < 0.35 < np.median(cycles[camera_seen][:, 2])
+    sky = np.isclose(cycles, (0.0, 0.0, 0.3), atol=1e-3).all(axis=2)
+    assert sky.sum() > 300  # the world as a mirror shows it
+    scene.render.engine = "STENCIL_PASSES"
+    for executor in ("REFERENCE", "GPU"):
+        scene.stencil_passes.executor = executor
+        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
+        _compare(cycles, ours, f"light path on {executor}")
+        inside = camera_seen | mirrored
+        assert np.mean(np.abs(ours[inside] - cycles[inside]).max(axis=1) < 0.005) > 0.95, executor
+    warnings: list[str] = []
+    material = ext("addon.blender_scene")._material(mat, None, warnings)
+    assert material.graph is not None and not warnings, warnings
+
+
+def test_is_shadow_ray_reads_zero_with_a_warning(fresh):
+    """Is Shadow Ray is 0 for the rays drawn; a material that reads it is told that its
+    planar shadows do not follow it."""
+    bpy = fresh
+
+    def build(tree):
+        path = tree.nodes.new("ShaderNodeLightPath")
+        mix = tree.nodes.new("ShaderNodeMixShader")
+        tree.links.new(path.outputs["Is Shadow Ray"], mix.inputs[0])
+        tree.links.new(tree.nodes.new("ShaderNodeBsdfDiffuse").outputs[0], mix.inputs[1])
+        tree.links.new(tree.nodes.new("ShaderNodeBsdfTransparent").outputs[0], mix.inputs[2])
+        return mix.outputs[0]
+
+    mat = node_material(bpy, "No shadow", build)
+    warnings: list[str] = []
+    material = ext("addon.blender_scene")._material(mat, None, warnings)
+    assert material.base_color[3] == 1.0  # the diffuse side: opaque
+    assert any("Is Shadow Ray" in w and "planar shadows" in w for w in warnings), warnings
