@@ -834,6 +834,18 @@ def _property_value(owner: Any, name: str) -> tuple[float, float, float, float] 
     return None
 
 
+def view_layer_attribute(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer | None,
+                         name: str) -> tuple[float, float, float, float] | None:
+    """An Attribute node of type View Layer as Cycles looks it up
+    (``BKE_view_layer_find_rgba_attribute``): the view layer's property or RNA path of
+    that name, else the scene's, else its world's; None when none has it."""
+    for owner in (view_layer, scene, scene.world):
+        value = _property_value(owner, name)
+        if value is not None:
+            return value
+    return None
+
+
 def object_attributes(graph_attributes: tuple[tuple[str, str], ...], ob: bpy.types.Object,
                       instancer: bpy.types.Object | None = None, particles: Any = None) -> FloatArray | None:
     """``MeshData.object_attributes`` for a graph's ``object_attributes`` on ``ob`` (an
@@ -1175,7 +1187,8 @@ def extract_scene(
     render would show among those it evaluated are read (``render_visible_objects``).
     No setting is changed to get there.
     """
-    with material_reader.one_frame():  # materials are read once per frame
+    # Materials are read once per frame, with this view layer's attributes.
+    with material_reader.one_frame(lambda name: view_layer_attribute(scene, view_layer, name)):
         if viewport is not None:
             entries = _drawn_entries(view_layer, depsgraph,
                                      lambda obj: bool(obj.visible_get(view_layer=view_layer, viewport=viewport)),

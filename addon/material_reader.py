@@ -300,6 +300,13 @@ class _Reader:
                     raise Unsupported(f"'{node.name}' reads a {MAX_OBJECT_ATTRIBUTES + 1}th object attribute; the "
                                       f"stencil render reads {MAX_OBJECT_ATTRIBUTES} per material")
                 attr = b.object_attribute(node.attribute_type, node.attribute_name)
+            elif node.attribute_type == "VIEW_LAYER":
+                # The view layer's, scene's or world's property, one value for the frame:
+                # folded into the graph (Cycles' resolve_view_layer_attributes); 0 when
+                # not found, as there.
+                lookup = _LAYER_ATTRIBUTE[0]
+                found = lookup(node.attribute_name) if lookup is not None else None
+                attr = b.const(found if found is not None else (0.0, 0.0, 0.0, 0.0))
             elif node.attribute_type != "GEOMETRY":
                 raise Unsupported(f"'{node.name}' reads a {node.attribute_type.lower()} attribute, which the "
                                   "stencil render does not")
@@ -963,6 +970,8 @@ def _surface_node(tree: bpy.types.NodeTree) -> bpy.types.Node | None:
 
 _MEMO: dict[tuple[int, float | None, bool], tuple[tuple[Material, ...], list[str]]] = {}
 _FRAME = [False]  # a frame's extraction is under way: materials are read once in it
+# The frame's View Layer attribute lookup (``one_frame``): a name's RGBA, or None.
+_LAYER_ATTRIBUTE: list[Callable[[str], tuple[float, float, float, float] | None] | None] = [None]
 
 
 def bump_shadowing_of(mat: bpy.types.Material) -> str:
@@ -972,15 +981,20 @@ def bump_shadowing_of(mat: bpy.types.Material) -> str:
 
 
 @contextmanager
-def one_frame() -> Iterator[None]:
+def one_frame(view_layer_attribute: Callable[[str], tuple[float, float, float, float] | None] | None = None
+              ) -> Iterator[None]:
     """While a frame is read, each material is read once (a material's pointer says
-    nothing once the frame is over: a new material may reuse it)."""
+    nothing once the frame is over: a new material may reuse it). ``view_layer_attribute``:
+    the frame's lookup of an Attribute node of type View Layer (its RGBA, None when not
+    found), whose values the graphs fold in, as Cycles does."""
     _MEMO.clear()
     _FRAME[0] = True
+    _LAYER_ATTRIBUTE[0] = view_layer_attribute
     try:
         yield
     finally:
         _FRAME[0] = False
+        _LAYER_ATTRIBUTE[0] = None
         _MEMO.clear()
 
 

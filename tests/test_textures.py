@@ -1197,3 +1197,52 @@ def test_a_bumped_surface_seen_in_a_mirror_on_both_devices(fresh, gpu_ready):
     bpy.context.view_layer.update()
     plain = bake.bake_frame(scene).color[..., :3][inside].sum(axis=1)
     assert np.mean(np.abs(plain / b - 1.0) > 0.05) > 0.2  # the bump shows in the mirror: a test that can fail
+
+
+def test_view_layer_attributes_as_cycles_on_both_devices(fresh, gpu_ready, tmp_path):
+    """Attribute nodes of type View Layer, as Cycles looks them up: a colour of the view
+    layer (over the scene's of the same name), a float of the scene, a value of the world,
+    an RNA path of the scene (``frame_current``) and a name no one has (0); a changed
+    value shows in the next frame."""
+    bpy = fresh
+
+    def attribute(tree, name, out="Color"):
+        node = tree.nodes.new("ShaderNodeAttribute")
+        node.attribute_type, node.attribute_name = "VIEW_LAYER", name
+        return node.outputs[out]
+
+    def build(tree):
+        add = tree.nodes.new("ShaderNodeMix")
+        add.data_type, add.blend_type = "RGBA", "ADD"
+        add.inputs["Factor"].default_value = 1.0
+        tree.links.new(attribute(tree, "tint"), add.inputs[6])
+        combine = tree.nodes.new("ShaderNodeCombineXYZ")
+        tree.links.new(attribute(tree, "gain", "Fac"), combine.inputs[0])
+        tree.links.new(_math(tree, "MULTIPLY", attribute(tree, "frame_current", "Fac"), 0.01), combine.inputs[1])
+        tree.links.new(_math(tree, "ADD", attribute(tree, "haze", "Fac"), attribute(tree, "nobody", "Fac")),
+                       combine.inputs[2])
+        tree.links.new(combine.outputs[0], add.inputs[7])
+        return _glow(tree, add.outputs[2])
+
+    mat = node_material(bpy, "Layer attributes", build)
+    _plane(bpy, mat)
+    scene = bpy.context.scene
+    scene.world = bpy.data.worlds.new("Hazy")
+    if bpy.app.version < (5, 0, 0):
+        scene.world.use_nodes = True
+    scene.world.node_tree.nodes["Background"].inputs["Color"].default_value = (0, 0, 0, 1)
+    scene.world["haze"] = 0.3
+    scene["tint"] = (0.9, 0.9, 0.9)  # hidden by the view layer's
+    scene["gain"] = 0.25
+    scene.frame_current = 12
+    layer = scene.view_layers[0]
+    layer["tint"] = (0.1, 0.4, 0.2)
+    cycles = _cycles(bpy, scene, tmp_path)
+    lit = cycles.max(axis=2) > 0.05
+    assert lit.sum() > 1000
+    assert np.allclose(np.median(cycles[lit], axis=0), (0.35, 0.52, 0.5), atol=1e-3)  # the lookup as modelled
+    _tiles_as_cycles(bpy, scene, tmp_path, cycles, "view layer attributes")
+    layer["tint"] = (0.6, 0.1, 0.1)  # the next frame reads the new value
+    scene.render.engine = "STENCIL_PASSES"
+    ours = rgb_of(bpy, scene, tmp_path / "again.exr")
+    assert np.allclose(np.median(ours[lit], axis=0), (0.85, 0.22, 0.4), atol=1e-3)
