@@ -367,12 +367,14 @@ class _Reader:
                 raise Unsupported(f"the {out} output of '{node.name}' is not one the stencil render reads")
             return b.op("obj_info", [], (field[0],), field[1])
         if kind == "NEW_GEOMETRY":
+            # Where Cycles' ray meets the surface: inside a mirror, the real object's point,
+            # normal and incoming direction, not the reflection's (``real_pos``).
             if out == "Position":
-                return b.op("position", [], (), 3)
+                return b.op("real_pos", [], (), 3)
             if out == "Normal":
-                return self.surface_normal()
+                return b.op("real_dir", [self.surface_normal()], (), 3)
             if out == "Incoming":
-                return b.op("view", [], (), 3)
+                return b.op("real_dir", [b.op("view", [], (), 3)], (), 3)
             if out == "Backfacing":
                 return b.op("backfacing", [], (), 1)
             raise Unsupported(f"the {out} output of '{node.name}' is not one the stencil render reads")
@@ -649,8 +651,8 @@ class _Reader:
         scales with the object (``MeshData.object_linear``)."""
         b = self.b
         normal_socket = node.inputs.get("Normal")
-        normal = self.value(normal_socket, 3) if normal_socket is not None and self.link_of(normal_socket) \
-            else b.op("normal", [], (), 3)
+        normal = self.in_pass_world(self.value(normal_socket, 3)) if normal_socket is not None and \
+            self.link_of(normal_socket) else b.op("normal", [], (), 3)
         amount = b.arith("*", b.arith("-", self.inp(node, "Height", 1), self.inp(node, "Midlevel", 1)),
                          self.inp(node, "Scale", 1))
         if node.space == "OBJECT":  # the normal into the object's space, the vector back out
@@ -682,9 +684,36 @@ class _Reader:
         return not isinstance(value, float) or value != 0.0
 
     def normal_input(self, node: bpy.types.Node) -> int:
-        """A node's Normal input where linked, else the surface's normal (Cycles' sd->N)."""
+        """A node's Normal input where linked, else the surface's normal (Cycles' sd->N).
+        Shading is done in the pass's world (inside a mirror, the reflection's): a normal
+        made of the real world's vectors alone (a Geometry node's) is carried back there."""
         socket = node.inputs.get("Normal")
-        return self.value(socket, 3) if socket is not None and self.link_of(socket) else self.surface_normal()
+        if socket is None or not self.link_of(socket):
+            return self.surface_normal()
+        return self.in_pass_world(self.value(socket, 3))
+
+    def in_pass_world(self, normal: int) -> int:
+        """``normal`` carried back to the pass's world when it is made of real-world
+        vectors alone (``_real_only``), else as it is."""
+        return self.b.op("virtual_dir", [normal], (), 3) if self._real_only(normal) else normal
+
+    def _real_only(self, index: int) -> bool:
+        """Whether the value ``index`` is made of real-world vectors (``real_pos``,
+        ``real_dir``) and of no vector of the pass's own world."""
+        ops, seen, todo, real = self.b.ops, set(), [index], False
+        while todo:
+            i = todo.pop()
+            if i in seen:
+                continue
+            seen.add(i)
+            op = ops[i]
+            if op.kind in ("real_pos", "real_dir"):
+                real = True
+            elif op.kind in _PASS_WORLD_OPS:
+                return False
+            else:
+                todo.extend(op.args)
+        return real
 
     def vector_rotate(self, node: bpy.types.Node) -> int:
         """Vector Rotate about its Center, as Cycles' svm_node_vector_rotate: by an Euler
@@ -801,7 +830,7 @@ class _Reader:
         one, zero = b.const(1.0), b.const(0.0)
         normal = node.inputs.get("Normal")
         if normal is not None and self.link_of(normal) is not None and self.normal < 0:
-            self.normal = self.value(normal, 3)  # the shading normal (one for the material)
+            self.normal = self.in_pass_world(self.value(normal, 3))  # the shading normal (one for the material)
         if kind in ("BSDF_PRINCIPLED", "BSDF_DIFFUSE"):
             colour = node.inputs.get("Base Color") or node.inputs.get("Color")
             base = self.value(colour, 3)
@@ -970,6 +999,10 @@ def _surface_node(tree: bpy.types.NodeTree) -> bpy.types.Node | None:
 
 _MEMO: dict[tuple[int, float | None, bool], tuple[tuple[Material, ...], list[str]]] = {}
 _FRAME = [False]  # a frame's extraction is under way: materials are read once in it
+# Graph operations whose vectors are in the pass's world (inside a mirror, the reflection's).
+# (Attributes are not: a tangent is read only by a Normal Map, listed.)
+_PASS_WORLD_OPS = frozenset({"normal", "view", "position", "bump", "normal_map", "vdisp_tangent", "obj_dir",
+                             "obj_vec", "virtual_dir"})
 # The frame's View Layer attribute lookup (``one_frame``): a name's RGBA, or None.
 _LAYER_ATTRIBUTE: list[Callable[[str], tuple[float, float, float, float] | None] | None] = [None]
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from conftest import ext, node_material
 from test_materials import both, rgb_of
 from test_mirror_rigs import plane_object, select
@@ -57,10 +58,11 @@ def _world_by_ray(bpy):
     return world
 
 
-def test_light_path_as_cycles_directly_and_in_a_mirror(fresh, gpu_ready, tmp_path):
-    bpy = fresh
+def mirror_rig_scene(bpy, mat):
+    """Three cubes of ``mat`` before a perfect glossy mirror with a mirror rig, seen by a
+    camera whose clip start is 0.5; the rig's reflections hidden from Cycles, which sees
+    the cubes through its glossy mirror."""
     scene = bpy.context.scene
-    mat = node_material(bpy, "By ray", _light_path_glow)
     cubes = []
     for name, place in (("Near", (-0.8, -0.5, 1.0)), ("Far", (0.6, -1.5, 0.6)), ("High", (0.2, 0.5, 1.6))):
         bpy.ops.mesh.primitive_cube_add(size=0.7, location=place, rotation=(0.3, 0.2, 0.5))
@@ -85,7 +87,7 @@ def test_light_path_as_cycles_directly_and_in_a_mirror(fresh, gpu_ready, tmp_pat
     bpy.ops.object.camera_add(location=(0.4, -6.0, 1.8), rotation=(math.radians(86), 0, math.radians(3)))
     scene.camera = bpy.context.active_object
     scene.camera.data.clip_start = 0.5  # a camera ray's length starts there, as Cycles measures it
-    scene.world = _world_by_ray(bpy)
+    scene.world = None
     scene.render.resolution_x, scene.render.resolution_y = 160, 120
     scene.render.resolution_percentage = 100
     select(bpy, mirror, *cubes)
@@ -93,6 +95,14 @@ def test_light_path_as_cycles_directly_and_in_a_mirror(fresh, gpu_ready, tmp_pat
     for obj in bpy.data.objects:  # Cycles sees the cubes through its glossy mirror
         if obj.stencil_passes.rig_kind == "REFLECTION":
             obj.visible_camera = obj.visible_glossy = False
+    return scene
+
+
+def test_light_path_as_cycles_directly_and_in_a_mirror(fresh, gpu_ready, tmp_path):
+    bpy = fresh
+    scene = mirror_rig_scene(bpy, node_material(bpy, "By ray", _light_path_glow))
+    scene.world = _world_by_ray(bpy)
+    mat = bpy.data.materials["By ray"]
     cycles, _ = both(bpy, tmp_path)
     # The test can fail: each ray kind shows on enough pixels, and the lengths vary.
     camera_seen = cycles[..., 0] > 0.5
@@ -133,3 +143,73 @@ def test_is_shadow_ray_reads_zero_with_a_warning(fresh):
     material = ext("addon.blender_scene")._material(mat, None, warnings)
     assert material.base_color[3] == 1.0  # the diffuse side: opaque
     assert any("Is Shadow Ray" in w and "planar shadows" in w for w in warnings), warnings
+
+
+def _geometry_glow(output):
+    """Emission of 0.3 · the Geometry node's ``output`` + 0.5."""
+    def build(tree):
+        geometry = tree.nodes.new("ShaderNodeNewGeometry")
+        scaled = tree.nodes.new("ShaderNodeVectorMath")
+        scaled.operation = "MULTIPLY_ADD"
+        tree.links.new(geometry.outputs[output], scaled.inputs[0])
+        scaled.inputs[1].default_value = (0.3, 0.3, 0.3)
+        scaled.inputs[2].default_value = (0.5, 0.5, 0.5)
+        emit = tree.nodes.new("ShaderNodeEmission")
+        tree.links.new(scaled.outputs[0], emit.inputs["Color"])
+        return emit.outputs[0]
+
+    return build
+
+
+@pytest.mark.parametrize("output", ["Position", "Normal", "Incoming"])
+def test_geometry_in_a_mirror_is_the_real_objects(fresh, gpu_ready, tmp_path, output):
+    """Inside a mirror the Geometry node gives what Cycles' reflected ray meets: the real
+    cube's position, normal and incoming direction, not its reflection's (they were the
+    reflection's: no mirrored pixel matched)."""
+    bpy = fresh
+    scene = mirror_rig_scene(bpy, node_material(bpy, output, _geometry_glow(output)))
+    cycles, _ = both(bpy, tmp_path)
+    mirrored = ext("addon.bake").bake_frame(scene).mirror_mask > 0
+    seen = cycles.max(axis=2) > 0.01
+    assert (seen & mirrored).sum() > 300 and (seen & ~mirrored).sum() > 2000
+    scene.render.engine = "STENCIL_PASSES"
+    for executor in ("REFERENCE", "GPU"):
+        scene.stencil_passes.executor = executor
+        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
+        _compare(cycles, ours, f"{output} on {executor}")
+        for where in (seen & mirrored, seen & ~mirrored):
+            assert np.mean(np.abs(ours[where] - cycles[where]).max(axis=1) < 0.005) > 0.95, executor
+
+
+def test_a_normal_of_the_geometry_node_lights_a_reflection_as_cycles(fresh, gpu_ready, tmp_path):
+    """A Diffuse BSDF whose Normal is the Geometry node's (normalised: a link) under a sun:
+    lit inside the mirror as Cycles lights the real cube (the real normal is carried back
+    to the reflection's world, where the reflected sun lights it)."""
+    bpy = fresh
+
+    def build(tree):
+        geometry = tree.nodes.new("ShaderNodeNewGeometry")
+        unit = tree.nodes.new("ShaderNodeVectorMath")
+        unit.operation = "NORMALIZE"
+        tree.links.new(geometry.outputs["Normal"], unit.inputs[0])
+        diffuse = tree.nodes.new("ShaderNodeBsdfDiffuse")
+        diffuse.inputs["Color"].default_value = (0.8, 0.8, 0.8, 1.0)
+        tree.links.new(unit.outputs[0], diffuse.inputs["Normal"])
+        return diffuse.outputs[0]
+
+    scene = mirror_rig_scene(bpy, node_material(bpy, "Lit", build))
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    sun.data.energy = 3.0
+    sun.rotation_euler = (math.radians(-55), 0.0, math.radians(25))  # onto the faces the mirror shows
+    scene.collection.objects.link(sun)
+    cycles, _ = both(bpy, tmp_path)
+    mirrored = ext("addon.bake").bake_frame(scene).mirror_mask > 0
+    lit = (cycles.max(axis=2) > 0.05) & mirrored
+    assert lit.sum() > 150
+    scene.render.engine = "STENCIL_PASSES"
+    for executor in ("REFERENCE", "GPU"):
+        scene.stencil_passes.executor = executor
+        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
+        ratio = ours[lit].sum(axis=1) / cycles[lit].sum(axis=1)
+        assert abs(np.median(ratio) - 1.0) < 0.03, (executor, np.median(ratio))
+        assert np.mean(np.abs(ratio - 1.0) <= 0.05) > 0.95, executor

@@ -241,7 +241,8 @@ def draw_calls(scene: SceneData, draw: DrawPass) -> list[DrawCall]:
             calls.append(DrawCall(pso, clip, attrs, distance, _lit_shader(mesh, lights, scene.camera.shading_eye,
                                                                           ambient, draw.alpha, m, scene.pixel_size,
                                                                           ray_state(scene.camera, draw.level,
-                                                                                    draw.ray_plane))))
+                                                                                    draw.ray_plane,
+                                                                                    draw.light_matrix))))
             continue
         attrs = world if attenuated is not None else np.broadcast_to(
             np.asarray(draw.color, dtype=np.float64), t.shape[:2] + (4,))

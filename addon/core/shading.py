@@ -46,14 +46,20 @@ LIGHT_PATH_OUTPUTS = {
     "Is Volume Scatter Ray": "zero", "Ray Length": "length", "Ray Depth": "depth", "Diffuse Depth": "zero",
     "Glossy Depth": "depth", "Transparent Depth": "zero", "Transmission Depth": "zero", "Portal Depth": "zero",
 }
-RAY_STATE_SIZE = 12
+
+# What a graph reads of a pass's rays and of the real world they meet (``ray_state``).
+RAY_STATE_SIZE = 28
 
 
-def ray_state(camera: Camera, level: int, plane: FloatArray | None) -> FloatArray:
-    """What a Light Path reads of a pass's rays (``RAY_STATE_SIZE`` floats, 3 rows): the
-    plane they last left (``DrawPass.ray_plane``, zero for camera rays); (level, the
-    camera's clip start, 1 for a reflection, 0); and the camera's axis as a row, whose dot
-    with (p, 1) is p's depth in front of the camera.
+def ray_state(camera: Camera, level: int, plane: FloatArray | None,
+              light_matrix: FloatArray | None = None) -> FloatArray:
+    """What a graph reads of a pass's rays (``RAY_STATE_SIZE`` floats, 7 rows): the plane
+    they last left (``DrawPass.ray_plane``, zero for camera rays); (level, the camera's
+    clip start, 1 for a reflection, 0); the camera's axis as a row, whose dot with (p, 1)
+    is p's depth in front of the camera; and (rows 3-6, row-major) the map from the
+    pass's world to the real one, where Cycles' rays meet the surface: inside a mirror
+    the inverse of the pass's ``light_matrix`` (orthogonal), else the identity
+    (``material_graph`` "real_pos", "real_dir").
 
     Ray Length as Cycles measures it: a camera ray starts on the near clip plane (at
     clip start / cos θ along it: ``camera_sample_perspective``), so it is
@@ -61,6 +67,10 @@ def ray_state(camera: Camera, level: int, plane: FloatArray | None) -> FloatArra
     camera; a reflected ray starts on its mirror: the part of the straight line from the
     eye to the mirrored point beyond ``plane``."""
     out = np.zeros(RAY_STATE_SIZE)
+    real = np.eye(4)
+    if level > 0 and light_matrix is not None:
+        real = np.linalg.inv(np.asarray(light_matrix, dtype=np.float64))
+    out[12:28] = real.reshape(-1)
     projection = np.asarray(camera.projection, dtype=np.float64)
     near = float(projection[2, 3] / projection[2, 2]) if projection[2, 2] != 0.0 else 0.0  # D3D z in [0, w]
     reflected = plane is not None and level > 0

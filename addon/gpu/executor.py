@@ -175,7 +175,9 @@ def scene_pass_block(scene: SceneData, draw: DrawPass, m: npt.NDArray[np.float64
     rows[row["eye"]] = scene.camera.shading_eye
     rows[row["ambient"]] = (*(scene.ambient if draw.ambient else (0.0, 0.0, 0.0)), 1.0)
     rows[row["camera_pixel"], 0] = scene.pixel_size
-    rows[row["ray_plane"]:row["ray_plane"] + 3] = ray_state(scene.camera, draw.level, draw.ray_plane).reshape(3, 4)
+    ray = ray_state(scene.camera, draw.level, draw.ray_plane, draw.light_matrix)
+    rows[row["ray_plane"]:row["ray_plane"] + 3] = ray[:12].reshape(3, 4)
+    rows[row["real_from_world"]:row["real_from_world"] + 4] = ray[12:].reshape(4, 4).T  # column-major
     # Whether a pass is lit and the lights' kinds are compiled into its shader.
     for i, light in enumerate(lights):
         axis = np.asarray(light.direction, dtype=np.float64)

@@ -466,6 +466,7 @@ SCENE_PASS_FIELDS: tuple[tuple[str, str, int], ...] = (
     ("ray_plane", "vec4", 1),        # the rays' last mirror (DrawPass.ray_plane; shading.ray_state)
     ("ray_info", "vec4", 1),         # level, clip start, 1 for a reflection
     ("ray_axis", "vec4", 1),         # the camera's axis: depth = dot(xyz, p) + w
+    ("real_from_world", "mat4", 1),  # the pass's world to the real one (ray_state)
     ("l_vec", "vec4", MAX_LIGHTS),   # lights as shadow_matrix vectors: (dir, 0) or (pos, 1)
     ("l_col", "vec4", MAX_LIGHTS),   # colour × intensity
     ("l_dir", "vec4", MAX_LIGHTS),   # spot axis, cos(size / 2)
