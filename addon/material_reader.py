@@ -760,7 +760,8 @@ class _Reader:
 
     def vector_displacement(self, node: bpy.types.Node) -> int:
         """A Vector Displacement node's vector, as Cycles' ``svm_node_vector_displacement``:
-        (Vector − Midlevel) × Scale, in World space as it is, in Object space through the
+        (Vector − Midlevel) × Scale, in World space as it is (inside a mirror, carried into
+        the reflection's world: ``virtual_vec``), in Object space through the
         object's linear map L (it scales with the object); in Tangent space along the
         render UV map's object-space tangent T, the normal in the object's space N and
         the bitangent normalize(N × T) × sign, then through L."""
@@ -772,7 +773,9 @@ class _Reader:
         vector = b.arith("*", b.arith("-", self.inp(node, "Vector", 3), midlevel), self.inp(node, "Scale", 1))
         if node.space == "TANGENT":
             return b.op("vdisp_tangent", [vector, self.attribute("otangent:"), b.op("normal", [], (), 3)], (), 3)
-        return b.op("obj_vec", [vector], (), 3) if node.space == "OBJECT" else vector
+        if node.space == "OBJECT":
+            return b.op("obj_vec", [vector], (), 3)
+        return b.op("virtual_vec", [vector], (), 3)  # a real-world vector, in the pass's world
 
     def mix(self, node: bpy.types.Node) -> int:
         b = self.b
@@ -1002,7 +1005,7 @@ _FRAME = [False]  # a frame's extraction is under way: materials are read once i
 # Graph operations whose vectors are in the pass's world (inside a mirror, the reflection's).
 # (Attributes are not: a tangent is read only by a Normal Map, listed.)
 _PASS_WORLD_OPS = frozenset({"normal", "view", "position", "bump", "normal_map", "vdisp_tangent", "obj_dir",
-                             "obj_vec", "virtual_dir"})
+                             "obj_vec", "virtual_dir", "virtual_vec"})
 # The frame's View Layer attribute lookup (``one_frame``): a name's RGBA, or None.
 _LAYER_ATTRIBUTE: list[Callable[[str], tuple[float, float, float, float] | None] | None] = [None]
 

@@ -213,3 +213,30 @@ def test_a_normal_of_the_geometry_node_lights_a_reflection_as_cycles(fresh, gpu_
         ratio = ours[lit].sum(axis=1) / cycles[lit].sum(axis=1)
         assert abs(np.median(ratio) - 1.0) < 0.03, (executor, np.median(ratio))
         assert np.mean(np.abs(ratio - 1.0) <= 0.05) > 0.95, executor
+
+
+def test_a_world_space_vector_displacement_in_a_mirror_as_cycles(fresh, gpu_ready, tmp_path):
+    """A World-space Vector Displacement (a noise colour) drawn as its bump: inside the
+    mirror its vector is the real world's, carried into the reflection's, so the
+    reflection is lit as Cycles lights the real cube (4.5 and later, as every bump test)."""
+    from test_textures import _bumps_as_cycles, _coord, _displaced, _tex
+
+    bpy = _bumps_as_cycles(fresh)
+    mat = _displaced(bpy, "ShaderNodeVectorDisplacement", "WORLD", 0.45, 0.4, lambda tree: (
+        _tex(tree, "ShaderNodeTexNoise", _coord(tree, "Generated"), Scale=2.5, Detail=1.0).outputs["Color"], "Vector"))
+    scene = mirror_rig_scene(bpy, mat)
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    sun.data.energy = 3.0
+    sun.rotation_euler = (math.radians(-55), 0.0, math.radians(25))  # onto the faces the mirror shows
+    scene.collection.objects.link(sun)
+    cycles, _ = both(bpy, tmp_path)
+    mirrored = ext("addon.bake").bake_frame(scene).mirror_mask > 0
+    lit = (cycles.max(axis=2) > 0.05) & mirrored
+    assert lit.sum() > 150
+    scene.render.engine = "STENCIL_PASSES"
+    for executor in ("REFERENCE", "GPU"):
+        scene.stencil_passes.executor = executor
+        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
+        ratio = ours[lit].sum(axis=1) / cycles[lit].sum(axis=1)
+        assert abs(np.median(ratio) - 1.0) < 0.03, (executor, np.median(ratio))
+        assert np.mean(np.abs(ratio - 1.0) <= 0.05) > 0.9, (executor, np.quantile(np.abs(ratio - 1.0), 0.9))

@@ -1253,12 +1253,14 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
         return inputs[k]
     if k == "light_path":
         return _light_path(str(p[0]), inputs)
-    if k in ("real_pos", "real_dir", "virtual_dir"):
+    if k in ("real_pos", "real_dir", "virtual_dir", "virtual_vec"):
         ray = inputs.get("ray")
         real = np.eye(4) if ray is None else np.asarray(ray, dtype=np.float64).reshape(-1)[12:28].reshape(4, 4)
         if k == "real_pos":  # the shaded point where Cycles' ray meets it
             return np.asarray(inputs["position"] @ real[:3, :3].T + real[:3, 3])
-        # A direction into the real world, or back (the map is orthogonal).
+        if k == "virtual_vec":  # a real-world vector in the pass's world (the map is orthogonal)
+            return np.asarray(np.asarray(a[0]) @ real[:3, :3])
+        # A direction into the real world, or back.
         return _normalize(np.asarray(a[0]) @ (real[:3, :3].T if k == "real_dir" else real[:3, :3]))
     if k == "obj_attr":  # slot p[0] of the object's attributes (vec4 each)
         values = inputs.get("object_attrs", np.zeros((1, 4 * MAX_OBJECT_ATTRIBUTES)))
@@ -2191,6 +2193,8 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
         return f"sp_normalize(mat3(sp.real_from_world) * {a[0]})"
     if k == "virtual_dir":
         return f"sp_normalize(transpose(mat3(sp.real_from_world)) * {a[0]})"
+    if k == "virtual_vec":
+        return f"(transpose(mat3(sp.real_from_world)) * {a[0]})"
     if k == "map_range":
         suffix = "3" if op.size == 3 else ""
         return f"sp_map_range{suffix}({', '.join(a)}, {('LINEAR', 'STEPPED', 'SMOOTHSTEP', 'SMOOTHERSTEP').index(p[0])})"
@@ -2439,7 +2443,7 @@ def glsl(graph: Graph) -> str:
 
 _VARYING = frozenset({"attr", "attr_at", "obj_dir", "obj_vec", "vdisp_tangent", "normal", "view", "sky_dir",
                       "position", "backfacing", "obj_info", "obj_attr", "light_path", "real_pos", "real_dir",
-                      "virtual_dir"})
+                      "virtual_dir", "virtual_vec"})
 
 
 class Builder:
