@@ -11,8 +11,8 @@ import math
 import numpy as np
 import pytest
 from conftest import ext, node_material
-from test_materials import both, rgb_of
-from test_mirror_rigs import plane_object, select
+from test_materials import both, lit_as_cycles, rgb_of
+from test_mirror_rigs import glossy_mirror, select
 from test_textures import _compare
 
 
@@ -70,20 +70,7 @@ def mirror_rig_scene(bpy, mat):
         cube.name = name
         cube.data.materials.append(mat)
         cubes.append(cube)
-    mirror = plane_object(bpy, "Mirror", 3.0, (0.0, 2.0, 1.2), (math.radians(90), 0, 0))
-    glossy = bpy.data.materials.new("Glossy")
-    if bpy.app.version < (5, 0, 0):
-        glossy.use_nodes = True
-    nodes = glossy.node_tree.nodes
-    nodes.clear()
-    shader = nodes.new("ShaderNodeBsdfGlossy" if "ShaderNodeBsdfGlossy" in dir(bpy.types) else "ShaderNodeBsdfAnisotropic")
-    shader.inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
-    shader.inputs["Roughness"].default_value = 0.0
-    out = nodes.new("ShaderNodeOutputMaterial")
-    glossy.node_tree.links.new(shader.outputs[0], out.inputs["Surface"])
-    mirror.data.materials.append(glossy)
-    mirror.visible_shadow = False
-    mirror.stencil_passes.mirror_alpha = 0.0
+    mirror = glossy_mirror(bpy)
     bpy.ops.object.camera_add(location=(0.4, -6.0, 1.8), rotation=(math.radians(86), 0, math.radians(3)))
     scene.camera = bpy.context.active_object
     scene.camera.data.clip_start = 0.5  # a camera ray's length starts there, as Cycles measures it
@@ -181,6 +168,20 @@ def test_geometry_in_a_mirror_is_the_real_objects(fresh, gpu_ready, tmp_path, ou
             assert np.mean(np.abs(ours[where] - cycles[where]).max(axis=1) < 0.005) > 0.95, executor
 
 
+def _sunlit_reflection(bpy, scene, tmp_path):
+    """``mirror_rig_scene`` lit by a sun onto the faces the mirror shows: Cycles' render and
+    the mirror's lit pixels (enough to compare), the engine set back to Stencil Passes."""
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    sun.data.energy = 3.0
+    sun.rotation_euler = (math.radians(-55), 0.0, math.radians(25))
+    scene.collection.objects.link(sun)
+    cycles, _ = both(bpy, tmp_path)
+    lit = (cycles.max(axis=2) > 0.05) & (ext("addon.bake").bake_frame(scene).mirror_mask > 0)
+    assert lit.sum() > 150
+    scene.render.engine = "STENCIL_PASSES"
+    return cycles, lit
+
+
 def test_a_normal_of_the_geometry_node_lights_a_reflection_as_cycles(fresh, gpu_ready, tmp_path):
     """A Diffuse BSDF whose Normal is the Geometry node's (normalised: a link) under a sun:
     lit inside the mirror as Cycles lights the real cube (the real normal is carried back
@@ -198,21 +199,8 @@ def test_a_normal_of_the_geometry_node_lights_a_reflection_as_cycles(fresh, gpu_
         return diffuse.outputs[0]
 
     scene = mirror_rig_scene(bpy, node_material(bpy, "Lit", build))
-    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
-    sun.data.energy = 3.0
-    sun.rotation_euler = (math.radians(-55), 0.0, math.radians(25))  # onto the faces the mirror shows
-    scene.collection.objects.link(sun)
-    cycles, _ = both(bpy, tmp_path)
-    mirrored = ext("addon.bake").bake_frame(scene).mirror_mask > 0
-    lit = (cycles.max(axis=2) > 0.05) & mirrored
-    assert lit.sum() > 150
-    scene.render.engine = "STENCIL_PASSES"
-    for executor in ("REFERENCE", "GPU"):
-        scene.stencil_passes.executor = executor
-        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
-        ratio = ours[lit].sum(axis=1) / cycles[lit].sum(axis=1)
-        assert abs(np.median(ratio) - 1.0) < 0.03, (executor, np.median(ratio))
-        assert np.mean(np.abs(ratio - 1.0) <= 0.05) > 0.95, executor
+    cycles, lit = _sunlit_reflection(bpy, scene, tmp_path)
+    lit_as_cycles(bpy, scene, tmp_path, cycles, lit)
 
 
 def test_a_world_space_vector_displacement_in_a_mirror_as_cycles(fresh, gpu_ready, tmp_path):
@@ -225,18 +213,5 @@ def test_a_world_space_vector_displacement_in_a_mirror_as_cycles(fresh, gpu_read
     mat = _displaced(bpy, "ShaderNodeVectorDisplacement", "WORLD", 0.45, 0.4, lambda tree: (
         _tex(tree, "ShaderNodeTexNoise", _coord(tree, "Generated"), Scale=2.5, Detail=1.0).outputs["Color"], "Vector"))
     scene = mirror_rig_scene(bpy, mat)
-    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
-    sun.data.energy = 3.0
-    sun.rotation_euler = (math.radians(-55), 0.0, math.radians(25))  # onto the faces the mirror shows
-    scene.collection.objects.link(sun)
-    cycles, _ = both(bpy, tmp_path)
-    mirrored = ext("addon.bake").bake_frame(scene).mirror_mask > 0
-    lit = (cycles.max(axis=2) > 0.05) & mirrored
-    assert lit.sum() > 150
-    scene.render.engine = "STENCIL_PASSES"
-    for executor in ("REFERENCE", "GPU"):
-        scene.stencil_passes.executor = executor
-        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
-        ratio = ours[lit].sum(axis=1) / cycles[lit].sum(axis=1)
-        assert abs(np.median(ratio) - 1.0) < 0.03, (executor, np.median(ratio))
-        assert np.mean(np.abs(ratio - 1.0) <= 0.05) > 0.9, (executor, np.quantile(np.abs(ratio - 1.0), 0.9))
+    cycles, lit = _sunlit_reflection(bpy, scene, tmp_path)
+    lit_as_cycles(bpy, scene, tmp_path, cycles, lit)

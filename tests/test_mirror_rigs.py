@@ -387,20 +387,9 @@ def test_frame_changes_reread_only_what_moves_and_renders_follow(room, gpu_ready
     assert diff1.sum() > 20 and diff2.sum() > 20 and not np.array_equal(diff1, diff2)
 
 
-def test_the_mirror_shows_what_a_cycles_mirror_shows(fresh, gpu_ready, tmp_path):
-    """Against Cycles (a perfect glossy mirror, flat emission colours, 1 sample at pixel
-    centres): inside the baked mirror mask, the same object is seen in the same pixel."""
-    bpy = fresh
-    scene = bpy.context.scene
-    colours = {"Red": (1.0, 0.0, 0.0), "Green": (0.0, 1.0, 0.0), "Blue": (0.0, 0.0, 1.0)}
-    places = {"Red": (-0.8, -0.5, 1.0), "Green": (0.6, -1.5, 0.6), "Blue": (0.2, 0.5, 1.6)}
-    for name, rgb in colours.items():
-        bpy.ops.mesh.primitive_cube_add(size=0.7, location=places[name], rotation=(0.3, 0.2, 0.5))
-        obj = bpy.context.active_object
-        obj.name = name
-        mat = emissive(bpy, name, rgb)
-        mat.diffuse_color = (*rgb, 1.0)
-        obj.data.materials.append(mat)
+def glossy_mirror(bpy):
+    """A 3 m vertical mirror at y = 2 of a perfect glossy material (Cycles' mirror), cast
+    no shadow, its stencil surface fully transparent over its reflection."""
     mirror = plane_object(bpy, "Mirror", 3.0, (0.0, 2.0, 1.2), (math.radians(90), 0, 0))
     glossy = bpy.data.materials.new("Glossy")
     if bpy.app.version < (5, 0, 0):
@@ -415,6 +404,24 @@ def test_the_mirror_shows_what_a_cycles_mirror_shows(fresh, gpu_ready, tmp_path)
     mirror.data.materials.append(glossy)
     mirror.visible_shadow = False
     mirror.stencil_passes.mirror_alpha = 0.0
+    return mirror
+
+
+def test_the_mirror_shows_what_a_cycles_mirror_shows(fresh, gpu_ready, tmp_path):
+    """Against Cycles (a perfect glossy mirror, flat emission colours, 1 sample at pixel
+    centres): inside the baked mirror mask, the same object is seen in the same pixel."""
+    bpy = fresh
+    scene = bpy.context.scene
+    colours = {"Red": (1.0, 0.0, 0.0), "Green": (0.0, 1.0, 0.0), "Blue": (0.0, 0.0, 1.0)}
+    places = {"Red": (-0.8, -0.5, 1.0), "Green": (0.6, -1.5, 0.6), "Blue": (0.2, 0.5, 1.6)}
+    for name, rgb in colours.items():
+        bpy.ops.mesh.primitive_cube_add(size=0.7, location=places[name], rotation=(0.3, 0.2, 0.5))
+        obj = bpy.context.active_object
+        obj.name = name
+        mat = emissive(bpy, name, rgb)
+        mat.diffuse_color = (*rgb, 1.0)
+        obj.data.materials.append(mat)
+    mirror = glossy_mirror(bpy)
     bpy.ops.object.camera_add(location=(0.4, -6.0, 1.8), rotation=(math.radians(86), 0, math.radians(3)))
     scene.camera = bpy.context.active_object
     scene.world = bpy.data.worlds.new("World")
