@@ -777,7 +777,7 @@ def _keyed(fingerprint: tuple[object, ...], names: tuple[str, ...]) -> tuple[obj
 
 # The graph operations that read the mesh's object: its linear map (an Object- or
 # Tangent-space displacement) or its Object Info.
-OBJECT_SPACE_OPS = ("obj_dir", "obj_vec", "vdisp_tangent")
+OBJECT_SPACE_OPS = ("obj_dir", "obj_vec", "vdisp_tangent", "obj_normal")
 OBJECT_INFO_OPS = ("obj_info",)
 
 

@@ -279,6 +279,8 @@ class _Reader:
                                   "stencil render reads")
             uv = b.op("equirect", [self.inp(node, "Vector", 3, "generated")], (), 3)
             return self.image(node, uv, out, "REPEAT")
+        if kind == "TEX_COORD" and out in ("Normal", "Camera", "Window", "Reflection"):
+            return self.texture_coordinate(out)
         if kind == "TEX_COORD":
             name = _TEXCOORD_ATTRIBUTES.get(out)
             if name is None or (out == "Object" and node.object is not None):
@@ -658,6 +660,21 @@ class _Reader:
         if node.space == "OBJECT":  # the normal into the object's space, the vector back out
             normal = b.op("obj_dir", [normal], (), 3)
         return b.arith("*", normal, amount)
+
+    def texture_coordinate(self, out: str) -> int:
+        """A Texture Coordinate output Cycles computes from the shaded point
+        (``svm_node_tex_coord``), at the real point inside a mirror (``real_pos``): Normal,
+        the shading normal in object space (normalize(Lᵀ N)); Camera, the point in
+        camera space; Window, its place in the frame (0 to 1, z 0); Reflection, the
+        incoming direction mirrored about the normal, in world space."""
+        b = self.b
+        normal = self.surface_normal()
+        if out == "Normal":
+            return b.op("obj_normal", [normal], (), 3)
+        if out == "Reflection":
+            return b.op("reflect_dir", [b.op("real_dir", [normal], (), 3),
+                                        b.op("real_dir", [b.op("view", [], (), 3)], (), 3)], (), 3)
+        return b.op("texco_camera" if out == "Camera" else "texco_window", [], (), 3)
 
     def light_path(self, node: bpy.types.Node, out: str) -> int:
         """A Light Path output as the ray that sees the surface (``LIGHT_PATH_OUTPUTS``):

@@ -59,7 +59,7 @@ def _world_by_ray(bpy):
 
 
 def mirror_rig_scene(bpy, mat):
-    """Three cubes of ``mat`` before a perfect glossy mirror with a mirror rig, seen by a
+    """Three cubes of ``mat`` (one scaled) before a perfect glossy mirror with a mirror rig, seen by a
     camera whose clip start is 0.5; the rig's reflections hidden from Cycles, which sees
     the cubes through its glossy mirror."""
     scene = bpy.context.scene
@@ -70,6 +70,7 @@ def mirror_rig_scene(bpy, mat):
         cube.name = name
         cube.data.materials.append(mat)
         cubes.append(cube)
+    cubes[1].scale = (1.3, 0.8, 1.0)  # an object-space normal is not a unit vector then
     mirror = glossy_mirror(bpy)
     bpy.ops.object.camera_add(location=(0.4, -6.0, 1.8), rotation=(math.radians(86), 0, math.radians(3)))
     scene.camera = bpy.context.active_object
@@ -132,13 +133,13 @@ def test_is_shadow_ray_reads_zero_with_a_warning(fresh):
     assert any("Is Shadow Ray" in w and "planar shadows" in w for w in warnings), warnings
 
 
-def _geometry_glow(output):
-    """Emission of 0.3 · the Geometry node's ``output`` + 0.5."""
+def _vector_glow(kind, output):
+    """Emission of 0.3 · the ``output`` of a ``kind`` node (Geometry, Texture Coordinate) + 0.5."""
     def build(tree):
-        geometry = tree.nodes.new("ShaderNodeNewGeometry")
+        source = tree.nodes.new(kind)
         scaled = tree.nodes.new("ShaderNodeVectorMath")
         scaled.operation = "MULTIPLY_ADD"
-        tree.links.new(geometry.outputs[output], scaled.inputs[0])
+        tree.links.new(source.outputs[output], scaled.inputs[0])
         scaled.inputs[1].default_value = (0.3, 0.3, 0.3)
         scaled.inputs[2].default_value = (0.5, 0.5, 0.5)
         emit = tree.nodes.new("ShaderNodeEmission")
@@ -148,17 +149,23 @@ def _geometry_glow(output):
     return build
 
 
-@pytest.mark.parametrize("output", ["Position", "Normal", "Incoming"])
-def test_geometry_in_a_mirror_is_the_real_objects(fresh, gpu_ready, tmp_path, output):
-    """Inside a mirror the Geometry node gives what Cycles' reflected ray meets: the real
-    cube's position, normal and incoming direction, not its reflection's (they were the
-    reflection's: no mirrored pixel matched)."""
+@pytest.mark.parametrize("kind, output", [
+    ("ShaderNodeNewGeometry", "Position"), ("ShaderNodeNewGeometry", "Normal"), ("ShaderNodeNewGeometry", "Incoming"),
+    ("ShaderNodeTexCoord", "Camera"), ("ShaderNodeTexCoord", "Window"), ("ShaderNodeTexCoord", "Reflection"),
+    ("ShaderNodeTexCoord", "Normal")])
+def test_vectors_of_the_shaded_point_as_cycles_directly_and_in_a_mirror(fresh, gpu_ready, tmp_path, kind, output):
+    """The Geometry node's Position, Normal and Incoming and the Texture Coordinate's
+    Camera, Window, Reflection and Normal, as Cycles computes them, seen directly and
+    inside a mirror, where they are what Cycles' reflected ray meets: the real cube's
+    point, normal and incoming direction, not its reflection's (the Geometry outputs were
+    the reflection's: no mirrored pixel matched)."""
     bpy = fresh
-    scene = mirror_rig_scene(bpy, node_material(bpy, output, _geometry_glow(output)))
+    scene = mirror_rig_scene(bpy, node_material(bpy, output, _vector_glow(kind, output)))
     cycles, _ = both(bpy, tmp_path)
     mirrored = ext("addon.bake").bake_frame(scene).mirror_mask > 0
     seen = cycles.max(axis=2) > 0.01
     assert (seen & mirrored).sum() > 300 and (seen & ~mirrored).sum() > 2000
+    assert np.ptp(cycles[seen & mirrored], axis=0).max() > 0.05  # the vectors vary there (a test that can fail)
     scene.render.engine = "STENCIL_PASSES"
     for executor in ("REFERENCE", "GPU"):
         scene.stencil_passes.executor = executor

@@ -1253,9 +1253,23 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
         return inputs[k]
     if k == "light_path":
         return _light_path(str(p[0]), inputs)
+    if k == "reflect_dir":  # Cycles' Reflection: 2 (N · I) N − I
+        return np.asarray(2.0 * np.einsum("ij,ij->i", a[0], a[1])[:, None] * a[0] - a[1])
+    if k == "obj_normal":  # normalize(Lᵀ N): the normal in the object's space (object_inverse_normal_transform)
+        return _normalize(np.asarray(np.asarray(a[0]) @ inputs.get("object_linear", np.eye(3))))
+    if k in ("texco_camera", "texco_window"):
+        ray = np.asarray(inputs["ray"], dtype=np.float64).reshape(-1)
+        real = ray[12:28].reshape(4, 4)
+        point = inputs["position"] @ real[:3, :3].T + real[:3, 3]
+        if k == "texco_camera":  # Cycles' camera space looks along +Z
+            return np.asarray((point @ ray[28:44].reshape(4, 4)[:3, :3].T + ray[28:44].reshape(4, 4)[:3, 3])
+                              * np.array([1.0, 1.0, -1.0]))
+        clip = point @ ray[44:60].reshape(4, 4)[:, :3].T + ray[44:60].reshape(4, 4)[:, 3]
+        w = np.where(clip[:, 3] != 0.0, clip[:, 3], 1e-30)
+        return np.stack([clip[:, 0] / w * 0.5 + 0.5, clip[:, 1] / w * 0.5 + 0.5, np.zeros(w.shape)], axis=1)
     if k in ("real_pos", "real_dir", "virtual_dir", "virtual_vec"):
-        ray = inputs.get("ray")
-        real = np.eye(4) if ray is None else np.asarray(ray, dtype=np.float64).reshape(-1)[12:28].reshape(4, 4)
+        state = inputs.get("ray")
+        real = np.eye(4) if state is None else np.asarray(state, dtype=np.float64).reshape(-1)[12:28].reshape(4, 4)
         if k == "real_pos":  # the shaded point where Cycles' ray meets it
             return np.asarray(inputs["position"] @ real[:3, :3].T + real[:3, 3])
         if k == "virtual_vec":  # a real-world vector in the pass's world (the map is orthogonal)
@@ -1522,6 +1536,7 @@ vec3 sp_normalize(vec3 v) { float n = length(v); return n > 0.0 ? v / n : vec3(0
 mat3 sp_object_linear() { return mat3(sp.world_from_source) * mat3(sp.object_linear); }  /* as this draw carries it */
 vec3 sp_obj_dir(vec3 n) { mat3 l = sp_object_linear(); return l * sp_normalize(transpose(l) * n); }  /* L · normalize(Lᵀ n) */
 vec3 sp_obj_vec(vec3 v) { return sp_object_linear() * v; }  /* L · v */
+vec3 sp_window(vec4 c) { float w = c.w != 0.0 ? c.w : 1e-30; return vec3(c.xy / w * 0.5 + 0.5, 0.0); }
 vec3 sp_vdisp_tangent(vec3 d, vec4 t, vec3 n) {  /* _vector_displacement_tangent */
   mat3 l = sp_object_linear();
   vec3 no = sp_normalize(transpose(l) * n);
@@ -2195,6 +2210,14 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
         return f"sp_normalize(transpose(mat3(sp.real_from_world)) * {a[0]})"
     if k == "virtual_vec":
         return f"(transpose(mat3(sp.real_from_world)) * {a[0]})"
+    if k == "reflect_dir":
+        return f"(2.0 * dot({a[0]}, {a[1]}) * {a[0]} - {a[1]})"
+    if k == "obj_normal":
+        return f"sp_normalize(transpose(sp_object_linear()) * {a[0]})"
+    if k == "texco_camera":
+        return "((sp.camera_view * (sp.real_from_world * vec4(p, 1.0))).xyz * vec3(1.0, 1.0, -1.0))"
+    if k == "texco_window":
+        return "sp_window(sp.camera_clip * (sp.real_from_world * vec4(p, 1.0)))"
     if k == "map_range":
         suffix = "3" if op.size == 3 else ""
         return f"sp_map_range{suffix}({', '.join(a)}, {('LINEAR', 'STEPPED', 'SMOOTHSTEP', 'SMOOTHERSTEP').index(p[0])})"
@@ -2443,7 +2466,7 @@ def glsl(graph: Graph) -> str:
 
 _VARYING = frozenset({"attr", "attr_at", "obj_dir", "obj_vec", "vdisp_tangent", "normal", "view", "sky_dir",
                       "position", "backfacing", "obj_info", "obj_attr", "light_path", "real_pos", "real_dir",
-                      "virtual_dir", "virtual_vec"})
+                      "virtual_dir", "virtual_vec", "reflect_dir", "obj_normal", "texco_camera", "texco_window"})
 
 
 class Builder:

@@ -48,18 +48,19 @@ LIGHT_PATH_OUTPUTS = {
 }
 
 # What a graph reads of a pass's rays and of the real world they meet (``ray_state``).
-RAY_STATE_SIZE = 28
+RAY_STATE_SIZE = 60
 
 
 def ray_state(camera: Camera, level: int, plane: FloatArray | None,
               light_matrix: FloatArray | None = None) -> FloatArray:
-    """What a graph reads of a pass's rays (``RAY_STATE_SIZE`` floats, 7 rows): the plane
+    """What a graph reads of a pass's rays (``RAY_STATE_SIZE`` floats, 15 rows): the plane
     they last left (``DrawPass.ray_plane``, zero for camera rays); (level, the camera's
     clip start, 1 for a reflection, 0); the camera's axis as a row, whose dot with (p, 1)
     is p's depth in front of the camera; and (rows 3-6, row-major) the map from the
     pass's world to the real one, where Cycles' rays meet the surface: inside a mirror
     the inverse of the pass's ``light_matrix`` (orthogonal), else the identity
-    (``material_graph`` "real_pos", "real_dir").
+    (``material_graph`` "real_pos", "real_dir"); then (rows 7-10 and 11-14, row-major) the
+    camera's view (world to camera) and view-projection (world to D3D clip space).
 
     Ray Length as Cycles measures it: a camera ray starts on the near clip plane (at
     clip start / cos θ along it: ``camera_sample_perspective``), so it is
@@ -71,6 +72,8 @@ def ray_state(camera: Camera, level: int, plane: FloatArray | None,
     if level > 0 and light_matrix is not None:
         real = np.linalg.inv(np.asarray(light_matrix, dtype=np.float64))
     out[12:28] = real.reshape(-1)
+    out[28:44] = np.asarray(camera.view, dtype=np.float64).reshape(-1)
+    out[44:60] = np.asarray(camera.view_projection, dtype=np.float64).reshape(-1)
     projection = np.asarray(camera.projection, dtype=np.float64)
     near = float(projection[2, 3] / projection[2, 2]) if projection[2, 2] != 0.0 else 0.0  # D3D z in [0, w]
     reflected = plane is not None and level > 0

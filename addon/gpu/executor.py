@@ -177,7 +177,8 @@ def scene_pass_block(scene: SceneData, draw: DrawPass, m: npt.NDArray[np.float64
     rows[row["camera_pixel"], 0] = scene.pixel_size
     ray = ray_state(scene.camera, draw.level, draw.ray_plane, draw.light_matrix)
     rows[row["ray_plane"]:row["ray_plane"] + 3] = ray[:12].reshape(3, 4)
-    rows[row["real_from_world"]:row["real_from_world"] + 4] = ray[12:].reshape(4, 4).T  # column-major
+    for name, at in (("real_from_world", 12), ("camera_view", 28), ("camera_clip", 44)):
+        rows[row[name]:row[name] + 4] = ray[at:at + 16].reshape(4, 4).T  # column-major
     # Whether a pass is lit and the lights' kinds are compiled into its shader.
     for i, light in enumerate(lights):
         axis = np.asarray(light.direction, dtype=np.float64)

@@ -467,6 +467,8 @@ SCENE_PASS_FIELDS: tuple[tuple[str, str, int], ...] = (
     ("ray_info", "vec4", 1),         # level, clip start, 1 for a reflection
     ("ray_axis", "vec4", 1),         # the camera's axis: depth = dot(xyz, p) + w
     ("real_from_world", "mat4", 1),  # the pass's world to the real one (ray_state)
+    ("camera_view", "mat4", 1),      # the camera's world to camera space
+    ("camera_clip", "mat4", 1),      # the camera's world to clip space (D3D)
     ("l_vec", "vec4", MAX_LIGHTS),   # lights as shadow_matrix vectors: (dir, 0) or (pos, 1)
     ("l_col", "vec4", MAX_LIGHTS),   # colour × intensity
     ("l_dir", "vec4", MAX_LIGHTS),   # spot axis, cos(size / 2)
