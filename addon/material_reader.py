@@ -281,6 +281,17 @@ class _Reader:
             return self.image(node, uv, out, "REPEAT")
         if kind == "TEX_COORD" and out in ("Normal", "Camera", "Window", "Reflection"):
             return self.texture_coordinate(out)
+        if kind == "CAMERA" and not self.world:
+            # Cycles' svm_node_camera: the point in camera space (+Z forward), normalised,
+            # its z and its length; the real point inside a mirror.
+            point = b.op("texco_camera", [], (), 3)
+            if out not in ("View Vector", "View Z Depth", "View Distance"):
+                raise Unsupported(f"the {out} output of '{node.name}' is not one the stencil render reads")
+            if out == "View Z Depth":
+                return b.op("swz", [point], (2,), 1)
+            zero = self.zero3
+            return b.op("vmath", [point, zero, zero, b.const(1.0)], ("NORMALIZE" if out == "View Vector" else "LENGTH",),
+                        3 if out == "View Vector" else 1)
         if kind == "TEX_COORD":
             name = _TEXCOORD_ATTRIBUTES.get(out)
             if name is None or (out == "Object" and node.object is not None):

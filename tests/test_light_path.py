@@ -152,10 +152,11 @@ def _vector_glow(kind, output):
 @pytest.mark.parametrize("kind, output", [
     ("ShaderNodeNewGeometry", "Position"), ("ShaderNodeNewGeometry", "Normal"), ("ShaderNodeNewGeometry", "Incoming"),
     ("ShaderNodeTexCoord", "Camera"), ("ShaderNodeTexCoord", "Window"), ("ShaderNodeTexCoord", "Reflection"),
-    ("ShaderNodeTexCoord", "Normal")])
+    ("ShaderNodeTexCoord", "Normal"), ("ShaderNodeCameraData", "View Vector"), ("ShaderNodeCameraData", "View Z Depth"),
+    ("ShaderNodeCameraData", "View Distance")])
 def test_vectors_of_the_shaded_point_as_cycles_directly_and_in_a_mirror(fresh, gpu_ready, tmp_path, kind, output):
-    """The Geometry node's Position, Normal and Incoming and the Texture Coordinate's
-    Camera, Window, Reflection and Normal, as Cycles computes them, seen directly and
+    """The Geometry node's Position, Normal and Incoming, the Texture Coordinate's Camera,
+    Window, Reflection and Normal and the Camera Data, as Cycles computes them, seen directly and
     inside a mirror, where they are what Cycles' reflected ray meets: the real cube's
     point, normal and incoming direction, not its reflection's (the Geometry outputs were
     the reflection's: no mirrored pixel matched)."""
