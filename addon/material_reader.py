@@ -420,7 +420,7 @@ class _Reader:
             looked = b.op("lut", [self.inp(node, "Fac", 1)],
                           (table, ramp.interpolation != "CONSTANT", False, 0.0, 1.0, "ramp"), 4)
             return b.op("swz", [looked], (3,), 1) if out == "Alpha" else b.op("swz", [looked], (0, 1, 2), 3)
-        if kind == "CURVE_RGB":
+        if kind in ("CURVE_RGB", "CURVE_VEC", "CURVE_FLOAT"):
             return self.curves(node)
         if kind == "HUE_SAT":
             return b.op("hsv", [self.inp(node, "Hue", 1), self.inp(node, "Saturation", 1), self.inp(node, "Value", 1),
@@ -825,9 +825,16 @@ class _Reader:
         return b.op("mix", [t, x, y], (blend, data == "RGBA" and bool(node.clamp_result)), size)
 
     def curves(self, node: bpy.types.Node) -> int:
+        """RGB, Vector and Float Curves as Cycles' svm_node_curves / svm_node_curve: each
+        channel looked up in a 256-entry table of its curve (after the combined curve for
+        RGB) over the curves' x range, extrapolated or not as the mapping says, mixed with
+        the input by Factor."""
         b = self.b
         mapping = node.mapping
         curves = list(mapping.curves)
+        kind = node.type
+        if kind != "CURVE_RGB":
+            return self.vector_or_float_curves(node, curves)
         xs = [p.location[0] for c in curves for p in c.points]
         lo, hi = (min(xs), max(xs)) if xs else (0.0, 1.0)
         span = hi - lo if hi > lo else 1.0
@@ -851,6 +858,37 @@ class _Reader:
         looked = b.op("lut", [colour], (table, True, mapping.extend == "EXTRAPOLATED", lo, span, "rgb"), 3)
         fac = self.inp(node, "Fac", 1)
         return b.op("mix", [fac, colour, looked], ("MIX", False), 3)
+
+    def vector_or_float_curves(self, node: bpy.types.Node, curves: list[Any]) -> int:
+        """``curves`` of a Vector Curves (3 curves, X Y Z) or Float Curve (1) node."""
+        b = self.b
+        mapping = node.mapping
+        xs = [p.location[0] for c in curves for p in c.points]
+        lo, hi = (min(xs), max(xs)) if xs else (0.0, 1.0)
+        span = hi - lo if hi > lo else 1.0
+        key = (node.type, mapping.extend, tuple(tuple((tuple(p.location), p.handle_type) for p in c.points)
+                                                for c in curves))
+        texture = _CURVES.get(key)
+        if texture is None:
+            mapping.initialize()
+            rows = np.ones((LUT_SIZE, 4), dtype=np.float32)
+            for i in range(LUT_SIZE):
+                t = lo + i / (LUT_SIZE - 1) * span
+                for ch in range(3):
+                    rows[i, ch] = mapping.evaluate(curves[min(ch, len(curves) - 1)], t)
+            if len(_CURVES) > 256:
+                _CURVES.clear()
+            texture = _CURVES[key] = _table(rows)
+        table = b.texture(texture)
+        extend = mapping.extend == "EXTRAPOLATED"
+        fac = self.inp(node, next((s.identifier for s in node.inputs if s.identifier in ("Fac", "Factor")), "Fac"), 1)
+        if node.type == "CURVE_VEC":
+            vector = self.inp(node, "Vector", 3)
+            looked = b.op("lut", [vector], (table, True, extend, lo, span, "rgb"), 3)
+            return b.op("mix", [fac, vector, looked], ("MIX", False), 3)
+        value = self.inp(node, "Value", 1)
+        looked = b.op("swz", [b.op("lut", [value], (table, True, extend, lo, span, "ramp"), 4)], (0,), 1)
+        return b.arith("+", value, b.arith("*", fac, b.arith("-", looked, value)))
 
     # -- closures ----------------------------------------------------------------------
     def closure(self, node: bpy.types.Node, depth: int = 0) -> _Closure:

@@ -157,6 +157,35 @@ def curves(tree):
     return node.outputs[0]
 
 
+def vector_curves(tree):
+    """Each axis of the Generated vector through its own curve (inside the curves' clip
+    range, -1 to 1: a point added, an end lowered, an end moved in), Factor 0.8."""
+    node = tree.nodes.new("ShaderNodeVectorCurve")
+    x, y, z = node.mapping.curves
+    x.points.new(0.3, 0.8)
+    y.points[1].location = (1.0, 0.5)
+    z.points[0].location = (-0.2, 0.3)
+    node.mapping.update()
+    node.inputs[0].default_value = 0.8
+    tree.links.new(_coord(tree, "Generated"), node.inputs["Vector"])
+    return node.outputs[0]
+
+
+def float_curve(tree):
+    """The UV's u through a Float Curve with a bump (clipped extension), Factor 1."""
+    node = tree.nodes.new("ShaderNodeFloatCurve")
+    node.mapping.curves[0].points.new(0.5, 0.9)
+    node.mapping.extend = "HORIZONTAL"
+    node.mapping.update()
+    split = tree.nodes.new("ShaderNodeSeparateXYZ")
+    tree.links.new(_coord(tree, "UV"), split.inputs[0])
+    tree.links.new(_math(tree, "MULTIPLY_ADD", split.outputs["X"], 1.4, -0.2), node.inputs["Value"])
+    combine = tree.nodes.new("ShaderNodeCombineXYZ")
+    tree.links.new(node.outputs[0], combine.inputs[0])
+    tree.links.new(split.outputs["Y"], combine.inputs[1])
+    return combine.outputs[0]
+
+
 def maths(tree):
     sep = tree.nodes.new("ShaderNodeSeparateXYZ")
     tree.links.new(_coord(tree, "Object"), sep.inputs[0])
@@ -655,7 +684,7 @@ def light_path_orthographic(tree):
 
 GRAPHS = [checker_uv, checker_generated, brick_uv, brick_squashed_object, gradient_mapped,
           gradient_radial_constant_ramp, wave_rings, wave_bands, wave_distorted,
-          colour_chain, curves, maths, attributes,
+          colour_chain, curves, vector_curves, float_curve, maths, attributes,
           blends_and_uv_map, image_closest_clip, image_linear_mirror, image_cubic_repeat,
           image_smart_extend, group, voronoi_cells,
           voronoi_distance_manhattan, noise_colour, noise_fac_ramp, noise_multifractal, noise_hetero_terrain,
