@@ -777,8 +777,8 @@ def _keyed(fingerprint: tuple[object, ...], names: tuple[str, ...]) -> tuple[obj
 
 # The graph operations that read the mesh's object: its linear map (an Object- or
 # Tangent-space displacement) or its Object Info.
-OBJECT_SPACE_OPS = ("obj_dir", "obj_vec", "vdisp_tangent", "obj_normal")
-OBJECT_INFO_OPS = ("obj_info",)
+OBJECT_SPACE_OPS = ("obj_dir", "obj_vec", "vdisp_tangent", "obj_normal", "vtransform")
+OBJECT_INFO_OPS = ("obj_info", "vtransform")
 
 
 def _reads(materials: list[bpy.types.Material | None], kinds: tuple[str, ...]) -> bool:

@@ -281,6 +281,11 @@ class _Reader:
             return self.image(node, uv, out, "REPEAT")
         if kind == "TEX_COORD" and out in ("Normal", "Camera", "Window", "Reflection"):
             return self.texture_coordinate(out)
+        if kind == "VECT_TRANSFORM" and not self.world:
+            # Cycles' svm_node_vector_transform between World (the real world inside a
+            # mirror), Object and Camera space, of a Point, Vector or Normal.
+            return b.op("vtransform", [self.inp(node, "Vector", 3)],
+                        (node.vector_type, node.convert_from, node.convert_to), 3)
         if kind == "CAMERA" and not self.world:
             # Cycles' svm_node_camera: the point in camera space (+Z forward), normalised,
             # its z and its length; the real point inside a mirror.
@@ -735,7 +740,9 @@ class _Reader:
                 continue
             seen.add(i)
             op = ops[i]
-            if op.kind in ("real_pos", "real_dir"):
+            if op.kind == "vtransform":  # its result is in the space it converts to
+                real = real or op.params[2] == "WORLD"
+            elif op.kind in ("real_pos", "real_dir"):
                 real = True
             elif op.kind in _PASS_WORLD_OPS:
                 return False

@@ -223,3 +223,59 @@ def test_a_world_space_vector_displacement_in_a_mirror_as_cycles(fresh, gpu_read
     scene = mirror_rig_scene(bpy, mat)
     cycles, lit = _sunlit_reflection(bpy, scene, tmp_path)
     lit_as_cycles(bpy, scene, tmp_path, cycles, lit)
+
+
+def _transformed_glow(kind, source, target, feed):
+    """Emission of 0.3 · a Vector Transform (``kind`` from ``source`` to ``target``) of
+    ``feed(tree)`` (a socket, or a constant vector) + 0.5."""
+    def build(tree):
+        node = tree.nodes.new("ShaderNodeVectorTransform")
+        node.vector_type, node.convert_from, node.convert_to = kind, source, target
+        fed = feed(tree)
+        if isinstance(fed, tuple):
+            node.inputs["Vector"].default_value = fed
+        else:
+            tree.links.new(fed, node.inputs["Vector"])
+        scaled = tree.nodes.new("ShaderNodeVectorMath")
+        scaled.operation = "MULTIPLY_ADD"
+        tree.links.new(node.outputs[0], scaled.inputs[0])
+        scaled.inputs[1].default_value = (0.3, 0.3, 0.3)
+        scaled.inputs[2].default_value = (0.5, 0.5, 0.5)
+        emit = tree.nodes.new("ShaderNodeEmission")
+        tree.links.new(scaled.outputs[0], emit.inputs["Color"])
+        return emit.outputs[0]
+
+    return build
+
+
+@pytest.mark.parametrize("kind, source, target, feed", [
+    ("NORMAL", "WORLD", "CAMERA", ("ShaderNodeNewGeometry", "Normal")),
+    ("POINT", "WORLD", "OBJECT", ("ShaderNodeNewGeometry", "Position")),
+    ("VECTOR", "OBJECT", "WORLD", (0.6, 0.2, -0.4)),
+    ("POINT", "CAMERA", "WORLD", ("ShaderNodeTexCoord", "Camera")),
+    ("NORMAL", "OBJECT", "CAMERA", ("ShaderNodeTexCoord", "Normal")),
+    ("VECTOR", "CAMERA", "OBJECT", ("ShaderNodeNewGeometry", "Incoming"))],
+    ids=lambda v: v if isinstance(v, str) else (v[1] if isinstance(v[0], str) else "constant"))
+def test_vector_transform_as_cycles_directly_and_in_a_mirror(fresh, gpu_ready, tmp_path, kind, source, target, feed):
+    """Vector Transform between World, Object and Camera space, of a Point, Vector or
+    Normal, as Cycles' svm_node_vector_transform, on the cubes (one scaled) seen directly
+    and in a mirror (World: the real world there)."""
+    bpy = fresh
+
+    def fed(tree):
+        if isinstance(feed[0], float):
+            return feed
+        return tree.nodes.new(feed[0]).outputs[feed[1]]
+
+    scene = mirror_rig_scene(bpy, node_material(bpy, "Transformed", _transformed_glow(kind, source, target, fed)))
+    cycles, _ = both(bpy, tmp_path)
+    mirrored = ext("addon.bake").bake_frame(scene).mirror_mask > 0
+    seen = cycles.max(axis=2) > 0.01
+    assert (seen & mirrored).sum() > 300 and np.ptp(cycles[seen], axis=0).max() > 0.05
+    scene.render.engine = "STENCIL_PASSES"
+    for executor in ("REFERENCE", "GPU"):
+        scene.stencil_passes.executor = executor
+        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
+        _compare(cycles, ours, f"{kind} {source} to {target} on {executor}")
+        for where in (seen & mirrored, seen & ~mirrored):
+            assert np.mean(np.abs(ours[where] - cycles[where]).max(axis=1) < 0.005) > 0.95, executor

@@ -1199,6 +1199,56 @@ def _mix(t: FloatArray, a: FloatArray, b: FloatArray, blend: str, clamp: bool) -
     return np.clip(out, 0.0, 1.0) if clamp else np.asarray(out)
 
 
+def _vector_transform(v: FloatArray, kind: str, source: str, target: str, inputs: dict[str, FloatArray]) -> FloatArray:
+    """Cycles' svm_node_vector_transform of ``v`` (M, 3), a POINT, VECTOR or NORMAL, from
+    WORLD, OBJECT or CAMERA space to another: World is the real world (inside a mirror,
+    through the ray state's map), Camera Cycles' camera space (+Z forward), Object the
+    object's (its linear map in the real world and its location, ``MeshData``)."""
+    ray = np.asarray(inputs["ray"], dtype=np.float64).reshape(-1)
+    real, view = ray[12:28].reshape(4, 4), ray[28:44].reshape(4, 4)
+    flip = np.diag([1.0, 1.0, -1.0])
+    to_cam, cam_t = flip @ view[:3, :3], flip @ view[:3, 3]  # worldtocamera (orthonormal)
+    lin = real[:3, :3] @ np.asarray(inputs.get("object_linear", np.eye(3)), dtype=np.float64)
+    info = np.asarray(inputs.get("object_info", np.zeros((1, 12))), dtype=np.float64).reshape(-1)
+    location = info[4:7]
+    out = np.broadcast_to(np.asarray(v, dtype=np.float64), (inputs["position"].shape[0], 3))
+
+    def apply(m: FloatArray, x: FloatArray, t: FloatArray | None = None, unit: bool = False) -> FloatArray:
+        y = x @ m.T + (t if t is not None else 0.0)
+        return _normalize(y) if unit else np.asarray(y)
+
+    normal, point = kind == "NORMAL", kind == "POINT"
+
+    def world_to_object(x: FloatArray) -> FloatArray:
+        if normal:
+            return apply(lin.T, x, unit=True)
+        inverse = np.linalg.inv(lin) if abs(np.linalg.det(lin)) > 1e-30 else np.eye(3)
+        return apply(inverse, x - location if point else x)
+
+    def world_to_camera(x: FloatArray) -> FloatArray:
+        return apply(to_cam, x, cam_t if point else None, unit=normal)
+
+    if source == "WORLD":
+        if target == "CAMERA":
+            out = world_to_camera(out)
+        elif target == "OBJECT":
+            out = world_to_object(out)
+    elif source == "CAMERA":
+        if target in ("WORLD", "OBJECT"):
+            out = apply(to_cam.T, out - cam_t if point else out, unit=normal)
+        if target == "OBJECT":
+            out = world_to_object(out)
+    elif source == "OBJECT":
+        if target in ("WORLD", "CAMERA"):
+            if normal:
+                out = apply(np.linalg.inv(lin).T if abs(np.linalg.det(lin)) > 1e-30 else np.eye(3), out, unit=True)
+            else:
+                out = apply(lin, out, location if point else None)
+        if target == "CAMERA":
+            out = world_to_camera(out)
+    return np.asarray(out)
+
+
 def _light_path(what: str, inputs: dict[str, FloatArray]) -> FloatArray:
     """A Light Path output (``shading.LIGHT_PATH_OUTPUTS``) from the pass's ray state
     (``inputs["ray"]``: ``shading.ray_state``; absent: a camera ray from a point eye with
@@ -1253,6 +1303,8 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
         return inputs[k]
     if k == "light_path":
         return _light_path(str(p[0]), inputs)
+    if k == "vtransform":
+        return _vector_transform(a[0], str(p[0]), str(p[1]), str(p[2]), inputs)
     if k == "reflect_dir":  # Cycles' Reflection: 2 (N · I) N − I
         return np.asarray(2.0 * np.einsum("ij,ij->i", a[0], a[1])[:, None] * a[0] - a[1])
     if k == "obj_normal":  # normalize(Lᵀ N): the normal in the object's space (object_inverse_normal_transform)
@@ -1536,6 +1588,43 @@ vec3 sp_normalize(vec3 v) { float n = length(v); return n > 0.0 ? v / n : vec3(0
 mat3 sp_object_linear() { return mat3(sp.world_from_source) * mat3(sp.object_linear); }  /* as this draw carries it */
 vec3 sp_obj_dir(vec3 n) { mat3 l = sp_object_linear(); return l * sp_normalize(transpose(l) * n); }  /* L · normalize(Lᵀ n) */
 vec3 sp_obj_vec(vec3 v) { return sp_object_linear() * v; }  /* L · v */
+/* _vector_transform: type 0 point, 1 vector, 2 normal; spaces 0 world, 1 object, 2 camera. */
+vec3 sp_to_object(vec3 v, int type, mat3 l, vec3 t) {
+  if (type == 2) { return sp_normalize(transpose(l) * v); }
+  mat3 inv = abs(determinant(l)) > 1e-30 ? inverse(l) : mat3(1.0);
+  return inv * (type == 0 ? v - t : v);
+}
+vec3 sp_to_camera(vec3 v, int type, mat3 c, vec3 ct) {
+  vec3 y = c * v + (type == 0 ? ct : vec3(0.0));
+  return type == 2 ? sp_normalize(y) : y;
+}
+vec3 sp_vtransform(vec3 v, int type, int from, int to) {
+  mat3 flip = mat3(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, -1.0);
+  mat3 c = flip * mat3(sp.camera_view);
+  vec3 ct = flip * sp.camera_view[3].xyz;
+  mat3 l = mat3(sp.real_from_world) * sp_object_linear();
+  vec3 t = sp.object_info.xyz;
+  if (from == 0) {
+    if (to == 2) { v = sp_to_camera(v, type, c, ct); }
+    else if (to == 1) { v = sp_to_object(v, type, l, t); }
+  } else if (from == 2) {
+    if (to != 2) {
+      vec3 y = transpose(c) * (type == 0 ? v - ct : v);
+      v = type == 2 ? sp_normalize(y) : y;
+    }
+    if (to == 1) { v = sp_to_object(v, type, l, t); }
+  } else {
+    if (to != 1) {
+      if (type == 2) {
+        v = sp_normalize((abs(determinant(l)) > 1e-30 ? transpose(inverse(l)) : mat3(1.0)) * v);
+      } else {
+        v = l * v + (type == 0 ? t : vec3(0.0));
+      }
+    }
+    if (to == 2) { v = sp_to_camera(v, type, c, ct); }
+  }
+  return v;
+}
 vec3 sp_window(vec4 c) { float w = c.w != 0.0 ? c.w : 1e-30; return vec3(c.xy / w * 0.5 + 0.5, 0.0); }
 vec3 sp_vdisp_tangent(vec3 d, vec4 t, vec3 n) {  /* _vector_displacement_tangent */
   mat3 l = sp_object_linear();
@@ -2212,6 +2301,10 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
         return f"(transpose(mat3(sp.real_from_world)) * {a[0]})"
     if k == "reflect_dir":
         return f"(2.0 * dot({a[0]}, {a[1]}) * {a[0]} - {a[1]})"
+    if k == "vtransform":
+        spaces = ("WORLD", "OBJECT", "CAMERA")
+        return (f"sp_vtransform({a[0]}, {('POINT', 'VECTOR', 'NORMAL').index(p[0])}, {spaces.index(p[1])}, "
+                f"{spaces.index(p[2])})")
     if k == "obj_normal":
         return f"sp_normalize(transpose(sp_object_linear()) * {a[0]})"
     if k == "texco_camera":
@@ -2466,7 +2559,8 @@ def glsl(graph: Graph) -> str:
 
 _VARYING = frozenset({"attr", "attr_at", "obj_dir", "obj_vec", "vdisp_tangent", "normal", "view", "sky_dir",
                       "position", "backfacing", "obj_info", "obj_attr", "light_path", "real_pos", "real_dir",
-                      "virtual_dir", "virtual_vec", "reflect_dir", "obj_normal", "texco_camera", "texco_window"})
+                      "virtual_dir", "virtual_vec", "reflect_dir", "obj_normal", "texco_camera", "texco_window",
+                      "vtransform"})
 
 
 class Builder:
