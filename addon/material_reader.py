@@ -281,6 +281,17 @@ class _Reader:
             return self.image(node, uv, out, "REPEAT")
         if kind == "TEX_COORD" and out in ("Normal", "Camera", "Window", "Reflection"):
             return self.texture_coordinate(out)
+        if kind == "NORMAL":
+            # Cycles' svm_node_normal: the node's direction (normalised), and its dot
+            # product with the normalised input.
+            direction = np.asarray(node.outputs["Normal"].default_value, dtype=np.float64)
+            length = float(np.linalg.norm(direction))
+            unit = b.const(tuple(float(c) for c in (direction / length if length > 0.0 else direction)))
+            if out == "Normal":
+                return unit
+            zero = self.zero3
+            normal = b.op("vmath", [self.inp(node, "Normal", 3), zero, zero, b.const(1.0)], ("NORMALIZE",), 3)
+            return b.op("vmath", [unit, normal, zero, b.const(1.0)], ("DOT_PRODUCT",), 1)
         if kind == "VECT_TRANSFORM" and not self.world:
             # Cycles' svm_node_vector_transform between World (the real world inside a
             # mirror), Object and Camera space, of a Point, Vector or Normal.

@@ -1275,3 +1275,37 @@ def test_view_layer_attributes_as_cycles_on_both_devices(fresh, gpu_ready, tmp_p
     scene.render.engine = "STENCIL_PASSES"
     ours = rgb_of(bpy, scene, tmp_path / "again.exr")
     assert np.allclose(np.median(ours[lit], axis=0), (0.85, 0.22, 0.4), atol=1e-3)
+
+
+def test_the_normal_node_as_cycles_on_both_devices(fresh, gpu_ready, tmp_path):
+    """The Normal node: its direction (normalised) and its Dot with the Geometry normal of
+    a tilted, bumped-by-rotation set of tiles, glowing as Cycles shows them."""
+    bpy = fresh
+
+    def build(tree):
+        node = tree.nodes.new("ShaderNodeNormal")
+        node.outputs["Normal"].default_value = (0.3, -0.5, 0.8)
+        tree.links.new(tree.nodes.new("ShaderNodeNewGeometry").outputs["Normal"], node.inputs["Normal"])
+        mix = tree.nodes.new("ShaderNodeMix")
+        mix.data_type = "VECTOR"
+        mix.inputs["Factor"].default_value = 0.5
+        tree.links.new(node.outputs["Normal"], mix.inputs[4])
+        combine = tree.nodes.new("ShaderNodeCombineXYZ")
+        tree.links.new(node.outputs["Dot"], combine.inputs[0])
+        tree.links.new(combine.outputs[0], mix.inputs[5])
+        return _glow(tree, mix.outputs[1])
+
+    mat = node_material(bpy, "Normal node", build)
+    plane = _plane(bpy, mat)
+    plane.scale = (0.45, 0.45, 0.45)
+    scene = bpy.context.scene
+    scene.camera.data.ortho_scale = 4.0
+    for name, x, tilt in (("Tile B", 1.1, 0.5), ("Tile C", -1.0, -0.7)):
+        other = bpy.data.objects.new(name, plane.data)
+        other.location, other.scale, other.rotation_euler = (x, 0.9, 0.0), plane.scale, (tilt, 0.3, 0.0)
+        scene.collection.objects.link(other)
+    bpy.context.view_layer.update()
+    cycles = _cycles(bpy, scene, tmp_path)
+    dots = {round(float(v), 3) for v in cycles[..., 0].reshape(-1) if v > 0.0}
+    assert len(dots) >= 3  # each tile its own Dot (a test that can fail)
+    _tiles_as_cycles(bpy, scene, tmp_path, cycles, "normal node")
