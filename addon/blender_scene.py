@@ -1427,5 +1427,7 @@ def _extract(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, depsgraph:
     pixel = 0.5 * (2.0 / (abs(projection[0, 0]) * max(width, 1)) + 2.0 / (abs(projection[1, 1]) * max(height, 1)))
     pure = SceneData(meshes, lights, camera, ambient, background,  # type: ignore[arg-type]
                      sky.name if sky is not None else None, pixel)
+    # A material whose surface is a Holdout shader holds out as the object's setting does.
+    holdout += [n for n in geometry if n in meshes and meshes[n].material.holdout and n not in holdout]
     return ExtractedScene(pure, tuple(geometry), mirrors, tuple(casters), receivers, objects, mirror_names, warnings,
                           tuple(holdout))

@@ -1178,6 +1178,8 @@ def _read_one(mat: bpy.types.Material | None, alpha: float | None, warn: Callabl
     fallback = (replace(display, base_color=(*display.base_color[:3], 0.3)), _FALLBACK_TINT) if mirror else display
     if node is None:
         return fallback
+    if node.type == "HOLDOUT" and not mirror:
+        return Material((0.0, 0.0, 0.0, 1.0), 0.0, cull_backfaces=cull, holdout=True)
     reader = _Reader()
     reader.pass_index = float(mat.pass_index)
     try:

@@ -10,7 +10,7 @@ import os
 
 import numpy as np
 import pytest
-from conftest import ext, reported
+from conftest import ext, node_material, reported
 from test_bake import add_mirror, build_wall_room
 
 BACKGROUND = 1.0e9
@@ -154,6 +154,40 @@ def test_holdout_and_camera_visibility_as_cycles(fresh, gpu_ready, tmp_path):
     # Holes: a holdout surface is nearest there (our depth) and alpha is 0, as Cycles'.
     holes = (baked.depth < BACKGROUND) & ~ours
     assert holes.sum() > 300 and np.mean(theirs[holes]) < 0.01
+
+
+def test_a_holdout_shader_as_cycles(fresh, gpu_ready, tmp_path):
+    """A material whose Surface is a Holdout shader is a transparent hole where it is the
+    nearest surface (and still hides what is behind it), as Cycles: alpha equals Cycles'
+    on 99.5 % of the pixels; a Holdout mixed with another shader is named in a warning."""
+    bpy = fresh
+    scene, _cube, _mirror = subdivided_cube_scene(bpy)
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=0.5, location=(-0.4, -1.0, 1.0))
+    sphere = bpy.context.active_object
+    sphere.data.materials.append(node_material(bpy, "Hole", lambda tree: tree.nodes.new("ShaderNodeHoldout").outputs[0]))
+    for obj in bpy.data.objects:
+        if obj.stencil_passes.rig_kind == "REFLECTION":
+            obj.visible_camera = False  # for Cycles: no ghosts beside the mirror
+    truth = cycles_passes(bpy, scene, tmp_path)
+    for obj in bpy.data.objects:
+        obj.visible_camera = True
+    scene.render.film_transparent = True
+    baked = ext("addon.bake").bake_frame(scene)
+    ours = baked.color[..., 3] > 0.5
+    theirs = truth["Combined.A"] > 0.5
+    assert np.mean(ours == theirs) > 0.995
+    holes = (baked.depth < BACKGROUND) & ~ours
+    assert holes.sum() > 300 and np.mean(theirs[holes]) < 0.01
+
+    def mixed(tree):
+        mix = tree.nodes.new("ShaderNodeMixShader")
+        tree.links.new(tree.nodes.new("ShaderNodeHoldout").outputs[0], mix.inputs[1])
+        tree.links.new(tree.nodes.new("ShaderNodeBsdfDiffuse").outputs[0], mix.inputs[2])
+        return mix.outputs[0]
+
+    warnings: list[str] = []
+    material = ext("addon.blender_scene")._material(node_material(bpy, "Half hole", mixed), None, warnings)
+    assert not material.holdout and any("Holdout" in w for w in warnings), warnings
 
 
 def test_stencil_socket_id_mask_isolates_one_mirror_of_the_same_render(fresh, gpu_ready, tmp_path):

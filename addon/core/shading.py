@@ -136,6 +136,9 @@ class Material:
     # the terminator, as Cycles does (``bump_shadowing``): "GGX" (the material's Bump Map
     # Correction on), "GGX_OFF" (off).
     bump_shadowing: str = "GGX"
+    # A Holdout shader as the whole surface: a transparent hole (alpha 0) where it is the
+    # nearest surface the camera sees, as Cycles (``passes.holdout_pass``).
+    holdout: bool = False
 
 
 BUMP_SHADOWING = ("GGX_OFF", "GGX")  # (their codes on the GPU: the index)
