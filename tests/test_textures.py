@@ -221,6 +221,40 @@ def maths(tree):
     return mix.outputs[1]
 
 
+def more_maths(tree):
+    """Smooth Minimum and Maximum of the object coordinates' x and y, and the Vector Math
+    Refract, Faceforward, Power and Sign of the Generated vector, summed (each shows)."""
+    sep = tree.nodes.new("ShaderNodeSeparateXYZ")
+    tree.links.new(_coord(tree, "Object"), sep.inputs[0])
+    smooth = tree.nodes.new("ShaderNodeCombineXYZ")
+    tree.links.new(_math(tree, "SMOOTH_MIN", sep.outputs["X"], sep.outputs["Y"], 0.6), smooth.inputs["X"])
+    tree.links.new(_math(tree, "SMOOTH_MAX", sep.outputs["X"], sep.outputs["Y"], 0.4), smooth.inputs["Y"])
+    centred = tree.nodes.new("ShaderNodeVectorMath")
+    centred.operation = "SUBTRACT"
+    tree.links.new(_coord(tree, "Generated"), centred.inputs[0])
+    centred.inputs[1].default_value = (0.5, 0.45, 0.6)
+    total = smooth.outputs[0]
+    for operation, b, c, scale in (("REFRACT", (0.2, 0.1, 1.0), None, 0.7),
+                                   ("FACEFORWARD", (0.3, -0.2, 0.5), "centred", 1.0),
+                                   ("POWER", (2.0, 0.5, 3.0), None, 1.0), ("SIGN", None, None, 1.0)):
+        node = tree.nodes.new("ShaderNodeVectorMath")
+        node.operation = operation
+        tree.links.new(centred.outputs[0], node.inputs[0])
+        if b is not None:
+            node.inputs[1].default_value = b
+        if c == "centred":
+            tree.links.new(_coord(tree, "Generated"), node.inputs[2])
+        if operation == "REFRACT":
+            node.inputs["Scale"].default_value = scale  # (its IOR; hidden for the others)
+        add = tree.nodes.new("ShaderNodeVectorMath")
+        add.operation = "MULTIPLY_ADD"
+        tree.links.new(node.outputs[0], add.inputs[0])
+        add.inputs[1].default_value = (0.2, 0.2, 0.2)
+        tree.links.new(total, add.inputs[2])
+        total = add.outputs[0]
+    return total
+
+
 def attributes(tree):
     paint = tree.nodes.new("ShaderNodeVertexColor")
     paint.layer_name = "Paint"
@@ -684,7 +718,7 @@ def light_path_orthographic(tree):
 
 GRAPHS = [checker_uv, checker_generated, brick_uv, brick_squashed_object, gradient_mapped,
           gradient_radial_constant_ramp, wave_rings, wave_bands, wave_distorted,
-          colour_chain, curves, vector_curves, float_curve, maths, attributes,
+          colour_chain, curves, vector_curves, float_curve, maths, more_maths, attributes,
           blends_and_uv_map, image_closest_clip, image_linear_mirror, image_cubic_repeat,
           image_smart_extend, group, voronoi_cells,
           voronoi_distance_manhattan, noise_colour, noise_fac_ramp, noise_multifractal, noise_hetero_terrain,

@@ -198,7 +198,17 @@ MATH_OPS: dict[str, tuple[Callable[[FloatArray, FloatArray, FloatArray], FloatAr
     "TANH": (lambda a, b, c: np.tanh(a), "tanh({a})"),
     "RADIANS": (lambda a, b, c: np.radians(a), "radians({a})"),
     "DEGREES": (lambda a, b, c: np.degrees(a), "degrees({a})"),
+    "SMOOTH_MIN": (lambda a, b, c: _smooth_min(a, b, c), "sp_smoothmin({a}, {b}, {c})"),
+    "SMOOTH_MAX": (lambda a, b, c: -_smooth_min(-a, -b, c), "(-sp_smoothmin(-({a}), -({b}), {c}))"),
 }
+
+
+def _smooth_min(a: FloatArray, b: FloatArray, k: FloatArray) -> FloatArray:
+    """Cycles' smoothminf: min(a, b) − h³ k / 6 with h = max(k − |a − b|, 0) / k; min for k 0."""
+    a, b, k = np.broadcast_arrays(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64),
+                                  np.asarray(k, dtype=np.float64))
+    h = np.maximum(k - np.abs(a - b), 0.0) / np.where(k != 0.0, k, 1.0)
+    return np.asarray(np.where(k != 0.0, np.minimum(a, b) - h * h * h * k * (1.0 / 6.0), np.minimum(a, b)))
 
 
 def _normalize(v: FloatArray) -> FloatArray:
@@ -219,6 +229,15 @@ def _project(a: FloatArray, b: FloatArray) -> FloatArray:
 def _reflect(a: FloatArray, b: FloatArray) -> FloatArray:
     n = _normalize(b)
     return a - 2.0 * _f(_dot(n, a)) * n
+
+
+def _refract(a: FloatArray, b: FloatArray, eta: FloatArray) -> FloatArray:
+    """Cycles' refract(a, normalize(b), eta): 0 past total internal reflection."""
+    n = _normalize(np.broadcast_to(b, np.broadcast_shapes(a.shape, b.shape)))
+    d = _f(_dot(n, a))
+    e = _f(np.asarray(eta, dtype=np.float64))
+    k = 1.0 - e * e * (1.0 - d * d)
+    return np.asarray(np.where(k < 0.0, 0.0, e * a - (e * d + np.sqrt(np.maximum(k, 0.0))) * n))
 
 
 # Vector Math: operation -> (numpy of (a, b, c, scale), GLSL, result size).
@@ -251,6 +270,10 @@ VECTOR_OPS: dict[str, tuple[Callable[..., FloatArray], str, int]] = {
     "SINE": (lambda a, b, c, s: np.sin(a), "sin({a})", 3),
     "COSINE": (lambda a, b, c, s: np.cos(a), "cos({a})", 3),
     "TANGENT": (lambda a, b, c, s: np.tan(a), "tan({a})", 3),
+    "REFRACT": (lambda a, b, c, s: _refract(a, b, s), "sp_refract({a}, {b}, {s})", 3),
+    "FACEFORWARD": (lambda a, b, c, s: np.where(_f(_dot(c, b)) < 0.0, a, -a), "(dot({c}, {b}) < 0.0 ? {a} : -{a})", 3),
+    "POWER": (lambda a, b, c, s: _safe_pow(*np.broadcast_arrays(a, b)), "sp_pow3({a}, {b})", 3),
+    "SIGN": (lambda a, b, c, s: np.sign(a), "sign({a})", 3),
 }
 
 
@@ -1583,6 +1606,7 @@ float sp_pingpong(float a, float b) {
   return abs((f - floor(f)) * b * 2.0 - b);
 }
 float sp_pow(float a, float b) { return (a < 0.0 && b != floor(b)) ? 0.0 : pow(abs(a), b) * ((a < 0.0 && mod(b, 2.0) == 1.0) ? -1.0 : 1.0); }
+vec3 sp_pow3(vec3 a, vec3 b) { return vec3(sp_pow(a.x, b.x), sp_pow(a.y, b.y), sp_pow(a.z, b.z)); }
 float sp_log(float a, float b) { return (a > 0.0 && b > 0.0 && b != 1.0) ? log(a) / log(b) : 0.0; }
 vec3 sp_normalize(vec3 v) { float n = length(v); return n > 0.0 ? v / n : vec3(0.0); }
 mat3 sp_object_linear() { return mat3(sp.world_from_source) * mat3(sp.object_linear); }  /* as this draw carries it */
@@ -1634,6 +1658,16 @@ vec3 sp_vdisp_tangent(vec3 d, vec4 t, vec3 n) {  /* _vector_displacement_tangent
 }
 vec3 sp_project(vec3 a, vec3 b) { float bb = dot(b, b); return bb > 0.0 ? b * (dot(a, b) / bb) : vec3(0.0); }
 vec3 sp_reflect(vec3 a, vec3 b) { vec3 n = sp_normalize(b); return a - 2.0 * dot(n, a) * n; }
+vec3 sp_refract(vec3 a, vec3 b, float eta) {
+  vec3 n = sp_normalize(b);
+  float d = dot(n, a), k = 1.0 - eta * eta * (1.0 - d * d);
+  return k < 0.0 ? vec3(0.0) : eta * a - (eta * d + sqrt(k)) * n;
+}
+float sp_smoothmin(float a, float b, float k) {
+  if (k == 0.0) { return min(a, b); }
+  float h = max(k - abs(a - b), 0.0) / k;
+  return min(a, b) - h * h * h * k * (1.0 / 6.0);
+}
 float sp_lum(vec3 c) { return dot(c, vec3(LUM_R, LUM_G, LUM_B)); }
 vec3 sp_mix_div(vec3 t, vec3 a, vec3 b) {
   vec3 o;
