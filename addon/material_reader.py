@@ -469,8 +469,8 @@ class _Reader:
             mode = getattr(node, "mode", "HSV" if kind == "SEPHSV" else "RGB")
             source = node.inputs[0]
             c = self.value(source, 3)
-            if mode == "HSV":
-                c = b.op("rgb2hsv", [c], size=3)
+            if mode in ("HSV", "HSL"):
+                c = b.op("rgb2hsv" if mode == "HSV" else "rgb2hsl", [c], size=3)
             elif mode != "RGB":
                 raise Unsupported(f"the {mode} mode of '{node.name}' is not one the stencil render reads")
             index = [s.identifier for s in node.outputs if s.enabled].index(socket.identifier)
@@ -479,8 +479,8 @@ class _Reader:
             mode = getattr(node, "mode", "HSV" if kind == "COMBHSV" else "RGB")
             parts = [self.value(s, 1) for s in node.inputs if s.enabled][:3]
             c = b.op("vec", parts, size=3)
-            if mode == "HSV":
-                return b.op("hsv2rgb", [c], size=3)
+            if mode in ("HSV", "HSL"):
+                return b.op("hsv2rgb" if mode == "HSV" else "hsl2rgb", [c], size=3)
             if mode != "RGB":
                 raise Unsupported(f"the {mode} mode of '{node.name}' is not one the stencil render reads")
             return c

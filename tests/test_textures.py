@@ -146,6 +146,26 @@ def colour_chain(tree):
     return bc.outputs[0]
 
 
+def hsl_round_trip(tree):
+    """A UV gradient colour split into HSL, its hue shifted and lightness raised, and
+    combined back from HSL (both directions of Cycles' HSL)."""
+    colour = tree.nodes.new("ShaderNodeCombineXYZ")
+    uv = tree.nodes.new("ShaderNodeSeparateXYZ")
+    tree.links.new(_coord(tree, "UV"), uv.inputs[0])
+    tree.links.new(uv.outputs["X"], colour.inputs["X"])
+    tree.links.new(uv.outputs["Y"], colour.inputs["Y"])
+    colour.inputs["Z"].default_value = 0.35
+    split = tree.nodes.new("ShaderNodeSeparateColor")
+    split.mode = "HSL"
+    tree.links.new(colour.outputs[0], split.inputs[0])
+    join = tree.nodes.new("ShaderNodeCombineColor")
+    join.mode = "HSL"
+    tree.links.new(_math(tree, "FRACT", _math(tree, "ADD", split.outputs[0], 0.25)), join.inputs[0])
+    tree.links.new(split.outputs[1], join.inputs[1])
+    tree.links.new(_math(tree, "MULTIPLY_ADD", split.outputs[2], 0.8, 0.15), join.inputs[2])
+    return join.outputs[0]
+
+
 def curves(tree):
     node = tree.nodes.new("ShaderNodeRGBCurve")
     points = node.mapping.curves[3].points
@@ -718,7 +738,7 @@ def light_path_orthographic(tree):
 
 GRAPHS = [checker_uv, checker_generated, brick_uv, brick_squashed_object, gradient_mapped,
           gradient_radial_constant_ramp, wave_rings, wave_bands, wave_distorted,
-          colour_chain, curves, vector_curves, float_curve, maths, more_maths, attributes,
+          colour_chain, hsl_round_trip, curves, vector_curves, float_curve, maths, more_maths, attributes,
           blends_and_uv_map, image_closest_clip, image_linear_mirror, image_cubic_repeat,
           image_smart_extend, group, voronoi_cells,
           voronoi_distance_manhattan, noise_colour, noise_fac_ramp, noise_multifractal, noise_hetero_terrain,

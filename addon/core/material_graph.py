@@ -340,6 +340,31 @@ def _rgb_to_hsv(c: FloatArray) -> FloatArray:
     return np.stack([h, s, v], axis=-1)
 
 
+def _rgb_to_hsl(c: FloatArray) -> FloatArray:
+    """Cycles' rgb_to_hsl (h, s, l; l at most 1; 0, 0 for a grey)."""
+    r, g, b = c[:, 0], c[:, 1], c[:, 2]
+    cmax, cmin = np.maximum(r, np.maximum(g, b)), np.minimum(r, np.minimum(g, b))
+    light = np.minimum(1.0, (cmax + cmin) / 2.0)
+    delta = cmax - cmin
+    grey = cmax == cmin
+    safe = np.where(grey, 1.0, delta)
+    with np.errstate(all="ignore"):
+        s = np.where(light > 0.5, delta / np.where(grey, 1.0, 2.0 - cmax - cmin), delta / np.where(grey, 1.0, cmax + cmin))
+        h = np.where(cmax == r, (g - b) / safe + np.where(g < b, 6.0, 0.0),
+                     np.where(cmax == g, (b - r) / safe + 2.0, (r - g) / safe + 4.0))
+    return np.stack([np.where(grey, 0.0, h) / 6.0, np.where(grey, 0.0, s), light], axis=1)
+
+
+def _hsl_to_rgb(c: FloatArray) -> FloatArray:
+    """Cycles' hsl_to_rgb."""
+    h, s, light = c[:, 0], c[:, 1], c[:, 2]
+    nr = np.clip(np.abs(h * 6.0 - 3.0) - 1.0, 0.0, 1.0)
+    ng = np.clip(2.0 - np.abs(h * 6.0 - 2.0), 0.0, 1.0)
+    nb = np.clip(2.0 - np.abs(h * 6.0 - 4.0), 0.0, 1.0)
+    chroma = (1.0 - np.abs(2.0 * light - 1.0)) * s
+    return np.stack([(nr - 0.5) * chroma + light, (ng - 0.5) * chroma + light, (nb - 0.5) * chroma + light], axis=1)
+
+
 def _hsv_to_rgb(c: FloatArray) -> FloatArray:
     h, s, v = c[..., 0], c[..., 1], c[..., 2]
     hh = np.where(h == 1.0, 0.0, h) * 6.0
@@ -1454,6 +1479,10 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
         return _rgb_to_hsv(a[0])
     if k == "hsv2rgb":
         return _hsv_to_rgb(a[0])
+    if k == "rgb2hsl":
+        return _rgb_to_hsl(np.broadcast_to(a[0], (max(a[0].shape[0], 1), 3)))
+    if k == "hsl2rgb":
+        return _hsl_to_rgb(np.broadcast_to(a[0], (max(a[0].shape[0], 1), 3)))
     if k == "invert":
         return np.asarray((1.0 - _f(a[0])) * a[1] + _f(a[0]) * (1.0 - a[1]))
     if k == "bc":
@@ -1700,6 +1729,21 @@ vec3 sp_burn(vec3 t, vec3 a, vec3 b) {
 vec3 sp_soft_light(vec3 t, vec3 a, vec3 b) {
   vec3 scr = 1.0 - (1.0 - b) * (1.0 - a);
   return (1.0 - t) * a + t * ((1.0 - a) * b * a + a * scr);
+}
+vec3 sp_rgb_to_hsl(vec3 c) {  /* _rgb_to_hsl */
+  float cmax = max(c.x, max(c.y, c.z)), cmin = min(c.x, min(c.y, c.z));
+  float l = min(1.0, (cmax + cmin) / 2.0);
+  if (cmax == cmin) { return vec3(0.0, 0.0, l); }
+  float d = cmax - cmin;
+  float s = l > 0.5 ? d / (2.0 - cmax - cmin) : d / (cmax + cmin);
+  float h = cmax == c.x ? (c.y - c.z) / d + (c.y < c.z ? 6.0 : 0.0) : (cmax == c.y ? (c.z - c.x) / d + 2.0
+                                                                                      : (c.x - c.y) / d + 4.0);
+  return vec3(h / 6.0, s, l);
+}
+vec3 sp_hsl_to_rgb(vec3 c) {  /* _hsl_to_rgb */
+  vec3 n = clamp(vec3(abs(c.x * 6.0 - 3.0) - 1.0, 2.0 - abs(c.x * 6.0 - 2.0), 2.0 - abs(c.x * 6.0 - 4.0)), 0.0, 1.0);
+  float chroma = (1.0 - abs(2.0 * c.z - 1.0)) * c.y;
+  return (n - 0.5) * chroma + c.z;
 }
 vec3 sp_rgb_to_hsv(vec3 c) {
   float cmax = max(c.r, max(c.g, c.b));
@@ -2464,6 +2508,10 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
         return f"sp_rgb_to_hsv({a[0]})"
     if k == "hsv2rgb":
         return f"sp_hsv_to_rgb({a[0]})"
+    if k == "rgb2hsl":
+        return f"sp_rgb_to_hsl({a[0]})"
+    if k == "hsl2rgb":
+        return f"sp_hsl_to_rgb({a[0]})"
     if k == "invert":
         return f"mix({a[1]}, 1.0 - {a[1]}, {a[0]})"
     if k == "bc":
