@@ -143,15 +143,21 @@ def test_holdout_and_camera_visibility_as_cycles(fresh, gpu_ready, tmp_path):
     for obj in bpy.data.objects:
         if obj.stencil_passes.rig_kind == "REFLECTION":
             obj.visible_camera = False  # for Cycles: no ghosts beside the mirror
+    _holes_as_cycles(bpy, scene, tmp_path, lambda obj: obj != unseen)
+
+
+def _holes_as_cycles(bpy, scene, tmp_path, seen):
+    """Cycles' alpha of ``scene`` against a bake's (camera visibility as ``seen(obj)``
+    says): equal on 99.5 % of the pixels, and holes (a holdout surface nearest: our
+    depth, alpha 0) on more than 300 pixels, where Cycles' alpha is 0 too."""
     truth = cycles_passes(bpy, scene, tmp_path)
     for obj in bpy.data.objects:
-        obj.visible_camera = obj != unseen
+        obj.visible_camera = seen(obj)
     scene.render.film_transparent = True
     baked = ext("addon.bake").bake_frame(scene)
     ours = baked.color[..., 3] > 0.5
     theirs = truth["Combined.A"] > 0.5
     assert np.mean(ours == theirs) > 0.995
-    # Holes: a holdout surface is nearest there (our depth) and alpha is 0, as Cycles'.
     holes = (baked.depth < BACKGROUND) & ~ours
     assert holes.sum() > 300 and np.mean(theirs[holes]) < 0.01
 
@@ -168,16 +174,7 @@ def test_a_holdout_shader_as_cycles(fresh, gpu_ready, tmp_path):
     for obj in bpy.data.objects:
         if obj.stencil_passes.rig_kind == "REFLECTION":
             obj.visible_camera = False  # for Cycles: no ghosts beside the mirror
-    truth = cycles_passes(bpy, scene, tmp_path)
-    for obj in bpy.data.objects:
-        obj.visible_camera = True
-    scene.render.film_transparent = True
-    baked = ext("addon.bake").bake_frame(scene)
-    ours = baked.color[..., 3] > 0.5
-    theirs = truth["Combined.A"] > 0.5
-    assert np.mean(ours == theirs) > 0.995
-    holes = (baked.depth < BACKGROUND) & ~ours
-    assert holes.sum() > 300 and np.mean(theirs[holes]) < 0.01
+    _holes_as_cycles(bpy, scene, tmp_path, lambda obj: True)
 
     def mixed(tree):
         mix = tree.nodes.new("ShaderNodeMixShader")

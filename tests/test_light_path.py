@@ -133,20 +133,38 @@ def test_is_shadow_ray_reads_zero_with_a_warning(fresh):
     assert any("Is Shadow Ray" in w and "planar shadows" in w for w in warnings), warnings
 
 
-def _vector_glow(kind, output):
-    """Emission of 0.3 · the ``output`` of a ``kind`` node (Geometry, Texture Coordinate) + 0.5."""
-    def build(tree):
-        source = tree.nodes.new(kind)
-        scaled = tree.nodes.new("ShaderNodeVectorMath")
-        scaled.operation = "MULTIPLY_ADD"
-        tree.links.new(source.outputs[output], scaled.inputs[0])
-        scaled.inputs[1].default_value = (0.3, 0.3, 0.3)
-        scaled.inputs[2].default_value = (0.5, 0.5, 0.5)
-        emit = tree.nodes.new("ShaderNodeEmission")
-        tree.links.new(scaled.outputs[0], emit.inputs["Color"])
-        return emit.outputs[0]
+def _glow_of(tree, socket):
+    """Emission of 0.3 · the vector ``socket`` + 0.5 (a vector of a few units stays visible)."""
+    scaled = tree.nodes.new("ShaderNodeVectorMath")
+    scaled.operation = "MULTIPLY_ADD"
+    tree.links.new(socket, scaled.inputs[0])
+    scaled.inputs[1].default_value = (0.3, 0.3, 0.3)
+    scaled.inputs[2].default_value = (0.5, 0.5, 0.5)
+    emit = tree.nodes.new("ShaderNodeEmission")
+    tree.links.new(scaled.outputs[0], emit.inputs["Color"])
+    return emit.outputs[0]
 
-    return build
+
+def _vector_glow(kind, output):
+    """``_glow_of`` the ``output`` of a ``kind`` node (Geometry, Texture Coordinate, Camera Data)."""
+    return lambda tree: _glow_of(tree, tree.nodes.new(kind).outputs[output])
+
+
+def _as_cycles_directly_and_in_the_mirror(bpy, scene, tmp_path, what):
+    """``mirror_rig_scene``'s render against Cycles' on both devices: ``_compare``'s
+    measure, and 95 % of the pixels within 0.005, both inside the mirror and outside."""
+    cycles, _ = both(bpy, tmp_path)
+    mirrored = ext("addon.bake").bake_frame(scene).mirror_mask > 0
+    seen = cycles.max(axis=2) > 0.01
+    assert (seen & mirrored).sum() > 300 and (seen & ~mirrored).sum() > 2000
+    assert np.ptp(cycles[seen & mirrored], axis=0).max() > 0.05  # the values vary there (a test that can fail)
+    scene.render.engine = "STENCIL_PASSES"
+    for executor in ("REFERENCE", "GPU"):
+        scene.stencil_passes.executor = executor
+        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
+        _compare(cycles, ours, f"{what} on {executor}")
+        for where in (seen & mirrored, seen & ~mirrored):
+            assert np.mean(np.abs(ours[where] - cycles[where]).max(axis=1) < 0.005) > 0.95, executor
 
 
 @pytest.mark.parametrize("kind, output", [
@@ -162,18 +180,7 @@ def test_vectors_of_the_shaded_point_as_cycles_directly_and_in_a_mirror(fresh, g
     the reflection's: no mirrored pixel matched)."""
     bpy = fresh
     scene = mirror_rig_scene(bpy, node_material(bpy, output, _vector_glow(kind, output)))
-    cycles, _ = both(bpy, tmp_path)
-    mirrored = ext("addon.bake").bake_frame(scene).mirror_mask > 0
-    seen = cycles.max(axis=2) > 0.01
-    assert (seen & mirrored).sum() > 300 and (seen & ~mirrored).sum() > 2000
-    assert np.ptp(cycles[seen & mirrored], axis=0).max() > 0.05  # the vectors vary there (a test that can fail)
-    scene.render.engine = "STENCIL_PASSES"
-    for executor in ("REFERENCE", "GPU"):
-        scene.stencil_passes.executor = executor
-        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
-        _compare(cycles, ours, f"{output} on {executor}")
-        for where in (seen & mirrored, seen & ~mirrored):
-            assert np.mean(np.abs(ours[where] - cycles[where]).max(axis=1) < 0.005) > 0.95, executor
+    _as_cycles_directly_and_in_the_mirror(bpy, scene, tmp_path, output)
 
 
 def _sunlit_reflection(bpy, scene, tmp_path):
@@ -226,8 +233,8 @@ def test_a_world_space_vector_displacement_in_a_mirror_as_cycles(fresh, gpu_read
 
 
 def _transformed_glow(kind, source, target, feed):
-    """Emission of 0.3 · a Vector Transform (``kind`` from ``source`` to ``target``) of
-    ``feed(tree)`` (a socket, or a constant vector) + 0.5."""
+    """``_glow_of`` a Vector Transform (``kind`` from ``source`` to ``target``) of
+    ``feed(tree)`` (a socket, or a constant vector)."""
     def build(tree):
         node = tree.nodes.new("ShaderNodeVectorTransform")
         node.vector_type, node.convert_from, node.convert_to = kind, source, target
@@ -236,14 +243,7 @@ def _transformed_glow(kind, source, target, feed):
             node.inputs["Vector"].default_value = fed
         else:
             tree.links.new(fed, node.inputs["Vector"])
-        scaled = tree.nodes.new("ShaderNodeVectorMath")
-        scaled.operation = "MULTIPLY_ADD"
-        tree.links.new(node.outputs[0], scaled.inputs[0])
-        scaled.inputs[1].default_value = (0.3, 0.3, 0.3)
-        scaled.inputs[2].default_value = (0.5, 0.5, 0.5)
-        emit = tree.nodes.new("ShaderNodeEmission")
-        tree.links.new(scaled.outputs[0], emit.inputs["Color"])
-        return emit.outputs[0]
+        return _glow_of(tree, node.outputs[0])
 
     return build
 
@@ -268,14 +268,4 @@ def test_vector_transform_as_cycles_directly_and_in_a_mirror(fresh, gpu_ready, t
         return tree.nodes.new(feed[0]).outputs[feed[1]]
 
     scene = mirror_rig_scene(bpy, node_material(bpy, "Transformed", _transformed_glow(kind, source, target, fed)))
-    cycles, _ = both(bpy, tmp_path)
-    mirrored = ext("addon.bake").bake_frame(scene).mirror_mask > 0
-    seen = cycles.max(axis=2) > 0.01
-    assert (seen & mirrored).sum() > 300 and np.ptp(cycles[seen], axis=0).max() > 0.05
-    scene.render.engine = "STENCIL_PASSES"
-    for executor in ("REFERENCE", "GPU"):
-        scene.stencil_passes.executor = executor
-        ours = rgb_of(bpy, scene, tmp_path / f"{executor}.exr")
-        _compare(cycles, ours, f"{kind} {source} to {target} on {executor}")
-        for where in (seen & mirrored, seen & ~mirrored):
-            assert np.mean(np.abs(ours[where] - cycles[where]).max(axis=1) < 0.005) > 0.95, executor
+    _as_cycles_directly_and_in_the_mirror(bpy, scene, tmp_path, f"{kind} {source} to {target}")
