@@ -258,6 +258,9 @@ def more_maths(tree):
                                    ("FACEFORWARD", (0.3, -0.2, 0.5), "centred", 1.0),
                                    ("POWER", (2.0, 0.5, 3.0), None, 1.0), ("SIGN", None, None, 1.0)):
         node = tree.nodes.new("ShaderNodeVectorMath")
+        if operation not in {item.identifier for item in node.bl_rna.properties["operation"].enum_items}:
+            tree.nodes.remove(node)
+            continue  # (Power and Sign came after Blender 4.2)
         node.operation = operation
         tree.links.new(centred.outputs[0], node.inputs[0])
         if b is not None:
