@@ -850,63 +850,35 @@ class _Reader:
         b = self.b
         mapping = node.mapping
         curves = list(mapping.curves)
-        kind = node.type
-        if kind != "CURVE_RGB":
-            return self.vector_or_float_curves(node, curves)
         xs = [p.location[0] for c in curves for p in c.points]
         lo, hi = (min(xs), max(xs)) if xs else (0.0, 1.0)
         span = hi - lo if hi > lo else 1.0
-        key = (mapping.extend, tuple(tuple((tuple(p.location), p.handle_type) for p in c.points) for c in curves),
+        key = (node.type, mapping.extend, tuple(tuple((tuple(p.location), p.handle_type) for p in c.points)
+                                                for c in curves),
                tuple(mapping.black_level), tuple(mapping.white_level))
         texture = _CURVES.get(key)
         if texture is None:
             mapping.initialize()
             rows = np.ones((LUT_SIZE, 4), dtype=np.float32)
-            combined = curves[3] if len(curves) > 3 else None
+            combined = curves[3] if node.type == "CURVE_RGB" and len(curves) > 3 else None
             for i in range(LUT_SIZE):
                 t = lo + i / (LUT_SIZE - 1) * span
                 c = mapping.evaluate(combined, t) if combined is not None else t
-                for ch in range(3):
-                    rows[i, ch] = mapping.evaluate(curves[ch], c)
-            if len(_CURVES) > 256:
-                _CURVES.clear()
-            texture = _CURVES[key] = _table(rows)
-        table = b.texture(texture)
-        colour = self.inp(node, "Color", 3)
-        looked = b.op("lut", [colour], (table, True, mapping.extend == "EXTRAPOLATED", lo, span, "rgb"), 3)
-        fac = self.inp(node, "Fac", 1)
-        return b.op("mix", [fac, colour, looked], ("MIX", False), 3)
-
-    def vector_or_float_curves(self, node: bpy.types.Node, curves: list[Any]) -> int:
-        """``curves`` of a Vector Curves (3 curves, X Y Z) or Float Curve (1) node."""
-        b = self.b
-        mapping = node.mapping
-        xs = [p.location[0] for c in curves for p in c.points]
-        lo, hi = (min(xs), max(xs)) if xs else (0.0, 1.0)
-        span = hi - lo if hi > lo else 1.0
-        key = (node.type, mapping.extend, tuple(tuple((tuple(p.location), p.handle_type) for p in c.points)
-                                                for c in curves))
-        texture = _CURVES.get(key)
-        if texture is None:
-            mapping.initialize()
-            rows = np.ones((LUT_SIZE, 4), dtype=np.float32)
-            for i in range(LUT_SIZE):
-                t = lo + i / (LUT_SIZE - 1) * span
-                for ch in range(3):
-                    rows[i, ch] = mapping.evaluate(curves[min(ch, len(curves) - 1)], t)
+                for ch in range(3):  # (a Float Curve's one curve in every channel)
+                    rows[i, ch] = mapping.evaluate(curves[min(ch, len(curves) - 1)], c)
             if len(_CURVES) > 256:
                 _CURVES.clear()
             texture = _CURVES[key] = _table(rows)
         table = b.texture(texture)
         extend = mapping.extend == "EXTRAPOLATED"
         fac = self.inp(node, next((s.identifier for s in node.inputs if s.identifier in ("Fac", "Factor")), "Fac"), 1)
-        if node.type == "CURVE_VEC":
-            vector = self.inp(node, "Vector", 3)
-            looked = b.op("lut", [vector], (table, True, extend, lo, span, "rgb"), 3)
-            return b.op("mix", [fac, vector, looked], ("MIX", False), 3)
-        value = self.inp(node, "Value", 1)
-        looked = b.op("swz", [b.op("lut", [value], (table, True, extend, lo, span, "ramp"), 4)], (0,), 1)
-        return b.arith("+", value, b.arith("*", fac, b.arith("-", looked, value)))
+        if node.type == "CURVE_FLOAT":
+            value = self.inp(node, "Value", 1)
+            looked = b.op("swz", [b.op("lut", [value], (table, True, extend, lo, span, "ramp"), 4)], (0,), 1)
+            return b.arith("+", value, b.arith("*", fac, b.arith("-", looked, value)))
+        vector = self.inp(node, "Color" if node.type == "CURVE_RGB" else "Vector", 3)
+        looked = b.op("lut", [vector], (table, True, extend, lo, span, "rgb"), 3)
+        return b.op("mix", [fac, vector, looked], ("MIX", False), 3)
 
     # -- closures ----------------------------------------------------------------------
     def closure(self, node: bpy.types.Node, depth: int = 0) -> _Closure:

@@ -209,6 +209,7 @@ def draw_calls(scene: SceneData, draw: DrawPass) -> list[DrawCall]:
     m = np.eye(4) if draw.matrix is None else np.asarray(draw.matrix, dtype=np.float64)
     lights = pass_lights(scene, draw)
     ambient = scene.ambient if draw.ambient else (0.0, 0.0, 0.0)
+    ray = ray_state(scene.camera, draw.level, draw.ray_plane, draw.light_matrix)  # (one per pass)
     planes = (np.stack([np.asarray(p, dtype=np.float64) for p in draw.clip_planes], axis=1)
               if draw.clip_planes else None)
     attenuated = None
@@ -240,9 +241,7 @@ def draw_calls(scene: SceneData, draw: DrawPass) -> list[DrawCall]:
             attrs = np.concatenate([points, nrm, uvs, *extra], axis=2)
             calls.append(DrawCall(pso, clip, attrs, distance, _lit_shader(mesh, lights, scene.camera.shading_eye,
                                                                           ambient, draw.alpha, m, scene.pixel_size,
-                                                                          ray_state(scene.camera, draw.level,
-                                                                                    draw.ray_plane,
-                                                                                    draw.light_matrix))))
+                                                                          ray)))
             continue
         attrs = world if attenuated is not None else np.broadcast_to(
             np.asarray(draw.color, dtype=np.float64), t.shape[:2] + (4,))

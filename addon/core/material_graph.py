@@ -1247,13 +1247,37 @@ def _mix(t: FloatArray, a: FloatArray, b: FloatArray, blend: str, clamp: bool) -
     return np.clip(out, 0.0, 1.0) if clamp else np.asarray(out)
 
 
+# The parts of a pass's ray state (``shading.ray_state``, the GPU's rows of the same
+# names in order): name -> (first float, shape).
+RAY_PARTS: dict[str, tuple[int, tuple[int, ...]]] = {
+    "plane": (0, (4,)), "info": (4, (4,)), "axis": (8, (4,)),
+    "real": (12, (4, 4)), "view": (28, (4, 4)), "clip": (44, (4, 4)),
+}
+RAY_STATE_SIZE = 60
+_NO_RAY = np.concatenate([np.zeros(12), np.eye(4).reshape(-1), np.eye(4).reshape(-1), np.eye(4).reshape(-1)])
+
+
+def ray_part(inputs: dict[str, FloatArray], name: str) -> FloatArray:
+    """Part ``name`` of ``inputs["ray"]`` (``RAY_PARTS``); without one, a camera ray with
+    no clip start and identity maps."""
+    state = inputs.get("ray")
+    ray = _NO_RAY if state is None else np.asarray(state, dtype=np.float64).reshape(-1)
+    start, shape = RAY_PARTS[name]
+    return ray[start:start + int(np.prod(shape))].reshape(shape)
+
+
+def _real_point(inputs: dict[str, FloatArray]) -> FloatArray:
+    """The shaded point where Cycles' ray meets it (inside a mirror, the real one)."""
+    real = ray_part(inputs, "real")
+    return np.asarray(inputs["position"] @ real[:3, :3].T + real[:3, 3])
+
+
 def _vector_transform(v: FloatArray, kind: str, source: str, target: str, inputs: dict[str, FloatArray]) -> FloatArray:
     """Cycles' svm_node_vector_transform of ``v`` (M, 3), a POINT, VECTOR or NORMAL, from
     WORLD, OBJECT or CAMERA space to another: World is the real world (inside a mirror,
     through the ray state's map), Camera Cycles' camera space (+Z forward), Object the
     object's (its linear map in the real world and its location, ``MeshData``)."""
-    ray = np.asarray(inputs["ray"], dtype=np.float64).reshape(-1)
-    real, view = ray[12:28].reshape(4, 4), ray[28:44].reshape(4, 4)
+    real, view = ray_part(inputs, "real"), ray_part(inputs, "view")
     flip = np.diag([1.0, 1.0, -1.0])
     to_cam, cam_t = flip @ view[:3, :3], flip @ view[:3, 3]  # worldtocamera (orthonormal)
     lin = real[:3, :3] @ np.asarray(inputs.get("object_linear", np.eye(3)), dtype=np.float64)
@@ -1266,11 +1290,11 @@ def _vector_transform(v: FloatArray, kind: str, source: str, target: str, inputs
         return _normalize(y) if unit else np.asarray(y)
 
     normal, point = kind == "NORMAL", kind == "POINT"
+    inverse = np.linalg.inv(lin) if abs(np.linalg.det(lin)) > 1e-30 else np.eye(3)
 
     def world_to_object(x: FloatArray) -> FloatArray:
         if normal:
             return apply(lin.T, x, unit=True)
-        inverse = np.linalg.inv(lin) if abs(np.linalg.det(lin)) > 1e-30 else np.eye(3)
         return apply(inverse, x - location if point else x)
 
     def world_to_camera(x: FloatArray) -> FloatArray:
@@ -1289,7 +1313,7 @@ def _vector_transform(v: FloatArray, kind: str, source: str, target: str, inputs
     elif source == "OBJECT":
         if target in ("WORLD", "CAMERA"):
             if normal:
-                out = apply(np.linalg.inv(lin).T if abs(np.linalg.det(lin)) > 1e-30 else np.eye(3), out, unit=True)
+                out = apply(inverse.T, out, unit=True)
             else:
                 out = apply(lin, out, location if point else None)
         if target == "CAMERA":
@@ -1302,9 +1326,8 @@ def _light_path(what: str, inputs: dict[str, FloatArray]) -> FloatArray:
     (``inputs["ray"]``: ``shading.ray_state``; absent: a camera ray from a point eye with
     no clip start), the eye (``inputs["eye"]``) and the position."""
     p = inputs["position"]
-    ray = inputs.get("ray")
-    ray = np.zeros(12) if ray is None else np.asarray(ray, dtype=np.float64).reshape(-1)
-    level, near, reflected = ray[4], ray[5], ray[6] > 0.5
+    info, axis = ray_part(inputs, "info"), ray_part(inputs, "axis")
+    level, near, reflected = info[0], info[1], info[2] > 0.5
     if what == "camera":
         return np.full(p.shape[0], 1.0 if level == 0 else 0.0)
     if what == "mirror":
@@ -1316,13 +1339,13 @@ def _light_path(what: str, inputs: dict[str, FloatArray]) -> FloatArray:
     to_eye = eye[:3] / (eye[3] if point else 1.0) - p
     distance = np.sqrt(np.einsum("ij,ij->i", to_eye, to_eye))
     if reflected:  # from the mirror: the part of the eye's straight line beyond the plane
-        plane = ray[0:4]
+        plane = ray_part(inputs, "plane")
         s_p = p @ plane[:3] + plane[3]
         if point:
             s_e = float(plane[:3] @ (eye[:3] / eye[3]) + plane[3])
             return np.asarray(distance * s_p / np.where(s_p - s_e != 0.0, s_p - s_e, -1e-30))
         return np.asarray(-s_p / (float(plane[:3] @ eye[:3]) or 1e-30))  # parallel rays toward the eye
-    depth = p @ ray[8:11] + ray[11]
+    depth = p @ axis[:3] + axis[3]
     if not point:  # orthographic: rays start on the near plane, parallel
         return np.asarray(depth - near)
     return np.asarray(distance * (1.0 - near / np.where(depth != 0.0, depth, 1e-30))) if near else distance
@@ -1358,20 +1381,18 @@ def _eval_op(op: Op, a: list[FloatArray], inputs: dict[str, FloatArray], texture
     if k == "obj_normal":  # normalize(Lᵀ N): the normal in the object's space (object_inverse_normal_transform)
         return _normalize(np.asarray(np.asarray(a[0]) @ inputs.get("object_linear", np.eye(3))))
     if k in ("texco_camera", "texco_window"):
-        ray = np.asarray(inputs["ray"], dtype=np.float64).reshape(-1)
-        real = ray[12:28].reshape(4, 4)
-        point = inputs["position"] @ real[:3, :3].T + real[:3, 3]
+        point = _real_point(inputs)
         if k == "texco_camera":  # Cycles' camera space looks along +Z
-            return np.asarray((point @ ray[28:44].reshape(4, 4)[:3, :3].T + ray[28:44].reshape(4, 4)[:3, 3])
-                              * np.array([1.0, 1.0, -1.0]))
-        clip = point @ ray[44:60].reshape(4, 4)[:, :3].T + ray[44:60].reshape(4, 4)[:, 3]
+            view = ray_part(inputs, "view")
+            return np.asarray((point @ view[:3, :3].T + view[:3, 3]) * np.array([1.0, 1.0, -1.0]))
+        projection = ray_part(inputs, "clip")
+        clip = point @ projection[:, :3].T + projection[:, 3]
         w = np.where(clip[:, 3] != 0.0, clip[:, 3], 1e-30)
         return np.stack([clip[:, 0] / w * 0.5 + 0.5, clip[:, 1] / w * 0.5 + 0.5, np.zeros(w.shape)], axis=1)
-    if k in ("real_pos", "real_dir", "virtual_dir", "virtual_vec"):
-        state = inputs.get("ray")
-        real = np.eye(4) if state is None else np.asarray(state, dtype=np.float64).reshape(-1)[12:28].reshape(4, 4)
-        if k == "real_pos":  # the shaded point where Cycles' ray meets it
-            return np.asarray(inputs["position"] @ real[:3, :3].T + real[:3, 3])
+    if k == "real_pos":
+        return _real_point(inputs)
+    if k in ("real_dir", "virtual_dir", "virtual_vec"):
+        real = ray_part(inputs, "real")
         if k == "virtual_vec":  # a real-world vector in the pass's world (the map is orthogonal)
             return np.asarray(np.asarray(a[0]) @ real[:3, :3])
         # A direction into the real world, or back.
@@ -1678,6 +1699,7 @@ vec3 sp_vtransform(vec3 v, int type, int from, int to) {
   }
   return v;
 }
+vec3 sp_real_point(vec3 p) { return (sp.real_from_world * vec4(p, 1.0)).xyz; }  /* _real_point */
 vec3 sp_window(vec4 c) { float w = c.w != 0.0 ? c.w : 1e-30; return vec3(c.xy / w * 0.5 + 0.5, 0.0); }
 vec3 sp_vdisp_tangent(vec3 d, vec4 t, vec3 n) {  /* _vector_displacement_tangent */
   mat3 l = sp_object_linear();
@@ -2370,7 +2392,7 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
     if k == "light_path":
         return f"sp_light_path(p, {('camera', 'mirror', 'depth', 'length').index(p[0])})"
     if k == "real_pos":
-        return "(sp.real_from_world * vec4(p, 1.0)).xyz"
+        return "sp_real_point(p)"
     if k == "real_dir":
         return f"sp_normalize(mat3(sp.real_from_world) * {a[0]})"
     if k == "virtual_dir":
@@ -2386,9 +2408,9 @@ def _glsl_expr(op: Op, a: list[str], sizes: list[int]) -> str:
     if k == "obj_normal":
         return f"sp_normalize(transpose(sp_object_linear()) * {a[0]})"
     if k == "texco_camera":
-        return "((sp.camera_view * (sp.real_from_world * vec4(p, 1.0))).xyz * vec3(1.0, 1.0, -1.0))"
+        return "((sp.camera_view * vec4(sp_real_point(p), 1.0)).xyz * vec3(1.0, 1.0, -1.0))"
     if k == "texco_window":
-        return "sp_window(sp.camera_clip * (sp.real_from_world * vec4(p, 1.0)))"
+        return "sp_window(sp.camera_clip * vec4(sp_real_point(p), 1.0))"
     if k == "map_range":
         suffix = "3" if op.size == 3 else ""
         return f"sp_map_range{suffix}({', '.join(a)}, {('LINEAR', 'STEPPED', 'SMOOTHSTEP', 'SMOOTHERSTEP').index(p[0])})"

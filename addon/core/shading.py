@@ -19,7 +19,7 @@ from functools import cached_property
 import numpy as np
 import numpy.typing as npt
 
-from .material_graph import Graph, evaluate
+from .material_graph import RAY_PARTS, RAY_STATE_SIZE, Graph, evaluate
 
 __all__ = [
     "LIGHT_PATH_OUTPUTS", "Camera", "IndexedMesh", "Light", "Material", "MeshData", "SceneData", "Texture",
@@ -47,10 +47,6 @@ LIGHT_PATH_OUTPUTS = {
     "Glossy Depth": "depth", "Transparent Depth": "zero", "Transmission Depth": "zero", "Portal Depth": "zero",
 }
 
-# What a graph reads of a pass's rays and of the real world they meet (``ray_state``).
-RAY_STATE_SIZE = 60
-
-
 def ray_state(camera: Camera, level: int, plane: FloatArray | None,
               light_matrix: FloatArray | None = None) -> FloatArray:
     """What a graph reads of a pass's rays (``RAY_STATE_SIZE`` floats, 15 rows): the plane
@@ -67,21 +63,22 @@ def ray_state(camera: Camera, level: int, plane: FloatArray | None,
     |p − eye| · (1 − clip start / depth), or depth − clip start for an orthographic
     camera; a reflected ray starts on its mirror: the part of the straight line from the
     eye to the mirrored point beyond ``plane``."""
-    out = np.zeros(RAY_STATE_SIZE)
-    real = np.eye(4)
-    if level > 0 and light_matrix is not None:
-        real = np.linalg.inv(np.asarray(light_matrix, dtype=np.float64))
-    out[12:28] = real.reshape(-1)
-    out[28:44] = np.asarray(camera.view, dtype=np.float64).reshape(-1)
-    out[44:60] = np.asarray(camera.view_projection, dtype=np.float64).reshape(-1)
     projection = np.asarray(camera.projection, dtype=np.float64)
     near = float(projection[2, 3] / projection[2, 2]) if projection[2, 2] != 0.0 else 0.0  # D3D z in [0, w]
     reflected = plane is not None and level > 0
-    if reflected:
-        assert plane is not None
-        out[0:4] = plane
-    out[4:8] = (float(level), near, 1.0 if reflected else 0.0, 0.0)
-    out[8:12] = -np.asarray(camera.view, dtype=np.float64)[2]  # the camera looks along −Z
+    view = np.asarray(camera.view, dtype=np.float64)
+    parts = {
+        "plane": plane if reflected else np.zeros(4),
+        "info": (float(level), near, 1.0 if reflected else 0.0, 0.0),
+        "axis": -view[2],  # the camera looks along −Z
+        "real": np.linalg.inv(np.asarray(light_matrix, dtype=np.float64)) if level > 0 and light_matrix is not None
+        else np.eye(4),
+        "view": view,
+        "clip": np.asarray(camera.view_projection, dtype=np.float64),
+    }
+    out = np.zeros(RAY_STATE_SIZE)
+    for name, (start, shape) in RAY_PARTS.items():
+        out[start:start + int(np.prod(shape))] = np.asarray(parts[name], dtype=np.float64).reshape(-1)
     return out
 
 

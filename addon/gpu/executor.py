@@ -55,7 +55,7 @@ from ..core.cameras import scissor_pixels
 from ..core.depth_stencil import ComparisonFunc, StencilOp, stencil_order_independent, untouched_where_zero
 from ..core.errors import StencilPassesError, TargetSizeError
 from ..core.execution import mesh_pso, normal_matrix, pass_lights
-from ..core.material_graph import Graph
+from ..core.material_graph import RAY_PARTS, Graph
 from ..core.passes import FULLSCREEN, DrawPass
 from ..core.raster import (
     COLOR_FORMATS,
@@ -176,9 +176,14 @@ def scene_pass_block(scene: SceneData, draw: DrawPass, m: npt.NDArray[np.float64
     rows[row["ambient"]] = (*(scene.ambient if draw.ambient else (0.0, 0.0, 0.0)), 1.0)
     rows[row["camera_pixel"], 0] = scene.pixel_size
     ray = ray_state(scene.camera, draw.level, draw.ray_plane, draw.light_matrix)
-    rows[row["ray_plane"]:row["ray_plane"] + 3] = ray[:12].reshape(3, 4)
-    for name, at in (("real_from_world", 12), ("camera_view", 28), ("camera_clip", 44)):
-        rows[row[name]:row[name] + 4] = ray[at:at + 16].reshape(4, 4).T  # column-major
+    for name, field in (("plane", "ray_plane"), ("info", "ray_info"), ("axis", "ray_axis"), ("real", "real_from_world"),
+                        ("view", "camera_view"), ("clip", "camera_clip")):
+        start, shape = RAY_PARTS[name]
+        part = ray[start:start + int(np.prod(shape))].reshape(shape)
+        if part.ndim == 2:
+            rows[row[field]:row[field] + 4] = part.T  # column-major
+        else:
+            rows[row[field]] = part
     # Whether a pass is lit and the lights' kinds are compiled into its shader.
     for i, light in enumerate(lights):
         axis = np.asarray(light.direction, dtype=np.float64)
